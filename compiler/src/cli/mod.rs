@@ -1,0 +1,106 @@
+//! The `nfc` command line (clap). This is the only place that uses `anyhow`: library errors are
+//! turned into one-line messages and exit code 2 here.
+
+mod inspect;
+mod run;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use crate::io::InputNorm;
+
+/// nfc compiles float ONNX CNNs into int8 C code with a static schedule for the GAP8
+/// microcontroller, and checks the C bit for bit against its own integer interpreter.
+#[derive(Parser, Debug)]
+#[command(name = "nfc", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// Options shared by commands that read a model.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ModelArgs {
+    /// Pin a graph input's shape, e.g. `frame0=1x1x112x160` (needed for dynamic dimensions).
+    /// May be repeated.
+    #[arg(long = "input-shape", value_name = "NAME=DIMS", value_parser = parse_input_shape)]
+    pub input_shape: Vec<(String, Vec<usize>)>,
+}
+
+impl ModelArgs {
+    fn import_options(&self) -> crate::onnx::ImportOptions {
+        crate::onnx::ImportOptions { input_shapes: self.input_shape.iter().cloned().collect::<BTreeMap<_, _>>() }
+    }
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List the layers of a model: operator, shapes, parameters, MACs and activation sizes.
+    Inspect {
+        /// The ONNX model.
+        model: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        model_args: ModelArgs,
+    },
+    /// Run a model with the float interpreter and write its output as .npy.
+    Run {
+        /// The ONNX model.
+        model: PathBuf,
+        /// An input as NAME=FILE (.npy, .pgm or .png); repeat for each graph input.
+        #[arg(long = "input", value_name = "NAME=FILE", value_parser = parse_input, required = true)]
+        inputs: Vec<(String, PathBuf)>,
+        /// Output file (.npy), or a directory that receives one NAME.npy per output.
+        #[arg(short = 'o', long = "output", value_name = "OUT")]
+        output: PathBuf,
+        /// Image normalisation M,S: an image pixel p becomes (p - M) / S. Default 0,1 (raw
+        /// pixel values). NanoFlowNet was trained with 128,128.
+        #[arg(long = "input-norm", value_name = "M,S")]
+        input_norm: Option<InputNorm>,
+        #[command(flatten)]
+        model_args: ModelArgs,
+    },
+}
+
+fn parse_input(s: &str) -> Result<(String, PathBuf), String> {
+    let (name, file) = s.split_once('=').ok_or_else(|| format!("'{s}' is not NAME=FILE"))?;
+    if name.is_empty() || file.is_empty() {
+        return Err(format!("'{s}' is not NAME=FILE"));
+    }
+    Ok((name.to_string(), PathBuf::from(file)))
+}
+
+fn parse_input_shape(s: &str) -> Result<(String, Vec<usize>), String> {
+    let (name, dims) = s.split_once('=').ok_or_else(|| format!("'{s}' is not NAME=DIMS (for example frame0=1x1x112x160)"))?;
+    let dims: Result<Vec<usize>, _> = dims.split('x').map(|d| d.trim().parse::<usize>()).collect();
+    match dims {
+        Ok(d) if !d.is_empty() && d.iter().all(|&v| (1..=1 << 20).contains(&v)) => Ok((name.to_string(), d)),
+        _ => Err(format!("'{s}': dimensions must be positive integers joined by 'x', e.g. 1x1x112x160")),
+    }
+}
+
+/// Runs the command line; returns exit code 0 on success, 2 on any error (after printing it).
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Inspect { model, json, model_args } => inspect::inspect(&model, json, &model_args),
+        Command::Run { model, inputs, output, input_norm, model_args } => {
+            run::run(&model, &inputs, &output, input_norm.unwrap_or_default(), &model_args)
+        }
+    }
+}

@@ -1,0 +1,183 @@
+//! Convolution, pooling and matrix products in f32, written for clarity first: direct loops over
+//! the window, with the valid output range of each tap computed once so the inner loop has no
+//! bounds tests.
+
+use crate::ir::{PoolKind, Tensor, Window, numel};
+
+/// Range of output positions `o` for which `o * stride + offset` lies in `[0, size)`, clipped to
+/// `[0, out)`. `offset` is the tap position minus the begin padding.
+fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (usize, usize) {
+    let s = stride as isize;
+    let lo = if offset >= 0 { 0 } else { (-offset + s - 1) / s };
+    let hi = (size as isize - 1 - offset).div_euclid(s) + 1;
+    let lo = lo.clamp(0, out as isize) as usize;
+    let hi = hi.clamp(0, out as isize) as usize;
+    (lo, hi.max(lo))
+}
+
+/// 2-D convolution, NCHW input, OIHW weights, optional bias; `out_hw` from shape inference.
+pub fn conv2d(x: &Tensor, w: &Tensor, b: Option<&Tensor>, window: &Window, group: usize, out_hw: [usize; 2]) -> Tensor {
+    let (xs, ws) = (&x.shape, &w.shape);
+    let (n, c, h, wd) = (xs[0], xs[1], xs[2], xs[3]);
+    let (m, cg, kh, kw) = (ws[0], ws[1], ws[2], ws[3]);
+    let [oh, ow] = out_hw;
+    let mg = m / group;
+    let xd = x.to_f32_vec();
+    let wdata = w.to_f32_vec();
+    let bias = b.map(|t| t.to_f32_vec());
+    let mut out = vec![0f32; n * m * oh * ow];
+    let [sy, sx] = window.strides;
+    let [dy, dx] = window.dilations;
+    let (pt, pl) = (window.pads[0] as isize, window.pads[1] as isize);
+    for ni in 0..n {
+        for mi in 0..m {
+            let g = mi / mg;
+            let plane = &mut out[(ni * m + mi) * oh * ow..][..oh * ow];
+            plane.fill(bias.as_ref().map_or(0.0, |b| b[mi]));
+            for ci in 0..cg {
+                let ch = g * cg + ci;
+                let xplane = &xd[(ni * c + ch) * h * wd..][..h * wd];
+                for ky in 0..kh {
+                    let oy_off = (ky * dy) as isize - pt;
+                    let (y0, y1) = valid_range(oh, sy, oy_off, h);
+                    for kx in 0..kw {
+                        let wv = wdata[((mi * cg + ci) * kh + ky) * kw + kx];
+                        let ox_off = (kx * dx) as isize - pl;
+                        let (x0, x1) = valid_range(ow, sx, ox_off, wd);
+                        for oy in y0..y1 {
+                            let iy = (oy * sy) as isize + oy_off;
+                            let row = &xplane[iy as usize * wd..][..wd];
+                            let orow = &mut plane[oy * ow..][..ow];
+                            for ox in x0..x1 {
+                                let ix = ((ox * sx) as isize + ox_off) as usize;
+                                orow[ox] += wv * row[ix];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Tensor::f32(vec![n, m, oh, ow], out)
+}
+
+/// Max or average pooling over NCHW with ONNX's border rules: padding never counts for max; for
+/// average it counts (up to the padded extent) only with `count_include_pad`.
+pub fn pool2d(x: &Tensor, kind: PoolKind, window: &Window, out_hw: [usize; 2]) -> Tensor {
+    let xs = &x.shape;
+    let (n, c, h, wd) = (xs[0], xs[1], xs[2], xs[3]);
+    let [oh, ow] = out_hw;
+    let xd = x.to_f32_vec();
+    let mut out = vec![0f32; n * c * oh * ow];
+    let [kh, kw] = window.kernel;
+    let [sy, sx] = window.strides;
+    let [dy, dx] = window.dilations;
+    let p = window.pads.map(|v| v as isize);
+    let (h_i, w_i) = (h as isize, wd as isize);
+    for nc in 0..n * c {
+        let xplane = &xd[nc * h * wd..][..h * wd];
+        for oy in 0..oh {
+            let y_start = (oy * sy) as isize - p[0];
+            for ox in 0..ow {
+                let x_start = (ox * sx) as isize - p[1];
+                let mut acc = match kind {
+                    PoolKind::Max => f32::NEG_INFINITY,
+                    PoolKind::Average { .. } => 0.0,
+                };
+                let (mut valid, mut padded) = (0usize, 0usize);
+                for ky in 0..kh {
+                    let iy = y_start + (ky * dy) as isize;
+                    if iy >= h_i + p[2] {
+                        continue;
+                    }
+                    for kx in 0..kw {
+                        let ix = x_start + (kx * dx) as isize;
+                        if ix >= w_i + p[3] {
+                            continue;
+                        }
+                        padded += 1;
+                        if iy < 0 || ix < 0 || iy >= h_i || ix >= w_i {
+                            continue;
+                        }
+                        valid += 1;
+                        let v = xplane[iy as usize * wd + ix as usize];
+                        acc = match kind {
+                            PoolKind::Max => acc.max(v),
+                            PoolKind::Average { .. } => acc + v,
+                        };
+                    }
+                }
+                out[(nc * oh + oy) * ow + ox] = match kind {
+                    PoolKind::Max => acc,
+                    PoolKind::Average { count_include_pad: true } => acc / padded.max(1) as f32,
+                    PoolKind::Average { count_include_pad: false } => acc / valid.max(1) as f32,
+                };
+            }
+        }
+    }
+    Tensor::f32(vec![n, c, oh, ow], out)
+}
+
+/// C = A(m x k) * B(k x n) on row-major slices, accumulating into `c`.
+pub fn matmul_into(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: usize) {
+    for i in 0..m {
+        let crow = &mut c[i * n..][..n];
+        for p in 0..k {
+            let av = a[i * k + p];
+            let brow = &b[p * n..][..n];
+            for j in 0..n {
+                crow[j] += av * brow[j];
+            }
+        }
+    }
+}
+
+/// Numpy matmul with broadcast batch dimensions; `out_shape` from shape inference.
+pub fn matmul(a: &Tensor, b: &Tensor, out_shape: &[usize]) -> Tensor {
+    let a2 = if a.shape.len() == 1 { vec![1, a.shape[0]] } else { a.shape.clone() };
+    let b2 = if b.shape.len() == 1 { vec![b.shape[0], 1] } else { b.shape.clone() };
+    let (m, k, n) = (a2[a2.len() - 2], a2[a2.len() - 1], b2[b2.len() - 1]);
+    let batch = crate::ir::shape::broadcast(&a2[..a2.len() - 2], &b2[..b2.len() - 2]).unwrap_or_default();
+    let (ad, bd) = (a.to_f32_vec(), b.to_f32_vec());
+    let a_index = super::tensor_ops::broadcast_index(&a2[..a2.len() - 2], &batch);
+    let b_index = super::tensor_ops::broadcast_index(&b2[..b2.len() - 2], &batch);
+    let nb = numel(&batch);
+    let mut out = vec![0f32; nb * m * n];
+    for i in 0..nb {
+        matmul_into(&ad[a_index[i] * m * k..][..m * k], &bd[b_index[i] * k * n..][..k * n], &mut out[i * m * n..][..m * n], m, k, n);
+    }
+    Tensor::f32(out_shape.to_vec(), out)
+}
+
+/// Gemm: alpha * op(A) * op(B) + beta * C, with C broadcast to the output.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(a: &Tensor, b: &Tensor, c: Option<&Tensor>, alpha: f32, beta: f32, trans_a: bool, trans_b: bool) -> Tensor {
+    let t = |x: &Tensor, tr: bool| {
+        let (r, cc) = (x.shape[0], x.shape[1]);
+        let d = x.to_f32_vec();
+        if !tr {
+            return (d, r, cc);
+        }
+        let mut o = vec![0f32; r * cc];
+        for i in 0..r {
+            for j in 0..cc {
+                o[j * r + i] = d[i * cc + j];
+            }
+        }
+        (o, cc, r)
+    };
+    let (ad, m, k) = t(a, trans_a);
+    let (bd, _, n) = t(b, trans_b);
+    let mut out = vec![0f32; m * n];
+    matmul_into(&ad, &bd, &mut out, m, k, n);
+    for v in &mut out {
+        *v *= alpha;
+    }
+    if let Some(c) = c {
+        let cb = super::tensor_ops::broadcast_to(c, &[m, n]);
+        for (o, cv) in out.iter_mut().zip(cb.to_f32_vec()) {
+            *o += beta * cv;
+        }
+    }
+    Tensor::f32(vec![m, n], out)
+}

@@ -1,0 +1,331 @@
+//! Layout and elementwise operators of the float interpreter: broadcasting arithmetic, activations,
+//! transpose, concat, pad, slice, gather, reductions and softmax.
+
+use crate::ir::{Binary, DType, PadMode, Tensor, TensorData, Unary, numel, strides};
+
+/// For every element of `out` (row-major), the flat index of the element of a tensor of shape
+/// `shape` that numpy broadcasting maps onto it.
+pub fn broadcast_index(shape: &[usize], out: &[usize]) -> Vec<usize> {
+    let rank = out.len();
+    let s = strides(shape);
+    // stride of each output axis in the input (0 where the input is broadcast)
+    let mut bs = vec![0usize; rank];
+    for i in 0..shape.len() {
+        let o = i + rank - shape.len();
+        bs[o] = if shape[i] == 1 { 0 } else { s[i] };
+    }
+    let total = numel(out);
+    let mut idx = Vec::with_capacity(total);
+    let mut counter = vec![0usize; rank];
+    let mut flat = 0usize;
+    for _ in 0..total {
+        idx.push(flat);
+        for ax in (0..rank).rev() {
+            counter[ax] += 1;
+            flat += bs[ax];
+            if counter[ax] < out[ax] {
+                break;
+            }
+            flat -= bs[ax] * counter[ax];
+            counter[ax] = 0;
+        }
+    }
+    idx
+}
+
+/// A tensor broadcast (materialised) to `out`.
+pub fn broadcast_to(t: &Tensor, out: &[usize]) -> Tensor {
+    let idx = broadcast_index(&t.shape, out);
+    match &t.data {
+        TensorData::F32(v) => Tensor::f32(out.to_vec(), idx.iter().map(|&i| v[i]).collect()),
+        TensorData::I64(v) => Tensor::i64(out.to_vec(), idx.iter().map(|&i| v[i]).collect()),
+    }
+}
+
+/// Elementwise a (op) b with broadcasting; integer when both inputs are integers.
+pub fn binary(op: Binary, a: &Tensor, b: &Tensor, out: &[usize]) -> Tensor {
+    let ia = broadcast_index(&a.shape, out);
+    let ib = broadcast_index(&b.shape, out);
+    if a.dtype() == DType::I64 && b.dtype() == DType::I64 {
+        let (av, bv) = (a.to_i64_vec(), b.to_i64_vec());
+        let f = |x: i64, y: i64| match op {
+            Binary::Add => x.wrapping_add(y),
+            Binary::Sub => x.wrapping_sub(y),
+            Binary::Mul => x.wrapping_mul(y),
+            Binary::Div => x.checked_div(y).unwrap_or(0),
+        };
+        return Tensor::i64(out.to_vec(), ia.iter().zip(&ib).map(|(&i, &j)| f(av[i], bv[j])).collect());
+    }
+    let (av, bv) = (a.to_f32_vec(), b.to_f32_vec());
+    let f = |x: f32, y: f32| match op {
+        Binary::Add => x + y,
+        Binary::Sub => x - y,
+        Binary::Mul => x * y,
+        Binary::Div => x / y,
+    };
+    Tensor::f32(out.to_vec(), ia.iter().zip(&ib).map(|(&i, &j)| f(av[i], bv[j])).collect())
+}
+
+/// The float value of an elementwise unary function.
+pub fn unary_f32(u: &Unary, x: f32) -> f32 {
+    match *u {
+        Unary::Relu => x.max(0.0),
+        Unary::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+        Unary::Tanh => x.tanh(),
+        Unary::LeakyRelu { alpha } => {
+            if x >= 0.0 {
+                x
+            } else {
+                alpha * x
+            }
+        }
+        Unary::HardSigmoid { alpha, beta } => (alpha * x + beta).clamp(0.0, 1.0),
+    }
+}
+
+/// Applies a float function to every element (integers are converted to float first).
+pub fn map_f32(x: &Tensor, f: impl Fn(f32) -> f32) -> Tensor {
+    Tensor::f32(x.shape.clone(), x.to_f32_vec().into_iter().map(f).collect())
+}
+
+/// Clip with optional bounds; integer tensors stay integer.
+pub fn clip(x: &Tensor, lo: Option<f32>, hi: Option<f32>) -> Tensor {
+    match &x.data {
+        TensorData::I64(v) => {
+            let lo = lo.map_or(i64::MIN, |l| l as i64);
+            let hi = hi.map_or(i64::MAX, |h| h as i64);
+            Tensor::i64(x.shape.clone(), v.iter().map(|&e| e.max(lo).min(hi)).collect())
+        }
+        TensorData::F32(_) => {
+            let (lo, hi) = (lo.unwrap_or(f32::NEG_INFINITY), hi.unwrap_or(f32::INFINITY));
+            map_f32(x, |e| e.max(lo).min(hi))
+        }
+    }
+}
+
+/// Gathers elements of `x` at flat indices `idx` into a tensor of shape `shape`.
+fn take(x: &Tensor, idx: impl Iterator<Item = usize>, shape: Vec<usize>) -> Tensor {
+    match &x.data {
+        TensorData::F32(v) => Tensor::f32(shape, idx.map(|i| v[i]).collect()),
+        TensorData::I64(v) => Tensor::i64(shape, idx.map(|i| v[i]).collect()),
+    }
+}
+
+/// Flat input index of every output element of a strided view: output axis `a` reads input
+/// position `start[a] + k * step[a]` for k in 0..count[a]; `perm` maps output to input axes.
+fn view_index(in_shape: &[usize], perm: &[usize], start: &[i64], step: &[i64], count: &[usize]) -> Vec<usize> {
+    let s = strides(in_shape);
+    let rank = count.len();
+    let total = numel(count);
+    let mut out = Vec::with_capacity(total);
+    let mut k = vec![0usize; rank];
+    for _ in 0..total {
+        let mut flat = 0i64;
+        for a in 0..rank {
+            flat += (start[a] + k[a] as i64 * step[a]) * s[perm[a]] as i64;
+        }
+        out.push(flat as usize);
+        for a in (0..rank).rev() {
+            k[a] += 1;
+            if k[a] < count[a] {
+                break;
+            }
+            k[a] = 0;
+        }
+    }
+    out
+}
+
+/// Axis permutation.
+pub fn transpose(x: &Tensor, perm: &[usize], out_shape: &[usize]) -> Tensor {
+    let rank = x.shape.len();
+    let perm: Vec<usize> = if perm.is_empty() { (0..rank).rev().collect() } else { perm.to_vec() };
+    let idx = view_index(&x.shape, &perm, &vec![0; rank], &vec![1; rank], out_shape);
+    take(x, idx.into_iter(), out_shape.to_vec())
+}
+
+/// Slice with per-axis (start, step, count) from shape inference.
+pub fn slice(x: &Tensor, ranges: &[(i64, i64, usize)]) -> Tensor {
+    let rank = x.shape.len();
+    let start: Vec<i64> = ranges.iter().map(|r| r.0).collect();
+    let step: Vec<i64> = ranges.iter().map(|r| r.1).collect();
+    let count: Vec<usize> = ranges.iter().map(|r| r.2).collect();
+    let perm: Vec<usize> = (0..rank).collect();
+    let idx = view_index(&x.shape, &perm, &start, &step, &count);
+    take(x, idx.into_iter(), count)
+}
+
+/// Concatenation along `axis` (already normalised).
+pub fn concat(inputs: &[&Tensor], axis: usize, out_shape: &[usize]) -> Tensor {
+    let outer = numel(&out_shape[..axis]);
+    let inner = numel(&out_shape[axis + 1..]);
+    let is_int = inputs.first().is_some_and(|t| t.dtype() == DType::I64);
+    let mut f = Vec::new();
+    let mut i = Vec::new();
+    for o in 0..outer {
+        for t in inputs {
+            let block = t.shape[axis] * inner;
+            match &t.data {
+                TensorData::F32(v) => f.extend_from_slice(&v[o * block..][..block]),
+                TensorData::I64(v) => i.extend_from_slice(&v[o * block..][..block]),
+            }
+        }
+    }
+    if is_int { Tensor::i64(out_shape.to_vec(), i) } else { Tensor::f32(out_shape.to_vec(), f) }
+}
+
+/// Gather along `axis` with (possibly negative) indices; out-of-range indices are an error.
+pub fn gather(x: &Tensor, indices: &Tensor, axis: usize, out_shape: &[usize]) -> Result<Tensor, String> {
+    let dim = x.shape[axis] as i64;
+    let outer = numel(&x.shape[..axis]);
+    let inner = numel(&x.shape[axis + 1..]);
+    let mut idx = Vec::with_capacity(numel(out_shape));
+    let ind = indices.to_i64_vec();
+    for &k in &ind {
+        if k < -dim || k >= dim {
+            return Err(format!("index {k} is out of range for axis of size {dim}"));
+        }
+    }
+    for o in 0..outer {
+        for &k in &ind {
+            let k = if k < 0 { k + dim } else { k } as usize;
+            for j in 0..inner {
+                idx.push((o * x.shape[axis] + k) * inner + j);
+            }
+        }
+    }
+    Ok(take(x, idx.into_iter(), out_shape.to_vec()))
+}
+
+/// Pad with explicit amounts per axis ([begin.., end..], negative crops).
+pub fn pad(x: &Tensor, pads: &[i64], mode: PadMode, value: f32, out_shape: &[usize]) -> Result<Tensor, String> {
+    let rank = x.shape.len();
+    if mode != PadMode::Constant && x.shape.iter().zip(pads).any(|(&d, &p)| d == 0 && p != 0) {
+        return Err("reflect and edge padding need a non-empty input".into());
+    }
+    if mode == PadMode::Reflect
+        && (0..rank).any(|a| x.shape[a] > 0 && (pads[a] >= x.shape[a] as i64 || pads[a + rank] >= x.shape[a] as i64))
+    {
+        return Err("reflect padding must be smaller than the input dimension".into());
+    }
+    let xs = strides(&x.shape);
+    let total = numel(out_shape);
+    let xv = x.to_f32_vec();
+    let mut out = Vec::with_capacity(total);
+    let mut k = vec![0usize; rank];
+    for _ in 0..total {
+        let mut flat = Some(0usize);
+        for a in 0..rank {
+            let d = x.shape[a] as i64;
+            let mut p = k[a] as i64 - pads[a];
+            if p < 0 || p >= d {
+                p = match mode {
+                    PadMode::Constant => {
+                        flat = None;
+                        break;
+                    }
+                    PadMode::Edge => p.clamp(0, d - 1),
+                    PadMode::Reflect => {
+                        let period = 2 * (d - 1);
+                        if period == 0 {
+                            0
+                        } else {
+                            let m = p.rem_euclid(period);
+                            if m < d { m } else { period - m }
+                        }
+                    }
+                };
+            }
+            if let Some(f) = flat.as_mut() {
+                *f += p as usize * xs[a];
+            }
+        }
+        out.push(flat.map_or(value, |f| xv[f]));
+        for a in (0..rank).rev() {
+            k[a] += 1;
+            if k[a] < out_shape[a] {
+                break;
+            }
+            k[a] = 0;
+        }
+    }
+    let t = Tensor::f32(out_shape.to_vec(), out);
+    Ok(if x.dtype() == DType::I64 { cast(&t, DType::I64) } else { t })
+}
+
+/// Mean over the given (sorted, normalised) axes; `out_shape` from shape inference.
+pub fn reduce_mean(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
+    let rank = x.shape.len();
+    // reduced shape with kept dims of size 1, for index mapping
+    let kept: Vec<usize> = (0..rank).map(|a| if axes.contains(&a) { 1 } else { x.shape[a] }).collect();
+    let ks = strides(&kept);
+    let n = numel(&kept);
+    let mut sum = vec![0f64; n];
+    let xv = x.to_f32_vec();
+    let mut k = vec![0usize; rank];
+    for &v in &xv {
+        let mut flat = 0;
+        for a in 0..rank {
+            if !axes.contains(&a) {
+                flat += k[a] * ks[a];
+            }
+        }
+        sum[flat] += v as f64;
+        for a in (0..rank).rev() {
+            k[a] += 1;
+            if k[a] < x.shape[a] {
+                break;
+            }
+            k[a] = 0;
+        }
+    }
+    let count = (numel(&x.shape) / n.max(1)).max(1) as f64;
+    Tensor::f32(out_shape.to_vec(), sum.iter().map(|&s| (s / count) as f32).collect())
+}
+
+/// Softmax along `axis`; with `coerce_2d` (opset < 13) over all axes from `axis` on.
+pub fn softmax(x: &Tensor, axis: usize, coerce_2d: bool) -> Tensor {
+    let xv = x.to_f32_vec();
+    let mut out = vec![0f32; xv.len()];
+    let (outer, len, inner) = if coerce_2d {
+        (numel(&x.shape[..axis]), numel(&x.shape[axis..]), 1)
+    } else {
+        (numel(&x.shape[..axis]), x.shape[axis], numel(&x.shape[axis + 1..]))
+    };
+    for o in 0..outer {
+        for i in 0..inner {
+            let at = |j: usize| (o * len + j) * inner + i;
+            let max = (0..len).map(|j| xv[at(j)]).fold(f32::NEG_INFINITY, f32::max);
+            let mut sum = 0f32;
+            for j in 0..len {
+                let e = (xv[at(j)] - max).exp();
+                out[at(j)] = e;
+                sum += e;
+            }
+            for j in 0..len {
+                out[at(j)] /= sum;
+            }
+        }
+    }
+    Tensor::f32(x.shape.clone(), out)
+}
+
+/// Inference-mode batch normalisation over axis 1.
+pub fn batch_norm(x: &Tensor, scale: &[f32], bias: &[f32], mean: &[f32], var: &[f32], eps: f32) -> Tensor {
+    let c = x.shape[1];
+    let inner = numel(&x.shape[2..]);
+    let mut xv = x.to_f32_vec();
+    for (i, v) in xv.iter_mut().enumerate() {
+        let ch = (i / inner) % c;
+        *v = (*v - mean[ch]) / (var[ch] + eps).sqrt() * scale[ch] + bias[ch];
+    }
+    Tensor::f32(x.shape.clone(), xv)
+}
+
+/// Element type conversion.
+pub fn cast(x: &Tensor, to: DType) -> Tensor {
+    match to {
+        DType::F32 => Tensor::f32(x.shape.clone(), x.to_f32_vec()),
+        DType::I64 => Tensor::i64(x.shape.clone(), x.to_i64_vec()),
+    }
+}

@@ -1,0 +1,507 @@
+//! Shape inference: the output shapes and types of every operator from its input shapes (and, for
+//! shape-like inputs such as Reshape's target or Resize's scales, their constant values).
+//!
+//! The float interpreter computes its output shapes with these same functions, so the graph's
+//! static shapes and the tensors the interpreter produces cannot disagree.
+
+use super::{AutoPad, CoordMode, DType, Op, PoolKind, Tensor, Window, numel};
+
+/// One input as shape inference sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct Arg<'a> {
+    /// static shape
+    pub shape: &'a [usize],
+    /// element type
+    pub dtype: DType,
+    /// the data, when the input is a constant
+    pub data: Option<&'a Tensor>,
+}
+
+/// Largest number of elements nfc accepts in one tensor (2^28): far above any MCU network, and a
+/// bound that keeps a malformed model from making the interpreter allocate without limit.
+pub const MAX_ELEMENTS: usize = 1 << 28;
+
+type R<T> = Result<T, String>;
+
+/// Resolves an axis that may be negative against `rank`.
+pub fn normalize_axis(axis: i64, rank: usize) -> R<usize> {
+    let r = rank as i64;
+    let a = if axis < 0 { axis + r } else { axis };
+    if a < 0 || a >= r {
+        return Err(format!("axis {axis} is out of range for rank {rank}"));
+    }
+    Ok(a as usize)
+}
+
+/// Numpy (multidirectional) broadcasting of two shapes.
+pub fn broadcast(a: &[usize], b: &[usize]) -> R<Vec<usize>> {
+    let rank = a.len().max(b.len());
+    let mut out = vec![0; rank];
+    for i in 0..rank {
+        let da = if i + a.len() >= rank { a[i + a.len() - rank] } else { 1 };
+        let db = if i + b.len() >= rank { b[i + b.len() - rank] } else { 1 };
+        out[i] = match (da, db) {
+            (x, y) if x == y => x,
+            (1, y) => y,
+            (x, 1) => x,
+            _ => return Err(format!("shapes {a:?} and {b:?} do not broadcast")),
+        };
+    }
+    Ok(out)
+}
+
+fn arg<'a>(inputs: &[Option<Arg<'a>>], i: usize, what: &str) -> R<Arg<'a>> {
+    inputs.get(i).copied().flatten().ok_or_else(|| format!("input {i} ({what}) is missing"))
+}
+
+fn const_input<'a>(inputs: &[Option<Arg<'a>>], i: usize, what: &str) -> R<Option<&'a Tensor>> {
+    match inputs.get(i).copied().flatten() {
+        None => Ok(None),
+        Some(a) if a.shape.contains(&0) && a.data.is_none() => Ok(None),
+        Some(a) => a.data.map(Some).ok_or_else(|| {
+            format!("input {i} ({what}) must be a constant (computed from initializers or shapes)")
+        }),
+    }
+}
+
+/// Integer values of an optional constant input (shape-like parameter).
+pub fn const_ints(inputs: &[Option<Arg<'_>>], i: usize, what: &str) -> R<Option<Vec<i64>>> {
+    Ok(const_input(inputs, i, what)?.map(|t| t.to_i64_vec()))
+}
+
+/// Float values of an optional constant input.
+pub fn const_floats(inputs: &[Option<Arg<'_>>], i: usize, what: &str) -> R<Option<Vec<f32>>> {
+    Ok(const_input(inputs, i, what)?.map(|t| t.to_f32_vec()))
+}
+
+fn rank4<'a>(a: &Arg<'a>, what: &str) -> R<[usize; 4]> {
+    match *a.shape {
+        [n, c, h, w] => Ok([n, c, h, w]),
+        _ => Err(format!("{what} must be 4-D NCHW (2-D spatial), got shape {:?}", a.shape)),
+    }
+}
+
+/// Resolves `auto_pad` into explicit pads for an input of spatial size `hw`; also infers a missing
+/// kernel size from the weights' shape.
+pub fn resolve_window(window: &Window, hw: [usize; 2], kernel_from_weights: Option<[usize; 2]>) -> R<Window> {
+    let mut w = window.clone();
+    if w.kernel == [0, 0] {
+        w.kernel = kernel_from_weights.ok_or("kernel_shape is missing")?;
+    }
+    if w.kernel.contains(&0) || w.strides.contains(&0) || w.dilations.contains(&0) {
+        return Err(format!(
+            "kernel {:?}, strides {:?} and dilations {:?} must be positive",
+            w.kernel, w.strides, w.dilations
+        ));
+    }
+    if w.auto_pad != AutoPad::NotSet {
+        for axis in 0..2 {
+            let (begin, end) = match w.auto_pad {
+                AutoPad::Valid | AutoPad::NotSet => (0, 0),
+                AutoPad::SameUpper | AutoPad::SameLower => {
+                    let out = hw[axis].div_ceil(w.strides[axis]);
+                    let extent = w.dilations[axis] * (w.kernel[axis] - 1) + 1;
+                    let total = ((out - 1) * w.strides[axis] + extent).saturating_sub(hw[axis]);
+                    let small = total / 2;
+                    if w.auto_pad == AutoPad::SameUpper { (small, total - small) } else { (total - small, small) }
+                }
+            };
+            w.pads[axis] = begin;
+            w.pads[axis + 2] = end;
+        }
+        w.auto_pad = AutoPad::NotSet;
+    }
+    Ok(w)
+}
+
+fn window_output(w: &Window, h: usize, wd: usize) -> R<[usize; 2]> {
+    let oh = w.output_size(0, h);
+    let ow = w.output_size(1, wd);
+    match (oh, ow) {
+        (Some(oh), Some(ow)) => Ok([oh, ow]),
+        _ => Err(format!("window {:?} with pads {:?} does not fit input {h}x{wd}", w.kernel, w.pads)),
+    }
+}
+
+/// Returns `op` with everything that depends on input shapes resolved (auto_pad, missing kernel
+/// size). Ops without such attributes are returned unchanged.
+pub fn resolve_op(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Op> {
+    match op {
+        Op::Conv { window, group, activation } => {
+            let x = rank4(&arg(inputs, 0, "X")?, "X")?;
+            let w = arg(inputs, 1, "W")?;
+            let kw = match *w.shape {
+                [_, _, kh, kw] => Some([kh, kw]),
+                _ => None,
+            };
+            Ok(Op::Conv { window: resolve_window(window, [x[2], x[3]], kw)?, group: *group, activation: activation.clone() })
+        }
+        Op::Pool { kind, window } => {
+            let x = rank4(&arg(inputs, 0, "X")?, "X")?;
+            Ok(Op::Pool { kind: *kind, window: resolve_window(window, [x[2], x[3]], None)? })
+        }
+        other => Ok(other.clone()),
+    }
+}
+
+/// Output shape of Resize and the per-axis scale factors actually used.
+pub fn resize_output(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<(Vec<usize>, Vec<f32>)> {
+    let scales = const_floats(inputs, 2, "scales")?.filter(|s| !s.is_empty());
+    let sizes = const_ints(inputs, 3, "sizes")?.filter(|s| !s.is_empty());
+    match (scales, sizes) {
+        (Some(s), None) => {
+            if s.len() != x.len() {
+                return Err(format!("scales has {} entries for a rank-{} input", s.len(), x.len()));
+            }
+            if s.iter().any(|&v| !(v > 0.0 && v.is_finite())) {
+                return Err(format!("scales {s:?} must be positive"));
+            }
+            let out = x.iter().zip(&s).map(|(&d, &f)| (d as f32 * f).floor() as usize).collect();
+            Ok((out, s))
+        }
+        (None, Some(z)) => {
+            if z.len() != x.len() || z.iter().any(|&v| v <= 0) {
+                return Err(format!("sizes {z:?} must give one positive size per input dim"));
+            }
+            let out: Vec<usize> = z.iter().map(|&v| v as usize).collect();
+            let s = out.iter().zip(x).map(|(&o, &i)| o as f32 / i as f32).collect();
+            Ok((out, s))
+        }
+        (Some(_), Some(_)) => Err("only one of scales and sizes may be given".into()),
+        (None, None) => Err("one of scales and sizes must be given".into()),
+    }
+}
+
+/// The target shape of Reshape.
+pub fn reshape_target(x: &[usize], target: &[i64], allowzero: bool) -> R<Vec<usize>> {
+    let total = numel(x);
+    let mut out = Vec::with_capacity(target.len());
+    let mut infer_at = None;
+    for (i, &d) in target.iter().enumerate() {
+        match d {
+            -1 if infer_at.is_none() => {
+                infer_at = Some(i);
+                out.push(1);
+            }
+            0 if !allowzero => out.push(*x.get(i).ok_or(format!("shape {target:?}: 0 at {i} has no input dim to copy"))?),
+            d if d >= 0 => out.push(d as usize),
+            _ => return Err(format!("shape {target:?} is not a valid Reshape target")),
+        }
+    }
+    let known: usize = out.iter().product();
+    if let Some(i) = infer_at {
+        if known == 0 || total % known != 0 {
+            return Err(format!("cannot reshape {x:?} to {target:?}"));
+        }
+        out[i] = total / known;
+    } else if known != total {
+        return Err(format!("cannot reshape {x:?} ({total} elements) to {target:?}"));
+    }
+    Ok(out)
+}
+
+/// Start, step and count for each axis of a Slice.
+pub fn slice_ranges(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<Vec<(i64, i64, usize)>> {
+    let starts = const_ints(inputs, 1, "starts")?.ok_or("starts is missing")?;
+    let ends = const_ints(inputs, 2, "ends")?.ok_or("ends is missing")?;
+    let axes = const_ints(inputs, 3, "axes")?.unwrap_or_else(|| (0..starts.len() as i64).collect());
+    let steps = const_ints(inputs, 4, "steps")?.unwrap_or_else(|| vec![1; starts.len()]);
+    if ends.len() != starts.len() || axes.len() != starts.len() || steps.len() != starts.len() {
+        return Err("starts, ends, axes and steps must have the same length".into());
+    }
+    let mut ranges: Vec<(i64, i64, usize)> = x.iter().map(|&d| (0, 1, d)).collect();
+    for k in 0..starts.len() {
+        let axis = normalize_axis(axes[k], x.len())?;
+        let dim = x[axis] as i64;
+        let step = steps[k];
+        if step == 0 {
+            return Err("slice step must not be 0".into());
+        }
+        let clampi = |v: i64, lo: i64, hi: i64| v.max(lo).min(hi);
+        let fix = |v: i64| if v < 0 { v.saturating_add(dim) } else { v };
+        let (start, end) = if step > 0 {
+            (clampi(fix(starts[k]), 0, dim), clampi(fix(ends[k]), 0, dim))
+        } else {
+            (clampi(fix(starts[k]), 0, dim - 1), clampi(fix(ends[k]), -1, dim - 1))
+        };
+        let count = if step > 0 {
+            if end > start { (end - start + step - 1) / step } else { 0 }
+        } else if start > end {
+            (start - end + (-step) - 1) / (-step)
+        } else {
+            0
+        };
+        ranges[axis] = (start, step, count as usize);
+    }
+    Ok(ranges)
+}
+
+/// Axes of Squeeze/Unsqueeze/ReduceMean from the axes input, normalised against `rank`.
+fn axes_of(inputs: &[Option<Arg<'_>>], i: usize, rank: usize) -> R<Option<Vec<usize>>> {
+    match const_ints(inputs, i, "axes")? {
+        None => Ok(None),
+        Some(a) => {
+            let mut v = a.iter().map(|&x| normalize_axis(x, rank)).collect::<R<Vec<_>>>()?;
+            v.sort_unstable();
+            if v.windows(2).any(|p| p[0] == p[1]) {
+                return Err(format!("axes {a:?} repeat an axis"));
+            }
+            Ok(Some(v))
+        }
+    }
+}
+
+/// Output shape and type of every output of `op` (which must already be resolved by
+/// [`resolve_op`]).
+pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>> {
+    let x = arg(inputs, 0, "X")?;
+    let f = |s: Vec<usize>| Ok(vec![(s, DType::F32)]);
+    let out = match op {
+        Op::Conv { window, group, .. } => {
+            let [n, c, h, wd] = rank4(&x, "X")?;
+            let w = arg(inputs, 1, "W")?;
+            let [m, cg, kh, kw] = rank4(&w, "W")?;
+            let g = *group;
+            if g == 0 || c % g != 0 || m % g != 0 || cg * g != c {
+                return Err(format!("group {g} does not fit input channels {c} and weights {:?}", w.shape));
+            }
+            if [kh, kw] != window.kernel {
+                return Err(format!("kernel_shape {:?} differs from the weights' {:?}", window.kernel, [kh, kw]));
+            }
+            if let Some(b) = inputs.get(2).copied().flatten()
+                && b.shape != [m]
+            {
+                return Err(format!("bias shape {:?} must be [{m}]", b.shape));
+            }
+            let [oh, ow] = window_output(window, h, wd)?;
+            f(vec![n, m, oh, ow])
+        }
+        Op::Pool { window, kind } => {
+            let [n, c, h, wd] = rank4(&x, "X")?;
+            if matches!(kind, PoolKind::Average { .. }) && window.dilations != [1, 1] {
+                // AveragePool gained dilations in opset 19; the interpreter supports them, so no error.
+            }
+            let [oh, ow] = window_output(window, h, wd)?;
+            f(vec![n, c, oh, ow])
+        }
+        Op::Gemm { trans_a, trans_b, .. } => {
+            let b = arg(inputs, 1, "B")?;
+            let (a2, b2) = match (x.shape, b.shape) {
+                ([a0, a1], [b0, b1]) => ([*a0, *a1], [*b0, *b1]),
+                _ => return Err(format!("Gemm needs 2-D A and B, got {:?} and {:?}", x.shape, b.shape)),
+            };
+            let (m, k) = if *trans_a { (a2[1], a2[0]) } else { (a2[0], a2[1]) };
+            let (k2, n) = if *trans_b { (b2[1], b2[0]) } else { (b2[0], b2[1]) };
+            if k != k2 {
+                return Err(format!("inner dimensions differ: {k} vs {k2}"));
+            }
+            if let Some(c) = inputs.get(2).copied().flatten() {
+                let bc = broadcast(c.shape, &[m, n])?;
+                if bc != [m, n] {
+                    return Err(format!("C {:?} does not broadcast to [{m}, {n}]", c.shape));
+                }
+            }
+            f(vec![m, n])
+        }
+        Op::MatMul => {
+            let b = arg(inputs, 1, "B")?;
+            f(matmul_shape(x.shape, b.shape)?)
+        }
+        Op::BatchNorm { .. } => {
+            if x.shape.len() < 2 {
+                return Err(format!("input {:?} needs a channel dimension", x.shape));
+            }
+            let c = x.shape[1];
+            for (i, what) in [(1, "scale"), (2, "bias"), (3, "mean"), (4, "var")] {
+                if arg(inputs, i, what)?.shape != [c] {
+                    return Err(format!("{what} must have shape [{c}]"));
+                }
+            }
+            f(x.shape.to_vec())
+        }
+        Op::Unary(_) | Op::Clip | Op::Identity => Ok(vec![(x.shape.to_vec(), x.dtype)]),
+        Op::Binary(_) => {
+            let b = arg(inputs, 1, "B")?;
+            let dt = if x.dtype == DType::F32 || b.dtype == DType::F32 { DType::F32 } else { DType::I64 };
+            Ok(vec![(broadcast(x.shape, b.shape)?, dt)])
+        }
+        Op::GlobalAvgPool { keepdims } => {
+            let [n, c, _, _] = rank4(&x, "X")?;
+            f(if *keepdims { vec![n, c, 1, 1] } else { vec![n, c] })
+        }
+        Op::ReduceMean { keepdims, noop_with_empty_axes } => {
+            let rank = x.shape.len();
+            let axes = match axes_of(inputs, 1, rank)? {
+                Some(a) if !a.is_empty() => a,
+                _ if *noop_with_empty_axes => return f(x.shape.to_vec()),
+                _ => (0..rank).collect(),
+            };
+            let mut out = Vec::new();
+            for (i, &d) in x.shape.iter().enumerate() {
+                if !axes.contains(&i) {
+                    out.push(d);
+                } else if *keepdims {
+                    out.push(1);
+                }
+            }
+            f(out)
+        }
+        Op::Concat { axis } => {
+            let rank = x.shape.len();
+            let a = normalize_axis(*axis, rank)?;
+            let mut out = x.shape.to_vec();
+            out[a] = 0;
+            for (i, inp) in inputs.iter().enumerate() {
+                let inp = inp.ok_or(format!("input {i} is missing"))?;
+                if inp.shape.len() != rank
+                    || inp.shape.iter().enumerate().any(|(d, &s)| d != a && s != x.shape[d])
+                {
+                    return Err(format!("input {i} shape {:?} does not match {:?} off axis {a}", inp.shape, x.shape));
+                }
+                if inp.dtype != x.dtype {
+                    return Err("inputs must have one element type".into());
+                }
+                out[a] += inp.shape[a];
+            }
+            Ok(vec![(out, x.dtype)])
+        }
+        Op::Resize { coord, .. } => {
+            let (out, _) = resize_output(x.shape, inputs)?;
+            if *coord == CoordMode::AlignCorners && out.iter().any(|&d| d == 0) {
+                return Err("output size 0".into());
+            }
+            Ok(vec![(out, x.dtype)])
+        }
+        Op::Softmax { axis, .. } => {
+            normalize_axis(*axis, x.shape.len())?;
+            f(x.shape.to_vec())
+        }
+        Op::Transpose { perm } => {
+            let rank = x.shape.len();
+            let perm: Vec<usize> = if perm.is_empty() { (0..rank).rev().collect() } else { perm.clone() };
+            let mut seen = vec![false; rank];
+            if perm.len() != rank || perm.iter().any(|&p| p >= rank || std::mem::replace(&mut seen[p], true)) {
+                return Err(format!("perm {perm:?} is not a permutation of {rank} axes"));
+            }
+            Ok(vec![(perm.iter().map(|&p| x.shape[p]).collect(), x.dtype)])
+        }
+        Op::Pad { .. } => {
+            let pads = pad_amounts(x.shape, inputs)?;
+            let mut out = Vec::with_capacity(x.shape.len());
+            for (i, &d) in x.shape.iter().enumerate() {
+                let v = d as i64 + pads[i] + pads[i + x.shape.len()];
+                if v < 0 {
+                    return Err(format!("pads {pads:?} remove more than the input has"));
+                }
+                out.push(v as usize);
+            }
+            Ok(vec![(out, x.dtype)])
+        }
+        Op::Reshape { allowzero } => {
+            let t = const_ints(inputs, 1, "shape")?.ok_or("shape is missing")?;
+            Ok(vec![(reshape_target(x.shape, &t, *allowzero)?, x.dtype)])
+        }
+        Op::Flatten { axis } => {
+            let rank = x.shape.len();
+            let a = if *axis == rank as i64 { rank } else { normalize_axis(*axis, rank)? };
+            Ok(vec![(vec![numel(&x.shape[..a]), numel(&x.shape[a..])], x.dtype)])
+        }
+        Op::Squeeze => {
+            let rank = x.shape.len();
+            let out = match axes_of(inputs, 1, rank)? {
+                Some(axes) => {
+                    if let Some(&a) = axes.iter().find(|&&a| x.shape[a] != 1) {
+                        return Err(format!("cannot squeeze axis {a} of size {}", x.shape[a]));
+                    }
+                    x.shape.iter().enumerate().filter(|(i, _)| !axes.contains(i)).map(|(_, &d)| d).collect()
+                }
+                None => x.shape.iter().copied().filter(|&d| d != 1).collect(),
+            };
+            Ok(vec![(out, x.dtype)])
+        }
+        Op::Unsqueeze => {
+            let raw = const_ints(inputs, 1, "axes")?.ok_or("axes is missing")?;
+            let rank = x.shape.len() + raw.len();
+            let axes = axes_of(inputs, 1, rank)?.unwrap_or_default();
+            let mut rest = x.shape.iter();
+            let out = (0..rank).map(|i| if axes.contains(&i) { 1 } else { *rest.next().unwrap_or(&1) }).collect();
+            Ok(vec![(out, x.dtype)])
+        }
+        Op::Shape { start, end } => {
+            let (s, e) = shape_range(x.shape.len(), *start, *end);
+            Ok(vec![(vec![e.saturating_sub(s)], DType::I64)])
+        }
+        Op::Gather { axis } => {
+            let idx = arg(inputs, 1, "indices")?;
+            let a = normalize_axis(*axis, x.shape.len())?;
+            let mut out = x.shape[..a].to_vec();
+            out.extend_from_slice(idx.shape);
+            out.extend_from_slice(&x.shape[a + 1..]);
+            Ok(vec![(out, x.dtype)])
+        }
+        Op::Slice => Ok(vec![(slice_ranges(x.shape, inputs)?.iter().map(|r| r.2).collect(), x.dtype)]),
+        Op::Cast { to } => Ok(vec![(x.shape.to_vec(), *to)]),
+        Op::ConstantOfShape { dtype, .. } => {
+            let s = const_ints(inputs, 0, "shape")?.ok_or("shape is missing")?;
+            if s.iter().any(|&d| d < 0) {
+                return Err(format!("shape {s:?} has a negative dimension"));
+            }
+            Ok(vec![(s.iter().map(|&d| d as usize).collect(), *dtype)])
+        }
+    }?;
+    for (shape, _) in &out {
+        let n = shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+        if n.is_none_or(|n| n > MAX_ELEMENTS) {
+            return Err(format!("output shape {shape:?} exceeds nfc's limit of {MAX_ELEMENTS} elements"));
+        }
+    }
+    Ok(out)
+}
+
+/// The [start, end) dims Shape reports, clamped as ONNX specifies.
+pub fn shape_range(rank: usize, start: i64, end: Option<i64>) -> (usize, usize) {
+    let r = rank as i64;
+    let fix = |v: i64| (if v < 0 { v + r } else { v }).clamp(0, r) as usize;
+    (fix(start), fix(end.unwrap_or(r)))
+}
+
+/// Pad amounts as [begin_0.., end_0..] over all axes, from the pads and optional axes inputs.
+pub fn pad_amounts(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<Vec<i64>> {
+    let rank = x.len();
+    let pads = const_ints(inputs, 1, "pads")?.ok_or("pads is missing")?;
+    let axes = match const_ints(inputs, 3, "axes")? {
+        Some(a) => a.iter().map(|&v| normalize_axis(v, rank)).collect::<R<Vec<_>>>()?,
+        None => (0..rank).collect(),
+    };
+    if pads.len() != 2 * axes.len() {
+        return Err(format!("pads has {} entries, expected {}", pads.len(), 2 * axes.len()));
+    }
+    let mut full = vec![0; 2 * rank];
+    for (k, &a) in axes.iter().enumerate() {
+        full[a] = pads[k];
+        full[a + rank] = pads[k + axes.len()];
+    }
+    Ok(full)
+}
+
+/// Output shape of numpy matmul.
+pub fn matmul_shape(a: &[usize], b: &[usize]) -> R<Vec<usize>> {
+    if a.is_empty() || b.is_empty() {
+        return Err("MatMul inputs must not be scalars".into());
+    }
+    let a2 = if a.len() == 1 { vec![1, a[0]] } else { a.to_vec() };
+    let b2 = if b.len() == 1 { vec![b[0], 1] } else { b.to_vec() };
+    let (m, k) = (a2[a2.len() - 2], a2[a2.len() - 1]);
+    let (k2, n) = (b2[b2.len() - 2], b2[b2.len() - 1]);
+    if k != k2 {
+        return Err(format!("inner dimensions differ: {a:?} x {b:?}"));
+    }
+    let mut out = broadcast(&a2[..a2.len() - 2], &b2[..b2.len() - 2])?;
+    if a.len() > 1 {
+        out.push(m);
+    }
+    if b.len() > 1 {
+        out.push(n);
+    }
+    Ok(out)
+}

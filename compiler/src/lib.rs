@@ -1,0 +1,39 @@
+//! nfc: an open model compiler for the GAP8 microcontroller.
+//!
+//! ```text
+//!  model.onnx ──onnx::load──▶ Graph (f32, static shapes, constants folded)
+//!                               │ passes::canonicalize (Pad/BN/activation folding, reshapes, global pool)
+//!                               ▼
+//!                        canonical Graph ──interp::run──▶ f32 outputs (the quantizer's reference)
+//!                               │
+//!                               │ quant (calibrate, int8/u8)             [issue 3]
+//!                               ▼
+//!                           QGraph ──(integer interpreter: the golden model)
+//!                               │ plan (L1/L2/L3 tiling, schedule, cost)  [issue 4]
+//!                               ▼
+//!                            Plan ──emit──▶ build/ (C, weights, Makefiles, reports) [issue 5]
+//!                                             └─host cc─▶ run ══bit-exact══ integer interpreter
+//! ```
+//!
+//! Module map: [`onnx`] reads models (prost types generated at build time), [`ir`] is the graph
+//! with its operators and shape inference, [`passes`] rewrites it into canonical form, [`interp`]
+//! runs it in f32, [`io`] reads and writes tensors and images, [`report`] describes graphs, and
+//! [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
+
+pub mod cli;
+pub mod error;
+pub mod interp;
+pub mod io;
+pub mod ir;
+pub mod onnx;
+pub mod passes;
+pub mod report;
+
+pub use error::{Error, Result};
+
+/// Imports a model and canonicalizes it: the front end every command starts with.
+pub fn load_model(path: &std::path::Path, opts: &onnx::ImportOptions) -> Result<ir::Graph> {
+    let mut g = onnx::load(path, opts)?;
+    passes::canonicalize(&mut g)?;
+    Ok(g)
+}

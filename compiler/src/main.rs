@@ -1,0 +1,5 @@
+//! The `nfc` binary: all logic lives in the library's `cli` module.
+
+fn main() -> std::process::ExitCode {
+    nfc::cli::main()
+}

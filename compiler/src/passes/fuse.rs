@@ -1,0 +1,169 @@
+//! Rewrites that merge a node into its neighbour: Pad into the window of the next Conv or
+//! AveragePool, BatchNormalization into the Conv before it, and Relu/Clip into the Conv as its
+//! activation.
+
+use crate::error::Result;
+use crate::ir::{Activation, Graph, Op, PadMode, PoolKind, Tensor, ValueId};
+
+/// The single consumer of `v`, if exactly one node reads it and it is not a graph output.
+fn sole_consumer(g: &Graph, v: ValueId) -> Option<usize> {
+    match g.consumers(v).as_slice() {
+        [c] if !g.is_output(v) => Some(*c),
+        _ => None,
+    }
+}
+
+/// Zero padding of only H and W (non-negative), as [top, left, bottom, right].
+fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
+    let n = &g.nodes[node];
+    if n.op != (Op::Pad { mode: PadMode::Constant }) || n.input(3).is_some() {
+        return None;
+    }
+    let x = g.value(n.input(0)?);
+    if x.shape.len() != 4 {
+        return None;
+    }
+    let pads = g.constant(n.input(1)?)?.to_i64_vec();
+    let value = match n.input(2) {
+        Some(v) => g.constant(v)?.to_f32_vec().first().copied().unwrap_or(0.0),
+        None => 0.0,
+    };
+    if value != 0.0 || pads.len() != 8 || pads.iter().any(|&p| p < 0) || pads[0] != 0 || pads[1] != 0 || pads[4] != 0 || pads[5] != 0 {
+        return None;
+    }
+    Some([pads[2] as usize, pads[3] as usize, pads[6] as usize, pads[7] as usize])
+}
+
+/// Folds a zero Pad into the following Conv, or AveragePool that counts padding (where zeros
+/// from a Pad and implicit padding are the same thing).
+pub fn fold_pad(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    let mut i = 0;
+    while i < g.nodes.len() {
+        let Some(extra) = spatial_zero_pads(g, i) else {
+            i += 1;
+            continue;
+        };
+        let out = g.nodes[i].outputs[0];
+        let Some(c) = sole_consumer(g, out) else {
+            i += 1;
+            continue;
+        };
+        let foldable = match &g.nodes[c].op {
+            Op::Conv { .. } => g.nodes[c].input(0) == Some(out),
+            Op::Pool { kind: PoolKind::Average { count_include_pad: true }, window } => !window.ceil_mode,
+            _ => false,
+        };
+        if !foldable {
+            i += 1;
+            continue;
+        }
+        let input = g.nodes[i].input(0);
+        match &mut g.nodes[c].op {
+            Op::Conv { window, .. } | Op::Pool { window, .. } => {
+                for k in 0..4 {
+                    window.pads[k] += extra[k];
+                }
+            }
+            _ => {}
+        }
+        g.nodes[c].inputs[0] = input;
+        g.nodes.remove(i);
+        count += 1;
+    }
+    Ok(count)
+}
+
+/// Folds an inference BatchNormalization into the Conv that feeds it:
+/// w' = w * s / sqrt(var + eps), b' = (b - mean) * s / sqrt(var + eps) + beta.
+pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    let mut i = 0;
+    while i < g.nodes.len() {
+        let Op::BatchNorm { epsilon } = g.nodes[i].op else {
+            i += 1;
+            continue;
+        };
+        let bn = &g.nodes[i];
+        let params: Option<Vec<Vec<f32>>> = (1..5).map(|k| bn.input(k).and_then(|v| g.constant(v)).map(Tensor::to_f32_vec)).collect();
+        let conv = bn.input(0).and_then(|x| g.producer(x).filter(|_| sole_consumer(g, x) == Some(i)));
+        let (Some(p), Some(c)) = (params, conv) else {
+            i += 1;
+            continue;
+        };
+        let cn = &g.nodes[c];
+        let weights = cn.input(1).and_then(|w| g.constant(w)).cloned();
+        let bias = match cn.input(2) {
+            Some(b) => g.constant(b).map(Tensor::to_f32_vec),
+            None => weights.as_ref().map(|w| vec![0.0; w.shape[0]]),
+        };
+        let (Op::Conv { activation: None, .. }, Some(w), Some(b)) = (&cn.op, weights, bias) else {
+            i += 1;
+            continue;
+        };
+        let m = w.shape[0];
+        let per = w.len() / m.max(1);
+        let mut wv = w.to_f32_vec();
+        let mut bv = b;
+        for o in 0..m {
+            let k = p[0][o] / (p[3][o] + epsilon).sqrt();
+            for x in &mut wv[o * per..][..per] {
+                *x *= k;
+            }
+            bv[o] = (bv[o] - p[2][o]) * k + p[1][o];
+        }
+        let name = g.nodes[c].name.clone();
+        let wid = g.add_constant(&format!("{name}_w_bn"), Tensor::f32(w.shape.clone(), wv));
+        let bid = g.add_constant(&format!("{name}_b_bn"), Tensor::f32(vec![m], bv));
+        let bn_out = g.nodes[i].outputs[0];
+        let cn = &mut g.nodes[c];
+        cn.inputs = vec![cn.input(0), Some(wid), Some(bid)];
+        cn.outputs = vec![bn_out];
+        g.nodes.remove(i);
+        count += 1;
+    }
+    Ok(count)
+}
+
+/// Makes a Relu, or a Clip with constant bounds, that alone reads a Conv's output the Conv's
+/// activation.
+pub fn fuse_activation(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    let mut i = 0;
+    while i < g.nodes.len() {
+        let act = {
+            let n = &g.nodes[i];
+            let bound = |k: usize, default: f32| match n.input(k) {
+                None => Some(default),
+                Some(v) => g.constant(v).and_then(|t| t.to_f32_vec().first().copied()),
+            };
+            match n.op {
+                Op::Unary(crate::ir::Unary::Relu) => Some(Activation::Relu),
+                Op::Clip => match (bound(1, f32::NEG_INFINITY), bound(2, f32::INFINITY)) {
+                    (Some(min), Some(max)) if min == 0.0 && max == f32::INFINITY => Some(Activation::Relu),
+                    (Some(min), Some(max)) if min <= max => Some(Activation::Clip { min, max }),
+                    _ => None,
+                },
+                _ => None,
+            }
+        };
+        let x = g.nodes[i].input(0);
+        let conv = x.and_then(|x| g.producer(x).filter(|_| sole_consumer(g, x) == Some(i)));
+        let (Some(act), Some(c)) = (act, conv) else {
+            i += 1;
+            continue;
+        };
+        if !matches!(g.nodes[c].op, Op::Conv { activation: None, .. }) || g.value(g.nodes[i].outputs[0]).dtype != crate::ir::DType::F32 {
+            i += 1;
+            continue;
+        }
+        let out = g.nodes[i].outputs[0];
+        if let Op::Conv { activation, .. } = &mut g.nodes[c].op {
+            *activation = Some(act);
+        }
+        g.nodes[c].outputs = vec![out];
+        g.nodes.remove(i);
+        count += 1;
+    }
+    Ok(count)
+}

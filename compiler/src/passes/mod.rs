@@ -1,0 +1,42 @@
+//! Graph rewrites that turn an imported graph into nfc's canonical form.
+//!
+//! `infer` runs inside import (it is what makes shapes static). `canonicalize` then applies the
+//! rewrites in a fixed order; each one keeps the float interpreter's output unchanged (up to f32
+//! rounding where weights are refolded), which the tests check on every pass.
+
+mod fuse;
+pub mod infer;
+mod simplify;
+
+use crate::error::Result;
+use crate::ir::Graph;
+
+/// One named rewrite, so tests and `--dump` can run and report them one by one.
+pub struct Pass {
+    /// Short name.
+    pub name: &'static str,
+    /// What it does.
+    pub about: &'static str,
+    /// The rewrite; returns how many places it changed.
+    pub run: fn(&mut Graph) -> Result<usize>,
+}
+
+/// The canonicalizing passes in the order `canonicalize` runs them.
+pub const PASSES: &[Pass] = &[
+    Pass { name: "remove-identity", about: "drop Identity and inference-mode Dropout", run: simplify::remove_identity },
+    Pass { name: "static-reshape", about: "Reshape/Flatten/Squeeze/Unsqueeze become one Reshape to a constant shape", run: simplify::static_reshape },
+    Pass { name: "global-pool", about: "ReduceMean over H,W and GlobalAveragePool become one op", run: simplify::global_pool },
+    Pass { name: "fold-pad", about: "zero Pad of H,W folded into the following Conv or AveragePool", run: fuse::fold_pad },
+    Pass { name: "fold-batchnorm", about: "BatchNormalization folded into the producing Conv", run: fuse::fold_batch_norm },
+    Pass { name: "fuse-activation", about: "Relu and Clip become the producing Conv's activation", run: fuse::fuse_activation },
+    Pass { name: "dead-code", about: "remove nodes whose outputs nothing uses", run: simplify::dead_code },
+];
+
+/// Runs every canonicalizing pass once, in order.
+pub fn canonicalize(g: &mut Graph) -> Result<()> {
+    for pass in PASSES {
+        (pass.run)(g)?;
+    }
+    g.compact();
+    Ok(())
+}

@@ -1,0 +1,97 @@
+//! Rewrites that remove indirection: identities, the reshape family, global pooling spelled as a
+//! reduction, and dead nodes.
+
+use crate::error::Result;
+use crate::ir::{Graph, Op, Tensor};
+
+/// Removes Identity nodes (Dropout is imported as Identity) by rewiring their consumers.
+pub fn remove_identity(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    let mut i = 0;
+    while i < g.nodes.len() {
+        let node = &g.nodes[i];
+        if let (Op::Identity, Some(input)) = (&node.op, node.input(0)) {
+            let out = node.outputs[0];
+            // An identity from a graph input to a graph output must stay: the names differ.
+            let keeps_name = g.is_output(out) && (g.inputs.contains(&input) || g.is_output(input) || g.value(input).constant.is_some());
+            if !keeps_name {
+                if g.is_output(out) {
+                    // the producer's value takes over the output's name
+                    let name = g.value(out).name.clone();
+                    g.value_mut(out).name = format!("{name}__removed");
+                    g.value_mut(input).name = name;
+                }
+                g.nodes.remove(i);
+                g.replace_uses(out, input);
+                count += 1;
+                continue;
+            }
+        }
+        i += 1;
+    }
+    Ok(count)
+}
+
+/// Turns Flatten, Squeeze, Unsqueeze and Reshape into `Reshape` to the (static) output shape.
+pub fn static_reshape(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        if !matches!(g.nodes[i].op, Op::Reshape { .. } | Op::Flatten { .. } | Op::Squeeze | Op::Unsqueeze) {
+            continue;
+        }
+        let shape = g.value(g.nodes[i].outputs[0]).shape.clone();
+        let already = matches!(g.nodes[i].op, Op::Reshape { allowzero: false })
+            && g.nodes[i].input(1).and_then(|s| g.constant(s)).is_some_and(|t| t.to_i64_vec() == shape.iter().map(|&d| d as i64).collect::<Vec<_>>());
+        if already {
+            continue;
+        }
+        let name = format!("{}_shape", g.nodes[i].name);
+        let c = g.add_constant(&name, Tensor::i64(vec![shape.len()], shape.iter().map(|&d| d as i64).collect()));
+        let node = &mut g.nodes[i];
+        node.op = Op::Reshape { allowzero: false };
+        node.inputs = vec![node.input(0), Some(c)];
+        count += 1;
+    }
+    Ok(count)
+}
+
+/// ReduceMean over exactly H and W of a 4-D tensor becomes `GlobalAvgPool`.
+pub fn global_pool(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        let node = &g.nodes[i];
+        let Op::ReduceMean { keepdims, .. } = node.op else { continue };
+        let Some(x) = node.input(0) else { continue };
+        let rank = g.value(x).shape.len();
+        let axes = node.input(1).and_then(|a| g.constant(a)).map(|t| t.to_i64_vec());
+        let Some(mut axes) = axes else { continue };
+        for a in &mut axes {
+            if *a < 0 {
+                *a += rank as i64;
+            }
+        }
+        axes.sort_unstable();
+        if rank == 4 && axes == [2, 3] {
+            let node = &mut g.nodes[i];
+            node.op = Op::GlobalAvgPool { keepdims };
+            node.inputs.truncate(1);
+            count += 1;
+        }
+    }
+    Ok(count)
+}
+
+/// Removes nodes none of whose outputs is used by another node or is a graph output.
+pub fn dead_code(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    loop {
+        let before = g.nodes.len();
+        let used: std::collections::HashSet<_> =
+            g.nodes.iter().flat_map(|n| n.inputs.iter().flatten().copied()).chain(g.outputs.iter().copied()).collect();
+        g.nodes.retain(|n| n.outputs.iter().any(|o| used.contains(o)));
+        if g.nodes.len() == before {
+            return Ok(count);
+        }
+        count += before - g.nodes.len();
+    }
+}

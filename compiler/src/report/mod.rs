@@ -1,0 +1,3 @@
+//! Human- and machine-readable reports about a graph.
+
+pub mod inspect;
