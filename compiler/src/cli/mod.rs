@@ -62,6 +62,9 @@ enum Command {
         /// pixel values). NanoFlowNet was trained with 128,128.
         #[arg(long = "input-norm", value_name = "M,S")]
         input_norm: Option<InputNorm>,
+        /// Also write every intermediate tensor as DIR/NAME.npy (for comparing layer by layer).
+        #[arg(long = "dump", value_name = "DIR")]
+        dump: Option<PathBuf>,
         #[command(flatten)]
         model_args: ModelArgs,
     },
@@ -99,8 +102,8 @@ pub fn main() -> ExitCode {
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Inspect { model, json, model_args } => inspect::inspect(&model, json, &model_args),
-        Command::Run { model, inputs, output, input_norm, model_args } => {
-            run::run(&model, &inputs, &output, input_norm.unwrap_or_default(), &model_args)
+        Command::Run { model, inputs, output, input_norm, dump, model_args } => {
+            run::run(&model, &inputs, &output, input_norm.unwrap_or_default(), dump.as_deref(), &model_args)
         }
     }
 }

@@ -8,7 +8,14 @@ use super::ModelArgs;
 use crate::io::{self, InputNorm};
 
 /// Runs a model on the given input files and writes its outputs.
-pub fn run(model: &Path, inputs: &[(String, PathBuf)], output: &Path, norm: InputNorm, args: &ModelArgs) -> anyhow::Result<()> {
+pub fn run(
+    model: &Path,
+    inputs: &[(String, PathBuf)],
+    output: &Path,
+    norm: InputNorm,
+    dump: Option<&Path>,
+    args: &ModelArgs,
+) -> anyhow::Result<()> {
     let g = crate::load_model(model, &args.import_options())?;
     let mut tensors = Vec::new();
     for &id in &g.inputs {
@@ -25,7 +32,21 @@ pub fn run(model: &Path, inputs: &[(String, PathBuf)], output: &Path, norm: Inpu
         let names: Vec<_> = g.inputs.iter().map(|&id| g.value(id).name.clone()).collect();
         bail!("{}: the model has no input '{n}' (its inputs: {})", model.display(), names.join(", "));
     }
-    let outs = crate::interp::run(&g, &tensors)?;
+    if let Some(dir) = dump {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut dump_error = None;
+    let outs = crate::interp::run_observed(&g, &tensors, |id, t| {
+        if let Some(dir) = dump
+            && dump_error.is_none()
+        {
+            let path = dir.join(format!("{}.npy", sanitize(&g.value(id).name)));
+            dump_error = io::npy::write_f32(&path, t).err();
+        }
+    })?;
+    if let Some(e) = dump_error {
+        return Err(e.into());
+    }
     if outs.len() == 1 && !output.is_dir() {
         io::npy::write_f32(output, &outs[0])?;
     } else {
