@@ -4,6 +4,7 @@
 mod attrs;
 mod import;
 pub mod tensor;
+pub mod write;
 
 pub use import::{ImportOptions, SUPPORTED_OPS, import_bytes, load};
 

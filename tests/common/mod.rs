@@ -1,0 +1,61 @@
+//! Helpers shared by the integration tests: finding `../shared`, the Python reference
+//! environment, and running the `nfc` binary.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The crate root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn in_ci() -> bool {
+    std::env::var_os("CI").is_some_and(|v| !v.is_empty() && v != "false" && v != "0")
+}
+
+/// `../shared` (or `$NFC_SHARED`). In CI its absence fails the test; elsewhere the test is
+/// skipped with a notice (returns None).
+pub fn shared() -> Option<PathBuf> {
+    let p = std::env::var_os("NFC_SHARED").map(PathBuf::from).unwrap_or_else(|| root().join("../shared"));
+    if p.join("models/nanoflownet.onnx").is_file() {
+        return Some(p);
+    }
+    assert!(!in_ci(), "shared data not found at {} (set NFC_SHARED)", p.display());
+    eprintln!("notice: shared data not found at {}; skipping", p.display());
+    None
+}
+
+/// A Python with numpy, onnx and onnxruntime: `$NFC_PYTHON`, else `.venv/bin/python` in the crate
+/// root (what `.ci/run` creates). In CI its absence fails the test; elsewhere it is skipped.
+pub fn python() -> Option<PathBuf> {
+    let p = std::env::var_os("NFC_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
+    let ok = Command::new(&p).args(["-c", "import numpy, onnx, onnxruntime"]).output().is_ok_and(|o| o.status.success());
+    if ok {
+        return Some(p);
+    }
+    assert!(!in_ci(), "no Python with numpy/onnx/onnxruntime at {} (set NFC_PYTHON or run .ci/run)", p.display());
+    eprintln!("notice: no Python with onnx/onnxruntime at {}; skipping", p.display());
+    None
+}
+
+/// The frame-pair folders in shared/data/pairs, sorted.
+pub fn pairs(shared: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(shared.join("data/pairs")).expect("pairs dir").map(|e| e.expect("entry").path()).collect();
+    v.sort();
+    v
+}
+
+/// Runs the nfc binary with `args`; returns (exit code, stdout, stderr).
+pub fn nfc(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_nfc")).args(args).output().expect("run nfc");
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+}
+
+/// A fresh, empty temporary directory for one test.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nfc-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
