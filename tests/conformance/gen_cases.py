@@ -1,0 +1,222 @@
+"""Generates ONNX conformance cases for nfc's float interpreter.
+
+Each case is a one-node (or short-chain) model built with the `onnx` helper, random inputs from a
+fixed seed, and onnxruntime's outputs. nfc did not write these models: they exercise the importer's
+handling of every supported operator, attribute variant, opset form and broadcasting case.
+
+usage: gen_cases.py OUT_DIR      writes OUT_DIR/<case>.onnx, <case>.in<k>.npy, <case>.out<k>.npy
+                                 and OUT_DIR/manifest.json
+"""
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+from onnx import TensorProto, helper, numpy_helper
+
+OUT = Path(sys.argv[1])
+OUT.mkdir(parents=True, exist_ok=True)
+rng = np.random.default_rng(20231)
+manifest = []
+
+
+def ir_version(opset):
+    return 7 if opset <= 12 else 8 if opset <= 18 else 9 if opset <= 20 else 10
+
+
+def rand(*shape, low=-2.0, high=2.0):
+    return rng.uniform(low, high, size=shape).astype(np.float32)
+
+
+def case(name, opset, nodes, inputs, inits=None, outputs=("y",)):
+    """inputs: dict name -> array (graph inputs); inits: dict name -> array (initializers)."""
+    inits = inits or {}
+    g = helper.make_graph(
+        nodes,
+        name,
+        [helper.make_tensor_value_info(k, helper.np_dtype_to_tensor_dtype(v.dtype), v.shape) for k, v in inputs.items()],
+        [helper.make_tensor_value_info(o, TensorProto.FLOAT, None) for o in outputs],
+        [numpy_helper.from_array(v, k) for k, v in inits.items()],
+    )
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", opset)], ir_version=ir_version(opset))
+    sess = ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
+    res = sess.run(None, dict(inputs))
+    (OUT / f"{name}.onnx").write_bytes(m.SerializeToString())
+    for k, (_, v) in enumerate(inputs.items()):
+        np.save(OUT / f"{name}.in{k}.npy", v)
+    for k, v in enumerate(res):
+        np.save(OUT / f"{name}.out{k}.npy", np.asarray(v, dtype=np.float32))
+    manifest.append({"name": name, "inputs": list(inputs), "outputs": len(res)})
+
+
+N = helper.make_node
+
+# --- Conv: groups, depthwise, strides, dilations, asymmetric pads, bias, auto_pad -----------------
+for i, (cin, cout, g, k, s, d, pads, bias, auto) in enumerate([
+    (3, 8, 1, (3, 3), (1, 1), (1, 1), [1, 1, 1, 1], True, None),
+    (4, 6, 2, (3, 3), (2, 2), (1, 1), [0, 0, 1, 1], True, None),
+    (8, 8, 8, (3, 3), (2, 2), (1, 1), [0, 0, 1, 1], False, None),
+    (8, 8, 8, (3, 3), (1, 1), (2, 2), [2, 1, 2, 1], True, None),
+    (5, 7, 1, (1, 1), (1, 1), (1, 1), [0, 0, 0, 0], True, None),
+    (3, 4, 1, (5, 3), (2, 1), (1, 1), [2, 0, 1, 3], False, None),
+    (6, 6, 3, (3, 3), (2, 2), (1, 1), None, True, "SAME_UPPER"),
+    (6, 6, 6, (3, 3), (2, 2), (1, 1), None, True, "SAME_LOWER"),
+    (2, 3, 1, (3, 3), (1, 2), (1, 1), None, False, "VALID"),
+]):
+    h, w = int(rng.integers(7, 14)), int(rng.integers(7, 14))
+    attrs = dict(kernel_shape=list(k), strides=list(s), dilations=list(d), group=g)
+    if pads is not None:
+        attrs["pads"] = pads
+    if auto:
+        attrs["auto_pad"] = auto
+    inits = {"w": rand(cout, cin // g, *k)}
+    ins = ["x", "w"]
+    if bias:
+        inits["b"] = rand(cout)
+        ins.append("b")
+    case(f"conv_{i}", 13, [N("Conv", ins, ["y"], **attrs)], {"x": rand(2 if i % 3 == 0 else 1, cin, h, w)}, inits)
+
+# --- activations -------------------------------------------------------------------------------
+x = rand(2, 3, 5, 4, low=-8, high=8)
+case("relu", 13, [N("Relu", ["x"], ["y"])], {"x": x})
+case("sigmoid", 13, [N("Sigmoid", ["x"], ["y"])], {"x": x})
+case("tanh", 13, [N("Tanh", ["x"], ["y"])], {"x": x})
+case("leakyrelu", 13, [N("LeakyRelu", ["x"], ["y"], alpha=0.1)], {"x": x})
+case("leakyrelu_default", 13, [N("LeakyRelu", ["x"], ["y"])], {"x": x})
+case("hardsigmoid", 13, [N("HardSigmoid", ["x"], ["y"], alpha=0.3, beta=0.4)], {"x": x})
+case("clip_opset6", 6, [N("Clip", ["x"], ["y"], min=0.0, max=6.0)], {"x": x})
+case("clip_opset11", 11, [N("Clip", ["x", "lo", "hi"], ["y"])], {"x": x}, {"lo": np.array(-1.0, np.float32), "hi": np.array(2.5, np.float32)})
+case("clip_max_only", 13, [N("Clip", ["x", "", "hi"], ["y"])], {"x": x}, {"hi": np.array(1.5, np.float32)})
+case("conv_relu6", 13, [N("Conv", ["x", "w", "b"], ["c"], kernel_shape=[3, 3], pads=[1, 1, 1, 1]),
+                        N("Clip", ["c", "lo", "hi"], ["y"])],
+     {"x": rand(1, 3, 8, 8)}, {"w": rand(4, 3, 3, 3), "b": rand(4), "lo": np.array(0.0, np.float32), "hi": np.array(6.0, np.float32)})
+
+# --- pooling -------------------------------------------------------------------------------------
+for i, (op, k, s, pads, cip, ceil, d, opset) in enumerate([
+    ("AveragePool", [3, 3], [2, 2], [0, 0, 1, 1], 0, 0, None, 13),
+    ("AveragePool", [3, 3], [2, 2], [1, 1, 1, 1], 1, 0, None, 13),
+    ("AveragePool", [3, 3], [2, 2], [1, 1, 1, 1], 0, 1, None, 13),
+    ("AveragePool", [2, 3], [2, 1], [0, 1, 1, 0], 1, 1, None, 11),
+    ("AveragePool", [3, 3], [1, 1], [2, 2, 2, 2], 0, 0, [2, 2], 19),
+    ("MaxPool", [3, 3], [2, 2], [1, 1, 1, 1], None, 0, None, 13),
+    ("MaxPool", [2, 2], [2, 2], [0, 0, 0, 0], None, 1, None, 12),
+    ("MaxPool", [3, 3], [1, 1], [2, 2, 2, 2], None, 0, [2, 2], 12),
+    ("MaxPool", [3, 2], [1, 2], [0, 0, 1, 1], None, 0, None, 8),
+]):
+    attrs = dict(kernel_shape=k, strides=s, pads=pads)
+    if cip is not None:
+        attrs["count_include_pad"] = cip
+    if opset >= 10:
+        attrs["ceil_mode"] = ceil
+    if d:
+        attrs["dilations"] = d
+    case(f"pool_{i}", opset, [N(op, ["x"], ["y"], **attrs)], {"x": rand(1, 3, int(rng.integers(7, 12)), int(rng.integers(7, 12)))})
+case("pool_same_upper", 13, [N("AveragePool", ["x"], ["y"], kernel_shape=[3, 3], strides=[2, 2], auto_pad="SAME_UPPER")], {"x": rand(1, 2, 9, 8)})
+case("globalavgpool", 13, [N("GlobalAveragePool", ["x"], ["y"])], {"x": rand(2, 5, 6, 7)})
+case("reducemean_hw", 13, [N("ReduceMean", ["x"], ["y"], axes=[2, 3], keepdims=0)], {"x": rand(1, 6, 5, 4)})
+case("reducemean_neg", 13, [N("ReduceMean", ["x"], ["y"], axes=[-1, -2], keepdims=1)], {"x": rand(1, 6, 5, 4)})
+case("reducemean_c", 13, [N("ReduceMean", ["x"], ["y"], axes=[1])], {"x": rand(2, 6, 5, 4)})
+case("reducemean_all", 13, [N("ReduceMean", ["x"], ["y"], keepdims=0)], {"x": rand(2, 3, 4)})
+case("reducemean_18", 18, [N("ReduceMean", ["x", "axes"], ["y"], keepdims=0)], {"x": rand(1, 6, 5, 4)}, {"axes": np.array([2, 3], np.int64)})
+
+# --- binary ops with numpy broadcasting --------------------------------------------------------
+shapes = [((2, 3, 4, 5), (5,)), ((2, 3, 4, 5), (1, 3, 1, 1)), ((1, 3, 1, 5), (2, 1, 4, 1)), ((2, 3, 4, 5), ()), ((3, 1), (1, 4)), ((4,), (2, 3, 4))]
+for op in ["Add", "Sub", "Mul", "Div"]:
+    for i, (sa, sb) in enumerate(shapes):
+        b = rand(*sb) if sb else np.array(rng.uniform(0.5, 2), np.float32)
+        if op == "Div":
+            b = np.where(np.abs(b) < 0.3, 0.7, b).astype(np.float32)
+        if i % 2 == 0:
+            case(f"{op.lower()}_{i}", 13, [N(op, ["a", "b"], ["y"])], {"a": rand(*sa)}, {"b": b})
+        else:
+            case(f"{op.lower()}_{i}", 13, [N(op, ["a", "b"], ["y"])], {"a": rand(*sa), "b": b})
+
+# --- concat ----------------------------------------------------------------------------------------
+case("concat_c", 13, [N("Concat", ["a", "b", "c"], ["y"], axis=1)], {"a": rand(1, 2, 3, 4), "b": rand(1, 5, 3, 4), "c": rand(1, 1, 3, 4)})
+case("concat_neg", 13, [N("Concat", ["a", "b"], ["y"], axis=-1)], {"a": rand(2, 3, 4), "b": rand(2, 3, 2)})
+case("concat_init", 11, [N("Concat", ["a", "b"], ["y"], axis=0)], {"a": rand(2, 3)}, {"b": rand(1, 3)})
+
+# --- resize / upsample -----------------------------------------------------------------------------
+xs = rand(1, 2, 5, 6)
+i = 0
+for coord in ["half_pixel", "pytorch_half_pixel", "asymmetric", "align_corners"]:
+    for mode, nearest in [("linear", None), ("nearest", "round_prefer_floor"), ("nearest", "round_prefer_ceil"), ("nearest", "floor"), ("nearest", "ceil")]:
+        for scales in ([1, 1, 2, 2], [1, 1, 0.5, 1.5], [1, 1, 3, 1]):
+            attrs = dict(mode=mode, coordinate_transformation_mode=coord)
+            if nearest:
+                attrs["nearest_mode"] = nearest
+            case(f"resize_{i}", 13, [N("Resize", ["x", "", "scales"], ["y"], **attrs)], {"x": xs}, {"scales": np.array(scales, np.float32)})
+            i += 1
+case("resize_sizes", 13, [N("Resize", ["x", "", "", "sizes"], ["y"], mode="linear")], {"x": xs}, {"sizes": np.array([1, 2, 9, 13], np.int64)})
+case("resize_11", 11, [N("Resize", ["x", "roi", "scales"], ["y"], mode="linear", coordinate_transformation_mode="half_pixel")],
+     {"x": xs}, {"roi": np.array([], np.float32), "scales": np.array([1, 1, 2, 2], np.float32)})
+case("resize_18", 18, [N("Resize", ["x", "", "scales"], ["y"], mode="linear")], {"x": xs}, {"scales": np.array([1, 1, 2, 2], np.float32)})
+case("resize_10_nearest", 10, [N("Resize", ["x", "scales"], ["y"], mode="nearest")], {"x": xs}, {"scales": np.array([1, 1, 2, 3], np.float32)})
+case("resize_10_linear", 10, [N("Resize", ["x", "scales"], ["y"], mode="linear")], {"x": xs}, {"scales": np.array([1, 1, 2, 2], np.float32)})
+case("upsample_7", 7, [N("Upsample", ["x"], ["y"], mode="nearest", scales=[1.0, 1.0, 2.0, 2.0])], {"x": xs})
+case("upsample_9", 9, [N("Upsample", ["x", "scales"], ["y"], mode="linear")], {"x": xs}, {"scales": np.array([1, 1, 2, 2], np.float32)})
+
+# --- gemm / matmul / softmax / transpose -------------------------------------------------------------
+case("gemm", 13, [N("Gemm", ["a", "b", "c"], ["y"])], {"a": rand(3, 4)}, {"b": rand(4, 5), "c": rand(5)})
+case("gemm_trans", 13, [N("Gemm", ["a", "b", "c"], ["y"], alpha=0.5, beta=2.0, transA=1, transB=1)], {"a": rand(4, 3)}, {"b": rand(5, 4), "c": rand(3, 5)})
+case("gemm_noc", 13, [N("Gemm", ["a", "b"], ["y"], transB=1)], {"a": rand(2, 6)}, {"b": rand(3, 6)})
+case("gemm_scalar_c", 9, [N("Gemm", ["a", "b", "c"], ["y"])], {"a": rand(2, 3)}, {"b": rand(3, 4), "c": np.array([0.5], np.float32)})
+case("matmul_2d", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(3, 4)}, {"b": rand(4, 2)})
+case("matmul_batched", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(2, 3, 4), "b": rand(4, 5)})
+case("matmul_bcast", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(2, 1, 3, 4), "b": rand(3, 4, 2)})
+case("matmul_vec", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(4), "b": rand(2, 4, 3)})
+case("softmax_11", 11, [N("Softmax", ["x"], ["y"])], {"x": rand(2, 3, 4, low=-5, high=5)})
+case("softmax_11_axis2", 11, [N("Softmax", ["x"], ["y"], axis=2)], {"x": rand(2, 3, 4, low=-5, high=5)})
+case("softmax_13", 13, [N("Softmax", ["x"], ["y"])], {"x": rand(2, 3, 4, low=-5, high=5)})
+case("softmax_13_axis1", 13, [N("Softmax", ["x"], ["y"], axis=1)], {"x": rand(2, 3, 4, low=-5, high=5)})
+case("transpose", 13, [N("Transpose", ["x"], ["y"], perm=[0, 2, 3, 1])], {"x": rand(2, 3, 4, 5)})
+case("transpose_default", 13, [N("Transpose", ["x"], ["y"])], {"x": rand(2, 3, 4)})
+
+# --- batchnorm / pad -----------------------------------------------------------------------------
+bn = {"s": rand(4), "bb": rand(4), "m": rand(4), "v": rand(4, low=0.1, high=2)}
+case("batchnorm_9", 9, [N("BatchNormalization", ["x", "s", "bb", "m", "v"], ["y"], epsilon=1e-3)], {"x": rand(2, 4, 3, 3)}, bn)
+case("batchnorm_15", 15, [N("BatchNormalization", ["x", "s", "bb", "m", "v"], ["y"])], {"x": rand(1, 4, 5, 2)}, bn)
+case("conv_bn_relu", 13, [N("Conv", ["x", "w"], ["c"], kernel_shape=[3, 3], pads=[1, 1, 1, 1]),
+                          N("BatchNormalization", ["c", "s", "bb", "m", "v"], ["n"]), N("Relu", ["n"], ["y"])],
+     {"x": rand(1, 3, 6, 6)}, {"w": rand(4, 3, 3, 3), **bn})
+case("pad_2", 6, [N("Pad", ["x"], ["y"], pads=[0, 0, 1, 2, 0, 0, 2, 1], value=0.5)], {"x": rand(1, 2, 3, 4)})
+case("pad_11_const", 11, [N("Pad", ["x", "p", "v"], ["y"])], {"x": rand(1, 2, 3, 4)}, {"p": np.array([0, 0, 1, 0, 0, 1, 0, 2], np.int64), "v": np.array(-1.0, np.float32)})
+case("pad_reflect", 13, [N("Pad", ["x", "p"], ["y"], mode="reflect")], {"x": rand(1, 2, 4, 5)}, {"p": np.array([0, 0, 2, 1, 0, 0, 1, 3], np.int64)})
+case("pad_edge", 13, [N("Pad", ["x", "p"], ["y"], mode="edge")], {"x": rand(1, 2, 4, 5)}, {"p": np.array([0, 1, 2, 1, 0, 0, 1, 3], np.int64)})
+case("pad_negative", 13, [N("Pad", ["x", "p"], ["y"])], {"x": rand(1, 2, 6, 5)}, {"p": np.array([0, 0, -1, 1, 0, 0, 2, -2], np.int64)})
+case("pad_18_axes", 18, [N("Pad", ["x", "p", "", "ax"], ["y"])], {"x": rand(1, 2, 4, 5)}, {"p": np.array([1, 2, 0, 1], np.int64), "ax": np.array([2, 3], np.int64)})
+case("pad_conv", 13, [N("Pad", ["x", "p"], ["q"]), N("Conv", ["q", "w", "b"], ["y"], kernel_shape=[3, 3], strides=[2, 2])],
+     {"x": rand(1, 3, 8, 9)}, {"p": np.array([0, 0, 0, 0, 0, 0, 1, 1], np.int64), "w": rand(5, 3, 3, 3), "b": rand(5)})
+case("pad_avgpool", 13, [N("Pad", ["x", "p"], ["q"]), N("AveragePool", ["q"], ["y"], kernel_shape=[3, 3], strides=[2, 2], count_include_pad=1)],
+     {"x": rand(1, 3, 8, 9)}, {"p": np.array([0, 0, 1, 1, 0, 0, 1, 1], np.int64)})
+
+# --- shape computations exporters emit -------------------------------------------------------------
+case("shape_chain_reshape", 13, [
+    N("Shape", ["x"], ["s"]), N("Gather", ["s", "i0"], ["n"], axis=0), N("Unsqueeze", ["n", "ax0"], ["nu"]),
+    N("Concat", ["nu", "minus1"], ["target"], axis=0), N("Reshape", ["x", "target"], ["y"])],
+    {"x": rand(2, 3, 4, 5)}, {"i0": np.array(0, np.int64), "ax0": np.array([0], np.int64), "minus1": np.array([-1], np.int64)})
+case("flatten", 13, [N("Flatten", ["x"], ["y"], axis=2)], {"x": rand(2, 3, 4, 5)})
+case("flatten_0", 11, [N("Flatten", ["x"], ["y"], axis=0)], {"x": rand(2, 3, 4)})
+case("squeeze_11", 11, [N("Squeeze", ["x"], ["y"], axes=[0, 2])], {"x": rand(1, 3, 1, 5)})
+case("squeeze_13", 13, [N("Squeeze", ["x", "ax"], ["y"])], {"x": rand(1, 3, 1, 5)}, {"ax": np.array([-2], np.int64)})
+case("unsqueeze_11", 11, [N("Unsqueeze", ["x"], ["y"], axes=[0, 3])], {"x": rand(3, 5)})
+case("unsqueeze_13", 13, [N("Unsqueeze", ["x", "ax"], ["y"])], {"x": rand(3, 5)}, {"ax": np.array([1, -1], np.int64)})
+case("slice_9", 9, [N("Slice", ["x"], ["y"], starts=[1, 0], ends=[3, 100], axes=[1, 2])], {"x": rand(2, 4, 5)})
+case("slice_13_steps", 13, [N("Slice", ["x", "st", "en", "ax", "sp"], ["y"])], {"x": rand(2, 6, 7)},
+     {"st": np.array([-1, 1], np.int64), "en": np.array([-100, 7], np.int64), "ax": np.array([1, 2], np.int64), "sp": np.array([-2, 3], np.int64)})
+case("cast_chain", 13, [N("Shape", ["x"], ["s"]), N("Cast", ["s"], ["sf"], to=TensorProto.FLOAT), N("Mul", ["x", "k"], ["xk"]),
+                        N("ReduceMean", ["sf"], ["m"], keepdims=1), N("Add", ["xk", "m"], ["y"])], {"x": rand(2, 3)}, {"k": rand(3)})
+case("constant_of_shape", 13, [N("Shape", ["x"], ["s"]), N("ConstantOfShape", ["s"], ["c"], value=numpy_helper.from_array(np.array([1.5], np.float32))),
+                               N("Add", ["x", "c"], ["y"])], {"x": rand(2, 3)})
+case("constant_node", 13, [N("Constant", [], ["c"], value=numpy_helper.from_array(rand(3))), N("Mul", ["x", "c"], ["y"])], {"x": rand(2, 3)})
+case("constant_value_floats", 13, [N("Constant", [], ["c"], value_floats=[1.0, 2.0, 3.0]), N("Sub", ["x", "c"], ["y"])], {"x": rand(2, 3)})
+case("identity_dropout", 13, [N("Identity", ["x"], ["i"]), N("Dropout", ["i"], ["d"]), N("Relu", ["d"], ["y"])], {"x": rand(2, 3)})
+case("dropout_7", 7, [N("Dropout", ["x"], ["y"], ratio=0.3)], {"x": rand(2, 3)})
+case("gather_float", 13, [N("Gather", ["x", "idx"], ["y"], axis=1)], {"x": rand(2, 5, 3)}, {"idx": np.array([[4, 0], [-1, 2]], np.int64)})
+case("two_outputs", 13, [N("Relu", ["x"], ["y"]), N("Sigmoid", ["x"], ["z"])], {"x": rand(2, 3)}, outputs=("y", "z"))
+case("opset_21", 21, [N("Conv", ["x", "w"], ["c"], kernel_shape=[1, 1]), N("Relu", ["c"], ["y"])], {"x": rand(1, 3, 4, 4)}, {"w": rand(2, 3, 1, 1)})
+
+(OUT / "manifest.json").write_text(json.dumps(manifest, indent=1))
+print(f"{len(manifest)} cases written to {OUT}")
