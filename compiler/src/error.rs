@@ -10,12 +10,12 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// the file
         path: PathBuf,
-        /// the OS error
-        source: std::io::Error,
+        /// the OS error (kept out of the error chain so it is printed once)
+        error: std::io::Error,
     },
     /// The file is not a well-formed model (protobuf decoding, inconsistent tensors, bad graph).
     #[error("{file}: malformed model: {msg}")]
@@ -69,6 +69,6 @@ pub enum Error {
 impl Error {
     /// Wraps an I/O error with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Error {
-        Error::Io { path: path.into(), source }
+        Error::Io { path: path.into(), error: source }
     }
 }

@@ -71,18 +71,16 @@ pub fn import_bytes(bytes: &[u8], file: &str, opts: &ImportOptions) -> Result<Gr
         let t = super::tensor::decode(init).map_err(|m| malformed(format!("initializer: {m}")))?;
         b.define(&init.name, Value { name: init.name.clone(), shape: t.shape.clone(), dtype: t.dtype(), constant: Some(t) })?;
     }
-    let mut pinned: HashSet<&str> = HashSet::new();
-    for input in &graph.input {
-        if b.by_name.contains_key(&input.name) {
-            continue; // old exporters list initializers among the inputs
-        }
+    let runtime_inputs: Vec<_> = graph.input.iter().filter(|i| !b.by_name.contains_key(&i.name)).collect();
+    if let Some(name) = opts.input_shapes.keys().find(|k| !runtime_inputs.iter().any(|i| &i.name == *k)) {
+        let names: Vec<&str> = runtime_inputs.iter().map(|i| i.name.as_str()).collect();
+        return Err(Error::Usage(format!("--input-shape names '{name}', which is not an input of {file} (its inputs: {})", names.join(", "))));
+    }
+    // old exporters list initializers among the inputs: those are not runtime inputs
+    for input in runtime_inputs {
         let (shape, dtype) = input_type(input, opts, file)?;
-        pinned.insert(input.name.as_str());
         let id = b.define(&input.name, Value { name: input.name.clone(), shape, dtype, constant: None })?;
         b.g.inputs.push(id);
-    }
-    if let Some(name) = opts.input_shapes.keys().find(|k| !pinned.contains(k.as_str())) {
-        return Err(Error::Usage(format!("--input-shape names '{name}', which is not an input of {file}")));
     }
     // every node output is a value; then every node input must name a value
     for node in &graph.node {
