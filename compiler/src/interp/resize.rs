@@ -50,42 +50,41 @@ fn nearest_index(mode: NearestMode, x: f32, len_in: usize) -> usize {
     r.clamp(0.0, len_in as f32 - 1.0) as usize
 }
 
-/// For each output position on an axis: the taps (input index, weight) to combine.
-fn axis_taps(mode: ResizeMode, coord: CoordMode, nearest: NearestMode, scale: f32, len_in: usize, len_out: usize) -> Vec<[(usize, f32); 2]> {
-    (0..len_out)
-        .map(|o| {
-            let x = source_coord(coord, o, scale, len_in, len_out);
-            match mode {
-                ResizeMode::Nearest => [(nearest_index(nearest, x, len_in), 1.0), (0, 0.0)],
-                ResizeMode::Linear => {
-                    let x = x.clamp(0.0, len_in as f32 - 1.0);
-                    let i0 = x.floor() as usize;
-                    let i1 = (i0 + 1).min(len_in - 1);
-                    let w = x - i0 as f32;
-                    [(i0, 1.0 - w), (i1, w)]
-                }
-            }
-        })
-        .collect()
+/// The taps (input index, weight) an output position on an axis combines.
+fn tap(mode: ResizeMode, coord: CoordMode, nearest: NearestMode, scale: f32, len_in: usize, len_out: usize, o: usize) -> [(usize, f32); 2] {
+    let x = source_coord(coord, o, scale, len_in, len_out);
+    match mode {
+        ResizeMode::Nearest => [(nearest_index(nearest, x, len_in), 1.0), (0, 0.0)],
+        ResizeMode::Linear => {
+            let x = x.clamp(0.0, len_in as f32 - 1.0);
+            let i0 = x.floor() as usize;
+            let i1 = (i0 + 1).min(len_in - 1);
+            let w = x - i0 as f32;
+            [(i0, 1.0 - w), (i1, w)]
+        }
+    }
 }
 
 /// Resizes `x` to `out_shape` with per-axis `scales` (from shape inference).
 pub fn resize(x: &Tensor, mode: ResizeMode, coord: CoordMode, nearest: NearestMode, scales: &[f32], out_shape: &[usize]) -> Tensor {
     let mut cur = x.to_f32_vec();
+    if cur.is_empty() || crate::ir::numel(out_shape) == 0 {
+        return Tensor::f32(out_shape.to_vec(), vec![0.0; numel(out_shape)]);
+    }
     let mut shape = x.shape.clone();
     for axis in 0..shape.len() {
         if shape[axis] == out_shape[axis] && (scales[axis] - 1.0).abs() < f32::EPSILON {
             continue;
         }
         let (len_in, len_out) = (shape[axis], out_shape[axis]);
-        let taps = axis_taps(mode, coord, nearest, scales[axis], len_in, len_out);
         let outer = numel(&shape[..axis]);
         let inner = numel(&shape[axis + 1..]);
         let mut next = vec![0f32; outer * len_out * inner];
         for o in 0..outer {
             let src = &cur[o * len_in * inner..][..len_in * inner];
             let dst = &mut next[o * len_out * inner..][..len_out * inner];
-            for (p, t) in taps.iter().enumerate() {
+            for p in 0..len_out {
+                let t = tap(mode, coord, nearest, scales[axis], len_in, len_out, p);
                 let d = &mut dst[p * inner..][..inner];
                 let (a, b) = (&src[t[0].0 * inner..][..inner], &src[t[1].0 * inner..][..inner]);
                 for j in 0..inner {

@@ -17,9 +17,10 @@ pub struct Arg<'a> {
     pub data: Option<&'a Tensor>,
 }
 
-/// Largest number of elements nfc accepts in one tensor (2^28): far above any MCU network, and a
-/// bound that keeps a malformed model from making the interpreter allocate without limit.
-pub const MAX_ELEMENTS: usize = 1 << 28;
+/// Largest number of elements nfc accepts in one tensor (2^26, 256 MiB of f32): far above any
+/// MCU network (NanoFlowNet's largest is 107,520), and a bound that keeps a malformed model from
+/// making the interpreter allocate without limit.
+pub const MAX_ELEMENTS: usize = 1 << 26;
 
 type R<T> = Result<T, String>;
 
@@ -188,7 +189,7 @@ pub fn reshape_target(x: &[usize], target: &[i64], allowzero: bool) -> R<Vec<usi
             _ => return Err(format!("shape {target:?} is not a valid Reshape target")),
         }
     }
-    let known: usize = out.iter().product();
+    let known = out.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or(format!("shape {target:?} is too large"))?;
     if let Some(i) = infer_at {
         if known == 0 || total % known != 0 {
             return Err(format!("cannot reshape {x:?} to {target:?}"));
@@ -224,10 +225,12 @@ pub fn slice_ranges(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<Vec<(i64, i64,
         } else {
             (clampi(fix(starts[k]), 0, dim - 1), clampi(fix(ends[k]), -1, dim - 1))
         };
+        // i128: steps and bounds come from the model and may be anywhere in i64
+        let (s128, e128, st128) = (start as i128, end as i128, step as i128);
         let count = if step > 0 {
-            if end > start { (end - start + step - 1) / step } else { 0 }
-        } else if start > end {
-            (start - end + (-step) - 1) / (-step)
+            if e128 > s128 { (e128 - s128 + st128 - 1) / st128 } else { 0 }
+        } else if s128 > e128 {
+            (s128 - e128 - st128 - 1) / -st128
         } else {
             0
         };
@@ -389,8 +392,8 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             let pads = pad_amounts(x.shape, inputs)?;
             let mut out = Vec::with_capacity(x.shape.len());
             for (i, &d) in x.shape.iter().enumerate() {
-                let v = d as i64 + pads[i] + pads[i + x.shape.len()];
-                if v < 0 {
+                let v = d as i128 + pads[i] as i128 + pads[i + x.shape.len()] as i128;
+                if v < 0 || v > MAX_ELEMENTS as i128 {
                     return Err(format!("pads {pads:?} remove more than the input has"));
                 }
                 out.push(v as usize);
@@ -450,7 +453,8 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
         }
     }?;
     for (shape, _) in &out {
-        let n = shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+        // bound every dimension too: a zero elsewhere would hide a gigantic one from the product
+        let n = shape.iter().try_fold(1usize, |acc, &d| if d > MAX_ELEMENTS { None } else { acc.checked_mul(d) });
         if n.is_none_or(|n| n > MAX_ELEMENTS) {
             return Err(format!("output shape {shape:?} exceeds nfc's limit of {MAX_ELEMENTS} elements"));
         }
