@@ -13,13 +13,26 @@ use std::process::Command;
 const RTOL: f32 = 1e-4;
 const ATOL: f32 = 1e-5;
 
+fn close(x: f32, y: f32) -> bool {
+    (x.is_nan() && y.is_nan()) || (x - y).abs() <= ATOL + RTOL * y.abs()
+}
+
 #[test]
 fn float_interpreter_matches_onnxruntime() {
     let Some(py) = common::python() else { return };
     let dir = common::temp_dir("conformance");
-    let generated = Command::new(&py).arg(common::root().join("tests/conformance/gen_cases.py")).arg(&dir).output().expect("python");
-    assert!(generated.status.success(), "gen_cases.py failed:\n{}", String::from_utf8_lossy(&generated.stderr));
-    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+    let generated = Command::new(&py)
+        .arg(common::root().join("tests/conformance/gen_cases.py"))
+        .arg(&dir)
+        .output()
+        .expect("python");
+    assert!(
+        generated.status.success(),
+        "gen_cases.py failed:\n{}",
+        String::from_utf8_lossy(&generated.stderr)
+    );
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
     let cases = manifest.as_array().unwrap();
     assert!(cases.len() > 150, "only {} cases", cases.len());
     let mut failures = Vec::new();
@@ -38,7 +51,9 @@ fn float_interpreter_matches_onnxruntime() {
             failures.push(format!("{name}: passes failed: {e}"));
             continue;
         }
-        let inputs: Vec<_> = (0..raw.inputs.len()).map(|k| nfc::io::npy::read(&dir.join(format!("{name}.in{k}.npy"))).unwrap()).collect();
+        let inputs: Vec<_> = (0..raw.inputs.len())
+            .map(|k| nfc::io::npy::read(&dir.join(format!("{name}.in{k}.npy"))).unwrap())
+            .collect();
         for (label, g) in [("imported", &raw), ("canonical", &canonical)] {
             let outs = match nfc::interp::run(g, &inputs) {
                 Ok(o) => o,
@@ -50,16 +65,35 @@ fn float_interpreter_matches_onnxruntime() {
             for (k, out) in outs.iter().enumerate() {
                 let want = nfc::io::npy::read(&dir.join(format!("{name}.out{k}.npy"))).unwrap();
                 if out.shape != want.shape {
-                    failures.push(format!("{name} ({label}): output {k} shape {:?}, onnxruntime {:?}", out.shape, want.shape));
+                    failures.push(format!(
+                        "{name} ({label}): output {k} shape {:?}, onnxruntime {:?}",
+                        out.shape, want.shape
+                    ));
                     continue;
                 }
                 let (a, b) = (out.to_f32_vec(), want.to_f32_vec());
-                if let Some((i, (x, y))) = a.iter().zip(&b).enumerate().find(|(_, (x, y))| !((*x - *y).abs() <= ATOL + RTOL * y.abs())) {
-                    failures.push(format!("{name} ({label}): output {k}[{i}] = {x}, onnxruntime {y}"));
+                if let Some((i, (x, y))) = a
+                    .iter()
+                    .zip(&b)
+                    .enumerate()
+                    .find(|(_, (x, y))| !close(**x, **y))
+                {
+                    failures.push(format!(
+                        "{name} ({label}): output {k}[{i}] = {x}, onnxruntime {y}"
+                    ));
                 }
             }
         }
     }
-    assert!(failures.is_empty(), "{} of {} cases differ:\n{}", failures.len(), cases.len(), failures.join("\n"));
-    eprintln!("{} conformance cases match onnxruntime (imported and canonical)", cases.len());
+    assert!(
+        failures.is_empty(),
+        "{} of {} cases differ:\n{}",
+        failures.len(),
+        cases.len(),
+        failures.join("\n")
+    );
+    eprintln!(
+        "{} conformance cases match onnxruntime (imported and canonical)",
+        cases.len()
+    );
 }

@@ -8,7 +8,10 @@ mod common;
 fn fuzz_corpus_never_panics() {
     let mut n = 0;
     for dir in ["fuzz/corpus/import", "fuzz/regressions"] {
-        let mut files: Vec<_> = std::fs::read_dir(common::root().join(dir)).expect(dir).map(|e| e.unwrap().path()).collect();
+        let mut files: Vec<_> = std::fs::read_dir(common::root().join(dir))
+            .expect(dir)
+            .map(|e| e.unwrap().path())
+            .collect();
         files.sort();
         for f in files {
             let bytes = std::fs::read(&f).unwrap();
@@ -17,7 +20,11 @@ fn fuzz_corpus_never_panics() {
                     && nfc::passes::canonicalize(&mut g).is_ok()
                     && g.values.iter().all(|v| nfc::ir::numel(&v.shape) <= 1 << 16)
                 {
-                    let inputs: Vec<_> = g.inputs.iter().map(|&i| nfc::ir::Tensor::zeros(g.value(i).shape.clone())).collect();
+                    let inputs: Vec<_> = g
+                        .inputs
+                        .iter()
+                        .map(|&i| nfc::ir::Tensor::zeros(g.value(i).shape.clone()))
+                        .collect();
                     let _ = nfc::interp::run(&g, &inputs);
                 }
             });

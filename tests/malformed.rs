@@ -12,7 +12,13 @@ fn valid() -> ModelWriter {
     let mut w = ModelWriter::new("tiny", 13, "test");
     w.input("x", &[1, 2, 4, 4]);
     w.init_f32("w", &[3, 2, 1, 1], &[0.5; 6]);
-    w.node("Conv", "conv", &["x", "w"], &["c"], &[("kernel_shape", Attr::Ints(vec![1, 1]))]);
+    w.node(
+        "Conv",
+        "conv",
+        &["x", "w"],
+        &["c"],
+        &[("kernel_shape", Attr::Ints(vec![1, 1]))],
+    );
     w.node("Relu", "relu", &["c"], &["y"], &[]);
     w.output("y", &[1, 3, 4, 4]);
     w
@@ -38,7 +44,10 @@ fn rejects(label: &str, bytes: &[u8], needles: &[&str]) {
     let lines: Vec<&str> = err.lines().collect();
     assert_eq!(lines.len(), 1, "{label}: error is not one line: {err}");
     assert!(lines[0].starts_with("error: "), "{label}: {err}");
-    assert!(err.contains(&format!("{label}.onnx")), "{label}: the error does not name the file: {err}");
+    assert!(
+        err.contains(&format!("{label}.onnx")),
+        "{label}: the error does not name the file: {err}"
+    );
     for n in needles {
         assert!(err.contains(n), "{label}: error lacks '{n}': {err}");
     }
@@ -69,18 +78,54 @@ fn structural_damage() {
         .collect();
     rejects("random", &random, &["malformed"]);
     rejects("text", b"this is not a model\n", &["malformed"]);
-    rejects("no_graph", &ModelProto { opset_import: valid().model().opset_import, ..Default::default() }.encode_to_vec(), &["no graph"]);
-    rejects("old_opset", &with_model(|m| m.opset_import[0].version = 5), &["opset 5"]);
-    rejects("no_opset", &with_model(|m| m.opset_import.clear()), &["opset"]);
+    rejects(
+        "no_graph",
+        &ModelProto {
+            opset_import: valid().model().opset_import,
+            ..Default::default()
+        }
+        .encode_to_vec(),
+        &["no graph"],
+    );
+    rejects(
+        "old_opset",
+        &with_model(|m| m.opset_import[0].version = 5),
+        &["opset 5"],
+    );
+    rejects(
+        "no_opset",
+        &with_model(|m| m.opset_import.clear()),
+        &["opset"],
+    );
 }
 
 #[test]
 fn bad_tensors() {
-    rejects("huge_dims", &with_model(|m| init_mut(m).dims = vec![1 << 20, 1 << 20, 1 << 20]), &["'w'", "limit"]);
-    rejects("negative_dims", &with_model(|m| init_mut(m).dims = vec![3, -2, 1, 1]), &["negative"]);
-    rejects("raw_data_length", &with_model(|m| init_mut(m).raw_data.truncate(10)), &["raw_data"]);
-    rejects("external_data", &with_model(|m| init_mut(m).data_location = 1), &["external"]);
-    rejects("bad_dtype", &with_model(|m| init_mut(m).data_type = 8), &["data type"]);
+    rejects(
+        "huge_dims",
+        &with_model(|m| init_mut(m).dims = vec![1 << 20, 1 << 20, 1 << 20]),
+        &["'w'", "limit"],
+    );
+    rejects(
+        "negative_dims",
+        &with_model(|m| init_mut(m).dims = vec![3, -2, 1, 1]),
+        &["negative"],
+    );
+    rejects(
+        "raw_data_length",
+        &with_model(|m| init_mut(m).raw_data.truncate(10)),
+        &["raw_data"],
+    );
+    rejects(
+        "external_data",
+        &with_model(|m| init_mut(m).data_location = 1),
+        &["external"],
+    );
+    rejects(
+        "bad_dtype",
+        &with_model(|m| init_mut(m).data_type = 8),
+        &["data type"],
+    );
     rejects(
         "huge_input",
         &with_model(|m| {
@@ -103,16 +148,36 @@ fn bad_graphs() {
         }),
         &["cycle"],
     );
-    rejects("missing_input", &with_model(|m| m.graph.as_mut().unwrap().node[1].input[0] = "nope".into()), &["'nope'", "relu"]);
-    rejects("missing_output", &with_model(|m| m.graph.as_mut().unwrap().output[0].name = "gone".into()), &["'gone'"]);
-    rejects("duplicate_name", &with_model(|m| m.graph.as_mut().unwrap().node[1].output[0] = "c".into()), &["'c'", "twice"]);
-    rejects("wrong_weights", &with_model(|m| init_mut(m).dims = vec![3, 1, 2, 1]), &["conv", "Conv"]);
+    rejects(
+        "missing_input",
+        &with_model(|m| m.graph.as_mut().unwrap().node[1].input[0] = "nope".into()),
+        &["'nope'", "relu"],
+    );
+    rejects(
+        "missing_output",
+        &with_model(|m| m.graph.as_mut().unwrap().output[0].name = "gone".into()),
+        &["'gone'"],
+    );
+    rejects(
+        "duplicate_name",
+        &with_model(|m| m.graph.as_mut().unwrap().node[1].output[0] = "c".into()),
+        &["'c'", "twice"],
+    );
+    rejects(
+        "wrong_weights",
+        &with_model(|m| init_mut(m).dims = vec![3, 1, 2, 1]),
+        &["conv", "Conv"],
+    );
     rejects(
         "unsupported_op",
         &with_model(|m| m.graph.as_mut().unwrap().node[1].op_type = "LSTM".into()),
         &["relu", "LSTM", "opset 13", "supported operators", "Conv"],
     );
-    rejects("custom_domain", &with_model(|m| m.graph.as_mut().unwrap().node[1].domain = "com.example".into()), &["com.example"]);
+    rejects(
+        "custom_domain",
+        &with_model(|m| m.graph.as_mut().unwrap().node[1].domain = "com.example".into()),
+        &["com.example"],
+    );
     rejects(
         "bad_attribute_type",
         &with_model(|m| {
@@ -127,18 +192,31 @@ fn bad_graphs() {
 fn dynamic_dims_need_input_shape() {
     let mut m = valid().model();
     let input = &mut m.graph.as_mut().unwrap().input[0];
-    if let Some(nfc::onnx::proto::type_proto::Value::TensorType(t)) = input.r#type.as_mut().and_then(|t| t.value.as_mut()) {
-        t.shape.as_mut().unwrap().dim[0].value = Some(nfc::onnx::proto::tensor_shape_proto::dimension::Value::DimParam("batch".into()));
+    if let Some(nfc::onnx::proto::type_proto::Value::TensorType(t)) =
+        input.r#type.as_mut().and_then(|t| t.value.as_mut())
+    {
+        t.shape.as_mut().unwrap().dim[0].value =
+            Some(nfc::onnx::proto::tensor_shape_proto::dimension::Value::DimParam("batch".into()));
     }
     let bytes = m.encode_to_vec();
     rejects("dynamic", &bytes, &["'x'", "batch", "--input-shape"]);
     let dir = common::temp_dir("dynamic-ok");
     let path = dir.join("dyn.onnx");
     std::fs::write(&path, &bytes).unwrap();
-    let (code, out, err) = common::nfc(&["inspect", path.to_str().unwrap(), "--input-shape", "x=1x2x4x4"]);
+    let (code, out, err) = common::nfc(&[
+        "inspect",
+        path.to_str().unwrap(),
+        "--input-shape",
+        "x=1x2x4x4",
+    ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("1x3x4x4"), "{out}");
-    let (code, _, err) = common::nfc(&["inspect", path.to_str().unwrap(), "--input-shape", "nothere=1x2"]);
+    let (code, _, err) = common::nfc(&[
+        "inspect",
+        path.to_str().unwrap(),
+        "--input-shape",
+        "nothere=1x2",
+    ]);
     assert_eq!(code, 2);
     assert!(err.contains("nothere"), "{err}");
 }
@@ -161,25 +239,61 @@ fn bad_run_inputs() {
     assert!(err.contains("/nonexistent/a.npy"), "{err}");
     // wrong shape
     let bad = dir.join("bad.npy");
-    std::fs::write(&bad, nfc::io::npy::encode(&[3], nfc::io::npy::NpyType::F32, &[0; 12])).unwrap();
-    let (code, _, err) = common::nfc(&["run", m, "--input", &format!("x={}", bad.display()), "-o", o]);
+    std::fs::write(
+        &bad,
+        nfc::io::npy::encode(&[3], nfc::io::npy::NpyType::F32, &[0; 12]),
+    )
+    .unwrap();
+    let (code, _, err) = common::nfc(&[
+        "run",
+        m,
+        "--input",
+        &format!("x={}", bad.display()),
+        "-o",
+        o,
+    ]);
     assert_eq!(code, 2);
     assert!(err.contains("shape"), "{err}");
     // a corrupt .npy
     std::fs::write(&bad, b"\x93NUMPY\x01\x00\xff\xff{").unwrap();
-    let (code, _, err) = common::nfc(&["run", m, "--input", &format!("x={}", bad.display()), "-o", o]);
+    let (code, _, err) = common::nfc(&[
+        "run",
+        m,
+        "--input",
+        &format!("x={}", bad.display()),
+        "-o",
+        o,
+    ]);
     assert_eq!(code, 2, "{err}");
     // an image for a non-image input
     let img = dir.join("i.pgm");
     std::fs::write(&img, b"P5\n4 4\n255\n0123456789abcdef").unwrap();
-    let (code, _, err) = common::nfc(&["run", m, "--input", &format!("x={}", img.display()), "-o", o]);
+    let (code, _, err) = common::nfc(&[
+        "run",
+        m,
+        "--input",
+        &format!("x={}", img.display()),
+        "-o",
+        o,
+    ]);
     assert_eq!(code, 2);
     assert!(err.contains("[1, 1, H, W]"), "{err}");
     // and a good run
     let good = dir.join("x.npy");
     let data: Vec<u8> = (0..32).flat_map(|i| (i as f32).to_le_bytes()).collect();
-    std::fs::write(&good, nfc::io::npy::encode(&[1, 2, 4, 4], nfc::io::npy::NpyType::F32, &data)).unwrap();
-    let (code, _, err) = common::nfc(&["run", m, "--input", &format!("x={}", good.display()), "-o", o]);
+    std::fs::write(
+        &good,
+        nfc::io::npy::encode(&[1, 2, 4, 4], nfc::io::npy::NpyType::F32, &data),
+    )
+    .unwrap();
+    let (code, _, err) = common::nfc(&[
+        "run",
+        m,
+        "--input",
+        &format!("x={}", good.display()),
+        "-o",
+        o,
+    ]);
     assert_eq!(code, 0, "{err}");
     let y = nfc::io::npy::read(&out).unwrap();
     assert_eq!(y.shape, vec![1, 3, 4, 4]);

@@ -7,13 +7,20 @@ use nfc::io::{self, InputNorm};
 
 #[test]
 fn inspect_reports_the_papers_parameter_and_mac_counts() {
-    let Some(shared) = common::shared() else { return };
-    let g = nfc::load_model(&shared.join("models/nanoflownet.onnx"), &Default::default()).expect("import");
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let g = nfc::load_model(&shared.join("models/nanoflownet.onnx"), &Default::default())
+        .expect("import");
     let ins = nfc::report::inspect::inspect(&g);
     assert_eq!(ins.total_params, 167_548);
     assert_eq!(ins.total_macs, 36_333_888);
     // and through the CLI, as JSON a program can parse
-    let (code, out, err) = common::nfc(&["inspect", shared.join("models/nanoflownet.onnx").to_str().unwrap(), "--json"]);
+    let (code, out, err) = common::nfc(&[
+        "inspect",
+        shared.join("models/nanoflownet.onnx").to_str().unwrap(),
+        "--json",
+    ]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).expect("json");
     assert_eq!(v["total_params"], 167_548);
@@ -27,26 +34,46 @@ fn inspect_reports_the_papers_parameter_and_mac_counts() {
 /// optimisations switched off, differs from its own reference by up to 3.6e-4 on pair 04.
 #[test]
 fn float_interpreter_matches_onnxruntime_on_all_pairs() {
-    let Some(shared) = common::shared() else { return };
-    let g = nfc::load_model(&shared.join("models/nanoflownet.onnx"), &Default::default()).expect("import");
-    let norm = InputNorm { mean: 128.0, scale: 128.0 };
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let g = nfc::load_model(&shared.join("models/nanoflownet.onnx"), &Default::default())
+        .expect("import");
+    let norm = InputNorm {
+        mean: 128.0,
+        scale: 128.0,
+    };
     let mut worst = 0f32;
     let pairs = common::pairs(&shared);
     assert_eq!(pairs.len(), 16);
     for pair in &pairs {
         let inputs: Vec<_> = ["frame0", "frame1"]
             .iter()
-            .map(|n| io::read_input(&pair.join(format!("{n}.pgm")), &[1, 1, 112, 160], norm).expect("frame"))
+            .map(|n| {
+                io::read_input(&pair.join(format!("{n}.pgm")), &[1, 1, 112, 160], norm)
+                    .expect("frame")
+            })
             .collect();
         let out = nfc::interp::run(&g, &inputs).expect("run");
         let reference = io::npy::read(&pair.join("flow_ref.npy")).expect("ref");
         assert_eq!(out[0].shape, reference.shape);
         let (a, b) = (out[0].as_f32().unwrap(), reference.as_f32().unwrap());
         let max_ref = b.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let err = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+        let err = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
         let rel = err / max_ref;
-        eprintln!("{}: max |nfc - ort| = {err:.2e}, max |ref| = {max_ref:.1}, relative {rel:.1e}", pair.display());
-        assert!(rel <= 1e-5, "{}: error {err} is {rel:.1e} of the output range", pair.display());
+        eprintln!(
+            "{}: max |nfc - ort| = {err:.2e}, max |ref| = {max_ref:.1}, relative {rel:.1e}",
+            pair.display()
+        );
+        assert!(
+            rel <= 1e-5,
+            "{}: error {err} is {rel:.1e} of the output range",
+            pair.display()
+        );
         worst = worst.max(rel);
     }
     eprintln!("worst relative error over 16 pairs: {worst:.1e}");
@@ -54,7 +81,9 @@ fn float_interpreter_matches_onnxruntime_on_all_pairs() {
 
 #[test]
 fn nfc_run_writes_the_flow_for_a_pair() {
-    let Some(shared) = common::shared() else { return };
+    let Some(shared) = common::shared() else {
+        return;
+    };
     let dir = common::temp_dir("run");
     let pair = &common::pairs(&shared)[0];
     let out = dir.join("out.npy");
@@ -74,6 +103,11 @@ fn nfc_run_writes_the_flow_for_a_pair() {
     let a = io::npy::read(&out).unwrap();
     let b = io::npy::read(&pair.join("flow_ref.npy")).unwrap();
     assert_eq!(a.shape, vec![1, 2, 28, 40]);
-    let err = a.to_f32_vec().iter().zip(b.to_f32_vec()).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    let err = a
+        .to_f32_vec()
+        .iter()
+        .zip(b.to_f32_vec())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
     assert!(err < 1e-3, "{err}");
 }

@@ -26,7 +26,9 @@ pub enum Error {
         msg: String,
     },
     /// A node uses an operator (or a variant of one) nfc does not implement.
-    #[error("{file}: node '{node}': unsupported operator {op} (domain '{domain}', opset {opset}): {msg}")]
+    #[error(
+        "{file}: node '{node}': unsupported operator {op} (domain '{domain}', opset {opset}): {msg}"
+    )]
     Unsupported {
         /// the model file
         file: String,
@@ -69,6 +71,9 @@ pub enum Error {
 impl Error {
     /// Wraps an I/O error with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Error {
-        Error::Io { path: path.into(), error: source }
+        Error::Io {
+            path: path.into(),
+            error: source,
+        }
     }
 }

@@ -20,6 +20,9 @@
 //! runs it in f32, [`io`] reads and writes tensors and images, [`report`] describes graphs, and
 //! [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
 
+// Kernels index several parallel arrays with one loop variable; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cli;
 pub mod error;
 pub mod interp;

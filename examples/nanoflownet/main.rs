@@ -46,14 +46,22 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> nfc::Result<()> {
     if let Some(out) = &args.output {
-        let bytes = model::build(if args.small { 1 } else { 2 }, args.training_heads, args.seed);
+        let bytes = model::build(
+            if args.small { 1 } else { 2 },
+            args.training_heads,
+            args.seed,
+        );
         std::fs::write(out, bytes).map_err(|e| nfc::Error::io(out, e))?;
     }
     if let Some(dir) = &args.frames {
         std::fs::create_dir_all(dir).map_err(|e| nfc::Error::io(dir, e))?;
         let [h, w] = model::FRAME_HW;
         for (i, pixels) in model::synthetic_frames().into_iter().enumerate() {
-            let img = nfc::io::image::Gray { width: w, height: h, pixels };
+            let img = nfc::io::image::Gray {
+                width: w,
+                height: h,
+                pixels,
+            };
             nfc::io::image::write_pgm(&dir.join(format!("frame{i}.pgm")), &img)?;
         }
     }

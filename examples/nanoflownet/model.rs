@@ -61,7 +61,9 @@ impl Net {
 
     fn weights(&mut self, name: &str, shape: &[usize], fan_in: usize) -> String {
         let a = (6.0 / fan_in as f32).sqrt();
-        let data: Vec<f32> = (0..shape.iter().product::<usize>()).map(|_| self.rng.uniform(a)).collect();
+        let data: Vec<f32> = (0..shape.iter().product::<usize>())
+            .map(|_| self.rng.uniform(a))
+            .collect();
         self.w.init_f32(name, shape, &data);
         name.to_string()
     }
@@ -73,7 +75,15 @@ impl Net {
     }
 
     /// A Conv; `depthwise` means groups = channels and no bias.
-    fn conv(&mut self, x: &T, out_c: usize, k: usize, s: usize, depthwise: bool, out_name: Option<&str>) -> T {
+    fn conv(
+        &mut self,
+        x: &T,
+        out_c: usize,
+        k: usize,
+        s: usize,
+        depthwise: bool,
+        out_name: Option<&str>,
+    ) -> T {
         let id = self.fresh("conv");
         let (ph, ph2) = same_pad(x.hw[0], k, s);
         let (pw, pw2) = same_pad(x.hw[1], k, s);
@@ -86,28 +96,48 @@ impl Net {
             inputs.push(self.bias(&format!("{id}_b"), out_c));
         }
         let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
-        self.w.node("Conv", &id, &inputs, &[&y], &[
-            ("dilations", Attr::Ints(vec![1, 1])),
-            ("group", Attr::Int(group as i64)),
-            ("kernel_shape", Attr::Ints(vec![k as i64, k as i64])),
-            ("pads", Attr::Ints(vec![ph as i64, pw as i64, ph2 as i64, pw2 as i64])),
-            ("strides", Attr::Ints(vec![s as i64, s as i64])),
-        ]);
-        T { name: y, c: out_c, hw }
+        self.w.node(
+            "Conv",
+            &id,
+            &inputs,
+            &[&y],
+            &[
+                ("dilations", Attr::Ints(vec![1, 1])),
+                ("group", Attr::Int(group as i64)),
+                ("kernel_shape", Attr::Ints(vec![k as i64, k as i64])),
+                (
+                    "pads",
+                    Attr::Ints(vec![ph as i64, pw as i64, ph2 as i64, pw2 as i64]),
+                ),
+                ("strides", Attr::Ints(vec![s as i64, s as i64])),
+            ],
+        );
+        T {
+            name: y,
+            c: out_c,
+            hw,
+        }
     }
 
     fn unary(&mut self, op: &str, x: &T) -> T {
         let id = self.fresh(&op.to_lowercase());
         let y = format!("{id}_out");
         self.w.node(op, &id, &[&x.name], &[&y], &[]);
-        T { name: y, ..x.clone() }
+        T {
+            name: y,
+            ..x.clone()
+        }
     }
 
     fn binary(&mut self, op: &str, a: &T, b: &T) -> T {
         let id = self.fresh(&op.to_lowercase());
         let y = format!("{id}_out");
         self.w.node(op, &id, &[&a.name, &b.name], &[&y], &[]);
-        T { name: y, c: a.c.max(b.c), hw: [a.hw[0].max(b.hw[0]), a.hw[1].max(b.hw[1])] }
+        T {
+            name: y,
+            c: a.c.max(b.c),
+            hw: [a.hw[0].max(b.hw[0]), a.hw[1].max(b.hw[1])],
+        }
     }
 
     fn relu_conv(&mut self, x: &T, out_c: usize) -> T {
@@ -125,8 +155,13 @@ impl Net {
         let id = self.fresh("concat");
         let y = format!("{id}_out");
         let names: Vec<&str> = parts.iter().map(|p| p.name.as_str()).collect();
-        self.w.node("Concat", &id, &names, &[&y], &[("axis", Attr::Int(1))]);
-        T { name: y, c: parts.iter().map(|p| p.c).sum(), hw: parts[0].hw }
+        self.w
+            .node("Concat", &id, &names, &[&y], &[("axis", Attr::Int(1))]);
+        T {
+            name: y,
+            c: parts.iter().map(|p| p.c).sum(),
+            hw: parts[0].hw,
+        }
     }
 
     fn avg_pool(&mut self, x: &T) -> T {
@@ -134,38 +169,75 @@ impl Net {
         let y = format!("{id}_out");
         let (ph, ph2) = same_pad(x.hw[0], 3, 2);
         let (pw, pw2) = same_pad(x.hw[1], 3, 2);
-        self.w.node("AveragePool", &id, &[&x.name], &[&y], &[
-            ("count_include_pad", Attr::Int(0)),
-            ("kernel_shape", Attr::Ints(vec![3, 3])),
-            ("pads", Attr::Ints(vec![ph as i64, pw as i64, ph2 as i64, pw2 as i64])),
-            ("strides", Attr::Ints(vec![2, 2])),
-        ]);
-        T { name: y, c: x.c, hw: [x.hw[0].div_ceil(2), x.hw[1].div_ceil(2)] }
+        self.w.node(
+            "AveragePool",
+            &id,
+            &[&x.name],
+            &[&y],
+            &[
+                ("count_include_pad", Attr::Int(0)),
+                ("kernel_shape", Attr::Ints(vec![3, 3])),
+                (
+                    "pads",
+                    Attr::Ints(vec![ph as i64, pw as i64, ph2 as i64, pw2 as i64]),
+                ),
+                ("strides", Attr::Ints(vec![2, 2])),
+            ],
+        );
+        T {
+            name: y,
+            c: x.c,
+            hw: [x.hw[0].div_ceil(2), x.hw[1].div_ceil(2)],
+        }
     }
 
     /// Global average pooling as the TF export writes it: ReduceMean(H, W) then Reshape to NC11.
     fn global_pool(&mut self, x: &T) -> T {
         let id = self.fresh("reducemean");
         let mean = format!("{id}_out");
-        self.w.node("ReduceMean", &id, &[&x.name], &[&mean], &[("axes", Attr::Ints(vec![2, 3])), ("keepdims", Attr::Int(0))]);
+        self.w.node(
+            "ReduceMean",
+            &id,
+            &[&x.name],
+            &[&mean],
+            &[("axes", Attr::Ints(vec![2, 3])), ("keepdims", Attr::Int(0))],
+        );
         let rid = self.fresh("reshape");
         let shape = format!("{rid}_shape");
         self.w.init_i64(&shape, &[4], &[-1, x.c as i64, 1, 1]);
         let y = format!("{rid}_out");
         self.w.node("Reshape", &rid, &[&mean, &shape], &[&y], &[]);
-        T { name: y, c: x.c, hw: [1, 1] }
+        T {
+            name: y,
+            c: x.c,
+            hw: [1, 1],
+        }
     }
 
     fn upsample(&mut self, x: &T, factor: usize, out_name: Option<&str>) -> T {
         let id = self.fresh("resize");
         let scales = format!("{id}_scales");
-        self.w.init_f32(&scales, &[4], &[1.0, 1.0, factor as f32, factor as f32]);
+        self.w
+            .init_f32(&scales, &[4], &[1.0, 1.0, factor as f32, factor as f32]);
         let y = out_name.map_or_else(|| format!("{id}_out"), str::to_string);
-        self.w.node("Resize", &id, &[&x.name, "", &scales], &[&y], &[
-            ("coordinate_transformation_mode", Attr::Str("half_pixel".into())),
-            ("mode", Attr::Str("linear".into())),
-        ]);
-        T { name: y, c: x.c, hw: [x.hw[0] * factor, x.hw[1] * factor] }
+        self.w.node(
+            "Resize",
+            &id,
+            &[&x.name, "", &scales],
+            &[&y],
+            &[
+                (
+                    "coordinate_transformation_mode",
+                    Attr::Str("half_pixel".into()),
+                ),
+                ("mode", Attr::Str("linear".into())),
+            ],
+        );
+        T {
+            name: y,
+            c: x.c,
+            hw: [x.hw[0] * factor, x.hw[1] * factor],
+        }
     }
 
     /// The strided STDC module of NanoFlowNet (pooled shortcut, two separable convs).
@@ -222,14 +294,30 @@ impl Net {
 /// Builds NanoFlowNet (`filter_factor` 2) or NanoFlowNet-s (1), with or without the three
 /// training-only flow heads, and returns the serialized ONNX model.
 pub fn build(filter_factor: usize, training_heads: bool, seed: u64) -> Vec<u8> {
-    let name = if filter_factor == 1 { "nanoflownet-s" } else { "nanoflownet" };
-    let mut net = Net { w: ModelWriter::new(name, 13, "nfc examples/nanoflownet"), rng: Rng(seed), n: 0 };
+    let name = if filter_factor == 1 {
+        "nanoflownet-s"
+    } else {
+        "nanoflownet"
+    };
+    let mut net = Net {
+        w: ModelWriter::new(name, 13, "nfc examples/nanoflownet"),
+        rng: Rng(seed),
+        n: 0,
+    };
     let ff = filter_factor;
     let frame = [1, 1, FRAME_HW[0], FRAME_HW[1]];
     net.w.input("frame0", &frame);
     net.w.input("frame1", &frame);
-    let f0 = T { name: "frame0".into(), c: 1, hw: FRAME_HW };
-    let f1 = T { name: "frame1".into(), c: 1, hw: FRAME_HW };
+    let f0 = T {
+        name: "frame0".into(),
+        c: 1,
+        hw: FRAME_HW,
+    };
+    let f1 = T {
+        name: "frame1".into(),
+        c: 1,
+        hw: FRAME_HW,
+    };
     let x = net.concat(&[f0, f1]);
     let conv2 = net.separable(&x, 8 * ff, 2);
     let stage3 = net.stage(&conv2, 32 * ff);
@@ -255,7 +343,8 @@ pub fn build(filter_factor: usize, training_heads: bool, seed: u64) -> Vec<u8> {
     let flow = net.flow_head(&fused, 32 * ff, 2, "flow");
     net.w.output("flow", &[1, 2, flow.hw[0], flow.hw[1]]);
     for head in [stage4_out, stage5_out, stage3_out].into_iter().flatten() {
-        net.w.output(&head.name, &[1, head.c, head.hw[0], head.hw[1]]);
+        net.w
+            .output(&head.name, &[1, head.c, head.hw[0], head.hw[1]]);
     }
     net.w.to_bytes()
 }
@@ -266,9 +355,16 @@ pub fn build(filter_factor: usize, training_heads: bool, seed: u64) -> Vec<u8> {
 pub fn synthetic_frames() -> [Vec<u8>; 2] {
     let [h, w] = FRAME_HW;
     let pattern = |x: f32, y: f32| {
-        let v = 128.0 + 60.0 * (x * 0.11).sin() * (y * 0.07).cos() + 40.0 * ((x + 2.0 * y) * 0.045).sin() + 20.0 * ((x * y) * 0.002).cos();
+        let v = 128.0
+            + 60.0 * (x * 0.11).sin() * (y * 0.07).cos()
+            + 40.0 * ((x + 2.0 * y) * 0.045).sin()
+            + 20.0 * ((x * y) * 0.002).cos();
         v.clamp(0.0, 255.0) as u8
     };
-    let frame = |dx: f32, dy: f32| (0..h * w).map(|i| pattern((i % w) as f32 - dx, (i / w) as f32 - dy)).collect();
+    let frame = |dx: f32, dy: f32| {
+        (0..h * w)
+            .map(|i| pattern((i % w) as f32 - dx, (i / w) as f32 - dy))
+            .collect()
+    };
     [frame(0.0, 0.0), frame(3.0, 2.0)]
 }

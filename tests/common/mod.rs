@@ -17,11 +17,17 @@ fn in_ci() -> bool {
 /// `../shared` (or `$NFC_SHARED`). In CI its absence fails the test; elsewhere the test is
 /// skipped with a notice (returns None).
 pub fn shared() -> Option<PathBuf> {
-    let p = std::env::var_os("NFC_SHARED").map(PathBuf::from).unwrap_or_else(|| root().join("../shared"));
+    let p = std::env::var_os("NFC_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("../shared"));
     if p.join("models/nanoflownet.onnx").is_file() {
         return Some(p);
     }
-    assert!(!in_ci(), "shared data not found at {} (set NFC_SHARED)", p.display());
+    assert!(
+        !in_ci(),
+        "shared data not found at {} (set NFC_SHARED)",
+        p.display()
+    );
     eprintln!("notice: shared data not found at {}; skipping", p.display());
     None
 }
@@ -29,27 +35,49 @@ pub fn shared() -> Option<PathBuf> {
 /// A Python with numpy, onnx and onnxruntime: `$NFC_PYTHON`, else `.venv/bin/python` in the crate
 /// root (what `.ci/run` creates). In CI its absence fails the test; elsewhere it is skipped.
 pub fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("NFC_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
-    let ok = Command::new(&p).args(["-c", "import numpy, onnx, onnxruntime"]).output().is_ok_and(|o| o.status.success());
+    let p = std::env::var_os("NFC_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join(".venv/bin/python"));
+    let ok = Command::new(&p)
+        .args(["-c", "import numpy, onnx, onnxruntime"])
+        .output()
+        .is_ok_and(|o| o.status.success());
     if ok {
         return Some(p);
     }
-    assert!(!in_ci(), "no Python with numpy/onnx/onnxruntime at {} (set NFC_PYTHON or run .ci/run)", p.display());
-    eprintln!("notice: no Python with onnx/onnxruntime at {}; skipping", p.display());
+    assert!(
+        !in_ci(),
+        "no Python with numpy/onnx/onnxruntime at {} (set NFC_PYTHON or run .ci/run)",
+        p.display()
+    );
+    eprintln!(
+        "notice: no Python with onnx/onnxruntime at {}; skipping",
+        p.display()
+    );
     None
 }
 
 /// The frame-pair folders in shared/data/pairs, sorted.
 pub fn pairs(shared: &Path) -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(shared.join("data/pairs")).expect("pairs dir").map(|e| e.expect("entry").path()).collect();
+    let mut v: Vec<PathBuf> = std::fs::read_dir(shared.join("data/pairs"))
+        .expect("pairs dir")
+        .map(|e| e.expect("entry").path())
+        .collect();
     v.sort();
     v
 }
 
 /// Runs the nfc binary with `args`; returns (exit code, stdout, stderr).
 pub fn nfc(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_nfc")).args(args).output().expect("run nfc");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    let out = Command::new(env!("CARGO_BIN_EXE_nfc"))
+        .args(args)
+        .output()
+        .expect("run nfc");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 /// A fresh, empty temporary directory for one test.

@@ -32,7 +32,9 @@ pub struct ModelArgs {
 
 impl ModelArgs {
     fn import_options(&self) -> crate::onnx::ImportOptions {
-        crate::onnx::ImportOptions { input_shapes: self.input_shape.iter().cloned().collect::<BTreeMap<_, _>>() }
+        crate::onnx::ImportOptions {
+            input_shapes: self.input_shape.iter().cloned().collect::<BTreeMap<_, _>>(),
+        }
     }
 }
 
@@ -71,7 +73,9 @@ enum Command {
 }
 
 fn parse_input(s: &str) -> Result<(String, PathBuf), String> {
-    let (name, file) = s.split_once('=').ok_or_else(|| format!("'{s}' is not NAME=FILE"))?;
+    let (name, file) = s
+        .split_once('=')
+        .ok_or_else(|| format!("'{s}' is not NAME=FILE"))?;
     if name.is_empty() || file.is_empty() {
         return Err(format!("'{s}' is not NAME=FILE"));
     }
@@ -79,11 +83,17 @@ fn parse_input(s: &str) -> Result<(String, PathBuf), String> {
 }
 
 fn parse_input_shape(s: &str) -> Result<(String, Vec<usize>), String> {
-    let (name, dims) = s.split_once('=').ok_or_else(|| format!("'{s}' is not NAME=DIMS (for example frame0=1x1x112x160)"))?;
+    let (name, dims) = s
+        .split_once('=')
+        .ok_or_else(|| format!("'{s}' is not NAME=DIMS (for example frame0=1x1x112x160)"))?;
     let dims: Result<Vec<usize>, _> = dims.split('x').map(|d| d.trim().parse::<usize>()).collect();
     match dims {
-        Ok(d) if !d.is_empty() && d.iter().all(|&v| (1..=1 << 20).contains(&v)) => Ok((name.to_string(), d)),
-        _ => Err(format!("'{s}': dimensions must be positive integers joined by 'x', e.g. 1x1x112x160")),
+        Ok(d) if !d.is_empty() && d.iter().all(|&v| (1..=1 << 20).contains(&v)) => {
+            Ok((name.to_string(), d))
+        }
+        _ => Err(format!(
+            "'{s}': dimensions must be positive integers joined by 'x', e.g. 1x1x112x160"
+        )),
     }
 }
 
@@ -101,9 +111,25 @@ pub fn main() -> ExitCode {
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Inspect { model, json, model_args } => inspect::inspect(&model, json, &model_args),
-        Command::Run { model, inputs, output, input_norm, dump, model_args } => {
-            run::run(&model, &inputs, &output, input_norm.unwrap_or_default(), dump.as_deref(), &model_args)
-        }
+        Command::Inspect {
+            model,
+            json,
+            model_args,
+        } => inspect::inspect(&model, json, &model_args),
+        Command::Run {
+            model,
+            inputs,
+            output,
+            input_norm,
+            dump,
+            model_args,
+        } => run::run(
+            &model,
+            &inputs,
+            &output,
+            input_norm.unwrap_or_default(),
+            dump.as_deref(),
+            &model_args,
+        ),
     }
 }

@@ -23,14 +23,31 @@ pub fn run(
         let matching: Vec<_> = inputs.iter().filter(|(n, _)| *n == v.name).collect();
         let file = match matching.as_slice() {
             [(_, f)] => f,
-            [] => bail!("{}: input '{}' ({:?}) is not given: add --input {}=FILE", model.display(), v.name, v.shape, v.name),
+            [] => bail!(
+                "{}: input '{}' ({:?}) is not given: add --input {}=FILE",
+                model.display(),
+                v.name,
+                v.shape,
+                v.name
+            ),
             _ => bail!("input '{}' is given more than once", v.name),
         };
         tensors.push(io::read_input(file, &v.shape, norm)?);
     }
-    if let Some((n, _)) = inputs.iter().find(|(n, _)| !g.inputs.iter().any(|&id| g.value(id).name == *n)) {
-        let names: Vec<_> = g.inputs.iter().map(|&id| g.value(id).name.clone()).collect();
-        bail!("{}: the model has no input '{n}' (its inputs: {})", model.display(), names.join(", "));
+    if let Some((n, _)) = inputs
+        .iter()
+        .find(|(n, _)| !g.inputs.iter().any(|&id| g.value(id).name == *n))
+    {
+        let names: Vec<_> = g
+            .inputs
+            .iter()
+            .map(|&id| g.value(id).name.clone())
+            .collect();
+        bail!(
+            "{}: the model has no input '{n}' (its inputs: {})",
+            model.display(),
+            names.join(", ")
+        );
     }
     if let Some(dir) = dump {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -50,9 +67,13 @@ pub fn run(
     if outs.len() == 1 && !output.is_dir() {
         io::npy::write_f32(output, &outs[0])?;
     } else {
-        std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
+        std::fs::create_dir_all(output)
+            .with_context(|| format!("creating {}", output.display()))?;
         for (&id, t) in g.outputs.iter().zip(&outs) {
-            io::npy::write_f32(&output.join(format!("{}.npy", sanitize(&g.value(id).name))), t)?;
+            io::npy::write_f32(
+                &output.join(format!("{}.npy", sanitize(&g.value(id).name))),
+                t,
+            )?;
         }
     }
     Ok(())
@@ -60,5 +81,13 @@ pub fn run(
 
 /// A tensor name as a file name: path separators and odd characters become '_'.
 fn sanitize(name: &str) -> String {
-    name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' }).collect()
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }

@@ -8,7 +8,11 @@ use crate::ir::{PoolKind, Tensor, Window, numel};
 /// `[0, out)`. `offset` is the tap position minus the begin padding.
 fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (usize, usize) {
     let s = stride as isize;
-    let lo = if offset >= 0 { 0 } else { (-offset + s - 1) / s };
+    let lo = if offset >= 0 {
+        0
+    } else {
+        (-offset + s - 1) / s
+    };
     let hi = (size as isize - 1 - offset).div_euclid(s) + 1;
     let lo = lo.clamp(0, out as isize) as usize;
     let hi = hi.clamp(0, out as isize) as usize;
@@ -16,7 +20,14 @@ fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (usize,
 }
 
 /// 2-D convolution, NCHW input, OIHW weights, optional bias; `out_hw` from shape inference.
-pub fn conv2d(x: &Tensor, w: &Tensor, b: Option<&Tensor>, window: &Window, group: usize, out_hw: [usize; 2]) -> Tensor {
+pub fn conv2d(
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    window: &Window,
+    group: usize,
+    out_hw: [usize; 2],
+) -> Tensor {
     let (xs, ws) = (&x.shape, &w.shape);
     let (n, c, h, wd) = (xs[0], xs[1], xs[2], xs[3]);
     let (m, cg, kh, kw) = (ws[0], ws[1], ws[2], ws[3]);
@@ -48,9 +59,9 @@ pub fn conv2d(x: &Tensor, w: &Tensor, b: Option<&Tensor>, window: &Window, group
                             let iy = (oy * sy) as isize + oy_off;
                             let row = &xplane[iy as usize * wd..][..wd];
                             let orow = &mut plane[oy * ow..][..ow];
-                            for ox in x0..x1 {
+                            for (ox, o) in orow.iter_mut().enumerate().take(x1).skip(x0) {
                                 let ix = ((ox * sx) as isize + ox_off) as usize;
-                                orow[ox] += wv * row[ix];
+                                *o += wv * row[ix];
                             }
                         }
                     }
@@ -109,8 +120,12 @@ pub fn pool2d(x: &Tensor, kind: PoolKind, window: &Window, out_hw: [usize; 2]) -
                 }
                 out[(nc * oh + oy) * ow + ox] = match kind {
                     PoolKind::Max => acc,
-                    PoolKind::Average { count_include_pad: true } => acc / padded.max(1) as f32,
-                    PoolKind::Average { count_include_pad: false } => acc / valid.max(1) as f32,
+                    PoolKind::Average {
+                        count_include_pad: true,
+                    } => acc / padded.max(1) as f32,
+                    PoolKind::Average {
+                        count_include_pad: false,
+                    } => acc / valid.max(1) as f32,
                 };
             }
         }
@@ -134,24 +149,48 @@ pub fn matmul_into(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: u
 
 /// Numpy matmul with broadcast batch dimensions; `out_shape` from shape inference.
 pub fn matmul(a: &Tensor, b: &Tensor, out_shape: &[usize]) -> Tensor {
-    let a2 = if a.shape.len() == 1 { vec![1, a.shape[0]] } else { a.shape.clone() };
-    let b2 = if b.shape.len() == 1 { vec![b.shape[0], 1] } else { b.shape.clone() };
+    let a2 = if a.shape.len() == 1 {
+        vec![1, a.shape[0]]
+    } else {
+        a.shape.clone()
+    };
+    let b2 = if b.shape.len() == 1 {
+        vec![b.shape[0], 1]
+    } else {
+        b.shape.clone()
+    };
     let (m, k, n) = (a2[a2.len() - 2], a2[a2.len() - 1], b2[b2.len() - 1]);
-    let batch = crate::ir::shape::broadcast(&a2[..a2.len() - 2], &b2[..b2.len() - 2]).unwrap_or_default();
+    let batch =
+        crate::ir::shape::broadcast(&a2[..a2.len() - 2], &b2[..b2.len() - 2]).unwrap_or_default();
     let (ad, bd) = (a.to_f32_vec(), b.to_f32_vec());
     let a_index = super::tensor_ops::broadcast_index(&a2[..a2.len() - 2], &batch);
     let b_index = super::tensor_ops::broadcast_index(&b2[..b2.len() - 2], &batch);
     let nb = numel(&batch);
     let mut out = vec![0f32; nb * m * n];
     for i in 0..nb {
-        matmul_into(&ad[a_index[i] * m * k..][..m * k], &bd[b_index[i] * k * n..][..k * n], &mut out[i * m * n..][..m * n], m, k, n);
+        matmul_into(
+            &ad[a_index[i] * m * k..][..m * k],
+            &bd[b_index[i] * k * n..][..k * n],
+            &mut out[i * m * n..][..m * n],
+            m,
+            k,
+            n,
+        );
     }
     Tensor::f32(out_shape.to_vec(), out)
 }
 
 /// Gemm: alpha * op(A) * op(B) + beta * C, with C broadcast to the output.
 #[allow(clippy::too_many_arguments)]
-pub fn gemm(a: &Tensor, b: &Tensor, c: Option<&Tensor>, alpha: f32, beta: f32, trans_a: bool, trans_b: bool) -> Tensor {
+pub fn gemm(
+    a: &Tensor,
+    b: &Tensor,
+    c: Option<&Tensor>,
+    alpha: f32,
+    beta: f32,
+    trans_a: bool,
+    trans_b: bool,
+) -> Tensor {
     let t = |x: &Tensor, tr: bool| {
         let (r, cc) = (x.shape[0], x.shape[1]);
         let d = x.to_f32_vec();

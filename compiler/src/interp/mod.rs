@@ -14,15 +14,31 @@ use crate::ir::{Graph, Node, Op, Tensor, ValueId};
 
 /// Evaluates one operator on concrete inputs. Errors are plain messages; callers add the node.
 pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> {
-    let args: Vec<Option<Arg<'_>>> =
-        inputs.iter().map(|t| t.map(|t| Arg { shape: &t.shape, dtype: t.dtype(), data: Some(t) })).collect();
+    let args: Vec<Option<Arg<'_>>> = inputs
+        .iter()
+        .map(|t| {
+            t.map(|t| Arg {
+                shape: &t.shape,
+                dtype: t.dtype(),
+                data: Some(t),
+            })
+        })
+        .collect();
     let op = shape::resolve_op(op, &args)?;
     let out_shapes = shape::infer(&op, &args)?;
     let out = &out_shapes[0].0;
-    let x = inputs.first().copied().flatten().ok_or("input 0 is missing")?;
+    let x = inputs
+        .first()
+        .copied()
+        .flatten()
+        .ok_or("input 0 is missing")?;
     let input = |i: usize| inputs.get(i).copied().flatten();
     let t = match &op {
-        Op::Conv { window, group, activation } => {
+        Op::Conv {
+            window,
+            group,
+            activation,
+        } => {
             let w = input(1).ok_or("weights are missing")?;
             let mut y = conv::conv2d(x, w, input(2), window, *group, [out[2], out[3]]);
             if let Some(act) = activation {
@@ -31,9 +47,20 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             y
         }
         Op::Pool { kind, window } => conv::pool2d(x, *kind, window, [out[2], out[3]]),
-        Op::Gemm { alpha, beta, trans_a, trans_b } => {
-            conv::gemm(x, input(1).ok_or("B is missing")?, input(2), *alpha, *beta, *trans_a, *trans_b)
-        }
+        Op::Gemm {
+            alpha,
+            beta,
+            trans_a,
+            trans_b,
+        } => conv::gemm(
+            x,
+            input(1).ok_or("B is missing")?,
+            input(2),
+            *alpha,
+            *beta,
+            *trans_a,
+            *trans_b,
+        ),
         Op::MatMul => conv::matmul(x, input(1).ok_or("B is missing")?, out),
         Op::BatchNorm { epsilon } => {
             let p = |i| input(i).map(Tensor::to_f32_vec).unwrap_or_default();
@@ -41,12 +68,17 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
         }
         Op::Unary(u) => tensor_ops::map_f32(x, |v| tensor_ops::unary_f32(u, v)),
         Op::Clip => {
-            let bound = |i| shape::const_floats(&args, i, "bound").map(|b| b.and_then(|b| b.first().copied()));
+            let bound = |i| {
+                shape::const_floats(&args, i, "bound").map(|b| b.and_then(|b| b.first().copied()))
+            };
             tensor_ops::clip(x, bound(1)?, bound(2)?)
         }
         Op::Binary(b) => tensor_ops::binary(*b, x, input(1).ok_or("B is missing")?, out),
         Op::GlobalAvgPool { .. } => tensor_ops::reduce_mean(x, &[2, 3], out),
-        Op::ReduceMean { noop_with_empty_axes, .. } => {
+        Op::ReduceMean {
+            noop_with_empty_axes,
+            ..
+        } => {
             let rank = x.shape.len();
             let axes = shape::const_ints(&args, 1, "axes")?.unwrap_or_default();
             if axes.is_empty() && *noop_with_empty_axes {
@@ -55,7 +87,9 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
                 let mut a: Vec<usize> = if axes.is_empty() {
                     (0..rank).collect()
                 } else {
-                    axes.iter().map(|&v| shape::normalize_axis(v, rank)).collect::<Result<_, _>>()?
+                    axes.iter()
+                        .map(|&v| shape::normalize_axis(v, rank))
+                        .collect::<Result<_, _>>()?
                 };
                 a.sort_unstable();
                 tensor_ops::reduce_mean(x, &a, out)
@@ -65,50 +99,80 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             let all: Vec<&Tensor> = inputs.iter().flatten().copied().collect();
             tensor_ops::concat(&all, shape::normalize_axis(*axis, x.shape.len())?, out)
         }
-        Op::Resize { mode, coord, nearest } => {
+        Op::Resize {
+            mode,
+            coord,
+            nearest,
+        } => {
             let (_, scales) = shape::resize_output(&x.shape, &args)?;
             resize::resize(x, *mode, *coord, *nearest, &scales, out)
         }
-        Op::Softmax { axis, coerce_2d } => tensor_ops::softmax(x, shape::normalize_axis(*axis, x.shape.len())?, *coerce_2d),
+        Op::Softmax { axis, coerce_2d } => {
+            tensor_ops::softmax(x, shape::normalize_axis(*axis, x.shape.len())?, *coerce_2d)
+        }
         Op::Transpose { perm } => tensor_ops::transpose(x, perm, out),
         Op::Pad { mode } => {
             let pads = shape::pad_amounts(&x.shape, &args)?;
-            let value = shape::const_floats(&args, 2, "constant_value")?.and_then(|v| v.first().copied()).unwrap_or(0.0);
+            let value = shape::const_floats(&args, 2, "constant_value")?
+                .and_then(|v| v.first().copied())
+                .unwrap_or(0.0);
             tensor_ops::pad(x, &pads, *mode, value, out)?
         }
-        Op::Reshape { .. } | Op::Flatten { .. } | Op::Squeeze | Op::Unsqueeze | Op::Identity => x.reshaped(out.clone()),
+        Op::Reshape { .. } | Op::Flatten { .. } | Op::Squeeze | Op::Unsqueeze | Op::Identity => {
+            x.reshaped(out.clone())
+        }
         Op::Shape { start, end } => {
             let (s, e) = shape::shape_range(x.shape.len(), *start, *end);
             let dims = x.shape.get(s..e).unwrap_or(&[]);
             Tensor::i64(out.clone(), dims.iter().map(|&d| d as i64).collect())
         }
-        Op::Gather { axis } => {
-            tensor_ops::gather(x, input(1).ok_or("indices are missing")?, shape::normalize_axis(*axis, x.shape.len())?, out)?
-        }
+        Op::Gather { axis } => tensor_ops::gather(
+            x,
+            input(1).ok_or("indices are missing")?,
+            shape::normalize_axis(*axis, x.shape.len())?,
+            out,
+        )?,
         Op::Slice => tensor_ops::slice(x, &shape::slice_ranges(&x.shape, &args)?),
         Op::Cast { to } => tensor_ops::cast(x, *to),
-        Op::ConstantOfShape { value, dtype } => {
-            tensor_ops::cast(&Tensor::f32(out.clone(), vec![*value; crate::ir::numel(out)]), *dtype)
-        }
+        Op::ConstantOfShape { value, dtype } => tensor_ops::cast(
+            &Tensor::f32(out.clone(), vec![*value; crate::ir::numel(out)]),
+            *dtype,
+        ),
     };
     Ok(vec![t])
 }
 
 fn node_error(graph: &Graph, node: &Node, msg: String) -> Error {
-    Error::Node { file: graph.source.clone(), node: node.name.clone(), op: node.op.name().into(), msg }
+    Error::Node {
+        file: graph.source.clone(),
+        node: node.name.clone(),
+        op: node.op.name().into(),
+        msg,
+    }
 }
 
 /// Runs the graph on `inputs` (one tensor per graph input, in order) and returns the outputs.
 /// `observe` sees every node output as it is computed (the calibrator's hook).
-pub fn run_observed(graph: &Graph, inputs: &[Tensor], mut observe: impl FnMut(ValueId, &Tensor)) -> Result<Vec<Tensor>> {
+pub fn run_observed(
+    graph: &Graph,
+    inputs: &[Tensor],
+    mut observe: impl FnMut(ValueId, &Tensor),
+) -> Result<Vec<Tensor>> {
     if inputs.len() != graph.inputs.len() {
-        return Err(Error::Usage(format!("the graph has {} inputs, {} were given", graph.inputs.len(), inputs.len())));
+        return Err(Error::Usage(format!(
+            "the graph has {} inputs, {} were given",
+            graph.inputs.len(),
+            inputs.len()
+        )));
     }
     let mut env: Vec<Option<Tensor>> = graph.values.iter().map(|v| v.constant.clone()).collect();
     for (&id, t) in graph.inputs.iter().zip(inputs) {
         let v = graph.value(id);
         if t.shape != v.shape {
-            return Err(Error::Usage(format!("input '{}' has shape {:?}, the graph expects {:?}", v.name, t.shape, v.shape)));
+            return Err(Error::Usage(format!(
+                "input '{}' has shape {:?}, the graph expects {:?}",
+                v.name, t.shape, v.shape
+            )));
         }
         env[id.0] = Some(t.clone());
     }
@@ -120,9 +184,22 @@ pub fn run_observed(graph: &Graph, inputs: &[Tensor], mut observe: impl FnMut(Va
         }
     }
     for (i, node) in graph.nodes.iter().enumerate() {
-        let args: Vec<Option<&Tensor>> = node.inputs.iter().map(|id| id.and_then(|id| env[id.0].as_ref())).collect();
-        if node.inputs.iter().zip(&args).any(|(id, a)| id.is_some() && a.is_none()) {
-            return Err(node_error(graph, node, "an input was not computed before this node".into()));
+        let args: Vec<Option<&Tensor>> = node
+            .inputs
+            .iter()
+            .map(|id| id.and_then(|id| env[id.0].as_ref()))
+            .collect();
+        if node
+            .inputs
+            .iter()
+            .zip(&args)
+            .any(|(id, a)| id.is_some() && a.is_none())
+        {
+            return Err(node_error(
+                graph,
+                node,
+                "an input was not computed before this node".into(),
+            ));
         }
         let outs = eval(&node.op, &args).map_err(|m| node_error(graph, node, m))?;
         for (&id, t) in node.outputs.iter().zip(outs) {
@@ -138,7 +215,14 @@ pub fn run_observed(graph: &Graph, inputs: &[Tensor], mut observe: impl FnMut(Va
     graph
         .outputs
         .iter()
-        .map(|id| env[id.0].clone().ok_or_else(|| Error::Usage(format!("output '{}' was not computed", graph.value(*id).name))))
+        .map(|id| {
+            env[id.0].clone().ok_or_else(|| {
+                Error::Usage(format!(
+                    "output '{}' was not computed",
+                    graph.value(*id).name
+                ))
+            })
+        })
         .collect()
 }
 

@@ -6,7 +6,13 @@
 use crate::ir::{CoordMode, NearestMode, ResizeMode, Tensor, numel};
 
 /// The input coordinate an output coordinate maps to along one axis.
-pub fn source_coord(coord: CoordMode, out_pos: usize, scale: f32, len_in: usize, len_out: usize) -> f32 {
+pub fn source_coord(
+    coord: CoordMode,
+    out_pos: usize,
+    scale: f32,
+    len_in: usize,
+    len_out: usize,
+) -> f32 {
     let x = out_pos as f32;
     match coord {
         CoordMode::HalfPixel => (x + 0.5) / scale - 0.5,
@@ -51,7 +57,15 @@ fn nearest_index(mode: NearestMode, x: f32, len_in: usize) -> usize {
 }
 
 /// The taps (input index, weight) an output position on an axis combines.
-fn tap(mode: ResizeMode, coord: CoordMode, nearest: NearestMode, scale: f32, len_in: usize, len_out: usize, o: usize) -> [(usize, f32); 2] {
+fn tap(
+    mode: ResizeMode,
+    coord: CoordMode,
+    nearest: NearestMode,
+    scale: f32,
+    len_in: usize,
+    len_out: usize,
+    o: usize,
+) -> [(usize, f32); 2] {
     let x = source_coord(coord, o, scale, len_in, len_out);
     match mode {
         ResizeMode::Nearest => [(nearest_index(nearest, x, len_in), 1.0), (0, 0.0)],
@@ -66,7 +80,14 @@ fn tap(mode: ResizeMode, coord: CoordMode, nearest: NearestMode, scale: f32, len
 }
 
 /// Resizes `x` to `out_shape` with per-axis `scales` (from shape inference).
-pub fn resize(x: &Tensor, mode: ResizeMode, coord: CoordMode, nearest: NearestMode, scales: &[f32], out_shape: &[usize]) -> Tensor {
+pub fn resize(
+    x: &Tensor,
+    mode: ResizeMode,
+    coord: CoordMode,
+    nearest: NearestMode,
+    scales: &[f32],
+    out_shape: &[usize],
+) -> Tensor {
     let mut cur = x.to_f32_vec();
     if cur.is_empty() || crate::ir::numel(out_shape) == 0 {
         return Tensor::f32(out_shape.to_vec(), vec![0.0; numel(out_shape)]);
@@ -86,9 +107,16 @@ pub fn resize(x: &Tensor, mode: ResizeMode, coord: CoordMode, nearest: NearestMo
             for p in 0..len_out {
                 let t = tap(mode, coord, nearest, scales[axis], len_in, len_out, p);
                 let d = &mut dst[p * inner..][..inner];
-                let (a, b) = (&src[t[0].0 * inner..][..inner], &src[t[1].0 * inner..][..inner]);
+                let (a, b) = (
+                    &src[t[0].0 * inner..][..inner],
+                    &src[t[1].0 * inner..][..inner],
+                );
                 for j in 0..inner {
-                    d[j] = if t[1].1 == 0.0 { a[j] * t[0].1 } else { a[j] * t[0].1 + b[j] * t[1].1 };
+                    d[j] = if t[1].1 == 0.0 {
+                        a[j] * t[0].1
+                    } else {
+                        a[j] * t[0].1 + b[j] * t[1].1
+                    };
                 }
             }
         }

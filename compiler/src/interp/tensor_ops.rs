@@ -54,7 +54,10 @@ pub fn binary(op: Binary, a: &Tensor, b: &Tensor, out: &[usize]) -> Tensor {
             Binary::Mul => x.wrapping_mul(y),
             Binary::Div => x.checked_div(y).unwrap_or(0),
         };
-        return Tensor::i64(out.to_vec(), ia.iter().zip(&ib).map(|(&i, &j)| f(av[i], bv[j])).collect());
+        return Tensor::i64(
+            out.to_vec(),
+            ia.iter().zip(&ib).map(|(&i, &j)| f(av[i], bv[j])).collect(),
+        );
     }
     let (av, bv) = (a.to_f32_vec(), b.to_f32_vec());
     let f = |x: f32, y: f32| match op {
@@ -63,7 +66,10 @@ pub fn binary(op: Binary, a: &Tensor, b: &Tensor, out: &[usize]) -> Tensor {
         Binary::Mul => x * y,
         Binary::Div => x / y,
     };
-    Tensor::f32(out.to_vec(), ia.iter().zip(&ib).map(|(&i, &j)| f(av[i], bv[j])).collect())
+    Tensor::f32(
+        out.to_vec(),
+        ia.iter().zip(&ib).map(|(&i, &j)| f(av[i], bv[j])).collect(),
+    )
 }
 
 /// The float value of an elementwise unary function.
@@ -94,7 +100,10 @@ pub fn clip(x: &Tensor, lo: Option<f32>, hi: Option<f32>) -> Tensor {
         TensorData::I64(v) => {
             let lo = lo.map_or(i64::MIN, |l| l as i64);
             let hi = hi.map_or(i64::MAX, |h| h as i64);
-            Tensor::i64(x.shape.clone(), v.iter().map(|&e| e.max(lo).min(hi)).collect())
+            Tensor::i64(
+                x.shape.clone(),
+                v.iter().map(|&e| e.max(lo).min(hi)).collect(),
+            )
         }
         TensorData::F32(_) => {
             let (lo, hi) = (lo.unwrap_or(f32::NEG_INFINITY), hi.unwrap_or(f32::INFINITY));
@@ -113,7 +122,13 @@ fn take(x: &Tensor, idx: impl Iterator<Item = usize>, shape: Vec<usize>) -> Tens
 
 /// Flat input index of every output element of a strided view: output axis `a` reads input
 /// position `start[a] + k * step[a]` for k in 0..count[a]; `perm` maps output to input axes.
-fn view_index(in_shape: &[usize], perm: &[usize], start: &[i64], step: &[i64], count: &[usize]) -> Vec<usize> {
+fn view_index(
+    in_shape: &[usize],
+    perm: &[usize],
+    start: &[i64],
+    step: &[i64],
+    count: &[usize],
+) -> Vec<usize> {
     let s = strides(in_shape);
     let rank = count.len();
     let total = numel(count);
@@ -139,7 +154,11 @@ fn view_index(in_shape: &[usize], perm: &[usize], start: &[i64], step: &[i64], c
 /// Axis permutation.
 pub fn transpose(x: &Tensor, perm: &[usize], out_shape: &[usize]) -> Tensor {
     let rank = x.shape.len();
-    let perm: Vec<usize> = if perm.is_empty() { (0..rank).rev().collect() } else { perm.to_vec() };
+    let perm: Vec<usize> = if perm.is_empty() {
+        (0..rank).rev().collect()
+    } else {
+        perm.to_vec()
+    };
     let idx = view_index(&x.shape, &perm, &vec![0; rank], &vec![1; rank], out_shape);
     take(x, idx.into_iter(), out_shape.to_vec())
 }
@@ -171,11 +190,20 @@ pub fn concat(inputs: &[&Tensor], axis: usize, out_shape: &[usize]) -> Tensor {
             }
         }
     }
-    if is_int { Tensor::i64(out_shape.to_vec(), i) } else { Tensor::f32(out_shape.to_vec(), f) }
+    if is_int {
+        Tensor::i64(out_shape.to_vec(), i)
+    } else {
+        Tensor::f32(out_shape.to_vec(), f)
+    }
 }
 
 /// Gather along `axis` with (possibly negative) indices; out-of-range indices are an error.
-pub fn gather(x: &Tensor, indices: &Tensor, axis: usize, out_shape: &[usize]) -> Result<Tensor, String> {
+pub fn gather(
+    x: &Tensor,
+    indices: &Tensor,
+    axis: usize,
+    out_shape: &[usize],
+) -> Result<Tensor, String> {
     let dim = x.shape[axis] as i64;
     let outer = numel(&x.shape[..axis]);
     let inner = numel(&x.shape[axis + 1..]);
@@ -198,13 +226,21 @@ pub fn gather(x: &Tensor, indices: &Tensor, axis: usize, out_shape: &[usize]) ->
 }
 
 /// Pad with explicit amounts per axis ([begin.., end..], negative crops).
-pub fn pad(x: &Tensor, pads: &[i64], mode: PadMode, value: f32, out_shape: &[usize]) -> Result<Tensor, String> {
+pub fn pad(
+    x: &Tensor,
+    pads: &[i64],
+    mode: PadMode,
+    value: f32,
+    out_shape: &[usize],
+) -> Result<Tensor, String> {
     let rank = x.shape.len();
     if mode != PadMode::Constant && x.shape.iter().zip(pads).any(|(&d, &p)| d == 0 && p != 0) {
         return Err("reflect and edge padding need a non-empty input".into());
     }
     if mode == PadMode::Reflect
-        && (0..rank).any(|a| x.shape[a] > 0 && (pads[a] >= x.shape[a] as i64 || pads[a + rank] >= x.shape[a] as i64))
+        && (0..rank).any(|a| {
+            x.shape[a] > 0 && (pads[a] >= x.shape[a] as i64 || pads[a + rank] >= x.shape[a] as i64)
+        })
     {
         return Err("reflect padding must be smaller than the input dimension".into());
     }
@@ -250,14 +286,20 @@ pub fn pad(x: &Tensor, pads: &[i64], mode: PadMode, value: f32, out_shape: &[usi
         }
     }
     let t = Tensor::f32(out_shape.to_vec(), out);
-    Ok(if x.dtype() == DType::I64 { cast(&t, DType::I64) } else { t })
+    Ok(if x.dtype() == DType::I64 {
+        cast(&t, DType::I64)
+    } else {
+        t
+    })
 }
 
 /// Mean over the given (sorted, normalised) axes; `out_shape` from shape inference.
 pub fn reduce_mean(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
     let rank = x.shape.len();
     // reduced shape with kept dims of size 1, for index mapping
-    let kept: Vec<usize> = (0..rank).map(|a| if axes.contains(&a) { 1 } else { x.shape[a] }).collect();
+    let kept: Vec<usize> = (0..rank)
+        .map(|a| if axes.contains(&a) { 1 } else { x.shape[a] })
+        .collect();
     let ks = strides(&kept);
     let n = numel(&kept);
     let mut sum = vec![0f64; n];
@@ -280,7 +322,10 @@ pub fn reduce_mean(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
         }
     }
     let count = (numel(&x.shape) / n.max(1)).max(1) as f64;
-    Tensor::f32(out_shape.to_vec(), sum.iter().map(|&s| (s / count) as f32).collect())
+    Tensor::f32(
+        out_shape.to_vec(),
+        sum.iter().map(|&s| (s / count) as f32).collect(),
+    )
 }
 
 /// Softmax along `axis`; with `coerce_2d` (opset < 13) over all axes from `axis` on.
@@ -290,12 +335,18 @@ pub fn softmax(x: &Tensor, axis: usize, coerce_2d: bool) -> Tensor {
     let (outer, len, inner) = if coerce_2d {
         (numel(&x.shape[..axis]), numel(&x.shape[axis..]), 1)
     } else {
-        (numel(&x.shape[..axis]), x.shape[axis], numel(&x.shape[axis + 1..]))
+        (
+            numel(&x.shape[..axis]),
+            x.shape[axis],
+            numel(&x.shape[axis + 1..]),
+        )
     };
     for o in 0..outer {
         for i in 0..inner {
             let at = |j: usize| (o * len + j) * inner + i;
-            let max = (0..len).map(|j| xv[at(j)]).fold(f32::NEG_INFINITY, f32::max);
+            let max = (0..len)
+                .map(|j| xv[at(j)])
+                .fold(f32::NEG_INFINITY, f32::max);
             let mut sum = 0f32;
             for j in 0..len {
                 let e = (xv[at(j)] - max).exp();
@@ -311,7 +362,14 @@ pub fn softmax(x: &Tensor, axis: usize, coerce_2d: bool) -> Tensor {
 }
 
 /// Inference-mode batch normalisation over axis 1.
-pub fn batch_norm(x: &Tensor, scale: &[f32], bias: &[f32], mean: &[f32], var: &[f32], eps: f32) -> Tensor {
+pub fn batch_norm(
+    x: &Tensor,
+    scale: &[f32],
+    bias: &[f32],
+    mean: &[f32],
+    var: &[f32],
+    eps: f32,
+) -> Tensor {
     let c = x.shape[1];
     let inner = numel(&x.shape[2..]);
     let mut xv = x.to_f32_vec();

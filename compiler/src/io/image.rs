@@ -21,7 +21,10 @@ const MAX_SIDE: usize = 1 << 14;
 /// Reads a binary PGM (`P5`, maxval 255).
 pub fn read_pgm(path: &Path) -> Result<Gray> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_pgm(&bytes).map_err(|msg| Error::Data { path: path.into(), msg })
+    parse_pgm(&bytes).map_err(|msg| Error::Data {
+        path: path.into(),
+        msg,
+    })
 }
 
 /// Parses binary PGM bytes.
@@ -49,18 +52,28 @@ pub fn parse_pgm(bytes: &[u8]) -> Result<Gray, String> {
             pos += 1;
         }
         let txt = std::str::from_utf8(&bytes[start..pos]).unwrap_or("");
-        *f = txt.parse().map_err(|_| "malformed PGM header".to_string())?;
+        *f = txt
+            .parse()
+            .map_err(|_| "malformed PGM header".to_string())?;
     }
     let [width, height, maxval] = fields;
     if maxval != 255 {
-        return Err(format!("PGM maxval {maxval} is not supported (8-bit images with maxval 255 only)"));
+        return Err(format!(
+            "PGM maxval {maxval} is not supported (8-bit images with maxval 255 only)"
+        ));
     }
     if width == 0 || height == 0 || width > MAX_SIDE || height > MAX_SIDE {
         return Err(format!("PGM size {width}x{height} is not supported"));
     }
     pos += 1; // the single whitespace after maxval
-    let data = bytes.get(pos..pos + width * height).ok_or(format!("PGM data is shorter than {width}x{height} bytes"))?;
-    Ok(Gray { width, height, pixels: data.to_vec() })
+    let data = bytes
+        .get(pos..pos + width * height)
+        .ok_or(format!("PGM data is shorter than {width}x{height} bytes"))?;
+    Ok(Gray {
+        width,
+        height,
+        pixels: data.to_vec(),
+    })
 }
 
 /// Writes a binary PGM.
@@ -73,16 +86,23 @@ pub fn write_pgm(path: &Path, img: &Gray) -> Result<()> {
 /// Reads a PNG and converts it to 8-bit grayscale (RGB by the ITU-R BT.601 luma weights).
 pub fn read_png(path: &Path) -> Result<Gray> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let data_err = |msg: String| Error::Data { path: path.into(), msg };
+    let data_err = |msg: String| Error::Data {
+        path: path.into(),
+        msg,
+    };
     let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
     decoder.set_transformations(png::Transformations::normalize_to_color8());
-    let mut reader = decoder.read_info().map_err(|e| data_err(format!("not a readable PNG ({e})")))?;
+    let mut reader = decoder
+        .read_info()
+        .map_err(|e| data_err(format!("not a readable PNG ({e})")))?;
     let (w, h) = (reader.info().width as usize, reader.info().height as usize);
     if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
         return Err(data_err(format!("PNG size {w}x{h} is not supported")));
     }
     let mut buf = vec![0; reader.output_buffer_size()];
-    let frame = reader.next_frame(&mut buf).map_err(|e| data_err(format!("PNG decoding failed ({e})")))?;
+    let frame = reader
+        .next_frame(&mut buf)
+        .map_err(|e| data_err(format!("PNG decoding failed ({e})")))?;
     let channels = frame.color_type.samples();
     let bytes = &buf[..frame.buffer_size()];
     let pixels = bytes
@@ -92,7 +112,11 @@ pub fn read_png(path: &Path) -> Result<Gray> {
             _ => ((299 * p[0] as u32 + 587 * p[1] as u32 + 114 * p[2] as u32 + 500) / 1000) as u8,
         })
         .collect();
-    Ok(Gray { width: w, height: h, pixels })
+    Ok(Gray {
+        width: w,
+        height: h,
+        pixels,
+    })
 }
 
 /// Writes an RGB PNG (used for flow pictures).
@@ -101,7 +125,10 @@ pub fn write_png_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Re
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    let err = |e: png::EncodingError| Error::Data { path: path.into(), msg: e.to_string() };
+    let err = |e: png::EncodingError| Error::Data {
+        path: path.into(),
+        msg: e.to_string(),
+    };
     let mut w = enc.write_header().map_err(err)?;
     w.write_image_data(rgb).map_err(err)
 }

@@ -20,7 +20,10 @@ pub struct InputNorm {
 impl Default for InputNorm {
     /// Raw pixel values (0..255), no normalisation.
     fn default() -> InputNorm {
-        InputNorm { mean: 0.0, scale: 1.0 }
+        InputNorm {
+            mean: 0.0,
+            scale: 1.0,
+        }
     }
 }
 
@@ -28,9 +31,17 @@ impl std::str::FromStr for InputNorm {
     type Err = String;
     /// Parses `M,S`, e.g. `128,128`.
     fn from_str(s: &str) -> Result<InputNorm, String> {
-        let (m, sc) = s.split_once(',').ok_or_else(|| format!("'{s}' is not M,S (for example 128,128)"))?;
-        let mean: f32 = m.trim().parse().map_err(|_| format!("'{m}' is not a number"))?;
-        let scale: f32 = sc.trim().parse().map_err(|_| format!("'{sc}' is not a number"))?;
+        let (m, sc) = s
+            .split_once(',')
+            .ok_or_else(|| format!("'{s}' is not M,S (for example 128,128)"))?;
+        let mean: f32 = m
+            .trim()
+            .parse()
+            .map_err(|_| format!("'{m}' is not a number"))?;
+        let scale: f32 = sc
+            .trim()
+            .parse()
+            .map_err(|_| format!("'{sc}' is not a number"))?;
         if !(scale.is_finite() && scale != 0.0 && mean.is_finite()) {
             return Err(format!("'{s}': the scale must be a non-zero number"));
         }
@@ -46,40 +57,75 @@ pub fn read_image(path: &Path) -> Result<image::Gray> {
     match extension(path).as_str() {
         "pgm" => image::read_pgm(path),
         "png" => image::read_png(path),
-        other => Err(Error::Data { path: path.into(), msg: format!("'.{other}' is not an image format nfc reads (pgm, png)") }),
+        other => Err(Error::Data {
+            path: path.into(),
+            msg: format!("'.{other}' is not an image format nfc reads (pgm, png)"),
+        }),
     }
 }
 
 fn extension(path: &Path) -> String {
-    path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase()
+    path.extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase()
 }
 
 /// Reads one input tensor for a graph input of shape `shape`: a .npy array of that shape (or of
 /// the same element count), or an image that becomes `[N=1, C=1, H, W]` normalised by `norm`.
 pub fn read_input(path: &Path, shape: &[usize], norm: InputNorm) -> Result<Tensor> {
-    let data_err = |msg: String| Error::Data { path: path.into(), msg };
+    let data_err = |msg: String| Error::Data {
+        path: path.into(),
+        msg,
+    };
     let t = match extension(path).as_str() {
         "npy" => {
             let t = npy::read(path)?;
-            let t = if t.dtype() == crate::ir::DType::F32 { t } else { Tensor::f32(t.shape.clone(), t.to_f32_vec()) };
-            if t.shape != shape && t.len() == crate::ir::numel(shape) { t.reshaped(shape.to_vec()) } else { t }
+            let t = if t.dtype() == crate::ir::DType::F32 {
+                t
+            } else {
+                Tensor::f32(t.shape.clone(), t.to_f32_vec())
+            };
+            if t.shape != shape && t.len() == crate::ir::numel(shape) {
+                t.reshaped(shape.to_vec())
+            } else {
+                t
+            }
         }
         "pgm" | "png" => {
             let img = read_image(path)?;
             let want = match shape {
                 [1, 1, h, w] => (*w, *h),
-                _ => return Err(data_err(format!("an image can only feed an input of shape [1, 1, H, W]; this input is {shape:?}"))),
+                _ => {
+                    return Err(data_err(format!(
+                        "an image can only feed an input of shape [1, 1, H, W]; this input is {shape:?}"
+                    )));
+                }
             };
             if (img.width, img.height) != want {
-                return Err(data_err(format!("the image is {}x{}, the input needs {}x{} (width x height)", img.width, img.height, want.0, want.1)));
+                return Err(data_err(format!(
+                    "the image is {}x{}, the input needs {}x{} (width x height)",
+                    img.width, img.height, want.0, want.1
+                )));
             }
-            let v = img.pixels.iter().map(|&p| (p as f32 - norm.mean) / norm.scale).collect();
+            let v = img
+                .pixels
+                .iter()
+                .map(|&p| (p as f32 - norm.mean) / norm.scale)
+                .collect();
             Tensor::f32(shape.to_vec(), v)
         }
-        other => return Err(data_err(format!("'.{other}' is not an input format nfc reads (npy, pgm, png)"))),
+        other => {
+            return Err(data_err(format!(
+                "'.{other}' is not an input format nfc reads (npy, pgm, png)"
+            )));
+        }
     };
     if t.shape != shape {
-        return Err(data_err(format!("the tensor has shape {:?}, the input needs {shape:?}", t.shape)));
+        return Err(data_err(format!(
+            "the tensor has shape {:?}, the input needs {shape:?}",
+            t.shape
+        )));
     }
     Ok(t)
 }
@@ -90,5 +136,10 @@ pub fn sample_file(dir: &Path, name: &str) -> Result<PathBuf> {
         .iter()
         .map(|ext| dir.join(format!("{name}.{ext}")))
         .find(|p| p.is_file())
-        .ok_or_else(|| Error::Data { path: dir.into(), msg: format!("no file for input '{name}' (looked for {name}.npy, {name}.pgm, {name}.png)") })
+        .ok_or_else(|| Error::Data {
+            path: dir.into(),
+            msg: format!(
+                "no file for input '{name}' (looked for {name}.npy, {name}.pgm, {name}.png)"
+            ),
+        })
 }

@@ -38,7 +38,10 @@ impl NpyType {
 /// Reads a .npy file as a tensor (float types become f32, integer types i64).
 pub fn read(path: &Path) -> Result<Tensor> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse(&bytes).map_err(|msg| Error::Data { path: path.into(), msg })
+    parse(&bytes).map_err(|msg| Error::Data {
+        path: path.into(),
+        msg,
+    })
 }
 
 /// Parses .npy bytes.
@@ -48,51 +51,114 @@ pub fn parse(bytes: &[u8]) -> Result<Tensor, String> {
     }
     let (hlen, start) = match bytes[6] {
         1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
         v => return Err(format!("unsupported .npy version {v}")),
     };
-    let header = bytes.get(start..start + hlen).ok_or("truncated .npy header")?;
+    let header = bytes
+        .get(start..start + hlen)
+        .ok_or("truncated .npy header")?;
     let header = std::str::from_utf8(header).map_err(|_| "the .npy header is not text")?;
     let field = |key: &str| -> Result<&str, String> {
-        let at = header.find(&format!("'{key}'")).ok_or(format!("the .npy header has no '{key}'"))?;
-        Ok(header[at + key.len() + 2..].trim_start().trim_start_matches(':').trim_start())
+        let at = header
+            .find(&format!("'{key}'"))
+            .ok_or(format!("the .npy header has no '{key}'"))?;
+        Ok(header[at + key.len() + 2..]
+            .trim_start()
+            .trim_start_matches(':')
+            .trim_start())
     };
     let descr = field("descr")?;
-    let descr = descr.get(1..).and_then(|d| d.split('\'').next()).ok_or("bad descr")?;
+    let descr = descr
+        .get(1..)
+        .and_then(|d| d.split('\'').next())
+        .ok_or("bad descr")?;
     if field("fortran_order")?.starts_with("True") {
-        return Err("Fortran-order arrays are not supported; save with np.ascontiguousarray".into());
+        return Err(
+            "Fortran-order arrays are not supported; save with np.ascontiguousarray".into(),
+        );
     }
     let shape_txt = field("shape")?;
-    let inner = shape_txt.strip_prefix('(').and_then(|s| s.split(')').next()).ok_or("bad shape")?;
+    let inner = shape_txt
+        .strip_prefix('(')
+        .and_then(|s| s.split(')').next())
+        .ok_or("bad shape")?;
     let mut shape = Vec::new();
     for part in inner.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        shape.push(part.parse::<usize>().map_err(|_| format!("bad dimension '{part}' in shape"))?);
+        shape.push(
+            part.parse::<usize>()
+                .map_err(|_| format!("bad dimension '{part}' in shape"))?,
+        );
     }
-    let n = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).filter(|&n| n <= MAX_ELEMENTS).ok_or("the array is too large")?;
+    let n = shape
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .filter(|&n| n <= MAX_ELEMENTS)
+        .ok_or("the array is too large")?;
     let data = &bytes[start + hlen..];
     let width = match &descr[1..] {
         "f4" | "i4" | "u4" => 4,
         "f8" | "i8" | "u8" => 8,
         "i2" | "u2" => 2,
         "i1" | "u1" | "b1" => 1,
-        _ => return Err(format!("unsupported dtype '{descr}' (use float32 or an integer type)")),
+        _ => {
+            return Err(format!(
+                "unsupported dtype '{descr}' (use float32 or an integer type)"
+            ));
+        }
     };
     if descr.starts_with('>') && width > 1 {
         return Err("big-endian arrays are not supported".into());
     }
     if data.len() != n * width {
-        return Err(format!("the data holds {} bytes, the shape {shape:?} needs {}", data.len(), n * width));
+        return Err(format!(
+            "the data holds {} bytes, the shape {shape:?} needs {}",
+            data.len(),
+            n * width
+        ));
     }
     let c = data.chunks_exact(width);
     Ok(match &descr[1..] {
-        "f4" => Tensor::f32(shape, c.map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
-        "f8" => Tensor::f32(shape, c.map(|b| f64::from_le_bytes(b.try_into().unwrap_or_default()) as f32).collect()),
-        "i4" => Tensor::i64(shape, c.map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64).collect()),
-        "u4" => Tensor::i64(shape, c.map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64).collect()),
-        "i8" => Tensor::i64(shape, c.map(|b| i64::from_le_bytes(b.try_into().unwrap_or_default())).collect()),
-        "u8" => Tensor::i64(shape, c.map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()) as i64).collect()),
-        "i2" => Tensor::i64(shape, c.map(|b| i16::from_le_bytes([b[0], b[1]]) as i64).collect()),
-        "u2" => Tensor::i64(shape, c.map(|b| u16::from_le_bytes([b[0], b[1]]) as i64).collect()),
+        "f4" => Tensor::f32(
+            shape,
+            c.map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect(),
+        ),
+        "f8" => Tensor::f32(
+            shape,
+            c.map(|b| f64::from_le_bytes(b.try_into().unwrap_or_default()) as f32)
+                .collect(),
+        ),
+        "i4" => Tensor::i64(
+            shape,
+            c.map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64)
+                .collect(),
+        ),
+        "u4" => Tensor::i64(
+            shape,
+            c.map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64)
+                .collect(),
+        ),
+        "i8" => Tensor::i64(
+            shape,
+            c.map(|b| i64::from_le_bytes(b.try_into().unwrap_or_default()))
+                .collect(),
+        ),
+        "u8" => Tensor::i64(
+            shape,
+            c.map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()) as i64)
+                .collect(),
+        ),
+        "i2" => Tensor::i64(
+            shape,
+            c.map(|b| i16::from_le_bytes([b[0], b[1]]) as i64).collect(),
+        ),
+        "u2" => Tensor::i64(
+            shape,
+            c.map(|b| u16::from_le_bytes([b[0], b[1]]) as i64).collect(),
+        ),
         "i1" => Tensor::i64(shape, c.map(|b| b[0] as i8 as i64).collect()),
         _ => Tensor::i64(shape, c.map(|b| b[0] as i64).collect()),
     })
@@ -101,8 +167,15 @@ pub fn parse(bytes: &[u8]) -> Result<Tensor, String> {
 /// Serializes elements (already converted to little-endian bytes) as .npy version 1.0.
 pub fn encode(shape: &[usize], ty: NpyType, data: &[u8]) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let shape_txt = if dims.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
-    let mut header = format!("{{'descr': '{}', 'fortran_order': False, 'shape': {shape_txt}, }}", ty.descr());
+    let shape_txt = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
+    let mut header = format!(
+        "{{'descr': '{}', 'fortran_order': False, 'shape': {shape_txt}, }}",
+        ty.descr()
+    );
     // pad so that the data starts on a 64-byte boundary, header ends with '\n'
     while (10 + header.len() + 1) % 64 != 0 {
         header.push(' ');
@@ -119,6 +192,10 @@ pub fn encode(shape: &[usize], ty: NpyType, data: &[u8]) -> Vec<u8> {
 
 /// Writes an f32 tensor (integer tensors are converted) as a float32 .npy file.
 pub fn write_f32(path: &Path, t: &Tensor) -> Result<()> {
-    let bytes: Vec<u8> = t.to_f32_vec().iter().flat_map(|v| v.to_le_bytes()).collect();
+    let bytes: Vec<u8> = t
+        .to_f32_vec()
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
     std::fs::write(path, encode(&t.shape, NpyType::F32, &bytes)).map_err(|e| Error::io(path, e))
 }

@@ -101,7 +101,10 @@ impl Graph {
         if !taken(hint) {
             return hint.to_string();
         }
-        (1..).map(|i| format!("{hint}_{i}")).find(|n| !taken(n)).unwrap_or_default()
+        (1..)
+            .map(|i| format!("{hint}_{i}"))
+            .find(|n| !taken(n))
+            .unwrap_or_default()
     }
 
     /// The constant data of a value, if it is a constant.

@@ -47,7 +47,11 @@ impl Window {
         }
         let span = padded - extent;
         let s = self.strides[axis];
-        let mut out = if self.ceil_mode { span.div_ceil(s) + 1 } else { span / s + 1 };
+        let mut out = if self.ceil_mode {
+            span.div_ceil(s) + 1
+        } else {
+            span / s + 1
+        };
         // ONNX (like PyTorch) drops a last ceil-mode window that would start inside the end padding.
         if self.ceil_mode && (out - 1) * s >= size + self.pads[axis] {
             out -= 1;
@@ -327,8 +331,14 @@ impl Op {
                 Binary::Mul => "Mul",
                 Binary::Div => "Div",
             },
-            Op::Pool { kind: PoolKind::Max, .. } => "MaxPool",
-            Op::Pool { kind: PoolKind::Average { .. }, .. } => "AveragePool",
+            Op::Pool {
+                kind: PoolKind::Max,
+                ..
+            } => "MaxPool",
+            Op::Pool {
+                kind: PoolKind::Average { .. },
+                ..
+            } => "AveragePool",
             Op::GlobalAvgPool { .. } => "GlobalAveragePool",
             Op::ReduceMean { .. } => "ReduceMean",
             Op::Concat { .. } => "Concat",

@@ -39,8 +39,16 @@ pub fn broadcast(a: &[usize], b: &[usize]) -> R<Vec<usize>> {
     let rank = a.len().max(b.len());
     let mut out = vec![0; rank];
     for i in 0..rank {
-        let da = if i + a.len() >= rank { a[i + a.len() - rank] } else { 1 };
-        let db = if i + b.len() >= rank { b[i + b.len() - rank] } else { 1 };
+        let da = if i + a.len() >= rank {
+            a[i + a.len() - rank]
+        } else {
+            1
+        };
+        let db = if i + b.len() >= rank {
+            b[i + b.len() - rank]
+        } else {
+            1
+        };
         out[i] = match (da, db) {
             (x, y) if x == y => x,
             (1, y) => y,
@@ -52,7 +60,11 @@ pub fn broadcast(a: &[usize], b: &[usize]) -> R<Vec<usize>> {
 }
 
 fn arg<'a>(inputs: &[Option<Arg<'a>>], i: usize, what: &str) -> R<Arg<'a>> {
-    inputs.get(i).copied().flatten().ok_or_else(|| format!("input {i} ({what}) is missing"))
+    inputs
+        .get(i)
+        .copied()
+        .flatten()
+        .ok_or_else(|| format!("input {i} ({what}) is missing"))
 }
 
 fn const_input<'a>(inputs: &[Option<Arg<'a>>], i: usize, what: &str) -> R<Option<&'a Tensor>> {
@@ -78,13 +90,20 @@ pub fn const_floats(inputs: &[Option<Arg<'_>>], i: usize, what: &str) -> R<Optio
 fn rank4<'a>(a: &Arg<'a>, what: &str) -> R<[usize; 4]> {
     match *a.shape {
         [n, c, h, w] => Ok([n, c, h, w]),
-        _ => Err(format!("{what} must be 4-D NCHW (2-D spatial), got shape {:?}", a.shape)),
+        _ => Err(format!(
+            "{what} must be 4-D NCHW (2-D spatial), got shape {:?}",
+            a.shape
+        )),
     }
 }
 
 /// Resolves `auto_pad` into explicit pads for an input of spatial size `hw`; also infers a missing
 /// kernel size from the weights' shape.
-pub fn resolve_window(window: &Window, hw: [usize; 2], kernel_from_weights: Option<[usize; 2]>) -> R<Window> {
+pub fn resolve_window(
+    window: &Window,
+    hw: [usize; 2],
+    kernel_from_weights: Option<[usize; 2]>,
+) -> R<Window> {
     let mut w = window.clone();
     if w.kernel == [0, 0] {
         w.kernel = kernel_from_weights.ok_or("kernel_shape is missing")?;
@@ -104,7 +123,11 @@ pub fn resolve_window(window: &Window, hw: [usize; 2], kernel_from_weights: Opti
                     let extent = w.dilations[axis] * (w.kernel[axis] - 1) + 1;
                     let total = ((out - 1) * w.strides[axis] + extent).saturating_sub(hw[axis]);
                     let small = total / 2;
-                    if w.auto_pad == AutoPad::SameUpper { (small, total - small) } else { (total - small, small) }
+                    if w.auto_pad == AutoPad::SameUpper {
+                        (small, total - small)
+                    } else {
+                        (total - small, small)
+                    }
                 }
             };
             w.pads[axis] = begin;
@@ -120,7 +143,10 @@ fn window_output(w: &Window, h: usize, wd: usize) -> R<[usize; 2]> {
     let ow = w.output_size(1, wd);
     match (oh, ow) {
         (Some(oh), Some(ow)) => Ok([oh, ow]),
-        _ => Err(format!("window {:?} with pads {:?} does not fit input {h}x{wd}", w.kernel, w.pads)),
+        _ => Err(format!(
+            "window {:?} with pads {:?} does not fit input {h}x{wd}",
+            w.kernel, w.pads
+        )),
     }
 }
 
@@ -128,18 +154,29 @@ fn window_output(w: &Window, h: usize, wd: usize) -> R<[usize; 2]> {
 /// size). Ops without such attributes are returned unchanged.
 pub fn resolve_op(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Op> {
     match op {
-        Op::Conv { window, group, activation } => {
+        Op::Conv {
+            window,
+            group,
+            activation,
+        } => {
             let x = rank4(&arg(inputs, 0, "X")?, "X")?;
             let w = arg(inputs, 1, "W")?;
             let kw = match *w.shape {
                 [_, _, kh, kw] => Some([kh, kw]),
                 _ => None,
             };
-            Ok(Op::Conv { window: resolve_window(window, [x[2], x[3]], kw)?, group: *group, activation: activation.clone() })
+            Ok(Op::Conv {
+                window: resolve_window(window, [x[2], x[3]], kw)?,
+                group: *group,
+                activation: activation.clone(),
+            })
         }
         Op::Pool { kind, window } => {
             let x = rank4(&arg(inputs, 0, "X")?, "X")?;
-            Ok(Op::Pool { kind: *kind, window: resolve_window(window, [x[2], x[3]], None)? })
+            Ok(Op::Pool {
+                kind: *kind,
+                window: resolve_window(window, [x[2], x[3]], None)?,
+            })
         }
         other => Ok(other.clone()),
     }
@@ -152,20 +189,34 @@ pub fn resize_output(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<(Vec<usize>, 
     match (scales, sizes) {
         (Some(s), None) => {
             if s.len() != x.len() {
-                return Err(format!("scales has {} entries for a rank-{} input", s.len(), x.len()));
+                return Err(format!(
+                    "scales has {} entries for a rank-{} input",
+                    s.len(),
+                    x.len()
+                ));
             }
             if s.iter().any(|&v| !(v > 0.0 && v.is_finite())) {
                 return Err(format!("scales {s:?} must be positive"));
             }
-            let out = x.iter().zip(&s).map(|(&d, &f)| (d as f32 * f).floor() as usize).collect();
+            let out = x
+                .iter()
+                .zip(&s)
+                .map(|(&d, &f)| (d as f32 * f).floor() as usize)
+                .collect();
             Ok((out, s))
         }
         (None, Some(z)) => {
             if z.len() != x.len() || z.iter().any(|&v| v <= 0) {
-                return Err(format!("sizes {z:?} must give one positive size per input dim"));
+                return Err(format!(
+                    "sizes {z:?} must give one positive size per input dim"
+                ));
             }
             let out: Vec<usize> = z.iter().map(|&v| v as usize).collect();
-            let s = out.iter().zip(x).map(|(&o, &i)| o as f32 / i as f32).collect();
+            let s = out
+                .iter()
+                .zip(x)
+                .map(|(&o, &i)| o as f32 / i as f32)
+                .collect();
             Ok((out, s))
         }
         (Some(_), Some(_)) => Err("only one of scales and sizes may be given".into()),
@@ -184,19 +235,26 @@ pub fn reshape_target(x: &[usize], target: &[i64], allowzero: bool) -> R<Vec<usi
                 infer_at = Some(i);
                 out.push(1);
             }
-            0 if !allowzero => out.push(*x.get(i).ok_or(format!("shape {target:?}: 0 at {i} has no input dim to copy"))?),
+            0 if !allowzero => out.push(*x.get(i).ok_or(format!(
+                "shape {target:?}: 0 at {i} has no input dim to copy"
+            ))?),
             d if d >= 0 => out.push(d as usize),
             _ => return Err(format!("shape {target:?} is not a valid Reshape target")),
         }
     }
-    let known = out.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or(format!("shape {target:?} is too large"))?;
+    let known = out
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .ok_or(format!("shape {target:?} is too large"))?;
     if let Some(i) = infer_at {
-        if known == 0 || total % known != 0 {
+        if known == 0 || !total.is_multiple_of(known) {
             return Err(format!("cannot reshape {x:?} to {target:?}"));
         }
         out[i] = total / known;
     } else if known != total {
-        return Err(format!("cannot reshape {x:?} ({total} elements) to {target:?}"));
+        return Err(format!(
+            "cannot reshape {x:?} ({total} elements) to {target:?}"
+        ));
     }
     Ok(out)
 }
@@ -223,12 +281,19 @@ pub fn slice_ranges(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<Vec<(i64, i64,
         let (start, end) = if step > 0 {
             (clampi(fix(starts[k]), 0, dim), clampi(fix(ends[k]), 0, dim))
         } else {
-            (clampi(fix(starts[k]), 0, dim - 1), clampi(fix(ends[k]), -1, dim - 1))
+            (
+                clampi(fix(starts[k]), 0, dim - 1),
+                clampi(fix(ends[k]), -1, dim - 1),
+            )
         };
         // i128: steps and bounds come from the model and may be anywhere in i64
         let (s128, e128, st128) = (start as i128, end as i128, step as i128);
         let count = if step > 0 {
-            if e128 > s128 { (e128 - s128 + st128 - 1) / st128 } else { 0 }
+            if e128 > s128 {
+                (e128 - s128 + st128 - 1) / st128
+            } else {
+                0
+            }
         } else if s128 > e128 {
             (s128 - e128 - st128 - 1) / -st128
         } else {
@@ -244,7 +309,10 @@ fn axes_of(inputs: &[Option<Arg<'_>>], i: usize, rank: usize) -> R<Option<Vec<us
     match const_ints(inputs, i, "axes")? {
         None => Ok(None),
         Some(a) => {
-            let mut v = a.iter().map(|&x| normalize_axis(x, rank)).collect::<R<Vec<_>>>()?;
+            let mut v = a
+                .iter()
+                .map(|&x| normalize_axis(x, rank))
+                .collect::<R<Vec<_>>>()?;
             v.sort_unstable();
             if v.windows(2).any(|p| p[0] == p[1]) {
                 return Err(format!("axes {a:?} repeat an axis"));
@@ -266,10 +334,17 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             let [m, cg, kh, kw] = rank4(&w, "W")?;
             let g = *group;
             if g == 0 || c % g != 0 || m % g != 0 || cg * g != c {
-                return Err(format!("group {g} does not fit input channels {c} and weights {:?}", w.shape));
+                return Err(format!(
+                    "group {g} does not fit input channels {c} and weights {:?}",
+                    w.shape
+                ));
             }
             if [kh, kw] != window.kernel {
-                return Err(format!("kernel_shape {:?} differs from the weights' {:?}", window.kernel, [kh, kw]));
+                return Err(format!(
+                    "kernel_shape {:?} differs from the weights' {:?}",
+                    window.kernel,
+                    [kh, kw]
+                ));
             }
             if let Some(b) = inputs.get(2).copied().flatten()
                 && b.shape != [m]
@@ -287,14 +362,29 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             let [oh, ow] = window_output(window, h, wd)?;
             f(vec![n, c, oh, ow])
         }
-        Op::Gemm { trans_a, trans_b, .. } => {
+        Op::Gemm {
+            trans_a, trans_b, ..
+        } => {
             let b = arg(inputs, 1, "B")?;
             let (a2, b2) = match (x.shape, b.shape) {
                 ([a0, a1], [b0, b1]) => ([*a0, *a1], [*b0, *b1]),
-                _ => return Err(format!("Gemm needs 2-D A and B, got {:?} and {:?}", x.shape, b.shape)),
+                _ => {
+                    return Err(format!(
+                        "Gemm needs 2-D A and B, got {:?} and {:?}",
+                        x.shape, b.shape
+                    ));
+                }
             };
-            let (m, k) = if *trans_a { (a2[1], a2[0]) } else { (a2[0], a2[1]) };
-            let (k2, n) = if *trans_b { (b2[1], b2[0]) } else { (b2[0], b2[1]) };
+            let (m, k) = if *trans_a {
+                (a2[1], a2[0])
+            } else {
+                (a2[0], a2[1])
+            };
+            let (k2, n) = if *trans_b {
+                (b2[1], b2[0])
+            } else {
+                (b2[0], b2[1])
+            };
             if k != k2 {
                 return Err(format!("inner dimensions differ: {k} vs {k2}"));
             }
@@ -325,14 +415,25 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
         Op::Unary(_) | Op::Clip | Op::Identity => Ok(vec![(x.shape.to_vec(), x.dtype)]),
         Op::Binary(_) => {
             let b = arg(inputs, 1, "B")?;
-            let dt = if x.dtype == DType::F32 || b.dtype == DType::F32 { DType::F32 } else { DType::I64 };
+            let dt = if x.dtype == DType::F32 || b.dtype == DType::F32 {
+                DType::F32
+            } else {
+                DType::I64
+            };
             Ok(vec![(broadcast(x.shape, b.shape)?, dt)])
         }
         Op::GlobalAvgPool { keepdims } => {
             let [n, c, _, _] = rank4(&x, "X")?;
-            f(if *keepdims { vec![n, c, 1, 1] } else { vec![n, c] })
+            f(if *keepdims {
+                vec![n, c, 1, 1]
+            } else {
+                vec![n, c]
+            })
         }
-        Op::ReduceMean { keepdims, noop_with_empty_axes } => {
+        Op::ReduceMean {
+            keepdims,
+            noop_with_empty_axes,
+        } => {
             let rank = x.shape.len();
             let axes = match axes_of(inputs, 1, rank)? {
                 Some(a) if !a.is_empty() => a,
@@ -357,9 +458,16 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             for (i, inp) in inputs.iter().enumerate() {
                 let inp = inp.ok_or(format!("input {i} is missing"))?;
                 if inp.shape.len() != rank
-                    || inp.shape.iter().enumerate().any(|(d, &s)| d != a && s != x.shape[d])
+                    || inp
+                        .shape
+                        .iter()
+                        .enumerate()
+                        .any(|(d, &s)| d != a && s != x.shape[d])
                 {
-                    return Err(format!("input {i} shape {:?} does not match {:?} off axis {a}", inp.shape, x.shape));
+                    return Err(format!(
+                        "input {i} shape {:?} does not match {:?} off axis {a}",
+                        inp.shape, x.shape
+                    ));
                 }
                 if inp.dtype != x.dtype {
                     return Err("inputs must have one element type".into());
@@ -370,7 +478,7 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
         }
         Op::Resize { coord, .. } => {
             let (out, _) = resize_output(x.shape, inputs)?;
-            if *coord == CoordMode::AlignCorners && out.iter().any(|&d| d == 0) {
+            if *coord == CoordMode::AlignCorners && out.contains(&0) {
                 return Err("output size 0".into());
             }
             Ok(vec![(out, x.dtype)])
@@ -381,9 +489,17 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
         }
         Op::Transpose { perm } => {
             let rank = x.shape.len();
-            let perm: Vec<usize> = if perm.is_empty() { (0..rank).rev().collect() } else { perm.clone() };
+            let perm: Vec<usize> = if perm.is_empty() {
+                (0..rank).rev().collect()
+            } else {
+                perm.clone()
+            };
             let mut seen = vec![false; rank];
-            if perm.len() != rank || perm.iter().any(|&p| p >= rank || std::mem::replace(&mut seen[p], true)) {
+            if perm.len() != rank
+                || perm
+                    .iter()
+                    .any(|&p| p >= rank || std::mem::replace(&mut seen[p], true))
+            {
                 return Err(format!("perm {perm:?} is not a permutation of {rank} axes"));
             }
             Ok(vec![(perm.iter().map(|&p| x.shape[p]).collect(), x.dtype)])
@@ -406,8 +522,15 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
         }
         Op::Flatten { axis } => {
             let rank = x.shape.len();
-            let a = if *axis == rank as i64 { rank } else { normalize_axis(*axis, rank)? };
-            Ok(vec![(vec![numel(&x.shape[..a]), numel(&x.shape[a..])], x.dtype)])
+            let a = if *axis == rank as i64 {
+                rank
+            } else {
+                normalize_axis(*axis, rank)?
+            };
+            Ok(vec![(
+                vec![numel(&x.shape[..a]), numel(&x.shape[a..])],
+                x.dtype,
+            )])
         }
         Op::Squeeze => {
             let rank = x.shape.len();
@@ -416,7 +539,12 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
                     if let Some(&a) = axes.iter().find(|&&a| x.shape[a] != 1) {
                         return Err(format!("cannot squeeze axis {a} of size {}", x.shape[a]));
                     }
-                    x.shape.iter().enumerate().filter(|(i, _)| !axes.contains(i)).map(|(_, &d)| d).collect()
+                    x.shape
+                        .iter()
+                        .enumerate()
+                        .filter(|(i, _)| !axes.contains(i))
+                        .map(|(_, &d)| d)
+                        .collect()
                 }
                 None => x.shape.iter().copied().filter(|&d| d != 1).collect(),
             };
@@ -427,7 +555,15 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             let rank = x.shape.len() + raw.len();
             let axes = axes_of(inputs, 1, rank)?.unwrap_or_default();
             let mut rest = x.shape.iter();
-            let out = (0..rank).map(|i| if axes.contains(&i) { 1 } else { *rest.next().unwrap_or(&1) }).collect();
+            let out = (0..rank)
+                .map(|i| {
+                    if axes.contains(&i) {
+                        1
+                    } else {
+                        *rest.next().unwrap_or(&1)
+                    }
+                })
+                .collect();
             Ok(vec![(out, x.dtype)])
         }
         Op::Shape { start, end } => {
@@ -442,7 +578,10 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             out.extend_from_slice(&x.shape[a + 1..]);
             Ok(vec![(out, x.dtype)])
         }
-        Op::Slice => Ok(vec![(slice_ranges(x.shape, inputs)?.iter().map(|r| r.2).collect(), x.dtype)]),
+        Op::Slice => Ok(vec![(
+            slice_ranges(x.shape, inputs)?.iter().map(|r| r.2).collect(),
+            x.dtype,
+        )]),
         Op::Cast { to } => Ok(vec![(x.shape.to_vec(), *to)]),
         Op::ConstantOfShape { dtype, .. } => {
             let s = const_ints(inputs, 0, "shape")?.ok_or("shape is missing")?;
@@ -454,9 +593,17 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
     }?;
     for (shape, _) in &out {
         // bound every dimension too: a zero elsewhere would hide a gigantic one from the product
-        let n = shape.iter().try_fold(1usize, |acc, &d| if d > MAX_ELEMENTS { None } else { acc.checked_mul(d) });
+        let n = shape.iter().try_fold(1usize, |acc, &d| {
+            if d > MAX_ELEMENTS {
+                None
+            } else {
+                acc.checked_mul(d)
+            }
+        });
         if n.is_none_or(|n| n > MAX_ELEMENTS) {
-            return Err(format!("output shape {shape:?} exceeds nfc's limit of {MAX_ELEMENTS} elements"));
+            return Err(format!(
+                "output shape {shape:?} exceeds nfc's limit of {MAX_ELEMENTS} elements"
+            ));
         }
     }
     Ok(out)
@@ -474,11 +621,18 @@ pub fn pad_amounts(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<Vec<i64>> {
     let rank = x.len();
     let pads = const_ints(inputs, 1, "pads")?.ok_or("pads is missing")?;
     let axes = match const_ints(inputs, 3, "axes")? {
-        Some(a) => a.iter().map(|&v| normalize_axis(v, rank)).collect::<R<Vec<_>>>()?,
+        Some(a) => a
+            .iter()
+            .map(|&v| normalize_axis(v, rank))
+            .collect::<R<Vec<_>>>()?,
         None => (0..rank).collect(),
     };
     if pads.len() != 2 * axes.len() {
-        return Err(format!("pads has {} entries, expected {}", pads.len(), 2 * axes.len()));
+        return Err(format!(
+            "pads has {} entries, expected {}",
+            pads.len(),
+            2 * axes.len()
+        ));
     }
     let mut full = vec![0; 2 * rank];
     for (k, &a) in axes.iter().enumerate() {
@@ -493,8 +647,16 @@ pub fn matmul_shape(a: &[usize], b: &[usize]) -> R<Vec<usize>> {
     if a.is_empty() || b.is_empty() {
         return Err("MatMul inputs must not be scalars".into());
     }
-    let a2 = if a.len() == 1 { vec![1, a[0]] } else { a.to_vec() };
-    let b2 = if b.len() == 1 { vec![b[0], 1] } else { b.to_vec() };
+    let a2 = if a.len() == 1 {
+        vec![1, a[0]]
+    } else {
+        a.to_vec()
+    };
+    let b2 = if b.len() == 1 {
+        vec![b[0], 1]
+    } else {
+        b.to_vec()
+    };
     let (m, k) = (a2[a2.len() - 2], a2[a2.len() - 1]);
     let (k2, n) = (b2[b2.len() - 2], b2[b2.len() - 1]);
     if k != k2 {

@@ -57,13 +57,19 @@ impl Tensor {
     /// A float tensor. The caller guarantees `data.len() == numel(&shape)`.
     pub fn f32(shape: Vec<usize>, data: Vec<f32>) -> Tensor {
         debug_assert_eq!(numel(&shape), data.len());
-        Tensor { shape, data: TensorData::F32(data) }
+        Tensor {
+            shape,
+            data: TensorData::F32(data),
+        }
     }
 
     /// An integer tensor. The caller guarantees `data.len() == numel(&shape)`.
     pub fn i64(shape: Vec<usize>, data: Vec<i64>) -> Tensor {
         debug_assert_eq!(numel(&shape), data.len());
-        Tensor { shape, data: TensorData::I64(data) }
+        Tensor {
+            shape,
+            data: TensorData::I64(data),
+        }
     }
 
     /// A float tensor of zeros.
@@ -128,6 +134,9 @@ impl Tensor {
     /// The same elements under another shape with the same element count.
     pub fn reshaped(&self, shape: Vec<usize>) -> Tensor {
         debug_assert_eq!(numel(&shape), self.len());
-        Tensor { shape, data: self.data.clone() }
+        Tensor {
+            shape,
+            data: self.data.clone(),
+        }
     }
 }

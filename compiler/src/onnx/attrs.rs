@@ -15,13 +15,17 @@ type R<T> = Result<T, String>;
 impl<'a> Attrs<'a> {
     /// Indexes the attributes of a node.
     pub fn new(list: &'a [AttributeProto]) -> Attrs<'a> {
-        Attrs { map: list.iter().map(|a| (a.name.as_str(), a)).collect() }
+        Attrs {
+            map: list.iter().map(|a| (a.name.as_str(), a)).collect(),
+        }
     }
 
     fn get(&self, name: &str, ty: AttributeType) -> R<Option<&'a AttributeProto>> {
         match self.map.get(name) {
             None => Ok(None),
-            Some(a) if a.r#type == ty as i32 || a.r#type == AttributeType::Undefined as i32 => Ok(Some(a)),
+            Some(a) if a.r#type == ty as i32 || a.r#type == AttributeType::Undefined as i32 => {
+                Ok(Some(a))
+            }
             Some(a) => Err(format!(
                 "attribute '{name}' has type {:?}, expected {ty:?}",
                 AttributeType::try_from(a.r#type).unwrap_or(AttributeType::Undefined)
@@ -46,7 +50,9 @@ impl<'a> Attrs<'a> {
 
     /// A FLOAT attribute with a default.
     pub fn float_or(&self, name: &str, default: f32) -> R<f32> {
-        Ok(self.get(name, AttributeType::Float)?.map_or(default, |a| a.f))
+        Ok(self
+            .get(name, AttributeType::Float)?
+            .map_or(default, |a| a.f))
     }
 
     /// A FLOAT attribute.
@@ -61,14 +67,17 @@ impl<'a> Attrs<'a> {
 
     /// A FLOATS attribute.
     pub fn floats(&self, name: &str) -> R<Option<Vec<f32>>> {
-        Ok(self.get(name, AttributeType::Floats)?.map(|a| a.floats.clone()))
+        Ok(self
+            .get(name, AttributeType::Floats)?
+            .map(|a| a.floats.clone()))
     }
 
     /// A STRING attribute (UTF-8) with a default.
     pub fn string_or(&self, name: &str, default: &str) -> R<String> {
         match self.get(name, AttributeType::String)? {
             None => Ok(default.to_string()),
-            Some(a) => String::from_utf8(a.s.clone()).map_err(|_| format!("attribute '{name}' is not UTF-8")),
+            Some(a) => String::from_utf8(a.s.clone())
+                .map_err(|_| format!("attribute '{name}' is not UTF-8")),
         }
     }
 
@@ -77,7 +86,9 @@ impl<'a> Attrs<'a> {
         match self.get(name, AttributeType::Tensor)? {
             None => Ok(None),
             Some(a) => {
-                let t = a.t.as_ref().ok_or(format!("attribute '{name}' has no tensor"))?;
+                let t =
+                    a.t.as_ref()
+                        .ok_or(format!("attribute '{name}' has no tensor"))?;
                 Ok(Some(crate::onnx::tensor::decode(t)?))
             }
         }
@@ -89,7 +100,9 @@ impl<'a> Attrs<'a> {
             None => Ok(None),
             Some(v) => {
                 if v.len() != len || v.iter().any(|&x| !(0..=1 << 20).contains(&x)) {
-                    return Err(format!("attribute '{name}' = {v:?} must have {len} non-negative entries"));
+                    return Err(format!(
+                        "attribute '{name}' = {v:?} must have {len} non-negative entries"
+                    ));
                 }
                 Ok(Some(v.iter().map(|&x| x as usize).collect()))
             }

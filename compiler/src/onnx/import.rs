@@ -15,8 +15,8 @@ use super::attrs::Attrs;
 use super::proto::{ModelProto, NodeProto, tensor_shape_proto::dimension, type_proto};
 use crate::error::{Error, Result};
 use crate::ir::{
-    self, AutoPad, Binary, CoordMode, DType, Graph, NearestMode, Node, Op, PadMode, PoolKind, ResizeMode, Tensor, Unary,
-    Value, ValueId, Window,
+    self, AutoPad, Binary, CoordMode, DType, Graph, NearestMode, Node, Op, PadMode, PoolKind,
+    ResizeMode, Tensor, Unary, Value, ValueId, Window,
 };
 
 /// Options that change how a model is imported.
@@ -28,10 +28,42 @@ pub struct ImportOptions {
 
 /// The ONNX operators (default domain) nfc imports.
 pub const SUPPORTED_OPS: &[&str] = &[
-    "Add", "AveragePool", "BatchNormalization", "Cast", "Clip", "Concat", "Constant", "ConstantOfShape", "Conv", "Div",
-    "Dropout", "Flatten", "Gather", "Gemm", "GlobalAveragePool", "HardSigmoid", "Identity", "LeakyRelu", "MatMul", "MaxPool",
-    "Mul", "Pad", "ReduceMean", "Relu", "Reshape", "Resize", "Shape", "Sigmoid", "Slice", "Softmax", "Squeeze", "Sub",
-    "Tanh", "Transpose", "Unsqueeze", "Upsample",
+    "Add",
+    "AveragePool",
+    "BatchNormalization",
+    "Cast",
+    "Clip",
+    "Concat",
+    "Constant",
+    "ConstantOfShape",
+    "Conv",
+    "Div",
+    "Dropout",
+    "Flatten",
+    "Gather",
+    "Gemm",
+    "GlobalAveragePool",
+    "HardSigmoid",
+    "Identity",
+    "LeakyRelu",
+    "MatMul",
+    "MaxPool",
+    "Mul",
+    "Pad",
+    "ReduceMean",
+    "Relu",
+    "Reshape",
+    "Resize",
+    "Shape",
+    "Sigmoid",
+    "Slice",
+    "Softmax",
+    "Squeeze",
+    "Sub",
+    "Tanh",
+    "Transpose",
+    "Unsqueeze",
+    "Upsample",
 ];
 
 /// Oldest and newest default-domain opset nfc accepts.
@@ -45,11 +77,15 @@ pub fn load(path: &Path, opts: &ImportOptions) -> Result<Graph> {
 
 /// Imports a model from its serialized bytes; `file` names it in error messages.
 pub fn import_bytes(bytes: &[u8], file: &str, opts: &ImportOptions) -> Result<Graph> {
-    let malformed = |msg: String| Error::Malformed { file: file.to_string(), msg };
+    let malformed = |msg: String| Error::Malformed {
+        file: file.to_string(),
+        msg,
+    };
     if bytes.is_empty() {
         return Err(malformed("the file is empty".into()));
     }
-    let model = ModelProto::decode(bytes).map_err(|e| malformed(format!("not an ONNX protobuf ({e})")))?;
+    let model =
+        ModelProto::decode(bytes).map_err(|e| malformed(format!("not an ONNX protobuf ({e})")))?;
     let mut opset = None;
     for o in &model.opset_import {
         match o.domain.as_str() {
@@ -57,45 +93,104 @@ pub fn import_bytes(bytes: &[u8], file: &str, opts: &ImportOptions) -> Result<Gr
             _ => {}
         }
     }
-    let opset = opset.ok_or_else(|| malformed("the model imports no default-domain (ai.onnx) opset".into()))?;
+    let opset = opset
+        .ok_or_else(|| malformed("the model imports no default-domain (ai.onnx) opset".into()))?;
     if !(OPSET_RANGE.0..=OPSET_RANGE.1).contains(&opset) {
         return Err(malformed(format!(
             "opset {opset} is outside the range nfc supports ({} to {}); convert the model with onnx.version_converter",
             OPSET_RANGE.0, OPSET_RANGE.1
         )));
     }
-    let graph = model.graph.as_ref().ok_or_else(|| malformed("the model has no graph".into()))?;
-    let mut b = Builder { file, opset, g: Graph { name: graph.name.clone(), source: file.into(), opset, ..Default::default() }, by_name: HashMap::new() };
+    let graph = model
+        .graph
+        .as_ref()
+        .ok_or_else(|| malformed("the model has no graph".into()))?;
+    let mut b = Builder {
+        file,
+        opset,
+        g: Graph {
+            name: graph.name.clone(),
+            source: file.into(),
+            opset,
+            ..Default::default()
+        },
+        by_name: HashMap::new(),
+    };
 
     for init in &graph.initializer {
         let t = super::tensor::decode(init).map_err(|m| malformed(format!("initializer: {m}")))?;
-        b.define(&init.name, Value { name: init.name.clone(), shape: t.shape.clone(), dtype: t.dtype(), constant: Some(t) })?;
+        b.define(
+            &init.name,
+            Value {
+                name: init.name.clone(),
+                shape: t.shape.clone(),
+                dtype: t.dtype(),
+                constant: Some(t),
+            },
+        )?;
     }
-    let runtime_inputs: Vec<_> = graph.input.iter().filter(|i| !b.by_name.contains_key(&i.name)).collect();
-    if let Some(name) = opts.input_shapes.keys().find(|k| !runtime_inputs.iter().any(|i| &i.name == *k)) {
+    let runtime_inputs: Vec<_> = graph
+        .input
+        .iter()
+        .filter(|i| !b.by_name.contains_key(&i.name))
+        .collect();
+    if let Some(name) = opts
+        .input_shapes
+        .keys()
+        .find(|k| !runtime_inputs.iter().any(|i| &i.name == *k))
+    {
         let names: Vec<&str> = runtime_inputs.iter().map(|i| i.name.as_str()).collect();
-        return Err(Error::Usage(format!("--input-shape names '{name}', which is not an input of {file} (its inputs: {})", names.join(", "))));
+        return Err(Error::Usage(format!(
+            "--input-shape names '{name}', which is not an input of {file} (its inputs: {})",
+            names.join(", ")
+        )));
     }
     // old exporters list initializers among the inputs: those are not runtime inputs
     for input in runtime_inputs {
         let (shape, dtype) = input_type(input, opts, file)?;
-        let id = b.define(&input.name, Value { name: input.name.clone(), shape, dtype, constant: None })?;
+        let id = b.define(
+            &input.name,
+            Value {
+                name: input.name.clone(),
+                shape,
+                dtype,
+                constant: None,
+            },
+        )?;
         b.g.inputs.push(id);
     }
     // every node output is a value; then every node input must name a value
     for node in &graph.node {
         for out in node.output.iter().filter(|o| !o.is_empty()) {
-            b.define(out, Value { name: out.clone(), shape: vec![], dtype: DType::F32, constant: None })?;
+            b.define(
+                out,
+                Value {
+                    name: out.clone(),
+                    shape: vec![],
+                    dtype: DType::F32,
+                    constant: None,
+                },
+            )?;
         }
     }
     let order = topological_order(&graph.node, &b.by_name, file)?;
-    let used: HashSet<&str> =
-        graph.node.iter().flat_map(|n| n.input.iter()).chain(graph.output.iter().map(|o| &o.name)).map(|s| s.as_str()).collect();
+    let used: HashSet<&str> = graph
+        .node
+        .iter()
+        .flat_map(|n| n.input.iter())
+        .chain(graph.output.iter().map(|o| &o.name))
+        .map(|s| s.as_str())
+        .collect();
     for &i in &order {
         b.node(&graph.node[i], i, &used)?;
     }
     for out in &graph.output {
-        let id = *b.by_name.get(&out.name).ok_or_else(|| malformed(format!("graph output '{}' is not produced by any node", out.name)))?;
+        let id = *b.by_name.get(&out.name).ok_or_else(|| {
+            malformed(format!(
+                "graph output '{}' is not produced by any node",
+                out.name
+            ))
+        })?;
         b.g.outputs.push(id);
     }
     if b.g.outputs.is_empty() {
@@ -107,28 +202,46 @@ pub fn import_bytes(bytes: &[u8], file: &str, opts: &ImportOptions) -> Result<Gr
 }
 
 /// Shape and type of a graph input, with `--input-shape` applied.
-fn input_type(input: &super::proto::ValueInfoProto, opts: &ImportOptions, file: &str) -> Result<(Vec<usize>, DType)> {
+fn input_type(
+    input: &super::proto::ValueInfoProto,
+    opts: &ImportOptions,
+    file: &str,
+) -> Result<(Vec<usize>, DType)> {
     let name = &input.name;
     let tt = match input.r#type.as_ref().and_then(|t| t.value.as_ref()) {
         Some(type_proto::Value::TensorType(tt)) => tt,
-        None => return Err(Error::Malformed { file: file.into(), msg: format!("graph input '{name}' has no tensor type") }),
+        None => {
+            return Err(Error::Malformed {
+                file: file.into(),
+                msg: format!("graph input '{name}' has no tensor type"),
+            });
+        }
     };
     let dtype = match tt.elem_type {
         1 | 10 | 11 | 16 => DType::F32,
         2..=7 | 9 | 12 | 13 => DType::I64,
-        t => return Err(Error::Malformed { file: file.into(), msg: format!("graph input '{name}' has unsupported element type {t}") }),
+        t => {
+            return Err(Error::Malformed {
+                file: file.into(),
+                msg: format!("graph input '{name}' has unsupported element type {t}"),
+            });
+        }
     };
     if let Some(s) = opts.input_shapes.get(name) {
         return Ok((s.clone(), dtype));
     }
     let dims = tt.shape.as_ref().map(|s| s.dim.as_slice()).unwrap_or(&[]);
     if tt.shape.is_none() {
-        return Err(Error::Usage(format!("{file}: graph input '{name}' has no shape; give one with --input-shape {name}=1x1x112x160")));
+        return Err(Error::Usage(format!(
+            "{file}: graph input '{name}' has no shape; give one with --input-shape {name}=1x1x112x160"
+        )));
     }
     let mut shape = Vec::new();
     for d in dims {
         match d.value {
-            Some(dimension::Value::DimValue(v)) if (1..=1 << 20).contains(&v) => shape.push(v as usize),
+            Some(dimension::Value::DimValue(v)) if (1..=1 << 20).contains(&v) => {
+                shape.push(v as usize)
+            }
             ref other => {
                 let what = match other {
                     Some(dimension::Value::DimParam(p)) => format!("a dynamic dimension '{p}'"),
@@ -143,14 +256,21 @@ fn input_type(input: &super::proto::ValueInfoProto, opts: &ImportOptions, file: 
     }
     let n = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
     if n.is_none_or(|n| n > ir::shape::MAX_ELEMENTS) {
-        return Err(Error::Malformed { file: file.into(), msg: format!("graph input '{name}' with shape {shape:?} is too large") });
+        return Err(Error::Malformed {
+            file: file.into(),
+            msg: format!("graph input '{name}' with shape {shape:?} is too large"),
+        });
     }
     Ok((shape, dtype))
 }
 
 /// Node indices in an order where every producer comes before its consumers (petgraph's toposort),
 /// or an error naming a node on a cycle.
-fn topological_order(nodes: &[NodeProto], by_name: &HashMap<String, ValueId>, file: &str) -> Result<Vec<usize>> {
+fn topological_order(
+    nodes: &[NodeProto],
+    by_name: &HashMap<String, ValueId>,
+    file: &str,
+) -> Result<Vec<usize>> {
     let mut producer: HashMap<&str, usize> = HashMap::new();
     for (i, n) in nodes.iter().enumerate() {
         for o in n.output.iter().filter(|o| !o.is_empty()) {
@@ -176,14 +296,27 @@ fn topological_order(nodes: &[NodeProto], by_name: &HashMap<String, ValueId>, fi
             }
         }
     }
-    petgraph::algo::toposort(&dag, None).map(|o| o.into_iter().map(|ix| dag[ix]).collect()).map_err(|cycle| {
-        let i = dag[cycle.node_id()];
-        Error::Malformed { file: file.into(), msg: format!("the graph has a cycle through node '{}' ({})", node_name(&nodes[i], i), nodes[i].op_type) }
-    })
+    petgraph::algo::toposort(&dag, None)
+        .map(|o| o.into_iter().map(|ix| dag[ix]).collect())
+        .map_err(|cycle| {
+            let i = dag[cycle.node_id()];
+            Error::Malformed {
+                file: file.into(),
+                msg: format!(
+                    "the graph has a cycle through node '{}' ({})",
+                    node_name(&nodes[i], i),
+                    nodes[i].op_type
+                ),
+            }
+        })
 }
 
 fn node_name(n: &NodeProto, index: usize) -> String {
-    if n.name.is_empty() { format!("{}_{index}", n.op_type.to_lowercase()) } else { n.name.clone() }
+    if n.name.is_empty() {
+        format!("{}_{index}", n.op_type.to_lowercase())
+    } else {
+        n.name.clone()
+    }
 }
 
 struct Builder<'f> {
@@ -196,10 +329,16 @@ struct Builder<'f> {
 impl Builder<'_> {
     fn define(&mut self, name: &str, value: Value) -> Result<ValueId> {
         if name.is_empty() {
-            return Err(Error::Malformed { file: self.file.into(), msg: "a tensor has an empty name".into() });
+            return Err(Error::Malformed {
+                file: self.file.into(),
+                msg: "a tensor has an empty name".into(),
+            });
         }
         if self.by_name.contains_key(name) {
-            return Err(Error::Malformed { file: self.file.into(), msg: format!("the name '{name}' is defined twice") });
+            return Err(Error::Malformed {
+                file: self.file.into(),
+                msg: format!("the name '{name}' is defined twice"),
+            });
         }
         let id = self.g.add_value(value);
         self.by_name.insert(name.to_string(), id);
@@ -213,7 +352,12 @@ impl Builder<'_> {
     fn node(&mut self, n: &NodeProto, index: usize, used: &HashSet<&str>) -> Result<()> {
         let name = node_name(n, index);
         let (file, opset) = (self.file, self.opset);
-        let err = |msg: String| Error::Node { file: file.into(), node: name.clone(), op: n.op_type.clone(), msg };
+        let err = |msg: String| Error::Node {
+            file: file.into(),
+            node: name.clone(),
+            op: n.op_type.clone(),
+            msg,
+        };
         let unsupported = |msg: String| Error::Unsupported {
             file: file.into(),
             node: name.clone(),
@@ -223,7 +367,10 @@ impl Builder<'_> {
             msg,
         };
         if !(n.domain.is_empty() || n.domain == "ai.onnx") {
-            return Err(unsupported(format!("only the default ONNX domain is supported; supported operators: {}", SUPPORTED_OPS.join(", "))));
+            return Err(unsupported(format!(
+                "only the default ONNX domain is supported; supported operators: {}",
+                SUPPORTED_OPS.join(", ")
+            )));
         }
         let first = match n.output.first().filter(|o| !o.is_empty()) {
             Some(o) => self.by_name[o.as_str()],
@@ -231,10 +378,22 @@ impl Builder<'_> {
         };
         for extra in n.output.iter().skip(1).filter(|o| !o.is_empty()) {
             if used.contains(extra.as_str()) {
-                return Err(unsupported(format!("only the first output is supported, but '{extra}' is used")));
+                return Err(unsupported(format!(
+                    "only the first output is supported, but '{extra}' is used"
+                )));
             }
         }
-        let inputs: Vec<Option<ValueId>> = n.input.iter().map(|s| if s.is_empty() { None } else { Some(self.by_name[s.as_str()]) }).collect();
+        let inputs: Vec<Option<ValueId>> = n
+            .input
+            .iter()
+            .map(|s| {
+                if s.is_empty() {
+                    None
+                } else {
+                    Some(self.by_name[s.as_str()])
+                }
+            })
+            .collect();
         let a = Attrs::new(&n.attribute);
         if n.op_type == "Constant" {
             let t = self.constant_value(&a).map_err(err)?;
@@ -248,7 +407,12 @@ impl Builder<'_> {
             Convert::Bad(m) => err(m),
             Convert::Unsupported(m) => unsupported(m),
         })?;
-        self.g.nodes.push(Node { name, op, inputs, outputs: vec![first] });
+        self.g.nodes.push(Node {
+            name,
+            op,
+            inputs,
+            outputs: vec![first],
+        });
         Ok(())
     }
 
@@ -273,28 +437,60 @@ impl Builder<'_> {
 
     fn window(&self, a: &Attrs, pool: bool) -> Result<Window, String> {
         let kernel = match a.ints("kernel_shape")? {
-            Some(k) if k.len() != 2 => return Err(format!("only 2-D windows are supported, kernel_shape is {k:?}")),
-            Some(_) => a.usizes("kernel_shape", 2)?.map(|v| [v[0], v[1]]).unwrap_or([0, 0]),
+            Some(k) if k.len() != 2 => {
+                return Err(format!(
+                    "only 2-D windows are supported, kernel_shape is {k:?}"
+                ));
+            }
+            Some(_) => a
+                .usizes("kernel_shape", 2)?
+                .map(|v| [v[0], v[1]])
+                .unwrap_or([0, 0]),
             None if pool => return Err("kernel_shape is required".into()),
             None => [0, 0],
         };
-        let two = |n: &str| -> Result<[usize; 2], String> { Ok(a.usizes(n, 2)?.map(|v| [v[0], v[1]]).unwrap_or([1, 1])) };
-        let pads = a.usizes("pads", 4)?.map(|v| [v[0], v[1], v[2], v[3]]).unwrap_or([0; 4]);
+        let two = |n: &str| -> Result<[usize; 2], String> {
+            Ok(a.usizes(n, 2)?.map(|v| [v[0], v[1]]).unwrap_or([1, 1]))
+        };
+        let pads = a
+            .usizes("pads", 4)?
+            .map(|v| [v[0], v[1], v[2], v[3]])
+            .unwrap_or([0; 4]);
         let auto_pad = match a.string_or("auto_pad", "NOTSET")?.as_str() {
             "NOTSET" | "" => AutoPad::NotSet,
             "SAME_UPPER" => AutoPad::SameUpper,
             "SAME_LOWER" => AutoPad::SameLower,
             "VALID" => AutoPad::Valid,
-            other => return Err(format!("auto_pad '{other}' is not one of NOTSET, SAME_UPPER, SAME_LOWER, VALID")),
+            other => {
+                return Err(format!(
+                    "auto_pad '{other}' is not one of NOTSET, SAME_UPPER, SAME_LOWER, VALID"
+                ));
+            }
         };
-        Ok(Window { kernel, strides: two("strides")?, dilations: two("dilations")?, pads, auto_pad, ceil_mode: a.int_or("ceil_mode", 0)? != 0 })
+        Ok(Window {
+            kernel,
+            strides: two("strides")?,
+            dilations: two("dilations")?,
+            pads,
+            auto_pad,
+            ceil_mode: a.int_or("ceil_mode", 0)? != 0,
+        })
     }
 
-    fn convert(&mut self, n: &NodeProto, a: &Attrs, mut inputs: Vec<Option<ValueId>>, name: &str) -> Result<(Op, Vec<Option<ValueId>>), Convert> {
+    fn convert(
+        &mut self,
+        n: &NodeProto,
+        a: &Attrs,
+        mut inputs: Vec<Option<ValueId>>,
+        name: &str,
+    ) -> Result<(Op, Vec<Option<ValueId>>), Convert> {
         let opset = self.opset;
         let need = |k: usize, inputs: &[Option<ValueId>]| -> Result<(), Convert> {
             if inputs.len() < k || inputs[..k].iter().any(Option::is_none) {
-                return Err(Convert::Bad(format!("needs at least {k} inputs, has {}", inputs.iter().flatten().count())));
+                return Err(Convert::Bad(format!(
+                    "needs at least {k} inputs, has {}",
+                    inputs.iter().flatten().count()
+                )));
             }
             Ok(())
         };
@@ -311,7 +507,11 @@ impl Builder<'_> {
                 if group < 1 {
                     return Err(Convert::Bad(format!("group {group} must be positive")));
                 }
-                Op::Conv { window: self.window(a, false)?, group: group as usize, activation: None }
+                Op::Conv {
+                    window: self.window(a, false)?,
+                    group: group as usize,
+                    activation: None,
+                }
             }
             "MaxPool" | "AveragePool" => {
                 need(1, &inputs)?;
@@ -321,9 +521,14 @@ impl Builder<'_> {
                 let kind = if n.op_type == "MaxPool" {
                     PoolKind::Max
                 } else {
-                    PoolKind::Average { count_include_pad: a.int_or("count_include_pad", 0)? != 0 }
+                    PoolKind::Average {
+                        count_include_pad: a.int_or("count_include_pad", 0)? != 0,
+                    }
                 };
-                Op::Pool { kind, window: self.window(a, true)? }
+                Op::Pool {
+                    kind,
+                    window: self.window(a, true)?,
+                }
             }
             "GlobalAveragePool" => Op::GlobalAvgPool { keepdims: true },
             "Gemm" => {
@@ -341,13 +546,20 @@ impl Builder<'_> {
                 if opset >= 14 && a.int_or("training_mode", 0)? != 0 {
                     return Err(Convert::Unsupported("training_mode=1".into()));
                 }
-                Op::BatchNorm { epsilon: a.float_or("epsilon", 1e-5)? }
+                Op::BatchNorm {
+                    epsilon: a.float_or("epsilon", 1e-5)?,
+                }
             }
             "Relu" => Op::Unary(Unary::Relu),
             "Sigmoid" => Op::Unary(Unary::Sigmoid),
             "Tanh" => Op::Unary(Unary::Tanh),
-            "LeakyRelu" => Op::Unary(Unary::LeakyRelu { alpha: a.float_or("alpha", 0.01)? }),
-            "HardSigmoid" => Op::Unary(Unary::HardSigmoid { alpha: a.float_or("alpha", 0.2)?, beta: a.float_or("beta", 0.5)? }),
+            "LeakyRelu" => Op::Unary(Unary::LeakyRelu {
+                alpha: a.float_or("alpha", 0.01)?,
+            }),
+            "HardSigmoid" => Op::Unary(Unary::HardSigmoid {
+                alpha: a.float_or("alpha", 0.2)?,
+                beta: a.float_or("beta", 0.5)?,
+            }),
             "Clip" => {
                 if opset < 11 {
                     let lo = a.float_or("min", f32::MIN)?;
@@ -375,58 +587,96 @@ impl Builder<'_> {
                     let axes = a.ints("axes")?.map(|v| Tensor::i64(vec![v.len()], v));
                     inputs.push(axes.and_then(|t| self.constant(&format!("{name}_axes"), t)));
                 }
-                Op::ReduceMean { keepdims: a.int_or("keepdims", 1)? != 0, noop_with_empty_axes: a.int_or("noop_with_empty_axes", 0)? != 0 }
+                Op::ReduceMean {
+                    keepdims: a.int_or("keepdims", 1)? != 0,
+                    noop_with_empty_axes: a.int_or("noop_with_empty_axes", 0)? != 0,
+                }
             }
-            "Concat" => Op::Concat { axis: a.int("axis")?.ok_or(Convert::Bad("axis is required".into()))? },
+            "Concat" => Op::Concat {
+                axis: a
+                    .int("axis")?
+                    .ok_or(Convert::Bad("axis is required".into()))?,
+            },
             "Resize" | "Upsample" => self.resize(n, a, &mut inputs, name)?,
             "Softmax" => {
                 let legacy = opset < 13;
-                Op::Softmax { axis: a.int_or("axis", if legacy { 1 } else { -1 })?, coerce_2d: legacy }
+                Op::Softmax {
+                    axis: a.int_or("axis", if legacy { 1 } else { -1 })?,
+                    coerce_2d: legacy,
+                }
             }
             "Transpose" => Op::Transpose {
-                perm: a.ints("perm")?.unwrap_or_default().iter().map(|&p| p.max(0) as usize).collect(),
+                perm: a
+                    .ints("perm")?
+                    .unwrap_or_default()
+                    .iter()
+                    .map(|&p| p.max(0) as usize)
+                    .collect(),
             },
             "Pad" => {
                 let mode = match a.string_or("mode", "constant")?.as_str() {
                     "constant" => PadMode::Constant,
                     "reflect" => PadMode::Reflect,
                     "edge" => PadMode::Edge,
-                    other => return Err(Convert::Unsupported(format!("mode '{other}' (supported: constant, reflect, edge)"))),
+                    other => {
+                        return Err(Convert::Unsupported(format!(
+                            "mode '{other}' (supported: constant, reflect, edge)"
+                        )));
+                    }
                 };
                 if opset < 11 {
-                    let pads = a.ints("pads")?.ok_or(Convert::Bad("pads is required".into()))?;
+                    let pads = a
+                        .ints("pads")?
+                        .ok_or(Convert::Bad("pads is required".into()))?;
                     let value = a.float_or("value", 0.0)?;
                     inputs.truncate(1);
-                    let p = self.constant(&format!("{name}_pads"), Tensor::i64(vec![pads.len()], pads));
-                    let v = self.constant(&format!("{name}_value"), Tensor::f32(vec![], vec![value]));
+                    let p =
+                        self.constant(&format!("{name}_pads"), Tensor::i64(vec![pads.len()], pads));
+                    let v =
+                        self.constant(&format!("{name}_value"), Tensor::f32(vec![], vec![value]));
                     inputs.extend([p, v]);
                 }
                 Op::Pad { mode }
             }
             "Reshape" => {
                 need(2, &inputs)?;
-                Op::Reshape { allowzero: a.int_or("allowzero", 0)? != 0 }
+                Op::Reshape {
+                    allowzero: a.int_or("allowzero", 0)? != 0,
+                }
             }
-            "Flatten" => Op::Flatten { axis: a.int_or("axis", 1)? },
+            "Flatten" => Op::Flatten {
+                axis: a.int_or("axis", 1)?,
+            },
             "Squeeze" | "Unsqueeze" => {
                 if opset < 13 {
                     inputs.truncate(1);
                     let axes = a.ints("axes")?.map(|v| Tensor::i64(vec![v.len()], v));
                     inputs.push(axes.and_then(|t| self.constant(&format!("{name}_axes"), t)));
                 }
-                if n.op_type == "Squeeze" { Op::Squeeze } else { Op::Unsqueeze }
+                if n.op_type == "Squeeze" {
+                    Op::Squeeze
+                } else {
+                    Op::Unsqueeze
+                }
             }
-            "Shape" => Op::Shape { start: a.int_or("start", 0)?, end: a.int("end")? },
+            "Shape" => Op::Shape {
+                start: a.int_or("start", 0)?,
+                end: a.int("end")?,
+            },
             "Gather" => {
                 need(2, &inputs)?;
-                Op::Gather { axis: a.int_or("axis", 0)? }
+                Op::Gather {
+                    axis: a.int_or("axis", 0)?,
+                }
             }
             "Slice" => {
                 if opset < 10 {
                     inputs.truncate(1);
                     for key in ["starts", "ends", "axes"] {
                         let v = a.ints(key)?;
-                        let c = v.map(|v| Tensor::i64(vec![v.len()], v)).and_then(|t| self.constant(&format!("{name}_{key}"), t));
+                        let c = v
+                            .map(|v| Tensor::i64(vec![v.len()], v))
+                            .and_then(|t| self.constant(&format!("{name}_{key}"), t));
                         inputs.push(c);
                     }
                 }
@@ -434,29 +684,43 @@ impl Builder<'_> {
                 Op::Slice
             }
             "Cast" => {
-                let to = a.int("to")?.ok_or(Convert::Bad("attribute 'to' is required".into()))?;
+                let to = a
+                    .int("to")?
+                    .ok_or(Convert::Bad("attribute 'to' is required".into()))?;
                 Op::Cast {
                     to: match to {
                         1 | 10 | 11 | 16 => DType::F32,
                         2..=7 | 9 | 12 | 13 => DType::I64,
-                        other => return Err(Convert::Unsupported(format!("cast to data type {other}"))),
+                        other => {
+                            return Err(Convert::Unsupported(format!("cast to data type {other}")));
+                        }
                     },
                 }
             }
             "ConstantOfShape" => {
-                let t = a.tensor("value")?.unwrap_or_else(|| Tensor::f32(vec![1], vec![0.0]));
+                let t = a
+                    .tensor("value")?
+                    .unwrap_or_else(|| Tensor::f32(vec![1], vec![0.0]));
                 let value = t.to_f32_vec().first().copied().unwrap_or(0.0);
-                Op::ConstantOfShape { value, dtype: t.dtype() }
+                Op::ConstantOfShape {
+                    value,
+                    dtype: t.dtype(),
+                }
             }
             "Identity" | "Dropout" => {
                 if n.op_type == "Dropout" && opset < 7 && a.int_or("is_test", 1)? == 0 {
-                    return Err(Convert::Unsupported("Dropout in training mode (is_test=0)".into()));
+                    return Err(Convert::Unsupported(
+                        "Dropout in training mode (is_test=0)".into(),
+                    ));
                 }
                 inputs.truncate(1);
                 Op::Identity
             }
             other => {
-                return Err(Convert::Unsupported(format!("'{other}' is not implemented; supported operators: {}", SUPPORTED_OPS.join(", "))));
+                return Err(Convert::Unsupported(format!(
+                    "'{other}' is not implemented; supported operators: {}",
+                    SUPPORTED_OPS.join(", ")
+                )));
             }
         };
         if inputs.first().copied().flatten().is_none() {
@@ -465,25 +729,44 @@ impl Builder<'_> {
         Ok((op, inputs))
     }
 
-    fn resize(&mut self, n: &NodeProto, a: &Attrs, inputs: &mut Vec<Option<ValueId>>, name: &str) -> Result<Op, Convert> {
+    fn resize(
+        &mut self,
+        n: &NodeProto,
+        a: &Attrs,
+        inputs: &mut Vec<Option<ValueId>>,
+        name: &str,
+    ) -> Result<Op, Convert> {
         let opset = self.opset;
         let mode = match a.string_or("mode", "nearest")?.as_str() {
             "nearest" => ResizeMode::Nearest,
             "linear" | "bilinear" => ResizeMode::Linear,
-            other => return Err(Convert::Unsupported(format!("mode '{other}' (supported: nearest, linear)"))),
+            other => {
+                return Err(Convert::Unsupported(format!(
+                    "mode '{other}' (supported: nearest, linear)"
+                )));
+            }
         };
         if n.op_type == "Upsample" || opset < 11 {
             // Upsample (7-9) and Resize-10: scales only, asymmetric coordinates, floor for nearest.
             let scales = if n.op_type == "Upsample" && opset < 9 {
-                let s = a.floats("scales")?.ok_or(Convert::Bad("scales is required".into()))?;
+                let s = a
+                    .floats("scales")?
+                    .ok_or(Convert::Bad("scales is required".into()))?;
                 self.constant(&format!("{name}_scales"), Tensor::f32(vec![s.len()], s))
             } else {
                 inputs.get(1).copied().flatten()
             };
             *inputs = vec![inputs.first().copied().flatten(), None, scales, None];
-            return Ok(Op::Resize { mode, coord: CoordMode::Asymmetric, nearest: NearestMode::Floor });
+            return Ok(Op::Resize {
+                mode,
+                coord: CoordMode::Asymmetric,
+                nearest: NearestMode::Floor,
+            });
         }
-        let coord = match a.string_or("coordinate_transformation_mode", "half_pixel")?.as_str() {
+        let coord = match a
+            .string_or("coordinate_transformation_mode", "half_pixel")?
+            .as_str()
+        {
             "half_pixel" => CoordMode::HalfPixel,
             "pytorch_half_pixel" => CoordMode::PytorchHalfPixel,
             "asymmetric" => CoordMode::Asymmetric,
@@ -501,14 +784,23 @@ impl Builder<'_> {
             "ceil" => NearestMode::Ceil,
             other => return Err(Convert::Unsupported(format!("nearest_mode '{other}'"))),
         };
-        if a.int_or("antialias", 0)? != 0 || a.has("axes") || a.string_or("keep_aspect_ratio_policy", "stretch")? != "stretch" {
-            return Err(Convert::Unsupported("antialias, axes and keep_aspect_ratio_policy other than their defaults".into()));
+        if a.int_or("antialias", 0)? != 0
+            || a.has("axes")
+            || a.string_or("keep_aspect_ratio_policy", "stretch")? != "stretch"
+        {
+            return Err(Convert::Unsupported(
+                "antialias, axes and keep_aspect_ratio_policy other than their defaults".into(),
+            ));
         }
         if a.int_or("exclude_outside", 0)? != 0 {
             return Err(Convert::Unsupported("exclude_outside=1".into()));
         }
         inputs.resize(4, None);
-        Ok(Op::Resize { mode, coord, nearest })
+        Ok(Op::Resize {
+            mode,
+            coord,
+            nearest,
+        })
     }
 }
 

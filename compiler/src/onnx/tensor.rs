@@ -13,26 +13,41 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
         ));
     }
     if t.segment.is_some() {
-        return Err(format!("tensor '{name}' is segmented, which nfc does not support"));
+        return Err(format!(
+            "tensor '{name}' is segmented, which nfc does not support"
+        ));
     }
     let mut shape = Vec::with_capacity(t.dims.len());
     let mut n: usize = 1;
     for &d in &t.dims {
         if d < 0 {
-            return Err(format!("tensor '{name}' has a negative dimension in {:?}", t.dims));
+            return Err(format!(
+                "tensor '{name}' has a negative dimension in {:?}",
+                t.dims
+            ));
         }
-        n = n.checked_mul(d as usize).filter(|&n| n <= MAX_ELEMENTS).ok_or_else(|| {
-            format!("tensor '{name}' with dims {:?} exceeds nfc's limit of {MAX_ELEMENTS} elements", t.dims)
-        })?;
+        n = n
+            .checked_mul(d as usize)
+            .filter(|&n| n <= MAX_ELEMENTS)
+            .ok_or_else(|| {
+                format!(
+                    "tensor '{name}' with dims {:?} exceeds nfc's limit of {MAX_ELEMENTS} elements",
+                    t.dims
+                )
+            })?;
         shape.push(d as usize);
     }
-    let dt = DataType::try_from(t.data_type).map_err(|_| format!("tensor '{name}' has unknown data type {}", t.data_type))?;
+    let dt = DataType::try_from(t.data_type)
+        .map_err(|_| format!("tensor '{name}' has unknown data type {}", t.data_type))?;
     let raw = &t.raw_data;
     let check = |len: usize, what: &str| {
         if len == n {
             Ok(())
         } else {
-            Err(format!("tensor '{name}' with dims {:?} needs {n} elements but its {what} holds {len}", t.dims))
+            Err(format!(
+                "tensor '{name}' with dims {:?} needs {n} elements but its {what} holds {len}",
+                t.dims
+            ))
         }
     };
     let from_raw = |width: usize| -> Result<Vec<&[u8]>, String> {
@@ -52,7 +67,12 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
     match dt {
         DataType::Float => {
             if use_raw {
-                floats(from_raw(4)?.iter().map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+                floats(
+                    from_raw(4)?
+                        .iter()
+                        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                        .collect(),
+                )
             } else {
                 check(t.float_data.len(), "float_data")?;
                 floats(t.float_data.clone())
@@ -60,7 +80,12 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
         }
         DataType::Double => {
             if use_raw {
-                floats(from_raw(8)?.iter().map(|b| f64::from_le_bytes(b[..8].try_into().unwrap_or_default()) as f32).collect())
+                floats(
+                    from_raw(8)?
+                        .iter()
+                        .map(|b| f64::from_le_bytes(b[..8].try_into().unwrap_or_default()) as f32)
+                        .collect(),
+                )
             } else {
                 check(t.double_data.len(), "double_data")?;
                 floats(t.double_data.iter().map(|&v| v as f32).collect())
@@ -68,17 +93,29 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
         }
         DataType::Float16 | DataType::Bfloat16 => {
             let bits: Vec<u16> = if use_raw {
-                from_raw(2)?.iter().map(|b| u16::from_le_bytes([b[0], b[1]])).collect()
+                from_raw(2)?
+                    .iter()
+                    .map(|b| u16::from_le_bytes([b[0], b[1]]))
+                    .collect()
             } else {
                 check(t.int32_data.len(), "int32_data")?;
                 t.int32_data.iter().map(|&v| v as u16).collect()
             };
-            let conv = if dt == DataType::Float16 { f16_to_f32 } else { |b: u16| f32::from_bits((b as u32) << 16) };
+            let conv = if dt == DataType::Float16 {
+                f16_to_f32
+            } else {
+                |b: u16| f32::from_bits((b as u32) << 16)
+            };
             floats(bits.into_iter().map(conv).collect())
         }
         DataType::Int64 => {
             if use_raw {
-                ints(from_raw(8)?.iter().map(|b| i64::from_le_bytes(b[..8].try_into().unwrap_or_default())).collect())
+                ints(
+                    from_raw(8)?
+                        .iter()
+                        .map(|b| i64::from_le_bytes(b[..8].try_into().unwrap_or_default()))
+                        .collect(),
+                )
             } else {
                 check(t.int64_data.len(), "int64_data")?;
                 ints(t.int64_data.clone())
@@ -87,22 +124,41 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
         DataType::Uint64 | DataType::Uint32 => {
             let w = if dt == DataType::Uint64 { 8 } else { 4 };
             if use_raw {
-                ints(from_raw(w)?.iter().map(|b| {
-                    let mut a = [0u8; 8];
-                    a[..w].copy_from_slice(b);
-                    u64::from_le_bytes(a) as i64
-                }).collect())
+                ints(
+                    from_raw(w)?
+                        .iter()
+                        .map(|b| {
+                            let mut a = [0u8; 8];
+                            a[..w].copy_from_slice(b);
+                            u64::from_le_bytes(a) as i64
+                        })
+                        .collect(),
+                )
             } else {
                 check(t.uint64_data.len(), "uint64_data")?;
                 ints(t.uint64_data.iter().map(|&v| v as i64).collect())
             }
         }
-        DataType::Int32 | DataType::Int16 | DataType::Int8 | DataType::Uint16 | DataType::Uint8 | DataType::Bool => {
+        DataType::Int32
+        | DataType::Int16
+        | DataType::Int8
+        | DataType::Uint16
+        | DataType::Uint8
+        | DataType::Bool => {
             if use_raw {
                 let v = match dt {
-                    DataType::Int32 => from_raw(4)?.iter().map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64).collect(),
-                    DataType::Int16 => from_raw(2)?.iter().map(|b| i16::from_le_bytes([b[0], b[1]]) as i64).collect(),
-                    DataType::Uint16 => from_raw(2)?.iter().map(|b| u16::from_le_bytes([b[0], b[1]]) as i64).collect(),
+                    DataType::Int32 => from_raw(4)?
+                        .iter()
+                        .map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64)
+                        .collect(),
+                    DataType::Int16 => from_raw(2)?
+                        .iter()
+                        .map(|b| i16::from_le_bytes([b[0], b[1]]) as i64)
+                        .collect(),
+                    DataType::Uint16 => from_raw(2)?
+                        .iter()
+                        .map(|b| u16::from_le_bytes([b[0], b[1]]) as i64)
+                        .collect(),
                     DataType::Int8 => from_raw(1)?.iter().map(|b| b[0] as i8 as i64).collect(),
                     _ => from_raw(1)?.iter().map(|b| b[0] as i64).collect(),
                 };
@@ -112,7 +168,9 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
                 ints(t.int32_data.iter().map(|&v| v as i64).collect())
             }
         }
-        other => Err(format!("tensor '{name}' has data type {other:?}, which nfc does not support (use float32 or integers)")),
+        other => Err(format!(
+            "tensor '{name}' has data type {other:?}, which nfc does not support (use float32 or integers)"
+        )),
     }
 }
 

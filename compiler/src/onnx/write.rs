@@ -4,8 +4,8 @@
 use prost::Message;
 
 use super::proto::{
-    AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, TensorShapeProto, TypeProto, ValueInfoProto,
-    attribute_proto::AttributeType, tensor_shape_proto, type_proto,
+    AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, TensorShapeProto,
+    TypeProto, ValueInfoProto, attribute_proto::AttributeType, tensor_shape_proto, type_proto,
 };
 use super::tensor::{encode_f32, encode_i64};
 
@@ -25,7 +25,10 @@ pub enum Attr {
 }
 
 fn attribute(name: &str, value: &Attr) -> AttributeProto {
-    let mut a = AttributeProto { name: name.to_string(), ..Default::default() };
+    let mut a = AttributeProto {
+        name: name.to_string(),
+        ..Default::default()
+    };
     match value {
         Attr::Int(i) => {
             a.r#type = AttributeType::Int as i32;
@@ -54,12 +57,18 @@ fn attribute(name: &str, value: &Attr) -> AttributeProto {
 fn value_info(name: &str, shape: &[usize]) -> ValueInfoProto {
     let dim = shape
         .iter()
-        .map(|&d| tensor_shape_proto::Dimension { value: Some(tensor_shape_proto::dimension::Value::DimValue(d as i64)), ..Default::default() })
+        .map(|&d| tensor_shape_proto::Dimension {
+            value: Some(tensor_shape_proto::dimension::Value::DimValue(d as i64)),
+            ..Default::default()
+        })
         .collect();
     ValueInfoProto {
         name: name.to_string(),
         r#type: Some(TypeProto {
-            value: Some(type_proto::Value::TensorType(type_proto::Tensor { elem_type: 1, shape: Some(TensorShapeProto { dim }) })),
+            value: Some(type_proto::Value::TensorType(type_proto::Tensor {
+                elem_type: 1,
+                shape: Some(TensorShapeProto { dim }),
+            })),
             ..Default::default()
         }),
         ..Default::default()
@@ -77,7 +86,14 @@ pub struct ModelWriter {
 impl ModelWriter {
     /// A new, empty model for the given default-domain opset.
     pub fn new(name: &str, opset: i64, producer: &str) -> ModelWriter {
-        ModelWriter { graph: GraphProto { name: name.to_string(), ..Default::default() }, opset, producer: producer.to_string() }
+        ModelWriter {
+            graph: GraphProto {
+                name: name.to_string(),
+                ..Default::default()
+            },
+            opset,
+            producer: producer.to_string(),
+        }
     }
 
     /// Declares a float graph input.
@@ -101,7 +117,14 @@ impl ModelWriter {
     }
 
     /// Adds a node; an empty input name is an omitted optional input.
-    pub fn node(&mut self, op: &str, name: &str, inputs: &[&str], outputs: &[&str], attrs: &[(&str, Attr)]) {
+    pub fn node(
+        &mut self,
+        op: &str,
+        name: &str,
+        inputs: &[&str],
+        outputs: &[&str],
+        attrs: &[(&str, Attr)],
+    ) {
         self.graph.node.push(NodeProto {
             op_type: op.to_string(),
             name: name.to_string(),
@@ -116,7 +139,10 @@ impl ModelWriter {
     pub fn model(&self) -> ModelProto {
         ModelProto {
             ir_version: 8,
-            opset_import: vec![OperatorSetIdProto { domain: String::new(), version: self.opset }],
+            opset_import: vec![OperatorSetIdProto {
+                domain: String::new(),
+                version: self.opset,
+            }],
             producer_name: self.producer.clone(),
             graph: Some(self.graph.clone()),
             ..Default::default()

@@ -16,7 +16,12 @@ fn sole_consumer(g: &Graph, v: ValueId) -> Option<usize> {
 /// Zero padding of only H and W (non-negative), as [top, left, bottom, right].
 fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
     let n = &g.nodes[node];
-    if n.op != (Op::Pad { mode: PadMode::Constant }) || n.input(3).is_some() {
+    if n.op
+        != (Op::Pad {
+            mode: PadMode::Constant,
+        })
+        || n.input(3).is_some()
+    {
         return None;
     }
     let x = g.value(n.input(0)?);
@@ -28,10 +33,22 @@ fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
         Some(v) => g.constant(v)?.to_f32_vec().first().copied().unwrap_or(0.0),
         None => 0.0,
     };
-    if value != 0.0 || pads.len() != 8 || pads.iter().any(|&p| p < 0) || pads[0] != 0 || pads[1] != 0 || pads[4] != 0 || pads[5] != 0 {
+    if value != 0.0
+        || pads.len() != 8
+        || pads.iter().any(|&p| p < 0)
+        || pads[0] != 0
+        || pads[1] != 0
+        || pads[4] != 0
+        || pads[5] != 0
+    {
         return None;
     }
-    Some([pads[2] as usize, pads[3] as usize, pads[6] as usize, pads[7] as usize])
+    Some([
+        pads[2] as usize,
+        pads[3] as usize,
+        pads[6] as usize,
+        pads[7] as usize,
+    ])
 }
 
 /// Folds a zero Pad into the following Conv, or AveragePool that counts padding (where zeros
@@ -51,7 +68,13 @@ pub fn fold_pad(g: &mut Graph) -> Result<usize> {
         };
         let foldable = match &g.nodes[c].op {
             Op::Conv { .. } => g.nodes[c].input(0) == Some(out),
-            Op::Pool { kind: PoolKind::Average { count_include_pad: true }, window } => !window.ceil_mode,
+            Op::Pool {
+                kind:
+                    PoolKind::Average {
+                        count_include_pad: true,
+                    },
+                window,
+            } => !window.ceil_mode,
             _ => false,
         };
         if !foldable {
@@ -85,8 +108,16 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
             continue;
         };
         let bn = &g.nodes[i];
-        let params: Option<Vec<Vec<f32>>> = (1..5).map(|k| bn.input(k).and_then(|v| g.constant(v)).map(Tensor::to_f32_vec)).collect();
-        let conv = bn.input(0).and_then(|x| g.producer(x).filter(|_| sole_consumer(g, x) == Some(i)));
+        let params: Option<Vec<Vec<f32>>> = (1..5)
+            .map(|k| {
+                bn.input(k)
+                    .and_then(|v| g.constant(v))
+                    .map(Tensor::to_f32_vec)
+            })
+            .collect();
+        let conv = bn
+            .input(0)
+            .and_then(|x| g.producer(x).filter(|_| sole_consumer(g, x) == Some(i)));
         let (Some(p), Some(c)) = (params, conv) else {
             i += 1;
             continue;
@@ -97,7 +128,14 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
             Some(b) => g.constant(b).map(Tensor::to_f32_vec),
             None => weights.as_ref().map(|w| vec![0.0; w.shape[0]]),
         };
-        let (Op::Conv { activation: None, .. }, Some(w), Some(b)) = (&cn.op, weights, bias) else {
+        let (
+            Op::Conv {
+                activation: None, ..
+            },
+            Some(w),
+            Some(b),
+        ) = (&cn.op, weights, bias)
+        else {
             i += 1;
             continue;
         };
@@ -140,7 +178,9 @@ pub fn fuse_activation(g: &mut Graph) -> Result<usize> {
             match n.op {
                 Op::Unary(crate::ir::Unary::Relu) => Some(Activation::Relu),
                 Op::Clip => match (bound(1, f32::NEG_INFINITY), bound(2, f32::INFINITY)) {
-                    (Some(min), Some(max)) if min == 0.0 && max == f32::INFINITY => Some(Activation::Relu),
+                    (Some(min), Some(max)) if min == 0.0 && max == f32::INFINITY => {
+                        Some(Activation::Relu)
+                    }
                     (Some(min), Some(max)) if min <= max => Some(Activation::Clip { min, max }),
                     _ => None,
                 },
@@ -153,7 +193,14 @@ pub fn fuse_activation(g: &mut Graph) -> Result<usize> {
             i += 1;
             continue;
         };
-        if !matches!(g.nodes[c].op, Op::Conv { activation: None, .. }) || g.value(g.nodes[i].outputs[0]).dtype != crate::ir::DType::F32 {
+        if !matches!(
+            g.nodes[c].op,
+            Op::Conv {
+                activation: None,
+                ..
+            }
+        ) || g.value(g.nodes[i].outputs[0]).dtype != crate::ir::DType::F32
+        {
             i += 1;
             continue;
         }

@@ -21,7 +21,11 @@ pub fn infer_and_fold(g: &mut Graph) -> Result<()> {
             op: node.op.name().into(),
             msg,
         };
-        let all_const = node.inputs.iter().flatten().all(|&id| g.value(id).constant.is_some());
+        let all_const = node
+            .inputs
+            .iter()
+            .flatten()
+            .all(|&id| g.value(id).constant.is_some());
         let shape_range = match node.op {
             Op::Shape { start, end } => Some((start, end)),
             _ => None,
@@ -29,12 +33,18 @@ pub fn infer_and_fold(g: &mut Graph) -> Result<()> {
         if all_const || shape_range.is_some() {
             let tensors: Vec<_> = if let Some((start, end)) = shape_range {
                 // Shape needs only the (static) shape of its input, not its data.
-                let v = g.value(node.inputs[0].ok_or_else(|| node_err("input 0 is missing".into(), &node))?);
+                let v = g.value(
+                    node.inputs[0].ok_or_else(|| node_err("input 0 is missing".into(), &node))?,
+                );
                 let (s, e) = shape::shape_range(v.shape.len(), start, end);
                 let dims: Vec<i64> = v.shape[s..e].iter().map(|&d| d as i64).collect();
                 vec![crate::ir::Tensor::i64(vec![dims.len()], dims)]
             } else {
-                let args: Vec<_> = node.inputs.iter().map(|id| id.and_then(|id| g.value(id).constant.as_ref())).collect();
+                let args: Vec<_> = node
+                    .inputs
+                    .iter()
+                    .map(|id| id.and_then(|id| g.value(id).constant.as_ref()))
+                    .collect();
                 interp::eval(&node.op, &args).map_err(|m| node_err(m, &node))?
             };
             for (&id, t) in node.outputs.iter().zip(tensors) {
@@ -48,10 +58,16 @@ pub fn infer_and_fold(g: &mut Graph) -> Result<()> {
         let args: Vec<Option<Arg<'_>>> = node
             .inputs
             .iter()
-            .map(|id| id.map(|id| {
-                let v = g.value(id);
-                Arg { shape: &v.shape, dtype: v.dtype, data: v.constant.as_ref() }
-            }))
+            .map(|id| {
+                id.map(|id| {
+                    let v = g.value(id);
+                    Arg {
+                        shape: &v.shape,
+                        dtype: v.dtype,
+                        data: v.constant.as_ref(),
+                    }
+                })
+            })
             .collect();
         let resolved = shape::resolve_op(&node.op, &args).map_err(|m| node_err(m, &node))?;
         let outs = shape::infer(&resolved, &args).map_err(|m| node_err(m, &node))?;

@@ -23,13 +23,41 @@ pub struct Pass {
 
 /// The canonicalizing passes in the order `canonicalize` runs them.
 pub const PASSES: &[Pass] = &[
-    Pass { name: "remove-identity", about: "drop Identity and inference-mode Dropout", run: simplify::remove_identity },
-    Pass { name: "static-reshape", about: "Reshape/Flatten/Squeeze/Unsqueeze become one Reshape to a constant shape", run: simplify::static_reshape },
-    Pass { name: "global-pool", about: "ReduceMean over H,W and GlobalAveragePool become one op", run: simplify::global_pool },
-    Pass { name: "fold-pad", about: "zero Pad of H,W folded into the following Conv or AveragePool", run: fuse::fold_pad },
-    Pass { name: "fold-batchnorm", about: "BatchNormalization folded into the producing Conv", run: fuse::fold_batch_norm },
-    Pass { name: "fuse-activation", about: "Relu and Clip become the producing Conv's activation", run: fuse::fuse_activation },
-    Pass { name: "dead-code", about: "remove nodes whose outputs nothing uses", run: simplify::dead_code },
+    Pass {
+        name: "remove-identity",
+        about: "drop Identity and inference-mode Dropout",
+        run: simplify::remove_identity,
+    },
+    Pass {
+        name: "static-reshape",
+        about: "Reshape/Flatten/Squeeze/Unsqueeze become one Reshape to a constant shape",
+        run: simplify::static_reshape,
+    },
+    Pass {
+        name: "global-pool",
+        about: "ReduceMean over H,W and GlobalAveragePool become one op",
+        run: simplify::global_pool,
+    },
+    Pass {
+        name: "fold-pad",
+        about: "zero Pad of H,W folded into the following Conv or AveragePool",
+        run: fuse::fold_pad,
+    },
+    Pass {
+        name: "fold-batchnorm",
+        about: "BatchNormalization folded into the producing Conv",
+        run: fuse::fold_batch_norm,
+    },
+    Pass {
+        name: "fuse-activation",
+        about: "Relu and Clip become the producing Conv's activation",
+        run: fuse::fuse_activation,
+    },
+    Pass {
+        name: "dead-code",
+        about: "remove nodes whose outputs nothing uses",
+        run: simplify::dead_code,
+    },
 ];
 
 /// Runs every canonicalizing pass once, in order.

@@ -13,7 +13,10 @@ pub fn remove_identity(g: &mut Graph) -> Result<usize> {
         if let (Op::Identity, Some(input)) = (&node.op, node.input(0)) {
             let out = node.outputs[0];
             // An identity from a graph input to a graph output must stay: the names differ.
-            let keeps_name = g.is_output(out) && (g.inputs.contains(&input) || g.is_output(input) || g.value(input).constant.is_some());
+            let keeps_name = g.is_output(out)
+                && (g.inputs.contains(&input)
+                    || g.is_output(input)
+                    || g.value(input).constant.is_some());
             if !keeps_name {
                 if g.is_output(out) {
                     // the producer's value takes over the output's name
@@ -36,17 +39,28 @@ pub fn remove_identity(g: &mut Graph) -> Result<usize> {
 pub fn static_reshape(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
     for i in 0..g.nodes.len() {
-        if !matches!(g.nodes[i].op, Op::Reshape { .. } | Op::Flatten { .. } | Op::Squeeze | Op::Unsqueeze) {
+        if !matches!(
+            g.nodes[i].op,
+            Op::Reshape { .. } | Op::Flatten { .. } | Op::Squeeze | Op::Unsqueeze
+        ) {
             continue;
         }
         let shape = g.value(g.nodes[i].outputs[0]).shape.clone();
         let already = matches!(g.nodes[i].op, Op::Reshape { allowzero: false })
-            && g.nodes[i].input(1).and_then(|s| g.constant(s)).is_some_and(|t| t.to_i64_vec() == shape.iter().map(|&d| d as i64).collect::<Vec<_>>());
+            && g.nodes[i]
+                .input(1)
+                .and_then(|s| g.constant(s))
+                .is_some_and(|t| {
+                    t.to_i64_vec() == shape.iter().map(|&d| d as i64).collect::<Vec<_>>()
+                });
         if already {
             continue;
         }
         let name = format!("{}_shape", g.nodes[i].name);
-        let c = g.add_constant(&name, Tensor::i64(vec![shape.len()], shape.iter().map(|&d| d as i64).collect()));
+        let c = g.add_constant(
+            &name,
+            Tensor::i64(vec![shape.len()], shape.iter().map(|&d| d as i64).collect()),
+        );
         let node = &mut g.nodes[i];
         node.op = Op::Reshape { allowzero: false };
         node.inputs = vec![node.input(0), Some(c)];
@@ -60,10 +74,15 @@ pub fn global_pool(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
     for i in 0..g.nodes.len() {
         let node = &g.nodes[i];
-        let Op::ReduceMean { keepdims, .. } = node.op else { continue };
+        let Op::ReduceMean { keepdims, .. } = node.op else {
+            continue;
+        };
         let Some(x) = node.input(0) else { continue };
         let rank = g.value(x).shape.len();
-        let axes = node.input(1).and_then(|a| g.constant(a)).map(|t| t.to_i64_vec());
+        let axes = node
+            .input(1)
+            .and_then(|a| g.constant(a))
+            .map(|t| t.to_i64_vec());
         let Some(mut axes) = axes else { continue };
         for a in &mut axes {
             if *a < 0 {
@@ -86,9 +105,14 @@ pub fn dead_code(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
     loop {
         let before = g.nodes.len();
-        let used: std::collections::HashSet<_> =
-            g.nodes.iter().flat_map(|n| n.inputs.iter().flatten().copied()).chain(g.outputs.iter().copied()).collect();
-        g.nodes.retain(|n| n.outputs.iter().any(|o| used.contains(o)));
+        let used: std::collections::HashSet<_> = g
+            .nodes
+            .iter()
+            .flat_map(|n| n.inputs.iter().flatten().copied())
+            .chain(g.outputs.iter().copied())
+            .collect();
+        g.nodes
+            .retain(|n| n.outputs.iter().any(|o| used.contains(o)));
         if g.nodes.len() == before {
             return Ok(count);
         }

@@ -60,7 +60,11 @@ fn param_inputs(op: &Op) -> &'static [usize] {
 
 fn macs(g: &Graph, n: &Node) -> u64 {
     let out = &g.value(n.outputs[0]).shape;
-    let input = |i: usize| n.input(i).map(|v| g.value(v).shape.clone()).unwrap_or_default();
+    let input = |i: usize| {
+        n.input(i)
+            .map(|v| g.value(v).shape.clone())
+            .unwrap_or_default()
+    };
     match n.op {
         Op::Conv { .. } => {
             let w = input(1);
@@ -92,13 +96,21 @@ pub fn inspect(g: &Graph) -> Inspection {
             .sum();
         let output = g.value(n.outputs[0]).shape.clone();
         let op = match &n.op {
-            Op::Conv { activation: Some(a), .. } => {
-                format!("Conv+{}", match a {
-                    crate::ir::Activation::Relu => "Relu",
-                    crate::ir::Activation::Clip { .. } => "Clip",
-                })
+            Op::Conv {
+                activation: Some(a),
+                ..
+            } => {
+                format!(
+                    "Conv+{}",
+                    match a {
+                        crate::ir::Activation::Relu => "Relu",
+                        crate::ir::Activation::Clip { .. } => "Clip",
+                    }
+                )
             }
-            Op::Conv { group, .. } if *group > 1 && g.value(n.outputs[0]).shape.get(1) == Some(group) => {
+            Op::Conv { group, .. }
+                if *group > 1 && g.value(n.outputs[0]).shape.get(1) == Some(group) =>
+            {
                 "Conv(depthwise)".to_string()
             }
             other => other.name().to_string(),
@@ -106,14 +118,24 @@ pub fn inspect(g: &Graph) -> Inspection {
         layers.push(Layer {
             name: n.name.clone(),
             op,
-            inputs: n.inputs.iter().flatten().filter(|&&v| g.constant(v).is_none()).map(|&v| g.value(v).shape.clone()).collect(),
+            inputs: n
+                .inputs
+                .iter()
+                .flatten()
+                .filter(|&&v| g.constant(v).is_none())
+                .map(|&v| g.value(v).shape.clone())
+                .collect(),
             act_bytes: numel(&output),
             output,
             params,
             macs: macs(g, n),
         });
     }
-    let io = |ids: &[crate::ir::ValueId]| ids.iter().map(|&v| (g.value(v).name.clone(), g.value(v).shape.clone())).collect();
+    let io = |ids: &[crate::ir::ValueId]| {
+        ids.iter()
+            .map(|&v| (g.value(v).name.clone(), g.value(v).shape.clone()))
+            .collect()
+    };
     Inspection {
         model: g.source.clone(),
         opset: g.opset,
@@ -128,7 +150,10 @@ pub fn inspect(g: &Graph) -> Inspection {
 }
 
 fn dims(s: &[usize]) -> String {
-    s.iter().map(|d| d.to_string()).collect::<Vec<_>>().join("x")
+    s.iter()
+        .map(|d| d.to_string())
+        .collect::<Vec<_>>()
+        .join("x")
 }
 
 /// Thousands separators for readability.
@@ -136,7 +161,7 @@ pub fn grouped(n: u64) -> String {
     let s = n.to_string();
     let mut out = String::new();
     for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i) % 3 == 0 {
+        if i > 0 && (s.len() - i).is_multiple_of(3) {
             out.push(',');
         }
         out.push(c);
@@ -147,12 +172,37 @@ pub fn grouped(n: u64) -> String {
 /// The inspection as a text table.
 pub fn to_text(ins: &Inspection) -> String {
     let mut s = String::new();
-    let io = |v: &[(String, Vec<usize>)]| v.iter().map(|(n, sh)| format!("{n} {}", dims(sh))).collect::<Vec<_>>().join(", ");
-    s.push_str(&format!("model   {} (opset {})\ninputs  {}\noutputs {}\n\n", ins.model, ins.opset, io(&ins.inputs), io(&ins.outputs)));
-    let w = ins.layers.iter().map(|l| l.name.len()).max().unwrap_or(4).max(5);
-    s.push_str(&format!("{:>3}  {:<w$}  {:<16} {:<24} {:<14} {:>9} {:>12} {:>10}\n", "#", "layer", "op", "input", "output", "params", "MACs", "act bytes"));
+    let io = |v: &[(String, Vec<usize>)]| {
+        v.iter()
+            .map(|(n, sh)| format!("{n} {}", dims(sh)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    s.push_str(&format!(
+        "model   {} (opset {})\ninputs  {}\noutputs {}\n\n",
+        ins.model,
+        ins.opset,
+        io(&ins.inputs),
+        io(&ins.outputs)
+    ));
+    let w = ins
+        .layers
+        .iter()
+        .map(|l| l.name.len())
+        .max()
+        .unwrap_or(4)
+        .max(5);
+    s.push_str(&format!(
+        "{:>3}  {:<w$}  {:<16} {:<24} {:<14} {:>9} {:>12} {:>10}\n",
+        "#", "layer", "op", "input", "output", "params", "MACs", "act bytes"
+    ));
     for (i, l) in ins.layers.iter().enumerate() {
-        let inputs = l.inputs.iter().map(|x| dims(x)).collect::<Vec<_>>().join(" ");
+        let inputs = l
+            .inputs
+            .iter()
+            .map(|x| dims(x))
+            .collect::<Vec<_>>()
+            .join(" ");
         s.push_str(&format!(
             "{:>3}  {:<w$}  {:<16} {:<24} {:<14} {:>9} {:>12} {:>10}\n",
             i,

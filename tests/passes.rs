@@ -1,0 +1,157 @@
+//! Every canonicalizing pass keeps the float interpreter's output: run one pass at a time and
+//! compare with the graph as imported (bit for bit, except where BatchNormalization folding
+//! changes the weights' rounding).
+
+mod common;
+#[path = "../examples/nanoflownet/model.rs"]
+#[allow(dead_code)]
+mod model;
+
+use nfc::ir::{Graph, Op, Tensor};
+use nfc::onnx::write::{Attr, ModelWriter};
+
+/// A graph with something for every pass: Pad -> Conv -> BN -> Clip(0,6) -> Identity ->
+/// ReduceMean(H,W) -> Flatten, and a dead branch.
+fn exporter_style() -> Vec<u8> {
+    let mut w = ModelWriter::new("exporter", 13, "test");
+    w.input("x", &[1, 3, 9, 8]);
+    let data = |n: usize, s: f32| {
+        (0..n)
+            .map(|i| ((i * 37 % 17) as f32 - 8.0) * s)
+            .collect::<Vec<_>>()
+    };
+    w.init_i64("pads", &[8], &[0, 0, 0, 0, 0, 0, 1, 1]);
+    w.init_f32("w", &[4, 3, 3, 3], &data(108, 0.05));
+    w.init_f32("b", &[4], &data(4, 0.1));
+    w.init_f32("scale", &[4], &[1.5, 0.5, 2.0, 1.0]);
+    w.init_f32("bias", &[4], &[0.1, -0.2, 0.3, 0.0]);
+    w.init_f32("mean", &[4], &[0.05, 0.0, -0.1, 0.2]);
+    w.init_f32("var", &[4], &[1.0, 0.5, 2.0, 0.25]);
+    w.init_f32("lo", &[], &[0.0]);
+    w.init_f32("hi", &[], &[6.0]);
+    w.node("Pad", "pad", &["x", "pads"], &["p"], &[]);
+    w.node(
+        "Conv",
+        "conv",
+        &["p", "w", "b"],
+        &["c"],
+        &[
+            ("kernel_shape", Attr::Ints(vec![3, 3])),
+            ("strides", Attr::Ints(vec![2, 2])),
+        ],
+    );
+    w.node(
+        "BatchNormalization",
+        "bn",
+        &["c", "scale", "bias", "mean", "var"],
+        &["n"],
+        &[],
+    );
+    w.node("Clip", "relu6", &["n", "lo", "hi"], &["r"], &[]);
+    w.node("Identity", "id", &["r"], &["i"], &[]);
+    w.node("Sigmoid", "unused", &["i"], &["dead"], &[]);
+    w.node(
+        "ReduceMean",
+        "gap",
+        &["i"],
+        &["m"],
+        &[("axes", Attr::Ints(vec![2, 3])), ("keepdims", Attr::Int(1))],
+    );
+    w.node("Flatten", "flat", &["m"], &["y"], &[]);
+    w.output("y", &[1, 4]);
+    w.output("i", &[1, 4, 4, 4]);
+    w.to_bytes()
+}
+
+fn inputs_for(g: &Graph) -> Vec<Tensor> {
+    g.inputs
+        .iter()
+        .map(|&i| {
+            let shape = g.value(i).shape.clone();
+            let n = nfc::ir::numel(&shape);
+            Tensor::f32(
+                shape,
+                (0..n)
+                    .map(|k| ((k * 7919 % 255) as f32 - 128.0) / 128.0)
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
+    let imported = nfc::onnx::import_bytes(bytes, label, &Default::default()).expect("import");
+    let inputs = inputs_for(&imported);
+    let reference = nfc::interp::run(&imported, &inputs).expect("run");
+    let mut g = imported.clone();
+    let mut changes = Vec::new();
+    for pass in nfc::passes::PASSES {
+        let n = (pass.run)(&mut g).expect(pass.name);
+        changes.push((pass.name, n));
+        let out = nfc::interp::run(&g, &inputs)
+            .unwrap_or_else(|e| panic!("{label}: after {}: {e}", pass.name));
+        for (a, b) in out.iter().zip(&reference) {
+            assert_eq!(a.shape, b.shape, "{label}: {} changed a shape", pass.name);
+            let (a, b) = (a.to_f32_vec(), b.to_f32_vec());
+            let max_ref = b.iter().fold(1f32, |m, v| m.max(v.abs()));
+            let err = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            if pass.name == "fold-batchnorm"
+                || changes.iter().any(|c| c.0 == "fold-batchnorm" && c.1 > 0)
+            {
+                assert!(
+                    err <= 1e-5 * max_ref,
+                    "{label}: {} changed the output by {err}",
+                    pass.name
+                );
+            } else {
+                assert_eq!(a, b, "{label}: {} changed the output", pass.name);
+            }
+        }
+    }
+    changes
+}
+
+#[test]
+fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
+    let changes = check_passes("exporter", &exporter_style());
+    for (name, n) in &changes {
+        assert!(
+            *n > 0,
+            "{name} did nothing on a graph made for it: {changes:?}"
+        );
+    }
+    let mut g =
+        nfc::onnx::import_bytes(&exporter_style(), "exporter", &Default::default()).unwrap();
+    nfc::passes::canonicalize(&mut g).unwrap();
+    let ops: Vec<&str> = g.nodes.iter().map(|n| n.op.name()).collect();
+    assert_eq!(
+        ops,
+        ["Conv", "GlobalAveragePool", "Reshape"],
+        "canonical graph"
+    );
+    assert!(
+        matches!(&g.nodes[0].op, Op::Conv { activation: Some(nfc::ir::Activation::Clip { .. }), window, .. } if window.pads == [0, 0, 1, 1])
+    );
+}
+
+#[test]
+fn every_pass_keeps_the_output_on_nanoflownet() {
+    check_passes("nanoflownet-s+heads", &model::build(1, true, 5));
+    if let Some(shared) = common::shared() {
+        let changes = check_passes(
+            "shared",
+            &std::fs::read(shared.join("models/nanoflownet.onnx")).unwrap(),
+        );
+        let count = |name: &str| changes.iter().find(|c| c.0 == name).map_or(0, |c| c.1);
+        assert_eq!(
+            count("fuse-activation"),
+            33,
+            "every Relu of NanoFlowNet follows a Conv"
+        );
+        assert_eq!(count("global-pool"), 4);
+    }
+}
