@@ -30,6 +30,7 @@ pub mod io;
 pub mod ir;
 pub mod onnx;
 pub mod passes;
+pub mod quant;
 pub mod report;
 
 pub use error::{Error, Result};

@@ -1,6 +1,7 @@
 //! The `nfc` command line (clap). This is the only place that uses `anyhow`: library errors are
 //! turned into one-line messages and exit code 2 here.
 
+mod compile;
 mod inspect;
 mod run;
 
@@ -50,9 +51,9 @@ enum Command {
         #[command(flatten)]
         model_args: ModelArgs,
     },
-    /// Run a model with the float interpreter and write its output as .npy.
+    /// Run a model (float interpreter) or a build (integer interpreter) and write its output as .npy.
     Run {
-        /// The ONNX model.
+        /// The ONNX model, or a build directory made by `nfc compile`.
         model: PathBuf,
         /// An input as NAME=FILE (.npy, .pgm or .png); repeat for each graph input.
         #[arg(long = "input", value_name = "NAME=FILE", value_parser = parse_input, required = true)]
@@ -61,12 +62,55 @@ enum Command {
         #[arg(short = 'o', long = "output", value_name = "OUT")]
         output: PathBuf,
         /// Image normalisation M,S: an image pixel p becomes (p - M) / S. Default 0,1 (raw
-        /// pixel values). NanoFlowNet was trained with 128,128.
+        /// pixel values); a build remembers the value it was compiled with. NanoFlowNet was
+        /// trained with 128,128.
         #[arg(long = "input-norm", value_name = "M,S")]
         input_norm: Option<InputNorm>,
         /// Also write every intermediate tensor as DIR/NAME.npy (for comparing layer by layer).
         #[arg(long = "dump", value_name = "DIR")]
         dump: Option<PathBuf>,
+        /// With a build: write the output's integer codes instead of dequantized float32.
+        #[arg(long)]
+        raw: bool,
+        #[command(flatten)]
+        model_args: ModelArgs,
+    },
+    /// Quantize a model to int8 from calibration samples and write the build directory.
+    Compile {
+        /// The ONNX model.
+        model: PathBuf,
+        /// The build directory to write (model.nfc.json, quant.txt).
+        #[arg(short = 'o', long = "output", value_name = "BUILD")]
+        output: PathBuf,
+        /// Calibration samples: a folder of sample folders, each with one file per graph input
+        /// named after it (frame0.pgm, frame1.pgm, or .png/.npy).
+        #[arg(long, value_name = "DIR")]
+        calib: PathBuf,
+        /// Evaluation samples (same layout) for the error report.
+        #[arg(long, value_name = "DIR")]
+        eval: Option<PathBuf>,
+        /// How activation ranges are chosen: minmax, percentile[:P] (default P 99.99) or mse.
+        #[arg(
+            long = "calib-method",
+            value_name = "METHOD",
+            default_value = "percentile"
+        )]
+        calib_method: crate::quant::Method,
+        /// Image normalisation M,S as for `run`. With M = 128 (or 0) the camera bytes feed the
+        /// network directly: the input code is pixel - 128 at scale 1/S.
+        #[arg(long = "input-norm", value_name = "M,S")]
+        input_norm: Option<InputNorm>,
+        /// Keep these tensors (comma-separated names) in int16, or `auto[:BYTES]`: promote the
+        /// tensors whose int16 codes raise the output SQNR most per byte, within BYTES of extra
+        /// activation memory, until --target-sqnr is reached.
+        #[arg(long, value_name = "NAMES|auto[:BYTES]", value_parser = compile::parse_int16)]
+        int16: Option<compile::Int16>,
+        /// Output SQNR (dB over the calibration set) that `--int16 auto` stops at.
+        #[arg(long = "target-sqnr", value_name = "DB", default_value_t = 35.0)]
+        target_sqnr: f64,
+        /// Round weights to nearest, without data-aware rounding and bias correction.
+        #[arg(long)]
+        plain_rounding: bool,
         #[command(flatten)]
         model_args: ModelArgs,
     },
@@ -122,14 +166,50 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             output,
             input_norm,
             dump,
+            raw,
             model_args,
-        } => run::run(
-            &model,
-            &inputs,
-            &output,
-            input_norm.unwrap_or_default(),
-            dump.as_deref(),
-            &model_args,
-        ),
+        } => {
+            if model.is_dir() {
+                run::run_build(&model, &inputs, &output, input_norm, raw)
+            } else {
+                if raw {
+                    anyhow::bail!(
+                        "--raw needs a build directory (integer codes); {} is a float model",
+                        model.display()
+                    );
+                }
+                run::run(
+                    &model,
+                    &inputs,
+                    &output,
+                    input_norm.unwrap_or_default(),
+                    dump.as_deref(),
+                    &model_args,
+                )
+            }
+        }
+        Command::Compile {
+            model,
+            output,
+            calib,
+            eval,
+            calib_method,
+            input_norm,
+            int16,
+            target_sqnr,
+            plain_rounding,
+            model_args,
+        } => compile::compile(&compile::CompileArgs {
+            model: &model,
+            out: &output,
+            calib: &calib,
+            eval: eval.as_deref(),
+            method: calib_method,
+            input_norm,
+            int16: int16.unwrap_or_default(),
+            target_sqnr,
+            plain_rounding,
+            model_args: &model_args,
+        }),
     }
 }

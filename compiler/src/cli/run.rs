@@ -91,3 +91,78 @@ fn sanitize(name: &str) -> String {
         })
         .collect()
 }
+
+/// Finds the file for each graph input among `NAME=FILE` arguments.
+fn match_inputs<'a>(
+    what: &Path,
+    names: &[String],
+    inputs: &'a [(String, PathBuf)],
+) -> anyhow::Result<Vec<&'a PathBuf>> {
+    if let Some((n, _)) = inputs.iter().find(|(n, _)| !names.contains(n)) {
+        bail!(
+            "{}: there is no input '{n}' (its inputs: {})",
+            what.display(),
+            names.join(", ")
+        );
+    }
+    names
+        .iter()
+        .map(|name| {
+            let matching: Vec<_> = inputs.iter().filter(|(n, _)| n == name).collect();
+            match matching.as_slice() {
+                [(_, f)] => Ok(f),
+                [] => bail!(
+                    "{}: input '{name}' is not given: add --input {name}=FILE",
+                    what.display()
+                ),
+                _ => bail!("input '{name}' is given more than once"),
+            }
+        })
+        .collect()
+}
+
+/// Runs a build with the integer interpreter; writes dequantized float32, or the codes with `raw`.
+pub fn run_build(
+    build: &Path,
+    inputs: &[(String, PathBuf)],
+    output: &Path,
+    norm: Option<InputNorm>,
+    raw: bool,
+) -> anyhow::Result<()> {
+    let q = crate::quant::QGraph::load(&super::compile::build_model_file(build))?;
+    let norm = norm.or(q.input_norm).unwrap_or_default();
+    let names: Vec<String> = q
+        .inputs
+        .iter()
+        .map(|&i| q.tensors[i].name.clone())
+        .collect();
+    let files = match_inputs(build, &names, inputs)?;
+    let tensors = files
+        .iter()
+        .zip(&q.inputs)
+        .map(|(f, &i)| io::read_input(f, &q.tensors[i].shape, norm))
+        .collect::<crate::Result<Vec<_>>>()?;
+    let outs = crate::quant::interp::run(&q, &tensors)?;
+    let write = |path: &Path, k: usize| -> crate::Result<()> {
+        let id = q.outputs[k];
+        if raw {
+            let t = &q.tensors[id];
+            io::npy::write_codes(path, &t.shape, t.qtype, &outs[k])
+        } else {
+            io::npy::write_f32(path, &crate::quant::interp::dequantize(&q, id, &outs[k]))
+        }
+    };
+    if outs.len() == 1 && !output.is_dir() {
+        write(output, 0)?;
+    } else {
+        std::fs::create_dir_all(output)
+            .with_context(|| format!("creating {}", output.display()))?;
+        for k in 0..outs.len() {
+            write(
+                &output.join(format!("{}.npy", sanitize(&q.tensors[q.outputs[k]].name))),
+                k,
+            )?;
+        }
+    }
+    Ok(())
+}

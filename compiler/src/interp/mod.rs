@@ -8,6 +8,9 @@ mod conv;
 mod resize;
 mod tensor_ops;
 
+pub use resize::tap as resize_tap;
+pub use tensor_ops::{broadcast_index, unary_f32};
+
 use crate::error::{Error, Result};
 use crate::ir::shape::{self, Arg};
 use crate::ir::{Graph, Node, Op, Tensor, ValueId};

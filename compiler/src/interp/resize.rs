@@ -56,8 +56,8 @@ fn nearest_index(mode: NearestMode, x: f32, len_in: usize) -> usize {
     r.clamp(0.0, len_in as f32 - 1.0) as usize
 }
 
-/// The taps (input index, weight) an output position on an axis combines.
-fn tap(
+/// The taps (input index, weight) output position `o` on an axis combines.
+pub fn tap(
     mode: ResizeMode,
     coord: CoordMode,
     nearest: NearestMode,

@@ -199,3 +199,24 @@ pub fn write_f32(path: &Path, t: &Tensor) -> Result<()> {
         .collect();
     std::fs::write(path, encode(&t.shape, NpyType::F32, &bytes)).map_err(|e| Error::io(path, e))
 }
+
+/// Writes integer codes as .npy of their own type (int8, uint8 or int16).
+pub fn write_codes(
+    path: &Path,
+    shape: &[usize],
+    q: crate::quant::QType,
+    codes: &[i32],
+) -> Result<()> {
+    let (ty, bytes): (NpyType, Vec<u8>) = match q {
+        crate::quant::QType::I8 => (NpyType::I8, codes.iter().map(|&c| c as i8 as u8).collect()),
+        crate::quant::QType::U8 => (NpyType::U8, codes.iter().map(|&c| c as u8).collect()),
+        crate::quant::QType::I16 => (
+            NpyType::I16,
+            codes
+                .iter()
+                .flat_map(|&c| (c as i16).to_le_bytes())
+                .collect(),
+        ),
+    };
+    std::fs::write(path, encode(shape, ty, &bytes)).map_err(|e| Error::io(path, e))
+}

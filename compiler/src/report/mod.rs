@@ -1,3 +1,4 @@
 //! Human- and machine-readable reports about a graph.
 
+pub mod flow;
 pub mod inspect;

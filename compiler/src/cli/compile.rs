@@ -1,0 +1,211 @@
+//! `nfc compile`: calibrate and quantize (later stages add the plan and the C).
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use super::ModelArgs;
+use crate::io::InputNorm;
+use crate::quant::{self, Method, calibrate, report};
+
+/// Everything `nfc compile` is asked to do.
+pub struct CompileArgs<'a> {
+    /// the ONNX model
+    pub model: &'a Path,
+    /// the build directory
+    pub out: &'a Path,
+    /// folder of calibration samples
+    pub calib: &'a Path,
+    /// folder of evaluation samples
+    pub eval: Option<&'a Path>,
+    /// range choice
+    pub method: Method,
+    /// image normalisation
+    pub input_norm: Option<InputNorm>,
+    /// tensors to keep in int16, or the automatic choice
+    pub int16: Int16,
+    /// output SQNR (dB, calibration set) the automatic int16 choice aims at
+    pub target_sqnr: f64,
+    /// round weights to nearest instead of data-aware rounding with bias correction
+    pub plain_rounding: bool,
+    /// model options
+    pub model_args: &'a ModelArgs,
+}
+
+/// Writes `contents` to `dir/name` through a temporary file, so a failed build never leaves a
+/// half-written file behind.
+pub fn write_atomic(dir: &Path, name: &str, contents: &[u8]) -> anyhow::Result<()> {
+    let tmp = dir.join(format!(".{name}.tmp"));
+    std::fs::write(&tmp, contents).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, dir.join(name))
+        .with_context(|| format!("writing {}", dir.join(name).display()))?;
+    Ok(())
+}
+
+/// Runs the compile command.
+pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
+    let g = crate::load_model(a.model, &a.model_args.import_options())?;
+    let norm = a.input_norm.unwrap_or_default();
+    let samples = calibrate::load_samples(a.calib, &g, norm)?;
+    let eval = a
+        .eval
+        .map(|d| calibrate::load_samples(d, &g, norm))
+        .transpose()?;
+    let stats = calibrate::collect(&g, &samples)?;
+    let names = match &a.int16 {
+        Int16::Names(n) => n.clone(),
+        _ => BTreeSet::new(),
+    };
+    if let Some(name) = names
+        .iter()
+        .find(|n| !g.values.iter().any(|v| &v.name == *n))
+    {
+        anyhow::bail!(
+            "--int16 names '{name}', which is not a tensor of {}",
+            a.model.display()
+        );
+    }
+    let mut opts = quant::QuantOptions {
+        method: a.method,
+        input_norm: a.input_norm,
+        int16: names,
+    };
+    let conv_inputs = if a.plain_rounding {
+        Default::default()
+    } else {
+        calibrate::conv_input_stats(&g, &samples)?
+    };
+    let mut mixed_text = String::new();
+    if let Int16::Auto(budget) = a.int16 {
+        let sel = quant::mixed::select_int16(
+            &g,
+            &stats,
+            &conv_inputs,
+            &opts,
+            &samples,
+            budget,
+            a.target_sqnr,
+        )?;
+        mixed_text = format!(
+            "mixed precision (--int16 auto{}): output SQNR over the calibration set {:.2} dB with int8 only, {:.2} dB with all eligible tensors in int16, {:.2} dB with {} tensors in int16 (+{} bytes of activations); target {:.1} dB\n",
+            budget.map_or(String::new(), |b| format!(":{b}")),
+            sel.base_db,
+            sel.all_int16_db,
+            sel.final_db,
+            sel.int16.len(),
+            sel.extra_bytes,
+            a.target_sqnr
+        );
+        for (group, gain, bytes) in &sel.steps {
+            mixed_text.push_str(&format!(
+                "  int16 {:<40} 8-bit would cost {gain:.2} dB, int16 costs {bytes} bytes\n",
+                group.join(",")
+            ));
+        }
+        mixed_text.push('\n');
+        opts.int16 = sel.int16;
+    }
+    let (q, warnings) = quant::quantize(&g, &stats, &conv_inputs, &opts)?;
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
+    let mut text = format!(
+        "nfc quantization report\nmodel        {}\ncalibration  {} samples from {}, method {}\ninput norm   {}\n\n",
+        a.model.display(),
+        samples.len(),
+        a.calib.display(),
+        a.method,
+        a.input_norm.map_or(
+            "none (inputs quantized from calibration)".to_string(),
+            |n| format!("{},{}", n.mean, n.scale)
+        ),
+    );
+    text.push_str(&mixed_text);
+    let calib_rows = report::layer_errors(&g, &q, &samples)?;
+    let output_name = &q.tensors[q.outputs[0]].name;
+    let output_row = |rows: &[report::TensorError]| {
+        rows.iter()
+            .find(|r| &r.tensor == output_name)
+            .map_or(f64::NAN, |r| r.sqnr_db)
+    };
+    text.push_str(&report::to_text(
+        "per-layer error over the calibration set",
+        &calib_rows,
+        5,
+    ));
+    let mut summary = format!(
+        "output SQNR {:.2} dB on the calibration set",
+        output_row(&calib_rows)
+    );
+    if let (Some(eval), Some(dir)) = (&eval, a.eval) {
+        let rows = report::layer_errors(&g, &q, eval)?;
+        text.push('\n');
+        text.push_str(&report::to_text(
+            &format!(
+                "per-layer error over the evaluation set ({} samples from {})",
+                eval.len(),
+                dir.display()
+            ),
+            &rows,
+            5,
+        ));
+        summary.push_str(&format!(
+            ", {:.2} dB on the evaluation set",
+            output_row(&rows)
+        ));
+    }
+    for w in &warnings {
+        text.push_str(&format!("warning: {w}\n"));
+    }
+    std::fs::create_dir_all(a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    write_atomic(a.out, "model.nfc.json", q.to_json().as_bytes())?;
+    write_atomic(a.out, "quant.txt", text.as_bytes())?;
+    println!(
+        "{}: {} layers quantized; {summary}",
+        a.out.display(),
+        q.layers.len()
+    );
+    Ok(())
+}
+
+/// The `--int16` choice.
+#[derive(Clone, Debug, Default)]
+pub enum Int16 {
+    /// everything 8-bit
+    #[default]
+    None,
+    /// these tensors
+    Names(BTreeSet<String>),
+    /// chosen by measured gain, within an optional budget of extra bytes
+    Auto(Option<usize>),
+}
+
+/// Parses `--int16 a,b,c`, `--int16 auto` or `--int16 auto:BYTES`.
+pub fn parse_int16(s: &str) -> Result<Int16, String> {
+    if s == "auto" {
+        return Ok(Int16::Auto(None));
+    }
+    if let Some(b) = s.strip_prefix("auto:") {
+        return b
+            .parse()
+            .map(|b| Int16::Auto(Some(b)))
+            .map_err(|_| format!("'{b}' is not a byte count"));
+    }
+    let names: BTreeSet<String> = s
+        .split(',')
+        .map(str::trim)
+        .filter(|n| !n.is_empty())
+        .map(String::from)
+        .collect();
+    if names.is_empty() {
+        Err("give tensor names separated by commas, or auto[:BYTES]".into())
+    } else {
+        Ok(Int16::Names(names))
+    }
+}
+
+/// The build's model file.
+pub fn build_model_file(dir: &Path) -> PathBuf {
+    dir.join("model.nfc.json")
+}

@@ -1,0 +1,350 @@
+//! Calibration: run the float interpreter over sample inputs, collect per-tensor statistics, and
+//! choose each tensor's range (the value its largest code stands for).
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::io::{self, InputNorm};
+use crate::ir::{Graph, Tensor};
+
+/// How a tensor's range is chosen from its statistics.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Method {
+    /// the largest magnitude seen
+    MinMax,
+    /// the given percentile of magnitudes (e.g. 99.99)
+    Percentile(f64),
+    /// the clip that minimises the expected squared quantization error (clipping + rounding)
+    Mse,
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Method, String> {
+        match s {
+            "minmax" => Ok(Method::MinMax),
+            "mse" => Ok(Method::Mse),
+            p if p.starts_with("percentile") => {
+                let v = p
+                    .trim_start_matches("percentile")
+                    .trim_start_matches([':', '=']);
+                let v: f64 = if v.is_empty() {
+                    99.99
+                } else {
+                    v.parse().map_err(|_| format!("'{s}': bad percentile"))?
+                };
+                if !(50.0..=100.0).contains(&v) {
+                    return Err(format!("'{s}': the percentile must be in [50, 100]"));
+                }
+                Ok(Method::Percentile(v))
+            }
+            _ => Err(format!(
+                "'{s}' is not a calibration method (minmax, percentile[:P], mse)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Method::MinMax => write!(f, "minmax"),
+            Method::Percentile(p) => write!(f, "percentile:{p}"),
+            Method::Mse => write!(f, "mse"),
+        }
+    }
+}
+
+/// Histogram bins of |x| per tensor.
+const BINS: usize = 2048;
+
+/// Statistics of one tensor over the calibration set.
+#[derive(Clone, Debug)]
+pub struct Stats {
+    /// smallest value seen
+    pub min: f32,
+    /// largest value seen
+    pub max: f32,
+    /// histogram of |x| over [0, max |x|], BINS bins
+    pub hist: Vec<u64>,
+}
+
+impl Stats {
+    /// max |x|
+    pub fn abs_max(&self) -> f32 {
+        self.min.abs().max(self.max.abs())
+    }
+
+    /// The range for `method`, for a code type with `levels` steps on the positive side.
+    pub fn range(&self, method: Method, levels: f64) -> f32 {
+        let top = self.abs_max();
+        if top == 0.0 {
+            return 0.0;
+        }
+        let width = top as f64 / BINS as f64;
+        let total: u64 = self.hist.iter().sum();
+        match method {
+            Method::MinMax => top,
+            Method::Percentile(p) => {
+                let want = (total as f64 * p / 100.0).ceil() as u64;
+                let mut seen = 0;
+                for (i, &c) in self.hist.iter().enumerate() {
+                    seen += c;
+                    if seen >= want {
+                        return ((i + 1) as f64 * width) as f32;
+                    }
+                }
+                top
+            }
+            Method::Mse => {
+                let mut best = (f64::INFINITY, top as f64);
+                for k in 1..=200 {
+                    let clip = top as f64 * (0.2 + 0.8 * k as f64 / 200.0);
+                    let step = clip / levels;
+                    let mut err = 0.0;
+                    for (i, &c) in self.hist.iter().enumerate() {
+                        if c == 0 {
+                            continue;
+                        }
+                        let x = (i as f64 + 0.5) * width;
+                        err += c as f64
+                            * if x > clip {
+                                (x - clip).powi(2)
+                            } else {
+                                step * step / 12.0
+                            };
+                    }
+                    if err < best.0 {
+                        best = (err, clip);
+                    }
+                }
+                best.1 as f32
+            }
+        }
+    }
+}
+
+/// One calibration or evaluation sample: its folder and one tensor per graph input.
+pub struct Sample {
+    /// the sample folder
+    pub dir: PathBuf,
+    /// tensors in graph-input order
+    pub inputs: Vec<Tensor>,
+}
+
+/// Loads the samples of `dir`: every sub-folder is one sample (sorted by name); a folder that
+/// itself holds the input files is a single sample.
+pub fn load_samples(dir: &Path, g: &Graph, norm: InputNorm) -> Result<Vec<Sample>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut subdirs: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    subdirs.sort();
+    let first = g
+        .inputs
+        .first()
+        .map(|&i| g.value(i).name.clone())
+        .unwrap_or_default();
+    if io::sample_file(dir, &first).is_ok() {
+        subdirs = vec![dir.to_path_buf()];
+    }
+    if subdirs.is_empty() {
+        return Err(Error::Data {
+            path: dir.into(),
+            msg: format!(
+                "no samples: expected sub-folders each holding one file per graph input ({first}.pgm, ...)"
+            ),
+        });
+    }
+    subdirs
+        .into_iter()
+        .map(|d| {
+            let inputs = g
+                .inputs
+                .iter()
+                .map(|&i| {
+                    let v = g.value(i);
+                    io::read_input(&io::sample_file(&d, &v.name)?, &v.shape, norm)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            Ok(Sample { dir: d, inputs })
+        })
+        .collect()
+}
+
+/// Runs the float graph on every sample and returns the statistics of every value (indexed by
+/// value id; None for values no sample computed, such as constants).
+pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
+    let n = g.values.len();
+    let mut minmax: Vec<Option<(f32, f32)>> = vec![None; n];
+    let mut record_minmax = |id: crate::ir::ValueId, t: &Tensor| {
+        let v = t.to_f32_vec();
+        let (lo, hi) = v
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        let e = minmax[id.0].get_or_insert((lo, hi));
+        *e = (e.0.min(lo), e.1.max(hi));
+    };
+    for s in samples {
+        for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+            record_minmax(id, t);
+        }
+        crate::interp::run_observed(g, &s.inputs, &mut record_minmax)?;
+    }
+    let mut stats: Vec<Option<Stats>> = minmax
+        .iter()
+        .map(|m| {
+            m.map(|(min, max)| Stats {
+                min,
+                max,
+                hist: vec![0; BINS],
+            })
+        })
+        .collect();
+    let mut record_hist = |id: crate::ir::ValueId, t: &Tensor| {
+        if let Some(st) = stats[id.0].as_mut() {
+            let top = st.abs_max();
+            if top > 0.0 {
+                let k = BINS as f32 / top;
+                for x in t.to_f32_vec() {
+                    let b = ((x.abs() * k) as usize).min(BINS - 1);
+                    st.hist[b] += 1;
+                }
+            }
+        }
+    };
+    for s in samples {
+        for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+            record_hist(id, t);
+        }
+        crate::interp::run_observed(g, &s.inputs, &mut record_hist)?;
+    }
+    Ok(stats)
+}
+
+/// Second-order statistics of the input patches of one convolution, per group: the Gram matrix
+/// G = E[p p^T] and the mean E[p] of the patch vectors p (length cg*kh*kw, zero padding included)
+/// that each output channel of the group sees. Data-aware weight rounding minimises
+/// (w - w_q)^T G (w - w_q), the output error under these inputs.
+#[derive(Clone, Debug)]
+pub struct ConvInputStats {
+    /// patch length P
+    pub len: usize,
+    /// per group, P*P row-major
+    pub gram: Vec<Vec<f64>>,
+    /// per group, P
+    pub mean: Vec<Vec<f64>>,
+    /// patches accumulated per group
+    pub count: u64,
+}
+
+/// Output positions sampled per image and group (a regular stride over the output), which bounds
+/// the cost of the Gram matrices of large layers.
+const MAX_POSITIONS: usize = 1024;
+
+fn accumulate_patches(
+    st: &mut ConvInputStats,
+    x: &Tensor,
+    node: &crate::ir::Node,
+    out_hw: [usize; 2],
+) {
+    let crate::ir::Op::Conv { window, group, .. } = &node.op else {
+        return;
+    };
+    let xs = &x.shape;
+    let (c, h, w) = (xs[1], xs[2] as isize, xs[3] as isize);
+    let cg = c / group;
+    let [kh, kw] = window.kernel;
+    let p = st.len;
+    let xv = x.to_f32_vec();
+    let positions = out_hw[0] * out_hw[1];
+    let step = positions.div_ceil(MAX_POSITIONS).max(1);
+    let mut patch = vec![0f64; p];
+    for gi in 0..*group {
+        let gram = &mut st.gram[gi];
+        let mean = &mut st.mean[gi];
+        for pos in (0..positions).step_by(step) {
+            let (oy, ox) = (pos / out_hw[1], pos % out_hw[1]);
+            for ci in 0..cg {
+                for ky in 0..kh {
+                    for kx in 0..kw {
+                        let iy = (oy * window.strides[0] + ky * window.dilations[0]) as isize
+                            - window.pads[0] as isize;
+                        let ix = (ox * window.strides[1] + kx * window.dilations[1]) as isize
+                            - window.pads[1] as isize;
+                        let inside = iy >= 0 && ix >= 0 && iy < h && ix < w;
+                        patch[(ci * kh + ky) * kw + kx] = if inside {
+                            xv[((gi * cg + ci) as isize * h + iy) as usize * w as usize
+                                + ix as usize] as f64
+                        } else {
+                            0.0
+                        };
+                    }
+                }
+            }
+            for i in 0..p {
+                mean[i] += patch[i];
+                if patch[i] != 0.0 {
+                    let row = &mut gram[i * p..][..p];
+                    for j in 0..p {
+                        row[j] += patch[i] * patch[j];
+                    }
+                }
+            }
+        }
+    }
+    st.count += positions.div_ceil(step) as u64;
+}
+
+/// Gram matrices of the inputs of every Conv (by node index), over the samples.
+pub fn conv_input_stats(
+    g: &Graph,
+    samples: &[Sample],
+) -> Result<std::collections::BTreeMap<usize, ConvInputStats>> {
+    let mut stats = std::collections::BTreeMap::new();
+    let mut readers: std::collections::HashMap<usize, Vec<usize>> =
+        std::collections::HashMap::new();
+    for (i, n) in g.nodes.iter().enumerate() {
+        if let (crate::ir::Op::Conv { group, .. }, Some(x), Some(w)) =
+            (&n.op, n.input(0), n.input(1))
+        {
+            let ws = &g.value(w).shape;
+            let len = ws[1] * ws[2] * ws[3];
+            stats.insert(
+                i,
+                ConvInputStats {
+                    len,
+                    gram: vec![vec![0.0; len * len]; *group],
+                    mean: vec![vec![0.0; len]; *group],
+                    count: 0,
+                },
+            );
+            readers.entry(x.0).or_default().push(i);
+        }
+    }
+    for s in samples {
+        let mut see = |id: crate::ir::ValueId, t: &Tensor| {
+            for &ni in readers.get(&id.0).into_iter().flatten() {
+                let node = &g.nodes[ni];
+                let out = &g.value(node.outputs[0]).shape;
+                if let Some(st) = stats.get_mut(&ni) {
+                    accumulate_patches(st, t, node, [out[2], out[3]]);
+                }
+            }
+        };
+        for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+            see(id, t);
+        }
+        crate::interp::run_observed(g, &s.inputs, &mut see)?;
+    }
+    for st in stats.values_mut() {
+        let n = st.count.max(1) as f64;
+        for v in st.gram.iter_mut().chain(st.mean.iter_mut()).flatten() {
+            *v /= n;
+        }
+    }
+    Ok(stats)
+}

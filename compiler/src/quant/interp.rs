@@ -1,0 +1,347 @@
+//! The integer interpreter: runs a quantized graph on integer codes with the formulas of
+//! `quant::arith` only. It is the golden model the generated C must match bit for bit.
+
+use super::arith::{RESIZE_BITS, clamp, resize_weight, round_shift};
+use super::qgraph::{QGraph, QOp, QTensor, TensorId};
+use crate::error::{Error, Result};
+use crate::ir::{CoordMode, NearestMode, ResizeMode, Tensor, Window, numel};
+
+/// One interpolation tap pair on an axis: input indices i0, i1 and the fixed-point weight of i1
+/// (the weight of i0 is `2^RESIZE_BITS - w1`).
+pub type ResizeTap = (usize, usize, i32);
+
+/// The integer taps of one resized axis: the float coordinate mapping of ONNX Resize with the
+/// weight rounded to RESIZE_BITS bits (exact for x2 half-pixel: 1/4 and 3/4).
+pub fn resize_taps(
+    mode: ResizeMode,
+    coord: CoordMode,
+    nearest: NearestMode,
+    scale: f32,
+    len_in: usize,
+    len_out: usize,
+) -> Vec<ResizeTap> {
+    (0..len_out)
+        .map(|o| {
+            let t = crate::interp::resize_tap(mode, coord, nearest, scale, len_in, len_out, o);
+            match mode {
+                ResizeMode::Nearest => (t[0].0, t[0].0, 0),
+                ResizeMode::Linear => (t[0].0, t[1].0, resize_weight(t[1].1)),
+            }
+        })
+        .collect()
+}
+
+/// Range of output positions `o` for which `o * stride + offset` lies in `[0, size)`.
+fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (usize, usize) {
+    let s = stride as isize;
+    let lo = if offset >= 0 {
+        0
+    } else {
+        (-offset + s - 1) / s
+    };
+    let hi = (size as isize - 1 - offset).div_euclid(s) + 1;
+    let (lo, hi) = (
+        lo.clamp(0, out as isize) as usize,
+        hi.clamp(0, out as isize) as usize,
+    );
+    (lo, hi.max(lo))
+}
+
+fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
+    let QOp::Conv {
+        window,
+        group,
+        weights,
+        weight_shape,
+        bias,
+        requant,
+        clamp: [lo, hi],
+        ..
+    } = op
+    else {
+        return vec![];
+    };
+    let (n, c, h, w) = (xs[0], xs[1], xs[2], xs[3]);
+    let [m, cg, kh, kw] = *weight_shape;
+    let (oh, ow) = (out_shape[2], out_shape[3]);
+    let mg = m / group;
+    let [sy, sx] = window.strides;
+    let [dy, dx] = window.dilations;
+    let (pt, pl) = (window.pads[0] as isize, window.pads[1] as isize);
+    let mut out = vec![0i32; n * m * oh * ow];
+    let mut acc = vec![0i32; oh * ow];
+    for ni in 0..n {
+        for mi in 0..m {
+            let g = mi / mg;
+            acc.fill(bias[mi]);
+            for ci in 0..cg {
+                let plane = &x[(ni * c + g * cg + ci) * h * w..][..h * w];
+                for ky in 0..kh {
+                    let y_off = (ky * dy) as isize - pt;
+                    let (y0, y1) = valid_range(oh, sy, y_off, h);
+                    for kx in 0..kw {
+                        let wv = weights[((mi * cg + ci) * kh + ky) * kw + kx] as i32;
+                        let x_off = (kx * dx) as isize - pl;
+                        let (x0, x1) = valid_range(ow, sx, x_off, w);
+                        for oy in y0..y1 {
+                            let row = &plane[((oy * sy) as isize + y_off) as usize * w..][..w];
+                            let arow = &mut acc[oy * ow..][..ow];
+                            for ox in x0..x1 {
+                                arow[ox] = arow[ox]
+                                    .wrapping_add(wv * row[((ox * sx) as isize + x_off) as usize]);
+                            }
+                        }
+                    }
+                }
+            }
+            let dst = &mut out[(ni * m + mi) * oh * ow..][..oh * ow];
+            for (d, &a) in dst.iter_mut().zip(&acc) {
+                *d = clamp(requant[mi].apply(a), *lo, *hi);
+            }
+        }
+    }
+    out
+}
+
+/// Visits the valid taps of every output position of a 2-D window: `f(out_index, taps, padded)`
+/// gets the input indices and the count of taps inside the padded extent.
+fn windows(
+    xs: &[usize],
+    out_shape: &[usize],
+    window: &Window,
+    mut f: impl FnMut(usize, &[usize], usize),
+) {
+    let (nc, h, w) = (xs[0] * xs[1], xs[2] as isize, xs[3] as isize);
+    let (oh, ow) = (out_shape[2], out_shape[3]);
+    let p = window.pads.map(|v| v as isize);
+    let mut taps = Vec::with_capacity(window.kernel[0] * window.kernel[1]);
+    for plane in 0..nc {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                taps.clear();
+                let mut padded = 0;
+                for ky in 0..window.kernel[0] {
+                    let iy = (oy * window.strides[0] + ky * window.dilations[0]) as isize - p[0];
+                    if iy >= h + p[2] {
+                        continue;
+                    }
+                    for kx in 0..window.kernel[1] {
+                        let ix =
+                            (ox * window.strides[1] + kx * window.dilations[1]) as isize - p[1];
+                        if ix >= w + p[3] {
+                            continue;
+                        }
+                        padded += 1;
+                        if iy >= 0 && ix >= 0 && iy < h && ix < w {
+                            taps.push(
+                                (plane * h as usize + iy as usize) * w as usize + ix as usize,
+                            );
+                        }
+                    }
+                }
+                f((plane * oh + oy) * ow + ox, &taps, padded);
+            }
+        }
+    }
+}
+
+fn eval(op: &QOp, ins: &[(&[i32], &QTensor)], out: &QTensor) -> Result<Vec<i32>, String> {
+    let (x, xt) = ins[0];
+    let n_out = numel(&out.shape);
+    let (lo_t, hi_t) = (out.qtype.min(), out.qtype.max());
+    Ok(match op {
+        QOp::Conv { .. } => conv(x, &xt.shape, &out.shape, op),
+        QOp::AvgPool {
+            window,
+            count_include_pad,
+            requant,
+        } => {
+            let mut y = vec![0; n_out];
+            windows(&xt.shape, &out.shape, window, |o, taps, padded| {
+                let sum: i32 = taps.iter().map(|&i| x[i]).sum();
+                let count = if *count_include_pad {
+                    padded
+                } else {
+                    taps.len()
+                };
+                y[o] = clamp(requant[count.max(1) - 1].apply(sum), lo_t, hi_t);
+            });
+            y
+        }
+        QOp::MaxPool { window } => {
+            let mut y = vec![0; n_out];
+            windows(&xt.shape, &out.shape, window, |o, taps, _| {
+                y[o] = taps.iter().map(|&i| x[i]).max().unwrap_or(lo_t);
+            });
+            y
+        }
+        QOp::GlobalAvgPool {
+            requant,
+            clamp: [lo, hi],
+        } => {
+            let hw = xt.shape[2] * xt.shape[3];
+            x.chunks(hw)
+                .map(|plane| clamp(requant.apply(plane.iter().sum()), *lo, *hi))
+                .collect()
+        }
+        QOp::Lut { table, .. } => x
+            .iter()
+            .map(|&v| table[(v - xt.qtype.min()) as usize])
+            .collect(),
+        QOp::Clamp { clamp: [lo, hi] } => x.iter().map(|&v| v.clamp(*lo, *hi)).collect(),
+        QOp::Requantize {
+            requant,
+            clamp: [lo, hi],
+        } => x
+            .iter()
+            .map(|&v| clamp(requant.apply(v), *lo, *hi))
+            .collect(),
+        QOp::Mul {
+            requant,
+            clamp: [lo, hi],
+        } => {
+            let (b, bt) = ins[1];
+            let ia = crate::interp::broadcast_index(&xt.shape, &out.shape);
+            let ib = crate::interp::broadcast_index(&bt.shape, &out.shape);
+            ia.iter()
+                .zip(&ib)
+                .map(|(&i, &j)| clamp(requant.apply(x[i] * b[j]), *lo, *hi))
+                .collect()
+        }
+        QOp::Add {
+            rescale,
+            clamp: [lo, hi],
+        } => {
+            let (b, bt) = ins[1];
+            let ia = crate::interp::broadcast_index(&xt.shape, &out.shape);
+            let ib = crate::interp::broadcast_index(&bt.shape, &out.shape);
+            ia.iter()
+                .zip(&ib)
+                .map(|(&i, &j)| clamp(rescale.apply(x[i], b[j]), *lo, *hi))
+                .collect()
+        }
+        QOp::Concat { axis } => {
+            let outer = numel(&out.shape[..*axis]);
+            let inner = numel(&out.shape[axis + 1..]);
+            let mut y = Vec::with_capacity(n_out);
+            for o in 0..outer {
+                for (d, t) in ins {
+                    let block = t.shape[*axis] * inner;
+                    y.extend_from_slice(&d[o * block..][..block]);
+                }
+            }
+            y
+        }
+        QOp::Resize {
+            mode,
+            coord,
+            nearest,
+            scales,
+        } => {
+            let (nc, h, w) = (xt.shape[0] * xt.shape[1], xt.shape[2], xt.shape[3]);
+            let (oh, ow) = (out.shape[2], out.shape[3]);
+            let ty = resize_taps(*mode, *coord, *nearest, scales[2], h, oh);
+            let tx = resize_taps(*mode, *coord, *nearest, scales[3], w, ow);
+            let one = 1i64 << RESIZE_BITS;
+            let mut y = vec![0; n_out];
+            for p in 0..nc {
+                let plane = &x[p * h * w..][..h * w];
+                for (oy, &(y0, y1, wy)) in ty.iter().enumerate() {
+                    let (wy0, wy1) = (one - wy as i64, wy as i64);
+                    for (ox, &(x0, x1, wx)) in tx.iter().enumerate() {
+                        let (wx0, wx1) = (one - wx as i64, wx as i64);
+                        let acc = wy0
+                            * (wx0 * plane[y0 * w + x0] as i64 + wx1 * plane[y0 * w + x1] as i64)
+                            + wy1
+                                * (wx0 * plane[y1 * w + x0] as i64
+                                    + wx1 * plane[y1 * w + x1] as i64);
+                        y[(p * oh + oy) * ow + ox] =
+                            clamp(round_shift(acc, 2 * RESIZE_BITS), lo_t, hi_t);
+                    }
+                }
+            }
+            y
+        }
+        QOp::Reshape => x.to_vec(),
+    })
+}
+
+/// Evaluates one layer on the given input codes (the isolated-error report uses it).
+pub fn eval_layer(
+    q: &QGraph,
+    layer: &super::qgraph::QLayer,
+    inputs: &[Vec<i32>],
+) -> Result<Vec<i32>> {
+    let ins: Vec<(&[i32], &QTensor)> = inputs
+        .iter()
+        .zip(&layer.inputs)
+        .map(|(d, &i)| (d.as_slice(), &q.tensors[i]))
+        .collect();
+    eval(&layer.op, &ins, &q.tensors[layer.output])
+        .map_err(|m| Error::Usage(format!("layer '{}': {m}", layer.name)))
+}
+
+/// Quantizes a float input for graph input `k`: clamp(round(x / scale)).
+pub fn quantize_input(q: &QGraph, k: usize, t: &Tensor) -> Result<Vec<i32>> {
+    let qt = &q.tensors[q.inputs[k]];
+    if t.shape != qt.shape {
+        return Err(Error::Usage(format!(
+            "input '{}' has shape {:?}, the network expects {:?}",
+            qt.name, t.shape, qt.shape
+        )));
+    }
+    Ok(super::quantize::quantize_values(t, qt.scale, qt.qtype))
+}
+
+/// Runs the quantized graph on input codes; `observe` sees every layer's output codes.
+pub fn run_codes(
+    q: &QGraph,
+    inputs: Vec<Vec<i32>>,
+    mut observe: impl FnMut(TensorId, &[i32]),
+) -> Result<Vec<Vec<i32>>> {
+    let mut env: Vec<Option<Vec<i32>>> = q.tensors.iter().map(|t| t.data.clone()).collect();
+    for (&i, codes) in q.inputs.iter().zip(inputs) {
+        env[i] = Some(codes);
+    }
+    for layer in &q.layers {
+        let ins: Vec<(&[i32], &QTensor)> = layer
+            .inputs
+            .iter()
+            .map(|&i| env[i].as_deref().map(|d| (d, &q.tensors[i])))
+            .collect::<Option<_>>()
+            .ok_or_else(|| {
+                Error::Usage(format!("layer '{}': an input was not computed", layer.name))
+            })?;
+        let y = eval(&layer.op, &ins, &q.tensors[layer.output])
+            .map_err(|m| Error::Usage(format!("layer '{}': {m}", layer.name)))?;
+        observe(layer.output, &y);
+        env[layer.output] = Some(y);
+    }
+    q.outputs
+        .iter()
+        .map(|&o| {
+            env[o].clone().ok_or_else(|| {
+                Error::Usage(format!("output '{}' was not computed", q.tensors[o].name))
+            })
+        })
+        .collect()
+}
+
+/// Runs the quantized graph on float inputs and returns the output codes.
+pub fn run(q: &QGraph, inputs: &[Tensor]) -> Result<Vec<Vec<i32>>> {
+    let codes = inputs
+        .iter()
+        .enumerate()
+        .map(|(k, t)| quantize_input(q, k, t))
+        .collect::<Result<Vec<_>>>()?;
+    run_codes(q, codes, |_, _| {})
+}
+
+/// Codes of tensor `id` as real values.
+pub fn dequantize(q: &QGraph, id: TensorId, codes: &[i32]) -> Tensor {
+    let t = &q.tensors[id];
+    Tensor::f32(
+        t.shape.clone(),
+        codes.iter().map(|&c| (c as f64 * t.scale) as f32).collect(),
+    )
+}

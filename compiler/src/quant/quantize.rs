@@ -1,0 +1,588 @@
+//! Float graph + calibration statistics -> quantized graph.
+//!
+//! Scales are chosen per *tie group*: tensors that must share one scale because the operator
+//! between them moves codes without rescaling (Concat, so that it is pure memory aliasing;
+//! Reshape; pooling; Resize; standalone clamps). A group's range is the largest of its members'
+//! calibrated ranges, and its code type is u8 when every member is non-negative by construction
+//! (after ReLU, Sigmoid, ...), so those tensors keep all 8 bits.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use super::arith::{AddRescale, Requant};
+use super::calibrate::{ConvInputStats, Method, Stats};
+use super::qgraph::{FORMAT, QGraph, QLayer, QOp, QTensor, QType, TensorId};
+use crate::error::{Error, Result};
+use crate::io::InputNorm;
+use crate::ir::{Activation, Binary, Graph, Node, Op, PoolKind, Tensor, Unary, ValueId};
+
+/// What the quantizer needs besides the graph.
+#[derive(Clone, Debug)]
+pub struct QuantOptions {
+    /// range choice
+    pub method: Method,
+    /// image normalisation the inputs were calibrated with
+    pub input_norm: Option<InputNorm>,
+    /// tensors (float value names) to keep in int16
+    pub int16: BTreeSet<String>,
+}
+
+/// Warnings the quantizer gives (the build goes on with a sane fallback).
+pub type Warnings = Vec<String>;
+
+struct UnionFind(Vec<usize>);
+
+impl UnionFind {
+    fn find(&mut self, x: usize) -> usize {
+        let mut r = x;
+        while self.0[r] != r {
+            r = self.0[r];
+        }
+        let mut y = x;
+        while self.0[y] != r {
+            let next = self.0[y];
+            self.0[y] = r;
+            y = next;
+        }
+        r
+    }
+
+    fn union(&mut self, a: usize, b: usize) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            self.0[ra.max(rb)] = ra.min(rb);
+        }
+    }
+}
+
+fn node_err(g: &Graph, n: &Node, msg: impl Into<String>) -> Error {
+    Error::Node {
+        file: g.source.clone(),
+        node: n.name.clone(),
+        op: n.op.name().into(),
+        msg: msg.into(),
+    }
+}
+
+/// Inputs of `n` that carry activations (or constant operands of elementwise ops).
+fn data_inputs(n: &Node) -> Vec<ValueId> {
+    let take = match n.op {
+        Op::Binary(_) => 2,
+        Op::Concat { .. } => n.inputs.len(),
+        _ => 1,
+    };
+    n.inputs.iter().take(take).flatten().copied().collect()
+}
+
+/// True if the op's output is non-negative whatever its (non-negative-or-not) inputs are, or
+/// if it preserves non-negativity of its inputs.
+fn non_negative(g: &Graph, n: &Node, nonneg: &[bool]) -> bool {
+    let all_in = || data_inputs(n).iter().all(|v| nonneg[v.0]);
+    match &n.op {
+        Op::Conv {
+            activation: Some(Activation::Relu),
+            ..
+        } => true,
+        Op::Conv {
+            activation: Some(Activation::Clip { min, .. }),
+            ..
+        } => *min >= 0.0,
+        Op::Unary(Unary::Relu | Unary::Sigmoid | Unary::HardSigmoid { .. }) => true,
+        Op::Clip => n
+            .input(1)
+            .and_then(|v| g.constant(v))
+            .is_some_and(|t| t.to_f32_vec().first().is_some_and(|&m| m >= 0.0)),
+        Op::Binary(Binary::Mul | Binary::Add)
+        | Op::Pool { .. }
+        | Op::GlobalAvgPool { .. }
+        | Op::Concat { .. }
+        | Op::Reshape { .. }
+        | Op::Resize { .. } => all_in(),
+        _ => false,
+    }
+}
+
+/// Ties values that must share one scale: an op that moves codes without rescaling (Concat,
+/// Reshape, pooling, Resize, standalone clamps) has its inputs and output in one group.
+fn tie_union_find(g: &Graph) -> UnionFind {
+    let mut uf = UnionFind((0..g.values.len()).collect());
+    for n in &g.nodes {
+        let tied = matches!(
+            n.op,
+            Op::Concat { .. }
+                | Op::Reshape { .. }
+                | Op::Pool { .. }
+                | Op::Resize { .. }
+                | Op::Clip
+                | Op::Unary(Unary::Relu)
+        );
+        if tied {
+            for v in data_inputs(n) {
+                uf.union(v.0, n.outputs[0].0);
+            }
+        }
+    }
+    uf
+}
+
+/// The tie groups of the computed (non-constant) values, each as its value names, in value order.
+pub fn tie_groups(g: &Graph) -> Vec<Vec<String>> {
+    let mut uf = tie_union_find(g);
+    let mut groups: BTreeMap<usize, Vec<String>> = BTreeMap::new();
+    for n in &g.nodes {
+        for v in data_inputs(n).into_iter().chain(n.outputs.iter().copied()) {
+            if g.value(v).constant.is_none() {
+                let e = groups.entry(uf.find(v.0)).or_default();
+                if !e.contains(&g.value(v).name) {
+                    e.push(g.value(v).name.clone());
+                }
+            }
+        }
+    }
+    groups.into_values().collect()
+}
+
+/// Quantizes a canonical float graph with the given statistics (indexed by value id).
+///
+/// `conv_inputs` (by node index) enables data-aware weight rounding and bias correction for the
+/// convolutions it covers; an empty map gives plain round-to-nearest.
+pub fn quantize(
+    g: &Graph,
+    stats: &[Option<Stats>],
+    conv_inputs: &BTreeMap<usize, ConvInputStats>,
+    opts: &QuantOptions,
+) -> Result<(QGraph, Warnings)> {
+    let mut warnings = Vec::new();
+    // --- which values become quantized tensors -----------------------------------------------
+    let mut is_tensor = vec![false; g.values.len()];
+    for &i in g.inputs.iter().chain(&g.outputs) {
+        is_tensor[i.0] = true;
+    }
+    for n in &g.nodes {
+        for v in data_inputs(n).into_iter().chain(n.outputs.iter().copied()) {
+            is_tensor[v.0] = true;
+        }
+    }
+    // --- non-negativity by construction --------------------------------------------------------
+    let mut nonneg = vec![false; g.values.len()];
+    for &i in &g.inputs {
+        nonneg[i.0] = opts
+            .input_norm
+            .is_some_and(|n| n.mean == 0.0 && n.scale > 0.0);
+    }
+    for v in 0..g.values.len() {
+        if let Some(t) = g.values[v].constant.as_ref() {
+            nonneg[v] = t.to_f32_vec().iter().all(|&x| x >= 0.0);
+        }
+    }
+    for n in &g.nodes {
+        let nn = non_negative(g, n, &nonneg);
+        for o in &n.outputs {
+            nonneg[o.0] = nn;
+        }
+    }
+    // --- tie groups --------------------------------------------------------------------------
+    let mut uf = tie_union_find(g);
+    // fixed scales: inputs under --input-norm with an integer mean of 0 or 128, Sigmoid outputs
+    let mut fixed: BTreeMap<usize, (f64, QType, String)> = BTreeMap::new();
+    for &i in &g.inputs {
+        if let Some(norm) = opts.input_norm {
+            let qtype = match norm.mean {
+                m if m == 0.0 => Some(QType::U8),
+                m if m == 128.0 => Some(QType::I8),
+                _ => None,
+            };
+            match qtype {
+                Some(q) if norm.scale > 0.0 => {
+                    fixed.insert(i.0, (1.0 / norm.scale as f64, q, format!("input '{}'", g.value(i).name)));
+                }
+                _ => warnings.push(format!(
+                    "--input-norm {},{}: the camera bytes cannot feed input '{}' directly (use a mean of 0 or 128 and a positive scale); it is quantized from calibration instead",
+                    norm.mean,
+                    norm.scale,
+                    g.value(i).name
+                )),
+            }
+        }
+    }
+    for n in &g.nodes {
+        if n.op == Op::Unary(Unary::Sigmoid) {
+            fixed.insert(
+                n.outputs[0].0,
+                (1.0 / 255.0, QType::U8, format!("Sigmoid '{}'", n.name)),
+            );
+        }
+    }
+    // --- group types and scales ----------------------------------------------------------------
+    let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for v in 0..g.values.len() {
+        if is_tensor[v] {
+            groups.entry(uf.find(v)).or_default().push(v);
+        }
+    }
+    let mut scale = vec![0f64; g.values.len()];
+    let mut qtype = vec![QType::I8; g.values.len()];
+    for members in groups.values() {
+        let fixed_here: Vec<&(f64, QType, String)> =
+            members.iter().filter_map(|m| fixed.get(m)).collect();
+        let (s, q) = if let Some(&&(s, q, ref what)) = fixed_here.first() {
+            if let Some(other) = fixed_here.iter().find(|f| f.0 != s || f.1 != q) {
+                return Err(Error::Usage(format!(
+                    "{}: {what} and {} must share one scale (they meet in a Concat or similar) but have different fixed scales",
+                    g.source, other.2
+                )));
+            }
+            (s, q)
+        } else {
+            let q = if members
+                .iter()
+                .any(|&m| opts.int16.contains(&g.values[m].name))
+            {
+                QType::I16
+            } else if members.iter().all(|&m| nonneg[m]) {
+                QType::U8
+            } else {
+                QType::I8
+            };
+            let mut range = 0f32;
+            for &m in members {
+                let r = match (&g.values[m].constant, &stats[m]) {
+                    (Some(t), _) => t.to_f32_vec().iter().fold(0f32, |a, &x| a.max(x.abs())),
+                    // int16 has levels to spare: clipping would only add error
+                    (None, Some(st)) if q == QType::I16 => st.range(Method::MinMax, q.levels()),
+                    (None, Some(st)) => st.range(opts.method, q.levels()),
+                    (None, None) => 0.0,
+                };
+                range = range.max(r);
+            }
+            if range == 0.0 || !range.is_finite() {
+                let names: Vec<&str> = members.iter().map(|&m| g.values[m].name.as_str()).collect();
+                warnings.push(format!(
+                    "tensor '{}' is constant zero over the calibration set; it gets the range 1.0 (check the samples)",
+                    names.join("', '")
+                ));
+                range = 1.0;
+            }
+            (range as f64 / q.levels(), q)
+        };
+        for &m in members {
+            scale[m] = s;
+            qtype[m] = q;
+        }
+    }
+    // --- tensors ------------------------------------------------------------------------------
+    let mut tid: Vec<Option<TensorId>> = vec![None; g.values.len()];
+    let mut tensors = Vec::new();
+    for v in 0..g.values.len() {
+        if !is_tensor[v] {
+            continue;
+        }
+        let val = &g.values[v];
+        let data = val
+            .constant
+            .as_ref()
+            .map(|t| quantize_values(t, scale[v], qtype[v]));
+        tid[v] = Some(tensors.len());
+        tensors.push(QTensor {
+            name: val.name.clone(),
+            shape: val.shape.clone(),
+            qtype: qtype[v],
+            scale: scale[v],
+            data,
+        });
+    }
+    let t = |v: ValueId| tid[v.0].expect("every data input is a tensor");
+    // --- layers --------------------------------------------------------------------------------
+    let mut layers = Vec::new();
+    for (node_index, n) in g.nodes.iter().enumerate() {
+        let out = n.outputs[0];
+        let (so, qo) = (scale[out.0], qtype[out.0]);
+        let full = [qo.min(), qo.max()];
+        let x = n
+            .input(0)
+            .ok_or_else(|| node_err(g, n, "input 0 is missing"))?;
+        let si = scale[x.0];
+        let rq = |r: f64| Requant::from_real(r).map_err(|m| node_err(g, n, m));
+        let op = match &n.op {
+            Op::Conv {
+                window,
+                group,
+                activation,
+            } => {
+                let w = n
+                    .input(1)
+                    .and_then(|v| g.constant(v))
+                    .ok_or_else(|| node_err(g, n, "weights must be constant"))?;
+                let ws: [usize; 4] = w
+                    .shape
+                    .clone()
+                    .try_into()
+                    .map_err(|_| node_err(g, n, "weights must be 4-D"))?;
+                let b = n
+                    .input(2)
+                    .and_then(|v| g.constant(v))
+                    .map(Tensor::to_f32_vec)
+                    .unwrap_or_else(|| vec![0.0; ws[0]]);
+                let wv = w.to_f32_vec();
+                let per = wv.len() / ws[0];
+                let mut weights = Vec::with_capacity(wv.len());
+                let mut weight_scales = Vec::with_capacity(ws[0]);
+                let mut bias = Vec::with_capacity(ws[0]);
+                let mut requant = Vec::with_capacity(ws[0]);
+                let inputs = conv_inputs.get(&node_index).filter(|st| st.len == per);
+                let per_group = ws[0] / group;
+                for m in 0..ws[0] {
+                    let row = &wv[m * per..][..per];
+                    let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
+                    let sw = if top > 0.0 { top / 127.0 } else { 1.0 };
+                    let scaled: Vec<f64> = row.iter().map(|&x| x as f64 / sw).collect();
+                    let (codes, bias_shift) = match inputs {
+                        Some(st) => {
+                            let gi = m / per_group;
+                            let codes = round_weights(&scaled, &st.gram[gi]);
+                            // bias correction: keep the expected output what the float weights give
+                            let shift: f64 = (0..per)
+                                .map(|i| (row[i] as f64 - sw * codes[i] as f64) * st.mean[gi][i])
+                                .sum();
+                            (codes, shift)
+                        }
+                        None => (
+                            scaled
+                                .iter()
+                                .map(|&x| x.round().clamp(-127.0, 127.0) as i32)
+                                .collect(),
+                            0.0,
+                        ),
+                    };
+                    weights.extend(codes.iter().map(|&c| c as i8));
+                    weight_scales.push(sw);
+                    let b_real = b[m] as f64 + bias_shift;
+                    bias.push(
+                        (b_real / (si * sw))
+                            .round()
+                            .clamp(i32::MIN as f64, i32::MAX as f64) as i32,
+                    );
+                    requant.push(rq(si * sw / so)?);
+                }
+                let clamp = match activation {
+                    None => full,
+                    Some(Activation::Relu) => [0.max(full[0]), full[1]],
+                    Some(Activation::Clip { min, max }) => {
+                        let lo = ((*min as f64 / so).round().max(full[0] as f64)) as i32;
+                        let hi = ((*max as f64 / so).round().min(full[1] as f64)) as i32;
+                        [lo, hi.max(lo)]
+                    }
+                };
+                QOp::Conv {
+                    window: window.clone(),
+                    group: *group,
+                    weights,
+                    weight_shape: ws,
+                    weight_scales,
+                    bias,
+                    requant,
+                    clamp,
+                }
+            }
+            Op::Pool {
+                kind: PoolKind::Average { count_include_pad },
+                window,
+            } => {
+                let taps = window.kernel[0] * window.kernel[1];
+                let requant = (1..=taps)
+                    .map(|c| rq(si / (c as f64 * so)))
+                    .collect::<Result<Vec<_>>>()?;
+                QOp::AvgPool {
+                    window: window.clone(),
+                    count_include_pad: *count_include_pad,
+                    requant,
+                }
+            }
+            Op::Pool {
+                kind: PoolKind::Max,
+                window,
+            } => QOp::MaxPool {
+                window: window.clone(),
+            },
+            Op::GlobalAvgPool { .. } => {
+                let s = &g.value(x).shape;
+                QOp::GlobalAvgPool {
+                    requant: rq(si / ((s[2] * s[3]) as f64 * so))?,
+                    clamp: full,
+                }
+            }
+            Op::Unary(Unary::Relu) => QOp::Clamp {
+                clamp: [0, full[1]],
+            },
+            Op::Clip => {
+                let bound = |i: usize, d: f32| {
+                    n.input(i)
+                        .and_then(|v| g.constant(v))
+                        .and_then(|t| t.to_f32_vec().first().copied())
+                        .unwrap_or(d)
+                };
+                let lo = (bound(1, f32::MIN) as f64 / so).round().max(full[0] as f64) as i32;
+                let hi = (bound(2, f32::MAX) as f64 / so).round().min(full[1] as f64) as i32;
+                QOp::Clamp {
+                    clamp: [lo, hi.max(lo)],
+                }
+            }
+            Op::Unary(u) => {
+                let qi = qtype[x.0];
+                if qi == QType::I16 {
+                    return Err(node_err(
+                        g,
+                        n,
+                        "a table-driven activation needs an 8-bit input; remove its input from --int16",
+                    ));
+                }
+                let table = (qi.min()..=qi.max())
+                    .map(|code| {
+                        let y = crate::interp::unary_f32(u, (code as f64 * si) as f32) as f64;
+                        (y / so).round().clamp(full[0] as f64, full[1] as f64) as i32
+                    })
+                    .collect();
+                QOp::Lut {
+                    op: n.op.name().to_string(),
+                    table,
+                }
+            }
+            Op::Binary(b) => {
+                let y = n
+                    .input(1)
+                    .ok_or_else(|| node_err(g, n, "input 1 is missing"))?;
+                let sb = scale[y.0];
+                match b {
+                    Binary::Mul => QOp::Mul {
+                        requant: rq(si * sb / so)?,
+                        clamp: full,
+                    },
+                    Binary::Add | Binary::Sub => {
+                        let sign = if *b == Binary::Sub { -1.0 } else { 1.0 };
+                        let rescale = AddRescale::from_reals(si / so, sign * sb / so)
+                            .map_err(|m| node_err(g, n, m))?;
+                        QOp::Add {
+                            rescale,
+                            clamp: full,
+                        }
+                    }
+                    Binary::Div => return Err(node_err(g, n, "nfc cannot quantize Div yet")),
+                }
+            }
+            Op::Concat { axis } => QOp::Concat {
+                axis: crate::ir::shape::normalize_axis(*axis, g.value(x).shape.len())
+                    .map_err(|m| node_err(g, n, m))?,
+            },
+            Op::Reshape { .. } => QOp::Reshape,
+            Op::Resize {
+                mode,
+                coord,
+                nearest,
+            } => {
+                let xs = &g.value(x).shape;
+                let os = &g.value(out).shape;
+                if xs[..xs.len() - 2] != os[..os.len() - 2] || xs.len() != 4 {
+                    return Err(node_err(
+                        g,
+                        n,
+                        "only Resize of H and W of a 4-D tensor can be quantized",
+                    ));
+                }
+                let scales: Vec<f32> = (0..4).map(|a| os[a] as f32 / xs[a] as f32).collect();
+                let given = n
+                    .input(2)
+                    .and_then(|v| g.constant(v))
+                    .map(Tensor::to_f32_vec)
+                    .filter(|s| s.len() == 4)
+                    .unwrap_or(scales);
+                QOp::Resize {
+                    mode: *mode,
+                    coord: *coord,
+                    nearest: *nearest,
+                    scales: given,
+                }
+            }
+            other => {
+                return Err(node_err(
+                    g,
+                    n,
+                    format!(
+                        "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, Add, Sub, Mul, Concat, Resize, Reshape)",
+                        other.name()
+                    ),
+                ));
+            }
+        };
+        let inputs = data_inputs(n).into_iter().map(t).collect();
+        layers.push(QLayer {
+            name: n.name.clone(),
+            op,
+            inputs,
+            output: t(out),
+        });
+    }
+    let q = QGraph {
+        format: FORMAT,
+        source: g.source.clone(),
+        input_norm: opts.input_norm,
+        calib_method: opts.method.to_string(),
+        inputs: g.inputs.iter().map(|&i| t(i)).collect(),
+        outputs: g.outputs.iter().map(|&o| t(o)).collect(),
+        tensors,
+        layers,
+    };
+    Ok((q, warnings))
+}
+
+/// Codes of a float tensor: clamp(round(x / scale)) to the type's range.
+pub fn quantize_values(t: &Tensor, scale: f64, q: QType) -> Vec<i32> {
+    t.to_f32_vec()
+        .iter()
+        .map(|&x| {
+            (x as f64 / scale)
+                .round()
+                .clamp(q.min() as f64, q.max() as f64) as i32
+        })
+        .collect()
+}
+
+/// Data-aware rounding of one output channel's weights (in units of its scale, `w / s_w`):
+/// starting from round-to-nearest, flip single weights between their floor and ceiling while that
+/// lowers e^T G e, the expected squared output error for inputs with Gram matrix `gram`
+/// (e = w/s_w - q). Deterministic: the largest improvement wins, ties by index.
+pub fn round_weights(w: &[f64], gram: &[f64]) -> Vec<i32> {
+    let p = w.len();
+    let mut q: Vec<i32> = w
+        .iter()
+        .map(|&x| x.round().clamp(-127.0, 127.0) as i32)
+        .collect();
+    let mut e: Vec<f64> = w.iter().zip(&q).map(|(&x, &qi)| x - qi as f64).collect();
+    // ge = G e
+    let mut ge: Vec<f64> = (0..p)
+        .map(|i| (0..p).map(|j| gram[i * p + j] * e[j]).sum())
+        .collect();
+    for _ in 0..4 * p {
+        let mut best = (0.0, usize::MAX, 0i32);
+        for i in 0..p {
+            // flip toward the other neighbour of w_i: q_i += d changes e_i by -d
+            let d: i32 = if e[i] > 0.0 { 1 } else { -1 };
+            let nq = q[i] + d;
+            if !(-127..=127).contains(&nq) || (w[i] - nq as f64).abs() >= 1.0 {
+                continue;
+            }
+            let delta = gram[i * p + i] - 2.0 * d as f64 * ge[i];
+            if delta < best.0 - 1e-12 {
+                best = (delta, i, d);
+            }
+        }
+        let (_, i, d) = best;
+        if i == usize::MAX {
+            break;
+        }
+        q[i] += d;
+        e[i] -= d as f64;
+        for (k, g) in ge.iter_mut().enumerate() {
+            *g -= d as f64 * gram[k * p + i];
+        }
+    }
+    q
+}

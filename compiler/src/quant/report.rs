@@ -1,0 +1,192 @@
+//! The per-layer quantization error report, in the manner of NNTool's `qerror`: for every layer
+//! output, SQNR (dB) and cosine similarity of the dequantized integer result against the float
+//! interpreter, accumulated over a sample set.
+
+use std::collections::HashMap;
+
+use serde::Serialize;
+
+use super::calibrate::Sample;
+use super::interp;
+use super::qgraph::QGraph;
+use crate::error::Result;
+use crate::ir::Graph;
+
+/// Error of one tensor over a sample set.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TensorError {
+    /// layer (node) name
+    pub layer: String,
+    /// operator
+    pub op: String,
+    /// tensor name
+    pub tensor: String,
+    /// code type
+    pub qtype: String,
+    /// scale
+    pub scale: f64,
+    /// signal-to-quantization-noise ratio in dB (float signal power over error power)
+    pub sqnr_db: f64,
+    /// cosine similarity of the float and the dequantized tensors
+    pub cosine: f64,
+    /// SQNR (dB) of this layer alone: fed the float inputs quantized at their scales, so it
+    /// measures what the layer adds, not what it inherits
+    pub isolated_sqnr_db: f64,
+}
+
+#[derive(Default, Clone, Copy)]
+struct Acc {
+    signal: f64,
+    noise: f64,
+    dot: f64,
+    qq: f64,
+}
+
+impl Acc {
+    fn add(&mut self, f: &[f32], d: &[f32]) {
+        for (&a, &b) in f.iter().zip(d) {
+            let (a, b) = (a as f64, b as f64);
+            self.signal += a * a;
+            self.noise += (a - b) * (a - b);
+            self.dot += a * b;
+            self.qq += b * b;
+        }
+    }
+
+    fn sqnr(&self) -> f64 {
+        if self.noise == 0.0 {
+            f64::INFINITY
+        } else {
+            10.0 * (self.signal / self.noise).log10()
+        }
+    }
+
+    fn cosine(&self) -> f64 {
+        let d = (self.signal * self.qq).sqrt();
+        if d == 0.0 { 1.0 } else { self.dot / d }
+    }
+}
+
+/// SQNR and cosine of every layer output (in layer order) over `samples`.
+pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<TensorError>> {
+    let by_name: HashMap<&str, usize> = g
+        .values
+        .iter()
+        .enumerate()
+        .map(|(i, v)| (v.name.as_str(), i))
+        .collect();
+    let mut acc = vec![Acc::default(); q.tensors.len()];
+    let mut isolated = vec![Acc::default(); q.tensors.len()];
+    for s in samples {
+        let mut float: HashMap<usize, Vec<f32>> = HashMap::new();
+        for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+            float.insert(id.0, t.to_f32_vec());
+        }
+        crate::interp::run_observed(g, &s.inputs, |id, t| {
+            float.insert(id.0, t.to_f32_vec());
+        })?;
+        let float_of = |tid: usize| {
+            by_name
+                .get(q.tensors[tid].name.as_str())
+                .and_then(|v| float.get(v))
+        };
+        for l in &q.layers {
+            let ins: Option<Vec<Vec<i32>>> = l
+                .inputs
+                .iter()
+                .map(|&i| {
+                    let t = &q.tensors[i];
+                    t.data.clone().or_else(|| {
+                        float_of(i).map(|f| {
+                            super::quantize::quantize_values(
+                                &crate::ir::Tensor::f32(t.shape.clone(), f.clone()),
+                                t.scale,
+                                t.qtype,
+                            )
+                        })
+                    })
+                })
+                .collect();
+            if let (Some(ins), Some(f)) = (ins, float_of(l.output)) {
+                let y = interp::eval_layer(q, l, &ins)?;
+                isolated[l.output].add(f, &interp::dequantize(q, l.output, &y).to_f32_vec());
+            }
+        }
+        let codes = s
+            .inputs
+            .iter()
+            .enumerate()
+            .map(|(k, t)| interp::quantize_input(q, k, t))
+            .collect::<Result<Vec<_>>>()?;
+        interp::run_codes(q, codes, |tid, c| {
+            if let Some(f) = by_name
+                .get(q.tensors[tid].name.as_str())
+                .and_then(|v| float.get(v))
+            {
+                acc[tid].add(f, &interp::dequantize(q, tid, c).to_f32_vec());
+            }
+        })?;
+    }
+    Ok(q.layers
+        .iter()
+        .map(|l| {
+            let t = &q.tensors[l.output];
+            let a = acc[l.output];
+            TensorError {
+                layer: l.name.clone(),
+                op: l.op.name().to_string(),
+                tensor: t.name.clone(),
+                qtype: format!("{:?}", t.qtype).to_lowercase(),
+                scale: t.scale,
+                sqnr_db: a.sqnr(),
+                cosine: a.cosine(),
+                isolated_sqnr_db: isolated[l.output].sqnr(),
+            }
+        })
+        .collect())
+}
+
+/// SQNR (dB) of the graph's first output over `samples`.
+pub fn output_sqnr(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<f64> {
+    let mut acc = Acc::default();
+    for s in samples {
+        let f = crate::interp::run(g, &s.inputs)?;
+        let c = interp::run(q, &s.inputs)?;
+        acc.add(
+            &f[0].to_f32_vec(),
+            &interp::dequantize(q, q.outputs[0], &c[0]).to_f32_vec(),
+        );
+    }
+    Ok(acc.sqnr())
+}
+
+/// The error table as text; the `worst` lowest-SQNR layers are marked.
+pub fn to_text(title: &str, rows: &[TensorError], worst: usize) -> String {
+    let mut order: Vec<usize> = (0..rows.len()).collect();
+    order.sort_by(|&a, &b| rows[a].sqnr_db.total_cmp(&rows[b].sqnr_db));
+    let marked: Vec<usize> = order.into_iter().take(worst).collect();
+    let w = rows.iter().map(|r| r.layer.len()).max().unwrap_or(5).max(5);
+    let mut s = format!(
+        "{title}\n(SQNR: the network up to this layer; alone: this layer fed exact inputs)\n{:>3}  {:<w$}  {:<14} {:<4} {:>12} {:>9} {:>9} {:>9}\n",
+        "#", "layer", "op", "type", "scale", "SQNR dB", "alone dB", "cosine"
+    );
+    for (i, r) in rows.iter().enumerate() {
+        s.push_str(&format!(
+            "{:>3}  {:<w$}  {:<14} {:<4} {:>12.4e} {:>9.2} {:>9.2} {:>9.6}{}\n",
+            i,
+            r.layer,
+            r.op,
+            r.qtype,
+            r.scale,
+            r.sqnr_db,
+            r.isolated_sqnr_db,
+            r.cosine,
+            if marked.contains(&i) {
+                "  << worst"
+            } else {
+                ""
+            }
+        ));
+    }
+    s
+}
