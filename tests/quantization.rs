@@ -1,0 +1,327 @@
+//! Quantization of the trained NanoFlowNet on held-out pairs, the `nfc compile` / `nfc run BUILD`
+//! command line, determinism, and bad calibration input.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use nfc::io::InputNorm;
+use nfc::quant::{self, calibrate, interp, mixed};
+use nfc::report::flow;
+
+const NORM: InputNorm = InputNorm {
+    mean: 128.0,
+    scale: 128.0,
+};
+
+/// A folder of symlinks to the given pairs (a calibration or evaluation set).
+fn subset(pairs: &[PathBuf], name: &str) -> PathBuf {
+    let d = common::temp_dir(name);
+    for p in pairs {
+        std::os::unix::fs::symlink(p.canonicalize().unwrap(), d.join(p.file_name().unwrap()))
+            .unwrap();
+    }
+    d
+}
+
+fn sqnr(f: &[f32], q: &[f32]) -> f64 {
+    let s: f64 = f.iter().map(|&a| (a as f64).powi(2)).sum();
+    let n: f64 = f
+        .iter()
+        .zip(q)
+        .map(|(&a, &b)| (a as f64 - b as f64).powi(2))
+        .sum();
+    10.0 * (s / n).log10()
+}
+
+struct Split {
+    int8_db: f64,
+    mixed_db: f64,
+    float_epe: f64,
+    quant_epe: f64,
+    int16_tensors: usize,
+}
+
+fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> Split {
+    let g = nfc::load_model(model, &Default::default()).unwrap();
+    let cal = calibrate::load_samples(&subset(calib, &format!("{tag}-cal")), &g, NORM).unwrap();
+    let ev = calibrate::load_samples(&subset(eval, &format!("{tag}-eval")), &g, NORM).unwrap();
+    let stats = calibrate::collect(&g, &cal).unwrap();
+    let convs = calibrate::conv_input_stats(&g, &cal).unwrap();
+    let opts = quant::QuantOptions {
+        method: quant::Method::Percentile(99.99),
+        input_norm: Some(NORM),
+        int16: Default::default(),
+    };
+    let (q8, _) = quant::quantize(&g, &stats, &convs, &opts).unwrap();
+    let sel = mixed::select_int16(&g, &stats, &convs, &opts, &cal, None, 31.0).unwrap();
+    let (qm, _) = quant::quantize(
+        &g,
+        &stats,
+        &convs,
+        &quant::QuantOptions {
+            int16: sel.int16.clone(),
+            ..opts
+        },
+    )
+    .unwrap();
+    let (mut s8, mut sm, mut ef, mut eq) = (0.0, 0.0, 0.0, 0.0);
+    for (s, dir) in ev.iter().zip(eval) {
+        let f = nfc::interp::run(&g, &s.inputs).unwrap().remove(0);
+        let run = |q: &quant::QGraph| {
+            interp::dequantize(q, q.outputs[0], &interp::run(q, &s.inputs).unwrap()[0])
+        };
+        let (d8, dm) = (run(&q8), run(&qm));
+        s8 += sqnr(&f.to_f32_vec(), &d8.to_f32_vec());
+        sm += sqnr(&f.to_f32_vec(), &dm.to_f32_vec());
+        let truth = flow::read_flo(&dir.join("flow_gt.flo")).unwrap();
+        ef += flow::epe(&flow::to_pixels(&f, 160, 112).unwrap(), &truth).unwrap();
+        eq += flow::epe(&flow::to_pixels(&dm, 160, 112).unwrap(), &truth).unwrap();
+    }
+    let n = ev.len() as f64;
+    Split {
+        int8_db: s8 / n,
+        mixed_db: sm / n,
+        float_epe: ef / n,
+        quant_epe: eq / n,
+        int16_tensors: sel.int16.len(),
+    }
+}
+
+/// Calibrate on pairs 00-07 and evaluate on 08-15, and the other way round: mean output SQNR
+/// against the float model at least 25 dB, flow EPE no more than 0.05 px above the float model's.
+#[test]
+fn held_out_sqnr_and_epe() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let model = shared.join("models/nanoflownet.onnx");
+    let pairs = common::pairs(&shared);
+    let (a, b) = pairs.split_at(8);
+    for (tag, cal, ev) in [("a", a, b), ("b", b, a)] {
+        let s = held_out(&model, cal, ev, tag);
+        eprintln!(
+            "calibrate on {} pairs from {}, evaluate on {} from {}: output SQNR int8 {:.2} dB, mixed ({} tensors int16) {:.2} dB; EPE float {:.3} px, quantized {:.3} px",
+            cal.len(),
+            cal[0].file_name().unwrap().to_string_lossy(),
+            ev.len(),
+            ev[0].file_name().unwrap().to_string_lossy(),
+            s.int8_db,
+            s.int16_tensors,
+            s.mixed_db,
+            s.float_epe,
+            s.quant_epe
+        );
+        assert!(
+            s.mixed_db >= 25.0,
+            "split {tag}: mean output SQNR {:.2} dB < 25 dB",
+            s.mixed_db
+        );
+        assert!(
+            s.quant_epe <= s.float_epe + 0.05,
+            "split {tag}: EPE {:.3} vs float {:.3}",
+            s.quant_epe,
+            s.float_epe
+        );
+    }
+}
+
+/// A small model and a one-sample calibration set that ship with the repo.
+fn example() -> (PathBuf, PathBuf) {
+    (
+        common::root().join("examples/nanoflownet-s.onnx"),
+        common::root().join("examples/frames"),
+    )
+}
+
+#[test]
+fn compile_is_deterministic_and_run_build_matches_the_interpreter() {
+    let (model, frames) = example();
+    let dir = common::temp_dir("determinism");
+    let (b1, b2) = (dir.join("b1"), dir.join("b2"));
+    for b in [&b1, &b2] {
+        let (code, out, err) = common::nfc(&[
+            "compile",
+            model.to_str().unwrap(),
+            "-o",
+            b.to_str().unwrap(),
+            "--calib",
+            frames.to_str().unwrap(),
+            "--input-norm",
+            "128,128",
+        ]);
+        assert_eq!(code, 0, "{err}");
+        assert!(out.contains("output SQNR"), "{out}");
+    }
+    let j1 = std::fs::read(b1.join("model.nfc.json")).unwrap();
+    assert!(
+        j1 == std::fs::read(b2.join("model.nfc.json")).unwrap(),
+        "model.nfc.json differs between two runs"
+    );
+    assert!(
+        std::fs::read(b1.join("quant.txt")).unwrap()
+            == std::fs::read(b2.join("quant.txt")).unwrap()
+    );
+    // nfc run BUILD (the build remembers --input-norm) equals the library's integer interpreter
+    let out = dir.join("q.npy");
+    let raw = dir.join("raw.npy");
+    let f0 = format!("frame0={}", frames.join("frame0.pgm").display());
+    let f1 = format!("frame1={}", frames.join("frame1.pgm").display());
+    for (o, extra) in [(&out, None), (&raw, Some("--raw"))] {
+        let mut args = vec![
+            "run",
+            b1.to_str().unwrap(),
+            "--input",
+            &f0,
+            "--input",
+            &f1,
+            "-o",
+            o.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let (code, _, err) = common::nfc(&args);
+        assert_eq!(code, 0, "{err}");
+    }
+    let q = quant::QGraph::load(&b1.join("model.nfc.json")).unwrap();
+    let g = nfc::load_model(&model, &Default::default()).unwrap();
+    let sample = calibrate::load_samples(&frames, &g, NORM).unwrap();
+    let codes = interp::run(&q, &sample[0].inputs).unwrap().remove(0);
+    let raw_t = nfc::io::npy::read(&raw).unwrap();
+    assert_eq!(
+        raw_t.to_i64_vec(),
+        codes.iter().map(|&c| c as i64).collect::<Vec<_>>()
+    );
+    let deq = nfc::io::npy::read(&out).unwrap();
+    assert_eq!(
+        deq.to_f32_vec(),
+        interp::dequantize(&q, q.outputs[0], &codes).to_f32_vec()
+    );
+    // and it is close to the float model
+    let f = nfc::interp::run(&g, &sample[0].inputs).unwrap().remove(0);
+    let db = sqnr(&f.to_f32_vec(), &deq.to_f32_vec());
+    assert!(
+        db > 12.0,
+        "NanoFlowNet-s (random weights) calibrated on its own sample: {db:.1} dB"
+    );
+}
+
+#[test]
+fn bad_calibration_input() {
+    let (model, frames) = example();
+    let m = model.to_str().unwrap();
+    let dir = common::temp_dir("badcal");
+    let build = dir.join("b");
+    let b = build.to_str().unwrap();
+    let compile = |calib: &Path| {
+        common::nfc(&[
+            "compile",
+            m,
+            "-o",
+            b,
+            "--calib",
+            calib.to_str().unwrap(),
+            "--input-norm",
+            "128,128",
+        ])
+    };
+    // missing folder
+    let (code, _, err) = compile(&dir.join("nope"));
+    assert_eq!(code, 2);
+    assert!(err.contains("nope"), "{err}");
+    // empty folder
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let (code, _, err) = compile(&empty);
+    assert_eq!(code, 2);
+    assert!(err.contains("no samples"), "{err}");
+    // a sample missing an input
+    let partial = dir.join("partial/s0");
+    std::fs::create_dir_all(&partial).unwrap();
+    std::fs::copy(frames.join("frame0.pgm"), partial.join("frame0.pgm")).unwrap();
+    let (code, _, err) = compile(&dir.join("partial"));
+    assert_eq!(code, 2);
+    assert!(err.contains("frame1"), "{err}");
+    // wrong image size
+    let small = dir.join("small/s0");
+    std::fs::create_dir_all(&small).unwrap();
+    for f in ["frame0", "frame1"] {
+        std::fs::write(small.join(format!("{f}.pgm")), b"P5\n4 2\n255\n01234567").unwrap();
+    }
+    let (code, _, err) = compile(&dir.join("small"));
+    assert_eq!(code, 2);
+    assert!(err.contains("4x2") && err.contains("160x112"), "{err}");
+    assert!(
+        !build.join("model.nfc.json").exists(),
+        "a failed compile left a build behind"
+    );
+    // unknown --int16 name
+    let (code, _, err) = common::nfc(&[
+        "compile",
+        m,
+        "-o",
+        b,
+        "--calib",
+        frames.to_str().unwrap(),
+        "--int16",
+        "nosuch",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("nosuch"), "{err}");
+    // a damaged build
+    std::fs::create_dir_all(&build).unwrap();
+    std::fs::write(build.join("model.nfc.json"), b"{\"format\": 1}").unwrap();
+    let (code, _, err) = common::nfc(&["run", b, "--input", "frame0=x.pgm", "-o", "o.npy"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("model.nfc.json"), "{err}");
+}
+
+#[test]
+fn a_tensor_that_is_constant_zero_warns_and_falls_back() {
+    use nfc::onnx::write::{Attr, ModelWriter};
+    let mut w = ModelWriter::new("zero", 13, "test");
+    w.input("x", &[1, 1, 4, 4]);
+    w.init_f32("w", &[2, 1, 1, 1], &[1.0, -1.0]);
+    w.init_f32("zero", &[1], &[0.0]);
+    w.node(
+        "Conv",
+        "conv",
+        &["x", "w"],
+        &["c"],
+        &[("kernel_shape", Attr::Ints(vec![1, 1]))],
+    );
+    w.node("Mul", "mul", &["c", "zero"], &["z"], &[]);
+    w.node("Add", "add", &["c", "z"], &["y"], &[]);
+    w.output("y", &[1, 2, 4, 4]);
+    let dir = common::temp_dir("zero");
+    let model = dir.join("m.onnx");
+    std::fs::write(&model, w.to_bytes()).unwrap();
+    let sample = dir.join("cal/s0");
+    std::fs::create_dir_all(&sample).unwrap();
+    let data: Vec<u8> = (0..16)
+        .flat_map(|i| (i as f32 / 4.0 - 2.0).to_le_bytes())
+        .collect();
+    std::fs::write(
+        sample.join("x.npy"),
+        nfc::io::npy::encode(&[1, 1, 4, 4], nfc::io::npy::NpyType::F32, &data),
+    )
+    .unwrap();
+    let (code, _, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        dir.join("b").to_str().unwrap(),
+        "--calib",
+        dir.join("cal").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("warning") && err.contains("constant zero"),
+        "{err}"
+    );
+    let q = quant::QGraph::load(&dir.join("b/model.nfc.json")).unwrap();
+    assert!(
+        q.tensors
+            .iter()
+            .all(|t| t.scale > 0.0 && t.scale.is_finite())
+    );
+}
