@@ -6,7 +6,7 @@
 //!                               ▼
 //!                        canonical Graph ──interp::run──▶ f32 outputs (the quantizer's reference)
 //!                               │
-//!                               │ quant (calibrate, int8/u8)             [issue 3]
+//!                               │ quant (calibrate, int8/u8/int16)
 //!                               ▼
 //!                           QGraph ──(integer interpreter: the golden model)
 //!                               │ plan (L1/L2/L3 tiling, schedule, cost)  [issue 4]
@@ -17,8 +17,9 @@
 //!
 //! Module map: [`onnx`] reads models (prost types generated at build time), [`ir`] is the graph
 //! with its operators and shape inference, [`passes`] rewrites it into canonical form, [`interp`]
-//! runs it in f32, [`io`] reads and writes tensors and images, [`report`] describes graphs, and
-//! [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
+//! runs it in f32, [`quant`] calibrates and quantizes it and holds the integer interpreter,
+//! [`io`] reads and writes tensors and images, [`report`] describes graphs and their accuracy,
+//! and [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
 
 // Kernels index several parallel arrays with one loop variable; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]

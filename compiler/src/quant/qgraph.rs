@@ -335,10 +335,8 @@ impl QGraph {
                 }
                 QOp::AvgPool {
                     window, requant, ..
-                } => {
-                    if !rank4 || requant.len() != window.kernel[0] * window.kernel[1] {
-                        return bad("divisor table does not fit the window");
-                    }
+                } if !rank4 || requant.len() != window.kernel[0] * window.kernel[1] => {
+                    return bad("divisor table does not fit the window");
                 }
                 QOp::MaxPool { .. } | QOp::Resize { .. } if !rank4 => {
                     return bad("needs 4-D tensors");

@@ -187,8 +187,8 @@ pub fn quantize(
     for &i in &g.inputs {
         if let Some(norm) = opts.input_norm {
             let qtype = match norm.mean {
-                m if m == 0.0 => Some(QType::U8),
-                m if m == 128.0 => Some(QType::I8),
+                0.0 => Some(QType::U8),
+                128.0 => Some(QType::I8),
                 _ => None,
             };
             match qtype {

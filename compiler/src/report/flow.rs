@@ -56,7 +56,12 @@ pub fn read_flo(path: &Path) -> Result<Flow> {
 /// The network output `[1, 2, h, w]` as a flow field in pixels of a `width` x `height` frame.
 pub fn to_pixels(out: &Tensor, width: usize, height: usize) -> Result<Flow> {
     let s = &out.shape;
-    if s.len() != 4 || s[0] != 1 || s[1] != 2 || width % s[3] != 0 || height % s[2] != 0 {
+    if s.len() != 4
+        || s[0] != 1
+        || s[1] != 2
+        || !width.is_multiple_of(s[3])
+        || !height.is_multiple_of(s[2])
+    {
         return Err(Error::Usage(format!(
             "a flow output must be [1, 2, H, W] dividing {width}x{height}; got {s:?}"
         )));

@@ -1,0 +1,84 @@
+//! Quantization benchmark on the shared NanoFlowNet: calibration time over the 16 shared pairs
+//! (statistics + Gram matrices for data-aware rounding + quantization), and integer-interpreter
+//! inference time against the float interpreter's, in the same run.
+//!
+//! `cargo bench --bench quant` (needs ../shared or NFC_SHARED).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use nfc::quant::{self, calibrate};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let shared = std::env::var_os("NFC_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("../shared"));
+    let model = shared.join("models/nanoflownet.onnx");
+    if !model.is_file() {
+        eprintln!("no model at {}; set NFC_SHARED", model.display());
+        std::process::exit(2);
+    }
+    let norm = nfc::io::InputNorm {
+        mean: 128.0,
+        scale: 128.0,
+    };
+    let g = nfc::load_model(&model, &Default::default()).expect("load");
+    let samples = calibrate::load_samples(&shared.join("data/pairs"), &g, norm).expect("samples");
+    let t = Instant::now();
+    let stats = calibrate::collect(&g, &samples).expect("stats");
+    let t_stats = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let convs = calibrate::conv_input_stats(&g, &samples).expect("gram");
+    let t_gram = t.elapsed().as_secs_f64();
+    let opts = quant::QuantOptions {
+        method: quant::Method::Percentile(99.99),
+        input_norm: Some(norm),
+        int16: Default::default(),
+    };
+    let t = Instant::now();
+    let (q, _) = quant::quantize(&g, &stats, &convs, &opts).expect("quantize");
+    let t_quant = t.elapsed().as_secs_f64();
+    println!(
+        "calibration over {} pairs: statistics {:.2} s, input Gram matrices {:.2} s, quantization {:.2} s, total {:.2} s",
+        samples.len(),
+        t_stats,
+        t_gram,
+        t_quant,
+        t_stats + t_gram + t_quant
+    );
+    let repeats = 15;
+    let inputs = &samples[0].inputs;
+    let float = median(
+        (0..repeats)
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(nfc::interp::run(&g, inputs).expect("float"));
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    );
+    let int = median(
+        (0..repeats)
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(quant::interp::run(&q, inputs).expect("int"));
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    );
+    println!(
+        "float interpreter    {:8.2} ms per inference (median of {repeats})",
+        float * 1e3
+    );
+    println!(
+        "integer interpreter  {:8.2} ms per inference (median of {repeats})",
+        int * 1e3
+    );
+    println!("integer / float      {:8.2}x", int / float);
+}
