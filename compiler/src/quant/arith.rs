@@ -28,7 +28,7 @@ pub struct Requant {
 
 impl Requant {
     /// The closest representation of `r`. Errors if r is negative, not finite, or outside
-    /// [2^-31, 2^30] (no network needs factors beyond that).
+    /// [2^-31, 2^30) (no network needs factors beyond that).
     pub fn from_real(r: f64) -> Result<Requant, String> {
         if r == 0.0 {
             return Ok(Requant {
@@ -59,7 +59,7 @@ impl Requant {
         let shift = 31 - e;
         if !(1..=62).contains(&shift) {
             return Err(format!(
-                "rescale factor {r} is outside the supported range [2^-31, 2^30]"
+                "rescale factor {r} is outside the supported range [2^-31, 2^30)"
             ));
         }
         Ok(Requant {
@@ -177,7 +177,7 @@ mod tests {
             123.456,
             0.999_999_999_9,
             2f64.powi(-31),
-            2f64.powi(30),
+            1.5 * 2f64.powi(29),
         ] {
             let rq = Requant::from_real(r).unwrap();
             assert!((1 << 30..=i32::MAX).contains(&rq.multiplier), "{r}: {rq:?}");
@@ -187,6 +187,7 @@ mod tests {
         assert!(Requant::from_real(-1.0).is_err());
         assert!(Requant::from_real(f64::NAN).is_err());
         assert!(Requant::from_real(1e12).is_err());
+        assert!(Requant::from_real(2f64.powi(30)).is_err());
     }
 
     #[test]
