@@ -6,7 +6,7 @@ use crate::ir::{PoolKind, Tensor, Window, numel};
 
 /// Range of output positions `o` for which `o * stride + offset` lies in `[0, size)`, clipped to
 /// `[0, out)`. `offset` is the tap position minus the begin padding.
-fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (usize, usize) {
+pub fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (usize, usize) {
     let s = stride as isize;
     let lo = if offset >= 0 {
         0

@@ -8,6 +8,7 @@ mod conv;
 mod resize;
 mod tensor_ops;
 
+pub use conv::valid_range;
 pub use resize::tap as resize_tap;
 pub use tensor_ops::{broadcast_index, unary_f32};
 

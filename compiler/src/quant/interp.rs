@@ -31,22 +31,6 @@ pub fn resize_taps(
         .collect()
 }
 
-/// Range of output positions `o` for which `o * stride + offset` lies in `[0, size)`.
-fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (usize, usize) {
-    let s = stride as isize;
-    let lo = if offset >= 0 {
-        0
-    } else {
-        (-offset + s - 1) / s
-    };
-    let hi = (size as isize - 1 - offset).div_euclid(s) + 1;
-    let (lo, hi) = (
-        lo.clamp(0, out as isize) as usize,
-        hi.clamp(0, out as isize) as usize,
-    );
-    (lo, hi.max(lo))
-}
-
 fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
     let QOp::Conv {
         window,
@@ -78,11 +62,11 @@ fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
                 let plane = &x[(ni * c + g * cg + ci) * h * w..][..h * w];
                 for ky in 0..kh {
                     let y_off = (ky * dy) as isize - pt;
-                    let (y0, y1) = valid_range(oh, sy, y_off, h);
+                    let (y0, y1) = crate::interp::valid_range(oh, sy, y_off, h);
                     for kx in 0..kw {
                         let wv = weights[((mi * cg + ci) * kh + ky) * kw + kx] as i32;
                         let x_off = (kx * dx) as isize - pl;
-                        let (x0, x1) = valid_range(ow, sx, x_off, w);
+                        let (x0, x1) = crate::interp::valid_range(ow, sx, x_off, w);
                         for oy in y0..y1 {
                             let row = &plane[((oy * sy) as isize + y_off) as usize * w..][..w];
                             let arow = &mut acc[oy * ow..][..ow];
@@ -145,6 +129,14 @@ fn windows(
     }
 }
 
+/// `f(a, b)` of two inputs under numpy broadcasting, in the output's order.
+fn broadcast2(ins: &[(&[i32], &QTensor)], out: &QTensor, f: impl Fn(i32, i32) -> i32) -> Vec<i32> {
+    let ((a, at), (b, bt)) = (ins[0], ins[1]);
+    let ia = crate::interp::broadcast_index(&at.shape, &out.shape);
+    let ib = crate::interp::broadcast_index(&bt.shape, &out.shape);
+    ia.iter().zip(&ib).map(|(&i, &j)| f(a[i], b[j])).collect()
+}
+
 fn eval(op: &QOp, ins: &[(&[i32], &QTensor)], out: &QTensor) -> Result<Vec<i32>, String> {
     let (x, xt) = ins[0];
     let n_out = numel(&out.shape);
@@ -199,27 +191,11 @@ fn eval(op: &QOp, ins: &[(&[i32], &QTensor)], out: &QTensor) -> Result<Vec<i32>,
         QOp::Mul {
             requant,
             clamp: [lo, hi],
-        } => {
-            let (b, bt) = ins[1];
-            let ia = crate::interp::broadcast_index(&xt.shape, &out.shape);
-            let ib = crate::interp::broadcast_index(&bt.shape, &out.shape);
-            ia.iter()
-                .zip(&ib)
-                .map(|(&i, &j)| clamp(requant.apply(x[i] * b[j]), *lo, *hi))
-                .collect()
-        }
+        } => broadcast2(ins, out, |a, b| clamp(requant.apply(a * b), *lo, *hi)),
         QOp::Add {
             rescale,
             clamp: [lo, hi],
-        } => {
-            let (b, bt) = ins[1];
-            let ia = crate::interp::broadcast_index(&xt.shape, &out.shape);
-            let ib = crate::interp::broadcast_index(&bt.shape, &out.shape);
-            ia.iter()
-                .zip(&ib)
-                .map(|(&i, &j)| clamp(rescale.apply(x[i], b[j]), *lo, *hi))
-                .collect()
-        }
+        } => broadcast2(ins, out, |a, b| clamp(rescale.apply(a, b), *lo, *hi)),
         QOp::Concat { axis } => {
             let outer = numel(&out.shape[..*axis]);
             let inner = numel(&out.shape[axis + 1..]);
