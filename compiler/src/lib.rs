@@ -31,8 +31,10 @@ pub mod io;
 pub mod ir;
 pub mod onnx;
 pub mod passes;
+pub mod plan;
 pub mod quant;
 pub mod report;
+pub mod target;
 
 pub use error::{Error, Result};
 

@@ -29,6 +29,8 @@ pub struct CompileArgs<'a> {
     pub target_sqnr: f64,
     /// round weights to nearest instead of data-aware rounding with bias correction
     pub plain_rounding: bool,
+    /// memory budgets
+    pub budgets: crate::target::Budgets,
     /// model options
     pub model_args: &'a ModelArgs,
 }
@@ -158,13 +160,43 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     for w in &warnings {
         text.push_str(&format!("warning: {w}\n"));
     }
+    let target = crate::target::Target::gap8(a.budgets);
+    let plan = crate::plan::plan(&q, &target).map_err(|e| match e {
+        crate::plan::PlanError::L1 { layer, needed } => anyhow::anyhow!(
+            "{}: layer '{layer}' does not fit L1 = {} B even with its smallest tile; it needs --l1 {needed} or more",
+            a.model.display(),
+            a.budgets.l1
+        ),
+        crate::plan::PlanError::L2 { layer, needed } => anyhow::anyhow!(
+            "{}: L2 = {} B cannot hold the L3 staging buffers of layer '{layer}'; it needs --l2 {needed} or more",
+            a.model.display(),
+            a.budgets.l2
+        ),
+    })?;
     std::fs::create_dir_all(a.out).with_context(|| format!("creating {}", a.out.display()))?;
     write_atomic(a.out, "model.nfc.json", q.to_json().as_bytes())?;
     write_atomic(a.out, "quant.txt", text.as_bytes())?;
+    write_atomic(
+        a.out,
+        "report.json",
+        serde_json::to_string_pretty(&plan)?.as_bytes(),
+    )?;
+    write_atomic(
+        a.out,
+        "report.txt",
+        crate::report::plan::to_text(&plan).as_bytes(),
+    )?;
+    let t = &plan.totals;
     println!(
-        "{}: {} layers quantized; {summary}",
+        "{}: {} layers quantized; {summary}\nplan: L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate)",
         a.out.display(),
-        q.layers.len()
+        q.layers.len(),
+        t.l1_peak_bytes,
+        t.l2_peak_bytes,
+        t.l3_bytes,
+        t.cycles_est,
+        t.cycles_est / t.compute_bound_cycles.max(1.0),
+        t.fps_est
     );
     Ok(())
 }

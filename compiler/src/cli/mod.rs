@@ -75,7 +75,13 @@ enum Command {
         #[command(flatten)]
         model_args: ModelArgs,
     },
-    /// Quantize a model to int8 from calibration samples and write the build directory.
+    /// Print the memory-budget report of a build.
+    Report {
+        /// The build directory.
+        build: PathBuf,
+    },
+    /// Quantize a model to int8 from calibration samples, plan it for GAP8 and write the build
+    /// directory.
     Compile {
         /// The ONNX model.
         model: PathBuf,
@@ -111,6 +117,16 @@ enum Command {
         /// Round weights to nearest, without data-aware rounding and bias correction.
         #[arg(long)]
         plain_rounding: bool,
+        /// L1 budget in bytes (default: the NanoFlowNet deployment's 24,544).
+        #[arg(long, value_name = "BYTES", default_value_t = crate::target::Budgets::DEPLOYMENT.l1)]
+        l1: usize,
+        /// L2 budget in bytes: the network's working memory, without the caller's input and
+        /// output buffers (default 30,000).
+        #[arg(long, value_name = "BYTES", default_value_t = crate::target::Budgets::DEPLOYMENT.l2)]
+        l2: usize,
+        /// L3 HyperRAM budget in bytes (default 8,000,000).
+        #[arg(long, value_name = "BYTES", default_value_t = crate::target::Budgets::DEPLOYMENT.l3)]
+        l3: usize,
         #[command(flatten)]
         model_args: ModelArgs,
     },
@@ -198,6 +214,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             int16,
             target_sqnr,
             plain_rounding,
+            l1,
+            l2,
+            l3,
             model_args,
         } => compile::compile(&compile::CompileArgs {
             model: &model,
@@ -209,7 +228,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             int16: int16.unwrap_or_default(),
             target_sqnr,
             plain_rounding,
+            budgets: crate::target::Budgets { l1, l2, l3 },
             model_args: &model_args,
         }),
+        Command::Report { build } => {
+            let path = build.join("report.txt");
+            let text = std::fs::read_to_string(&path).map_err(|e| crate::Error::io(&path, e))?;
+            print!("{text}");
+            Ok(())
+        }
     }
 }

@@ -1,0 +1,559 @@
+//! The GAP8 plan: per-layer L1 tiles, the L2 arena with what spills to L3, and the cost estimate.
+//!
+//! Planning runs in four steps. (1) Every layer gets its geometry from the quantized graph.
+//! (2) Tensors are grouped into buffers (a Concat and its inputs are one buffer, so producers
+//! write straight into their slice; a Reshape aliases its input), each alive from its first
+//! producer to its last consumer; graph inputs and outputs are the caller's buffers and not part
+//! of the L2 budget. (3) L2 holds the staging buffers L3 streams pass through plus an arena for
+//! the buffers that stay; buffers are spilled to L3 cheapest traffic first until the arena fits.
+//! (4) Every layer is tiled for L1 with its operands' homes known, and the costs are summed.
+//! Weights live in L3 (the flash image) and are streamed.
+
+pub mod arena;
+pub mod tile;
+
+use serde::Serialize;
+
+use crate::quant::{QGraph, QOp};
+use crate::target::{KernelClass, Target};
+use arena::Lifetime;
+use tile::{Binding, Geometry, Homes, RowMap, Tile};
+
+/// Why a plan cannot be made.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PlanError {
+    /// a layer's smallest tile does not fit L1
+    L1 {
+        /// the layer
+        layer: String,
+        /// the smallest L1 budget that fits it
+        needed: usize,
+    },
+    /// the L2 budget cannot hold the staging buffers
+    L2 {
+        /// the layer needing the most staging
+        layer: String,
+        /// the smallest L2 budget that works
+        needed: usize,
+    },
+}
+
+/// The plan of one layer.
+#[derive(Clone, Debug, Serialize)]
+pub struct LayerPlan {
+    /// layer name
+    pub name: String,
+    /// operator
+    pub op: String,
+    /// cost class
+    pub class: KernelClass,
+    /// input shape (C, H, W)
+    pub input: [usize; 3],
+    /// output shape (C, H, W)
+    pub output: [usize; 3],
+    /// MACs (0 for non-MAC kernels)
+    pub macs: u64,
+    /// the chosen tile (None for concat and reshape, which are aliasing)
+    pub tile: Option<Tile>,
+    /// number of tiles
+    pub tiles: usize,
+    /// L1 bytes of the tile's buffers
+    pub l1_bytes: usize,
+    /// L2 arena bytes alive during this layer
+    pub l2_bytes: usize,
+    /// bytes moved L2 <-> L1
+    pub l2_l1_traffic_bytes: u64,
+    /// bytes moved L3 <-> L2
+    pub l3_traffic_bytes: u64,
+    /// where the input and output live
+    pub homes: Homes,
+    /// compute-only cycles (no launch, no memory)
+    pub compute_bound_cycles: f64,
+    /// estimated cycles
+    pub cycles_est: f64,
+    /// what bound the tile choice
+    pub binding: Option<Binding>,
+}
+
+/// A caller-owned buffer (graph input or output).
+#[derive(Clone, Debug, Serialize)]
+pub struct IoBuffer {
+    /// tensor name
+    pub name: String,
+    /// bytes
+    pub bytes: usize,
+}
+
+/// Whole-network figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct Totals {
+    /// the largest L1 footprint of any layer
+    pub l1_peak_bytes: usize,
+    /// L2 used: arena plus staging
+    pub l2_peak_bytes: usize,
+    /// L2 arena bytes
+    pub l2_arena_bytes: usize,
+    /// live-set lower bound of the arena's buffers
+    pub l2_lower_bound_bytes: usize,
+    /// L2 staging for L3 streams
+    pub l2_staging_bytes: usize,
+    /// L3 footprint: spilled activations and the weight image
+    pub l3_bytes: usize,
+    /// L3 <-> L2 traffic per inference
+    pub l3_traffic_bytes: u64,
+    /// multiply-accumulates per inference
+    pub macs: u64,
+    /// sum over layers of MACs or elements over the cost model's rates, no memory cost at all
+    pub compute_bound_cycles: f64,
+    /// estimated cycles per inference
+    pub cycles_est: f64,
+    /// frames per second at the cluster clock (a cost-model estimate, not a measurement)
+    pub fps_est: f64,
+    /// cost model version
+    pub cost_model: String,
+    /// caller-owned input and output bytes (not in the L2 budget)
+    pub io_bytes: usize,
+}
+
+/// The plan.
+#[derive(Clone, Debug, Serialize)]
+pub struct Plan {
+    /// the target with its budgets
+    pub target: Target,
+    /// per layer
+    pub layers: Vec<LayerPlan>,
+    /// buffers spilled to L3 (tensor names)
+    pub spilled: Vec<String>,
+    /// graph inputs and outputs
+    pub io: Vec<IoBuffer>,
+    /// totals
+    pub totals: Totals,
+}
+
+fn chw(shape: &[usize]) -> [usize; 3] {
+    match *shape {
+        [_, c, h, w] => [c, h, w],
+        [_, c] => [c, 1, 1],
+        [c] => [c, 1, 1],
+        _ => [shape.iter().product(), 1, 1],
+    }
+}
+
+/// The tiler's view of a layer; None for aliasing layers (Concat, Reshape).
+pub fn geometry(q: &QGraph, layer: &crate::quant::qgraph::QLayer) -> Option<Geometry> {
+    let x = &q.tensors[layer.inputs[0]];
+    let y = &q.tensors[layer.output];
+    let (input, output) = (chw(&x.shape), chw(&y.shape));
+    let elems = |s: &[usize]| s.iter().product::<usize>() as u64;
+    let (xb, yb) = (x.qtype.bytes(), y.qtype.bytes());
+    let eltwise = |rows: RowMap, in_bytes: usize, params: usize, work: u64| Geometry {
+        class: KernelClass::Elementwise,
+        input,
+        in_bytes,
+        output,
+        out_bytes: yb,
+        rows,
+        channelwise: true,
+        weights_per_pair: 0,
+        params_per_channel: params,
+        work,
+    };
+    Some(match &layer.op {
+        QOp::Concat { .. } | QOp::Reshape => return None,
+        QOp::Conv {
+            window,
+            group,
+            weight_shape,
+            ..
+        } => {
+            let [m, cg, kh, kw] = *weight_shape;
+            let depthwise = *group == input[0] && *group == m && cg == 1;
+            let class = if kh == 1 && kw == 1 && *group == 1 {
+                KernelClass::Pointwise
+            } else if depthwise && kh == 3 && kw == 3 {
+                KernelClass::Depthwise
+            } else {
+                KernelClass::Conv
+            };
+            Geometry {
+                class,
+                input,
+                in_bytes: xb,
+                output,
+                out_bytes: yb,
+                rows: RowMap::Window {
+                    extent: window.dilations[0] * (kh - 1) + 1,
+                    stride: window.strides[0],
+                },
+                channelwise: depthwise,
+                weights_per_pair: kh * kw,
+                params_per_channel: 9,
+                work: elems(&y.shape) * (cg * kh * kw) as u64,
+            }
+        }
+        QOp::AvgPool { window, .. } | QOp::MaxPool { window } => eltwise(
+            RowMap::Window {
+                extent: window.dilations[0] * (window.kernel[0] - 1) + 1,
+                stride: window.strides[0],
+            },
+            xb,
+            0,
+            elems(&x.shape).max(elems(&y.shape)),
+        ),
+        QOp::GlobalAvgPool { .. } => eltwise(
+            RowMap::Window {
+                extent: input[1],
+                stride: 1,
+            },
+            xb,
+            0,
+            elems(&x.shape),
+        ),
+        QOp::Resize { scales, .. } => eltwise(
+            RowMap::Upsample {
+                factor: scales[2].round().max(1.0) as usize,
+            },
+            xb,
+            0,
+            elems(&y.shape),
+        ),
+        QOp::Mul { .. } | QOp::Add { .. } => {
+            let b = &q.tensors[layer.inputs[1]];
+            let work = (elems(&x.shape) + elems(&b.shape)).max(elems(&y.shape));
+            if chw(&b.shape)[1..] == [1, 1] {
+                eltwise(RowMap::Same, xb, b.qtype.bytes(), work)
+            } else {
+                eltwise(RowMap::Same, xb + b.qtype.bytes(), 0, work)
+            }
+        }
+        QOp::Lut { .. } | QOp::Clamp { .. } | QOp::Requantize { .. } => {
+            eltwise(RowMap::Same, xb, 0, elems(&x.shape))
+        }
+    })
+}
+
+struct Buffers {
+    /// buffer index of each tensor (None: caller-owned or constant)
+    of_tensor: Vec<Option<usize>>,
+    lifetimes: Vec<Lifetime>,
+    names: Vec<String>,
+    readers: Vec<usize>,
+}
+
+/// Groups tensors into L2 buffers with their lifetimes over the layer steps.
+fn buffers(q: &QGraph) -> Buffers {
+    let n = q.tensors.len();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(p: &mut [usize], x: usize) -> usize {
+        let mut r = x;
+        while p[r] != r {
+            r = p[r];
+        }
+        p[x] = r;
+        r
+    }
+    for l in &q.layers {
+        if matches!(l.op, QOp::Concat { .. } | QOp::Reshape) {
+            for &i in &l.inputs {
+                let (a, b) = (find(&mut parent, i), find(&mut parent, l.output));
+                if a != b {
+                    parent[a.max(b)] = a.min(b);
+                }
+            }
+        }
+    }
+    let caller: Vec<bool> = (0..n)
+        .map(|t| q.inputs.contains(&t) || q.outputs.contains(&t) || q.tensors[t].data.is_some())
+        .collect();
+    let mut group_caller = vec![false; n];
+    for t in 0..n {
+        if caller[t] {
+            let r = find(&mut parent, t);
+            group_caller[r] = true;
+        }
+    }
+    let mut index: Vec<Option<usize>> = vec![None; n];
+    let mut b = Buffers {
+        of_tensor: vec![None; n],
+        lifetimes: vec![],
+        names: vec![],
+        readers: vec![],
+    };
+    for (step, l) in q.layers.iter().enumerate() {
+        for &t in l.inputs.iter().chain(std::iter::once(&l.output)) {
+            let r = find(&mut parent, t);
+            if group_caller[r] {
+                continue;
+            }
+            let bi = *index[r].get_or_insert_with(|| {
+                b.lifetimes.push(Lifetime {
+                    size: 0,
+                    start: step,
+                    end: step,
+                });
+                b.names.push(q.tensors[r].name.clone());
+                b.readers.push(0);
+                b.lifetimes.len() - 1
+            });
+            b.of_tensor[t] = Some(bi);
+            let lt = &mut b.lifetimes[bi];
+            lt.size = lt
+                .size
+                .max(q.tensors[t].shape.iter().product::<usize>() * q.tensors[t].qtype.bytes());
+            lt.start = lt.start.min(step);
+            lt.end = lt.end.max(step);
+            if t != l.output {
+                b.readers[bi] += 1;
+            }
+        }
+    }
+    b
+}
+
+/// L2 staging a layer needs when its operands stream from L3: double-buffered input and output
+/// tiles of its all-L2 tiling.
+fn staging_of(c: &tile::Choice, g: &Geometry) -> usize {
+    let cin = if g.channelwise {
+        c.tile.channels
+    } else {
+        c.tile.in_channels
+    };
+    let in_tile = cin * g.rows.input_rows(c.tile.rows).min(g.input[1]) * g.input[2] * g.in_bytes;
+    let out_tile = c.tile.channels * c.tile.rows * g.output[2] * g.out_bytes;
+    2 * (in_tile + out_tile)
+}
+
+/// Plans the quantized graph for the target.
+pub fn plan(q: &QGraph, target: &Target) -> Result<Plan, PlanError> {
+    let cm = &target.cost;
+    let budgets = target.budgets;
+    let geos: Vec<Option<Geometry>> = q.layers.iter().map(|l| geometry(q, l)).collect();
+    // (1) all-L2 tiling, for the staging size
+    let mut staging = 0;
+    let mut staging_layer = String::new();
+    for (l, g) in q.layers.iter().zip(&geos) {
+        if let Some(g) = g {
+            let c = tile::solve(
+                g,
+                cm,
+                Homes {
+                    input_l3: true,
+                    output_l3: true,
+                },
+                budgets.l1,
+            )
+            .map_err(|needed| PlanError::L1 {
+                layer: l.name.clone(),
+                needed,
+            })?;
+            let s = staging_of(&c, g);
+            if s > staging {
+                staging = s;
+                staging_layer = l.name.clone();
+            }
+        }
+    }
+    if staging > budgets.l2 {
+        return Err(PlanError::L2 {
+            layer: staging_layer,
+            needed: staging,
+        });
+    }
+    // (2) the arena, spilling to L3 until it fits
+    let bufs = buffers(q);
+    let arena_budget = budgets.l2 - staging;
+    let mut in_l3 = vec![false; bufs.lifetimes.len()];
+    // the quick greedy placement, and the full search only when the quick one does not fit
+    let fit = |r: &[Lifetime]| {
+        let quick = arena::place_with(r, 0);
+        if quick.size <= arena_budget {
+            quick
+        } else {
+            arena::place(r)
+        }
+    };
+    let arena = loop {
+        let resident: Vec<Lifetime> = bufs
+            .lifetimes
+            .iter()
+            .zip(&in_l3)
+            .map(|(lt, &s)| if s { Lifetime { size: 0, ..*lt } } else { *lt })
+            .collect();
+        let a = fit(&resident);
+        if a.size <= arena_budget {
+            break (resident, a);
+        }
+        // spill among the buffers that cause the overflow (alive at the busiest step, or placed
+        // beyond the budget when fragmentation is the cause) the one with the least L3 traffic
+        // per byte freed (written once, read by each reader); the largest first among equals
+        let live_at = |t: usize| {
+            resident
+                .iter()
+                .filter(|b| b.start <= t && t <= b.end)
+                .map(|b| b.size)
+                .sum::<usize>()
+        };
+        let steps = q.layers.len();
+        let peak = (0..steps)
+            .max_by_key(|&t| (live_at(t), std::cmp::Reverse(t)))
+            .unwrap_or(0);
+        let causes = |i: usize| {
+            let b = &resident[i];
+            if live_at(peak) > arena_budget {
+                b.start <= peak && peak <= b.end
+            } else {
+                a.offsets[i] + b.size > arena_budget
+            }
+        };
+        let pick = (0..bufs.lifetimes.len())
+            .filter(|&i| !in_l3[i] && bufs.lifetimes[i].size > 0 && causes(i))
+            .min_by(|&a, &b| {
+                (1 + bufs.readers[a])
+                    .cmp(&(1 + bufs.readers[b]))
+                    .then(bufs.lifetimes[b].size.cmp(&bufs.lifetimes[a].size))
+                    .then(a.cmp(&b))
+            });
+        match pick {
+            Some(i) => in_l3[i] = true,
+            None => break (resident, a),
+        }
+    };
+    // greedy spilling can take more than needed: bring buffers back, most L3 traffic saved
+    // first, wherever the arena still fits
+    let mut spilled_order: Vec<usize> = (0..in_l3.len()).filter(|&i| in_l3[i]).collect();
+    spilled_order.sort_by_key(|&i| {
+        (
+            std::cmp::Reverse(bufs.lifetimes[i].size * (1 + bufs.readers[i])),
+            i,
+        )
+    });
+    let resident_of = |in_l3: &[bool]| -> Vec<Lifetime> {
+        bufs.lifetimes
+            .iter()
+            .zip(in_l3)
+            .map(|(lt, &s)| if s { Lifetime { size: 0, ..*lt } } else { *lt })
+            .collect()
+    };
+    let mut arena = arena;
+    for i in spilled_order {
+        in_l3[i] = false;
+        let r = resident_of(&in_l3);
+        let a = fit(&r);
+        if a.size <= arena_budget {
+            arena = (r, a);
+        } else {
+            in_l3[i] = true;
+        }
+    }
+    let (resident, _) = arena;
+    // the final offsets get the full search (never larger than the greedy arena that fitted)
+    let arena = arena::place(&resident);
+    // (3) final tiling with known homes
+    let mut layers = Vec::new();
+    for (step, (l, g)) in q.layers.iter().zip(&geos).enumerate() {
+        let home = |t: usize| bufs.of_tensor[t].is_some_and(|b| in_l3[b]);
+        let homes = Homes {
+            input_l3: l.inputs.iter().any(|&t| home(t)),
+            output_l3: home(l.output),
+        };
+        let live: usize = resident
+            .iter()
+            .filter(|lt| lt.start <= step && step <= lt.end)
+            .map(|lt| lt.size)
+            .sum();
+        let x = &q.tensors[l.inputs[0]];
+        let y = &q.tensors[l.output];
+        let mut lp = LayerPlan {
+            name: l.name.clone(),
+            op: l.op.name().to_string(),
+            class: g.as_ref().map_or(KernelClass::Free, |g| g.class),
+            input: chw(&x.shape),
+            output: chw(&y.shape),
+            macs: 0,
+            tile: None,
+            tiles: 0,
+            l1_bytes: 0,
+            l2_bytes: live,
+            l2_l1_traffic_bytes: 0,
+            l3_traffic_bytes: 0,
+            homes,
+            compute_bound_cycles: 0.0,
+            cycles_est: 0.0,
+            binding: None,
+        };
+        if let Some(g) = g {
+            let c = tile::solve(g, cm, homes, budgets.l1).map_err(|needed| PlanError::L1 {
+                layer: l.name.clone(),
+                needed,
+            })?;
+            lp.macs = if g.class == KernelClass::Elementwise {
+                0
+            } else {
+                g.work
+            };
+            lp.tile = Some(c.tile);
+            lp.tiles = c.cost.tiles;
+            lp.l1_bytes = c.cost.l1_bytes;
+            lp.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
+            lp.l3_traffic_bytes = c.cost.l3_bytes;
+            lp.compute_bound_cycles = cm.compute_cycles(g.class, g.work);
+            lp.cycles_est = c.cost.cycles;
+            lp.binding = Some(c.binding);
+        }
+        layers.push(lp);
+    }
+    let io: Vec<IoBuffer> = q
+        .inputs
+        .iter()
+        .chain(&q.outputs)
+        .map(|&t| IoBuffer {
+            name: q.tensors[t].name.clone(),
+            bytes: q.tensors[t].shape.iter().product::<usize>() * q.tensors[t].qtype.bytes(),
+        })
+        .collect();
+    let weight_bytes: usize = q
+        .layers
+        .iter()
+        .map(|l| match &l.op {
+            QOp::Conv { weights, bias, .. } => weights.len() + 9 * bias.len(),
+            _ => 0,
+        })
+        .sum();
+    let spilled_bytes: usize = (0..in_l3.len())
+        .filter(|&i| in_l3[i])
+        .map(|i| bufs.lifetimes[i].size)
+        .sum();
+    let cycles: f64 = layers.iter().map(|l| l.cycles_est).sum();
+    let totals = Totals {
+        l1_peak_bytes: layers.iter().map(|l| l.l1_bytes).max().unwrap_or(0),
+        l2_peak_bytes: arena.size + staging,
+        l2_arena_bytes: arena.size,
+        l2_lower_bound_bytes: arena::lower_bound(&resident),
+        l2_staging_bytes: staging,
+        l3_bytes: spilled_bytes + weight_bytes,
+        l3_traffic_bytes: layers.iter().map(|l| l.l3_traffic_bytes).sum(),
+        macs: layers.iter().map(|l| l.macs).sum(),
+        compute_bound_cycles: layers.iter().map(|l| l.compute_bound_cycles).sum(),
+        cycles_est: cycles,
+        fps_est: cm.fps(cycles),
+        cost_model: cm.version.to_string(),
+        io_bytes: io.iter().map(|b| b.bytes).sum(),
+    };
+    if totals.l3_bytes > budgets.l3 {
+        return Err(PlanError::L2 {
+            layer: "(L3 spill)".into(),
+            needed: budgets.l2 + (totals.l3_bytes - budgets.l3),
+        });
+    }
+    let spilled = (0..in_l3.len())
+        .filter(|&i| in_l3[i])
+        .map(|i| bufs.names[i].clone())
+        .collect();
+    Ok(Plan {
+        target: target.clone(),
+        layers,
+        spilled,
+        io,
+        totals,
+    })
+}

@@ -1,0 +1,358 @@
+//! Per-layer L1 tiling: the tile (output rows x output channels, with an input-channel split and
+//! int32 accumulators for dense convolutions) that fits the L1 budget and minimises the cost
+//! model's cycles, found by searching the whole space.
+
+use serde::Serialize;
+
+use crate::target::{CostModel, KernelClass};
+
+/// How output rows map to the input rows a tile needs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum RowMap {
+    /// a sliding window: rows (t-1)*stride + extent
+    Window {
+        /// dilated kernel height
+        extent: usize,
+        /// row stride
+        stride: usize,
+    },
+    /// upsampling by an integer factor (linear interpolation reads one more row on each side)
+    Upsample {
+        /// factor
+        factor: usize,
+    },
+    /// output row r reads input row r
+    Same,
+}
+
+impl RowMap {
+    /// Input rows needed for `rows` output rows (not clipped to the input).
+    pub fn input_rows(&self, rows: usize) -> usize {
+        match *self {
+            RowMap::Window { extent, stride } => (rows - 1) * stride + extent,
+            RowMap::Upsample { factor } => rows.div_ceil(factor) + 2,
+            RowMap::Same => rows,
+        }
+    }
+}
+
+/// What the tiler needs to know about one kernel.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Geometry {
+    /// cost class
+    pub class: KernelClass,
+    /// input channels, height, width
+    pub input: [usize; 3],
+    /// bytes per input element (sum over inputs that are tiled alongside, e.g. both Add inputs)
+    pub in_bytes: usize,
+    /// output channels, height, width
+    pub output: [usize; 3],
+    /// bytes per output element
+    pub out_bytes: usize,
+    /// input rows per output rows
+    pub rows: RowMap,
+    /// each output channel reads only its own input channel(s): depthwise, pooling, elementwise
+    pub channelwise: bool,
+    /// weight bytes per output channel and input channel (kh * kw for int8 weights; 0 if none)
+    pub weights_per_pair: usize,
+    /// constant bytes per output channel (bias, multiplier, shift; or a small broadcast operand)
+    pub params_per_channel: usize,
+    /// MACs, or elements for the elementwise class
+    pub work: u64,
+}
+
+/// Loop order of a dense convolution's tiles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+pub enum Order {
+    /// weights loaded once per channel tile; the input is re-read for every channel tile
+    ChannelsOuter,
+    /// input rows loaded once per row tile; the weights are re-read for every row tile
+    RowsOuter,
+}
+
+/// One tiling choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+pub struct Tile {
+    /// output rows per tile
+    pub rows: usize,
+    /// output channels per tile
+    pub channels: usize,
+    /// input channels per tile (dense convolutions; equal to `channels` for channelwise kernels)
+    pub in_channels: usize,
+    /// loop order
+    pub order: Order,
+}
+
+/// Where a layer's operands live, which decides what the micro-DMA moves.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Homes {
+    /// the input is in L3
+    pub input_l3: bool,
+    /// the output is in L3
+    pub output_l3: bool,
+}
+
+/// The cost of one tiling choice.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct TileCost {
+    /// estimated cycles: max(compute, cluster DMA, micro-DMA) + exposed first load and last store
+    pub cycles: f64,
+    /// compute cycles including one launch per tile
+    pub compute: f64,
+    /// cluster-DMA cycles
+    pub dma: f64,
+    /// micro-DMA cycles
+    pub l3: f64,
+    /// L1 bytes the tile's buffers take
+    pub l1_bytes: usize,
+    /// number of tiles
+    pub tiles: usize,
+    /// bytes moved between L2 and L1
+    pub l2_l1_bytes: u64,
+    /// bytes moved between L3 and L2
+    pub l3_bytes: u64,
+}
+
+/// Input rows read by all row tiles of `rows` output rows each (the last tile may be shorter),
+/// clipped to the input height.
+fn band_rows(g: &Geometry, rows: usize) -> usize {
+    let (oh, ih) = (g.output[1], g.input[1]);
+    let full = oh / rows;
+    let rest = oh % rows;
+    let clip = |r: usize| g.rows.input_rows(r).min(ih);
+    full * clip(rows) + if rest > 0 { clip(rest) } else { 0 }
+}
+
+/// The cost of `t` for geometry `g` under cost model `cm`.
+pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
+    let [ic, _, iw] = g.input;
+    let [oc, oh, ow] = g.output;
+    let n_r = oh.div_ceil(t.rows);
+    let n_c = oc.div_ceil(t.channels);
+    let n_k = if g.channelwise {
+        1
+    } else {
+        ic.div_ceil(t.in_channels)
+    };
+    let tiles = n_r * n_c * n_k;
+    let cin_tile = if g.channelwise {
+        t.channels
+    } else {
+        t.in_channels
+    };
+    let in_tile = cin_tile * g.rows.input_rows(t.rows).min(g.input[1]) * iw * g.in_bytes;
+    let out_tile = t.channels * t.rows * ow * g.out_bytes;
+    let w_pairs = if g.channelwise { 1 } else { t.in_channels };
+    let w_tile = t.channels * w_pairs * g.weights_per_pair + t.channels * g.params_per_channel;
+    let acc = if n_k > 1 {
+        4 * t.channels * t.rows * ow
+    } else {
+        0
+    };
+    let band = band_rows(g, t.rows) as u64;
+    let all_weights = (oc * if g.channelwise { 1 } else { ic } * g.weights_per_pair
+        + oc * g.params_per_channel) as u64;
+    let total_in_once = band * (iw * ic * g.in_bytes) as u64;
+    // traffic and transfer counts for the loop order
+    let (in_bytes, w_bytes, w_loads, weights_streamed) = if g.channelwise {
+        (total_in_once, all_weights, n_c as u64, n_c > 1)
+    } else {
+        match t.order {
+            Order::ChannelsOuter if n_k == 1 => {
+                (total_in_once * n_c as u64, all_weights, n_c as u64, n_c > 1)
+            }
+            Order::ChannelsOuter => (
+                total_in_once * n_c as u64,
+                all_weights * n_r as u64,
+                (n_c * n_r * n_k) as u64,
+                true,
+            ),
+            Order::RowsOuter => (
+                total_in_once * n_c as u64,
+                all_weights * n_r as u64,
+                (n_c * n_r * n_k) as u64,
+                tiles > 1,
+            ),
+        }
+    };
+    // rows-outer keeps a row band of all input channels in L1 and reuses it for every channel tile
+    let (in_bytes, in_buf) = if !g.channelwise && t.order == Order::RowsOuter && n_k == 1 {
+        (total_in_once, in_tile)
+    } else {
+        (in_bytes, in_tile)
+    };
+    let w_buf = if weights_streamed { 2 * w_tile } else { w_tile };
+    let l1_bytes = 2 * in_buf + 2 * out_tile + w_buf + acc;
+    let out_bytes = (oc * oh * ow * g.out_bytes) as u64;
+    let in_loads = if !g.channelwise && t.order == Order::RowsOuter && n_k == 1 {
+        (n_r * n_k) as u64
+    } else {
+        tiles as u64
+    };
+    let out_stores = (n_r * n_c) as u64;
+    let l2_l1_bytes = in_bytes + w_bytes + out_bytes;
+    let dma = cm.dma_cycles(l2_l1_bytes, in_loads + w_loads + out_stores);
+    let mut l3_bytes = w_bytes;
+    let mut l3_transfers = w_loads;
+    if homes.input_l3 {
+        l3_bytes += in_bytes;
+        l3_transfers += in_loads;
+    }
+    if homes.output_l3 {
+        l3_bytes += out_bytes;
+        l3_transfers += out_stores;
+    }
+    let l3 = cm.l3_cycles(l3_bytes, l3_transfers);
+    let compute = cm.compute_cycles(g.class, g.work) + tiles as f64 * cm.launch_cycles;
+    // exposed: the first input (and weight) tile before compute starts, the last output tile after
+    let first = cm.dma_cycles((in_tile + w_tile) as u64, 2)
+        + if homes.input_l3 {
+            cm.l3_cycles(in_tile as u64, 1)
+        } else {
+            0.0
+        }
+        + cm.l3_cycles(w_tile as u64, 1);
+    let last = cm.dma_cycles(out_tile as u64, 1)
+        + if homes.output_l3 {
+            cm.l3_cycles(out_tile as u64, 1)
+        } else {
+            0.0
+        };
+    TileCost {
+        cycles: compute.max(dma).max(l3) + first + last,
+        compute,
+        dma,
+        l3,
+        l1_bytes,
+        tiles,
+        l2_l1_bytes,
+        l3_bytes,
+    }
+}
+
+/// The best tile, its cost and what bound the choice.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Choice {
+    /// the tile
+    pub tile: Tile,
+    /// its cost
+    pub cost: TileCost,
+    /// what limits the chosen tile
+    pub binding: Binding,
+}
+
+/// What limits a layer's chosen tile.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Binding {
+    /// a larger tile would be cheaper but does not fit L1
+    L1Capacity,
+    /// compute dominates (memory is hidden)
+    Compute,
+    /// cluster DMA L2 <-> L1 dominates
+    ClusterDma,
+    /// micro-DMA L3 <-> L2 dominates
+    L3Traffic,
+}
+
+fn orders(g: &Geometry) -> &'static [Order] {
+    if g.channelwise {
+        &[Order::ChannelsOuter]
+    } else {
+        &[Order::ChannelsOuter, Order::RowsOuter]
+    }
+}
+
+/// Strictly better: fewer cycles, then fewer L1 bytes, then larger tiles (for a stable answer).
+fn better(a: &(Tile, TileCost), b: &(Tile, TileCost)) -> bool {
+    let key = |x: &(Tile, TileCost)| {
+        (
+            x.1.cycles,
+            x.1.l1_bytes,
+            usize::MAX - x.0.rows,
+            usize::MAX - x.0.channels,
+            usize::MAX - x.0.in_channels,
+            x.0.order == Order::RowsOuter,
+        )
+    };
+    key(a).partial_cmp(&key(b)) == Some(std::cmp::Ordering::Less)
+}
+
+/// The largest row count in 1..=limit whose tile fits `l1`, by bisection: below the full height
+/// (where weights may stop streaming) a tile's L1 bytes never decrease with its rows.
+fn max_rows(
+    g: &Geometry,
+    cm: &CostModel,
+    homes: Homes,
+    l1: usize,
+    base: Tile,
+    limit: usize,
+) -> usize {
+    let fits = |rows: usize| cost(g, &Tile { rows, ..base }, cm, homes).l1_bytes <= l1;
+    let (mut lo, mut hi) = (0, limit);
+    while lo < hi {
+        let mid = (lo + hi).div_ceil(2);
+        if fits(mid) { lo = mid } else { hi = mid - 1 }
+    }
+    lo
+}
+
+/// Finds the cheapest tile that fits `l1`: for every loop order, channel tile and input-channel
+/// tile, every row count that fits (found by bisection, plus the full height) is evaluated.
+/// Returns Err with the smallest L1 budget any tile needs when none fits.
+pub fn solve(g: &Geometry, cm: &CostModel, homes: Homes, l1: usize) -> Result<Choice, usize> {
+    let [ic, _, _] = g.input;
+    let [oc, oh, _] = g.output;
+    let mut best: Option<(Tile, TileCost)> = None;
+    let mut unconstrained: Option<(Tile, TileCost)> = None;
+    let mut smallest = usize::MAX;
+    let consider = |tile: Tile, best: &mut Option<(Tile, TileCost)>| {
+        let c = cost(g, &tile, cm, homes);
+        if c.l1_bytes <= l1 && best.as_ref().is_none_or(|b| better(&(tile, c), b)) {
+            *best = Some((tile, c));
+        }
+    };
+    for &order in orders(g) {
+        for channels in 1..=oc {
+            let ks: Vec<usize> = if g.channelwise {
+                vec![channels]
+            } else {
+                (1..=ic).collect()
+            };
+            for in_channels in ks {
+                let base = Tile {
+                    rows: 1,
+                    channels,
+                    in_channels,
+                    order,
+                };
+                smallest = smallest.min(cost(g, &base, cm, homes).l1_bytes);
+                for rows in 1..=max_rows(g, cm, homes, l1, base, oh.saturating_sub(1)) {
+                    consider(Tile { rows, ..base }, &mut best);
+                }
+                consider(Tile { rows: oh, ..base }, &mut best);
+                // the best tile with unlimited L1, to tell whether L1 bound the choice
+                let full = Tile { rows: oh, ..base };
+                let c = cost(g, &full, cm, homes);
+                if unconstrained.as_ref().is_none_or(|u| better(&(full, c), u)) {
+                    unconstrained = Some((full, c));
+                }
+            }
+        }
+    }
+    let (tile, cost) = best.ok_or(smallest)?;
+    let free = unconstrained.map_or(cost.cycles, |u| u.1.cycles);
+    let binding = if cost.cycles > free * (1.0 + 1e-9) {
+        Binding::L1Capacity
+    } else if cost.compute >= cost.dma && cost.compute >= cost.l3 {
+        Binding::Compute
+    } else if cost.dma >= cost.l3 {
+        Binding::ClusterDma
+    } else {
+        Binding::L3Traffic
+    };
+    Ok(Choice {
+        tile,
+        cost,
+        binding,
+    })
+}

@@ -1,0 +1,110 @@
+//! The memory-budget report of a plan: `report.json` (the plan itself, for programs) and
+//! `report.txt` (the same as a table, for people).
+
+use crate::plan::{Plan, tile::Binding};
+
+use super::inspect::grouped;
+
+/// The plan as a readable table.
+pub fn to_text(p: &Plan) -> String {
+    let t = &p.totals;
+    let b = &p.target.budgets;
+    let mut s = format!(
+        "nfc plan for {} (L1 {} B, L2 {} B, L3 {} B), {}\n\
+         estimates are the cost model's, not measurements: the paper's 5.57 frames/s on the chip includes camera capture and CNN_Lib kernels\n\n",
+        p.target.name,
+        grouped(b.l1 as u64),
+        grouped(b.l2 as u64),
+        grouped(b.l3 as u64),
+        t.cost_model
+    );
+    let w = p
+        .layers
+        .iter()
+        .map(|l| l.name.len())
+        .max()
+        .unwrap_or(5)
+        .max(5);
+    s.push_str(&format!(
+        "{:>3}  {:<w$}  {:<13} {:<14} {:>11} {:<17} {:>5} {:>7} {:>7} {:>10} {:>10} {:>10} {:<5} {}\n",
+        "#", "layer", "op", "output", "MACs", "tile r x c x k", "tiles", "L1 B", "L2 B", "L3 traffic", "L2-L1", "cycles", "homes", "bound"
+    ));
+    for (i, l) in p.layers.iter().enumerate() {
+        let tile = l.tile.map_or("aliasing".to_string(), |t| {
+            format!(
+                "{}x{}x{}{}",
+                t.rows,
+                t.channels,
+                t.in_channels,
+                if t.order == crate::plan::tile::Order::RowsOuter {
+                    " R"
+                } else {
+                    ""
+                }
+            )
+        });
+        let homes = format!(
+            "{}{}",
+            if l.homes.input_l3 { "3" } else { "2" },
+            if l.homes.output_l3 { "3" } else { "2" }
+        );
+        let bound = match l.binding {
+            None => "-",
+            Some(Binding::L1Capacity) => "L1 capacity",
+            Some(Binding::Compute) => "compute",
+            Some(Binding::ClusterDma) => "L2-L1 DMA",
+            Some(Binding::L3Traffic) => "L3 traffic",
+        };
+        s.push_str(&format!(
+            "{:>3}  {:<w$}  {:<13} {:<14} {:>11} {:<17} {:>5} {:>7} {:>7} {:>10} {:>10} {:>10} {:<5} {}\n",
+            i,
+            l.name,
+            l.op,
+            format!("{}x{}x{}", l.output[0], l.output[1], l.output[2]),
+            grouped(l.macs),
+            tile,
+            l.tiles,
+            grouped(l.l1_bytes as u64),
+            grouped(l.l2_bytes as u64),
+            grouped(l.l3_traffic_bytes),
+            grouped(l.l2_l1_traffic_bytes),
+            grouped(l.cycles_est.round() as u64),
+            homes,
+            bound
+        ));
+    }
+    s.push_str(&format!(
+        "\nhomes: input/output in L2 (2) or L3 (3). Spilled to L3: {}\n\n",
+        if p.spilled.is_empty() {
+            "nothing".to_string()
+        } else {
+            p.spilled.join(", ")
+        }
+    ));
+    s.push_str(&format!(
+        "L1 peak         {} B of {}\n\
+         L2 peak         {} B of {} (arena {} B, live-set lower bound {} B, L3 staging {} B)\n\
+         L3              {} B (spilled activations and the weight image), {} B of traffic per inference\n\
+         caller buffers  {} B ({}), not in the L2 budget\n\
+         MACs            {}\n\
+         compute bound   {} cycles\n\
+         estimate        {} cycles = {:.2}x the compute bound, {:.2} frames/s at 230 MHz (cost model v1 estimate)\n",
+        grouped(t.l1_peak_bytes as u64),
+        grouped(b.l1 as u64),
+        grouped(t.l2_peak_bytes as u64),
+        grouped(b.l2 as u64),
+        grouped(t.l2_arena_bytes as u64),
+        grouped(t.l2_lower_bound_bytes as u64),
+        grouped(t.l2_staging_bytes as u64),
+        grouped(t.l3_bytes as u64),
+        grouped(t.l3_traffic_bytes),
+        grouped(t.io_bytes as u64),
+        p.io.iter().map(|b| format!("{} {} B", b.name, grouped(b.bytes as u64))).collect::<Vec<_>>().join(", "),
+        grouped(t.macs),
+        grouped(t.compute_bound_cycles.round() as u64),
+        grouped(t.cycles_est.round() as u64),
+        t.cycles_est / t.compute_bound_cycles.max(1.0),
+        t.fps_est
+    ));
+    s
+}

@@ -1,0 +1,252 @@
+//! The GAP8 plan: the tiler's choice against brute force, the L2 arena on random lifetimes, the
+//! NanoFlowNet figures at several L2 budgets, and impossible budgets.
+
+mod common;
+
+use nfc::plan::{self, arena, tile};
+use nfc::target::{Budgets, COST_MODEL_V1, KernelClass, Target};
+use proptest::prelude::*;
+
+fn geometry() -> impl Strategy<Value = tile::Geometry> {
+    (
+        1usize..24,
+        1usize..12,
+        1usize..12,
+        1usize..24,
+        1usize..3,
+        prop::bool::ANY,
+        prop::sample::select(vec![1usize, 3]),
+        1usize..3,
+    )
+        .prop_map(|(ic, h, w, oc, stride, dw, k, bytes)| {
+            let oc = if dw { ic } else { oc };
+            let oh = (h.saturating_sub(1)) / stride + 1;
+            let ow = (w.saturating_sub(1)) / stride + 1;
+            tile::Geometry {
+                class: if dw {
+                    KernelClass::Depthwise
+                } else if k == 1 {
+                    KernelClass::Pointwise
+                } else {
+                    KernelClass::Conv
+                },
+                input: [ic, h, w],
+                in_bytes: bytes,
+                output: [oc, oh, ow],
+                out_bytes: 1,
+                rows: tile::RowMap::Window { extent: k, stride },
+                channelwise: dw,
+                weights_per_pair: k * k,
+                params_per_channel: 9,
+                work: (oc * oh * ow * if dw { 1 } else { ic } * k * k) as u64,
+            }
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, .. ProptestConfig::default() })]
+
+    /// No tile of the whole space that fits L1 is cheaper than the solver's, and when nothing
+    /// fits the solver names the smallest L1 that would.
+    #[test]
+    fn tiler_is_optimal(g in geometry(), l1 in 64usize..8192, input_l3 in prop::bool::ANY, output_l3 in prop::bool::ANY) {
+        let homes = tile::Homes { input_l3, output_l3 };
+        let mut best = f64::INFINITY;
+        let mut smallest = usize::MAX;
+        let orders: &[tile::Order] = if g.channelwise { &[tile::Order::ChannelsOuter] } else { &[tile::Order::ChannelsOuter, tile::Order::RowsOuter] };
+        for &order in orders {
+            for channels in 1..=g.output[0] {
+                let ks: Vec<usize> = if g.channelwise { vec![channels] } else { (1..=g.input[0]).collect() };
+                for in_channels in ks {
+                    for rows in 1..=g.output[1] {
+                        let c = tile::cost(&g, &tile::Tile { rows, channels, in_channels, order }, &COST_MODEL_V1, homes);
+                        smallest = smallest.min(c.l1_bytes);
+                        if c.l1_bytes <= l1 {
+                            best = best.min(c.cycles);
+                        }
+                    }
+                }
+            }
+        }
+        match tile::solve(&g, &COST_MODEL_V1, homes, l1) {
+            Ok(choice) => {
+                prop_assert!(choice.cost.l1_bytes <= l1);
+                prop_assert!(choice.cost.cycles <= best * (1.0 + 1e-12), "solver {} > brute force {best}", choice.cost.cycles);
+            }
+            Err(needed) => {
+                prop_assert!(best.is_infinite(), "solver found nothing, brute force found {best}");
+                prop_assert_eq!(needed, smallest);
+            }
+        }
+    }
+
+    /// The arena never overlaps buffers alive at the same step, and is never below the bound.
+    #[test]
+    fn arena_is_valid(spec in prop::collection::vec((1usize..5000, 0usize..30, 0usize..10), 0..40)) {
+        let bufs: Vec<arena::Lifetime> = spec.iter().map(|&(size, start, len)| arena::Lifetime { size, start, end: start + len }).collect();
+        let a = arena::place(&bufs);
+        prop_assert!(arena::is_valid(&bufs, &a));
+        prop_assert!(a.size >= arena::lower_bound(&bufs));
+    }
+}
+
+#[test]
+fn arena_is_close_to_the_live_set_bound_on_random_lifetimes() {
+    let mut state = 0x9E37_79B9u64;
+    let mut next = |m: usize| {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state % m as u64) as usize
+    };
+    let (mut sum_a, mut sum_b) = (0usize, 0usize);
+    for _ in 0..50 {
+        let bufs: Vec<arena::Lifetime> = (0..40)
+            .map(|_| {
+                let start = next(60);
+                arena::Lifetime {
+                    size: 256 * (1 + next(64)),
+                    start,
+                    end: start + next(8),
+                }
+            })
+            .collect();
+        let a = arena::place(&bufs);
+        assert!(arena::is_valid(&bufs, &a));
+        sum_a += a.size;
+        sum_b += arena::lower_bound(&bufs);
+    }
+    let ratio = sum_a as f64 / sum_b as f64;
+    eprintln!("random lifetimes: arena / live-set bound = {ratio:.3}");
+    assert!(ratio < 1.15, "{ratio}");
+}
+
+fn nanoflownet() -> Option<nfc::quant::QGraph> {
+    let shared = common::shared()?;
+    let g = nfc::load_model(&shared.join("models/nanoflownet.onnx"), &Default::default()).unwrap();
+    let norm = nfc::io::InputNorm {
+        mean: 128.0,
+        scale: 128.0,
+    };
+    let samples =
+        nfc::quant::calibrate::load_samples(&common::pairs(&shared)[0], &g, norm).unwrap();
+    let stats = nfc::quant::calibrate::collect(&g, &samples).unwrap();
+    let opts = nfc::quant::QuantOptions {
+        method: nfc::quant::Method::Percentile(99.99),
+        input_norm: Some(norm),
+        int16: Default::default(),
+    };
+    Some(
+        nfc::quant::quantize(&g, &stats, &Default::default(), &opts)
+            .unwrap()
+            .0,
+    )
+}
+
+#[test]
+fn nanoflownet_plans_within_the_budgets_and_the_cost_targets() {
+    let Some(q) = nanoflownet() else { return };
+    let mut rows = Vec::new();
+    for l2 in [30_000usize, 65_536, 131_072, 262_144, 524_288] {
+        let budgets = Budgets {
+            l2,
+            ..Budgets::DEPLOYMENT
+        };
+        let t = std::time::Instant::now();
+        let p = plan::plan(&q, &Target::gap8(budgets)).expect("plan");
+        let secs = t.elapsed().as_secs_f64();
+        let tot = &p.totals;
+        assert!(
+            tot.l1_peak_bytes <= budgets.l1
+                && tot.l2_peak_bytes <= budgets.l2
+                && tot.l3_bytes <= budgets.l3
+        );
+        assert!(
+            (tot.compute_bound_cycles - 5.74e6).abs() < 0.05e6,
+            "compute bound {}",
+            tot.compute_bound_cycles
+        );
+        let ratio = tot.cycles_est / tot.compute_bound_cycles;
+        eprintln!(
+            "L2 {l2:>7}: {:.0} cycles = {ratio:.3}x compute bound, {:.2} fps (cost model v1 estimate), L2 peak {} (arena {} vs bound {}), L3 traffic {} B, planned in {secs:.3} s",
+            tot.cycles_est,
+            tot.fps_est,
+            tot.l2_peak_bytes,
+            tot.l2_arena_bytes,
+            tot.l2_lower_bound_bytes,
+            tot.l3_traffic_bytes
+        );
+        rows.push((l2, ratio, tot.l2_arena_bytes, tot.l2_lower_bound_bytes));
+        assert!(secs < 2.0, "planning took {secs} s");
+    }
+    assert!(
+        rows[0].1 <= 1.35,
+        "deployment budgets: {}x the compute bound",
+        rows[0].1
+    );
+    assert!(
+        rows[3].1 <= 1.10,
+        "L2 = 256 KB: {}x the compute bound",
+        rows[3].1
+    );
+    assert!(
+        rows.windows(2).all(|w| w[1].1 <= w[0].1 + 1e-9),
+        "more L2 never costs cycles: {rows:?}"
+    );
+    let (_, _, a, b) = rows[4];
+    assert!(
+        a as f64 <= 1.05 * b as f64,
+        "L2 = 512 KB: arena {a} vs live-set bound {b}"
+    );
+}
+
+#[test]
+fn impossible_budgets_name_the_layer_and_the_smallest_budget() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let dir = common::temp_dir("impossible");
+    let build = dir.join("b");
+    let pair = &common::pairs(&shared)[0];
+    let run = |flag: &str, value: &str| {
+        common::nfc(&[
+            "compile",
+            shared.join("models/nanoflownet.onnx").to_str().unwrap(),
+            "-o",
+            build.to_str().unwrap(),
+            "--calib",
+            pair.to_str().unwrap(),
+            "--input-norm",
+            "128,128",
+            "--plain-rounding",
+            flag,
+            value,
+        ])
+    };
+    let (code, _, err) = run("--l1", "1000");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("layer '") && err.contains("--l1 "), "{err}");
+    let needed: usize = err
+        .rsplit("--l1 ")
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        !build.join("report.json").exists() && !build.join("model.nfc.json").exists(),
+        "a failed plan left files"
+    );
+    // the named budget is enough for that layer
+    let (code, _, err2) = run("--l1", &needed.to_string());
+    assert!(
+        code == 0
+            || !err2.contains(&err[err.find("layer '").unwrap()..err.find("' does").unwrap()]),
+        "{err2}"
+    );
+    let (code, _, err) = run("--l2", "2000");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--l2 "), "{err}");
+}
