@@ -153,7 +153,13 @@ fn nanoflownet_plans_within_the_budgets_and_the_cost_targets() {
             ..Budgets::DEPLOYMENT
         };
         let t = std::time::Instant::now();
-        let p = plan::plan(&q, &Target::gap8(budgets)).expect("plan");
+        let p = plan::plan(&q, &Target::gap8(budgets), plan::PlanOptions::default()).expect("plan");
+        let apart = plan::plan(
+            &q,
+            &Target::gap8(budgets),
+            plan::PlanOptions { fusion: false },
+        )
+        .expect("plan without fusion");
         let secs = t.elapsed().as_secs_f64();
         let tot = &p.totals;
         assert!(
@@ -175,6 +181,17 @@ fn nanoflownet_plans_within_the_budgets_and_the_cost_targets() {
             tot.l2_arena_bytes,
             tot.l2_lower_bound_bytes,
             tot.l3_traffic_bytes
+        );
+        eprintln!(
+            "           without fusion {:.0} cycles = {:.3}x; fusion of {} pairs saves {:.1}%",
+            apart.totals.cycles_est,
+            apart.totals.cycles_est / tot.compute_bound_cycles,
+            tot.fused_pairs,
+            100.0 * (1.0 - tot.cycles_est / apart.totals.cycles_est)
+        );
+        assert!(
+            tot.cycles_est <= apart.totals.cycles_est,
+            "fusion made the plan slower"
         );
         rows.push((l2, ratio, tot.l2_arena_bytes, tot.l2_lower_bound_bytes));
         assert!(secs < 2.0, "planning took {secs} s");

@@ -31,6 +31,8 @@ pub struct CompileArgs<'a> {
     pub plain_rounding: bool,
     /// memory budgets
     pub budgets: crate::target::Budgets,
+    /// plan layer by layer, without depthwise -> pointwise fusion
+    pub no_fusion: bool,
     /// model options
     pub model_args: &'a ModelArgs,
 }
@@ -161,7 +163,7 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         text.push_str(&format!("warning: {w}\n"));
     }
     let target = crate::target::Target::gap8(a.budgets);
-    let plan = crate::plan::plan(&q, &target).map_err(|e| match e {
+    let plan = crate::plan::plan(&q, &target, crate::plan::PlanOptions { fusion: !a.no_fusion }).map_err(|e| match e {
         crate::plan::PlanError::L1 { layer, needed } => anyhow::anyhow!(
             "{}: layer '{layer}' does not fit L1 = {} B even with its smallest tile; it needs --l1 {needed} or more",
             a.model.display(),
@@ -188,9 +190,10 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     )?;
     let t = &plan.totals;
     println!(
-        "{}: {} layers quantized; {summary}\nplan: L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate)",
+        "{}: {} layers quantized; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate)",
         a.out.display(),
         q.layers.len(),
+        t.fused_pairs,
         t.l1_peak_bytes,
         t.l2_peak_bytes,
         t.l3_bytes,

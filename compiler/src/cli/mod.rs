@@ -127,6 +127,9 @@ enum Command {
         /// L3 HyperRAM budget in bytes (default 8,000,000).
         #[arg(long, value_name = "BYTES", default_value_t = crate::target::Budgets::DEPLOYMENT.l3)]
         l3: usize,
+        /// Plan layer by layer: no depthwise -> pointwise fusion (to measure what fusion gains).
+        #[arg(long)]
+        no_fusion: bool,
         #[command(flatten)]
         model_args: ModelArgs,
     },
@@ -217,6 +220,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             l1,
             l2,
             l3,
+            no_fusion,
             model_args,
         } => compile::compile(&compile::CompileArgs {
             model: &model,
@@ -229,6 +233,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             target_sqnr,
             plain_rounding,
             budgets: crate::target::Budgets { l1, l2, l3 },
+            no_fusion,
             model_args: &model_args,
         }),
         Command::Report { build } => {

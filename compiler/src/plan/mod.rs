@@ -10,6 +10,7 @@
 //! Weights live in L3 (the flash image) and are streamed.
 
 pub mod arena;
+pub mod fuse;
 pub mod tile;
 
 use serde::Serialize;
@@ -73,6 +74,13 @@ pub struct LayerPlan {
     pub cycles_est: f64,
     /// what bound the tile choice
     pub binding: Option<Binding>,
+    /// fusion: for a depthwise layer, the pointwise layer it is computed with; for that
+    /// pointwise layer, the depthwise layer computed on its tiles
+    pub fused_with: Option<String>,
+    /// the fused tile (on the pointwise layer of a fused pair)
+    pub fused_tile: Option<fuse::FusedTile>,
+    /// cycles the fusion saves against the two layers planned separately (pointwise layer)
+    pub fusion_saved_cycles: f64,
 }
 
 /// A caller-owned buffer (graph input or output).
@@ -113,6 +121,23 @@ pub struct Totals {
     pub cost_model: String,
     /// caller-owned input and output bytes (not in the L2 budget)
     pub io_bytes: usize,
+    /// depthwise -> pointwise pairs computed on one L1 tile
+    pub fused_pairs: usize,
+    /// cycles saved by fusion against planning those pairs layer by layer
+    pub fusion_saved_cycles: f64,
+}
+
+/// Planning choices.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlanOptions {
+    /// fuse depthwise -> pointwise pairs where the cost model says it pays
+    pub fusion: bool,
+}
+
+impl Default for PlanOptions {
+    fn default() -> PlanOptions {
+        PlanOptions { fusion: true }
+    }
 }
 
 /// The plan.
@@ -241,7 +266,7 @@ struct Buffers {
 }
 
 /// Groups tensors into L2 buffers with their lifetimes over the layer steps.
-fn buffers(q: &QGraph) -> Buffers {
+fn buffers(q: &QGraph, skip: &[bool]) -> Buffers {
     let n = q.tensors.len();
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(p: &mut [usize], x: usize) -> usize {
@@ -262,8 +287,14 @@ fn buffers(q: &QGraph) -> Buffers {
             }
         }
     }
+    // caller-owned buffers, constants and fused intermediates (which never leave L1) are not in L2
     let caller: Vec<bool> = (0..n)
-        .map(|t| q.inputs.contains(&t) || q.outputs.contains(&t) || q.tensors[t].data.is_some())
+        .map(|t| {
+            skip[t]
+                || q.inputs.contains(&t)
+                || q.outputs.contains(&t)
+                || q.tensors[t].data.is_some()
+        })
         .collect();
     let mut group_caller = vec![false; n];
     for t in 0..n {
@@ -324,10 +355,43 @@ fn staging_of(c: &tile::Choice, g: &Geometry) -> usize {
 }
 
 /// Plans the quantized graph for the target.
-pub fn plan(q: &QGraph, target: &Target) -> Result<Plan, PlanError> {
+pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, PlanError> {
     let cm = &target.cost;
     let budgets = target.budgets;
     let geos: Vec<Option<Geometry>> = q.layers.iter().map(|l| geometry(q, l)).collect();
+    // fusion: a depthwise layer i whose output only the pointwise layer j reads is fused where
+    // that beats planning the two apart, judged with the homes the layer-by-layer plan gives
+    // (so a fused pair is credited with the L3 traffic of an intermediate that would spill)
+    let mut fused_next: Vec<Option<usize>> = vec![None; q.layers.len()];
+    let mut skip = vec![false; q.tensors.len()];
+    if opts.fusion {
+        let apart_plan = plan(q, target, PlanOptions { fusion: false })?;
+        for (i, l) in q.layers.iter().enumerate() {
+            let t = l.output;
+            let readers: Vec<usize> = (0..q.layers.len())
+                .filter(|&j| q.layers[j].inputs.contains(&t))
+                .collect();
+            let (Some(dw), [j]) = (&geos[i], readers.as_slice()) else {
+                continue;
+            };
+            let Some(pw) = &geos[*j] else { continue };
+            if q.outputs.contains(&t) || q.layers[*j].inputs.len() != 1 || !fuse::fusable(dw, pw) {
+                continue;
+            }
+            let apart = apart_plan.layers[i].cycles_est + apart_plan.layers[*j].cycles_est;
+            let homes = Homes {
+                input_l3: apart_plan.layers[i].homes.input_l3,
+                output_l3: apart_plan.layers[*j].homes.output_l3,
+            };
+            if fuse::solve(dw, pw, cm, homes, budgets.l1).is_some_and(|(_, c)| c.cycles < apart) {
+                fused_next[i] = Some(*j);
+                skip[t] = true;
+            }
+        }
+    }
+    let fused_prev: Vec<Option<usize>> = (0..q.layers.len())
+        .map(|j| fused_next.iter().position(|&n| n == Some(j)))
+        .collect();
     // (1) all-L2 tiling, for the staging size
     let mut staging = 0;
     let mut staging_layer = String::new();
@@ -360,10 +424,11 @@ pub fn plan(q: &QGraph, target: &Target) -> Result<Plan, PlanError> {
         });
     }
     // (2) the arena, spilling to L3 until it fits
-    let bufs = buffers(q);
+    let bufs = buffers(q, &skip);
     let arena_budget = budgets.l2 - staging;
     let mut in_l3 = vec![false; bufs.lifetimes.len()];
-    // the quick greedy placement, and the full search only when the quick one does not fit
+    // the fix-up pass below: the quick greedy placement, and the full search only when the
+    // quick one does not fit
     let fit = |r: &[Lifetime]| {
         let quick = arena::place_with(r, 0);
         if quick.size <= arena_budget {
@@ -379,7 +444,7 @@ pub fn plan(q: &QGraph, target: &Target) -> Result<Plan, PlanError> {
             .zip(&in_l3)
             .map(|(lt, &s)| if s { Lifetime { size: 0, ..*lt } } else { *lt })
             .collect();
-        let a = fit(&resident);
+        let a = arena::place_with(&resident, 0);
         if a.size <= arena_budget {
             break (resident, a);
         }
@@ -480,8 +545,72 @@ pub fn plan(q: &QGraph, target: &Target) -> Result<Plan, PlanError> {
             compute_bound_cycles: 0.0,
             cycles_est: 0.0,
             binding: None,
+            fused_with: None,
+            fused_tile: None,
+            fusion_saved_cycles: 0.0,
         };
-        if let Some(g) = g {
+        if let Some(j) = fused_next[step] {
+            // computed on the tiles of layer j
+            lp.fused_with = Some(q.layers[j].name.clone());
+            lp.macs = g.as_ref().map_or(0, |g| g.work);
+            lp.compute_bound_cycles = g
+                .as_ref()
+                .map_or(0.0, |g| cm.compute_cycles(g.class, g.work));
+        } else if let (Some(i), Some(pw)) = (fused_prev[step], g) {
+            let dw = geos[i]
+                .as_ref()
+                .expect("a fused depthwise layer has a geometry");
+            let dl = &q.layers[i];
+            let fh = Homes {
+                input_l3: dl.inputs.iter().any(|&t| home(t)),
+                output_l3: home(l.output),
+            };
+            let (t, c) = fuse::solve(dw, pw, cm, fh, budgets.l1).ok_or_else(|| PlanError::L1 {
+                layer: l.name.clone(),
+                needed: budgets.l1 + 1,
+            })?;
+            let apart = tile::solve(
+                dw,
+                cm,
+                Homes {
+                    input_l3: fh.input_l3,
+                    output_l3: false,
+                },
+                budgets.l1,
+            )
+            .and_then(|a| {
+                tile::solve(
+                    pw,
+                    cm,
+                    Homes {
+                        input_l3: false,
+                        output_l3: fh.output_l3,
+                    },
+                    budgets.l1,
+                )
+                .map(|b| a.cost.cycles + b.cost.cycles)
+            })
+            .unwrap_or(c.cycles);
+            lp.homes = fh;
+            lp.input = dw.input;
+            lp.macs = pw.work;
+            lp.tiles = c.tiles;
+            lp.l1_bytes = c.l1_bytes;
+            lp.l2_l1_traffic_bytes = c.l2_l1_bytes;
+            lp.l3_traffic_bytes = c.l3_bytes;
+            lp.compute_bound_cycles = cm.compute_cycles(pw.class, pw.work);
+            lp.cycles_est = c.cycles;
+            lp.binding = Some(if c.compute >= c.dma && c.compute >= c.l3 {
+                Binding::Compute
+            } else if c.dma >= c.l3 {
+                Binding::ClusterDma
+            } else {
+                Binding::L3Traffic
+            });
+            lp.fused_with = Some(dl.name.clone());
+            lp.fused_tile = Some(t);
+            lp.fusion_saved_cycles = apart - c.cycles;
+        } else if let Some(g) = g {
             let c = tile::solve(g, cm, homes, budgets.l1).map_err(|needed| PlanError::L1 {
                 layer: l.name.clone(),
                 needed,
@@ -538,6 +667,8 @@ pub fn plan(q: &QGraph, target: &Target) -> Result<Plan, PlanError> {
         fps_est: cm.fps(cycles),
         cost_model: cm.version.to_string(),
         io_bytes: io.iter().map(|b| b.bytes).sum(),
+        fused_pairs: fused_next.iter().flatten().count(),
+        fusion_saved_cycles: layers.iter().map(|l| l.fusion_saved_cycles).sum(),
     };
     if totals.l3_bytes > budgets.l3 {
         return Err(PlanError::L2 {

@@ -296,8 +296,19 @@ fn max_rows(
     lo
 }
 
-/// Finds the cheapest tile that fits `l1`: for every loop order, channel tile and input-channel
-/// tile, every row count that fits (found by bisection, plus the full height) is evaluated.
+/// The tile sizes worth trying along a dimension of `n`: for a given number of tiles k, the
+/// smallest size that needs only k tiles, ceil(n / k), moves the same bytes with no more L1 and
+/// no more exposed latency than any larger size with k tiles, so it dominates them.
+pub fn balanced(n: usize) -> Vec<usize> {
+    let mut v: Vec<usize> = (1..=n).map(|k| n.div_ceil(k)).collect();
+    v.dedup();
+    v.reverse();
+    v
+}
+
+/// Finds the cheapest tile that fits `l1`: for every loop order and balanced channel and
+/// input-channel tile, every balanced row count that fits (bounded by bisection) and the full
+/// height are evaluated.
 /// Returns Err with the smallest L1 budget any tile needs when none fits.
 pub fn solve(g: &Geometry, cm: &CostModel, homes: Homes, l1: usize) -> Result<Choice, usize> {
     let [ic, _, _] = g.input;
