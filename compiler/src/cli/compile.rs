@@ -188,6 +188,11 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         "report.txt",
         crate::report::plan::to_text(&plan).as_bytes(),
     )?;
+    write_atomic(
+        a.out,
+        "memory.svg",
+        crate::report::svg::memory(&plan).as_bytes(),
+    )?;
     let t = &plan.totals;
     println!(
         "{}: {} layers quantized; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate)",
@@ -243,4 +248,55 @@ pub fn parse_int16(s: &str) -> Result<Int16, String> {
 /// The build's model file.
 pub fn build_model_file(dir: &Path) -> PathBuf {
     dir.join("model.nfc.json")
+}
+
+/// `nfc sweep`: quantize once (int8, percentile), plan at each L2 budget, write an SVG and print a
+/// table.
+pub fn sweep(
+    model: &Path,
+    calib: &Path,
+    (from, to, steps): (usize, usize, usize),
+    input_norm: Option<InputNorm>,
+    svg: &Path,
+    l1: usize,
+    model_args: &ModelArgs,
+) -> anyhow::Result<()> {
+    let g = crate::load_model(model, &model_args.import_options())?;
+    let samples = calibrate::load_samples(calib, &g, input_norm.unwrap_or_default())?;
+    let stats = calibrate::collect(&g, &samples)?;
+    let opts = quant::QuantOptions {
+        method: Method::Percentile(99.99),
+        input_norm,
+        int16: BTreeSet::new(),
+    };
+    let (q, _) = quant::quantize(&g, &stats, &Default::default(), &opts)?;
+    println!(
+        "{:>10} {:>12} {:>10} {:>9}  (cost model v1 estimates, not measurements)",
+        "L2 bytes", "cycles", "x bound", "frames/s"
+    );
+    let mut points = Vec::new();
+    for k in 0..steps {
+        let l2 = from + (to - from) * k / (steps - 1);
+        let target = crate::target::Target::gap8(crate::target::Budgets {
+            l1,
+            l2,
+            ..Default::default()
+        });
+        match crate::plan::plan(&q, &target, Default::default()) {
+            Ok(p) => {
+                let t = &p.totals;
+                let ratio = t.cycles_est / t.compute_bound_cycles.max(1.0);
+                println!(
+                    "{l2:>10} {:>12.0} {ratio:>10.3} {:>9.2}",
+                    t.cycles_est, t.fps_est
+                );
+                points.push((l2, t.fps_est, ratio));
+            }
+            Err(e) => println!("{l2:>10} does not fit: {e:?}"),
+        }
+    }
+    std::fs::write(svg, crate::report::svg::sweep(&points))
+        .with_context(|| format!("writing {}", svg.display()))?;
+    println!("wrote {}", svg.display());
+    Ok(())
 }

@@ -75,6 +75,34 @@ enum Command {
         #[command(flatten)]
         model_args: ModelArgs,
     },
+    /// Estimated frames/s against the L2 budget: quantize once, plan at every budget of a range,
+    /// and write the curve as an SVG and a table.
+    Sweep {
+        /// The ONNX model.
+        model: PathBuf,
+        /// Calibration samples (as for `compile`).
+        #[arg(long, value_name = "DIR")]
+        calib: PathBuf,
+        /// L2 budgets FROM:TO:STEPS, e.g. 30000:400000:10 (STEPS points, evenly spaced).
+        #[arg(long, value_name = "FROM:TO:STEPS", value_parser = parse_sweep)]
+        l2: (usize, usize, usize),
+        /// Image normalisation M,S as for `compile`.
+        #[arg(long = "input-norm", value_name = "M,S")]
+        input_norm: Option<InputNorm>,
+        /// Where to write the SVG.
+        #[arg(
+            short = 'o',
+            long = "output",
+            value_name = "SVG",
+            default_value = "sweep.svg"
+        )]
+        output: PathBuf,
+        /// L1 budget in bytes.
+        #[arg(long, value_name = "BYTES", default_value_t = crate::target::Budgets::DEPLOYMENT.l1)]
+        l1: usize,
+        #[command(flatten)]
+        model_args: ModelArgs,
+    },
     /// Print the memory-budget report of a build.
     Report {
         /// The build directory.
@@ -133,6 +161,17 @@ enum Command {
         #[command(flatten)]
         model_args: ModelArgs,
     },
+}
+
+fn parse_sweep(s: &str) -> Result<(usize, usize, usize), String> {
+    let parts: Vec<&str> = s.split(':').collect();
+    let nums: Result<Vec<usize>, _> = parts.iter().map(|p| p.trim().parse::<usize>()).collect();
+    match nums.as_deref() {
+        Ok([a, b, n]) if a < b && *n >= 2 && *n <= 1000 => Ok((*a, *b, *n)),
+        _ => Err(format!(
+            "'{s}' is not FROM:TO:STEPS with FROM < TO and 2 <= STEPS <= 1000"
+        )),
+    }
 }
 
 fn parse_input(s: &str) -> Result<(String, PathBuf), String> {
@@ -236,6 +275,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             no_fusion,
             model_args: &model_args,
         }),
+        Command::Sweep {
+            model,
+            calib,
+            l2,
+            input_norm,
+            output,
+            l1,
+            model_args,
+        } => compile::sweep(&model, &calib, l2, input_norm, &output, l1, &model_args),
         Command::Report { build } => {
             let path = build.join("report.txt");
             let text = std::fs::read_to_string(&path).map_err(|e| crate::Error::io(&path, e))?;

@@ -62,6 +62,8 @@ pub struct LayerPlan {
     pub l1_bytes: usize,
     /// L2 arena bytes alive during this layer
     pub l2_bytes: usize,
+    /// L3 activation bytes (spilled buffers) alive during this layer
+    pub l3_live_bytes: usize,
     /// bytes moved L2 <-> L1
     pub l2_l1_traffic_bytes: u64,
     /// bytes moved L3 <-> L2
@@ -354,6 +356,94 @@ fn staging_of(c: &tile::Choice, g: &Geometry) -> usize {
     2 * (in_tile + out_tile)
 }
 
+/// The order in which buffers that cause an overflow are spilled to L3.
+#[derive(Clone, Copy)]
+enum Spill {
+    /// least traffic per byte freed (written once, read by each reader), largest among equals
+    LeastTrafficPerByte,
+    /// largest first
+    Largest,
+    /// longest-lived bytes first
+    LongestLived,
+}
+
+fn resident_of(bufs: &Buffers, in_l3: &[bool]) -> Vec<Lifetime> {
+    bufs.lifetimes
+        .iter()
+        .zip(in_l3)
+        .map(|(lt, &s)| if s { Lifetime { size: 0, ..*lt } } else { *lt })
+        .collect()
+}
+
+/// Which buffers go to L3 so the rest fit `budget`: spill one buffer at a time among those that
+/// cause the overflow (alive at the busiest step, or placed beyond the budget when fragmentation
+/// is the cause), then bring back spilled buffers, most traffic saved first, wherever the arena
+/// (with the full placement search) still fits.
+fn choose_spills(bufs: &Buffers, steps: usize, budget: usize, order: Spill) -> Vec<bool> {
+    let n = bufs.lifetimes.len();
+    let mut in_l3 = vec![false; n];
+    loop {
+        let resident = resident_of(bufs, &in_l3);
+        let a = arena::place_with(&resident, 0);
+        if a.size <= budget {
+            break;
+        }
+        let live_at = |t: usize| {
+            resident
+                .iter()
+                .filter(|b| b.start <= t && t <= b.end)
+                .map(|b| b.size)
+                .sum::<usize>()
+        };
+        let peak = (0..steps)
+            .max_by_key(|&t| (live_at(t), std::cmp::Reverse(t)))
+            .unwrap_or(0);
+        let over = live_at(peak) > budget;
+        let causes = |i: usize| {
+            let b = &resident[i];
+            if over {
+                b.start <= peak && peak <= b.end
+            } else {
+                a.offsets[i] + b.size > budget
+            }
+        };
+        let key = |i: usize| {
+            let lt = &bufs.lifetimes[i];
+            match order {
+                Spill::LeastTrafficPerByte => (1 + bufs.readers[i], usize::MAX - lt.size),
+                Spill::Largest => (usize::MAX - lt.size, bufs.readers[i]),
+                Spill::LongestLived => (
+                    usize::MAX - lt.size * (lt.end - lt.start + 1),
+                    bufs.readers[i],
+                ),
+            }
+        };
+        match (0..n)
+            .filter(|&i| !in_l3[i] && bufs.lifetimes[i].size > 0 && causes(i))
+            .min_by_key(|&i| (key(i), i))
+        {
+            Some(i) => in_l3[i] = true,
+            None => break,
+        }
+    }
+    let mut back: Vec<usize> = (0..n).filter(|&i| in_l3[i]).collect();
+    back.sort_by_key(|&i| {
+        (
+            std::cmp::Reverse(bufs.lifetimes[i].size * (1 + bufs.readers[i])),
+            i,
+        )
+    });
+    for i in back {
+        in_l3[i] = false;
+        let r = resident_of(bufs, &in_l3);
+        let fits = arena::place_with(&r, 0).size <= budget || arena::place(&r).size <= budget;
+        if !fits {
+            in_l3[i] = true;
+        }
+    }
+    in_l3
+}
+
 /// Plans the quantized graph for the target.
 pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, PlanError> {
     let cm = &target.cost;
@@ -426,91 +516,23 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     // (2) the arena, spilling to L3 until it fits
     let bufs = buffers(q, &skip);
     let arena_budget = budgets.l2 - staging;
-    let mut in_l3 = vec![false; bufs.lifetimes.len()];
-    // the fix-up pass below: the quick greedy placement, and the full search only when the
-    // quick one does not fit
-    let fit = |r: &[Lifetime]| {
-        let quick = arena::place_with(r, 0);
-        if quick.size <= arena_budget {
-            quick
-        } else {
-            arena::place(r)
-        }
+    // several spill orders; keep the one that moves the fewest bytes through L3
+    let traffic = |in_l3: &[bool]| -> usize {
+        (0..in_l3.len())
+            .filter(|&i| in_l3[i])
+            .map(|i| bufs.lifetimes[i].size * (1 + bufs.readers[i]))
+            .sum()
     };
-    let arena = loop {
-        let resident: Vec<Lifetime> = bufs
-            .lifetimes
-            .iter()
-            .zip(&in_l3)
-            .map(|(lt, &s)| if s { Lifetime { size: 0, ..*lt } } else { *lt })
-            .collect();
-        let a = arena::place_with(&resident, 0);
-        if a.size <= arena_budget {
-            break (resident, a);
-        }
-        // spill among the buffers that cause the overflow (alive at the busiest step, or placed
-        // beyond the budget when fragmentation is the cause) the one with the least L3 traffic
-        // per byte freed (written once, read by each reader); the largest first among equals
-        let live_at = |t: usize| {
-            resident
-                .iter()
-                .filter(|b| b.start <= t && t <= b.end)
-                .map(|b| b.size)
-                .sum::<usize>()
-        };
-        let steps = q.layers.len();
-        let peak = (0..steps)
-            .max_by_key(|&t| (live_at(t), std::cmp::Reverse(t)))
-            .unwrap_or(0);
-        let causes = |i: usize| {
-            let b = &resident[i];
-            if live_at(peak) > arena_budget {
-                b.start <= peak && peak <= b.end
-            } else {
-                a.offsets[i] + b.size > arena_budget
-            }
-        };
-        let pick = (0..bufs.lifetimes.len())
-            .filter(|&i| !in_l3[i] && bufs.lifetimes[i].size > 0 && causes(i))
-            .min_by(|&a, &b| {
-                (1 + bufs.readers[a])
-                    .cmp(&(1 + bufs.readers[b]))
-                    .then(bufs.lifetimes[b].size.cmp(&bufs.lifetimes[a].size))
-                    .then(a.cmp(&b))
-            });
-        match pick {
-            Some(i) => in_l3[i] = true,
-            None => break (resident, a),
-        }
-    };
-    // greedy spilling can take more than needed: bring buffers back, most L3 traffic saved
-    // first, wherever the arena still fits
-    let mut spilled_order: Vec<usize> = (0..in_l3.len()).filter(|&i| in_l3[i]).collect();
-    spilled_order.sort_by_key(|&i| {
-        (
-            std::cmp::Reverse(bufs.lifetimes[i].size * (1 + bufs.readers[i])),
-            i,
-        )
-    });
-    let resident_of = |in_l3: &[bool]| -> Vec<Lifetime> {
-        bufs.lifetimes
-            .iter()
-            .zip(in_l3)
-            .map(|(lt, &s)| if s { Lifetime { size: 0, ..*lt } } else { *lt })
-            .collect()
-    };
-    let mut arena = arena;
-    for i in spilled_order {
-        in_l3[i] = false;
-        let r = resident_of(&in_l3);
-        let a = fit(&r);
-        if a.size <= arena_budget {
-            arena = (r, a);
-        } else {
-            in_l3[i] = true;
-        }
-    }
-    let (resident, _) = arena;
+    let in_l3 = [
+        Spill::LeastTrafficPerByte,
+        Spill::Largest,
+        Spill::LongestLived,
+    ]
+    .into_iter()
+    .map(|s| choose_spills(&bufs, q.layers.len(), arena_budget, s))
+    .min_by_key(|v| traffic(v))
+    .unwrap_or_default();
+    let resident = resident_of(&bufs, &in_l3);
     // the final offsets get the full search (never larger than the greedy arena that fitted)
     let arena = arena::place(&resident);
     // (3) final tiling with known homes
@@ -539,6 +561,12 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
             tiles: 0,
             l1_bytes: 0,
             l2_bytes: live,
+            l3_live_bytes: (0..in_l3.len())
+                .filter(|&b| {
+                    in_l3[b] && bufs.lifetimes[b].start <= step && step <= bufs.lifetimes[b].end
+                })
+                .map(|b| bufs.lifetimes[b].size)
+                .sum(),
             l2_l1_traffic_bytes: 0,
             l3_traffic_bytes: 0,
             homes,

@@ -3,3 +3,4 @@
 pub mod flow;
 pub mod inspect;
 pub mod plan;
+pub mod svg;

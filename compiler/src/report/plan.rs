@@ -30,8 +30,8 @@ pub fn to_text(p: &Plan) -> String {
         "#", "layer", "op", "output", "MACs", "tile r x c x k", "tiles", "L1 B", "L2 B", "L3 traffic", "L2-L1", "cycles", "homes", "bound"
     ));
     for (i, l) in p.layers.iter().enumerate() {
-        let tile = l.tile.map_or("aliasing".to_string(), |t| {
-            format!(
+        let tile = match (&l.tile, &l.fused_tile, &l.fused_with) {
+            (Some(t), _, _) => format!(
                 "{}x{}x{}{}",
                 t.rows,
                 t.channels,
@@ -41,8 +41,11 @@ pub fn to_text(p: &Plan) -> String {
                 } else {
                     ""
                 }
-            )
-        });
+            ),
+            (None, Some(f), _) => format!("fused {}x{}", f.rows, f.channels),
+            (None, None, Some(next)) => format!("in {next}"),
+            (None, None, None) => "aliasing".to_string(),
+        };
         let homes = format!(
             "{}{}",
             if l.homes.input_l3 { "3" } else { "2" },
@@ -74,12 +77,12 @@ pub fn to_text(p: &Plan) -> String {
         ));
     }
     s.push_str(&format!(
-        "\nhomes: input/output in L2 (2) or L3 (3). Spilled to L3: {}\n\n",
-        if p.spilled.is_empty() {
-            "nothing".to_string()
-        } else {
-            p.spilled.join(", ")
-        }
+        "\nhomes: input/output in L2 (2) or L3 (3). tile: rows x channels x input channels (R: rows-outer loop);\n\
+         fused RxC: a depthwise -> pointwise pair on one L1 tile of R rows and C pointwise channels.\n\
+         Spilled to L3: {}\nFused pairs: {} (saving {} cycles against planning them apart)\n\n",
+        if p.spilled.is_empty() { "nothing".to_string() } else { p.spilled.join(", ") },
+        p.totals.fused_pairs,
+        grouped(p.totals.fusion_saved_cycles.round() as u64)
     ));
     s.push_str(&format!(
         "L1 peak         {} B of {}\n\
