@@ -436,7 +436,9 @@ fn choose_spills(bufs: &Buffers, steps: usize, budget: usize, order: Spill) -> V
     for i in back {
         in_l3[i] = false;
         let r = resident_of(bufs, &in_l3);
-        let fits = arena::place_with(&r, 0).size <= budget || arena::place(&r).size <= budget;
+        // no placement beats the live-set bound, so only search when the bound fits
+        let fits = arena::lower_bound(&r) <= budget
+            && (arena::place_with(&r, 0).size <= budget || arena::place(&r).size <= budget);
         if !fits {
             in_l3[i] = true;
         }

@@ -123,66 +123,105 @@ fn band_rows(g: &Geometry, rows: usize) -> usize {
     full * clip(rows) + if rest > 0 { clip(rest) } else { 0 }
 }
 
-/// The cost of `t` for geometry `g` under cost model `cm`.
-pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
-    let [ic, _, iw] = g.input;
-    let [oc, oh, ow] = g.output;
-    let n_r = oh.div_ceil(t.rows);
-    let n_c = oc.div_ceil(t.channels);
+/// The L1 buffers of a tile, in bytes: one definition for the cost model, the L2 staging and
+/// the schedule.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct Footprint {
+    /// one input tile
+    pub input: usize,
+    /// one output tile
+    pub output: usize,
+    /// one weight (+ per-channel constants) tile
+    pub weights: usize,
+    /// int32 accumulators (input-channel split only)
+    pub acc: usize,
+    /// weight buffers: 2 when weights stream (double-buffered), else 1
+    pub weight_buffers: usize,
+}
+
+impl Footprint {
+    /// Total L1 bytes: double-buffered input and output, the weight buffers, the accumulators.
+    pub fn total(&self) -> usize {
+        2 * self.input + 2 * self.output + self.weight_buffers * self.weights + self.acc
+    }
+}
+
+/// Tile counts along rows, channels and input channels.
+pub fn counts(g: &Geometry, t: &Tile) -> (usize, usize, usize) {
     let n_k = if g.channelwise {
         1
     } else {
-        ic.div_ceil(t.in_channels)
+        g.input[0].div_ceil(t.in_channels)
     };
-    let tiles = n_r * n_c * n_k;
+    (
+        g.output[1].div_ceil(t.rows),
+        g.output[0].div_ceil(t.channels),
+        n_k,
+    )
+}
+
+/// The L1 buffers `t` needs.
+pub fn footprint(g: &Geometry, t: &Tile) -> Footprint {
+    let (n_r, n_c, n_k) = counts(g, t);
     let cin_tile = if g.channelwise {
         t.channels
     } else {
         t.in_channels
     };
-    let in_tile = cin_tile * g.rows.input_rows(t.rows).min(g.input[1]) * iw * g.in_bytes;
-    let out_tile = t.channels * t.rows * ow * g.out_bytes;
     let w_pairs = if g.channelwise { 1 } else { t.in_channels };
-    let w_tile = t.channels * w_pairs * g.weights_per_pair + t.channels * g.params_per_channel;
-    let acc = if n_k > 1 {
-        4 * t.channels * t.rows * ow
+    let streamed = if g.channelwise {
+        n_c > 1
     } else {
-        0
+        match t.order {
+            Order::ChannelsOuter if n_k == 1 => n_c > 1,
+            Order::ChannelsOuter => true,
+            Order::RowsOuter => n_r * n_c * n_k > 1,
+        }
     };
+    Footprint {
+        input: cin_tile * g.rows.input_rows(t.rows).min(g.input[1]) * g.input[2] * g.in_bytes,
+        output: t.channels * t.rows * g.output[2] * g.out_bytes,
+        weights: t.channels * w_pairs * g.weights_per_pair + t.channels * g.params_per_channel,
+        acc: if n_k > 1 {
+            4 * t.channels * t.rows * g.output[2]
+        } else {
+            0
+        },
+        weight_buffers: if streamed { 2 } else { 1 },
+    }
+}
+
+/// The cost of `t` for geometry `g` under cost model `cm`.
+pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
+    let [ic, _, iw] = g.input;
+    let [oc, oh, ow] = g.output;
+    let (n_r, n_c, n_k) = counts(g, t);
+    let tiles = n_r * n_c * n_k;
+    let fp = footprint(g, t);
+    let (in_tile, out_tile, w_tile) = (fp.input, fp.output, fp.weights);
     let band = band_rows(g, t.rows) as u64;
     let all_weights = (oc * if g.channelwise { 1 } else { ic } * g.weights_per_pair
         + oc * g.params_per_channel) as u64;
     let total_in_once = band * (iw * ic * g.in_bytes) as u64;
     // traffic and transfer counts for the loop order
-    let (in_bytes, w_bytes, w_loads, weights_streamed) = if g.channelwise {
-        (total_in_once, all_weights, n_c as u64, n_c > 1)
+    let (in_bytes, w_bytes, w_loads) = if g.channelwise {
+        (total_in_once, all_weights, n_c as u64)
+    } else if t.order == Order::ChannelsOuter && n_k == 1 {
+        (total_in_once * n_c as u64, all_weights, n_c as u64)
     } else {
-        match t.order {
-            Order::ChannelsOuter if n_k == 1 => {
-                (total_in_once * n_c as u64, all_weights, n_c as u64, n_c > 1)
-            }
-            Order::ChannelsOuter => (
-                total_in_once * n_c as u64,
-                all_weights * n_r as u64,
-                (n_c * n_r * n_k) as u64,
-                true,
-            ),
-            Order::RowsOuter => (
-                total_in_once * n_c as u64,
-                all_weights * n_r as u64,
-                (n_c * n_r * n_k) as u64,
-                tiles > 1,
-            ),
-        }
+        (
+            total_in_once * n_c as u64,
+            all_weights * n_r as u64,
+            tiles as u64,
+        )
     };
     // rows-outer keeps a row band of all input channels in L1 and reuses it for every channel tile
-    let (in_bytes, in_buf) = if !g.channelwise && t.order == Order::RowsOuter && n_k == 1 {
-        (total_in_once, in_tile)
+    let in_bytes = if !g.channelwise && t.order == Order::RowsOuter && n_k == 1 {
+        total_in_once
     } else {
-        (in_bytes, in_tile)
+        in_bytes
     };
-    let w_buf = if weights_streamed { 2 * w_tile } else { w_tile };
-    let l1_bytes = 2 * in_buf + 2 * out_tile + w_buf + acc;
+    let l1_bytes = fp.total();
     let out_bytes = (oc * oh * ow * g.out_bytes) as u64;
     let in_loads = if !g.channelwise && t.order == Order::RowsOuter && n_k == 1 {
         (n_r * n_k) as u64
