@@ -97,14 +97,33 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     }
 }
 
+/// The L1 footprint of a fused tile as the staging sees it: the depthwise input tile, the
+/// pointwise output tile and the larger of the weight tiles.
+pub fn footprint(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> super::tile::Footprint {
+    let [k, ih, iw] = dw.input;
+    let ow = dw.output[2];
+    super::tile::Footprint {
+        input: k * dw.rows.input_rows(t.rows).min(ih) * iw * dw.in_bytes,
+        output: t.channels * t.rows * ow * pw.out_bytes,
+        weights: (k * (dw.weights_per_pair + dw.params_per_channel))
+            .max(t.channels * (k * pw.weights_per_pair + pw.params_per_channel)),
+        acc: k * t.rows * ow * dw.out_bytes,
+        weight_buffers: 2,
+    }
+}
+
 /// The cheapest fused tile that fits `l1`, over every balanced row count and channel tile (see
 /// `tile::balanced` for why the others cannot win).
+///
+/// `staging` caps the L2 staging the tile may stream through, so fusing never takes L2 from the
+/// arena.
 pub fn solve(
     dw: &Geometry,
     pw: &Geometry,
     cm: &CostModel,
     homes: Homes,
     l1: usize,
+    staging: usize,
 ) -> Option<(FusedTile, TileCost)> {
     let mut best: Option<(FusedTile, TileCost)> = None;
     for rows in super::tile::balanced(dw.output[1]) {
@@ -112,6 +131,7 @@ pub fn solve(
             let t = FusedTile { rows, channels };
             let c = cost(dw, pw, &t, cm, homes);
             if c.l1_bytes <= l1
+                && super::staging_bytes(&footprint(dw, pw, &t)) <= staging
                 && best
                     .as_ref()
                     .is_none_or(|b| (c.cycles, c.l1_bytes) < (b.1.cycles, b.1.l1_bytes))

@@ -343,17 +343,10 @@ fn buffers(q: &QGraph, skip: &[bool]) -> Buffers {
     b
 }
 
-/// L2 staging a layer needs when its operands stream from L3: double-buffered input and output
-/// tiles of its all-L2 tiling.
-fn staging_of(c: &tile::Choice, g: &Geometry) -> usize {
-    let cin = if g.channelwise {
-        c.tile.channels
-    } else {
-        c.tile.in_channels
-    };
-    let in_tile = cin * g.rows.input_rows(c.tile.rows).min(g.input[1]) * g.input[2] * g.in_bytes;
-    let out_tile = c.tile.channels * c.tile.rows * g.output[2] * g.out_bytes;
-    2 * (in_tile + out_tile)
+/// L2 staging a tile streams through: its input, output and weight tiles, double-buffered
+/// (weights always come from the flash image through L2; activations when they live in L3).
+pub fn staging_bytes(fp: &tile::Footprint) -> usize {
+    2 * (fp.input + fp.output + fp.weights)
 }
 
 /// The order in which buffers that cause an overflow are spilled to L3.
@@ -456,8 +449,10 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     // (so a fused pair is credited with the L3 traffic of an intermediate that would spill)
     let mut fused_next: Vec<Option<usize>> = vec![None; q.layers.len()];
     let mut skip = vec![false; q.tensors.len()];
+    let mut apart: Option<Plan> = None;
     if opts.fusion {
         let apart_plan = plan(q, target, PlanOptions { fusion: false })?;
+        apart = Some(apart_plan.clone());
         for (i, l) in q.layers.iter().enumerate() {
             let t = l.output;
             let readers: Vec<usize> = (0..q.layers.len())
@@ -475,7 +470,16 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                 input_l3: apart_plan.layers[i].homes.input_l3,
                 output_l3: apart_plan.layers[*j].homes.output_l3,
             };
-            if fuse::solve(dw, pw, cm, homes, budgets.l1).is_some_and(|(_, c)| c.cycles < apart) {
+            if fuse::solve(
+                dw,
+                pw,
+                cm,
+                homes,
+                budgets.l1,
+                apart_plan.totals.l2_staging_bytes,
+            )
+            .is_some_and(|(_, c)| c.cycles < apart)
+            {
                 fused_next[i] = Some(*j);
                 skip[t] = true;
             }
@@ -502,13 +506,61 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                 layer: l.name.clone(),
                 needed,
             })?;
-            let s = staging_of(&c, g);
+            let s = staging_bytes(&tile::footprint(g, &c.tile));
             if s > staging {
                 staging = s;
                 staging_layer = l.name.clone();
             }
         }
     }
+    // the final tiles may stream more than the all-L2 ones: grow the staging until it holds
+    // every layer's tiles
+    for _ in 0..8 {
+        let (p, need, layer) = plan_at(
+            q,
+            target,
+            &geos,
+            &fused_next,
+            &fused_prev,
+            &skip,
+            staging,
+            &staging_layer,
+        )?;
+        if need <= staging {
+            // fusion is kept only where the whole plan gains (spilling is a heuristic, and fusing
+            // changes what spills)
+            return Ok(match apart {
+                Some(a) if a.totals.cycles_est <= p.totals.cycles_est => a,
+                _ => p,
+            });
+        }
+        staging = need;
+        staging_layer = layer;
+    }
+    Err(PlanError::L2 {
+        layer: staging_layer,
+        needed: staging,
+    })
+}
+
+/// Steps (2) and (3) of planning for a given L2 staging size; also returns the staging the final
+/// tiles need and the layer needing the most.
+#[allow(clippy::too_many_arguments)]
+fn plan_at(
+    q: &QGraph,
+    target: &Target,
+    geos: &[Option<Geometry>],
+    fused_next: &[Option<usize>],
+    fused_prev: &[Option<usize>],
+    skip: &[bool],
+    staging: usize,
+    staging_layer: &str,
+) -> Result<(Plan, usize, String), PlanError> {
+    let cm = &target.cost;
+    let budgets = target.budgets;
+    let staging_layer = staging_layer.to_string();
+    let mut need = 0;
+    let mut need_layer = String::new();
     if staging > budgets.l2 {
         return Err(PlanError::L2 {
             layer: staging_layer,
@@ -516,7 +568,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
         });
     }
     // (2) the arena, spilling to L3 until it fits
-    let bufs = buffers(q, &skip);
+    let bufs = buffers(q, skip);
     let arena_budget = budgets.l2 - staging;
     // several spill orders; keep the one that moves the fewest bytes through L3
     let traffic = |in_l3: &[bool]| -> usize {
@@ -539,7 +591,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     let arena = arena::place(&resident);
     // (3) final tiling with known homes
     let mut layers = Vec::new();
-    for (step, (l, g)) in q.layers.iter().zip(&geos).enumerate() {
+    for (step, (l, g)) in q.layers.iter().zip(geos).enumerate() {
         let home = |t: usize| bufs.of_tensor[t].is_some_and(|b| in_l3[b]);
         let homes = Homes {
             input_l3: l.inputs.iter().any(|&t| home(t)),
@@ -595,10 +647,11 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                 input_l3: dl.inputs.iter().any(|&t| home(t)),
                 output_l3: home(l.output),
             };
-            let (t, c) = fuse::solve(dw, pw, cm, fh, budgets.l1).ok_or_else(|| PlanError::L1 {
-                layer: l.name.clone(),
-                needed: budgets.l1 + 1,
-            })?;
+            let (t, c) =
+                fuse::solve(dw, pw, cm, fh, budgets.l1, staging).ok_or_else(|| PlanError::L1 {
+                    layer: l.name.clone(),
+                    needed: budgets.l1 + 1,
+                })?;
             let apart = tile::solve(
                 dw,
                 cm,
@@ -639,6 +692,11 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
             });
             lp.fused_with = Some(dl.name.clone());
             lp.fused_tile = Some(t);
+            let sb = staging_bytes(&fuse::footprint(dw, pw, &t));
+            if sb > need {
+                need = sb;
+                need_layer = l.name.clone();
+            }
             lp.fusion_saved_cycles = apart - c.cycles;
         } else if let Some(g) = g {
             let c = tile::solve(g, cm, homes, budgets.l1).map_err(|needed| PlanError::L1 {
@@ -651,6 +709,11 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                 g.work
             };
             lp.tile = Some(c.tile);
+            let sb = staging_bytes(&tile::footprint(g, &c.tile));
+            if sb > need {
+                need = sb;
+                need_layer = l.name.clone();
+            }
             lp.tiles = c.cost.tiles;
             lp.l1_bytes = c.cost.l1_bytes;
             lp.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
@@ -710,11 +773,12 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
         .filter(|&i| in_l3[i])
         .map(|i| bufs.names[i].clone())
         .collect();
-    Ok(Plan {
+    let plan = Plan {
         target: target.clone(),
         layers,
         spilled,
         io,
         totals,
-    })
+    };
+    Ok((plan, need, need_layer))
 }
