@@ -267,3 +267,39 @@ fn impossible_budgets_name_the_layer_and_the_smallest_budget() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--l2 "), "{err}");
 }
+
+/// The schedule of every plan replays clean against its budgets and lifetimes.
+#[test]
+fn schedules_replay_clean() {
+    let Some(q) = nanoflownet() else { return };
+    for l2 in [30_000usize, 65_536, 131_072, 262_144] {
+        for fusion in [true, false] {
+            let p = plan::plan(
+                &q,
+                &Target::gap8(Budgets {
+                    l2,
+                    ..Budgets::DEPLOYMENT
+                }),
+                plan::PlanOptions { fusion },
+            )
+            .unwrap();
+            let s = plan::schedule::build(&q, &p);
+            let errors = plan::schedule::check(&q, &p, &s);
+            let kernels = s
+                .steps
+                .iter()
+                .filter(|st| matches!(st, plan::schedule::Step::Kernel { .. }))
+                .count();
+            eprintln!(
+                "L2 {l2} fusion {fusion}: {} steps, {kernels} kernel calls, {} problems",
+                s.steps.len(),
+                errors.len()
+            );
+            assert!(
+                errors.is_empty(),
+                "L2 {l2} fusion {fusion}:\n{}",
+                errors.join("\n")
+            );
+        }
+    }
+}

@@ -39,6 +39,9 @@ fn plan_text(bytes: &[u8], inputs: &[(&str, Vec<usize>)], l1: usize, l2: usize) 
         l3: 8_000_000,
     });
     let p = nfc::plan::plan(&q, &target, Default::default()).unwrap();
+    let s = nfc::plan::schedule::build(&q, &p);
+    let problems = nfc::plan::schedule::check(&q, &p, &s);
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
     nfc::report::plan::to_text(&p)
 }
 
@@ -126,10 +129,24 @@ fn concat_and_attention() {
         &[("kernel_shape", Attr::Ints(vec![1, 1]))],
     );
     w.node("Relu", "r1", &["x1"], &["y1"], &[]);
+    w.init_f32(
+        "w3",
+        &[3, 4, 1, 1],
+        &(0..12)
+            .map(|i| (i % 4) as f32 / 4.0 - 0.4)
+            .collect::<Vec<_>>(),
+    );
+    w.node(
+        "Conv",
+        "c3",
+        &["a", "w3"],
+        &["x3"],
+        &[("kernel_shape", Attr::Ints(vec![1, 1]))],
+    );
     w.node(
         "Concat",
         "cat",
-        &["y1", "a"],
+        &["y1", "x3"],
         &["cat"],
         &[("axis", Attr::Int(1))],
     );
@@ -144,7 +161,7 @@ fn concat_and_attention() {
     w.node("Sigmoid", "sig", &["att"], &["s"], &[]);
     w.node("Mul", "mul", &["y1", "s"], &["y"], &[]);
     w.output("y", &[1, 6, 16, 16]);
-    w.output("cat", &[1, 10, 16, 16]);
+    w.output("cat", &[1, 9, 16, 16]);
     insta::assert_snapshot!(plan_text(
         &w.to_bytes(),
         &[("a", vec![1, 4, 16, 16])],

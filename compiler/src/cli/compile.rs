@@ -169,12 +169,22 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
             a.model.display(),
             a.budgets.l1
         ),
+        crate::plan::PlanError::Unsupported(msg) => anyhow::anyhow!("{}: {msg}", a.model.display()),
         crate::plan::PlanError::L2 { layer, needed } => anyhow::anyhow!(
             "{}: L2 = {} B cannot hold the L3 staging buffers of layer '{layer}'; it needs --l2 {needed} or more",
             a.model.display(),
             a.budgets.l2
         ),
     })?;
+    let schedule = crate::plan::schedule::build(&q, &plan);
+    let problems = crate::plan::schedule::check(&q, &plan, &schedule);
+    if !problems.is_empty() {
+        anyhow::bail!(
+            "internal error: the schedule for {} failed its replay check (please report this): {}",
+            a.model.display(),
+            problems.join("; ")
+        );
+    }
     std::fs::create_dir_all(a.out).with_context(|| format!("creating {}", a.out.display()))?;
     write_atomic(a.out, "model.nfc.json", q.to_json().as_bytes())?;
     write_atomic(a.out, "quant.txt", text.as_bytes())?;

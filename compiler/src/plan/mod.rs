@@ -11,6 +11,7 @@
 
 pub mod arena;
 pub mod fuse;
+pub mod schedule;
 pub mod tile;
 
 use serde::Serialize;
@@ -30,6 +31,8 @@ pub enum PlanError {
         /// the smallest L1 budget that fits it
         needed: usize,
     },
+    /// a graph structure the planner does not handle yet
+    Unsupported(String),
     /// the L2 budget cannot hold the staging buffers
     L2 {
         /// the layer needing the most staging
@@ -155,6 +158,37 @@ pub struct Plan {
     pub io: Vec<IoBuffer>,
     /// totals
     pub totals: Totals,
+    /// where every tensor of the quantized graph lives (indexed by tensor id)
+    pub homes: Vec<TensorHome>,
+    /// each resident L2 buffer: byte range and the steps it is alive
+    pub l2_buffers: Vec<(usize, Lifetime)>,
+}
+
+/// Where a tensor lives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum TensorHome {
+    /// a constant, part of the weight image (or folded into a layer's constants)
+    Constant,
+    /// in a caller buffer (graph input or output `index` of `Plan::io`) at this byte offset:
+    /// the output itself, or a slice of it when the output is a concat
+    Caller {
+        /// index into `Plan::io`
+        index: usize,
+        /// byte offset inside the caller's buffer
+        offset: usize,
+    },
+    /// in the L2 arena at this byte offset
+    L2 {
+        /// byte offset
+        offset: usize,
+    },
+    /// in L3 HyperRAM at this byte offset
+    L3 {
+        /// byte offset
+        offset: usize,
+    },
+    /// only ever in L1 (the intermediate of a fused pair)
+    L1,
 }
 
 fn chw(shape: &[usize]) -> [usize; 3] {
@@ -268,7 +302,8 @@ struct Buffers {
 }
 
 /// Groups tensors into L2 buffers with their lifetimes over the layer steps.
-fn buffers(q: &QGraph, skip: &[bool]) -> Buffers {
+/// `fused_next[i]`: the layer a fused depthwise layer i runs in, so its inputs live until then.
+fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
     let n = q.tensors.len();
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(p: &mut [usize], x: usize) -> usize {
@@ -312,7 +347,13 @@ fn buffers(q: &QGraph, skip: &[bool]) -> Buffers {
         names: vec![],
         readers: vec![],
     };
-    for (step, l) in q.layers.iter().enumerate() {
+    for (index_of_layer, l) in q.layers.iter().enumerate() {
+        // a fused depthwise layer executes in its pointwise layer's step
+        let step = fused_next
+            .get(index_of_layer)
+            .copied()
+            .flatten()
+            .unwrap_or(index_of_layer);
         for &t in l.inputs.iter().chain(std::iter::once(&l.output)) {
             let r = find(&mut parent, t);
             if group_caller[r] {
@@ -347,6 +388,95 @@ fn buffers(q: &QGraph, skip: &[bool]) -> Buffers {
 /// (weights always come from the flash image through L2; activations when they live in L3).
 pub fn staging_bytes(fp: &tile::Footprint) -> usize {
     2 * (fp.input + fp.output + fp.weights)
+}
+
+/// Byte offset of each tensor inside its buffer: a Concat input sits at its slice of the
+/// concat's buffer (channels are outermost in NCHW, so a slice is contiguous), a Reshape shares
+/// its input's bytes.
+fn slice_offsets(q: &QGraph) -> Vec<usize> {
+    let mut off = vec![0usize; q.tensors.len()];
+    // outer concats come later in layer order: walk backwards so a concat's own offset is known
+    for l in q.layers.iter().rev() {
+        if let QOp::Concat { axis } = l.op {
+            let base = off[l.output];
+            let mut acc = 0;
+            for &i in &l.inputs {
+                let t = &q.tensors[i];
+                off[i] = base + acc;
+                let inner: usize = t.shape[axis..].iter().product();
+                let outer: usize = t.shape[..axis].iter().product();
+                acc += if outer == 1 {
+                    inner * t.qtype.bytes()
+                } else {
+                    0
+                };
+            }
+        }
+    }
+    for l in &q.layers {
+        if matches!(l.op, QOp::Reshape) {
+            off[l.output] = off[l.inputs[0]];
+        }
+    }
+    off
+}
+
+fn tensor_homes(
+    q: &QGraph,
+    bufs: &Buffers,
+    in_l3: &[bool],
+    arena: &arena::Arena,
+    skip: &[bool],
+) -> Vec<TensorHome> {
+    let slices = slice_offsets(q);
+    // spilled buffers get consecutive L3 ranges in buffer order
+    let mut l3_base = vec![0usize; bufs.lifetimes.len()];
+    let mut next = 0;
+    for b in 0..bufs.lifetimes.len() {
+        if in_l3[b] {
+            l3_base[b] = next;
+            next += bufs.lifetimes[b].size.div_ceil(arena::ALIGN) * arena::ALIGN;
+        }
+    }
+    let io: Vec<usize> = q.inputs.iter().chain(&q.outputs).copied().collect();
+    // the caller output (and offset in it) a tensor is a slice of, through concats and reshapes
+    let in_output = |t: usize| -> Option<(usize, usize)> {
+        let mut cur = t;
+        loop {
+            if let Some(index) = q.outputs.iter().position(|&o| o == cur) {
+                return Some((q.inputs.len() + index, slices[t] - slices[cur]));
+            }
+            let up = q.layers.iter().find(|l| {
+                matches!(l.op, QOp::Concat { .. } | QOp::Reshape) && l.inputs.contains(&cur)
+            })?;
+            cur = up.output;
+        }
+    };
+    (0..q.tensors.len())
+        .map(|t| {
+            if let Some(index) = io.iter().position(|&i| i == t) {
+                TensorHome::Caller { index, offset: 0 }
+            } else if let Some((index, offset)) =
+                in_output(t).filter(|_| bufs.of_tensor[t].is_none() && !skip[t])
+            {
+                TensorHome::Caller { index, offset }
+            } else if skip[t] {
+                TensorHome::L1
+            } else if let Some(b) = bufs.of_tensor[t] {
+                if in_l3[b] {
+                    TensorHome::L3 {
+                        offset: l3_base[b] + slices[t],
+                    }
+                } else {
+                    TensorHome::L2 {
+                        offset: arena.offsets[b] + slices[t],
+                    }
+                }
+            } else {
+                TensorHome::Constant
+            }
+        })
+        .collect()
 }
 
 /// The order in which buffers that cause an overflow are spilled to L3.
@@ -441,6 +571,32 @@ fn choose_spills(bufs: &Buffers, steps: usize, budget: usize, order: Spill) -> V
 
 /// Plans the quantized graph for the target.
 pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, PlanError> {
+    // a graph input inside a concat that is a graph output would need a copy into the caller's
+    // output buffer, which the planner does not insert yet
+    for l in &q.layers {
+        if let QOp::Concat { .. } = l.op {
+            let top = {
+                let mut cur = l.output;
+                while let Some(up) = q.layers.iter().find(|m| {
+                    matches!(m.op, QOp::Concat { .. } | QOp::Reshape) && m.inputs.contains(&cur)
+                }) {
+                    cur = up.output;
+                }
+                cur
+            };
+            if let Some(&i) = l
+                .inputs
+                .iter()
+                .find(|i| q.inputs.contains(i))
+                .filter(|_| q.outputs.contains(&top))
+            {
+                return Err(PlanError::Unsupported(format!(
+                    "graph output '{}' concatenates graph input '{}' directly; nfc would need a copy there, which it does not insert yet",
+                    q.tensors[top].name, q.tensors[i].name
+                )));
+            }
+        }
+    }
     let cm = &target.cost;
     let budgets = target.budgets;
     let geos: Vec<Option<Geometry>> = q.layers.iter().map(|l| geometry(q, l)).collect();
@@ -568,7 +724,7 @@ fn plan_at(
         });
     }
     // (2) the arena, spilling to L3 until it fits
-    let bufs = buffers(q, skip);
+    let bufs = buffers(q, skip, fused_next);
     let arena_budget = budgets.l2 - staging;
     // several spill orders; keep the one that moves the fewest bytes through L3
     let traffic = |in_l3: &[bool]| -> usize {
@@ -589,6 +745,7 @@ fn plan_at(
     let resident = resident_of(&bufs, &in_l3);
     // the final offsets get the full search (never larger than the greedy arena that fitted)
     let arena = arena::place(&resident);
+    let homes_of_tensors = tensor_homes(q, &bufs, &in_l3, &arena, skip);
     // (3) final tiling with known homes
     let mut layers = Vec::new();
     for (step, (l, g)) in q.layers.iter().zip(geos).enumerate() {
@@ -773,12 +930,20 @@ fn plan_at(
         .filter(|&i| in_l3[i])
         .map(|i| bufs.names[i].clone())
         .collect();
+    let l2_buffers = resident
+        .iter()
+        .zip(&arena.offsets)
+        .filter(|(b, _)| b.size > 0)
+        .map(|(b, &o)| (o, *b))
+        .collect();
     let plan = Plan {
         target: target.clone(),
         layers,
         spilled,
         io,
         totals,
+        homes: homes_of_tensors,
+        l2_buffers,
     };
     Ok((plan, need, need_layer))
 }
