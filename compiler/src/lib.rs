@@ -9,7 +9,7 @@
 //!                               │ quant (calibrate, int8/u8/int16)
 //!                               ▼
 //!                           QGraph ──(integer interpreter: the golden model)
-//!                               │ plan (L1/L2/L3 tiling, schedule, cost)  [issue 4]
+//!                               │ plan (L1/L2/L3 tiling, fusion, schedule, cost model v1)
 //!                               ▼
 //!                            Plan ──emit──▶ build/ (C, weights, Makefiles, reports) [issue 5]
 //!                                             └─host cc─▶ run ══bit-exact══ integer interpreter
@@ -18,8 +18,9 @@
 //! Module map: [`onnx`] reads models (prost types generated at build time), [`ir`] is the graph
 //! with its operators and shape inference, [`passes`] rewrites it into canonical form, [`interp`]
 //! runs it in f32, [`quant`] calibrates and quantizes it and holds the integer interpreter,
-//! [`io`] reads and writes tensors and images, [`report`] describes graphs and their accuracy,
-//! and [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
+//! [`target`] describes GAP8 and its cost model, [`plan`] tiles and places every layer and
+//! builds the schedule, [`io`] reads and writes tensors and images, [`report`] describes graphs,
+//! plans and accuracy, and [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
 
 // Kernels index several parallel arrays with one loop variable; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]

@@ -121,7 +121,7 @@ fn take(x: &Tensor, idx: impl Iterator<Item = usize>, shape: Vec<usize>) -> Tens
 }
 
 /// Flat input index of every output element of a strided view: output axis `a` reads input
-/// position `start[a] + k * step[a]` for k in 0..count[a]; `perm` maps output to input axes.
+/// position `start\[a\] + k * step\[a\]` for k in 0..count\[a\]; `perm` maps output to input axes.
 fn view_index(
     in_shape: &[usize],
     perm: &[usize],

@@ -182,7 +182,7 @@ pub enum PadMode {
 /// in the node's input list.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Op {
-    /// inputs: X, W, [B]. Weights OIHW.
+    /// inputs: `X, W, [B]. Weights OIHW`.
     Conv {
         /// window geometry
         window: Window,
@@ -191,7 +191,7 @@ pub enum Op {
         /// activation fused in by the passes
         activation: Option<Activation>,
     },
-    /// inputs: A, B, [C]
+    /// inputs: `A, B, [C]`
     Gemm {
         /// scale of A*B
         alpha: f32,
@@ -202,18 +202,18 @@ pub enum Op {
         /// B is transposed
         trans_b: bool,
     },
-    /// inputs: A, B (numpy matmul semantics)
+    /// inputs: `A, B (numpy matmul semantics)`
     MatMul,
-    /// inputs: X, scale, bias, mean, var (inference mode)
+    /// inputs: `X, scale, bias, mean, var (inference mode)`
     BatchNorm {
         /// added to the variance
         epsilon: f32,
     },
     /// elementwise unary function of input 0
     Unary(Unary),
-    /// inputs: X, [min], [max]
+    /// inputs: `X, [min], [max]`
     Clip,
-    /// inputs: A, B
+    /// inputs: `A, B`
     Binary(Binary),
     /// sliding-window pool of input 0
     Pool {
@@ -227,7 +227,7 @@ pub enum Op {
         /// keep H and W as dimensions of size 1
         keepdims: bool,
     },
-    /// inputs: data, [axes]
+    /// inputs: `data, [axes]`
     ReduceMean {
         /// keep reduced dims as size 1
         keepdims: bool,
@@ -239,7 +239,7 @@ pub enum Op {
         /// axis
         axis: i64,
     },
-    /// inputs: X, [roi], [scales], [sizes]
+    /// inputs: `X, [roi], [scales], [sizes]`
     Resize {
         /// interpolation
         mode: ResizeMode,
@@ -257,15 +257,15 @@ pub enum Op {
     },
     /// permutation of the axes
     Transpose {
-        /// output axis i is input axis perm[i]; empty means reverse
+        /// output axis i is input axis perm\[i\]; empty means reverse
         perm: Vec<usize>,
     },
-    /// inputs: data, pads, [constant_value], [axes]
+    /// inputs: `data, pads, [constant_value], [axes]`
     Pad {
         /// fill mode
         mode: PadMode,
     },
-    /// inputs: data, shape
+    /// inputs: `data, shape`
     Reshape {
         /// a 0 in shape means zero instead of "copy the input dim"
         allowzero: bool,
@@ -275,9 +275,9 @@ pub enum Op {
         /// axis (may be negative)
         axis: i64,
     },
-    /// inputs: data, [axes]
+    /// inputs: `data, [axes]`
     Squeeze,
-    /// inputs: data, axes
+    /// inputs: `data, axes`
     Unsqueeze,
     /// shape of input 0 as an i64 vector, sliced to [start, end)
     Shape {
@@ -286,12 +286,12 @@ pub enum Op {
         /// one past the last dim (may be negative)
         end: Option<i64>,
     },
-    /// inputs: data, indices
+    /// inputs: `data, indices`
     Gather {
         /// axis (may be negative)
         axis: i64,
     },
-    /// inputs: data, starts, ends, [axes], [steps]
+    /// inputs: `data, starts, ends, [axes], [steps]`
     Slice,
     /// conversion to `to`
     Cast {

@@ -302,7 +302,7 @@ struct Buffers {
 }
 
 /// Groups tensors into L2 buffers with their lifetimes over the layer steps.
-/// `fused_next[i]`: the layer a fused depthwise layer i runs in, so its inputs live until then.
+/// `fused_next\[i\]`: the layer a fused depthwise layer i runs in, so its inputs live until then.
 fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
     let n = q.tensors.len();
     let mut parent: Vec<usize> = (0..n).collect();

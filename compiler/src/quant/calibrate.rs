@@ -226,7 +226,7 @@ pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
 }
 
 /// Second-order statistics of the input patches of one convolution, per group: the Gram matrix
-/// G = E[p p^T] and the mean E[p] of the patch vectors p (length cg*kh*kw, zero padding included)
+/// G = E[p p^T] and the mean E\[p\] of the patch vectors p (length cg*kh*kw, zero padding included)
 /// that each output channel of the group sees. Data-aware weight rounding minimises
 /// (w - w_q)^T G (w - w_q), the output error under these inputs.
 #[derive(Clone, Debug)]

@@ -82,7 +82,7 @@ pub struct QTensor {
 /// A quantized operator with all its constants.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum QOp {
-    /// 2-D convolution: acc = bias[m] + sum x * w (i32), out = clamp(requant[m](acc), lo, hi).
+    /// 2-D convolution: acc = bias\[m\] + sum x * w (i32), out = clamp(requant\[m\](acc), lo, hi).
     Conv {
         /// geometry (pads explicit)
         window: Window,
@@ -94,14 +94,14 @@ pub enum QOp {
         weight_shape: [usize; 4],
         /// per-channel weight scale
         weight_scales: Vec<f64>,
-        /// int32 bias at scale s_in * s_w[m]
+        /// int32 bias at scale s_in * s_w\[m\]
         bias: Vec<i32>,
-        /// per-channel s_in * s_w[m] / s_out
+        /// per-channel s_in * s_w\[m\] / s_out
         requant: Vec<Requant>,
         /// output clamp (type range intersected with a fused activation)
         clamp: [i32; 2],
     },
-    /// average pool: sum of the valid taps, then requant[count - 1] (border divisors).
+    /// average pool: sum of the valid taps, then requant\[count - 1\] (border divisors).
     AvgPool {
         /// geometry
         window: Window,
