@@ -4,24 +4,14 @@
 //! `cargo bench --bench frontend` (needs ../shared, or NFC_SHARED; onnxruntime from NFC_PYTHON or
 //! .venv/bin/python for the comparison).
 
-use std::path::PathBuf;
+mod common;
+
 use std::time::Instant;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn main() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let shared = std::env::var_os("NFC_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("../shared"));
+    let root = common::root();
+    let shared = common::shared();
     let model = shared.join("models/nanoflownet.onnx");
-    if !model.is_file() {
-        eprintln!("no model at {}; set NFC_SHARED", model.display());
-        std::process::exit(2);
-    }
     let repeats = 21;
     let load: Vec<f64> = (0..repeats)
         .map(|_| {
@@ -44,7 +34,7 @@ fn main() {
             t.elapsed().as_secs_f64()
         })
         .collect();
-    let (load, infer) = (median(load), median(infer));
+    let (load, infer) = (common::median(load), common::median(infer));
     println!(
         "nanoflownet import + passes     {:8.2} ms (median of {repeats})",
         load * 1e3
@@ -54,7 +44,7 @@ fn main() {
         infer * 1e3
     );
     let py = std::env::var_os("NFC_PYTHON")
-        .map(PathBuf::from)
+        .map(std::path::PathBuf::from)
         .unwrap_or_else(|| root.join(".venv/bin/python"));
     let ort = std::process::Command::new(&py)
         .arg(root.join("benches/ort_time.py"))

@@ -4,27 +4,16 @@
 //!
 //! `cargo bench --bench plan` (needs ../shared or NFC_SHARED).
 
-use std::path::PathBuf;
+mod common;
+
 use std::time::Instant;
 
 use nfc::plan::{self, schedule};
 use nfc::target::{Budgets, Target};
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn main() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let shared = std::env::var_os("NFC_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("../shared"));
+    let shared = common::shared();
     let model = shared.join("models/nanoflownet.onnx");
-    if !model.is_file() {
-        eprintln!("no model at {}; set NFC_SHARED", model.display());
-        std::process::exit(2);
-    }
     let norm = nfc::io::InputNorm {
         mean: 128.0,
         scale: 128.0,
@@ -62,7 +51,7 @@ fn main() {
             let t_sched = t.elapsed().as_secs_f64();
             println!(
                 "L2 {l2:>7} fusion {fusion:<5}: plan {:6.1} ms (median of 5), schedule {} steps built and checked in {:5.1} ms ({} problems); {:.3}x the compute bound",
-                median(times) * 1e3,
+                common::median(times) * 1e3,
                 s.steps.len(),
                 t_sched * 1e3,
                 problems.len(),

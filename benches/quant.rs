@@ -4,26 +4,15 @@
 //!
 //! `cargo bench --bench quant` (needs ../shared or NFC_SHARED).
 
-use std::path::PathBuf;
+mod common;
+
 use std::time::Instant;
 
 use nfc::quant::{self, calibrate};
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn main() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let shared = std::env::var_os("NFC_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("../shared"));
+    let shared = common::shared();
     let model = shared.join("models/nanoflownet.onnx");
-    if !model.is_file() {
-        eprintln!("no model at {}; set NFC_SHARED", model.display());
-        std::process::exit(2);
-    }
     let norm = nfc::io::InputNorm {
         mean: 128.0,
         scale: 128.0,
@@ -54,7 +43,7 @@ fn main() {
     );
     let repeats = 15;
     let inputs = &samples[0].inputs;
-    let float = median(
+    let float = common::median(
         (0..repeats)
             .map(|_| {
                 let t = Instant::now();
@@ -63,7 +52,7 @@ fn main() {
             })
             .collect(),
     );
-    let int = median(
+    let int = common::median(
         (0..repeats)
             .map(|_| {
                 let t = Instant::now();
