@@ -303,3 +303,130 @@ fn schedules_replay_clean() {
         }
     }
 }
+
+/// `nfc compile` writes the plan files with the fields the report promises; `nfc report` prints
+/// the table; `nfc sweep` writes its chart; `--no-fusion` plans layer by layer.
+#[test]
+fn compile_report_and_sweep_on_the_command_line() {
+    let root = common::root();
+    let model = root.join("examples/nanoflownet-s.onnx");
+    let frames = root.join("examples/frames");
+    let dir = common::temp_dir("plan-cli");
+    let build = dir.join("b");
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            "compile".to_string(),
+            model.display().to_string(),
+            "-o".into(),
+            build.display().to_string(),
+            "--calib".into(),
+            frames.display().to_string(),
+            "--input-norm".into(),
+            "128,128".into(),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let run = |a: Vec<String>| common::nfc(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let (code, out, err) = run(args(&[]));
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("cost model v1 estimate"), "{out}");
+    for f in [
+        "model.nfc.json",
+        "quant.txt",
+        "report.json",
+        "report.txt",
+        "memory.svg",
+        "schedule.json",
+    ] {
+        assert!(build.join(f).is_file(), "{f} missing");
+    }
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(build.join("report.json")).unwrap()).unwrap();
+    for key in [
+        "l1_peak_bytes",
+        "l2_peak_bytes",
+        "l3_bytes",
+        "l3_traffic_bytes",
+        "macs",
+        "compute_bound_cycles",
+        "cycles_est",
+        "fps_est",
+        "cost_model",
+    ] {
+        assert!(!report["totals"][key].is_null(), "totals.{key} missing");
+    }
+    let layer = &report["layers"][5];
+    for key in [
+        "op",
+        "input",
+        "output",
+        "macs",
+        "tiles",
+        "l1_bytes",
+        "l2_bytes",
+        "l3_traffic_bytes",
+        "l2_l1_traffic_bytes",
+        "cycles_est",
+        "binding",
+    ] {
+        assert!(layer.get(key).is_some(), "layer field {key} missing");
+    }
+    assert_eq!(report["totals"]["macs"], 10_158_112);
+    let fused = report["totals"]["fused_pairs"].as_u64().unwrap();
+    assert!(fused > 0);
+    let (code, table, err) = common::nfc(&["report", build.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        table.contains("compute bound") && table.contains("L2 peak"),
+        "{table}"
+    );
+    // without fusion
+    let (code, _, err) = run(args(&["--no-fusion"]));
+    assert_eq!(code, 0, "{err}");
+    let apart: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(build.join("report.json")).unwrap()).unwrap();
+    assert_eq!(apart["totals"]["fused_pairs"], 0);
+    assert!(
+        apart["totals"]["cycles_est"].as_f64().unwrap()
+            >= report["totals"]["cycles_est"].as_f64().unwrap()
+    );
+    // the sweep
+    let svg = dir.join("sweep.svg");
+    let (code, out, err) = common::nfc(&[
+        "sweep",
+        model.to_str().unwrap(),
+        "--calib",
+        frames.to_str().unwrap(),
+        "--input-norm",
+        "128,128",
+        "--l2",
+        "30000:90000:3",
+        "-o",
+        svg.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        out.lines()
+            .filter(|l| l.trim_start().starts_with(|c: char| c.is_ascii_digit()))
+            .count(),
+        3,
+        "{out}"
+    );
+    assert!(
+        std::fs::read_to_string(&svg)
+            .unwrap()
+            .matches("<circle")
+            .count()
+            == 3
+    );
+    let (code, _, err) = common::nfc(&[
+        "sweep",
+        model.to_str().unwrap(),
+        "--calib",
+        frames.to_str().unwrap(),
+        "--l2",
+        "9:3:2",
+    ]);
+    assert_eq!(code, 2, "{err}");
+}

@@ -203,6 +203,11 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         "memory.svg",
         crate::report::svg::memory(&plan).as_bytes(),
     )?;
+    write_atomic(
+        a.out,
+        "schedule.json",
+        serde_json::to_string(&schedule)?.as_bytes(),
+    )?;
     let t = &plan.totals;
     println!(
         "{}: {} layers quantized; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate)",
