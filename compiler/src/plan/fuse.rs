@@ -72,19 +72,7 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     let compute = cm.compute_cycles(dw.class, dw.work)
         + cm.compute_cycles(pw.class, pw.work)
         + tiles as f64 * cm.launch_cycles;
-    let first = cm.dma_cycles((in_tile + dw_consts + pw_tile) as u64, 3)
-        + if homes.input_l3 {
-            cm.l3_cycles(in_tile as u64, 1)
-        } else {
-            0.0
-        }
-        + cm.l3_cycles((dw_consts + pw_tile) as u64, 2);
-    let last = cm.dma_cycles(out_tile as u64, 1)
-        + if homes.output_l3 {
-            cm.l3_cycles(out_tile as u64, 1)
-        } else {
-            0.0
-        };
+    let (first, last) = super::tile::exposed(cm, homes, in_tile, dw_consts + pw_tile, 2, out_tile);
     TileCost {
         cycles: compute.max(dma).max(l3) + first + last,
         compute,

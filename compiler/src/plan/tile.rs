@@ -191,6 +191,33 @@ pub fn footprint(g: &Geometry, t: &Tile) -> Footprint {
     }
 }
 
+/// The cycles outside the overlapped steady state, as (first, last): loading the first input
+/// tile and `const_loads` constant tiles (`consts` bytes, from the flash image) before compute
+/// starts, and storing the last output tile after it ends.
+pub fn exposed(
+    cm: &CostModel,
+    homes: Homes,
+    in_tile: usize,
+    consts: usize,
+    const_loads: u64,
+    out_tile: usize,
+) -> (f64, f64) {
+    let first = cm.dma_cycles((in_tile + consts) as u64, 1 + const_loads)
+        + if homes.input_l3 {
+            cm.l3_cycles(in_tile as u64, 1)
+        } else {
+            0.0
+        }
+        + cm.l3_cycles(consts as u64, const_loads);
+    let last = cm.dma_cycles(out_tile as u64, 1)
+        + if homes.output_l3 {
+            cm.l3_cycles(out_tile as u64, 1)
+        } else {
+            0.0
+        };
+    (first, last)
+}
+
 /// The cost of `t` for geometry `g` under cost model `cm`.
 pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     let [ic, _, iw] = g.input;
@@ -243,20 +270,7 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     }
     let l3 = cm.l3_cycles(l3_bytes, l3_transfers);
     let compute = cm.compute_cycles(g.class, g.work) + tiles as f64 * cm.launch_cycles;
-    // exposed: the first input (and weight) tile before compute starts, the last output tile after
-    let first = cm.dma_cycles((in_tile + w_tile) as u64, 2)
-        + if homes.input_l3 {
-            cm.l3_cycles(in_tile as u64, 1)
-        } else {
-            0.0
-        }
-        + cm.l3_cycles(w_tile as u64, 1);
-    let last = cm.dma_cycles(out_tile as u64, 1)
-        + if homes.output_l3 {
-            cm.l3_cycles(out_tile as u64, 1)
-        } else {
-            0.0
-        };
+    let (first, last) = exposed(cm, homes, in_tile, w_tile, 1, out_tile);
     TileCost {
         cycles: compute.max(dma).max(l3) + first + last,
         compute,
