@@ -9,7 +9,7 @@
 use serde::Serialize;
 
 use super::tile::{Footprint, Geometry, Order};
-use super::{Plan, TensorHome};
+use super::{Plan, TensorHome, chw};
 use crate::quant::{QGraph, QOp, qgraph::TensorId};
 
 /// A memory space.
@@ -87,10 +87,6 @@ pub struct Schedule {
     pub flash_bytes: usize,
 }
 
-fn chw(shape: &[usize]) -> [usize; 3] {
-    super::chw(shape)
-}
-
 /// The ranges that hold channels c0..c1, rows r0..r1 of tensor t: one range in its home, or, for
 /// a concat whose inputs live apart (such as two caller frames), one per input it spans.
 fn tensor_ranges(
@@ -102,7 +98,7 @@ fn tensor_ranges(
     r0: usize,
     r1: usize,
 ) -> Vec<(Region, TensorId, usize)> {
-    let [c, h, w] = chw(&q.tensors[t].shape);
+    let [_, h, w] = chw(&q.tensors[t].shape);
     let b = q.tensors[t].qtype.bytes();
     let span = |base: usize| {
         (
@@ -144,7 +140,6 @@ fn tensor_ranges(
                         }
                         base += ci;
                     }
-                    let _ = c;
                     out
                 }
                 QOp::Reshape => tensor_ranges(q, plan, l.inputs[0], c0, c1, r0, r1),
@@ -182,7 +177,49 @@ struct Builder<'a> {
 }
 
 impl Builder<'_> {
+    /// A transfer of `moved` bytes (a strided range may span more than it moves).
+    fn dma_moved(
+        &mut self,
+        engine: Engine,
+        from: Region,
+        to: Region,
+        moved: usize,
+        tensor: Option<TensorId>,
+        store: bool,
+    ) {
+        self.steps.push(Step::Dma {
+            engine,
+            from,
+            to,
+            moved,
+            tensor,
+            store,
+        });
+    }
+
+    /// A contiguous transfer between two ranges of equal size.
+    fn dma(
+        &mut self,
+        engine: Engine,
+        from: Region,
+        to: Region,
+        tensor: Option<TensorId>,
+        store: bool,
+    ) {
+        self.dma_moved(engine, from, to, to.bytes, tensor, store);
+    }
+
+    /// The staging range `slot` bytes into the staging area.
+    fn staged(&self, slot: usize, bytes: usize) -> Region {
+        Region {
+            space: Space::L2,
+            offset: self.staging + slot,
+            bytes,
+        }
+    }
+
     /// Loads channels c0..c1, rows r0..r1 of tensor t into L1 at `l1`, through staging when in L3.
+    /// Returns the bytes loaded.
     fn load(
         &mut self,
         t: TensorId,
@@ -199,36 +236,11 @@ impl Builder<'_> {
                 bytes: moved,
             };
             if from.space == Space::L3 {
-                let st = Region {
-                    space: Space::L2,
-                    offset: self.staging + slot,
-                    bytes: moved,
-                };
-                self.steps.push(Step::Dma {
-                    engine: Engine::Micro,
-                    from,
-                    to: st,
-                    moved,
-                    tensor: Some(tensor),
-                    store: false,
-                });
-                self.steps.push(Step::Dma {
-                    engine: Engine::Cluster,
-                    from: st,
-                    to,
-                    moved,
-                    tensor: None,
-                    store: false,
-                });
+                let st = self.staged(slot, moved);
+                self.dma_moved(Engine::Micro, from, st, moved, Some(tensor), false);
+                self.dma(Engine::Cluster, st, to, None, false);
             } else {
-                self.steps.push(Step::Dma {
-                    engine: Engine::Cluster,
-                    from,
-                    to,
-                    moved,
-                    tensor: Some(tensor),
-                    store: false,
-                });
+                self.dma_moved(Engine::Cluster, from, to, moved, Some(tensor), false);
             }
             at += moved;
         }
@@ -252,36 +264,11 @@ impl Builder<'_> {
                 bytes: moved,
             };
             if to.space == Space::L3 {
-                let st = Region {
-                    space: Space::L2,
-                    offset: self.staging + slot,
-                    bytes: moved,
-                };
-                self.steps.push(Step::Dma {
-                    engine: Engine::Cluster,
-                    from,
-                    to: st,
-                    moved,
-                    tensor: None,
-                    store: false,
-                });
-                self.steps.push(Step::Dma {
-                    engine: Engine::Micro,
-                    from: st,
-                    to,
-                    moved,
-                    tensor: Some(tensor),
-                    store: true,
-                });
+                let st = self.staged(slot, moved);
+                self.dma(Engine::Cluster, from, st, None, false);
+                self.dma_moved(Engine::Micro, st, to, moved, Some(tensor), true);
             } else {
-                self.steps.push(Step::Dma {
-                    engine: Engine::Cluster,
-                    from,
-                    to,
-                    moved,
-                    tensor: Some(tensor),
-                    store: true,
-                });
+                self.dma_moved(Engine::Cluster, from, to, moved, Some(tensor), true);
             }
             at += moved;
         }
@@ -292,35 +279,29 @@ impl Builder<'_> {
         if bytes == 0 {
             return;
         }
-        let st = Region {
-            space: Space::L2,
-            offset: self.staging + slot,
-            bytes,
-        };
-        self.steps.push(Step::Dma {
-            engine: Engine::Micro,
-            from: Region {
+        let st = self.staged(slot, bytes);
+        self.dma(
+            Engine::Micro,
+            Region {
                 space: Space::Flash,
                 offset: flash,
                 bytes,
             },
-            to: st,
-            moved: bytes,
-            tensor: None,
-            store: false,
-        });
-        self.steps.push(Step::Dma {
-            engine: Engine::Cluster,
-            from: st,
-            to: Region {
+            st,
+            None,
+            false,
+        );
+        self.dma(
+            Engine::Cluster,
+            st,
+            Region {
                 space: Space::L1,
                 offset: l1,
                 bytes,
             },
-            moved: bytes,
-            tensor: None,
-            store: false,
-        });
+            None,
+            false,
+        );
     }
 }
 
