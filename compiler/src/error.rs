@@ -63,6 +63,18 @@ pub enum Error {
         /// what is wrong
         msg: String,
     },
+    /// A layer the C emitter cannot generate code for yet.
+    #[error("{file}: layer '{layer}' ({op}): the C emitter {msg}")]
+    Codegen {
+        /// the model the build comes from
+        file: String,
+        /// layer name
+        layer: String,
+        /// quantized operator
+        op: String,
+        /// what is not supported
+        msg: String,
+    },
     /// The user's request does not fit the model (input names, shapes, flags).
     #[error("{0}")]
     Usage(String),

@@ -26,6 +26,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod cli;
+pub mod emit;
 pub mod error;
 pub mod interp;
 pub mod io;

@@ -33,6 +33,8 @@ pub struct CompileArgs<'a> {
     pub budgets: crate::target::Budgets,
     /// plan layer by layer, without depthwise -> pointwise fusion
     pub no_fusion: bool,
+    /// name of the generated network (default: from the model file name)
+    pub name: Option<String>,
     /// model options
     pub model_args: &'a ModelArgs,
 }
@@ -185,7 +187,22 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
             problems.join("; ")
         );
     }
+    let name = crate::emit::c_ident(a.name.as_deref().unwrap_or_else(|| {
+        a.model
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("network")
+    }));
+    // generate everything before writing anything, so a failure leaves BUILD untouched
+    let sources = crate::emit::emit(&q, &plan, &schedule, &name)?;
     std::fs::create_dir_all(a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    for (path, bytes) in &sources {
+        let full = a.out.join(path);
+        let dir = full.parent().unwrap_or(a.out);
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let file = full.file_name().and_then(|f| f.to_str()).unwrap_or(path);
+        write_atomic(dir, file, bytes)?;
+    }
     write_atomic(a.out, "model.nfc.json", q.to_json().as_bytes())?;
     write_atomic(a.out, "quant.txt", text.as_bytes())?;
     write_atomic(
@@ -210,8 +227,9 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     )?;
     let t = &plan.totals;
     println!(
-        "{}: {} layers quantized; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate)",
+        "{}: {name}.c, {name}.h and a {}-byte weight image for {} layers; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate)",
         a.out.display(),
+        schedule.flash_bytes,
         q.layers.len(),
         t.fused_pairs,
         t.l1_peak_bytes,

@@ -4,6 +4,7 @@
 mod compile;
 mod inspect;
 mod run;
+mod verify;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -158,8 +159,33 @@ enum Command {
         /// Plan layer by layer: no depthwise -> pointwise fusion (to measure what fusion gains).
         #[arg(long)]
         no_fusion: bool,
+        /// Name of the generated network: file names and C prefix (default: the model file's
+        /// name as a C identifier, e.g. nanoflownet).
+        #[arg(long, value_name = "NAME")]
+        name: Option<String>,
         #[command(flatten)]
         model_args: ModelArgs,
+    },
+    /// Build a compiled network's host program with the machine's C compiler, run it on every
+    /// sample and check its outputs bit for bit against the integer interpreter; then report
+    /// SQNR (and end-point error where a sample has flow_gt.flo) against the float model.
+    /// Exits 0 only if every sample is exact.
+    Verify {
+        /// The build directory made by `nfc compile`.
+        build: PathBuf,
+        /// A sample folder, or a folder of sample folders (one file per graph input each).
+        #[arg(long, value_name = "DIR")]
+        inputs: PathBuf,
+        /// Also compare every intermediate tensor the schedule keeps in L2 or L3 (dumped by the
+        /// debug build), and name the first layer that differs.
+        #[arg(long)]
+        layers: bool,
+        /// C compiler (default: $CC, else cc).
+        #[arg(long, value_name = "CC")]
+        cc: Option<String>,
+        /// Extra C flags for the host build, e.g. "-fsanitize=address,undefined".
+        #[arg(long = "extra-cflags", value_name = "FLAGS", default_value = "")]
+        extra_cflags: String,
     },
 }
 
@@ -260,6 +286,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             l2,
             l3,
             no_fusion,
+            name,
             model_args,
         } => compile::compile(&compile::CompileArgs {
             model: &model,
@@ -273,7 +300,23 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             plain_rounding,
             budgets: crate::target::Budgets { l1, l2, l3 },
             no_fusion,
+            name,
             model_args: &model_args,
+        }),
+        Command::Verify {
+            build,
+            inputs,
+            layers,
+            cc,
+            extra_cflags,
+        } => verify::verify(&verify::VerifyArgs {
+            build: &build,
+            inputs: &inputs,
+            layers,
+            cc: cc
+                .or_else(|| std::env::var("CC").ok().filter(|c| !c.is_empty()))
+                .unwrap_or_else(|| "cc".into()),
+            extra_cflags: &extra_cflags,
         }),
         Command::Sweep {
             model,

@@ -47,6 +47,76 @@ pub enum Engine {
     Micro,
 }
 
+/// The shape of a transfer: `chunks` runs of `chunk` bytes, the source advancing by
+/// `from_stride` and the destination by `to_stride` between runs (a 1-D copy is one chunk).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct Strides {
+    /// number of runs
+    pub chunks: usize,
+    /// bytes per run
+    pub chunk: usize,
+    /// source bytes from one run to the next
+    pub from_stride: usize,
+    /// destination bytes from one run to the next
+    pub to_stride: usize,
+}
+
+impl Strides {
+    /// One contiguous run.
+    pub fn contiguous(bytes: usize) -> Strides {
+        Strides {
+            chunks: 1,
+            chunk: bytes,
+            from_stride: bytes,
+            to_stride: bytes,
+        }
+    }
+}
+
+/// What a kernel call computes and where its operands sit in L1: the tile's output rows and
+/// channels, the input channels and rows loaded, and the L1 byte offsets of its buffers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct KernelTile {
+    /// output rows [start, end)
+    pub rows: (usize, usize),
+    /// output channels [start, end)
+    pub channels: (usize, usize),
+    /// input channels [start, end) in the input tile
+    pub in_channels: (usize, usize),
+    /// input rows [start, end) in the input tile
+    pub in_rows: (usize, usize),
+    /// first input-channel tile of this output tile (accumulators start at zero)
+    pub first: bool,
+    /// last input-channel tile (the output is requantized and written)
+    pub last: bool,
+    /// L1 offset of the input tile
+    pub input: usize,
+    /// L1 offset of a same-shape second operand (elementwise Add/Mul), right after the input
+    pub input2: Option<usize>,
+    /// L1 offset of the weights and per-channel constants (or a per-channel second operand)
+    pub weights: usize,
+    /// L1 offset of the output tile
+    pub output: usize,
+    /// L1 offset of the int32 accumulators (input-channel split only)
+    pub acc: Option<usize>,
+}
+
+/// A block of a layer's constants in the weight image: the weights of output channels
+/// `channels` over input channels `in_channels`, then their per-channel constants.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct ConstBlock {
+    /// layer index
+    pub layer: usize,
+    /// output channels [start, end)
+    pub channels: (usize, usize),
+    /// input channels [start, end) (equal to `channels` for a channelwise layer)
+    pub in_channels: (usize, usize),
+    /// byte offset in the weight image
+    pub offset: usize,
+    /// bytes
+    pub bytes: usize,
+}
+
 /// One step of the schedule.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub enum Step {
@@ -60,6 +130,8 @@ pub enum Step {
         to: Region,
         /// bytes moved
         moved: usize,
+        /// how the bytes are laid out on both sides
+        strides: Strides,
         /// the activation tensor read (on loads) or written (on stores), if any
         tensor: Option<TensorId>,
         /// true when this stores a layer's output
@@ -69,6 +141,8 @@ pub enum Step {
     Kernel {
         /// layer index
         layer: usize,
+        /// the tile and its L1 buffers
+        tile: KernelTile,
         /// L1 ranges it reads
         reads: Vec<Region>,
         /// L1 range it writes
@@ -85,10 +159,28 @@ pub struct Schedule {
     pub layer_start: Vec<usize>,
     /// bytes of the weight image
     pub flash_bytes: usize,
+    /// the weight image's blocks, in image order
+    pub blocks: Vec<ConstBlock>,
 }
 
-/// The ranges that hold channels c0..c1, rows r0..r1 of tensor t: one range in its home, or, for
-/// a concat whose inputs live apart (such as two caller frames), one per input it spans.
+/// A piece of a tensor's channels c0..c1, rows r0..r1 in one home: the range it spans, the
+/// tensor it belongs to, and its layout there (one run per channel unless the rows are whole).
+struct Piece {
+    region: Region,
+    tensor: TensorId,
+    chunks: usize,
+    chunk: usize,
+    stride: usize,
+}
+
+impl Piece {
+    fn moved(&self) -> usize {
+        self.chunks * self.chunk
+    }
+}
+
+/// The pieces that hold channels c0..c1, rows r0..r1 of tensor t: one in its home, or, for a
+/// concat whose inputs live apart (such as two caller frames), one per input it spans.
 fn tensor_ranges(
     q: &QGraph,
     plan: &Plan,
@@ -97,27 +189,29 @@ fn tensor_ranges(
     c1: usize,
     r0: usize,
     r1: usize,
-) -> Vec<(Region, TensorId, usize)> {
+) -> Vec<Piece> {
     let [_, h, w] = chw(&q.tensors[t].shape);
     let b = q.tensors[t].qtype.bytes();
-    let span = |base: usize| {
-        (
-            base + (c0 * h + r0) * w * b,
-            ((c1 - 1) * h + r1) * w * b - (c0 * h + r0) * w * b,
-        )
-    };
-    let moved = (c1 - c0) * (r1 - r0) * w * b;
     let direct = |space: Space, base: usize| {
-        let (offset, bytes) = span(base);
-        vec![(
-            Region {
+        let start = base + (c0 * h + r0) * w * b;
+        let end = base + ((c1 - 1) * h + r1) * w * b;
+        let whole_rows = r0 == 0 && r1 == h;
+        let (chunks, chunk) = if whole_rows {
+            (1, end - start)
+        } else {
+            (c1 - c0, (r1 - r0) * w * b)
+        };
+        vec![Piece {
+            region: Region {
                 space,
-                offset,
-                bytes,
+                offset: start,
+                bytes: end - start,
             },
-            t,
-            moved,
-        )]
+            tensor: t,
+            chunks,
+            chunk,
+            stride: if whole_rows { chunk } else { h * w * b },
+        }]
     };
     match plan.homes[t] {
         TensorHome::L2 { offset } => direct(Space::L2, offset),
@@ -174,16 +268,17 @@ struct Builder<'a> {
     plan: &'a Plan,
     steps: Vec<Step>,
     staging: usize,
+    blocks: Vec<ConstBlock>,
+    flash: usize,
 }
 
 impl Builder<'_> {
-    /// A transfer of `moved` bytes (a strided range may span more than it moves).
-    fn dma_moved(
+    /// A transfer laid out as `strides`.
+    fn dma(
         &mut self,
         engine: Engine,
-        from: Region,
-        to: Region,
-        moved: usize,
+        (from, to): (Region, Region),
+        strides: Strides,
         tensor: Option<TensorId>,
         store: bool,
     ) {
@@ -191,22 +286,11 @@ impl Builder<'_> {
             engine,
             from,
             to,
-            moved,
+            moved: strides.chunks * strides.chunk,
+            strides,
             tensor,
             store,
         });
-    }
-
-    /// A contiguous transfer between two ranges of equal size.
-    fn dma(
-        &mut self,
-        engine: Engine,
-        from: Region,
-        to: Region,
-        tensor: Option<TensorId>,
-        store: bool,
-    ) {
-        self.dma_moved(engine, from, to, to.bytes, tensor, store);
     }
 
     /// The staging range `slot` bytes into the staging area.
@@ -218,8 +302,8 @@ impl Builder<'_> {
         }
     }
 
-    /// Loads channels c0..c1, rows r0..r1 of tensor t into L1 at `l1`, through staging when in L3.
-    /// Returns the bytes loaded.
+    /// Loads channels c0..c1, rows r0..r1 of tensor t into L1 at `l1`, packed, through staging
+    /// when in L3. Returns the bytes loaded.
     fn load(
         &mut self,
         t: TensorId,
@@ -229,25 +313,44 @@ impl Builder<'_> {
         slot: usize,
     ) -> usize {
         let mut at = l1;
-        for (from, tensor, moved) in tensor_ranges(self.q, self.plan, t, c0, c1, r0, r1) {
+        for p in tensor_ranges(self.q, self.plan, t, c0, c1, r0, r1) {
+            let moved = p.moved();
             let to = Region {
                 space: Space::L1,
                 offset: at,
                 bytes: moved,
             };
-            if from.space == Space::L3 {
+            let packing = Strides {
+                chunks: p.chunks,
+                chunk: p.chunk,
+                from_stride: p.stride,
+                to_stride: p.chunk,
+            };
+            if p.region.space == Space::L3 {
                 let st = self.staged(slot, moved);
-                self.dma_moved(Engine::Micro, from, st, moved, Some(tensor), false);
-                self.dma(Engine::Cluster, st, to, None, false);
+                self.dma(Engine::Micro, (p.region, st), packing, Some(p.tensor), false);
+                self.dma(
+                    Engine::Cluster,
+                    (st, to),
+                    Strides::contiguous(moved),
+                    None,
+                    false,
+                );
             } else {
-                self.dma_moved(Engine::Cluster, from, to, moved, Some(tensor), false);
+                self.dma(
+                    Engine::Cluster,
+                    (p.region, to),
+                    packing,
+                    Some(p.tensor),
+                    false,
+                );
             }
             at += moved;
         }
         at - l1
     }
 
-    /// Stores an output tile from L1 at `l1` to tensor t (through staging when in L3).
+    /// Stores a packed output tile from L1 at `l1` to tensor t (through staging when in L3).
     fn store(
         &mut self,
         t: TensorId,
@@ -257,51 +360,109 @@ impl Builder<'_> {
         slot: usize,
     ) {
         let mut at = l1;
-        for (to, tensor, moved) in tensor_ranges(self.q, self.plan, t, c0, c1, r0, r1) {
+        for p in tensor_ranges(self.q, self.plan, t, c0, c1, r0, r1) {
+            let moved = p.moved();
             let from = Region {
                 space: Space::L1,
                 offset: at,
                 bytes: moved,
             };
-            if to.space == Space::L3 {
+            let unpacking = Strides {
+                chunks: p.chunks,
+                chunk: p.chunk,
+                from_stride: p.chunk,
+                to_stride: p.stride,
+            };
+            if p.region.space == Space::L3 {
                 let st = self.staged(slot, moved);
-                self.dma(Engine::Cluster, from, st, None, false);
-                self.dma_moved(Engine::Micro, st, to, moved, Some(tensor), true);
+                self.dma(
+                    Engine::Cluster,
+                    (from, st),
+                    Strides::contiguous(moved),
+                    None,
+                    false,
+                );
+                self.dma(Engine::Micro, (st, p.region), unpacking, Some(p.tensor), true);
             } else {
-                self.dma_moved(Engine::Cluster, from, to, moved, Some(tensor), true);
+                self.dma(
+                    Engine::Cluster,
+                    (from, p.region),
+                    unpacking,
+                    Some(p.tensor),
+                    true,
+                );
             }
             at += moved;
         }
     }
 
-    /// Streams `bytes` of constants from the flash image at `flash` into L1 at `l1`.
-    fn constants(&mut self, flash: usize, bytes: usize, l1: usize, slot: usize) {
+    /// The image offset of a constant block, appending the block on its first use.
+    fn block(&mut self, layer: usize, channels: (usize, usize), in_ch: (usize, usize), bytes: usize) -> usize {
+        if let Some(b) = self
+            .blocks
+            .iter()
+            .find(|b| b.layer == layer && b.channels == channels && b.in_channels == in_ch)
+        {
+            return b.offset;
+        }
+        let offset = self.flash;
+        self.blocks.push(ConstBlock {
+            layer,
+            channels,
+            in_channels: in_ch,
+            offset,
+            bytes,
+        });
+        self.flash += bytes;
+        offset
+    }
+
+    /// Streams a constant block from the weight image into L1 at `l1` through staging.
+    fn constants(
+        &mut self,
+        (layer, channels, in_ch): (usize, (usize, usize), (usize, usize)),
+        bytes: usize,
+        l1: usize,
+        slot: usize,
+    ) {
         if bytes == 0 {
             return;
         }
+        let flash = self.block(layer, channels, in_ch, bytes);
         let st = self.staged(slot, bytes);
+        let image = Region {
+            space: Space::Flash,
+            offset: flash,
+            bytes,
+        };
+        let l1 = Region {
+            space: Space::L1,
+            offset: l1,
+            bytes,
+        };
         self.dma(
             Engine::Micro,
-            Region {
-                space: Space::Flash,
-                offset: flash,
-                bytes,
-            },
-            st,
+            (image, st),
+            Strides::contiguous(bytes),
             None,
             false,
         );
         self.dma(
             Engine::Cluster,
-            st,
-            Region {
-                space: Space::L1,
-                offset: l1,
-                bytes,
-            },
+            (st, l1),
+            Strides::contiguous(bytes),
             None,
             false,
         );
+    }
+
+    fn kernel(&mut self, layer: usize, tile: KernelTile, reads: Vec<Region>, writes: Region) {
+        self.steps.push(Step::Kernel {
+            layer,
+            tile,
+            reads,
+            writes,
+        });
     }
 }
 
@@ -314,6 +475,15 @@ fn pad_top(op: &QOp) -> usize {
     }
 }
 
+/// An L1 range.
+fn l1(offset: usize, bytes: usize) -> Region {
+    Region {
+        space: Space::L1,
+        offset,
+        bytes,
+    }
+}
+
 /// Builds the schedule of a plan.
 pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
     let staging = plan.totals.l2_arena_bytes;
@@ -322,20 +492,19 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
         plan,
         steps: Vec::new(),
         staging,
+        blocks: Vec::new(),
+        flash: 0,
     };
-    let mut flash = 0usize;
     let mut layer_start = Vec::new();
     let geos: Vec<Option<Geometry>> = q.layers.iter().map(|l| super::geometry(q, l)).collect();
     for (li, (l, lp)) in q.layers.iter().zip(&plan.layers).enumerate() {
         layer_start.push(b.steps.len());
         let Some(g) = &geos[li] else { continue };
-        let [oc, oh, _] = g.output;
+        let [oc, oh, ow] = g.output;
         let ic = g.input[0];
-        let per_channel =
-            if g.channelwise { 1 } else { ic } * g.weights_per_pair + g.params_per_channel;
-        let consts = oc * per_channel;
         let x = l.inputs[0];
-        // a broadcast second operand travels with the constants
+        // a second operand that is an activation travels like the input (same shape) or like
+        // the constants (per channel); a constant one is part of the weight image
         let side = l
             .inputs
             .get(1)
@@ -351,83 +520,72 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
             };
             let Some(dw) = &geos[dwi] else { continue };
             let fp = super::fuse::footprint(dw, g, &fused);
-            let dw_consts = dw.input[0] * (dw.weights_per_pair + dw.params_per_channel);
+            let k = dw.input[0];
+            let dw_consts = k * (dw.weights_per_pair + dw.params_per_channel);
             let dwx = q.layers[dwi].inputs[0];
-            let (in0, out0, w0, mid) = (
-                0,
-                2 * fp.input,
-                2 * fp.input + 2 * fp.output,
-                2 * fp.input + 2 * fp.output + 2 * fp.weights,
-            );
+            let (in0, out0, w0) = (0, 2 * fp.input, 2 * fp.input + 2 * fp.output);
+            let (w1, mid) = (w0 + fp.weights, w0 + 2 * fp.weights);
             let n_r = oh.div_ceil(fused.rows);
             let n_c = oc.div_ceil(fused.channels);
             let mut slot = 0;
             for r in 0..n_r {
                 let (o0, o1) = (r * fused.rows, ((r + 1) * fused.rows).min(oh));
                 let (i0, i1) = input_rows(dw, pad_top(&q.layers[dwi].op), o0, o1);
-                let moved = b.load(
-                    dwx,
-                    (0, dw.input[0]),
-                    (i0, i1),
-                    in0 + slot * fp.input,
-                    slot * fp.input,
-                );
+                let input = in0 + slot * fp.input;
+                let moved = b.load(dwx, (0, k), (i0, i1), input, slot * fp.input);
                 if r == 0 {
                     // the depthwise weights stay in L1 for the whole layer
-                    b.constants(flash, dw_consts, w0, 2 * fp.input + 2 * fp.output);
+                    b.constants((dwi, (0, k), (0, k)), dw_consts, w0, 2 * fp.input + 2 * fp.output);
                 }
-                b.steps.push(Step::Kernel {
-                    layer: dwi,
-                    reads: vec![
-                        Region {
-                            space: Space::L1,
-                            offset: in0 + slot * fp.input,
-                            bytes: moved,
-                        },
-                        Region {
-                            space: Space::L1,
-                            offset: w0,
-                            bytes: dw_consts,
-                        },
-                    ],
-                    writes: Region {
-                        space: Space::L1,
-                        offset: mid,
-                        bytes: fp.acc,
+                let mid_bytes = k * (o1 - o0) * ow * dw.out_bytes;
+                b.kernel(
+                    dwi,
+                    KernelTile {
+                        rows: (o0, o1),
+                        channels: (0, k),
+                        in_channels: (0, k),
+                        in_rows: (i0, i1),
+                        first: true,
+                        last: true,
+                        input,
+                        input2: None,
+                        weights: w0,
+                        output: mid,
+                        acc: None,
                     },
-                });
+                    vec![l1(input, moved), l1(w0, dw_consts)],
+                    l1(mid, mid_bytes),
+                );
                 for cix in 0..n_c {
                     let (c0, c1) = (cix * fused.channels, ((cix + 1) * fused.channels).min(oc));
-                    let wbytes = (c1 - c0) * per_channel;
+                    let wbytes = (c1 - c0) * (k * g.weights_per_pair + g.params_per_channel);
                     if n_c > 1 || r == 0 {
                         b.constants(
-                            flash + dw_consts + c0 * per_channel,
+                            (li, (c0, c1), (0, k)),
                             wbytes,
-                            w0 + fp.weights,
+                            w1,
                             2 * fp.input + 2 * fp.output + fp.weights,
                         );
                     }
                     let out = out0 + slot * fp.output;
-                    b.steps.push(Step::Kernel {
-                        layer: li,
-                        reads: vec![
-                            Region {
-                                space: Space::L1,
-                                offset: mid,
-                                bytes: fp.acc,
-                            },
-                            Region {
-                                space: Space::L1,
-                                offset: w0 + fp.weights,
-                                bytes: wbytes,
-                            },
-                        ],
-                        writes: Region {
-                            space: Space::L1,
-                            offset: out,
-                            bytes: (c1 - c0) * (o1 - o0) * g.output[2] * g.out_bytes,
+                    b.kernel(
+                        li,
+                        KernelTile {
+                            rows: (o0, o1),
+                            channels: (c0, c1),
+                            in_channels: (0, k),
+                            in_rows: (o0, o1),
+                            first: true,
+                            last: true,
+                            input: mid,
+                            input2: None,
+                            weights: w1,
+                            output: out,
+                            acc: None,
                         },
-                    });
+                        vec![l1(mid, mid_bytes), l1(w1, wbytes)],
+                        l1(out, (c1 - c0) * (o1 - o0) * ow * g.out_bytes),
+                    );
                     b.store(
                         l.output,
                         (c0, c1),
@@ -438,7 +596,6 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                 }
                 slot ^= 1;
             }
-            flash += dw_consts + consts;
             continue;
         }
         if lp.fused_with.is_some() {
@@ -447,14 +604,9 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
         let Some(t) = lp.tile else { continue };
         let fp: Footprint = super::tile::footprint(g, &t);
         let (in0, out0, w0) = (0, 2 * fp.input, 2 * fp.input + 2 * fp.output);
+        let acc = (fp.acc > 0).then_some(w0 + fp.weight_buffers * fp.weights);
         let (sin, sout, sw) = (0, 2 * fp.input, 2 * fp.input + 2 * fp.output);
-        let n_r = oh.div_ceil(t.rows);
-        let n_c = oc.div_ceil(t.channels);
-        let n_k = if g.channelwise {
-            1
-        } else {
-            ic.div_ceil(t.in_channels)
-        };
+        let (n_r, n_c, n_k) = super::tile::counts(g, &t);
         let mut tiles: Vec<(usize, usize, usize)> = Vec::new();
         match t.order {
             Order::ChannelsOuter => {
@@ -478,7 +630,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
         }
         let mut loaded_w: Option<(usize, usize)> = None;
         let mut loaded_in: Option<(usize, usize, usize)> = None;
-        let (mut in_bytes, mut w_bytes) = (0usize, 0usize);
+        let (mut in_bytes, mut x_bytes, mut w_bytes) = (0usize, 0usize, 0usize);
         let (mut in_slot, mut out_slot, mut w_slot) = (1usize, 1usize, 1usize);
         for (r, c, k) in tiles {
             let (o0, o1) = (r * t.rows, ((r + 1) * t.rows).min(oh));
@@ -498,12 +650,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                         b.load(s, (c0, c1), (0, 1), wl1, sw + w_slot * fp.weights)
                     }
                     _ => {
-                        b.constants(
-                            flash + c0 * per_channel,
-                            wbytes,
-                            wl1,
-                            sw + w_slot * fp.weights,
-                        );
+                        b.constants((li, (c0, c1), (k0, k1)), wbytes, wl1, sw + w_slot * fp.weights);
                         wbytes
                     }
                 };
@@ -515,18 +662,19 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
             } else {
                 (r, c, k)
             };
+            let (i0, i1) = input_rows(g, pad_top(&l.op), o0, o1);
             if loaded_in != Some(need_in) {
                 in_slot ^= 1;
-                let (i0, i1) = input_rows(g, pad_top(&l.op), o0, o1);
-                let l1 = in0 + in_slot * fp.input;
-                in_bytes = b.load(x, (k0, k1), (i0, i1), l1, sin + in_slot * fp.input);
+                let at = in0 + in_slot * fp.input;
+                x_bytes = b.load(x, (k0, k1), (i0, i1), at, sin + in_slot * fp.input);
+                in_bytes = x_bytes;
                 if let Some(s) = side.filter(|_| g.params_per_channel == 0) {
                     in_bytes += b.load(
                         s,
                         (k0, k1),
                         (i0, i1),
-                        l1 + in_bytes,
-                        sin + in_slot * fp.input + in_bytes,
+                        at + x_bytes,
+                        sin + in_slot * fp.input + x_bytes,
                     );
                 }
                 loaded_in = Some(need_in);
@@ -534,27 +682,32 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
             if k == 0 {
                 out_slot ^= 1;
             }
+            let input = in0 + in_slot * fp.input;
             let out = out0 + out_slot * fp.output;
-            b.steps.push(Step::Kernel {
-                layer: li,
-                reads: vec![
-                    Region {
-                        space: Space::L1,
-                        offset: in0 + in_slot * fp.input,
-                        bytes: in_bytes,
-                    },
-                    Region {
-                        space: Space::L1,
-                        offset: w0 + w_slot * fp.weights,
-                        bytes: w_bytes,
-                    },
-                ],
-                writes: Region {
-                    space: Space::L1,
-                    offset: out,
-                    bytes: (c1 - c0) * (o1 - o0) * g.output[2] * g.out_bytes,
+            let weights = w0 + w_slot * fp.weights;
+            let out_bytes = (c1 - c0) * (o1 - o0) * ow * g.out_bytes;
+            // the accumulators are scratch that only this layer's kernels touch
+            let reads = vec![l1(input, in_bytes), l1(weights, w_bytes)];
+            b.kernel(
+                li,
+                KernelTile {
+                    rows: (o0, o1),
+                    channels: (c0, c1),
+                    in_channels: (k0, k1),
+                    in_rows: (i0, i1),
+                    first: k == 0,
+                    last: k + 1 == n_k,
+                    input,
+                    input2: side
+                        .filter(|_| g.params_per_channel == 0)
+                        .map(|_| input + x_bytes),
+                    weights,
+                    output: out,
+                    acc,
                 },
-            });
+                reads,
+                l1(out, out_bytes),
+            );
             if k + 1 == n_k {
                 b.store(
                     l.output,
@@ -565,14 +718,12 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                 );
             }
         }
-        if side.is_none() || g.params_per_channel == 0 {
-            flash += consts;
-        }
     }
     Schedule {
         steps: b.steps,
         layer_start,
-        flash_bytes: flash,
+        flash_bytes: b.flash,
+        blocks: b.blocks,
     }
 }
 
@@ -641,12 +792,25 @@ pub fn check(q: &QGraph, plan: &Plan, s: &Schedule) -> Vec<String> {
                 from,
                 to,
                 moved,
+                strides,
                 tensor,
                 store,
                 ..
             } => {
                 if let Some(e) = outside(from).or_else(|| outside(to)) {
                     errors.push(e);
+                    continue;
+                }
+                // the layout must cover exactly the ranges it names
+                let span = |stride: usize| {
+                    strides.chunks.saturating_sub(1) * stride + strides.chunk
+                };
+                if strides.chunks * strides.chunk != *moved
+                    || span(strides.from_stride) != from.bytes
+                    || span(strides.to_stride) != to.bytes
+                    || strides.chunk > strides.from_stride.min(strides.to_stride)
+                {
+                    errors.push(format!("step {n}: transfer layout {strides:?} does not match its ranges"));
                     continue;
                 }
                 for (r, reading) in [(from, true), (to, false)] {

@@ -1,0 +1,313 @@
+//! `nfc verify`: builds the generated host program with the machine's C compiler, runs it on
+//! every sample and compares its integer outputs (and, with `--layers`, every dumped intermediate
+//! tensor) with the integer interpreter, bit for bit; then reports accuracy against the float model.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, bail};
+
+use crate::io;
+use crate::quant::{QGraph, interp};
+
+/// What `nfc verify` is asked to do.
+pub struct VerifyArgs<'a> {
+    /// the build directory
+    pub build: &'a Path,
+    /// a sample folder or a folder of them
+    pub inputs: &'a Path,
+    /// compare intermediate tensors too
+    pub layers: bool,
+    /// the C compiler
+    pub cc: String,
+    /// extra C flags
+    pub extra_cflags: &'a str,
+}
+
+/// The network name of a build: the prefix of its `<name>_L3_Flash_Const.dat`.
+pub fn network_name(build: &Path) -> anyhow::Result<String> {
+    let mut names: Vec<String> = std::fs::read_dir(build)
+        .with_context(|| format!("reading {}", build.display()))?
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter_map(|f| f.strip_suffix("_L3_Flash_Const.dat").map(String::from))
+        .collect();
+    names.sort();
+    match names.as_slice() {
+        [one] => Ok(one.clone()),
+        [] => bail!(
+            "{}: no generated C (no *_L3_Flash_Const.dat); compile it with this nfc",
+            build.display()
+        ),
+        _ => bail!(
+            "{}: several networks ({}); give each its own build directory",
+            build.display(),
+            names.join(", ")
+        ),
+    }
+}
+
+/// Runs `make -C build TARGET` with the compiler and flags; the compiler's output on failure.
+pub fn make(build: &Path, target: &str, cc: &str, extra_cflags: &str) -> anyhow::Result<()> {
+    let out = Command::new("make")
+        .arg("-B")
+        .arg("-s")
+        .arg("-C")
+        .arg(build)
+        .arg(target)
+        .arg(format!("CC={cc}"))
+        .arg(format!("EXTRA_CFLAGS={extra_cflags}"))
+        .output()
+        .context("running make (is it installed?)")?;
+    if !out.status.success() {
+        bail!(
+            "building the host program failed (make -C {} {target}):\n{}{}",
+            build.display(),
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Ok(())
+}
+
+/// The sample folders of `dir`: its sub-folders, or `dir` itself when it holds the inputs.
+fn sample_dirs(dir: &Path, first_input: &str) -> anyhow::Result<Vec<PathBuf>> {
+    if io::sample_file(dir, first_input).is_ok() {
+        return Ok(vec![dir.to_path_buf()]);
+    }
+    let mut subdirs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    subdirs.sort();
+    if subdirs.is_empty() {
+        bail!(
+            "{}: no samples (expected {first_input}.pgm or .npy, or sub-folders holding them)",
+            dir.display()
+        );
+    }
+    Ok(subdirs)
+}
+
+/// Integer codes from a .npy the host program wrote.
+fn read_codes(path: &Path) -> anyhow::Result<Vec<i32>> {
+    let t = io::npy::read(path)?;
+    Ok(t.to_f32_vec().iter().map(|&v| v as i32).collect())
+}
+
+/// Codes of a raw dump (`<tensor>.bin`) of a tensor of type `q`.
+fn read_dump(path: &Path, q: crate::quant::QType) -> anyhow::Result<Vec<i32>> {
+    let b = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(match q {
+        crate::quant::QType::I8 => b.iter().map(|&v| v as i8 as i32).collect(),
+        crate::quant::QType::U8 => b.iter().map(|&v| v as i32).collect(),
+        crate::quant::QType::I16 => b
+            .chunks_exact(2)
+            .map(|c| i16::from_le_bytes([c[0], c[1]]) as i32)
+            .collect(),
+    })
+}
+
+/// The first index where two code vectors differ, with both values.
+fn first_difference(got: &[i32], want: &[i32]) -> Option<(usize, i32, i32)> {
+    if got.len() != want.len() {
+        return Some((got.len().min(want.len()), -1, -1));
+    }
+    got.iter()
+        .zip(want)
+        .position(|(a, b)| a != b)
+        .map(|i| (i, got[i], want[i]))
+}
+
+fn sqnr(reference: &[f32], test: &[f32]) -> f64 {
+    let (mut s, mut n) = (0f64, 0f64);
+    for (&a, &b) in reference.iter().zip(test) {
+        s += (a as f64).powi(2);
+        n += (a as f64 - b as f64).powi(2);
+    }
+    if n == 0.0 {
+        f64::INFINITY
+    } else {
+        10.0 * (s / n).log10()
+    }
+}
+
+/// Runs the verify command.
+pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
+    let q = QGraph::load(&super::compile::build_model_file(a.build))?;
+    let name = network_name(a.build)?;
+    make(a.build, "host", &a.cc, a.extra_cflags)?;
+    if a.layers {
+        make(a.build, "host-debug", &a.cc, a.extra_cflags)?;
+    }
+    let norm = q.input_norm.unwrap_or_default();
+    let names: Vec<String> = q.inputs.iter().map(|&i| q.tensors[i].name.clone()).collect();
+    let samples = sample_dirs(a.inputs, names.first().map_or("", |s| s.as_str()))?;
+    // the float model, when it is still where it was compiled from
+    let source = Path::new(&q.source);
+    let float = source
+        .is_file()
+        .then(|| crate::load_model(source, &Default::default()))
+        .transpose()
+        .ok()
+        .flatten();
+    let work = std::env::temp_dir().join(format!("nfc-verify-{}", std::process::id()));
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let run_dir = std::fs::canonicalize(a.build)?;
+    println!(
+        "verify {} ({name}): host build with {} -std=c99 -Wall -Wextra -Werror -O2 {}; {} samples",
+        a.build.display(),
+        a.cc,
+        a.extra_cflags,
+        samples.len()
+    );
+    let mut failures = 0;
+    let (mut sq, mut epe_f, mut epe_q) = (Vec::new(), Vec::new(), Vec::new());
+    for dir in &samples {
+        let label = dir.file_name().map_or(dir.display().to_string(), |f| f.to_string_lossy().into());
+        let tensors = q
+            .inputs
+            .iter()
+            .zip(&names)
+            .map(|(&i, n)| io::read_input(&io::sample_file(dir, n)?, &q.tensors[i].shape, norm))
+            .collect::<crate::Result<Vec<_>>>()?;
+        let codes = q
+            .inputs
+            .iter()
+            .enumerate()
+            .map(|(k, _)| interp::quantize_input(&q, k, &tensors[k]))
+            .collect::<crate::Result<Vec<_>>>()?;
+        let mut observed: Vec<Option<Vec<i32>>> = vec![None; q.tensors.len()];
+        let want = interp::run_codes(&q, codes, |t, y| observed[t] = Some(y.to_vec()))?;
+        let out = if q.outputs.len() == 1 {
+            work.join("out.npy")
+        } else {
+            work.join("out")
+        };
+        if q.outputs.len() > 1 {
+            std::fs::create_dir_all(&out)?;
+        }
+        let run = |program: &str, extra: &[&str]| -> anyhow::Result<()> {
+            let o = Command::new(run_dir.join("host").join(program))
+                .arg(dir)
+                .arg(&out)
+                .arg("--raw")
+                .args(extra)
+                .output()
+                .with_context(|| format!("running {}/host/{program}", a.build.display()))?;
+            if !o.status.success() {
+                bail!(
+                    "{}/host/{program} failed on {}:\n{}{}",
+                    a.build.display(),
+                    dir.display(),
+                    String::from_utf8_lossy(&o.stdout),
+                    String::from_utf8_lossy(&o.stderr)
+                );
+            }
+            Ok(())
+        };
+        run("run", &[])?;
+        let mut exact = true;
+        let mut line = String::new();
+        for (k, &o) in q.outputs.iter().enumerate() {
+            let path = if q.outputs.len() == 1 {
+                out.clone()
+            } else {
+                out.join(format!("{}.npy", crate::emit::c_ident(&q.tensors[o].name)))
+            };
+            let got = read_codes(&path)?;
+            if let Some((i, g, w)) = first_difference(&got, &want[k]) {
+                exact = false;
+                line.push_str(&format!(
+                    " output '{}' differs at index {i}: C {g}, interpreter {w};",
+                    q.tensors[o].name
+                ));
+            }
+        }
+        if a.layers {
+            let dump = work.join("dump");
+            let _ = std::fs::remove_dir_all(&dump);
+            std::fs::create_dir_all(&dump)?;
+            run("run-debug", &["--dump", dump.to_str().unwrap_or(".")])?;
+            let (mut compared, mut first_bad) = (0, None);
+            for (li, l) in q.layers.iter().enumerate() {
+                let f = dump.join(format!("{}.bin", l.output));
+                if !f.is_file() {
+                    continue;
+                }
+                compared += 1;
+                let got = read_dump(&f, q.tensors[l.output].qtype)?;
+                let want = observed[l.output].as_deref().unwrap_or(&[]);
+                if first_bad.is_none()
+                    && let Some(d) = first_difference(&got, want)
+                {
+                    first_bad = Some((li, d));
+                }
+            }
+            match first_bad {
+                Some((li, (i, g, w))) => {
+                    exact = false;
+                    line.push_str(&format!(
+                        " first differing layer {li} '{}' ({}) at index {i}: C {g}, interpreter {w};",
+                        q.layers[li].name,
+                        q.layers[li].op.name()
+                    ));
+                }
+                None => line.push_str(&format!(" {compared} intermediate tensors exact;")),
+            }
+        }
+        if !exact {
+            failures += 1;
+        }
+        let mut figures = String::new();
+        if let Some(g) = &float {
+            let f = crate::interp::run(g, &tensors)?;
+            let deq = interp::dequantize(&q, q.outputs[0], &want[0]);
+            let s = sqnr(&f[0].to_f32_vec(), &deq.to_f32_vec());
+            sq.push(s);
+            figures.push_str(&format!(" SQNR {s:.2} dB vs float;"));
+            let gt = dir.join("flow_gt.flo");
+            if gt.is_file() && deq.shape.len() == 4 && deq.shape[1] == 2 {
+                let truth = crate::report::flow::read_flo(&gt)?;
+                let ef = crate::report::flow::epe(
+                    &crate::report::flow::to_pixels(&f[0], truth.width, truth.height)?,
+                    &truth,
+                )?;
+                let eq = crate::report::flow::epe(
+                    &crate::report::flow::to_pixels(&deq, truth.width, truth.height)?,
+                    &truth,
+                )?;
+                epe_f.push(ef);
+                epe_q.push(eq);
+                figures.push_str(&format!(" EPE {eq:.3} px (float {ef:.3} px);"));
+            }
+        }
+        println!(
+            "{label:<16} {}{line}{figures}",
+            if exact { "exact" } else { "DIFFERS" }
+        );
+    }
+    let _ = std::fs::remove_dir_all(&work);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    if !sq.is_empty() {
+        print!("mean SQNR {:.2} dB against the float model", mean(&sq));
+        if !epe_q.is_empty() {
+            print!(
+                ", mean EPE {:.3} px (float model {:.3} px)",
+                mean(&epe_q),
+                mean(&epe_f)
+            );
+        }
+        println!();
+    } else {
+        println!("(float model {} not found: no accuracy figures)", q.source);
+    }
+    if failures > 0 {
+        bail!(
+            "{failures} of {} samples differ from the integer interpreter",
+            samples.len()
+        );
+    }
+    println!("all {} samples bit-exact with the integer interpreter", samples.len());
+    Ok(())
+}

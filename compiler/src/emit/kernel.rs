@@ -1,0 +1,312 @@
+//! The constants of one layer's kernel function, as the template prints them: geometry, types,
+//! clamps, multipliers, tables. Every number the C uses comes from here (and so from the
+//! quantized graph and the plan); the template only loops and prints.
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::ir::numel;
+use crate::quant::interp::resize_taps;
+use crate::quant::qgraph::{QGraph, QLayer, QOp, QType};
+
+/// A tensor element type as the kernel helpers name it (`nfc_ld_i8`, ...).
+#[derive(Clone, Debug, Serialize)]
+pub struct ElemType {
+    /// helper suffix: i8, u8, i16
+    pub t: &'static str,
+    /// smallest code
+    pub min: i32,
+    /// largest code
+    pub max: i32,
+}
+
+impl From<QType> for ElemType {
+    fn from(q: QType) -> ElemType {
+        ElemType {
+            t: match q {
+                QType::I8 => "i8",
+                QType::U8 => "u8",
+                QType::I16 => "i16",
+            },
+            min: q.min(),
+            max: q.max(),
+        }
+    }
+}
+
+/// Everything a layer's kernel needs; fields an operator does not use are zero or empty.
+#[derive(Clone, Debug, Serialize)]
+pub struct KernelCtx {
+    /// layer index
+    pub index: usize,
+    /// layer name, safe inside a C comment
+    pub name: String,
+    /// operator name for the comment
+    pub op: String,
+    /// template kind: conv, pool, gap, resize, lut, clamp, requant, mul, add, none
+    pub kind: &'static str,
+    /// input element type
+    pub x: ElemType,
+    /// output element type
+    pub y: ElemType,
+    /// second operand element type (mul/add), else the input's
+    pub b: ElemType,
+    /// input width and height
+    pub w: usize,
+    /// input height
+    pub h: usize,
+    /// output width
+    pub ow: usize,
+    /// kernel height, width, and their product
+    pub kh: usize,
+    /// kernel width
+    pub kw: usize,
+    /// kh * kw
+    pub kk: usize,
+    /// strides
+    pub sy: usize,
+    /// stride along W
+    pub sx: usize,
+    /// dilations
+    pub dy: usize,
+    /// dilation along W
+    pub dx: usize,
+    /// pads: top, left, bottom, right
+    pub pt: usize,
+    /// left pad
+    pub pl: usize,
+    /// bottom pad
+    pub pb: usize,
+    /// right pad
+    pub pr: usize,
+    /// conv: one input channel per output channel (depthwise)
+    pub channelwise: bool,
+    /// conv: 1x1, stride 1, no padding, int8 input (uses the 4-way dot product)
+    pub dot4: bool,
+    /// max pool (else average)
+    pub max: bool,
+    /// average pool divides by the padded window
+    pub count_include_pad: bool,
+    /// output clamp
+    pub lo: i32,
+    /// output clamp upper bound
+    pub hi: i32,
+    /// one multiplier and shift (gap, requant, mul), or the per-count tables (avg pool)
+    pub mult: Vec<i32>,
+    /// shifts matching `mult`
+    pub shift: Vec<u32>,
+    /// add: factors and shift
+    pub a_mul: i32,
+    /// add: factor of the second operand
+    pub b_mul: i32,
+    /// add: common shift
+    pub add_shift: u32,
+    /// mul/add second operand: "full" (same shape, next to the input), "channel" (one per
+    /// channel, with the constants) or "scalar" (one constant)
+    pub side: &'static str,
+    /// the scalar second operand
+    pub scalar: i32,
+    /// lut: the table, indexed by code - x.min
+    pub table: Vec<i32>,
+    /// resize: per output row (y0, y1, weight of y1), per output column likewise
+    pub taps_y: Vec<[i64; 3]>,
+    /// resize taps along W
+    pub taps_x: Vec<[i64; 3]>,
+}
+
+fn comment_safe(s: &str) -> String {
+    s.replace("*/", "* /").replace(['\n', '\r'], " ")
+}
+
+/// The kernel constants of layer `index`; an error names a layer form the emitter does not cover.
+pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
+    let l: &QLayer = &q.layers[index];
+    let x = &q.tensors[l.inputs[0]];
+    let y = &q.tensors[l.output];
+    let fail = |msg: &str| Error::Codegen {
+        file: file.to_string(),
+        layer: l.name.clone(),
+        op: l.op.name().to_string(),
+        msg: msg.to_string(),
+    };
+    let dims = |s: &[usize]| -> [usize; 3] {
+        match *s {
+            [1, c, h, w] => [c, h, w],
+            [1, c] => [c, 1, 1],
+            _ => [0, 0, 0],
+        }
+    };
+    let ([_, h, w], [_, _, ow]) = (dims(&x.shape), dims(&y.shape));
+    let mut k = KernelCtx {
+        index,
+        name: comment_safe(&l.name),
+        op: l.op.name().to_string(),
+        kind: "none",
+        x: x.qtype.into(),
+        y: y.qtype.into(),
+        b: x.qtype.into(),
+        w,
+        h,
+        ow,
+        kh: 1,
+        kw: 1,
+        kk: 1,
+        sy: 1,
+        sx: 1,
+        dy: 1,
+        dx: 1,
+        pt: 0,
+        pl: 0,
+        pb: 0,
+        pr: 0,
+        channelwise: false,
+        dot4: false,
+        max: false,
+        count_include_pad: false,
+        lo: y.qtype.min(),
+        hi: y.qtype.max(),
+        mult: vec![],
+        shift: vec![],
+        a_mul: 0,
+        b_mul: 0,
+        add_shift: 1,
+        side: "none",
+        scalar: 0,
+        table: vec![],
+        taps_y: vec![],
+        taps_x: vec![],
+    };
+    if matches!(l.op, QOp::Concat { .. } | QOp::Reshape) {
+        return Ok(k);
+    }
+    if x.shape.first() != Some(&1) || y.shape.first() != Some(&1) || dims(&x.shape)[0] == 0 {
+        return Err(fail("supports batch 1 with NCHW (or [1, C]) tensors only"));
+    }
+    let mut window = |win: &crate::ir::Window, kh: usize, kw: usize| {
+        k.kh = kh;
+        k.kw = kw;
+        k.kk = kh * kw;
+        [k.sy, k.sx] = win.strides;
+        [k.dy, k.dx] = win.dilations;
+        [k.pt, k.pl, k.pb, k.pr] = win.pads;
+    };
+    match &l.op {
+        QOp::Conv {
+            window: win,
+            group,
+            weight_shape,
+            clamp,
+            ..
+        } => {
+            let [m, cg, kh, kw] = *weight_shape;
+            window(win, kh, kw);
+            let depthwise = *group == m && cg == 1 && *group == dims(&x.shape)[0];
+            if *group != 1 && !depthwise {
+                return Err(fail("supports dense and depthwise convolutions, not other groupings"));
+            }
+            k.kind = "conv";
+            k.channelwise = depthwise;
+            k.dot4 = !depthwise
+                && kh == 1
+                && kw == 1
+                && win.strides == [1, 1]
+                && win.pads == [0; 4]
+                && x.qtype == QType::I8;
+            // the per-channel bias, multiplier and shift live in the weight image
+            [k.lo, k.hi] = *clamp;
+        }
+        QOp::AvgPool {
+            window: win,
+            count_include_pad,
+            requant,
+        } => {
+            window(win, win.kernel[0], win.kernel[1]);
+            k.kind = "pool";
+            k.count_include_pad = *count_include_pad;
+            k.mult = requant.iter().map(|r| r.multiplier).collect();
+            k.shift = requant.iter().map(|r| r.shift).collect();
+        }
+        QOp::MaxPool { window: win } => {
+            window(win, win.kernel[0], win.kernel[1]);
+            k.kind = "pool";
+            k.max = true;
+        }
+        QOp::GlobalAvgPool { requant, clamp } => {
+            k.kind = "gap";
+            k.mult = vec![requant.multiplier];
+            k.shift = vec![requant.shift];
+            [k.lo, k.hi] = *clamp;
+        }
+        QOp::Resize {
+            mode,
+            coord,
+            nearest,
+            scales,
+        } => {
+            let [_, oh, ow] = dims(&y.shape);
+            let taps = |s: f32, n_in: usize, n_out: usize| -> Vec<[i64; 3]> {
+                resize_taps(*mode, *coord, *nearest, s, n_in, n_out)
+                    .into_iter()
+                    .map(|(a, b, w)| [a as i64, b as i64, w as i64])
+                    .collect()
+            };
+            if scales.len() != 4 || dims(&x.shape)[0] != dims(&y.shape)[0] {
+                return Err(fail("supports spatial resizing of NCHW tensors only"));
+            }
+            k.kind = "resize";
+            k.taps_y = taps(scales[2], h, oh);
+            k.taps_x = taps(scales[3], w, ow);
+        }
+        QOp::Lut { table, .. } => {
+            k.kind = "lut";
+            k.table = table.clone();
+        }
+        QOp::Clamp { clamp } => {
+            k.kind = "clamp";
+            [k.lo, k.hi] = *clamp;
+        }
+        QOp::Requantize { requant, clamp } => {
+            k.kind = "requant";
+            k.mult = vec![requant.multiplier];
+            k.shift = vec![requant.shift];
+            [k.lo, k.hi] = *clamp;
+        }
+        QOp::Mul { clamp, .. } | QOp::Add { clamp, .. } => {
+            let b = &q.tensors[l.inputs[1]];
+            k.b = b.qtype.into();
+            [k.lo, k.hi] = *clamp;
+            if x.shape != y.shape {
+                return Err(fail("needs the first operand to have the output's shape"));
+            }
+            let c = dims(&y.shape)[0];
+            k.side = if b.shape == y.shape && b.data.is_none() {
+                "full"
+            } else if b.shape.len() == 4 && b.shape[..2] == [1, c] && b.shape[2..] == [1, 1] {
+                "channel"
+            } else if numel(&b.shape) == 1 && b.data.is_some() {
+                k.scalar = b.data.as_ref().map_or(0, |d| d[0]);
+                "scalar"
+            } else {
+                return Err(fail(
+                    "supports a second operand of the output's shape, one value per channel, or one constant",
+                ));
+            };
+            match &l.op {
+                QOp::Add { rescale, .. } => {
+                    k.kind = "add";
+                    k.a_mul = rescale.a_mul;
+                    k.b_mul = rescale.b_mul;
+                    k.add_shift = rescale.shift;
+                }
+                QOp::Mul { requant, .. } => {
+                    k.kind = "mul";
+                    k.mult = vec![requant.multiplier];
+                    k.shift = vec![requant.shift];
+                }
+                _ => {}
+            }
+        }
+        QOp::Concat { .. } | QOp::Reshape => {}
+    }
+    Ok(k)
+}

@@ -1,0 +1,379 @@
+//! The C emitter: turns a quantized graph, its plan and its schedule into a build directory a
+//! user can compile. It makes no decisions: every tile, offset, stride, shift and multiplier comes
+//! from the plan, the schedule or the quantized graph; this module only gathers them into the
+//! templates' context, and the templates (in `templates/`) only loop and print.
+//!
+//! Files: `<name>.h` (API and every memory size), `<name>.c` (kernels, schedule table, entry
+//! points), `<name>_L3_Flash_Const.dat` (the weight image), `host_main.c`, `Makefile`, `README.md`
+//! and the runtime sources under `runtime/`.
+
+pub mod image;
+pub mod kernel;
+
+use minijinja::{Environment, UndefinedBehavior};
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::plan::schedule::{Engine, Schedule, Space, Step};
+use crate::plan::{Plan, TensorHome};
+use crate::quant::qgraph::QGraph;
+
+/// The templates, compiled into nfc so a build never depends on files next to the binary.
+const TEMPLATES: &[(&str, &str)] = &[
+    ("network.h", include_str!("../../../templates/network.h.j2")),
+    ("network.c", include_str!("../../../templates/network.c.j2")),
+    ("kernels.c", include_str!("../../../templates/kernels.c.j2")),
+    ("host_main.c", include_str!("../../../templates/host_main.c.j2")),
+    ("gap8_main.c", include_str!("../../../templates/gap8_main.c.j2")),
+    ("Makefile", include_str!("../../../templates/Makefile.j2")),
+    ("gap8.mk", include_str!("../../../templates/gap8.mk.j2")),
+    ("README.md", include_str!("../../../templates/README.md.j2")),
+];
+
+/// The runtime sources copied into every build, by their path under `runtime/`.
+pub const RUNTIME: &[(&str, &str)] = &[
+    ("nfc_runtime.h", include_str!("../../../runtime-c/nfc_runtime.h")),
+    ("nfc_kernels.h", include_str!("../../../runtime-c/nfc_kernels.h")),
+    ("nfc_exec.c", include_str!("../../../runtime-c/nfc_exec.c")),
+    ("host/nfc_host.c", include_str!("../../../runtime-c/host/nfc_host.c")),
+    ("host/nfc_io.h", include_str!("../../../runtime-c/host/nfc_io.h")),
+    ("host/nfc_io.c", include_str!("../../../runtime-c/host/nfc_io.c")),
+    ("gap8/nfc_gap8.c", include_str!("../../../runtime-c/gap8/nfc_gap8.c")),
+];
+
+/// A graph input or output as the API sees it.
+#[derive(Debug, Serialize)]
+struct IoCtx {
+    /// C identifier
+    ident: String,
+    /// the tensor name
+    name: String,
+    /// C element type
+    ctype: &'static str,
+    /// helper suffix (i8, u8, i16)
+    t: &'static str,
+    /// element count
+    elements: usize,
+    /// bytes
+    bytes: usize,
+    /// shape, for the .npy header
+    shape: Vec<usize>,
+    /// real value of one code, printed exactly
+    scale: String,
+    /// code range
+    min: i32,
+    /// code range
+    max: i32,
+}
+
+/// One line of the step table, already in C initializer form.
+#[derive(Debug, Serialize)]
+struct StepCtx {
+    /// the initializer
+    init: String,
+}
+
+/// A dumpable layer output.
+#[derive(Debug, Serialize)]
+struct DumpCtx {
+    layer: usize,
+    tensor: usize,
+    space: usize,
+    offset: usize,
+    bytes: usize,
+}
+
+/// Sizes stated in the header.
+#[derive(Debug, Serialize)]
+struct Sizes {
+    l1_budget: usize,
+    l2_budget: usize,
+    l3_budget: usize,
+    l1_used: usize,
+    l2_arena: usize,
+    l2_staging: usize,
+    l2_used: usize,
+    l3_used: usize,
+    flash: usize,
+    io: usize,
+    steps: usize,
+    tables: usize,
+}
+
+#[derive(Debug, Serialize)]
+struct Context {
+    name: String,
+    upper: String,
+    source: String,
+    cost_model: String,
+    sizes: Sizes,
+    inputs: Vec<IoCtx>,
+    outputs: Vec<IoCtx>,
+    kernels: Vec<kernel::KernelCtx>,
+    layer_names: Vec<String>,
+    layer_start: Vec<usize>,
+    steps: Vec<StepCtx>,
+    dumps: Vec<DumpCtx>,
+    norm_mean: String,
+    norm_scale: String,
+    cycles_est: String,
+    macs: u64,
+}
+
+/// A C identifier from a name: letters, digits and `_`, not starting with a digit.
+pub fn c_ident(s: &str) -> String {
+    let mut out: String = s
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '_' })
+        .collect();
+    if out.is_empty() || out.starts_with(|c: char| c.is_ascii_digit()) {
+        out.insert(0, 'n');
+    }
+    out
+}
+
+/// A double as a C literal that reads back as exactly the same value.
+fn c_double(v: f64) -> String {
+    let s = format!("{v:e}");
+    if v.is_finite() { s } else { "0.0".into() }
+}
+
+/// An f32 as a C float literal that reads back as exactly the same value.
+fn c_float(v: f32) -> String {
+    format!("{:e}f", v)
+}
+
+fn space_index(s: Space) -> usize {
+    match s {
+        Space::L1 => 0,
+        Space::L2 => 1,
+        Space::L3 => 2,
+        Space::Flash => 3,
+        Space::Caller(n) => 4 + n,
+    }
+}
+
+fn step_init(s: &Step) -> String {
+    match s {
+        Step::Dma {
+            engine,
+            from,
+            to,
+            strides,
+            ..
+        } => {
+            let e = match engine {
+                Engine::Cluster => "NFC_CLUSTER_DMA",
+                Engine::Micro => "NFC_MICRO_DMA",
+            };
+            format!(
+                "{{NFC_STEP_DMA, 0, {{.dma = {{{e}, {}, {}, {}, {}, {}, {}, {}, {}}}}}}}",
+                space_index(from.space),
+                space_index(to.space),
+                from.offset,
+                to.offset,
+                strides.chunks,
+                strides.chunk,
+                strides.from_stride,
+                strides.to_stride
+            )
+        }
+        Step::Kernel { layer, tile: t, .. } => format!(
+            "{{NFC_STEP_KERNEL, {layer}, {{.tile = {{{}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}}}}}}}",
+            t.rows.0,
+            t.rows.1,
+            t.channels.0,
+            t.channels.1,
+            t.in_channels.0,
+            t.in_channels.1,
+            t.in_rows.0,
+            t.in_rows.1,
+            t.first as u8,
+            t.last as u8,
+            t.input,
+            t.input2.unwrap_or(0),
+            t.weights,
+            t.output,
+            t.acc.unwrap_or(0)
+        ),
+    }
+}
+
+fn io_ctx(q: &QGraph, t: usize) -> IoCtx {
+    let qt = &q.tensors[t];
+    let k: kernel::ElemType = qt.qtype.into();
+    let elements = crate::ir::numel(&qt.shape);
+    IoCtx {
+        ident: c_ident(&qt.name),
+        name: qt.name.replace(['"', '\\', '\n'], "_"),
+        ctype: qt.qtype.c_type(),
+        t: k.t,
+        elements,
+        bytes: elements * qt.qtype.bytes(),
+        shape: qt.shape.clone(),
+        scale: c_double(qt.scale),
+        min: k.min,
+        max: k.max,
+    }
+}
+
+/// Checks what the kernels assume of the plan, beyond what the schedule checker replays: a
+/// tile's loaded input rows hold every row its output rows read, and tile coordinates fit the
+/// table's 16-bit fields.
+fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &str) -> Result<()> {
+    for st in &s.steps {
+        let Step::Kernel { layer, tile, .. } = st else {
+            continue;
+        };
+        let k = &kernels[*layer];
+        let l = &q.layers[*layer];
+        let fail = |msg: String| Error::Codegen {
+            file: file.to_string(),
+            layer: l.name.clone(),
+            op: l.op.name().to_string(),
+            msg,
+        };
+        let (o0, o1) = tile.rows;
+        let (i0, i1) = tile.in_rows;
+        let needed: Option<(usize, usize)> = match k.kind {
+            "conv" | "pool" => {
+                let rows = (o0..o1).flat_map(|oy| {
+                    (0..k.kh).filter_map(move |ky| {
+                        (oy * k.sy + ky * k.dy).checked_sub(k.pt).filter(|&iy| iy < k.h)
+                    })
+                });
+                rows.clone().min().zip(rows.max())
+            }
+            "resize" => {
+                let taps = &k.taps_y[o0..o1];
+                let lo = taps.iter().map(|t| t[0].min(t[1])).min();
+                let hi = taps.iter().map(|t| t[0].max(t[1])).max();
+                lo.zip(hi).map(|(a, b)| (a as usize, b as usize))
+            }
+            "gap" => Some((0, k.h - 1)),
+            _ => Some((o0, o1 - 1)),
+        };
+        if let Some((lo, hi)) = needed
+            && (lo < i0 || hi >= i1)
+        {
+            return Err(fail(format!(
+                "found a tile whose output rows {o0}..{o1} read input rows {lo}..={hi} but only rows {i0}..{i1} are loaded (internal error, please report)"
+            )));
+        }
+        if [o1, tile.channels.1, tile.in_channels.1, i1]
+            .iter()
+            .any(|&v| v > u16::MAX as usize)
+        {
+            return Err(fail("supports tensors of at most 65535 rows and channels".into()));
+        }
+    }
+    Ok(())
+}
+
+/// The files of a build directory, as (relative path, contents), in a fixed order.
+pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(String, Vec<u8>)>> {
+    let file = q.source.clone();
+    let kernels = (0..q.layers.len())
+        .map(|i| kernel::kernel(q, i, &file))
+        .collect::<Result<Vec<_>>>()?;
+    check_tiles(q, s, &kernels, &file)?;
+    let image = image::image(q, s, &file)?;
+    let mut layer_start = s.layer_start.clone();
+    layer_start.push(s.steps.len());
+    let dumps = q
+        .layers
+        .iter()
+        .enumerate()
+        .filter_map(|(li, l)| {
+            let t = &q.tensors[l.output];
+            let bytes = crate::ir::numel(&t.shape) * t.qtype.bytes();
+            let (space, offset) = match plan.homes[l.output] {
+                TensorHome::L2 { offset } => (1, offset),
+                TensorHome::L3 { offset } => (2, offset),
+                _ => return None,
+            };
+            Some(DumpCtx {
+                layer: li,
+                tensor: l.output,
+                space,
+                offset,
+                bytes,
+            })
+        })
+        .collect();
+    let t = &plan.totals;
+    let b = &plan.target.budgets;
+    let tables: usize = kernels
+        .iter()
+        .map(|k| 4 * (k.table.len() + k.mult.len() + k.shift.len()) + 12 * (k.taps_x.len() + k.taps_y.len()))
+        .sum();
+    let norm = q.input_norm.unwrap_or_default();
+    let ctx = Context {
+        name: name.to_string(),
+        upper: name.to_ascii_uppercase(),
+        source: file.replace("*/", "* /"),
+        cost_model: t.cost_model.clone(),
+        sizes: Sizes {
+            l1_budget: b.l1,
+            l2_budget: b.l2,
+            l3_budget: b.l3,
+            l1_used: t.l1_peak_bytes,
+            l2_arena: t.l2_arena_bytes,
+            l2_staging: t.l2_staging_bytes,
+            l2_used: t.l2_arena_bytes + t.l2_staging_bytes,
+            l3_used: t.l3_bytes,
+            flash: image.len(),
+            io: t.io_bytes,
+            steps: s.steps.len(),
+            tables,
+        },
+        inputs: q.inputs.iter().map(|&i| io_ctx(q, i)).collect(),
+        outputs: q.outputs.iter().map(|&i| io_ctx(q, i)).collect(),
+        layer_names: q
+            .layers
+            .iter()
+            .map(|l| l.name.replace(['"', '\\', '\n', '\r'], "_"))
+            .collect(),
+        kernels,
+        layer_start,
+        steps: s.steps.iter().map(|st| StepCtx { init: step_init(st) }).collect(),
+        dumps,
+        norm_mean: c_float(norm.mean),
+        norm_scale: c_float(norm.scale),
+        cycles_est: format!("{:.0}", t.cycles_est),
+        macs: t.macs,
+    };
+    let mut env = Environment::new();
+    env.set_undefined_behavior(UndefinedBehavior::Strict);
+    env.set_trim_blocks(true);
+    env.set_lstrip_blocks(true);
+    for (n, src) in TEMPLATES {
+        env.add_template(n, src).map_err(template_error)?;
+    }
+    let render = |n: &str| -> Result<Vec<u8>> {
+        env.get_template(n)
+            .and_then(|t| t.render(&ctx))
+            .map(String::into_bytes)
+            .map_err(template_error)
+    };
+    let mut files = vec![
+        (format!("{name}.h"), render("network.h")?),
+        (format!("{name}.c"), render("network.c")?),
+        (format!("{name}_L3_Flash_Const.dat"), image),
+        ("host_main.c".to_string(), render("host_main.c")?),
+        ("gap8_main.c".to_string(), render("gap8_main.c")?),
+        ("Makefile".to_string(), render("Makefile")?),
+        ("gap8.mk".to_string(), render("gap8.mk")?),
+        ("README.md".to_string(), render("README.md")?),
+    ];
+    for (path, src) in RUNTIME {
+        files.push((format!("runtime/{path}"), src.as_bytes().to_vec()));
+    }
+    Ok(files)
+}
+
+fn template_error(e: minijinja::Error) -> Error {
+    Error::Usage(format!(
+        "internal error in the C templates (please report): {e:#}"
+    ))
+}

@@ -1,0 +1,178 @@
+/* GAP8 backend (PMSIS): the schedule runs on the cluster's master core, kernels are forked to the
+ * 8 cores, the cluster DMA moves L2 <-> L1 and the micro-DMA moves HyperRAM <-> L2. The weight
+ * image is copied from the read-only filesystem into HyperRAM once, at construct time; flash
+ * offsets of the schedule are offsets into that copy.
+ *
+ * The application opens the HyperRAM and filesystem devices and hands them over with
+ * nfc_gap8_set_devices() before constructing the network. */
+#include "pmsis.h"
+
+#include "../nfc_runtime.h"
+
+#define MAX_PENDING 16
+
+static struct pi_device *ram_dev, *fs_dev;
+static struct pi_device cluster_dev;
+static uint32_t l3_base, flash_base;
+
+static pi_cl_dma_cmd_t dma_cmds[MAX_PENDING];
+static pi_cl_ram_req_t ram_reqs[MAX_PENDING];
+static int dma_pending, ram_pending;
+
+/** Hands the runtime the application's open HyperRAM and filesystem devices. */
+void nfc_gap8_set_devices(struct pi_device *ram, struct pi_device *fs);
+
+void nfc_gap8_set_devices(struct pi_device *ram, struct pi_device *fs)
+{
+    ram_dev = ram;
+    fs_dev = fs;
+}
+
+int nfc_memory_init(nfc_memory *mem, const nfc_network *net)
+{
+    struct pi_cluster_conf conf;
+    int s;
+    for (s = 0; s < NFC_CALLER; s++) {
+        mem->base[s] = NULL;
+        mem->size[s] = 0;
+    }
+    pi_cluster_conf_init(&conf);
+    pi_open_from_conf(&cluster_dev, &conf);
+    if (pi_cluster_open(&cluster_dev) != 0)
+        return 1;
+    mem->size[NFC_L1] = net->l1_bytes;
+    mem->size[NFC_L2] = net->l2_bytes;
+    mem->size[NFC_L3] = net->l3_bytes;
+    mem->size[NFC_FLASH] = net->flash_bytes;
+    mem->base[NFC_L1] = (uint8_t *)pi_cl_l1_malloc(&cluster_dev, net->l1_bytes);
+    mem->base[NFC_L2] = (uint8_t *)pi_l2_malloc(net->l2_bytes);
+    if (mem->base[NFC_L1] == NULL || mem->base[NFC_L2] == NULL || ram_dev == NULL)
+        return 1;
+    /* L3 and the weight copy are HyperRAM addresses, not CPU pointers */
+    if (pi_ram_alloc(ram_dev, &l3_base, net->l3_bytes + net->flash_bytes) != 0)
+        return 1;
+    flash_base = l3_base + net->l3_bytes;
+    mem->base[NFC_L3] = (uint8_t *)(uintptr_t)l3_base;
+    mem->base[NFC_FLASH] = (uint8_t *)(uintptr_t)flash_base;
+    return 0;
+}
+
+void nfc_memory_free(nfc_memory *mem)
+{
+    if (mem->base[NFC_L1] != NULL)
+        pi_cl_l1_free(&cluster_dev, mem->base[NFC_L1], mem->size[NFC_L1]);
+    if (mem->base[NFC_L2] != NULL)
+        pi_l2_free(mem->base[NFC_L2], mem->size[NFC_L2]);
+    if (ram_dev != NULL && mem->base[NFC_L3] != NULL)
+        pi_ram_free(ram_dev, l3_base, mem->size[NFC_L3] + mem->size[NFC_FLASH]);
+    pi_cluster_close(&cluster_dev);
+}
+
+int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path)
+{
+    /* through the L2 staging area, which is free before the first inference */
+    uint8_t *buf = mem->base[NFC_L2];
+    uint32_t chunk = mem->size[NFC_L2], done = 0;
+    pi_fs_file_t *file;
+    if (fs_dev == NULL || chunk == 0)
+        return 1;
+    file = pi_fs_open(fs_dev, path, 0);
+    if (file == NULL)
+        return 1;
+    while (done < net->flash_bytes) {
+        uint32_t n = net->flash_bytes - done < chunk ? net->flash_bytes - done : chunk;
+        if ((uint32_t)pi_fs_read(file, buf, n) != n) {
+            pi_fs_close(file);
+            return 1;
+        }
+        pi_ram_write(ram_dev, flash_base + done, buf, n);
+        done += n;
+    }
+    pi_fs_close(file);
+    return 0;
+}
+
+void nfc_dma_wait_all(void)
+{
+    int i;
+    for (i = 0; i < dma_pending; i++)
+        pi_cl_dma_cmd_wait(&dma_cmds[i]);
+    for (i = 0; i < ram_pending; i++)
+        pi_cl_ram_copy_wait(&ram_reqs[i]);
+    dma_pending = 0;
+    ram_pending = 0;
+}
+
+void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
+{
+    const uint32_t size = d->chunks * d->chunk;
+    if (dma_pending == MAX_PENDING || ram_pending == MAX_PENDING)
+        nfc_dma_wait_all();
+    if (d->engine == NFC_MICRO_DMA) {
+        /* HyperRAM (L3 or the weight copy) on one side, L2 on the other */
+        const int ext2loc = d->src_space == NFC_L3 || d->src_space == NFC_FLASH;
+        const uint32_t ram = (uint32_t)(uintptr_t)(ext2loc ? src : dst);
+        uint8_t *l2 = ext2loc ? dst : (uint8_t *)(uintptr_t)src;
+        const uint32_t stride = ext2loc ? d->src_stride : d->dst_stride;
+        if (d->chunks == 1)
+            pi_cl_ram_copy(ram_dev, ram, l2, size, ext2loc, &ram_reqs[ram_pending++]);
+        else
+            pi_cl_ram_copy_2d(ram_dev, ram, l2, size, stride, d->chunk, ext2loc,
+                              &ram_reqs[ram_pending++]);
+    } else {
+        /* L2 (or a caller buffer in L2) is the external side, L1 the local one */
+        const int ext2loc = d->dst_space == NFC_L1;
+        const uint32_t ext = (uint32_t)(uintptr_t)(ext2loc ? src : dst);
+        const uint32_t loc = (uint32_t)(uintptr_t)(ext2loc ? dst : src);
+        const uint32_t stride = ext2loc ? d->src_stride : d->dst_stride;
+        const pi_cl_dma_dir_e dir = ext2loc ? PI_CL_DMA_DIR_EXT2LOC : PI_CL_DMA_DIR_LOC2EXT;
+        if (d->chunks == 1)
+            pi_cl_dma_cmd(ext, loc, size, dir, &dma_cmds[dma_pending++]);
+        else
+            pi_cl_dma_cmd_2d(ext, loc, size, stride, d->chunk, dir, &dma_cmds[dma_pending++]);
+    }
+}
+
+void nfc_fork(void (*fn)(void *), void *arg) { pi_cl_team_fork(NFC_CORES, fn, arg); }
+
+int nfc_core_id(void) { return (int)pi_core_id(); }
+
+uint32_t nfc_cycles(void) { return (uint32_t)pi_perf_read(PI_PERF_CYCLES); }
+
+void nfc_fail(const char *what) { printf("nfc runtime: %s\n", what); }
+
+int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer)
+{
+    (void)net;
+    (void)mem;
+    (void)layer;
+    return 0;
+}
+
+typedef struct {
+    const nfc_network *net;
+    nfc_memory *mem;
+    uint8_t *const *io;
+    int rc;
+} run_args;
+
+static void cluster_entry(void *arg)
+{
+    run_args *a = (run_args *)arg;
+    pi_perf_conf(1 << PI_PERF_CYCLES);
+    pi_perf_start();
+    a->rc = nfc_exec(a->net, a->mem, a->io);
+}
+
+int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
+{
+    struct pi_cluster_task task;
+    run_args a;
+    a.net = net;
+    a.mem = mem;
+    a.io = io;
+    a.rc = 0;
+    pi_cluster_task(&task, cluster_entry, &a);
+    pi_cluster_send_task_to_cl(&cluster_dev, &task);
+    return a.rc;
+}

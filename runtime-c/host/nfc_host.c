@@ -1,0 +1,171 @@
+/* Host backend: runs the generated network on a PC, as a model of GAP8's memories.
+ *
+ * L1 and L2 are allocated at exactly the planned sizes (NFC_HOST_L1_BYTES / NFC_HOST_L2_BYTES
+ * override them, to test that a mismatch is caught), each between two runs of guard bytes that are
+ * checked after every layer. DMA is memcpy; the 8 cluster cores run one after another. */
+#define _POSIX_C_SOURCE 200112L /* clock_gettime */
+#include "../nfc_runtime.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#define GUARD_BYTES 64
+#define GUARD_VALUE 0xA5
+
+static int current_core;
+
+static uint8_t *guarded_alloc(uint32_t bytes)
+{
+    uint8_t *p = (uint8_t *)malloc((size_t)bytes + 2 * GUARD_BYTES);
+    if (p == NULL)
+        return NULL;
+    memset(p, GUARD_VALUE, GUARD_BYTES);
+    memset(p + GUARD_BYTES, 0, bytes);
+    memset(p + GUARD_BYTES + bytes, GUARD_VALUE, GUARD_BYTES);
+    return p + GUARD_BYTES;
+}
+
+static void guarded_free(uint8_t *p)
+{
+    if (p != NULL)
+        free(p - GUARD_BYTES);
+}
+
+static int guards_intact(const uint8_t *p, uint32_t bytes)
+{
+    int i;
+    for (i = 0; i < GUARD_BYTES; i++)
+        if (p[-1 - i] != GUARD_VALUE || p[bytes + (uint32_t)i] != GUARD_VALUE)
+            return 0;
+    return 1;
+}
+
+int nfc_memory_init(nfc_memory *mem, const nfc_network *net)
+{
+    int s;
+    memset(mem, 0, sizeof *mem);
+#ifdef NFC_HOST_L1_BYTES
+    mem->size[NFC_L1] = NFC_HOST_L1_BYTES;
+#else
+    mem->size[NFC_L1] = net->l1_bytes;
+#endif
+#ifdef NFC_HOST_L2_BYTES
+    mem->size[NFC_L2] = NFC_HOST_L2_BYTES;
+#else
+    mem->size[NFC_L2] = net->l2_bytes;
+#endif
+    mem->size[NFC_L3] = net->l3_bytes;
+    mem->size[NFC_FLASH] = net->flash_bytes;
+    for (s = 0; s < NFC_CALLER; s++) {
+        mem->base[s] = guarded_alloc(mem->size[s]);
+        if (mem->base[s] == NULL) {
+            nfc_memory_free(mem);
+            return 1;
+        }
+    }
+    return 0;
+}
+
+void nfc_memory_free(nfc_memory *mem)
+{
+    int s;
+    for (s = 0; s < NFC_CALLER; s++) {
+        guarded_free(mem->base[s]);
+        mem->base[s] = NULL;
+    }
+}
+
+int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path)
+{
+    FILE *f = fopen(path, "rb");
+    size_t got;
+    int extra;
+    if (f == NULL) {
+        fprintf(stderr, "nfc: cannot open the weight image %s\n", path);
+        return 1;
+    }
+    got = fread(mem->base[NFC_FLASH], 1, net->flash_bytes, f);
+    extra = fgetc(f);
+    fclose(f);
+    if (got != net->flash_bytes || extra != EOF) {
+        fprintf(stderr, "nfc: %s is not this network's weight image (%u bytes expected)\n", path,
+                (unsigned)net->flash_bytes);
+        return 1;
+    }
+    return 0;
+}
+
+void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
+{
+    uint32_t i;
+    for (i = 0; i < d->chunks; i++)
+        memcpy(dst + (size_t)i * d->dst_stride, src + (size_t)i * d->src_stride, d->chunk);
+}
+
+void nfc_dma_wait_all(void) {}
+
+void nfc_fork(void (*fn)(void *), void *arg)
+{
+    for (current_core = 0; current_core < NFC_CORES; current_core++)
+        fn(arg);
+    current_core = 0;
+}
+
+int nfc_core_id(void) { return current_core; }
+
+uint32_t nfc_cycles(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint32_t)((uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec);
+}
+
+void nfc_fail(const char *what)
+{
+    fprintf(stderr, "nfc runtime: %s\n", what);
+    exit(3);
+}
+
+static void dump(const nfc_network *net, const nfc_memory *mem, const nfc_dump *d)
+{
+    char path[1024];
+    FILE *f;
+    if (d->space >= NFC_CALLER)
+        return; /* caller buffers are the outputs, written by the caller */
+    snprintf(path, sizeof path, "%s/%u.bin", nfc_dump_dir, (unsigned)d->tensor);
+    f = fopen(path, "wb");
+    if (f == NULL || fwrite(mem->base[d->space] + d->offset, 1, d->bytes, f) != d->bytes) {
+        fprintf(stderr, "nfc: cannot write %s (network %s)\n", path, net->name);
+        exit(3);
+    }
+    fclose(f);
+}
+
+int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer)
+{
+    static const char *names[] = {"L1", "L2", "L3", "flash"};
+    uint32_t i;
+    int s;
+    for (s = 0; s < NFC_CALLER; s++) {
+        if (!guards_intact(mem->base[s], mem->size[s])) {
+            char msg[256];
+            snprintf(msg, sizeof msg,
+                     "the guard bytes around %s (%u bytes) were overwritten during layer %u '%s'",
+                     names[s], (unsigned)mem->size[s], (unsigned)layer, net->layer_names[layer]);
+            nfc_fail(msg);
+            return 1;
+        }
+    }
+    if (nfc_dump_dir != NULL)
+        for (i = 0; i < net->n_dumps; i++)
+            if (net->dumps[i].layer == layer)
+                dump(net, mem, &net->dumps[i]);
+    return 0;
+}
+
+int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
+{
+    return nfc_exec(net, mem, io);
+}

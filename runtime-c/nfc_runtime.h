@@ -1,0 +1,130 @@
+/*
+ * nfc runtime: the small C layer the generated network links.
+ *
+ * The generated code describes one inference as data (a table of steps: DMA transfers and
+ * kernel calls, see nfc_step) and per-layer kernel functions. nfc_exec() walks the table. The
+ * memory spaces, the DMA engines and the cluster are provided by a backend chosen at compile time:
+ *
+ *   runtime-c/host/  memcpy DMA, the 8 cluster cores run one after another, L1 and L2 allocated at
+ *                    exactly the planned budgets with guard bytes checked after every layer
+ *   runtime-c/gap8/  PMSIS: pi_cl_dma_cmd_2d, pi_cl_ram_copy_2d, pi_cl_team_fork, performance counters
+ */
+#ifndef NFC_RUNTIME_H
+#define NFC_RUNTIME_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+/** Cores of the GAP8 cluster: every kernel splits its tile between them. */
+#define NFC_CORES 8
+
+/** Memory spaces a step addresses; caller buffer n is NFC_CALLER + n. */
+enum nfc_space { NFC_L1 = 0, NFC_L2 = 1, NFC_L3 = 2, NFC_FLASH = 3, NFC_CALLER = 4 };
+
+/** DMA engines: the cluster DMA moves L2 <-> L1, the micro-DMA moves L3/flash <-> L2. */
+enum nfc_engine { NFC_CLUSTER_DMA = 0, NFC_MICRO_DMA = 1 };
+
+/** Step kinds. */
+enum nfc_step_kind { NFC_STEP_DMA = 0, NFC_STEP_KERNEL = 1 };
+
+/** A transfer: `chunks` runs of `chunk` bytes, the source advancing by src_stride and the
+ *  destination by dst_stride between runs. Offsets are bytes into the named spaces. */
+typedef struct {
+    uint8_t engine, src_space, dst_space;
+    uint32_t src, dst, chunks, chunk, src_stride, dst_stride;
+} nfc_dma;
+
+/** A kernel call on one tile: output rows [o0, o1) and channels [c0, c1), input channels
+ *  [k0, k1) and rows [i0, i1) as loaded, and the L1 offsets of its buffers. */
+typedef struct {
+    uint16_t o0, o1, c0, c1, k0, k1, i0, i1;
+    uint8_t first, last;
+    uint32_t in, in2, w, out, acc;
+} nfc_tile;
+
+/** One step of the schedule. */
+typedef struct {
+    uint8_t kind;
+    uint16_t layer;
+    union {
+        nfc_dma dma;
+        nfc_tile tile;
+    } u;
+} nfc_step;
+
+/** What a kernel function receives (the same for every core). */
+typedef struct {
+    const nfc_tile *tile;
+    uint8_t *l1;
+} nfc_call;
+
+/** A layer output the debug build can dump after its layer: bytes at an offset of a space. */
+typedef struct {
+    uint16_t layer;
+    uint16_t tensor;
+    uint8_t space;
+    uint32_t offset, bytes;
+} nfc_dump;
+
+/** Everything nfc_exec needs to know about a generated network. */
+typedef struct {
+    const char *name;
+    const nfc_step *steps;
+    uint32_t n_steps;
+    /** first step of each layer; n_layers + 1 entries */
+    const uint32_t *layer_start;
+    uint32_t n_layers;
+    const char *const *layer_names;
+    void (*const *kernels)(void *);
+    const nfc_dump *dumps;
+    uint32_t n_dumps;
+    /** bytes of L1, L2 and L3 the plan uses, and of the weight image */
+    uint32_t l1_bytes, l2_bytes, l3_bytes, flash_bytes;
+    uint32_t n_io;
+    const uint32_t *io_bytes;
+} nfc_network;
+
+/** Base pointers and sizes of the memory spaces of one running network. */
+typedef struct {
+    uint8_t *base[NFC_CALLER];
+    uint32_t size[NFC_CALLER];
+} nfc_memory;
+
+/* ---- provided by the backend ---- */
+
+/** Allocates L1, L2 and L3 for `net` (host: at exactly the planned sizes, with guard bytes).
+ *  Returns 0 on success. The weight image is loaded separately (nfc_load_image). */
+int nfc_memory_init(nfc_memory *mem, const nfc_network *net);
+/** Frees what nfc_memory_init allocated. */
+void nfc_memory_free(nfc_memory *mem);
+/** Reads the weight image file into the flash space. Returns 0 on success. */
+int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path);
+/** Starts a transfer (asynchronous where the backend can). */
+void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src);
+/** Waits for every started transfer. */
+void nfc_dma_wait_all(void);
+/** Runs fn(arg) on every cluster core and returns when all are done. */
+void nfc_fork(void (*fn)(void *), void *arg);
+/** The calling core's index, 0 .. NFC_CORES - 1. */
+int nfc_core_id(void);
+/** A free-running cycle (or time) counter for profiling. */
+uint32_t nfc_cycles(void);
+/** Called after every layer: checks guards (host) and dumps the layer's outputs when asked.
+ *  Returns 0 when all is well. */
+int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer);
+/** Reports a fatal runtime error (host: prints and exits). */
+void nfc_fail(const char *what);
+/** Runs nfc_exec where the backend runs the schedule (host: here; GAP8: on the cluster's
+ *  master core, with the kernels forked to all 8 cores). */
+int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io);
+
+/* ---- provided by nfc_exec.c ---- */
+
+/** Runs one inference: every step of `net` with the caller's input and output buffers
+ *  (in network order: inputs, then outputs). Returns 0, or the failing layer + 1. */
+int nfc_exec(const nfc_network *net, nfc_memory *mem, uint8_t *const *io);
+
+/** Where the debug build writes layer dumps (NULL: no dumps). */
+extern const char *nfc_dump_dir;
+
+#endif
