@@ -523,10 +523,16 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
             let k = dw.input[0];
             let dw_consts = k * (dw.weights_per_pair + dw.params_per_channel);
             let dwx = q.layers[dwi].inputs[0];
-            let (in0, out0, w0) = (0, 2 * fp.input, 2 * fp.input + 2 * fp.output);
-            let (w1, mid) = (w0 + fp.weights, w0 + 2 * fp.weights);
             let n_r = oh.div_ceil(fused.rows);
             let n_c = oc.div_ceil(fused.channels);
+            // L1 as fuse::cost counts it: inputs, outputs, the depthwise constants, one or (when
+            // streamed) two pointwise weight tiles, then the intermediate rows
+            let pw_tile = fused.channels * (k * g.weights_per_pair + g.params_per_channel);
+            let pw_slots = if n_c > 1 { 2 } else { 1 };
+            let (in0, out0, w0) = (0, 2 * fp.input, 2 * fp.input + 2 * fp.output);
+            let w1 = w0 + dw_consts;
+            let mid = w1 + pw_slots * pw_tile;
+            let mut pw_slot = pw_slots - 1;
             let mut slot = 0;
             for r in 0..n_r {
                 let (o0, o1) = (r * fused.rows, ((r + 1) * fused.rows).min(oh));
@@ -560,13 +566,15 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                     let (c0, c1) = (cix * fused.channels, ((cix + 1) * fused.channels).min(oc));
                     let wbytes = (c1 - c0) * (k * g.weights_per_pair + g.params_per_channel);
                     if n_c > 1 || r == 0 {
+                        pw_slot = (pw_slot + 1) % pw_slots;
                         b.constants(
                             (li, (c0, c1), (0, k)),
                             wbytes,
-                            w1,
+                            w1 + pw_slot * pw_tile,
                             2 * fp.input + 2 * fp.output + fp.weights,
                         );
                     }
+                    let w1 = w1 + pw_slot * pw_tile;
                     let out = out0 + slot * fp.output;
                     b.kernel(
                         li,
@@ -776,14 +784,20 @@ pub fn check(q: &QGraph, plan: &Plan, s: &Schedule) -> Vec<String> {
             layer += 1;
             l1_valid.iter_mut().for_each(|v| *v = false);
         }
+        // in L1, a layer stays within the bytes its plan counted (which the budget bounds)
+        let layer_l1 = plan.layers.get(layer).map_or(0, |lp| lp.l1_bytes);
         let outside = |r: &Region| {
-            (r.offset + r.bytes > cap(r.space)).then(|| {
+            let limit = if r.space == Space::L1 {
+                layer_l1.min(cap(r.space))
+            } else {
+                cap(r.space)
+            };
+            (r.offset + r.bytes > limit).then(|| {
                 format!(
-                    "step {n}: {:?} range {}..{} is outside its {} bytes",
+                    "step {n}: {:?} range {}..{} is outside the {limit} bytes planned for it",
                     r.space,
                     r.offset,
                     r.offset + r.bytes,
-                    cap(r.space)
                 )
             })
         };
