@@ -6,6 +6,8 @@ mod inspect;
 mod run;
 mod verify;
 
+pub use verify::make as verify_make;
+
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -184,7 +186,12 @@ enum Command {
         #[arg(long, value_name = "CC")]
         cc: Option<String>,
         /// Extra C flags for the host build, e.g. "-fsanitize=address,undefined".
-        #[arg(long = "extra-cflags", value_name = "FLAGS", default_value = "")]
+        #[arg(
+            long = "extra-cflags",
+            value_name = "FLAGS",
+            default_value = "",
+            allow_hyphen_values = true
+        )]
         extra_cflags: String,
     },
 }

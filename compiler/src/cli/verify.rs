@@ -141,7 +141,11 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         make(a.build, "host-debug", &a.cc, a.extra_cflags)?;
     }
     let norm = q.input_norm.unwrap_or_default();
-    let names: Vec<String> = q.inputs.iter().map(|&i| q.tensors[i].name.clone()).collect();
+    let names: Vec<String> = q
+        .inputs
+        .iter()
+        .map(|&i| q.tensors[i].name.clone())
+        .collect();
     let samples = sample_dirs(a.inputs, names.first().map_or("", |s| s.as_str()))?;
     // the float model, when it is still where it was compiled from
     let source = Path::new(&q.source);
@@ -164,7 +168,9 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     let mut failures = 0;
     let (mut sq, mut epe_f, mut epe_q) = (Vec::new(), Vec::new(), Vec::new());
     for dir in &samples {
-        let label = dir.file_name().map_or(dir.display().to_string(), |f| f.to_string_lossy().into());
+        let label = dir
+            .file_name()
+            .map_or(dir.display().to_string(), |f| f.to_string_lossy().into());
         let tensors = q
             .inputs
             .iter()
@@ -308,6 +314,9 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             samples.len()
         );
     }
-    println!("all {} samples bit-exact with the integer interpreter", samples.len());
+    println!(
+        "all {} samples bit-exact with the integer interpreter",
+        samples.len()
+    );
     Ok(())
 }

@@ -34,7 +34,11 @@ pub fn image(q: &QGraph, s: &Schedule, file: &str) -> Result<Vec<u8>> {
                     }
                 }
                 out.extend(bias[c0..c1].iter().flat_map(|v| v.to_le_bytes()));
-                out.extend(requant[c0..c1].iter().flat_map(|r| r.multiplier.to_le_bytes()));
+                out.extend(
+                    requant[c0..c1]
+                        .iter()
+                        .flat_map(|r| r.multiplier.to_le_bytes()),
+                );
                 out.extend(requant[c0..c1].iter().map(|r| r.shift as u8));
             }
             QOp::Mul { .. } | QOp::Add { .. } => {

@@ -202,7 +202,9 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
             window(win, kh, kw);
             let depthwise = *group == m && cg == 1 && *group == dims(&x.shape)[0];
             if *group != 1 && !depthwise {
-                return Err(fail("supports dense and depthwise convolutions, not other groupings"));
+                return Err(fail(
+                    "supports dense and depthwise convolutions, not other groupings",
+                ));
             }
             k.kind = "conv";
             k.channelwise = depthwise;

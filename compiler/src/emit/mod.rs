@@ -23,8 +23,14 @@ const TEMPLATES: &[(&str, &str)] = &[
     ("network.h", include_str!("../../../templates/network.h.j2")),
     ("network.c", include_str!("../../../templates/network.c.j2")),
     ("kernels.c", include_str!("../../../templates/kernels.c.j2")),
-    ("host_main.c", include_str!("../../../templates/host_main.c.j2")),
-    ("gap8_main.c", include_str!("../../../templates/gap8_main.c.j2")),
+    (
+        "host_main.c",
+        include_str!("../../../templates/host_main.c.j2"),
+    ),
+    (
+        "gap8_main.c",
+        include_str!("../../../templates/gap8_main.c.j2"),
+    ),
     ("Makefile", include_str!("../../../templates/Makefile.j2")),
     ("gap8.mk", include_str!("../../../templates/gap8.mk.j2")),
     ("README.md", include_str!("../../../templates/README.md.j2")),
@@ -32,13 +38,31 @@ const TEMPLATES: &[(&str, &str)] = &[
 
 /// The runtime sources copied into every build, by their path under `runtime/`.
 pub const RUNTIME: &[(&str, &str)] = &[
-    ("nfc_runtime.h", include_str!("../../../runtime-c/nfc_runtime.h")),
-    ("nfc_kernels.h", include_str!("../../../runtime-c/nfc_kernels.h")),
+    (
+        "nfc_runtime.h",
+        include_str!("../../../runtime-c/nfc_runtime.h"),
+    ),
+    (
+        "nfc_kernels.h",
+        include_str!("../../../runtime-c/nfc_kernels.h"),
+    ),
     ("nfc_exec.c", include_str!("../../../runtime-c/nfc_exec.c")),
-    ("host/nfc_host.c", include_str!("../../../runtime-c/host/nfc_host.c")),
-    ("host/nfc_io.h", include_str!("../../../runtime-c/host/nfc_io.h")),
-    ("host/nfc_io.c", include_str!("../../../runtime-c/host/nfc_io.c")),
-    ("gap8/nfc_gap8.c", include_str!("../../../runtime-c/gap8/nfc_gap8.c")),
+    (
+        "host/nfc_host.c",
+        include_str!("../../../runtime-c/host/nfc_host.c"),
+    ),
+    (
+        "host/nfc_io.h",
+        include_str!("../../../runtime-c/host/nfc_io.h"),
+    ),
+    (
+        "host/nfc_io.c",
+        include_str!("../../../runtime-c/host/nfc_io.c"),
+    ),
+    (
+        "gap8/nfc_gap8.c",
+        include_str!("../../../runtime-c/gap8/nfc_gap8.c"),
+    ),
 ];
 
 /// A graph input or output as the API sees it.
@@ -124,7 +148,13 @@ struct Context {
 pub fn c_ident(s: &str) -> String {
     let mut out: String = s
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
         .collect();
     if out.is_empty() || out.starts_with(|c: char| c.is_ascii_digit()) {
         out.insert(0, 'n');
@@ -239,7 +269,9 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
             "conv" | "pool" => {
                 let rows = (o0..o1).flat_map(|oy| {
                     (0..k.kh).filter_map(move |ky| {
-                        (oy * k.sy + ky * k.dy).checked_sub(k.pt).filter(|&iy| iy < k.h)
+                        (oy * k.sy + ky * k.dy)
+                            .checked_sub(k.pt)
+                            .filter(|&iy| iy < k.h)
                     })
                 });
                 rows.clone().min().zip(rows.max())
@@ -264,7 +296,9 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
             .iter()
             .any(|&v| v > u16::MAX as usize)
         {
-            return Err(fail("supports tensors of at most 65535 rows and channels".into()));
+            return Err(fail(
+                "supports tensors of at most 65535 rows and channels".into(),
+            ));
         }
     }
     Ok(())
@@ -305,7 +339,10 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
     let b = &plan.target.budgets;
     let tables: usize = kernels
         .iter()
-        .map(|k| 4 * (k.table.len() + k.mult.len() + k.shift.len()) + 12 * (k.taps_x.len() + k.taps_y.len()))
+        .map(|k| {
+            4 * (k.table.len() + k.mult.len() + k.shift.len())
+                + 12 * (k.taps_x.len() + k.taps_y.len())
+        })
         .sum();
     let norm = q.input_norm.unwrap_or_default();
     let ctx = Context {
@@ -336,7 +373,13 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
             .collect(),
         kernels,
         layer_start,
-        steps: s.steps.iter().map(|st| StepCtx { init: step_init(st) }).collect(),
+        steps: s
+            .steps
+            .iter()
+            .map(|st| StepCtx {
+                init: step_init(st),
+            })
+            .collect(),
         dumps,
         norm_mean: c_float(norm.mean),
         norm_scale: c_float(norm.scale),

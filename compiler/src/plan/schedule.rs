@@ -328,7 +328,13 @@ impl Builder<'_> {
             };
             if p.region.space == Space::L3 {
                 let st = self.staged(slot, moved);
-                self.dma(Engine::Micro, (p.region, st), packing, Some(p.tensor), false);
+                self.dma(
+                    Engine::Micro,
+                    (p.region, st),
+                    packing,
+                    Some(p.tensor),
+                    false,
+                );
                 self.dma(
                     Engine::Cluster,
                     (st, to),
@@ -382,7 +388,13 @@ impl Builder<'_> {
                     None,
                     false,
                 );
-                self.dma(Engine::Micro, (st, p.region), unpacking, Some(p.tensor), true);
+                self.dma(
+                    Engine::Micro,
+                    (st, p.region),
+                    unpacking,
+                    Some(p.tensor),
+                    true,
+                );
             } else {
                 self.dma(
                     Engine::Cluster,
@@ -397,7 +409,13 @@ impl Builder<'_> {
     }
 
     /// The image offset of a constant block, appending the block on its first use.
-    fn block(&mut self, layer: usize, channels: (usize, usize), in_ch: (usize, usize), bytes: usize) -> usize {
+    fn block(
+        &mut self,
+        layer: usize,
+        channels: (usize, usize),
+        in_ch: (usize, usize),
+        bytes: usize,
+    ) -> usize {
         if let Some(b) = self
             .blocks
             .iter()
@@ -541,7 +559,12 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                 let moved = b.load(dwx, (0, k), (i0, i1), input, slot * fp.input);
                 if r == 0 {
                     // the depthwise weights stay in L1 for the whole layer
-                    b.constants((dwi, (0, k), (0, k)), dw_consts, w0, 2 * fp.input + 2 * fp.output);
+                    b.constants(
+                        (dwi, (0, k), (0, k)),
+                        dw_consts,
+                        w0,
+                        2 * fp.input + 2 * fp.output,
+                    );
                 }
                 let mid_bytes = k * (o1 - o0) * ow * dw.out_bytes;
                 b.kernel(
@@ -658,7 +681,12 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                         b.load(s, (c0, c1), (0, 1), wl1, sw + w_slot * fp.weights)
                     }
                     _ => {
-                        b.constants((li, (c0, c1), (k0, k1)), wbytes, wl1, sw + w_slot * fp.weights);
+                        b.constants(
+                            (li, (c0, c1), (k0, k1)),
+                            wbytes,
+                            wl1,
+                            sw + w_slot * fp.weights,
+                        );
                         wbytes
                     }
                 };
@@ -816,15 +844,16 @@ pub fn check(q: &QGraph, plan: &Plan, s: &Schedule) -> Vec<String> {
                     continue;
                 }
                 // the layout must cover exactly the ranges it names
-                let span = |stride: usize| {
-                    strides.chunks.saturating_sub(1) * stride + strides.chunk
-                };
+                let span =
+                    |stride: usize| strides.chunks.saturating_sub(1) * stride + strides.chunk;
                 if strides.chunks * strides.chunk != *moved
                     || span(strides.from_stride) != from.bytes
                     || span(strides.to_stride) != to.bytes
                     || strides.chunk > strides.from_stride.min(strides.to_stride)
                 {
-                    errors.push(format!("step {n}: transfer layout {strides:?} does not match its ranges"));
+                    errors.push(format!(
+                        "step {n}: transfer layout {strides:?} does not match its ranges"
+                    ));
                     continue;
                 }
                 for (r, reading) in [(from, true), (to, false)] {

@@ -1,0 +1,650 @@
+//! The generated C, end to end: `nfc compile` then `nfc verify` (host C compiler, every output
+//! and every intermediate tensor bit-exact with the integer interpreter, under AddressSanitizer
+//! and UndefinedBehaviorSanitizer) on small generated graphs covering every operator, stride,
+//! padding and remainder tile, on NanoFlowNet-s and on the shared NanoFlowNet; the guards; the
+//! snapshots of the generated C; and the GAP8 sources cross-compiled for a 32-bit RISC-V core.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use nfc::onnx::write::{Attr, ModelWriter};
+
+const SANITIZE: &str = "-fsanitize=address,undefined -fno-sanitize-recover=all";
+
+/// Deterministic pseudo-random values in about [-2, 2].
+fn values(n: usize, seed: usize) -> Vec<f32> {
+    let mut s = (seed as u64)
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 33) as f32 / (1u64 << 31) as f32) * 4.0 - 2.0
+        })
+        .collect()
+}
+
+/// Writes `model.onnx` and three sample folders (one .npy per input) into a fresh folder.
+fn write_case(name: &str, w: &ModelWriter, inputs: &[(&str, Vec<usize>)]) -> PathBuf {
+    let dir = common::temp_dir(&format!("codegen-{name}"));
+    std::fs::write(dir.join("model.onnx"), w.to_bytes()).unwrap();
+    for s in 0..3 {
+        let sd = dir.join(format!("samples/s{s}"));
+        std::fs::create_dir_all(&sd).unwrap();
+        for (k, (input, shape)) in inputs.iter().enumerate() {
+            let n = shape.iter().product();
+            let t = nfc::ir::Tensor::f32(shape.clone(), values(n, s * 10 + k));
+            nfc::io::npy::write_f32(&sd.join(format!("{input}.npy")), &t).unwrap();
+        }
+    }
+    dir
+}
+
+/// Compiles a case at the given budgets and verifies it (layers, sanitizers); returns the build.
+fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
+    let build = dir.join("build");
+    let (model, samples) = (dir.join("model.onnx"), dir.join("samples"));
+    let mut args = vec![
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        samples.to_str().unwrap(),
+        "--calib-method",
+        "minmax",
+    ];
+    args.extend_from_slice(extra);
+    let (code, out, err) = common::nfc(&args);
+    assert_eq!(code, 0, "compile {}: {out}{err}", dir.display());
+    let (code, out, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        samples.to_str().unwrap(),
+        "--layers",
+        "--extra-cflags",
+        SANITIZE,
+    ]);
+    assert_eq!(code, 0, "verify {}: {out}{err}", dir.display());
+    assert!(out.contains("all 3 samples bit-exact"), "{out}");
+    build
+}
+
+fn conv(
+    w: &mut ModelWriter,
+    name: &str,
+    x: &str,
+    y: &str,
+    shape: [usize; 4],
+    attrs: &[(&str, Attr)],
+) {
+    let n = shape.iter().product();
+    w.init_f32(
+        &format!("{name}_w"),
+        &shape,
+        &values(n, n).iter().map(|v| v * 0.3).collect::<Vec<_>>(),
+    );
+    w.init_f32(&format!("{name}_b"), &[shape[0]], &values(shape[0], 7));
+    w.node(
+        "Conv",
+        name,
+        &[x, &format!("{name}_w"), &format!("{name}_b")],
+        &[y],
+        attrs,
+    );
+}
+
+fn ints(v: &[i64]) -> Attr {
+    Attr::Ints(v.to_vec())
+}
+
+/// Dense 3x3 convolutions: stride 1 and 2, symmetric and TF-style asymmetric padding, a dilated
+/// 3x3, with an L1 so small that rows, output channels and input channels are all split with
+/// remainders.
+#[test]
+fn dense_convolutions_with_remainder_tiles() {
+    let mut w = ModelWriter::new("dense", 13, "test");
+    w.input("x", &[1, 12, 19, 23]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [20, 12, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "r1", &["a"], &["ar"], &[]);
+    conv(
+        &mut w,
+        "c2",
+        "ar",
+        "b",
+        [13, 20, 3, 3],
+        &[("strides", ints(&[2, 2])), ("pads", ints(&[0, 0, 1, 1]))],
+    );
+    conv(
+        &mut w,
+        "c3",
+        "b",
+        "c",
+        [9, 13, 3, 3],
+        &[("dilations", ints(&[2, 2])), ("pads", ints(&[2, 2, 2, 2]))],
+    );
+    w.output("c", &[1, 9, 9, 11]);
+    let dir = write_case("dense", &w, &[("x", vec![1, 12, 19, 23])]);
+    compile_and_verify(&dir, &["--l1", "3000", "--l2", "6000"]);
+}
+
+/// Depthwise (stride 1 and 2) and pointwise convolutions, fused and layer by layer.
+#[test]
+fn depthwise_and_pointwise_fused_and_not() {
+    let mut w = ModelWriter::new("separable", 13, "test");
+    w.input("x", &[1, 10, 17, 21]);
+    conv(
+        &mut w,
+        "dw1",
+        "x",
+        "a",
+        [10, 1, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1])), ("group", Attr::Int(10))],
+    );
+    conv(&mut w, "pw1", "a", "b", [14, 10, 1, 1], &[]);
+    w.node("Relu", "r", &["b"], &["br"], &[]);
+    conv(
+        &mut w,
+        "dw2",
+        "br",
+        "c",
+        [14, 1, 3, 3],
+        &[
+            ("strides", ints(&[2, 2])),
+            ("pads", ints(&[0, 0, 1, 1])),
+            ("group", Attr::Int(14)),
+        ],
+    );
+    conv(&mut w, "pw2", "c", "d", [6, 14, 1, 1], &[]);
+    w.output("d", &[1, 6, 8, 10]);
+    let dir = write_case("separable", &w, &[("x", vec![1, 10, 17, 21])]);
+    compile_and_verify(&dir, &["--l1", "4000", "--l2", "8000"]);
+    compile_and_verify(&dir, &["--l1", "4000", "--l2", "8000", "--no-fusion"]);
+}
+
+/// Max and average pools (padding, both count_include_pad), global average pool, and the
+/// squeeze-excite pattern: a per-channel Sigmoid gate multiplied into the feature map.
+#[test]
+fn pools_and_channel_gate() {
+    let mut w = ModelWriter::new("pools", 13, "test");
+    w.input("x", &[1, 6, 15, 17]);
+    w.node(
+        "MaxPool",
+        "mp",
+        &["x"],
+        &["a"],
+        &[
+            ("kernel_shape", ints(&[3, 3])),
+            ("strides", ints(&[2, 2])),
+            ("pads", ints(&[1, 1, 1, 1])),
+        ],
+    );
+    w.node(
+        "AveragePool",
+        "ap",
+        &["a"],
+        &["b"],
+        &[
+            ("kernel_shape", ints(&[3, 3])),
+            ("pads", ints(&[1, 1, 1, 1])),
+        ],
+    );
+    w.node(
+        "AveragePool",
+        "ap2",
+        &["b"],
+        &["c"],
+        &[
+            ("kernel_shape", ints(&[2, 2])),
+            ("strides", ints(&[2, 2])),
+            ("pads", ints(&[0, 0, 1, 1])),
+            ("count_include_pad", Attr::Int(1)),
+        ],
+    );
+    w.node(
+        "MaxPool",
+        "mp2",
+        &["c"],
+        &["c2"],
+        &[("kernel_shape", ints(&[2, 2])), ("strides", ints(&[1, 1]))],
+    );
+    w.node("GlobalAveragePool", "gap", &["c2"], &["g"], &[]);
+    conv(&mut w, "fc", "g", "gf", [6, 6, 1, 1], &[]);
+    w.node("Sigmoid", "sig", &["gf"], &["gs"], &[]);
+    w.node("Mul", "gate", &["c2", "gs"], &["y"], &[]);
+    w.output("y", &[1, 6, 3, 4]);
+    let dir = write_case("pools", &w, &[("x", vec![1, 6, 15, 17])]);
+    compile_and_verify(&dir, &["--l1", "1500", "--l2", "4000"]);
+}
+
+/// Bilinear (half-pixel) and nearest x2 resizes, a same-shape Add of two branches, a Sub, a
+/// standalone Relu, a Tanh table, and a Concat of the two graph inputs (as NanoFlowNet does).
+#[test]
+fn resize_add_concat_and_tables() {
+    let mut w = ModelWriter::new("mixed", 13, "test");
+    w.input("f0", &[1, 1, 9, 11]);
+    w.input("f1", &[1, 1, 9, 11]);
+    w.init_f32("roi", &[0], &[]);
+    w.init_f32("sc", &[4], &[1.0, 1.0, 2.0, 2.0]);
+    w.node(
+        "Concat",
+        "cat",
+        &["f0", "f1"],
+        &["x"],
+        &[("axis", Attr::Int(1))],
+    );
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [5, 2, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node(
+        "Resize",
+        "up",
+        &["a", "roi", "sc"],
+        &["u"],
+        &[
+            ("mode", Attr::Str("linear".into())),
+            (
+                "coordinate_transformation_mode",
+                Attr::Str("half_pixel".into()),
+            ),
+        ],
+    );
+    w.node(
+        "Resize",
+        "upn",
+        &["a", "roi", "sc"],
+        &["un"],
+        &[("mode", Attr::Str("nearest".into()))],
+    );
+    w.node("Add", "add", &["u", "un"], &["s"], &[]);
+    w.node("Sub", "sub", &["s", "u"], &["d"], &[]);
+    w.node("Relu", "relu", &["d"], &["dc"], &[]);
+    w.node("Tanh", "tanh", &["dc"], &["t"], &[]);
+    w.node(
+        "Concat",
+        "cat2",
+        &["t", "u"],
+        &["y"],
+        &[("axis", Attr::Int(1))],
+    );
+    w.output("y", &[1, 10, 18, 22]);
+    let dir = write_case(
+        "mixed",
+        &w,
+        &[("f0", vec![1, 1, 9, 11]), ("f1", vec![1, 1, 9, 11])],
+    );
+    compile_and_verify(&dir, &["--l1", "2500", "--l2", "5000"]);
+}
+
+/// int16 tensors (mixed precision) through convolutions, a pool, a resize and an add.
+#[test]
+fn int16_tensors() {
+    let mut w = ModelWriter::new("wide", 13, "test");
+    w.input("x", &[1, 4, 12, 14]);
+    w.init_f32("roi", &[0], &[]);
+    w.init_f32("sc", &[4], &[1.0, 1.0, 2.0, 2.0]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [8, 4, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    conv(
+        &mut w,
+        "dw",
+        "a",
+        "b",
+        [8, 1, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1])), ("group", Attr::Int(8))],
+    );
+    conv(&mut w, "pw", "b", "c", [8, 8, 1, 1], &[]);
+    w.node(
+        "MaxPool",
+        "mp",
+        &["c"],
+        &["p"],
+        &[("kernel_shape", ints(&[2, 2])), ("strides", ints(&[2, 2]))],
+    );
+    w.node(
+        "Resize",
+        "up",
+        &["p", "roi", "sc"],
+        &["u"],
+        &[
+            ("mode", Attr::Str("linear".into())),
+            (
+                "coordinate_transformation_mode",
+                Attr::Str("half_pixel".into()),
+            ),
+        ],
+    );
+    w.node("Add", "add", &["u", "a"], &["y"], &[]);
+    w.output("y", &[1, 8, 12, 14]);
+    let dir = write_case("wide", &w, &[("x", vec![1, 4, 12, 14])]);
+    compile_and_verify(
+        &dir,
+        &["--l1", "3000", "--l2", "8000", "--int16", "a,b,c,p,u"],
+    );
+}
+
+/// A small separable block, used for the snapshots, the guard test and the mutation test.
+fn small_block() -> (ModelWriter, Vec<(&'static str, Vec<usize>)>) {
+    let mut w = ModelWriter::new("small", 13, "test");
+    w.input("x", &[1, 3, 6, 8]);
+    conv(
+        &mut w,
+        "dw",
+        "x",
+        "a",
+        [3, 1, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1])), ("group", Attr::Int(3))],
+    );
+    conv(&mut w, "pw", "a", "b", [4, 3, 1, 1], &[]);
+    w.node("Relu", "r", &["b"], &["br"], &[]);
+    w.node(
+        "MaxPool",
+        "mp",
+        &["br"],
+        &["y"],
+        &[("kernel_shape", ints(&[2, 2])), ("strides", ints(&[2, 2]))],
+    );
+    w.output("y", &[1, 4, 3, 4]);
+    (w, vec![("x", vec![1, 3, 6, 8])])
+}
+
+/// A generated file with the (temporary) model path replaced, for a stable snapshot.
+fn generated(build: &Path, file: &str, dir: &Path) -> String {
+    std::fs::read_to_string(build.join(file))
+        .unwrap()
+        .replace(dir.to_str().unwrap(), "CASE")
+}
+
+/// The generated C of two small graphs, reviewed like code (`cargo insta review`).
+#[test]
+fn generated_c_snapshots() {
+    let (w, inputs) = small_block();
+    let dir = write_case("snap-small", &w, &inputs);
+    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000", "--name", "small"]);
+    insta::assert_snapshot!("small_c", generated(&build, "small.c", &dir));
+    insta::assert_snapshot!("small_h", generated(&build, "small.h", &dir));
+
+    let mut w = ModelWriter::new("gate", 13, "test");
+    w.input("x", &[1, 2, 4, 4]);
+    w.init_f32("roi", &[0], &[]);
+    w.init_f32("sc", &[4], &[1.0, 1.0, 2.0, 2.0]);
+    w.node("GlobalAveragePool", "gap", &["x"], &["g"], &[]);
+    w.node("Sigmoid", "sig", &["g"], &["gs"], &[]);
+    w.node("Mul", "gate", &["x", "gs"], &["m"], &[]);
+    w.node(
+        "Resize",
+        "up",
+        &["m", "roi", "sc"],
+        &["u"],
+        &[
+            ("mode", Attr::Str("linear".into())),
+            (
+                "coordinate_transformation_mode",
+                Attr::Str("half_pixel".into()),
+            ),
+        ],
+    );
+    w.node("Add", "add", &["u", "u"], &["y"], &[]);
+    w.output("y", &[1, 2, 8, 8]);
+    let dir = write_case("snap-gate", &w, &[("x", vec![1, 2, 4, 4])]);
+    let build = compile_and_verify(&dir, &["--name", "gate"]);
+    insta::assert_snapshot!("gate_c", generated(&build, "gate.c", &dir));
+}
+
+/// A runtime whose L1 is smaller than the plan's (a plan/runtime mismatch) fails loudly, naming
+/// L1, instead of writing past its buffer.
+#[test]
+fn shrunken_l1_is_caught() {
+    let (w, inputs) = small_block();
+    let dir = write_case("guard", &w, &inputs);
+    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    let h = std::fs::read_to_string(build.join("model.h")).unwrap();
+    let used: usize = h
+        .lines()
+        .find_map(|l| l.strip_prefix("#define MODEL_L1_BYTES "))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    let flags = format!("{SANITIZE} -DNFC_HOST_L1_BYTES={}", used / 2);
+    nfc::cli::verify_make(&build, "host", "cc", &flags).unwrap();
+    let out = std::process::Command::new(build.join("host/run"))
+        .arg(dir.join("samples/s0"))
+        .arg(dir.join("out.npy"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("L1") && err.contains("the plan and the runtime disagree"),
+        "{err}"
+    );
+}
+
+/// A one-character change to the rounding of the generated kernels is caught by verify, which
+/// names the first layer that differs.
+#[test]
+fn a_wrong_kernel_is_caught() {
+    let (w, inputs) = small_block();
+    let dir = write_case("mutant", &w, &inputs);
+    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    let k = build.join("runtime/nfc_kernels.h");
+    let src = std::fs::read_to_string(&k).unwrap();
+    let mutated = src.replace("((int64_t)1 << (shift - 1))", "((int64_t)1 << (shift - 2))");
+    assert_ne!(src, mutated);
+    std::fs::write(&k, mutated).unwrap();
+    let (code, out, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        dir.join("samples").to_str().unwrap(),
+        "--layers",
+    ]);
+    assert_ne!(code, 0, "{out}{err}");
+    assert!(
+        out.contains("DIFFERS") && out.contains("first differing layer"),
+        "{out}"
+    );
+}
+
+/// The GAP8 backend and the generated sources compile against a stub pmsis.h with the host gcc,
+/// and cross-compile for a 32-bit RISC-V core (GAP8's integer widths and alignment).
+#[test]
+fn gap8_sources_compile_for_rv32() {
+    let (w, inputs) = small_block();
+    let dir = write_case("gap8", &w, &inputs);
+    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    let stub = common::root().join("tests/gap8_stub");
+    let sources = [
+        "model.c",
+        "gap8_main.c",
+        "runtime/nfc_exec.c",
+        "runtime/gap8/nfc_gap8.c",
+    ];
+    let compilers: Vec<(&str, Vec<&str>)> = vec![
+        ("gcc", vec![]),
+        (
+            "riscv64-unknown-elf-gcc",
+            vec!["-march=rv32imc", "-mabi=ilp32", "--specs=picolibc.specs"],
+        ),
+    ];
+    for (cc, arch) in compilers {
+        let have = std::process::Command::new(cc)
+            .arg("--version")
+            .output()
+            .is_ok();
+        if !have {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "{cc} is missing (.ci/run installs it)"
+            );
+            eprintln!("notice: {cc} not installed; skipping");
+            continue;
+        }
+        for src in sources {
+            let out = std::process::Command::new(cc)
+                .args(&arch)
+                .args([
+                    "-std=gnu99",
+                    "-Wall",
+                    "-Wextra",
+                    "-Werror",
+                    "-O2",
+                    "-c",
+                    "-DNFC_GAP8",
+                ])
+                .arg("-include")
+                .arg(stub.join("pmsis.h"))
+                .arg("-I")
+                .arg(&stub)
+                .arg("-I")
+                .arg(&build)
+                .arg(build.join(src))
+                .arg("-o")
+                .arg(dir.join("out.o"))
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{cc} {src}:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+}
+
+/// NanoFlowNet-s from the builder at the deployment budgets: bit-exact, every layer, sanitizers.
+#[test]
+fn nanoflownet_s_is_bit_exact() {
+    let root = common::root();
+    let build = common::temp_dir("nfs-build");
+    let model = root.join("examples/nanoflownet-s.onnx");
+    let frames = root.join("examples/frames");
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        frames.to_str().unwrap(),
+        "--input-norm",
+        "128,128",
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let (code, out, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        frames.to_str().unwrap(),
+        "--layers",
+        "--extra-cflags",
+        SANITIZE,
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("all 1 samples bit-exact"), "{out}");
+    // deterministic: a second compile gives a byte-identical build directory
+    let again = common::temp_dir("nfs-build-again");
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        again.to_str().unwrap(),
+        "--calib",
+        frames.to_str().unwrap(),
+        "--input-norm",
+        "128,128",
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let files = |d: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+        let mut v = Vec::new();
+        let mut stack = vec![d.to_path_buf()];
+        while let Some(p) = stack.pop() {
+            for e in std::fs::read_dir(&p).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    if !p.ends_with("host") {
+                        stack.push(p);
+                    }
+                } else {
+                    v.push((
+                        p.strip_prefix(d).unwrap().to_path_buf(),
+                        std::fs::read(&p).unwrap(),
+                    ));
+                }
+            }
+        }
+        v.sort();
+        v
+    };
+    let (a, b) = (files(&build), files(&again));
+    assert_eq!(a.len(), b.len());
+    for ((pa, da), (pb, db)) in a.iter().zip(&b) {
+        assert_eq!(pa, pb);
+        assert!(da == db, "{} differs between two compiles", pa.display());
+    }
+}
+
+/// The shared NanoFlowNet at the deployment budgets and at L2 = 256 KB, int8 and with int16
+/// tensors: all 16 pairs bit-exact (the deployment build also under the sanitizers).
+#[test]
+fn shared_nanoflownet_is_bit_exact_on_all_pairs() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let model = shared.join("models/nanoflownet.onnx");
+    let pairs = shared.join("data/pairs");
+    let int16 = "t145,t147,t149,t151,t152,t153,t150,t155,t174,mean_174";
+    for (label, extra, flags) in [
+        ("deployment", vec![], SANITIZE),
+        ("l2-256k", vec!["--l2", "262144"], ""),
+        ("int16", vec!["--int16", int16], ""),
+    ] {
+        let build = common::temp_dir(&format!("nfn-{label}"));
+        let mut args = vec![
+            "compile",
+            model.to_str().unwrap(),
+            "-o",
+            build.to_str().unwrap(),
+            "--calib",
+            pairs.to_str().unwrap(),
+            "--input-norm",
+            "128,128",
+        ];
+        args.extend(extra.iter().copied());
+        let (code, out, err) = common::nfc(&args);
+        assert_eq!(code, 0, "{label}: {out}{err}");
+        let (code, out, err) = common::nfc(&[
+            "verify",
+            build.to_str().unwrap(),
+            "--inputs",
+            pairs.to_str().unwrap(),
+            "--extra-cflags",
+            flags,
+        ]);
+        eprintln!("{label}:\n{out}");
+        assert_eq!(code, 0, "{label}: {out}{err}");
+        assert!(out.contains("all 16 samples bit-exact"), "{out}");
+    }
+}
