@@ -598,6 +598,64 @@ fn nanoflownet_s_is_bit_exact() {
         v.sort();
         v
     };
+    // the demo turns two frames into a flow picture
+    let demo = common::temp_dir("nfs-demo");
+    let cc = std::process::Command::new("cc")
+        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"])
+        .args(SANITIZE.split(' '))
+        .arg(format!("-I{}", build.display()))
+        .args([
+            "-DNET=nanoflownet_s",
+            "-DNETU=NANOFLOWNET_S",
+            "-DNET_NAME=\"nanoflownet_s\"",
+            "-DNET_HEADER=\"nanoflownet_s.h\"",
+            "-DFRAME_H=112",
+            "-DFRAME_W=160",
+            "-DFLOW_H=28",
+            "-DFLOW_W=40",
+        ])
+        .arg("-o")
+        .arg(demo.join("flow_demo"))
+        .arg(root.join("examples/flow_demo/flow_demo.c"))
+        .args(
+            [
+                "nanoflownet_s.c",
+                "runtime/nfc_exec.c",
+                "runtime/host/nfc_host.c",
+                "runtime/host/nfc_io.c",
+            ]
+            .map(|f| build.join(f)),
+        )
+        .arg("-lm")
+        .output()
+        .unwrap();
+    assert!(
+        cc.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cc.stderr)
+    );
+    for f in ["frame0.pgm", "frame1.pgm"] {
+        std::fs::copy(frames.join(f), demo.join(f)).unwrap();
+    }
+    let run = std::process::Command::new(demo.join("flow_demo"))
+        .arg(&build)
+        .arg(&demo)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(demo.join("flow.png")).unwrap(),
+    ));
+    let mut reader = decoder.read_info().unwrap();
+    let mut pixels = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut pixels).unwrap();
+    assert_eq!((info.width, info.height), (160, 112));
+    assert!(pixels.iter().any(|&p| p != pixels[0]), "a uniform picture");
+
     let (a, b) = (files(&build), files(&again));
     assert_eq!(a.len(), b.len());
     for ((pa, da), (pb, db)) in a.iter().zip(&b) {
