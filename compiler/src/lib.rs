@@ -11,15 +11,17 @@
 //!                           QGraph ──(integer interpreter: the golden model)
 //!                               │ plan (L1/L2/L3 tiling, fusion, schedule, cost model v1)
 //!                               ▼
-//!                            Plan ──emit──▶ build/ (C, weights, Makefiles, reports) [issue 5]
-//!                                             └─host cc─▶ run ══bit-exact══ integer interpreter
+//!                   Plan + Schedule ──emit──▶ build/ (C kernels, step table, weight image,
+//!                               │                      runtime-c, Makefiles, reports)
+//!                               │                         └─host cc─▶ run ══bit-exact══ integer interpreter
+//!                               └─(nfc verify compares them on every sample)
 //! ```
 //!
 //! Module map: [`onnx`] reads models (prost types generated at build time), [`ir`] is the graph
 //! with its operators and shape inference, [`passes`] rewrites it into canonical form, [`interp`]
 //! runs it in f32, [`quant`] calibrates and quantizes it and holds the integer interpreter,
 //! [`target`] describes GAP8 and its cost model, [`plan`] tiles and places every layer and
-//! builds the schedule, [`io`] reads and writes tensors and images, [`report`] describes graphs,
+//! builds the schedule, [`emit`] prints the C and the weight image, [`io`] reads and writes tensors and images, [`report`] describes graphs,
 //! plans and accuracy, and [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
 
 // Kernels index several parallel arrays with one loop variable; iterator chains would hide that.
