@@ -269,6 +269,8 @@ struct Builder<'a> {
     steps: Vec<Step>,
     staging: usize,
     blocks: Vec<ConstBlock>,
+    /// offset of each block already in the image, by (layer, channels, input channels)
+    block_at: std::collections::BTreeMap<(usize, (usize, usize), (usize, usize)), usize>,
     flash: usize,
 }
 
@@ -302,53 +304,59 @@ impl Builder<'_> {
         }
     }
 
-    /// Loads channels c0..c1, rows r0..r1 of tensor t into L1 at `l1`, packed, through staging
-    /// when in L3. Returns the bytes loaded.
-    fn load(
+    /// Moves channels c0..c1, rows r0..r1 of tensor t between its home and L1 at `l1`: loads
+    /// it (packed in L1), or with `store` stores a packed L1 tile into it. A tensor in L3 goes
+    /// through the staging range `slot` (micro-DMA on the L3 leg, cluster DMA on the L1 leg).
+    /// Returns the bytes moved.
+    fn transfer(
         &mut self,
         t: TensorId,
         (c0, c1): (usize, usize),
         (r0, r1): (usize, usize),
         l1: usize,
         slot: usize,
+        store: bool,
     ) -> usize {
+        // (home side, L1 side) as (from, to) in the direction of the transfer
+        let ordered = |home: Region, near: Region| if store { (near, home) } else { (home, near) };
         let mut at = l1;
         for p in tensor_ranges(self.q, self.plan, t, c0, c1, r0, r1) {
             let moved = p.moved();
-            let to = Region {
+            let near = Region {
                 space: Space::L1,
                 offset: at,
                 bytes: moved,
             };
-            let packing = Strides {
+            // strided in the tensor's home, packed in L1 and in staging
+            let (from_stride, to_stride) = if store {
+                (p.chunk, p.stride)
+            } else {
+                (p.stride, p.chunk)
+            };
+            let layout = Strides {
                 chunks: p.chunks,
                 chunk: p.chunk,
-                from_stride: p.stride,
-                to_stride: p.chunk,
+                from_stride,
+                to_stride,
             };
             if p.region.space == Space::L3 {
                 let st = self.staged(slot, moved);
-                self.dma(
-                    Engine::Micro,
-                    (p.region, st),
-                    packing,
-                    Some(p.tensor),
-                    false,
-                );
-                self.dma(
-                    Engine::Cluster,
-                    (st, to),
-                    Strides::contiguous(moved),
-                    None,
-                    false,
-                );
+                let l3_leg = (ordered(p.region, st), layout);
+                let l1_leg = (ordered(st, near), Strides::contiguous(moved));
+                if store {
+                    self.dma(Engine::Cluster, l1_leg.0, l1_leg.1, None, false);
+                    self.dma(Engine::Micro, l3_leg.0, l3_leg.1, Some(p.tensor), true);
+                } else {
+                    self.dma(Engine::Micro, l3_leg.0, l3_leg.1, Some(p.tensor), false);
+                    self.dma(Engine::Cluster, l1_leg.0, l1_leg.1, None, false);
+                }
             } else {
                 self.dma(
                     Engine::Cluster,
-                    (p.region, to),
-                    packing,
+                    ordered(p.region, near),
+                    layout,
                     Some(p.tensor),
-                    false,
+                    store,
                 );
             }
             at += moved;
@@ -356,56 +364,28 @@ impl Builder<'_> {
         at - l1
     }
 
-    /// Stores a packed output tile from L1 at `l1` to tensor t (through staging when in L3).
+    /// Loads channels c0..c1, rows r0..r1 of tensor t into L1 at `l1`; returns the bytes loaded.
+    fn load(
+        &mut self,
+        t: TensorId,
+        channels: (usize, usize),
+        rows: (usize, usize),
+        l1: usize,
+        slot: usize,
+    ) -> usize {
+        self.transfer(t, channels, rows, l1, slot, false)
+    }
+
+    /// Stores a packed output tile from L1 at `l1` to tensor t.
     fn store(
         &mut self,
         t: TensorId,
-        (c0, c1): (usize, usize),
-        (r0, r1): (usize, usize),
+        channels: (usize, usize),
+        rows: (usize, usize),
         l1: usize,
         slot: usize,
     ) {
-        let mut at = l1;
-        for p in tensor_ranges(self.q, self.plan, t, c0, c1, r0, r1) {
-            let moved = p.moved();
-            let from = Region {
-                space: Space::L1,
-                offset: at,
-                bytes: moved,
-            };
-            let unpacking = Strides {
-                chunks: p.chunks,
-                chunk: p.chunk,
-                from_stride: p.chunk,
-                to_stride: p.stride,
-            };
-            if p.region.space == Space::L3 {
-                let st = self.staged(slot, moved);
-                self.dma(
-                    Engine::Cluster,
-                    (from, st),
-                    Strides::contiguous(moved),
-                    None,
-                    false,
-                );
-                self.dma(
-                    Engine::Micro,
-                    (st, p.region),
-                    unpacking,
-                    Some(p.tensor),
-                    true,
-                );
-            } else {
-                self.dma(
-                    Engine::Cluster,
-                    (from, p.region),
-                    unpacking,
-                    Some(p.tensor),
-                    true,
-                );
-            }
-            at += moved;
-        }
+        self.transfer(t, channels, rows, l1, slot, true);
     }
 
     /// The image offset of a constant block, appending the block on its first use.
@@ -416,14 +396,11 @@ impl Builder<'_> {
         in_ch: (usize, usize),
         bytes: usize,
     ) -> usize {
-        if let Some(b) = self
-            .blocks
-            .iter()
-            .find(|b| b.layer == layer && b.channels == channels && b.in_channels == in_ch)
-        {
-            return b.offset;
+        if let Some(&offset) = self.block_at.get(&(layer, channels, in_ch)) {
+            return offset;
         }
         let offset = self.flash;
+        self.block_at.insert((layer, channels, in_ch), offset);
         self.blocks.push(ConstBlock {
             layer,
             channels,
@@ -511,6 +488,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
         steps: Vec::new(),
         staging,
         blocks: Vec::new(),
+        block_at: Default::default(),
         flash: 0,
     };
     let mut layer_start = Vec::new();
