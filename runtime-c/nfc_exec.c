@@ -23,7 +23,7 @@ static uint8_t *space_base(nfc_memory *mem, uint8_t *const *io, uint32_t space, 
     return io[space - NFC_CALLER];
 }
 
-static const char *space_name(uint32_t space)
+const char *nfc_space_name(uint32_t space)
 {
     static const char *names[] = {"L1", "L2", "L3", "flash"};
     return space < NFC_CALLER ? names[space] : "a caller buffer";
@@ -39,8 +39,8 @@ static int check_range(const nfc_network *net, uint32_t n, uint32_t space, uint3
         snprintf(msg, sizeof msg,
                  "step %u (layer '%s'): a transfer touches %s bytes %u..%u, but %s is %u bytes "
                  "(the plan and the runtime disagree)",
-                 (unsigned)n, net->layer_names[net->steps[n].layer], space_name(space),
-                 (unsigned)offset, (unsigned)(offset + bytes), space_name(space), (unsigned)size);
+                 (unsigned)n, net->layer_names[net->steps[n].layer], nfc_space_name(space),
+                 (unsigned)offset, (unsigned)(offset + bytes), nfc_space_name(space), (unsigned)size);
         nfc_fail(msg);
         return 1;
     }

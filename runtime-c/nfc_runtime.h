@@ -124,6 +124,9 @@ int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io);
  *  (in network order: inputs, then outputs). Returns 0, or the failing layer + 1. */
 int nfc_exec(const nfc_network *net, nfc_memory *mem, uint8_t *const *io);
 
+/** The name of a memory space, for messages ("L1", "L2", "L3", "flash", "a caller buffer"). */
+const char *nfc_space_name(uint32_t space);
+
 /** Where the debug build writes layer dumps (NULL: no dumps). */
 extern const char *nfc_dump_dir;
 

@@ -43,35 +43,58 @@ fn write_case(name: &str, w: &ModelWriter, inputs: &[(&str, Vec<usize>)]) -> Pat
     dir
 }
 
-/// Compiles a case at the given budgets and verifies it (layers, sanitizers); returns the build.
-fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
-    let build = dir.join("build");
-    let (model, samples) = (dir.join("model.onnx"), dir.join("samples"));
+/// `nfc compile MODEL -o BUILD --calib CALIB EXTRA...`; fails the test with nfc's output.
+fn compile(model: &Path, build: &Path, calib: &Path, extra: &[&str]) {
     let mut args = vec![
         "compile",
         model.to_str().unwrap(),
         "-o",
         build.to_str().unwrap(),
         "--calib",
-        samples.to_str().unwrap(),
-        "--calib-method",
-        "minmax",
+        calib.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
     let (code, out, err) = common::nfc(&args);
-    assert_eq!(code, 0, "compile {}: {out}{err}", dir.display());
-    let (code, out, err) = common::nfc(&[
+    assert_eq!(code, 0, "compile {}: {out}{err}", model.display());
+}
+
+/// `nfc verify BUILD --inputs SAMPLES EXTRA...`: (exit code, everything it printed).
+fn verify(build: &Path, samples: &Path, extra: &[&str]) -> (i32, String) {
+    let mut args = vec![
         "verify",
         build.to_str().unwrap(),
         "--inputs",
         samples.to_str().unwrap(),
-        "--layers",
-        "--extra-cflags",
-        SANITIZE,
-    ]);
-    assert_eq!(code, 0, "verify {}: {out}{err}", dir.display());
+    ];
+    args.extend_from_slice(extra);
+    let (code, out, err) = common::nfc(&args);
+    (code, format!("{out}{err}"))
+}
+
+/// Compiles a case at the given budgets and verifies it (layers, sanitizers); returns the build.
+fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
+    let build = dir.join("build");
+    let (model, samples) = (dir.join("model.onnx"), dir.join("samples"));
+    let mut args = vec!["--calib-method", "minmax"];
+    args.extend_from_slice(extra);
+    compile(&model, &build, &samples, &args);
+    let (code, out) = verify(&build, &samples, &["--layers", "--extra-cflags", SANITIZE]);
+    assert_eq!(code, 0, "verify {}: {out}", dir.display());
     assert!(out.contains("all 3 samples bit-exact"), "{out}");
     build
+}
+
+/// A x2 spatial Resize node (`linear` is half-pixel bilinear, `nearest` the default rounding);
+/// the graph needs the initializers `roi` (empty) and `sc` (1, 1, 2, 2).
+fn resize_x2(w: &mut ModelWriter, name: &str, x: &str, y: &str, mode: &str) {
+    let mut attrs = vec![("mode", Attr::Str(mode.into()))];
+    if mode == "linear" {
+        attrs.push((
+            "coordinate_transformation_mode",
+            Attr::Str("half_pixel".into()),
+        ));
+    }
+    w.node("Resize", name, &[x, "roi", "sc"], &[y], &attrs);
 }
 
 fn conv(
@@ -252,26 +275,8 @@ fn resize_add_concat_and_tables() {
         [5, 2, 3, 3],
         &[("pads", ints(&[1, 1, 1, 1]))],
     );
-    w.node(
-        "Resize",
-        "up",
-        &["a", "roi", "sc"],
-        &["u"],
-        &[
-            ("mode", Attr::Str("linear".into())),
-            (
-                "coordinate_transformation_mode",
-                Attr::Str("half_pixel".into()),
-            ),
-        ],
-    );
-    w.node(
-        "Resize",
-        "upn",
-        &["a", "roi", "sc"],
-        &["un"],
-        &[("mode", Attr::Str("nearest".into()))],
-    );
+    resize_x2(&mut w, "up", "a", "u", "linear");
+    resize_x2(&mut w, "upn", "a", "un", "nearest");
     w.node("Add", "add", &["u", "un"], &["s"], &[]);
     w.node("Sub", "sub", &["s", "u"], &["d"], &[]);
     w.node("Relu", "relu", &["d"], &["dc"], &[]);
@@ -323,19 +328,7 @@ fn int16_tensors() {
         &["p"],
         &[("kernel_shape", ints(&[2, 2])), ("strides", ints(&[2, 2]))],
     );
-    w.node(
-        "Resize",
-        "up",
-        &["p", "roi", "sc"],
-        &["u"],
-        &[
-            ("mode", Attr::Str("linear".into())),
-            (
-                "coordinate_transformation_mode",
-                Attr::Str("half_pixel".into()),
-            ),
-        ],
-    );
+    resize_x2(&mut w, "up", "p", "u", "linear");
     w.node("Add", "add", &["u", "a"], &["y"], &[]);
     w.output("y", &[1, 8, 12, 14]);
     let dir = write_case("wide", &w, &[("x", vec![1, 4, 12, 14])]);
@@ -393,19 +386,7 @@ fn generated_c_snapshots() {
     w.node("GlobalAveragePool", "gap", &["x"], &["g"], &[]);
     w.node("Sigmoid", "sig", &["g"], &["gs"], &[]);
     w.node("Mul", "gate", &["x", "gs"], &["m"], &[]);
-    w.node(
-        "Resize",
-        "up",
-        &["m", "roi", "sc"],
-        &["u"],
-        &[
-            ("mode", Attr::Str("linear".into())),
-            (
-                "coordinate_transformation_mode",
-                Attr::Str("half_pixel".into()),
-            ),
-        ],
-    );
+    resize_x2(&mut w, "up", "m", "u", "linear");
     w.node("Add", "add", &["u", "u"], &["y"], &[]);
     w.output("y", &[1, 2, 8, 8]);
     let dir = write_case("snap-gate", &w, &[("x", vec![1, 2, 4, 4])]);
@@ -455,14 +436,8 @@ fn a_wrong_kernel_is_caught() {
     let mutated = src.replace("((int64_t)1 << (shift - 1))", "((int64_t)1 << (shift - 2))");
     assert_ne!(src, mutated);
     std::fs::write(&k, mutated).unwrap();
-    let (code, out, err) = common::nfc(&[
-        "verify",
-        build.to_str().unwrap(),
-        "--inputs",
-        dir.join("samples").to_str().unwrap(),
-        "--layers",
-    ]);
-    assert_ne!(code, 0, "{out}{err}");
+    let (code, out) = verify(&build, &dir.join("samples"), &["--layers"]);
+    assert_ne!(code, 0, "{out}");
     assert!(
         out.contains("DIFFERS") && out.contains("first differing layer"),
         "{out}"
@@ -542,41 +517,14 @@ fn nanoflownet_s_is_bit_exact() {
     let build = common::temp_dir("nfs-build");
     let model = root.join("examples/nanoflownet-s.onnx");
     let frames = root.join("examples/frames");
-    let (code, out, err) = common::nfc(&[
-        "compile",
-        model.to_str().unwrap(),
-        "-o",
-        build.to_str().unwrap(),
-        "--calib",
-        frames.to_str().unwrap(),
-        "--input-norm",
-        "128,128",
-    ]);
-    assert_eq!(code, 0, "{out}{err}");
-    let (code, out, err) = common::nfc(&[
-        "verify",
-        build.to_str().unwrap(),
-        "--inputs",
-        frames.to_str().unwrap(),
-        "--layers",
-        "--extra-cflags",
-        SANITIZE,
-    ]);
-    assert_eq!(code, 0, "{out}{err}");
+    let norm = ["--input-norm", "128,128"];
+    compile(&model, &build, &frames, &norm);
+    let (code, out) = verify(&build, &frames, &["--layers", "--extra-cflags", SANITIZE]);
+    assert_eq!(code, 0, "{out}");
     assert!(out.contains("all 1 samples bit-exact"), "{out}");
     // deterministic: a second compile gives a byte-identical build directory
     let again = common::temp_dir("nfs-build-again");
-    let (code, out, err) = common::nfc(&[
-        "compile",
-        model.to_str().unwrap(),
-        "-o",
-        again.to_str().unwrap(),
-        "--calib",
-        frames.to_str().unwrap(),
-        "--input-norm",
-        "128,128",
-    ]);
-    assert_eq!(code, 0, "{out}{err}");
+    compile(&model, &again, &frames, &norm);
     let files = |d: &Path| -> Vec<(PathBuf, Vec<u8>)> {
         let mut v = Vec::new();
         let mut stack = vec![d.to_path_buf()];
@@ -600,39 +548,22 @@ fn nanoflownet_s_is_bit_exact() {
     };
     // the demo turns two frames into a flow picture
     let demo = common::temp_dir("nfs-demo");
-    let cc = std::process::Command::new("cc")
-        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"])
-        .args(SANITIZE.split(' '))
-        .arg(format!("-I{}", build.display()))
-        .args([
-            "-DNET=nanoflownet_s",
-            "-DNETU=NANOFLOWNET_S",
-            "-DNET_NAME=\"nanoflownet_s\"",
-            "-DNET_HEADER=\"nanoflownet_s.h\"",
-            "-DFRAME_H=112",
-            "-DFRAME_W=160",
-            "-DFLOW_H=28",
-            "-DFLOW_W=40",
-        ])
-        .arg("-o")
-        .arg(demo.join("flow_demo"))
-        .arg(root.join("examples/flow_demo/flow_demo.c"))
-        .args(
-            [
-                "nanoflownet_s.c",
-                "runtime/nfc_exec.c",
-                "runtime/host/nfc_host.c",
-                "runtime/host/nfc_io.c",
-            ]
-            .map(|f| build.join(f)),
-        )
-        .arg("-lm")
+    let make = std::process::Command::new("make")
+        .arg("-s")
+        .arg("-B")
+        .arg("-C")
+        .arg(root.join("examples/flow_demo"))
+        .arg(format!("BUILD={}", build.display()))
+        .arg("NET=nanoflownet_s")
+        .arg(format!("OUT={}", demo.join("flow_demo").display()))
+        .arg(format!("EXTRA_CFLAGS={SANITIZE}"))
         .output()
         .unwrap();
     assert!(
-        cc.status.success(),
-        "{}",
-        String::from_utf8_lossy(&cc.stderr)
+        make.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&make.stdout),
+        String::from_utf8_lossy(&make.stderr)
     );
     for f in ["frame0.pgm", "frame1.pgm"] {
         std::fs::copy(frames.join(f), demo.join(f)).unwrap();
@@ -680,29 +611,12 @@ fn shared_nanoflownet_is_bit_exact_on_all_pairs() {
         ("int16", vec!["--int16", int16], ""),
     ] {
         let build = common::temp_dir(&format!("nfn-{label}"));
-        let mut args = vec![
-            "compile",
-            model.to_str().unwrap(),
-            "-o",
-            build.to_str().unwrap(),
-            "--calib",
-            pairs.to_str().unwrap(),
-            "--input-norm",
-            "128,128",
-        ];
+        let mut args = vec!["--input-norm", "128,128"];
         args.extend(extra.iter().copied());
-        let (code, out, err) = common::nfc(&args);
-        assert_eq!(code, 0, "{label}: {out}{err}");
-        let (code, out, err) = common::nfc(&[
-            "verify",
-            build.to_str().unwrap(),
-            "--inputs",
-            pairs.to_str().unwrap(),
-            "--extra-cflags",
-            flags,
-        ]);
+        compile(&model, &build, &pairs, &args);
+        let (code, out) = verify(&build, &pairs, &["--extra-cflags", flags]);
         eprintln!("{label}:\n{out}");
-        assert_eq!(code, 0, "{label}: {out}{err}");
+        assert_eq!(code, 0, "{label}: {out}");
         assert!(out.contains("all 16 samples bit-exact"), "{out}");
     }
 }

@@ -7,8 +7,9 @@ FRAME_H ?= 112
 FRAME_W ?= 160
 FLOW_H ?= 28
 FLOW_W ?= 40
+OUT ?= flow_demo
 
-flow_demo: flow_demo.c $(BUILD)/$(NET).c
+$(OUT): flow_demo.c $(BUILD)/$(NET).c
 	$(CC) -std=c99 -Wall -Wextra -Werror -O2 $(EXTRA_CFLAGS) -I$(BUILD) \
 	  -DNET=$(NET) -DNETU=$(NETU) -DNET_NAME='"$(NET)"' -DNET_HEADER='"$(NET).h"' \
 	  -DFRAME_H=$(FRAME_H) -DFRAME_W=$(FRAME_W) -DFLOW_H=$(FLOW_H) -DFLOW_W=$(FLOW_W) \
@@ -17,4 +18,4 @@ flow_demo: flow_demo.c $(BUILD)/$(NET).c
 
 .PHONY: clean
 clean:
-	rm -f flow_demo
+	rm -f $(OUT)

@@ -145,7 +145,6 @@ static void dump(const nfc_network *net, const nfc_memory *mem, const nfc_dump *
 
 int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer)
 {
-    static const char *names[] = {"L1", "L2", "L3", "flash"};
     uint32_t i;
     int s;
     for (s = 0; s < NFC_CALLER; s++) {
@@ -153,7 +152,7 @@ int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer
             char msg[256];
             snprintf(msg, sizeof msg,
                      "the guard bytes around %s (%u bytes) were overwritten during layer %u '%s'",
-                     names[s], (unsigned)mem->size[s], (unsigned)layer, net->layer_names[layer]);
+                     nfc_space_name((uint32_t)s), (unsigned)mem->size[s], (unsigned)layer, net->layer_names[layer]);
             nfc_fail(msg);
             return 1;
         }

@@ -2,7 +2,7 @@
 //! every sample and compares its integer outputs (and, with `--layers`, every dumped intermediate
 //! tensor) with the integer interpreter, bit for bit; then reports accuracy against the float model.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use anyhow::{Context, bail};
@@ -69,26 +69,6 @@ pub fn make(build: &Path, target: &str, cc: &str, extra_cflags: &str) -> anyhow:
     Ok(())
 }
 
-/// The sample folders of `dir`: its sub-folders, or `dir` itself when it holds the inputs.
-fn sample_dirs(dir: &Path, first_input: &str) -> anyhow::Result<Vec<PathBuf>> {
-    if io::sample_file(dir, first_input).is_ok() {
-        return Ok(vec![dir.to_path_buf()]);
-    }
-    let mut subdirs: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("reading {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_dir())
-        .collect();
-    subdirs.sort();
-    if subdirs.is_empty() {
-        bail!(
-            "{}: no samples (expected {first_input}.pgm or .npy, or sub-folders holding them)",
-            dir.display()
-        );
-    }
-    Ok(subdirs)
-}
-
 /// Integer codes from a .npy the host program wrote.
 fn read_codes(path: &Path) -> anyhow::Result<Vec<i32>> {
     let t = io::npy::read(path)?;
@@ -119,19 +99,6 @@ fn first_difference(got: &[i32], want: &[i32]) -> Option<(usize, i32, i32)> {
         .map(|i| (i, got[i], want[i]))
 }
 
-fn sqnr(reference: &[f32], test: &[f32]) -> f64 {
-    let (mut s, mut n) = (0f64, 0f64);
-    for (&a, &b) in reference.iter().zip(test) {
-        s += (a as f64).powi(2);
-        n += (a as f64 - b as f64).powi(2);
-    }
-    if n == 0.0 {
-        f64::INFINITY
-    } else {
-        10.0 * (s / n).log10()
-    }
-}
-
 /// Runs the verify command.
 pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     let q = QGraph::load(&super::compile::build_model_file(a.build))?;
@@ -146,7 +113,8 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         .iter()
         .map(|&i| q.tensors[i].name.clone())
         .collect();
-    let samples = sample_dirs(a.inputs, names.first().map_or("", |s| s.as_str()))?;
+    let samples =
+        crate::quant::calibrate::sample_dirs(a.inputs, names.first().map_or("", |s| s.as_str()))?;
     // the float model, when it is still where it was compiled from
     let source = Path::new(&q.source);
     let float = source
@@ -269,7 +237,9 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         if let Some(g) = &float {
             let f = crate::interp::run(g, &tensors)?;
             let deq = interp::dequantize(&q, q.outputs[0], &want[0]);
-            let s = sqnr(&f[0].to_f32_vec(), &deq.to_f32_vec());
+            let mut acc = crate::quant::report::ErrorAcc::default();
+            acc.add(&f[0].to_f32_vec(), &deq.to_f32_vec());
+            let s = acc.sqnr();
             sq.push(s);
             figures.push_str(&format!(" SQNR {s:.2} dB vs float;"));
             let gt = dir.join("flow_gt.flo");

@@ -263,6 +263,9 @@ fn input_rows(g: &Geometry, pad_top: usize, o0: usize, o1: usize) -> (usize, usi
     }
 }
 
+/// A constant block's identity: layer, output channels, input channels.
+type BlockKey = (usize, (usize, usize), (usize, usize));
+
 struct Builder<'a> {
     q: &'a QGraph,
     plan: &'a Plan,
@@ -270,7 +273,7 @@ struct Builder<'a> {
     staging: usize,
     blocks: Vec<ConstBlock>,
     /// offset of each block already in the image, by (layer, channels, input channels)
-    block_at: std::collections::BTreeMap<(usize, (usize, usize), (usize, usize)), usize>,
+    block_at: std::collections::BTreeMap<BlockKey, usize>,
     flash: usize,
 }
 

@@ -132,21 +132,16 @@ pub struct Sample {
     pub inputs: Vec<Tensor>,
 }
 
-/// Loads the samples of `dir`: every sub-folder is one sample (sorted by name); a folder that
-/// itself holds the input files is a single sample.
-pub fn load_samples(dir: &Path, g: &Graph, norm: InputNorm) -> Result<Vec<Sample>> {
+/// The sample folders of `dir`: every sub-folder (sorted by name), or `dir` itself when it holds
+/// the file of the first graph input `first`.
+pub fn sample_dirs(dir: &Path, first: &str) -> Result<Vec<PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut subdirs: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_dir())
         .collect();
     subdirs.sort();
-    let first = g
-        .inputs
-        .first()
-        .map(|&i| g.value(i).name.clone())
-        .unwrap_or_default();
-    if io::sample_file(dir, &first).is_ok() {
+    if io::sample_file(dir, first).is_ok() {
         subdirs = vec![dir.to_path_buf()];
     }
     if subdirs.is_empty() {
@@ -157,7 +152,17 @@ pub fn load_samples(dir: &Path, g: &Graph, norm: InputNorm) -> Result<Vec<Sample
             ),
         });
     }
-    subdirs
+    Ok(subdirs)
+}
+
+/// Loads the samples of `dir` (see [`sample_dirs`]).
+pub fn load_samples(dir: &Path, g: &Graph, norm: InputNorm) -> Result<Vec<Sample>> {
+    let first = g
+        .inputs
+        .first()
+        .map(|&i| g.value(i).name.clone())
+        .unwrap_or_default();
+    sample_dirs(dir, &first)?
         .into_iter()
         .map(|d| {
             let inputs = g

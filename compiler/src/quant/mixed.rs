@@ -35,20 +35,13 @@ pub struct Selection {
 }
 
 fn output_sqnr(q: &QGraph, samples: &[Sample], float: &[Tensor]) -> Result<f64> {
-    let (mut signal, mut noise) = (0f64, 0f64);
+    let mut acc = super::report::ErrorAcc::default();
     for (s, f) in samples.iter().zip(float) {
         let c = interp::run(q, &s.inputs)?;
         let d = interp::dequantize(q, q.outputs[0], &c[0]);
-        for (&a, &b) in f.to_f32_vec().iter().zip(&d.to_f32_vec()) {
-            signal += (a as f64).powi(2);
-            noise += (a as f64 - b as f64).powi(2);
-        }
+        acc.add(&f.to_f32_vec(), &d.to_f32_vec());
     }
-    Ok(if noise == 0.0 {
-        f64::INFINITY
-    } else {
-        10.0 * (signal / noise).log10()
-    })
+    Ok(acc.sqnr())
 }
 
 /// Chooses int16 tensors for `budget` extra bytes (None: no limit) aiming at `target_db`.

@@ -34,16 +34,18 @@ pub struct TensorError {
     pub isolated_sqnr_db: f64,
 }
 
-#[derive(Default, Clone, Copy)]
-struct Acc {
+/// Running sums for the SQNR and cosine of test values against reference values.
+#[derive(Default, Clone, Copy, Debug)]
+pub struct ErrorAcc {
     signal: f64,
     noise: f64,
     dot: f64,
     qq: f64,
 }
 
-impl Acc {
-    fn add(&mut self, f: &[f32], d: &[f32]) {
+impl ErrorAcc {
+    /// Adds reference values `f` and the matching test values `d`.
+    pub fn add(&mut self, f: &[f32], d: &[f32]) {
         for (&a, &b) in f.iter().zip(d) {
             let (a, b) = (a as f64, b as f64);
             self.signal += a * a;
@@ -53,7 +55,8 @@ impl Acc {
         }
     }
 
-    fn sqnr(&self) -> f64 {
+    /// Signal (reference power) over noise (error power) in dB; infinite when exact.
+    pub fn sqnr(&self) -> f64 {
         if self.noise == 0.0 {
             f64::INFINITY
         } else {
@@ -61,7 +64,8 @@ impl Acc {
         }
     }
 
-    fn cosine(&self) -> f64 {
+    /// Cosine similarity of the reference and the test values.
+    pub fn cosine(&self) -> f64 {
         let d = (self.signal * self.qq).sqrt();
         if d == 0.0 { 1.0 } else { self.dot / d }
     }
@@ -75,8 +79,8 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
         .enumerate()
         .map(|(i, v)| (v.name.as_str(), i))
         .collect();
-    let mut acc = vec![Acc::default(); q.tensors.len()];
-    let mut isolated = vec![Acc::default(); q.tensors.len()];
+    let mut acc = vec![ErrorAcc::default(); q.tensors.len()];
+    let mut isolated = vec![ErrorAcc::default(); q.tensors.len()];
     for s in samples {
         let mut float: HashMap<usize, Vec<f32>> = HashMap::new();
         for (&id, t) in g.inputs.iter().zip(&s.inputs) {
@@ -148,7 +152,7 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
 
 /// SQNR (dB) of the graph's first output over `samples`.
 pub fn output_sqnr(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<f64> {
-    let mut acc = Acc::default();
+    let mut acc = ErrorAcc::default();
     for s in samples {
         let f = crate::interp::run(g, &s.inputs)?;
         let c = interp::run(q, &s.inputs)?;
