@@ -66,6 +66,7 @@ int nfc_exec(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
                 nfc_call call;
                 call.tile = &s->u.tile;
                 call.l1 = mem->base[NFC_L1];
+                call.layer = s->layer;
                 /* a kernel reads what the transfers before it brought in */
                 nfc_dma_wait_all();
                 nfc_fork(net->kernels[s->layer], &call);

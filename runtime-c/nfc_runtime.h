@@ -8,6 +8,9 @@
  *   runtime-c/host/  memcpy DMA, the 8 cluster cores run one after another, L1 and L2 allocated at
  *                    exactly the planned budgets with guard bytes checked after every layer
  *   runtime-c/gap8/  PMSIS: pi_cl_dma_cmd_2d, pi_cl_ram_copy_2d, pi_cl_team_fork, performance counters
+ *   runtime-c/rv32/  one emulated RV32IMAC core (qemu-system-riscv32 -machine virt): L1/L2/L3 as
+ *                    static regions of the budgets' sizes, copy DMA, the 8 cores one after
+ *                    another, and the instructions each core's kernel share and each copy retire
  */
 #ifndef NFC_RUNTIME_H
 #define NFC_RUNTIME_H
@@ -52,10 +55,12 @@ typedef struct {
     } u;
 } nfc_step;
 
-/** What a kernel function receives (the same for every core). */
+/** What a kernel function receives (the same for every core); nfc_fork's argument is always one. */
 typedef struct {
     const nfc_tile *tile;
     uint8_t *l1;
+    /** the layer whose kernel this is (a fused pair's first layer runs in the second's steps) */
+    uint32_t layer;
 } nfc_call;
 
 /** A layer output the debug build can dump after its layer: bytes at an offset of a space. */
@@ -114,6 +119,9 @@ uint32_t nfc_cycles(void);
 int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer);
 /** Reports a fatal runtime error (host: prints and exits). */
 void nfc_fail(const char *what);
+/** Writes the per-layer instruction counts of the last inference to `path` (rv32 backend; the
+ *  others say they do not count and return nonzero). Returns 0 on success. */
+int nfc_profile_write(const nfc_network *net, const char *path);
 /** Runs nfc_exec where the backend runs the schedule (host: here; GAP8: on the cluster's
  *  master core, with the kernels forked to all 8 cores). */
 int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io);

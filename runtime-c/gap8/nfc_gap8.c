@@ -176,3 +176,9 @@ int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
     pi_cluster_send_task_to_cl(&cluster_dev, &task);
     return a.rc;
 }
+
+int nfc_profile_write(const nfc_network *net, const char *path)
+{
+    printf("nfc: the GAP8 backend does not write instruction profiles (%s, %s)\n", net->name, path);
+    return 1;
+}

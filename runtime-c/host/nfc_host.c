@@ -168,3 +168,11 @@ int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
 {
     return nfc_exec(net, mem, io);
 }
+
+int nfc_profile_write(const nfc_network *net, const char *path)
+{
+    fprintf(stderr, "nfc: the host backend does not count instructions (%s not written); "
+                    "use the rv32 build (make rv32) for a profile of %s\n",
+            path, net->name);
+    return 1;
+}

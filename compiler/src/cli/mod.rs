@@ -193,6 +193,11 @@ enum Command {
             allow_hyphen_values = true
         )]
         extra_cflags: String,
+        /// Where the program runs: host (this machine) or rv32 (one emulated RV32IMAC core on
+        /// qemu-system-riscv32, which also writes the instructions every layer retired into
+        /// BUILD/report.json and report.txt). With rv32, --extra-cflags go to the cross compiler.
+        #[arg(long, value_enum, default_value_t = verify::Backend::Host)]
+        backend: verify::Backend,
     },
 }
 
@@ -316,6 +321,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             layers,
             cc,
             extra_cflags,
+            backend,
         } => verify::verify(&verify::VerifyArgs {
             build: &build,
             inputs: &inputs,
@@ -324,6 +330,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 .or_else(|| std::env::var("CC").ok().filter(|c| !c.is_empty()))
                 .unwrap_or_else(|| "cc".into()),
             extra_cflags: &extra_cflags,
+            backend,
         }),
         Command::Sweep {
             model,

@@ -1,6 +1,8 @@
-//! `nfc verify`: builds the generated host program with the machine's C compiler, runs it on
-//! every sample and compares its integer outputs (and, with `--layers`, every dumped intermediate
-//! tensor) with the integer interpreter, bit for bit; then reports accuracy against the float model.
+//! `nfc verify`: builds the generated program for a backend (the host, with the machine's C
+//! compiler, or one emulated RV32 core under qemu), runs it on every sample and compares its
+//! integer outputs (and, with `--layers`, every dumped intermediate tensor) with the integer
+//! interpreter, bit for bit; then reports accuracy against the float model. On rv32 it also
+//! records the instructions every layer retired in the build's report.
 
 use std::path::Path;
 use std::process::Command;
@@ -9,6 +11,15 @@ use anyhow::{Context, bail};
 
 use crate::io;
 use crate::quant::{QGraph, interp};
+
+/// Where the generated program runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// this machine (memcpy DMA, the 8 cores in turn)
+    Host,
+    /// one emulated RV32IMAC core: qemu-system-riscv32 -machine virt, counting instructions
+    Rv32,
+}
 
 /// What `nfc verify` is asked to do.
 pub struct VerifyArgs<'a> {
@@ -22,6 +33,8 @@ pub struct VerifyArgs<'a> {
     pub cc: String,
     /// extra C flags
     pub extra_cflags: &'a str,
+    /// where the program runs
+    pub backend: Backend,
 }
 
 /// The network name of a build: the prefix of its `<name>_L3_Flash_Const.dat`.
@@ -47,7 +60,13 @@ pub fn network_name(build: &Path) -> anyhow::Result<String> {
 }
 
 /// Runs `make -C build TARGET` with the compiler and flags; the compiler's output on failure.
+/// For the rv32 target the flags go to the cross compiler (RV32_EXTRA_CFLAGS).
 pub fn make(build: &Path, target: &str, cc: &str, extra_cflags: &str) -> anyhow::Result<()> {
+    let flags = if target == "rv32" {
+        format!("RV32_EXTRA_CFLAGS={extra_cflags}")
+    } else {
+        format!("EXTRA_CFLAGS={extra_cflags}")
+    };
     let out = Command::new("make")
         .arg("-B")
         .arg("-s")
@@ -55,16 +74,38 @@ pub fn make(build: &Path, target: &str, cc: &str, extra_cflags: &str) -> anyhow:
         .arg(build)
         .arg(target)
         .arg(format!("CC={cc}"))
-        .arg(format!("EXTRA_CFLAGS={extra_cflags}"))
+        .arg(flags)
         .output()
         .context("running make (is it installed?)")?;
     if !out.status.success() {
         bail!(
-            "building the host program failed (make -C {} {target}):\n{}{}",
+            "building the {target} program failed (make -C {} {target}):\n{}{}",
             build.display(),
             String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         );
+    }
+    Ok(())
+}
+
+/// Fails with what to install when a tool the rv32 backend needs is missing.
+fn check_rv32_tools() -> anyhow::Result<()> {
+    for (tool, package) in [
+        (
+            "riscv64-unknown-elf-gcc",
+            "gcc-riscv64-unknown-elf and picolibc-riscv64-unknown-elf",
+        ),
+        ("qemu-system-riscv32", "qemu-system-misc"),
+    ] {
+        let found = Command::new(tool)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if !found {
+            bail!(
+                "--backend rv32 needs {tool}, which is not installed (Debian: apt-get install {package})"
+            );
+        }
     }
     Ok(())
 }
@@ -103,10 +144,22 @@ fn first_difference(got: &[i32], want: &[i32]) -> Option<(usize, i32, i32)> {
 pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     let q = QGraph::load(&super::compile::build_model_file(a.build))?;
     let name = network_name(a.build)?;
-    make(a.build, "host", &a.cc, a.extra_cflags)?;
-    if a.layers {
-        make(a.build, "host-debug", &a.cc, a.extra_cflags)?;
-    }
+    // the program for the outputs, and the one that dumps intermediate tensors
+    let (folder, program, debug_program) = match a.backend {
+        Backend::Host => {
+            make(a.build, "host", &a.cc, a.extra_cflags)?;
+            if a.layers {
+                make(a.build, "host-debug", &a.cc, a.extra_cflags)?;
+            }
+            ("host", "run", "run-debug")
+        }
+        Backend::Rv32 => {
+            check_rv32_tools()?;
+            make(a.build, "rv32", &a.cc, a.extra_cflags)?;
+            ("rv32", "run", "run")
+        }
+    };
+    let rv32 = a.backend == Backend::Rv32;
     let norm = q.input_norm.unwrap_or_default();
     let names: Vec<String> = q
         .inputs
@@ -126,14 +179,23 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     let work = std::env::temp_dir().join(format!("nfc-verify-{}", std::process::id()));
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     let run_dir = std::fs::canonicalize(a.build)?;
-    println!(
-        "verify {} ({name}): host build with {} -std=c99 -Wall -Wextra -Werror -O2 {}; {} samples",
-        a.build.display(),
-        a.cc,
-        a.extra_cflags,
-        samples.len()
-    );
+    match a.backend {
+        Backend::Host => println!(
+            "verify {} ({name}): host build with {} -std=c99 -Wall -Wextra -Werror -O2 {}; {} samples",
+            a.build.display(),
+            a.cc,
+            a.extra_cflags,
+            samples.len()
+        ),
+        Backend::Rv32 => println!(
+            "verify {} ({name}): rv32 build (riscv64-unknown-elf-gcc -march=rv32imac -mabi=ilp32 -O2 {}) on qemu-system-riscv32 -icount shift=0; {} samples",
+            a.build.display(),
+            a.extra_cflags,
+            samples.len()
+        ),
+    }
     let mut failures = 0;
+    let mut profiles: Vec<(String, crate::report::rv32::Profile)> = Vec::new();
     let (mut sq, mut epe_f, mut epe_q) = (Vec::new(), Vec::new(), Vec::new());
     for dir in &samples {
         let label = dir
@@ -162,16 +224,16 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             std::fs::create_dir_all(&out)?;
         }
         let run = |program: &str, extra: &[&str]| -> anyhow::Result<()> {
-            let o = Command::new(run_dir.join("host").join(program))
+            let o = Command::new(run_dir.join(folder).join(program))
                 .arg(dir)
                 .arg(&out)
                 .arg("--raw")
                 .args(extra)
                 .output()
-                .with_context(|| format!("running {}/host/{program}", a.build.display()))?;
+                .with_context(|| format!("running {}/{folder}/{program}", a.build.display()))?;
             if !o.status.success() {
                 bail!(
-                    "{}/host/{program} failed on {}:\n{}{}",
+                    "{}/{folder}/{program} failed on {}:\n{}{}",
                     a.build.display(),
                     dir.display(),
                     String::from_utf8_lossy(&o.stdout),
@@ -180,7 +242,12 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             }
             Ok(())
         };
-        run("run", &[])?;
+        let profile_file = work.join("profile.txt");
+        if rv32 {
+            run(program, &["--profile", &profile_file.to_string_lossy()])?;
+        } else {
+            run(program, &[])?;
+        }
         let mut exact = true;
         let mut line = String::new();
         for (k, &o) in q.outputs.iter().enumerate() {
@@ -202,7 +269,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             let dump = work.join("dump");
             let _ = std::fs::remove_dir_all(&dump);
             std::fs::create_dir_all(&dump)?;
-            run("run-debug", &["--dump", dump.to_str().unwrap_or(".")])?;
+            run(debug_program, &["--dump", dump.to_str().unwrap_or(".")])?;
             let (mut compared, mut first_bad) = (0, None);
             for (li, l) in q.layers.iter().enumerate() {
                 let f = dump.join(format!("{}.bin", l.output));
@@ -258,6 +325,14 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
                 figures.push_str(&format!(" EPE {eq:.3} px (float {ef:.3} px);"));
             }
         }
+        if rv32 {
+            let p = crate::report::rv32::read(&profile_file, q.layers.len())?;
+            figures.push_str(&format!(
+                " {} instructions;",
+                crate::report::inspect::grouped(p.total)
+            ));
+            profiles.push((label.clone(), p));
+        }
         println!(
             "{label:<16} {}{line}{figures}",
             if exact { "exact" } else { "DIFFERS" }
@@ -277,6 +352,23 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         println!();
     } else {
         println!("(float model {} not found: no accuracy figures)", q.source);
+    }
+    if let Some((sample, p)) = profiles.first()
+        && failures == 0
+    {
+        let classes = (0..q.layers.len())
+            .map(|i| crate::emit::kernel::kernel(&q, i, &q.source).map(|k| k.class()))
+            .collect::<crate::Result<Vec<_>>>()?;
+        let totals: Vec<u64> = profiles.iter().map(|(_, p)| p.total).collect();
+        let macs = crate::report::rv32::record(a.build, p, sample, &totals, &classes)?;
+        println!(
+            "rv32: {} instructions per inference on {sample} ({:.2} per MAC; kernels {}, DMA copies {}); per layer in {}/report.txt and report.json",
+            crate::report::inspect::grouped(p.total),
+            p.total as f64 / macs.max(1) as f64,
+            crate::report::inspect::grouped(p.kernels()),
+            crate::report::inspect::grouped(p.dma()),
+            a.build.display()
+        );
     }
     if failures > 0 {
         bail!(

@@ -114,6 +114,22 @@ pub struct KernelCtx {
     pub taps_x: Vec<[i64; 3]>,
 }
 
+impl KernelCtx {
+    /// The kernel class measurements are grouped by: "1x1 conv", "3x3 depthwise", "3x3 conv",
+    /// "pooling", "resize", "requant", "table", "mul", "add", or "none" (aliasing layers).
+    pub fn class(&self) -> String {
+        match self.kind {
+            "conv" if self.dot4 => "1x1 conv".into(),
+            "conv" if self.channelwise => format!("{}x{} depthwise", self.kh, self.kw),
+            "conv" => format!("{}x{} conv", self.kh, self.kw),
+            "pool" | "gap" => "pooling".into(),
+            "requant" | "clamp" => "requant".into(),
+            "lut" => "table".into(),
+            other => other.into(),
+        }
+    }
+}
+
 fn comment_safe(s: &str) -> String {
     s.replace("*/", "* /").replace(['\n', '\r'], " ")
 }

@@ -4,8 +4,9 @@
 //! templates' context, and the templates (in `templates/`) only loop and print.
 //!
 //! Files: `<name>.h` (API and every memory size), `<name>.c` (kernels, schedule table, entry
-//! points), `<name>_L3_Flash_Const.dat` (the weight image), `host_main.c`, `Makefile`, `README.md`
-//! and the runtime sources under `runtime/`.
+//! points), `<name>_L3_Flash_Const.dat` (the weight image), `main.c` (the host and rv32 program),
+//! `rv32_run.sh` (its qemu wrapper), `gap8_main.c`, `Makefile`, `gap8.mk`, `README.md` and the
+//! runtime sources under `runtime/`.
 
 pub mod image;
 pub mod kernel;
@@ -23,9 +24,10 @@ const TEMPLATES: &[(&str, &str)] = &[
     ("network.h", include_str!("../../../templates/network.h.j2")),
     ("network.c", include_str!("../../../templates/network.c.j2")),
     ("kernels.c", include_str!("../../../templates/kernels.c.j2")),
+    ("main.c", include_str!("../../../templates/main.c.j2")),
     (
-        "host_main.c",
-        include_str!("../../../templates/host_main.c.j2"),
+        "rv32_run.sh",
+        include_str!("../../../templates/rv32_run.sh.j2"),
     ),
     (
         "gap8_main.c",
@@ -62,6 +64,10 @@ pub const RUNTIME: &[(&str, &str)] = &[
     (
         "gap8/nfc_gap8.c",
         include_str!("../../../runtime-c/gap8/nfc_gap8.c"),
+    ),
+    (
+        "rv32/nfc_rv32.c",
+        include_str!("../../../runtime-c/rv32/nfc_rv32.c"),
     ),
 ];
 
@@ -124,6 +130,48 @@ struct Sizes {
     tables: usize,
 }
 
+/// The emulated RISC-V machine's memory map for the rv32 build (linker symbols and qemu's RAM).
+#[derive(Debug, Serialize)]
+struct Rv32Layout {
+    /// bytes for code and constants from 0x80000000, in hex
+    code_hex: String,
+    /// where the RAM region starts, in hex
+    ram_base_hex: String,
+    /// bytes of RAM, in hex
+    ram_hex: String,
+    /// the RAM region in MiB, for the comment
+    ram_mib: usize,
+    /// the machine's memory for `qemu -m`, in MiB
+    qemu_mib: usize,
+}
+
+const MIB: usize = 1 << 20;
+
+/// Code and constants get the step table (at most 40 bytes a step), the kernels' tables and
+/// 8 MiB for code; RAM gets the three memories at their budgets, the weight image, the program's
+/// float and code copies of every input and output (reading a sample holds one more), and 8 MiB
+/// for the stack, stdio and the profile.
+fn rv32_layout(sizes: &Sizes, io_elements: usize) -> Rv32Layout {
+    let code = (sizes.steps * 40 + sizes.tables + 8 * MIB).div_ceil(MIB) * MIB;
+    let ram = (sizes.l1_budget
+        + sizes.l2_budget
+        + sizes.l3_budget
+        + sizes.flash
+        + 3 * 4 * io_elements
+        + 2 * sizes.io
+        + 8 * MIB)
+        .div_ceil(MIB)
+        * MIB;
+    let base = 0x8000_0000usize + code;
+    Rv32Layout {
+        code_hex: format!("{code:x}"),
+        ram_base_hex: format!("{base:x}"),
+        ram_hex: format!("{ram:x}"),
+        ram_mib: ram / MIB,
+        qemu_mib: (code + ram) / MIB + 1,
+    }
+}
+
 #[derive(Debug, Serialize)]
 struct Context {
     name: String,
@@ -131,6 +179,7 @@ struct Context {
     source: String,
     cost_model: String,
     sizes: Sizes,
+    rv32: Rv32Layout,
     inputs: Vec<IoCtx>,
     outputs: Vec<IoCtx>,
     kernels: Vec<kernel::KernelCtx>,
@@ -345,25 +394,33 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
         })
         .sum();
     let norm = q.input_norm.unwrap_or_default();
+    let sizes = Sizes {
+        l1_budget: b.l1,
+        l2_budget: b.l2,
+        l3_budget: b.l3,
+        l1_used: t.l1_peak_bytes,
+        l2_arena: t.l2_arena_bytes,
+        l2_staging: t.l2_staging_bytes,
+        l2_used: t.l2_arena_bytes + t.l2_staging_bytes,
+        l3_used: t.l3_bytes,
+        flash: image.len(),
+        io: t.io_bytes,
+        steps: s.steps.len(),
+        tables,
+    };
+    let io_elements = q
+        .inputs
+        .iter()
+        .chain(&q.outputs)
+        .map(|&i| crate::ir::numel(&q.tensors[i].shape))
+        .sum();
     let ctx = Context {
         name: name.to_string(),
         upper: name.to_ascii_uppercase(),
         source: file.replace("*/", "* /"),
         cost_model: t.cost_model.clone(),
-        sizes: Sizes {
-            l1_budget: b.l1,
-            l2_budget: b.l2,
-            l3_budget: b.l3,
-            l1_used: t.l1_peak_bytes,
-            l2_arena: t.l2_arena_bytes,
-            l2_staging: t.l2_staging_bytes,
-            l2_used: t.l2_arena_bytes + t.l2_staging_bytes,
-            l3_used: t.l3_bytes,
-            flash: image.len(),
-            io: t.io_bytes,
-            steps: s.steps.len(),
-            tables,
-        },
+        rv32: rv32_layout(&sizes, io_elements),
+        sizes,
         inputs: q.inputs.iter().map(|&i| io_ctx(q, i)).collect(),
         outputs: q.outputs.iter().map(|&i| io_ctx(q, i)).collect(),
         layer_names: q
@@ -403,7 +460,8 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
         (format!("{name}.h"), render("network.h")?),
         (format!("{name}.c"), render("network.c")?),
         (format!("{name}_L3_Flash_Const.dat"), image),
-        ("host_main.c".to_string(), render("host_main.c")?),
+        ("main.c".to_string(), render("main.c")?),
+        ("rv32_run.sh".to_string(), render("rv32_run.sh")?),
         ("gap8_main.c".to_string(), render("gap8_main.c")?),
         ("Makefile".to_string(), render("Makefile")?),
         ("gap8.mk".to_string(), render("gap8.mk")?),

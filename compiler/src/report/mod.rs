@@ -3,4 +3,5 @@
 pub mod flow;
 pub mod inspect;
 pub mod plan;
+pub mod rv32;
 pub mod svg;
