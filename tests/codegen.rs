@@ -81,6 +81,12 @@ fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
     let (code, out) = verify(&build, &samples, &["--layers", "--extra-cflags", SANITIZE]);
     assert_eq!(code, 0, "verify {}: {out}", dir.display());
     assert!(out.contains("all 3 samples bit-exact"), "{out}");
+    // the same on the emulated 32-bit core: its integer widths, alignment and memory map
+    if common::rv32_tools() {
+        let (code, out) = verify(&build, &samples, &["--layers", "--backend", "rv32"]);
+        assert_eq!(code, 0, "verify --backend rv32 {}: {out}", dir.display());
+        assert!(out.contains("all 3 samples bit-exact"), "{out}");
+    }
     build
 }
 

@@ -89,3 +89,23 @@ pub fn temp_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).expect("temp dir");
     d
 }
+
+/// Whether the rv32-qemu backend's tools are installed (riscv64-unknown-elf-gcc with picolibc,
+/// qemu-system-riscv32). In CI their absence fails the test; elsewhere it is skipped.
+pub fn rv32_tools() -> bool {
+    let have = |tool: &str| {
+        Command::new(tool)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    let ok = have("riscv64-unknown-elf-gcc") && have("qemu-system-riscv32");
+    assert!(
+        ok || !in_ci(),
+        "riscv64-unknown-elf-gcc or qemu-system-riscv32 missing (scripts/test installs them)"
+    );
+    if !ok {
+        eprintln!("notice: no riscv64-unknown-elf-gcc / qemu-system-riscv32; skipping");
+    }
+    ok
+}

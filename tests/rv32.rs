@@ -1,0 +1,152 @@
+//! The rv32-qemu backend end to end: NanoFlowNet-s and the shared NanoFlowNet at the deployment
+//! budgets run on one emulated RV32IMAC core (qemu-system-riscv32), bit-exact with the integer
+//! interpreter on every output and intermediate tensor; the instruction counts are recorded in
+//! the build's report and are identical from run to run.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+fn compile(model: &Path, build: &Path, calib: &Path) {
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        calib.to_str().unwrap(),
+        "--input-norm",
+        "128,128",
+    ]);
+    assert_eq!(code, 0, "compile {}: {out}{err}", model.display());
+}
+
+fn verify_rv32(build: &Path, samples: &Path, layers: bool) -> String {
+    let mut args = vec![
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        samples.to_str().unwrap(),
+        "--backend",
+        "rv32",
+    ];
+    if layers {
+        args.push("--layers");
+    }
+    let (code, out, err) = common::nfc(&args);
+    assert_eq!(
+        code,
+        0,
+        "verify --backend rv32 {}: {out}{err}",
+        build.display()
+    );
+    out
+}
+
+fn measurement(build: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(build.join("report.json")).unwrap();
+    let report: serde_json::Value = serde_json::from_str(&text).unwrap();
+    report["rv32_instructions"].clone()
+}
+
+/// Runs `rv32/run` on one sample with --profile; returns the profile file's text.
+fn profile(build: &Path, sample: &Path, out: &Path) -> String {
+    let file = out.with_extension("profile");
+    let run = std::process::Command::new(build.join("rv32/run"))
+        .arg(sample)
+        .arg(out)
+        .arg("--raw")
+        .arg("--profile")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    std::fs::read_to_string(file).unwrap()
+}
+
+/// NanoFlowNet-s from the builder: every tensor exact on rv32, the counts in report.json and
+/// report.txt add up, and two runs of the same build retire exactly the same instructions.
+#[test]
+fn nanoflownet_s_on_rv32_is_bit_exact_and_counted_repeatably() {
+    if !common::rv32_tools() {
+        return;
+    }
+    let root = common::root();
+    let build = common::temp_dir("rv32-nfs");
+    let frames = root.join("examples/frames");
+    compile(&root.join("examples/nanoflownet-s.onnx"), &build, &frames);
+    let out = verify_rv32(&build, &frames, true);
+    assert!(out.contains("all 1 samples bit-exact"), "{out}");
+    assert!(out.contains("intermediate tensors exact"), "{out}");
+
+    let m = measurement(&build);
+    let total = m["total"].as_u64().expect("rv32_instructions.total");
+    let layers = m["layers"].as_array().unwrap();
+    let kernels: u64 = layers.iter().map(|l| l["kernel"].as_u64().unwrap()).sum();
+    let dma: u64 = layers.iter().map(|l| l["dma"].as_u64().unwrap()).sum();
+    assert_eq!(kernels, m["kernels"].as_u64().unwrap());
+    assert!(kernels > 0 && dma > 0 && kernels + dma <= total, "{m}");
+    for l in layers {
+        let cores: u64 = l["cores"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap())
+            .sum();
+        assert_eq!(cores, l["kernel"].as_u64().unwrap(), "{l}");
+        // a layer with MACs did at least one instruction per MAC
+        let macs = l["macs"].as_u64().unwrap();
+        assert!(l["kernel"].as_u64().unwrap() >= macs, "{l}");
+    }
+    let text = std::fs::read_to_string(build.join("report.txt")).unwrap();
+    assert!(text.contains("measured on rv32-qemu"), "{text}");
+    assert!(text.contains("instr/MAC") && text.contains("not GAP8 cycles"));
+    // verify again: the section is replaced, not appended, and the count is the same
+    verify_rv32(&build, &frames, false);
+    let text = std::fs::read_to_string(build.join("report.txt")).unwrap();
+    assert_eq!(text.matches("measured on rv32-qemu").count(), 1);
+    assert_eq!(measurement(&build)["total"].as_u64(), Some(total));
+
+    // the same binary twice on the same sample: identical profiles, down to every core's share
+    let work = common::temp_dir("rv32-nfs-runs");
+    let a = profile(&build, &frames, &work.join("a.npy"));
+    let b = profile(&build, &frames, &work.join("b.npy"));
+    assert!(a.contains(&format!("total {total}")), "{a}");
+    assert_eq!(
+        a, b,
+        "two runs of one build retired different instruction counts"
+    );
+}
+
+/// The shared NanoFlowNet at the deployment budgets: two pairs bit-exact on rv32.
+#[test]
+fn shared_nanoflownet_on_rv32_is_bit_exact() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    if !common::rv32_tools() {
+        return;
+    }
+    let build = common::temp_dir("rv32-nfn");
+    let pairs = shared.join("data/pairs");
+    compile(&shared.join("models/nanoflownet.onnx"), &build, &pairs);
+    let two = common::temp_dir("rv32-nfn-pairs");
+    let chosen: Vec<PathBuf> = common::pairs(&shared).into_iter().take(2).collect();
+    for p in &chosen {
+        let dst = two.join(p.file_name().unwrap());
+        std::fs::create_dir_all(&dst).unwrap();
+        for f in ["frame0.pgm", "frame1.pgm", "flow_gt.flo"] {
+            std::fs::copy(p.join(f), dst.join(f)).unwrap();
+        }
+    }
+    let out = verify_rv32(&build, &two, false);
+    eprintln!("{out}");
+    assert!(out.contains("all 2 samples bit-exact"), "{out}");
+    let m = measurement(&build);
+    assert_eq!(m["samples"].as_u64(), Some(2));
+    assert!(m["per_mac"].as_f64().unwrap() > 1.0, "{m}");
+}
