@@ -116,13 +116,16 @@ pub struct KernelCtx {
 
 impl KernelCtx {
     /// The kernel class measurements are grouped by: "1x1 conv", "3x3 depthwise", "3x3 conv",
-    /// "pooling", "resize", "requant", "table", "mul", "add", or "none" (aliasing layers).
+    /// "3x3 avg pool", "2x2 max pool", "global avg pool", "resize", "requant", "table", "mul",
+    /// "add", or "none" (aliasing layers).
     pub fn class(&self) -> String {
         match self.kind {
             "conv" if self.dot4 => "1x1 conv".into(),
             "conv" if self.channelwise => format!("{}x{} depthwise", self.kh, self.kw),
             "conv" => format!("{}x{} conv", self.kh, self.kw),
-            "pool" | "gap" => "pooling".into(),
+            "pool" if self.max => format!("{}x{} max pool", self.kh, self.kw),
+            "pool" => format!("{}x{} avg pool", self.kh, self.kw),
+            "gap" => "global avg pool".into(),
             "requant" | "clamp" => "requant".into(),
             "lut" => "table".into(),
             other => other.into(),
