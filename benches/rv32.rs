@@ -125,7 +125,11 @@ fn main() {
             .unwrap_or_default();
         let mut b = current.clone();
         b["kernels_of_commit"] = json!(commit);
-        std::fs::write(&baseline_path, serde_json::to_string_pretty(&b).unwrap() + "\n").unwrap();
+        std::fs::write(
+            &baseline_path,
+            serde_json::to_string_pretty(&b).unwrap() + "\n",
+        )
+        .unwrap();
         println!("wrote {}", baseline_path.display());
     }
     let base: Value =
