@@ -53,11 +53,11 @@ static inline int32_t nfc_clamp64(int64_t x, int32_t lo, int32_t hi)
     return x < lo ? lo : (x > hi ? hi : (int32_t)x);
 }
 
-/* Requant::apply then clamp: round_half_up(acc * multiplier / 2^shift), saturated. */
-static inline int32_t nfc_requant(int32_t acc, int32_t multiplier, uint32_t shift, int32_t lo,
-                                  int32_t hi)
+/* round_shift for a 32-bit value (1 <= shift <= 31): the same floor(x / 2^shift + 1/2). The
+ * caller guarantees x + 2^(shift - 1) does not overflow. */
+static inline int32_t nfc_round_shift32(int32_t x, uint32_t shift)
 {
-    return nfc_clamp64(nfc_round_shift((int64_t)acc * multiplier, shift), lo, hi);
+    return (x + (int32_t)(1u << (shift - 1))) >> shift;
 }
 
 /* Saturation of a 32-bit value to [lo, hi]; the int8 range uses GAP8's clip instruction. */
@@ -70,9 +70,25 @@ static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
+/* Requant::apply then clamp: round_half_up(acc * multiplier / 2^shift), saturated.
+ *
+ * With shift > 32 only the high word of the 64-bit product matters: for x = H * 2^32 + L with
+ * 0 <= L < 2^32, floor((x + 2^(s-1)) / 2^s) = (H + 2^(s-33)) >> (s - 32). That is one mulh and
+ * 32-bit arithmetic on a 32-bit core (|H| < 2^30, so the sum cannot overflow), where the general
+ * form needs a 64-bit add and a 64-bit variable shift. */
+static inline int32_t nfc_requant(int32_t acc, int32_t multiplier, uint32_t shift, int32_t lo,
+                                  int32_t hi)
+{
+    if (shift > 32) {
+        const int32_t high = (int32_t)(((int64_t)acc * multiplier) >> 32);
+        return nfc_clamp((high + (int32_t)(1u << (shift - 33))) >> (shift - 32), lo, hi);
+    }
+    return nfc_clamp64(nfc_round_shift((int64_t)acc * multiplier, shift), lo, hi);
+}
+
 /* acc + x0*w[0] + x1*w[1] + x2*w[2] + x3*w[3] for int8 weights w (wrapping like the
  * interpreter): one sdotsp4 on GAP8. x* are int8 codes. */
-static inline uint32_t nfc_dot4_s8(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
+static inline uint32_t nfc_dot4_i8(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
                                    const uint8_t *w)
 {
 #ifdef NFC_GAP8
@@ -89,6 +105,55 @@ static inline uint32_t nfc_dot4_s8(uint32_t acc, int32_t x0, int32_t x1, int32_t
     acc += (uint32_t)(x3 * (int8_t)w[3]);
     return acc;
 #endif
+}
+
+/* The same for uint8 codes x* (0..255): one sdotusp4 (unsigned x signed) on GAP8. */
+static inline uint32_t nfc_dot4_u8(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
+                                   const uint8_t *w)
+{
+#ifdef NFC_GAP8
+    typedef signed char v4s __attribute__((vector_size(4)));
+    typedef unsigned char v4u __attribute__((vector_size(4)));
+    v4s wv;
+    v4u xv;
+    xv[0] = (unsigned char)x0;
+    xv[1] = (unsigned char)x1;
+    xv[2] = (unsigned char)x2;
+    xv[3] = (unsigned char)x3;
+    memcpy(&wv, w, 4);
+    return (uint32_t)__builtin_pulp_sdotusp4(xv, wv, (int32_t)acc);
+#else
+    return nfc_dot4_i8(acc, x0, x1, x2, x3, w);
+#endif
+}
+
+/* int16 codes have no 4-way product: four plain multiply-adds. */
+static inline uint32_t nfc_dot4_i16(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
+                                    const uint8_t *w)
+{
+    acc += (uint32_t)(x0 * (int8_t)w[0]);
+    acc += (uint32_t)(x1 * (int8_t)w[1]);
+    acc += (uint32_t)(x2 * (int8_t)w[2]);
+    acc += (uint32_t)(x3 * (int8_t)w[3]);
+    return acc;
+}
+
+/* One output channel's requantization constants, read once per work item. */
+typedef struct {
+    uint32_t b; /* bias, added to the wrapping sum */
+    int32_t q;  /* multiplier */
+    uint32_t s; /* shift */
+} nfc_channel;
+
+/* The constants of channel m of a tile of nc channels: after the tile's weights come nc int32
+ * biases, nc int32 multipliers and nc uint8 shifts. */
+static inline nfc_channel nfc_channel_at(const uint8_t *consts, uint32_t nc, uint32_t m)
+{
+    nfc_channel c;
+    c.b = (uint32_t)nfc_ld_i32(consts, m);
+    c.q = nfc_ld_i32(consts + 4 * nc, m);
+    c.s = consts[8 * nc + m];
+    return c;
 }
 
 /* This core's share [*start, *end) of n work items, in contiguous blocks. */

@@ -67,6 +67,12 @@ static inline v4s __builtin_pulp_pack4(signed char a, signed char b, signed char
     v4s v = {a, b, c, d};
     return v;
 }
+typedef unsigned char v4u __attribute__((vector_size(4)));
+static inline int __builtin_pulp_sdotusp4(v4u a, v4s b, int acc)
+{
+    return (int)((unsigned)acc + (unsigned)(a[0] * b[0]) + (unsigned)(a[1] * b[1]) +
+                 (unsigned)(a[2] * b[2]) + (unsigned)(a[3] * b[3]));
+}
 static inline int __builtin_pulp_sdotsp4(v4s a, v4s b, int acc)
 {
     return (int)((unsigned)acc + (unsigned)(a[0] * b[0]) + (unsigned)(a[1] * b[1]) +

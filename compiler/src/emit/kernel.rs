@@ -81,8 +81,9 @@ pub struct KernelCtx {
     pub pr: usize,
     /// conv: one input channel per output channel (depthwise)
     pub channelwise: bool,
-    /// conv: 1x1, stride 1, no padding, int8 input (uses the 4-way dot product)
-    pub dot4: bool,
+    /// conv: dense 1x1, stride 1, no padding (a dot product over the input channels per pixel;
+    /// int8 and uint8 inputs use the 4-way dot product)
+    pub pointwise: bool,
     /// max pool (else average)
     pub max: bool,
     /// average pool divides by the padded window
@@ -112,6 +113,15 @@ pub struct KernelCtx {
     pub taps_y: Vec<[i64; 3]>,
     /// resize taps along W
     pub taps_x: Vec<[i64; 3]>,
+    /// conv/pool: the output columns [ox_lo, ox_hi) whose window lies inside the input's width
+    /// (the kernels run them without bounds checks)
+    pub ox_lo: usize,
+    /// end of the inside columns
+    pub ox_hi: usize,
+    /// conv/pool: the window is small enough (at most 25 taps) to be written out tap by tap
+    pub unroll: bool,
+    /// resize/add: the arithmetic fits 32 bits for these element types and factors
+    pub narrow: bool,
 }
 
 impl KernelCtx {
@@ -120,7 +130,7 @@ impl KernelCtx {
     /// "add", or "none" (aliasing layers).
     pub fn class(&self) -> String {
         match self.kind {
-            "conv" if self.dot4 => "1x1 conv".into(),
+            "conv" if self.pointwise => "1x1 conv".into(),
             "conv" if self.channelwise => format!("{}x{} depthwise", self.kh, self.kw),
             "conv" => format!("{}x{} conv", self.kh, self.kw),
             "pool" if self.max => format!("{}x{} max pool", self.kh, self.kw),
@@ -179,7 +189,7 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
         pb: 0,
         pr: 0,
         channelwise: false,
-        dot4: false,
+        pointwise: false,
         max: false,
         count_include_pad: false,
         lo: y.qtype.min(),
@@ -194,6 +204,10 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
         table: vec![],
         taps_y: vec![],
         taps_x: vec![],
+        ox_lo: 0,
+        ox_hi: 0,
+        unroll: false,
+        narrow: false,
     };
     if matches!(l.op, QOp::Concat { .. } | QOp::Reshape) {
         return Ok(k);
@@ -227,12 +241,8 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
             }
             k.kind = "conv";
             k.channelwise = depthwise;
-            k.dot4 = !depthwise
-                && kh == 1
-                && kw == 1
-                && win.strides == [1, 1]
-                && win.pads == [0; 4]
-                && x.qtype == QType::I8;
+            k.pointwise =
+                !depthwise && kh == 1 && kw == 1 && win.strides == [1, 1] && win.pads == [0; 4];
             // the per-channel bias, multiplier and shift live in the weight image
             [k.lo, k.hi] = *clamp;
         }
@@ -329,5 +339,39 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
         }
         QOp::Concat { .. } | QOp::Reshape => {}
     }
+    if matches!(k.kind, "conv" | "pool") {
+        [k.ox_lo, k.ox_hi] = inside_columns(&k);
+        k.unroll = k.kk <= 25;
+    }
+    let magnitude = |e: &ElemType| e.min.unsigned_abs().max(e.max.unsigned_abs()) as u64;
+    k.narrow = match k.kind {
+        // 256 * 256 * |value| with weights 0..256 summing to 256 on each axis
+        "resize" => magnitude(&k.x) << 16 < 1 << 31,
+        // |a * a_mul| + |b * b_mul| + 2^(shift - 1), with b a code or the scalar
+        "add" => {
+            let b = if k.side == "scalar" {
+                k.scalar.unsigned_abs() as u64
+            } else {
+                magnitude(&k.b)
+            };
+            let bound = magnitude(&k.x) * k.a_mul.unsigned_abs() as u64
+                + b * k.b_mul.unsigned_abs() as u64
+                + (1u64 << k.add_shift.saturating_sub(1).min(40));
+            k.add_shift <= 31 && bound < 1 << 31
+        }
+        _ => false,
+    };
     Ok(k)
+}
+
+/// The output columns whose whole window (kw taps, dilated) lies inside [0, w): from the first
+/// with ox * sx >= pl to the last with ox * sx - pl + (kw - 1) * dx <= w - 1; empty as [0, 0).
+fn inside_columns(k: &KernelCtx) -> [usize; 2] {
+    let lo = k.pl.div_ceil(k.sx);
+    let reach = (k.kw - 1) * k.dx;
+    if k.w + k.pl < reach + 1 {
+        return [0, 0];
+    }
+    let hi = ((k.w - 1 + k.pl - reach) / k.sx + 1).min(k.ow);
+    if hi <= lo { [0, 0] } else { [lo, hi] }
 }
