@@ -81,6 +81,20 @@ fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
     let (code, out) = verify(&build, &samples, &["--layers", "--extra-cflags", SANITIZE]);
     assert_eq!(code, 0, "verify {}: {out}", dir.display());
     assert!(out.contains("all 3 samples bit-exact"), "{out}");
+    // the GAP8 forms of the kernels (4-way dot products, clip), with the builtins of the stub
+    // pmsis.h, compute the same as the portable forms
+    let gap8 = format!(
+        "-D_POSIX_C_SOURCE=200112L -DNFC_GAP8 -include {}",
+        common::root().join("tests/gap8_stub/pmsis.h").display()
+    );
+    let (code, out) = verify(&build, &samples, &["--layers", "--extra-cflags", &gap8]);
+    assert_eq!(
+        code,
+        0,
+        "verify with the GAP8 kernels {}: {out}",
+        dir.display()
+    );
+    assert!(out.contains("all 3 samples bit-exact"), "{out}");
     // the same on the emulated 32-bit core: its integer widths, alignment and memory map
     if common::rv32_tools() {
         let (code, out) = verify(&build, &samples, &["--layers", "--backend", "rv32"]);
@@ -439,7 +453,8 @@ fn a_wrong_kernel_is_caught() {
     let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
     let k = build.join("runtime/nfc_kernels.h");
     let src = std::fs::read_to_string(&k).unwrap();
-    let mutated = src.replace("((int64_t)1 << (shift - 1))", "((int64_t)1 << (shift - 2))");
+    // the rounding term of the requantization the int8 kernels use (shift > 32), one bit off
+    let mutated = src.replace("(1u << (shift - 33))", "(1u << (shift - 32))");
     assert_ne!(src, mutated);
     std::fs::write(&k, mutated).unwrap();
     let (code, out) = verify(&build, &dir.join("samples"), &["--layers"]);
