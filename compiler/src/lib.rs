@@ -13,7 +13,9 @@
 //!                               ▼
 //!                   Plan + Schedule ──emit──▶ build/ (C kernels, step table, weight image,
 //!                               │                      runtime-c, Makefiles, reports)
-//!                               │                         └─host cc─▶ run ══bit-exact══ integer interpreter
+//!                               │                         ├─host cc─▶ host/run ══bit-exact══ integer interpreter
+//!                               │                         └─rv32 gcc─▶ rv32/run on qemu ══bit-exact══ (same)
+//!                               │                                         └─ instructions per layer ─▶ report
 //!                               └─(nfc verify compares them on every sample)
 //! ```
 //!
@@ -22,7 +24,7 @@
 //! runs it in f32, [`quant`] calibrates and quantizes it and holds the integer interpreter,
 //! [`target`] describes GAP8 and its cost model, [`plan`] tiles and places every layer and
 //! builds the schedule, [`emit`] prints the C and the weight image, [`io`] reads and writes tensors and images, [`report`] describes graphs,
-//! plans and accuracy, and [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
+//! plans, accuracy and the rv32 instruction counts, and [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
 
 // Kernels index several parallel arrays with one loop variable; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
