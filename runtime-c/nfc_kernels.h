@@ -70,6 +70,17 @@ static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
+/* nfc_requant for a shift known to be above 32 (33..62): only the high word of the product. */
+static inline int32_t nfc_requant_high(int32_t acc, int32_t multiplier, uint32_t shift, int32_t lo,
+                                       int32_t hi)
+{
+    const int32_t high = (int32_t)(((int64_t)acc * multiplier) >> 32);
+    return nfc_clamp((high + (int32_t)(1u << (shift - 33))) >> (shift - 32), lo, hi);
+}
+
+/* The larger of two codes (max pool). */
+static inline int32_t nfc_max(int32_t a, int32_t b) { return a > b ? a : b; }
+
 /* Requant::apply then clamp: round_half_up(acc * multiplier / 2^shift), saturated.
  *
  * With shift > 32 only the high word of the 64-bit product matters: for x = H * 2^32 + L with
@@ -79,10 +90,8 @@ static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
 static inline int32_t nfc_requant(int32_t acc, int32_t multiplier, uint32_t shift, int32_t lo,
                                   int32_t hi)
 {
-    if (shift > 32) {
-        const int32_t high = (int32_t)(((int64_t)acc * multiplier) >> 32);
-        return nfc_clamp((high + (int32_t)(1u << (shift - 33))) >> (shift - 32), lo, hi);
-    }
+    if (shift > 32)
+        return nfc_requant_high(acc, multiplier, shift, lo, hi);
     return nfc_clamp64(nfc_round_shift((int64_t)acc * multiplier, shift), lo, hi);
 }
 

@@ -317,6 +317,33 @@ fn resize_add_concat_and_tables() {
     compile_and_verify(&dir, &["--l1", "2500", "--l2", "5000"]);
 }
 
+/// A convolution whose weights nearly cancel: its output range is a hundredth of its input's,
+/// so the requantization factor is about 100 and the shift far below 32, which takes the 64-bit
+/// form of the requantization rather than the high-word one every NanoFlowNet layer uses.
+#[test]
+fn requantization_with_a_small_shift() {
+    let mut w = ModelWriter::new("gain", 13, "test");
+    w.input("x", &[1, 1, 6, 8]);
+    w.node(
+        "Concat",
+        "twice",
+        &["x", "x"],
+        &["xx"],
+        &[("axis", Attr::Int(1))],
+    );
+    w.init_f32("k_w", &[1, 2, 1, 1], &[1.0, -0.99]);
+    w.init_f32("k_b", &[1], &[0.0]);
+    w.node("Conv", "k", &["xx", "k_w", "k_b"], &["y"], &[]);
+    w.output("y", &[1, 1, 6, 8]);
+    let dir = write_case("gain", &w, &[("x", vec![1, 1, 6, 8])]);
+    let build = compile_and_verify(&dir, &[]);
+    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+    assert!(
+        c.contains("nfc_requant(nfc_wrap") && !c.contains("nfc_requant_high(nfc_wrap"),
+        "the convolution should need the general requantization"
+    );
+}
+
 /// int16 tensors (mixed precision) through convolutions, a pool, a resize and an add.
 #[test]
 fn int16_tensors() {

@@ -122,6 +122,12 @@ pub struct KernelCtx {
     pub unroll: bool,
     /// resize/add: the arithmetic fits 32 bits for these element types and factors
     pub narrow: bool,
+    /// conv: every channel's requantization shift is above 32 (the high word of the product is
+    /// all it needs)
+    pub high_shift: bool,
+    /// conv: no tile of the schedule splits the input channels, so no partial sums are kept
+    /// (set by the emitter from the schedule)
+    pub single_pass: bool,
 }
 
 impl KernelCtx {
@@ -208,6 +214,8 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
         ox_hi: 0,
         unroll: false,
         narrow: false,
+        high_shift: false,
+        single_pass: false,
     };
     if matches!(l.op, QOp::Concat { .. } | QOp::Reshape) {
         return Ok(k);
@@ -229,8 +237,10 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
             group,
             weight_shape,
             clamp,
+            requant,
             ..
         } => {
+            k.high_shift = requant.iter().all(|r| r.shift > 32);
             let [m, cg, kh, kw] = *weight_shape;
             window(win, kh, kw);
             let depthwise = *group == m && cg == 1 && *group == dims(&x.shape)[0];
