@@ -43,6 +43,19 @@ fn verify_rv32(build: &Path, samples: &Path, layers: bool) -> String {
     out
 }
 
+/// A folder with the first two shared frame pairs (frames and ground truth only).
+fn two_shared_pairs(shared: &Path) -> PathBuf {
+    let two = common::temp_dir("rv32-pairs");
+    for p in common::pairs(shared).into_iter().take(2) {
+        let dst = two.join(p.file_name().unwrap());
+        std::fs::create_dir_all(&dst).unwrap();
+        for f in ["frame0.pgm", "frame1.pgm", "flow_gt.flo"] {
+            std::fs::copy(p.join(f), dst.join(f)).unwrap();
+        }
+    }
+    two
+}
+
 fn measurement(build: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(build.join("report.json")).unwrap();
     let report: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -68,8 +81,9 @@ fn profile(build: &Path, sample: &Path, out: &Path) -> String {
     std::fs::read_to_string(file).unwrap()
 }
 
-/// NanoFlowNet-s from the builder: every tensor exact on rv32, the counts in report.json and
-/// report.txt add up, and two runs of the same build retire exactly the same instructions.
+/// NanoFlowNet-s from the builder: every tensor exact on rv32 on its synthetic pair and on two
+/// shared pairs, the counts in report.json and report.txt add up, and two runs of the same
+/// build retire exactly the same instructions.
 #[test]
 fn nanoflownet_s_on_rv32_is_bit_exact_and_counted_repeatably() {
     if !common::rv32_tools() {
@@ -120,6 +134,11 @@ fn nanoflownet_s_on_rv32_is_bit_exact_and_counted_repeatably() {
         a, b,
         "two runs of one build retired different instruction counts"
     );
+
+    if let Some(shared) = common::shared() {
+        let out = verify_rv32(&build, &two_shared_pairs(&shared), true);
+        assert!(out.contains("all 2 samples bit-exact"), "{out}");
+    }
 }
 
 /// The shared NanoFlowNet at the deployment budgets: two pairs bit-exact on rv32.
@@ -134,16 +153,7 @@ fn shared_nanoflownet_on_rv32_is_bit_exact() {
     let build = common::temp_dir("rv32-nfn");
     let pairs = shared.join("data/pairs");
     compile(&shared.join("models/nanoflownet.onnx"), &build, &pairs);
-    let two = common::temp_dir("rv32-nfn-pairs");
-    let chosen: Vec<PathBuf> = common::pairs(&shared).into_iter().take(2).collect();
-    for p in &chosen {
-        let dst = two.join(p.file_name().unwrap());
-        std::fs::create_dir_all(&dst).unwrap();
-        for f in ["frame0.pgm", "frame1.pgm", "flow_gt.flo"] {
-            std::fs::copy(p.join(f), dst.join(f)).unwrap();
-        }
-    }
-    let out = verify_rv32(&build, &two, false);
+    let out = verify_rv32(&build, &two_shared_pairs(&shared), false);
     eprintln!("{out}");
     assert!(out.contains("all 2 samples bit-exact"), "{out}");
     let m = measurement(&build);
