@@ -161,7 +161,9 @@ int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path)
 
 static uint64_t *profile_row(uint32_t layer)
 {
-    return profile + (size_t)(layer < profile_layers ? layer : 0) * (1 + NFC_CORES);
+    if (layer >= profile_layers)
+        nfc_fail("a step names a layer the network does not have (corrupted step table)");
+    return profile + (size_t)layer * (1 + NFC_CORES);
 }
 
 void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
