@@ -102,8 +102,12 @@ typedef struct {
 int nfc_memory_init(nfc_memory *mem, const nfc_network *net);
 /** Frees what nfc_memory_init allocated. */
 void nfc_memory_free(nfc_memory *mem);
-/** Reads the weight image file into the flash space. Returns 0 on success. */
+/** Reads the weight image file into the flash space. Returns 0 on success. (host and rv32:
+ *  host/nfc_files.c) */
 int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path);
+/** Writes the outputs of `layer` the schedule keeps in L2 or L3 to nfc_dump_dir/<tensor>.bin
+ *  when nfc_dump_dir is set (host and rv32: host/nfc_files.c). */
+void nfc_dump_layer(const nfc_network *net, const nfc_memory *mem, uint32_t layer);
 /** Starts a transfer (asynchronous where the backend can). */
 void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src);
 /** Waits for every started transfer. */

@@ -77,26 +77,6 @@ void nfc_memory_free(nfc_memory *mem)
     }
 }
 
-int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path)
-{
-    FILE *f = fopen(path, "rb");
-    size_t got;
-    int extra;
-    if (f == NULL) {
-        fprintf(stderr, "nfc: cannot open the weight image %s\n", path);
-        return 1;
-    }
-    got = fread(mem->base[NFC_FLASH], 1, net->flash_bytes, f);
-    extra = fgetc(f);
-    fclose(f);
-    if (got != net->flash_bytes || extra != EOF) {
-        fprintf(stderr, "nfc: %s is not this network's weight image (%u bytes expected)\n", path,
-                (unsigned)net->flash_bytes);
-        return 1;
-    }
-    return 0;
-}
-
 void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
 {
     uint32_t i;
@@ -128,24 +108,8 @@ void nfc_fail(const char *what)
     exit(3);
 }
 
-static void dump(const nfc_network *net, const nfc_memory *mem, const nfc_dump *d)
-{
-    char path[1024];
-    FILE *f;
-    if (d->space >= NFC_CALLER)
-        return; /* caller buffers are the outputs, written by the caller */
-    snprintf(path, sizeof path, "%s/%u.bin", nfc_dump_dir, (unsigned)d->tensor);
-    f = fopen(path, "wb");
-    if (f == NULL || fwrite(mem->base[d->space] + d->offset, 1, d->bytes, f) != d->bytes) {
-        fprintf(stderr, "nfc: cannot write %s (network %s)\n", path, net->name);
-        exit(3);
-    }
-    fclose(f);
-}
-
 int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer)
 {
-    uint32_t i;
     int s;
     for (s = 0; s < NFC_CALLER; s++) {
         if (!guards_intact(mem->base[s], mem->size[s])) {
@@ -157,10 +121,7 @@ int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer
             return 1;
         }
     }
-    if (nfc_dump_dir != NULL)
-        for (i = 0; i < net->n_dumps; i++)
-            if (net->dumps[i].layer == layer)
-                dump(net, mem, &net->dumps[i]);
+    nfc_dump_layer(net, mem, layer);
     return 0;
 }
 

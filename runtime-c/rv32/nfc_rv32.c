@@ -139,26 +139,6 @@ void nfc_memory_free(nfc_memory *mem)
     memset(mem, 0, sizeof *mem);
 }
 
-int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path)
-{
-    FILE *f = fopen(path, "rb");
-    size_t got;
-    int extra;
-    if (f == NULL) {
-        fprintf(stderr, "nfc: cannot open the weight image %s\n", path);
-        return 1;
-    }
-    got = fread(mem->base[NFC_FLASH], 1, net->flash_bytes, f);
-    extra = fgetc(f);
-    fclose(f);
-    if (got != net->flash_bytes || extra != EOF) {
-        fprintf(stderr, "nfc: %s is not this network's weight image (%u bytes expected)\n", path,
-                (unsigned)net->flash_bytes);
-        return 1;
-    }
-    return 0;
-}
-
 static uint64_t *profile_row(uint32_t layer)
 {
     if (layer >= profile_layers)
@@ -197,24 +177,8 @@ void nfc_fail(const char *what)
     finish(3);
 }
 
-static void dump(const nfc_network *net, const nfc_memory *mem, const nfc_dump *d)
-{
-    char path[1024];
-    FILE *f;
-    if (d->space >= NFC_CALLER)
-        return; /* caller buffers are the outputs, written by the caller */
-    snprintf(path, sizeof path, "%s/%u.bin", nfc_dump_dir, (unsigned)d->tensor);
-    f = fopen(path, "wb");
-    if (f == NULL || fwrite(mem->base[d->space] + d->offset, 1, d->bytes, f) != d->bytes) {
-        fprintf(stderr, "nfc: cannot write %s (network %s)\n", path, net->name);
-        finish(3);
-    }
-    fclose(f);
-}
-
 int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer)
 {
-    uint32_t i;
     int s;
     for (s = 0; s < NFC_FLASH; s++) {
         if (!guards_intact(mem->base[s], mem->size[s])) {
@@ -228,10 +192,7 @@ int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer
         }
     }
     dma_layer = layer + 1;
-    if (nfc_dump_dir != NULL)
-        for (i = 0; i < net->n_dumps; i++)
-            if (net->dumps[i].layer == layer)
-                dump(net, mem, &net->dumps[i]);
+    nfc_dump_layer(net, mem, layer);
     return 0;
 }
 

@@ -54,6 +54,10 @@ pub const RUNTIME: &[(&str, &str)] = &[
         include_str!("../../../runtime-c/host/nfc_host.c"),
     ),
     (
+        "host/nfc_files.c",
+        include_str!("../../../runtime-c/host/nfc_files.c"),
+    ),
+    (
         "host/nfc_io.h",
         include_str!("../../../runtime-c/host/nfc_io.h"),
     ),
