@@ -160,3 +160,26 @@ fn shared_nanoflownet_on_rv32_is_bit_exact() {
     assert_eq!(m["samples"].as_u64(), Some(2));
     assert!(m["per_mac"].as_f64().unwrap() > 1.0, "{m}");
 }
+
+/// Without the cross compiler on PATH, `--backend rv32` says what to install.
+#[test]
+fn a_missing_toolchain_is_named() {
+    let root = common::root();
+    let build = common::temp_dir("rv32-notools");
+    let frames = root.join("examples/frames");
+    compile(&root.join("examples/nanoflownet-s.onnx"), &build, &frames);
+    let empty = common::temp_dir("rv32-empty-path");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_nfc"))
+        .args(["verify", build.to_str().unwrap(), "--inputs"])
+        .arg(&frames)
+        .args(["--backend", "rv32"])
+        .env("PATH", &empty)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("riscv64-unknown-elf-gcc") && err.contains("gcc-riscv64-unknown-elf"),
+        "{err}"
+    );
+}

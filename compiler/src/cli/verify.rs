@@ -107,6 +107,17 @@ fn check_rv32_tools() -> anyhow::Result<()> {
             );
         }
     }
+    // gcc names a spec file it cannot find by its bare name
+    let specs = Command::new("riscv64-unknown-elf-gcc")
+        .arg("-print-file-name=picolibc.specs")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    if !specs.contains('/') {
+        bail!(
+            "--backend rv32 needs picolibc for riscv64-unknown-elf-gcc, which is not installed (Debian: apt-get install picolibc-riscv64-unknown-elf)"
+        );
+    }
     Ok(())
 }
 
