@@ -139,6 +139,18 @@ fn nanoflownet_s_on_rv32_is_bit_exact_and_counted_repeatably() {
         let out = verify_rv32(&build, &two_shared_pairs(&shared), true);
         assert!(out.contains("all 2 samples bit-exact"), "{out}");
     }
+
+    // a run that does not finish in time is stopped and reported, not waited for
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_nfc"))
+        .args(["verify", build.to_str().unwrap(), "--inputs"])
+        .arg(&frames)
+        .args(["--backend", "rv32"])
+        .env("NFC_RV32_TIMEOUT", "0.05")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("timed out"), "{err}");
 }
 
 /// The shared NanoFlowNet at the deployment budgets: two pairs bit-exact on rv32.

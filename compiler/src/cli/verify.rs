@@ -243,8 +243,15 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
                 .output()
                 .with_context(|| format!("running {}/{folder}/{program}", a.build.display()))?;
             if !o.status.success() {
+                let why = match (rv32, o.status.code()) {
+                    (true, Some(124)) => {
+                        " (timed out: NFC_RV32_TIMEOUT, default 600 s)".to_string()
+                    }
+                    (_, Some(c)) => format!(" (exit status {c})"),
+                    (_, None) => " (killed by a signal)".to_string(),
+                };
                 bail!(
-                    "{}/{folder}/{program} failed on {}:\n{}{}",
+                    "{}/{folder}/{program} failed on {}{why}:\n{}{}",
                     a.build.display(),
                     dir.display(),
                     String::from_utf8_lossy(&o.stdout),
