@@ -95,6 +95,18 @@ static inline int32_t nfc_requant(int32_t acc, int32_t multiplier, uint32_t shif
     return nfc_clamp64(nfc_round_shift((int64_t)acc * multiplier, shift), lo, hi);
 }
 
+/* acc + x0*w[0] + x1*w[1] + x2*w[2] + x3*w[3] as four multiply-adds, wrapping like the
+ * interpreter: the portable form of every 4-way product below. */
+static inline uint32_t nfc_dot4_plain(uint32_t acc, int32_t x0, int32_t x1, int32_t x2,
+                                      int32_t x3, const uint8_t *w)
+{
+    acc += (uint32_t)(x0 * (int8_t)w[0]);
+    acc += (uint32_t)(x1 * (int8_t)w[1]);
+    acc += (uint32_t)(x2 * (int8_t)w[2]);
+    acc += (uint32_t)(x3 * (int8_t)w[3]);
+    return acc;
+}
+
 /* acc + x0*w[0] + x1*w[1] + x2*w[2] + x3*w[3] for int8 weights w (wrapping like the
  * interpreter): one sdotsp4 on GAP8. x* are int8 codes. */
 static inline uint32_t nfc_dot4_i8(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
@@ -108,11 +120,7 @@ static inline uint32_t nfc_dot4_i8(uint32_t acc, int32_t x0, int32_t x1, int32_t
         __builtin_pulp_pack4((signed char)x0, (signed char)x1, (signed char)x2, (signed char)x3),
         wv, (int32_t)acc);
 #else
-    acc += (uint32_t)(x0 * (int8_t)w[0]);
-    acc += (uint32_t)(x1 * (int8_t)w[1]);
-    acc += (uint32_t)(x2 * (int8_t)w[2]);
-    acc += (uint32_t)(x3 * (int8_t)w[3]);
-    return acc;
+    return nfc_dot4_plain(acc, x0, x1, x2, x3, w);
 #endif
 }
 
@@ -140,11 +148,7 @@ static inline uint32_t nfc_dot4_u8(uint32_t acc, int32_t x0, int32_t x1, int32_t
 static inline uint32_t nfc_dot4_i16(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
                                     const uint8_t *w)
 {
-    acc += (uint32_t)(x0 * (int8_t)w[0]);
-    acc += (uint32_t)(x1 * (int8_t)w[1]);
-    acc += (uint32_t)(x2 * (int8_t)w[2]);
-    acc += (uint32_t)(x3 * (int8_t)w[3]);
-    return acc;
+    return nfc_dot4_plain(acc, x0, x1, x2, x3, w);
 }
 
 /* One output channel's requantization constants, read once per work item. */

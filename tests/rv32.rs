@@ -43,6 +43,21 @@ fn verify_rv32(build: &Path, samples: &Path, layers: bool) -> String {
     out
 }
 
+/// `nfc verify BUILD --inputs SAMPLES --backend rv32` with one environment variable set, which
+/// must fail with nfc's usage exit code 2; returns what it printed on stderr.
+fn failing_verify_rv32(build: &Path, samples: &Path, var: &str, value: &std::ffi::OsStr) -> String {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_nfc"))
+        .args(["verify", build.to_str().unwrap(), "--inputs"])
+        .arg(samples)
+        .args(["--backend", "rv32"])
+        .env(var, value)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    err
+}
+
 /// A folder with the first two shared frame pairs (frames and ground truth only).
 fn two_shared_pairs(shared: &Path) -> PathBuf {
     let two = common::temp_dir("rv32-pairs");
@@ -141,15 +156,7 @@ fn nanoflownet_s_on_rv32_is_bit_exact_and_counted_repeatably() {
     }
 
     // a run that does not finish in time is stopped and reported, not waited for
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_nfc"))
-        .args(["verify", build.to_str().unwrap(), "--inputs"])
-        .arg(&frames)
-        .args(["--backend", "rv32"])
-        .env("NFC_RV32_TIMEOUT", "0.05")
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let err = failing_verify_rv32(&build, &frames, "NFC_RV32_TIMEOUT", "0.05".as_ref());
     assert!(err.contains("timed out"), "{err}");
 }
 
@@ -181,15 +188,7 @@ fn a_missing_toolchain_is_named() {
     let frames = root.join("examples/frames");
     compile(&root.join("examples/nanoflownet-s.onnx"), &build, &frames);
     let empty = common::temp_dir("rv32-empty-path");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_nfc"))
-        .args(["verify", build.to_str().unwrap(), "--inputs"])
-        .arg(&frames)
-        .args(["--backend", "rv32"])
-        .env("PATH", &empty)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let err = failing_verify_rv32(&build, &frames, "PATH", empty.as_os_str());
     assert!(
         err.contains("riscv64-unknown-elf-gcc") && err.contains("gcc-riscv64-unknown-elf"),
         "{err}"

@@ -167,6 +167,8 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         Backend::Rv32 => {
             check_rv32_tools()?;
             make(a.build, "rv32", &a.cc, a.extra_cflags)?;
+            // one program for both; the dumps get a run of their own so that their file
+            // writes stay out of the measured instructions
             ("rv32", "run", "run")
         }
     };

@@ -156,6 +156,11 @@ fn dims(s: &[usize]) -> String {
         .join("x")
 }
 
+/// The width of a table's layer-name column: the longest name, at least "layer".
+pub fn name_width<'a>(names: impl Iterator<Item = &'a str>) -> usize {
+    names.map(str::len).max().unwrap_or(5).max(5)
+}
+
 /// Thousands separators for readability.
 pub fn grouped(n: u64) -> String {
     let s = n.to_string();

@@ -3,7 +3,7 @@
 
 use crate::plan::{Plan, tile::Binding};
 
-use super::inspect::grouped;
+use super::inspect::{grouped, name_width};
 
 /// The plan as a readable table.
 pub fn to_text(p: &Plan) -> String {
@@ -18,13 +18,7 @@ pub fn to_text(p: &Plan) -> String {
         grouped(b.l3 as u64),
         t.cost_model
     );
-    let w = p
-        .layers
-        .iter()
-        .map(|l| l.name.len())
-        .max()
-        .unwrap_or(5)
-        .max(5);
+    let w = name_width(p.layers.iter().map(|l| l.name.as_str()));
     s.push_str(&format!(
         "{:>3}  {:<w$}  {:<13} {:<14} {:>11} {:<17} {:>5} {:>7} {:>7} {:>10} {:>10} {:>10} {:<5} {}\n",
         "#", "layer", "op", "output", "MACs", "tile r x c x k", "tiles", "L1 B", "L2 B", "L3 traffic", "L2-L1", "cycles", "homes", "bound"

@@ -7,7 +7,7 @@ use std::path::Path;
 use serde::Serialize;
 use serde_json::Value;
 
-use super::inspect::grouped;
+use super::inspect::{grouped, name_width};
 use crate::error::{Error, Result};
 
 /// Cluster cores the profile counts separately.
@@ -239,13 +239,7 @@ pub fn record(
 
 /// The measured section of `report.txt`.
 fn to_text(m: &MeasurementJson) -> String {
-    let w = m
-        .layers
-        .iter()
-        .map(|l| l.name.len())
-        .max()
-        .unwrap_or(5)
-        .max(5);
+    let w = name_width(m.layers.iter().map(|l| l.name));
     let mut s = format!(
         "{SECTION} (sample {}; {} samples ran, totals {}..{}): {WHAT}\n\n",
         m.sample,
