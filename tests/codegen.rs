@@ -271,6 +271,65 @@ fn pools_and_channel_gate() {
     compile_and_verify(&dir, &["--l1", "1500", "--l2", "4000"]);
 }
 
+/// A Mul of two same-shape `[1, C, 1, 1]` vectors: SiLU on a squeeze-excitation vector,
+/// `v * sigmoid(v + 1)` after global pooling. Regression: the planner took the second operand
+/// for a per-channel one (H = W = 1) and the emitter for a same-shape one, so the C computed
+/// `v * v`; both now read one classification (`ops::binary`).
+#[test]
+fn mul_of_two_channel_vectors() {
+    let mut w = ModelWriter::new("silu_se", 13, "test");
+    w.input("x", &[1, 4, 9, 11]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [16, 4, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "r1", &["a"], &["ar"], &[]);
+    w.node("GlobalAveragePool", "gap", &["ar"], &["g"], &[]);
+    conv(&mut w, "fc", "g", "v", [16, 16, 1, 1], &[]);
+    w.init_f32("one", &[1], &[1.0]);
+    w.node("Add", "shift", &["v", "one"], &["v1"], &[]);
+    w.node("Sigmoid", "sig", &["v1"], &["s"], &[]);
+    w.node("Mul", "silu", &["v", "s"], &["m"], &[]);
+    conv(&mut w, "fc2", "m", "y", [8, 16, 1, 1], &[]);
+    w.output("y", &[1, 8, 1, 1]);
+    let dir = write_case("silu-se", &w, &[("x", vec![1, 4, 9, 11])]);
+    compile_and_verify(&dir, &["--l1", "3000", "--l2", "6000"]);
+}
+
+/// Squeeze-excitation with the gate first, as torchvision writes it (`gate * x`), and an Add
+/// and a Sub whose broadcast operand comes first. Regression: the planner assumed the second
+/// input was the broadcast one and the schedule replay failed; the quantizer now puts the
+/// operands in canonical order once (`ops::binary::canonical_order`).
+#[test]
+fn broadcast_operand_first() {
+    let mut w = ModelWriter::new("gate_first", 13, "test");
+    w.input("x", &[1, 6, 10, 13]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [8, 6, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "r1", &["a"], &["ar"], &[]);
+    w.node("GlobalAveragePool", "gap", &["ar"], &["g"], &[]);
+    conv(&mut w, "fc", "g", "gf", [8, 8, 1, 1], &[]);
+    w.node("Sigmoid", "sig", &["gf"], &["gate"], &[]);
+    w.node("Mul", "excite", &["gate", "ar"], &["e"], &[]);
+    w.node("Add", "bias", &["gf", "e"], &["b"], &[]);
+    w.node("Sub", "diff", &["gf", "b"], &["d"], &[]);
+    conv(&mut w, "out", "d", "y", [5, 8, 1, 1], &[]);
+    w.output("y", &[1, 5, 10, 13]);
+    let dir = write_case("gate-first", &w, &[("x", vec![1, 6, 10, 13])]);
+    compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000"]);
+    compile_and_verify(&dir, &[]);
+}
+
 /// Bilinear (half-pixel) and nearest x2 resizes, a same-shape Add of two branches, a Sub, a
 /// standalone Relu, a Tanh table, and a Concat of the two graph inputs (as NanoFlowNet does).
 #[test]

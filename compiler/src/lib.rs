@@ -36,6 +36,7 @@ pub mod interp;
 pub mod io;
 pub mod ir;
 pub mod onnx;
+pub mod ops;
 pub mod passes;
 pub mod plan;
 pub mod quant;

@@ -376,9 +376,10 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     if let Some((sample, p)) = profiles.first()
         && failures == 0
     {
-        let classes = (0..q.layers.len())
-            .map(|i| crate::emit::kernel::kernel(&q, i, &q.source).map(|k| k.class()))
-            .collect::<crate::Result<Vec<_>>>()?;
+        let families = crate::ops::classify_all(&q)?;
+        let classes: Vec<String> = (0..q.layers.len())
+            .map(|i| crate::emit::kernel::kernel(&q, i, &families[i]).class())
+            .collect();
         let totals: Vec<u64> = profiles.iter().map(|(_, p)| p.total).collect();
         let macs = crate::report::rv32::record(a.build, p, sample, &totals, &classes)?;
         println!(

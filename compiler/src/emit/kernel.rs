@@ -4,10 +4,9 @@
 
 use serde::Serialize;
 
-use crate::error::{Error, Result};
-use crate::ir::numel;
-use crate::quant::interp::resize_taps;
-use crate::quant::qgraph::{QGraph, QLayer, QOp, QType};
+use crate::ir::Window;
+use crate::ops::Family;
+use crate::quant::qgraph::{QGraph, QLayer, QType};
 
 /// A tensor element type as the kernel helpers name it (`nfc_ld_i8`, ...).
 #[derive(Clone, Debug, Serialize)]
@@ -149,29 +148,29 @@ impl KernelCtx {
     }
 }
 
+impl KernelCtx {
+    /// Sets the window fields: kernel size, strides, dilations and pads.
+    pub fn set_window(&mut self, win: &Window, kh: usize, kw: usize) {
+        self.kh = kh;
+        self.kw = kw;
+        self.kk = kh * kw;
+        [self.sy, self.sx] = win.strides;
+        [self.dy, self.dx] = win.dilations;
+        [self.pt, self.pl, self.pb, self.pr] = win.pads;
+    }
+}
+
 fn comment_safe(s: &str) -> String {
     s.replace("*/", "* /").replace(['\n', '\r'], " ")
 }
 
-/// The kernel constants of layer `index`; an error names a layer form the emitter does not cover.
-pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
+/// The kernel constants of layer `index`, of family `family` (from [`crate::ops::classify`]).
+pub fn kernel(q: &QGraph, index: usize, family: &Family) -> KernelCtx {
     let l: &QLayer = &q.layers[index];
     let x = &q.tensors[l.inputs[0]];
     let y = &q.tensors[l.output];
-    let fail = |msg: &str| Error::Codegen {
-        file: file.to_string(),
-        layer: l.name.clone(),
-        op: l.op.name().to_string(),
-        msg: msg.to_string(),
-    };
-    let dims = |s: &[usize]| -> [usize; 3] {
-        match *s {
-            [1, c, h, w] => [c, h, w],
-            [1, c] => [c, 1, 1],
-            _ => [0, 0, 0],
-        }
-    };
-    let ([_, h, w], [_, _, ow]) = (dims(&x.shape), dims(&y.shape));
+    let [_, h, w] = crate::ops::kernel_chw(&x.shape).unwrap_or([0, 0, 0]);
+    let [_, _, ow] = crate::ops::kernel_chw(&y.shape).unwrap_or([0, 0, 0]);
     let mut k = KernelCtx {
         index,
         name: comment_safe(&l.name),
@@ -217,137 +216,13 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
         high_shift: false,
         single_pass: false,
     };
-    if matches!(l.op, QOp::Concat { .. } | QOp::Reshape) {
-        return Ok(k);
-    }
-    if x.shape.first() != Some(&1) || y.shape.first() != Some(&1) || dims(&x.shape)[0] == 0 {
-        return Err(fail("supports batch 1 with NCHW (or [1, C]) tensors only"));
-    }
-    let mut window = |win: &crate::ir::Window, kh: usize, kw: usize| {
-        k.kh = kh;
-        k.kw = kw;
-        k.kk = kh * kw;
-        [k.sy, k.sx] = win.strides;
-        [k.dy, k.dx] = win.dilations;
-        [k.pt, k.pl, k.pb, k.pr] = win.pads;
-    };
-    match &l.op {
-        QOp::Conv {
-            window: win,
-            group,
-            weight_shape,
-            clamp,
-            requant,
-            ..
-        } => {
-            k.high_shift = requant.iter().all(|r| r.shift > 32);
-            let [m, cg, kh, kw] = *weight_shape;
-            window(win, kh, kw);
-            let depthwise = *group == m && cg == 1 && *group == dims(&x.shape)[0];
-            if *group != 1 && !depthwise {
-                return Err(fail(
-                    "supports dense and depthwise convolutions, not other groupings",
-                ));
-            }
-            k.kind = "conv";
-            k.channelwise = depthwise;
-            k.pointwise =
-                !depthwise && kh == 1 && kw == 1 && win.strides == [1, 1] && win.pads == [0; 4];
-            // the per-channel bias, multiplier and shift live in the weight image
-            [k.lo, k.hi] = *clamp;
-        }
-        QOp::AvgPool {
-            window: win,
-            count_include_pad,
-            requant,
-        } => {
-            window(win, win.kernel[0], win.kernel[1]);
-            k.kind = "pool";
-            k.count_include_pad = *count_include_pad;
-            k.mult = requant.iter().map(|r| r.multiplier).collect();
-            k.shift = requant.iter().map(|r| r.shift).collect();
-        }
-        QOp::MaxPool { window: win } => {
-            window(win, win.kernel[0], win.kernel[1]);
-            k.kind = "pool";
-            k.max = true;
-        }
-        QOp::GlobalAvgPool { requant, clamp } => {
-            k.kind = "gap";
-            k.mult = vec![requant.multiplier];
-            k.shift = vec![requant.shift];
-            [k.lo, k.hi] = *clamp;
-        }
-        QOp::Resize {
-            mode,
-            coord,
-            nearest,
-            scales,
-        } => {
-            let [_, oh, ow] = dims(&y.shape);
-            let taps = |s: f32, n_in: usize, n_out: usize| -> Vec<[i64; 3]> {
-                resize_taps(*mode, *coord, *nearest, s, n_in, n_out)
-                    .into_iter()
-                    .map(|(a, b, w)| [a as i64, b as i64, w as i64])
-                    .collect()
-            };
-            if scales.len() != 4 || dims(&x.shape)[0] != dims(&y.shape)[0] {
-                return Err(fail("supports spatial resizing of NCHW tensors only"));
-            }
-            k.kind = "resize";
-            k.taps_y = taps(scales[2], h, oh);
-            k.taps_x = taps(scales[3], w, ow);
-        }
-        QOp::Lut { table, .. } => {
-            k.kind = "lut";
-            k.table = table.clone();
-        }
-        QOp::Clamp { clamp } => {
-            k.kind = "clamp";
-            [k.lo, k.hi] = *clamp;
-        }
-        QOp::Requantize { requant, clamp } => {
-            k.kind = "requant";
-            k.mult = vec![requant.multiplier];
-            k.shift = vec![requant.shift];
-            [k.lo, k.hi] = *clamp;
-        }
-        QOp::Mul { clamp, .. } | QOp::Add { clamp, .. } => {
-            let b = &q.tensors[l.inputs[1]];
-            k.b = b.qtype.into();
-            [k.lo, k.hi] = *clamp;
-            if x.shape != y.shape {
-                return Err(fail("needs the first operand to have the output's shape"));
-            }
-            let c = dims(&y.shape)[0];
-            k.side = if b.shape == y.shape && b.data.is_none() {
-                "full"
-            } else if b.shape.len() == 4 && b.shape[..2] == [1, c] && b.shape[2..] == [1, 1] {
-                "channel"
-            } else if numel(&b.shape) == 1 && b.data.is_some() {
-                k.scalar = b.data.as_ref().map_or(0, |d| d[0]);
-                "scalar"
-            } else {
-                return Err(fail(
-                    "supports a second operand of the output's shape, one value per channel, or one constant",
-                ));
-            };
-            match &l.op {
-                QOp::Add { rescale, .. } => {
-                    k.kind = "add";
-                    k.a_mul = rescale.a_mul;
-                    k.b_mul = rescale.b_mul;
-                    k.add_shift = rescale.shift;
-                }
-                QOp::Mul { requant, .. } => {
-                    k.kind = "mul";
-                    k.mult = vec![requant.multiplier];
-                    k.shift = vec![requant.shift];
-                }
-                _ => {}
-            }
-        }
-        QOp::Concat { .. } | QOp::Reshape => {}
+    match *family {
+        Family::Conv(form) => crate::ops::conv::kernel(&mut k, &l.op, form),
+        Family::Pool(_) | Family::GlobalAvgPool => crate::ops::pool::kernel(&mut k, &l.op),
+        Family::Unary(_) => crate::ops::unary::kernel(&mut k, &l.op),
+        Family::Binary(form) => crate::ops::binary::kernel(&mut k, q, l, form),
+        Family::Resize => crate::ops::resize::kernel(&mut k, q, l),
+        Family::Alias(_) => return k,
     }
     if matches!(k.kind, "conv" | "pool") {
         [k.ox_lo, k.ox_hi] = inside_columns(&k);
@@ -371,7 +246,7 @@ pub fn kernel(q: &QGraph, index: usize, file: &str) -> Result<KernelCtx> {
         }
         _ => false,
     };
-    Ok(k)
+    k
 }
 
 /// The output columns whose whole window (kw taps, dilated) lies inside [0, w): from the first

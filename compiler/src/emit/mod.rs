@@ -360,9 +360,10 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
 /// The files of a build directory, as (relative path, contents), in a fixed order.
 pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(String, Vec<u8>)>> {
     let file = q.source.clone();
-    let mut kernels = (0..q.layers.len())
-        .map(|i| kernel::kernel(q, i, &file))
-        .collect::<Result<Vec<_>>>()?;
+    let families = crate::ops::classify_all(q)?;
+    let mut kernels: Vec<kernel::KernelCtx> = (0..q.layers.len())
+        .map(|i| kernel::kernel(q, i, &families[i]))
+        .collect();
     check_tiles(q, s, &kernels, &file)?;
     // a layer whose every tile is both the first and the last over its input channels needs no
     // partial sums: its kernel skips the accumulator buffer
@@ -375,7 +376,7 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
     for (k, split) in kernels.iter_mut().zip(split) {
         k.single_pass = !split;
     }
-    let image = image::image(q, s, &file)?;
+    let image = image::image(q, s, &families, &file)?;
     let mut layer_start = s.layer_start.clone();
     layer_start.push(s.steps.len());
     let dumps = q

@@ -19,7 +19,7 @@ use serde::Serialize;
 use crate::quant::{QGraph, QOp};
 use crate::target::{KernelClass, Target};
 use arena::Lifetime;
-use tile::{Binding, Geometry, Homes, RowMap, Tile};
+use tile::{Binding, Geometry, Homes, Tile};
 
 /// Why a plan cannot be made.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -200,97 +200,19 @@ fn chw(shape: &[usize]) -> [usize; 3] {
     }
 }
 
-/// The tiler's view of a layer; None for aliasing layers (Concat, Reshape).
-pub fn geometry(q: &QGraph, layer: &crate::quant::qgraph::QLayer) -> Option<Geometry> {
-    let x = &q.tensors[layer.inputs[0]];
-    let y = &q.tensors[layer.output];
-    let (input, output) = (chw(&x.shape), chw(&y.shape));
-    let elems = |s: &[usize]| s.iter().product::<usize>() as u64;
-    let (xb, yb) = (x.qtype.bytes(), y.qtype.bytes());
-    let eltwise = |rows: RowMap, in_bytes: usize, params: usize, work: u64| Geometry {
-        class: KernelClass::Elementwise,
-        input,
-        in_bytes,
-        output,
-        out_bytes: yb,
-        rows,
-        channelwise: true,
-        weights_per_pair: 0,
-        params_per_channel: params,
-        work,
-    };
-    Some(match &layer.op {
-        QOp::Concat { .. } | QOp::Reshape => return None,
-        QOp::Conv {
-            window,
-            group,
-            weight_shape,
-            ..
-        } => {
-            let [m, cg, kh, kw] = *weight_shape;
-            let depthwise = *group == input[0] && *group == m && cg == 1;
-            let class = if kh == 1 && kw == 1 && *group == 1 {
-                KernelClass::Pointwise
-            } else if depthwise && kh == 3 && kw == 3 {
-                KernelClass::Depthwise
-            } else {
-                KernelClass::Conv
-            };
-            Geometry {
-                class,
-                input,
-                in_bytes: xb,
-                output,
-                out_bytes: yb,
-                rows: RowMap::Window {
-                    extent: window.dilations[0] * (kh - 1) + 1,
-                    stride: window.strides[0],
-                },
-                channelwise: depthwise,
-                weights_per_pair: kh * kw,
-                params_per_channel: 9,
-                work: elems(&y.shape) * (cg * kh * kw) as u64,
-            }
-        }
-        QOp::AvgPool { window, .. } | QOp::MaxPool { window } => eltwise(
-            RowMap::Window {
-                extent: window.dilations[0] * (window.kernel[0] - 1) + 1,
-                stride: window.strides[0],
-            },
-            xb,
-            0,
-            elems(&x.shape).max(elems(&y.shape)),
-        ),
-        QOp::GlobalAvgPool { .. } => eltwise(
-            RowMap::Window {
-                extent: input[1],
-                stride: 1,
-            },
-            xb,
-            0,
-            elems(&x.shape),
-        ),
-        QOp::Resize { scales, .. } => eltwise(
-            RowMap::Upsample {
-                factor: scales[2].round().max(1.0) as usize,
-            },
-            xb,
-            0,
-            elems(&y.shape),
-        ),
-        QOp::Mul { .. } | QOp::Add { .. } => {
-            let b = &q.tensors[layer.inputs[1]];
-            let work = (elems(&x.shape) + elems(&b.shape)).max(elems(&y.shape));
-            if chw(&b.shape)[1..] == [1, 1] {
-                eltwise(RowMap::Same, xb, b.qtype.bytes(), work)
-            } else {
-                eltwise(RowMap::Same, xb + b.qtype.bytes(), 0, work)
-            }
-        }
-        QOp::Lut { .. } | QOp::Clamp { .. } | QOp::Requantize { .. } => {
-            eltwise(RowMap::Same, xb, 0, elems(&x.shape))
-        }
-    })
+/// The tiler's view of every layer (None for aliasing layers), from each layer's family
+/// ([`crate::ops::classify`]); a layer the kernels cannot compute is `PlanError::Unsupported`.
+pub fn geometries(q: &QGraph) -> Result<Vec<Option<Geometry>>, PlanError> {
+    q.layers
+        .iter()
+        .map(|l| {
+            crate::ops::classify(q, l)
+                .map(|f| crate::ops::geometry(q, l, &f))
+                .map_err(|msg| {
+                    PlanError::Unsupported(format!("layer '{}' ({}): {msg}", l.name, l.op.name()))
+                })
+        })
+        .collect()
 }
 
 struct Buffers {
@@ -315,7 +237,7 @@ fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
         r
     }
     for l in &q.layers {
-        if matches!(l.op, QOp::Concat { .. } | QOp::Reshape) {
+        if crate::ops::alias::is_alias(&l.op) {
             for &i in &l.inputs {
                 let (a, b) = (find(&mut parent, i), find(&mut parent, l.output));
                 if a != b {
@@ -446,9 +368,10 @@ fn tensor_homes(
             if let Some(index) = q.outputs.iter().position(|&o| o == cur) {
                 return Some((q.inputs.len() + index, slices[t] - slices[cur]));
             }
-            let up = q.layers.iter().find(|l| {
-                matches!(l.op, QOp::Concat { .. } | QOp::Reshape) && l.inputs.contains(&cur)
-            })?;
+            let up = q
+                .layers
+                .iter()
+                .find(|l| crate::ops::alias::is_alias(&l.op) && l.inputs.contains(&cur))?;
             cur = up.output;
         }
     };
@@ -575,15 +498,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     // output buffer, which the planner does not insert yet
     for l in &q.layers {
         if let QOp::Concat { .. } = l.op {
-            let top = {
-                let mut cur = l.output;
-                while let Some(up) = q.layers.iter().find(|m| {
-                    matches!(m.op, QOp::Concat { .. } | QOp::Reshape) && m.inputs.contains(&cur)
-                }) {
-                    cur = up.output;
-                }
-                cur
-            };
+            let top = crate::ops::alias::outermost(q, l.output);
             if let Some(&i) = l
                 .inputs
                 .iter()
@@ -599,7 +514,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     }
     let cm = &target.cost;
     let budgets = target.budgets;
-    let geos: Vec<Option<Geometry>> = q.layers.iter().map(|l| geometry(q, l)).collect();
+    let geos = geometries(q)?;
     // fusion: a depthwise layer i whose output only the pointwise layer j reads is fused where
     // that beats planning the two apart, judged with the homes the layer-by-layer plan gives
     // (so a fused pair is credited with the L3 traffic of an intermediate that would spill)
@@ -893,10 +808,7 @@ fn plan_at(
     let weight_bytes: usize = q
         .layers
         .iter()
-        .map(|l| match &l.op {
-            QOp::Conv { weights, bias, .. } => weights.len() + 9 * bias.len(),
-            _ => 0,
-        })
+        .map(|l| crate::ops::conv::image_bytes(&l.op))
         .sum();
     let spilled_bytes: usize = (0..in_l3.len())
         .filter(|&i| in_l3[i])

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::tile::{Footprint, Geometry, Order};
 use super::{Plan, TensorHome, chw};
+use crate::ops::SecondInput;
 use crate::quant::{QGraph, QOp, qgraph::TensorId};
 
 /// A memory space.
@@ -495,7 +496,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
         flash: 0,
     };
     let mut layer_start = Vec::new();
-    let geos: Vec<Option<Geometry>> = q.layers.iter().map(|l| super::geometry(q, l)).collect();
+    let geos = super::geometries(q).unwrap_or_default();
     for (li, (l, lp)) in q.layers.iter().zip(&plan.layers).enumerate() {
         layer_start.push(b.steps.len());
         let Some(g) = &geos[li] else { continue };
@@ -504,11 +505,10 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
         let x = l.inputs[0];
         // a second operand that is an activation travels like the input (same shape) or like
         // the constants (per channel); a constant one is part of the weight image
-        let side = l
-            .inputs
-            .get(1)
-            .copied()
-            .filter(|&t| q.tensors[t].data.is_none());
+        let side = match crate::ops::classify(q, l) {
+            Ok(f) => crate::ops::second_input(l, &f),
+            Err(_) => SecondInput::None,
+        };
         if let Some(fused) = lp.fused_tile {
             // the depthwise layer (li - 1 in order) was skipped; this is the pointwise layer
             let Some(dwi) = (0..li)
@@ -658,7 +658,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                 let pairs = if g.channelwise { 1 } else { k1 - k0 };
                 let wbytes = (c1 - c0) * (pairs * g.weights_per_pair + g.params_per_channel);
                 w_bytes = match side {
-                    Some(s) if g.params_per_channel > 0 => {
+                    SecondInput::InConstSlot(s) => {
                         b.load(s, (c0, c1), (0, 1), wl1, sw + w_slot * fp.weights)
                     }
                     _ => {
@@ -685,7 +685,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                 let at = in0 + in_slot * fp.input;
                 x_bytes = b.load(x, (k0, k1), (i0, i1), at, sin + in_slot * fp.input);
                 in_bytes = x_bytes;
-                if let Some(s) = side.filter(|_| g.params_per_channel == 0) {
+                if let SecondInput::WithInput(s) = side {
                     in_bytes += b.load(
                         s,
                         (k0, k1),
@@ -715,9 +715,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
                     first: k == 0,
                     last: k + 1 == n_k,
                     input,
-                    input2: side
-                        .filter(|_| g.params_per_channel == 0)
-                        .map(|_| input + x_bytes),
+                    input2: matches!(side, SecondInput::WithInput(_)).then_some(input + x_bytes),
                     weights,
                     output: out,
                     acc,

@@ -8,12 +8,13 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use super::arith::{AddRescale, Requant};
+use super::arith::Requant;
 use super::calibrate::{ConvInputStats, Method, Stats};
 use super::qgraph::{FORMAT, QGraph, QLayer, QOp, QTensor, QType, TensorId};
 use crate::error::{Error, Result};
 use crate::io::InputNorm;
 use crate::ir::{Activation, Binary, Graph, Node, Op, PoolKind, Tensor, Unary, ValueId};
+use crate::ops::binary;
 
 /// What the quantizer needs besides the graph.
 #[derive(Clone, Debug)]
@@ -302,6 +303,7 @@ pub fn quantize(
             .ok_or_else(|| node_err(g, n, "input 0 is missing"))?;
         let si = scale[x.0];
         let rq = |r: f64| Requant::from_real(r).map_err(|m| node_err(g, n, m));
+        let mut swapped = false;
         let op = match &n.op {
             Op::Conv {
                 window,
@@ -450,23 +452,21 @@ pub fn quantize(
                 let y = n
                     .input(1)
                     .ok_or_else(|| node_err(g, n, "input 1 is missing"))?;
-                let sb = scale[y.0];
-                match b {
-                    Binary::Mul => QOp::Mul {
-                        requant: rq(si * sb / so)?,
-                        clamp: full,
-                    },
-                    Binary::Add | Binary::Sub => {
-                        let sign = if *b == Binary::Sub { -1.0 } else { 1.0 };
-                        let rescale = AddRescale::from_reals(si / so, sign * sb / so)
-                            .map_err(|m| node_err(g, n, m))?;
-                        QOp::Add {
-                            rescale,
-                            clamp: full,
-                        }
-                    }
+                let op = match b {
+                    Binary::Mul => binary::BinaryOp::Mul,
+                    Binary::Add | Binary::Sub => binary::BinaryOp::Add,
                     Binary::Div => return Err(node_err(g, n, "nfc cannot quantize Div yet")),
-                }
+                };
+                let sign = if *b == Binary::Sub { -1.0 } else { 1.0 };
+                let (sx, sy) = (scale[x.0], scale[y.0]);
+                let shapes = (&g.value(x).shape, &g.value(y).shape, &g.value(out).shape);
+                swapped = binary::canonical_order(shapes.0, shapes.1, shapes.2);
+                let (scales, signs) = if swapped {
+                    ((sy, sx, so), (sign, 1.0))
+                } else {
+                    ((sx, sy, so), (1.0, sign))
+                };
+                binary::quantize(op, scales, signs, full).map_err(|m| node_err(g, n, m))?
             }
             Op::Concat { axis } => QOp::Concat {
                 axis: crate::ir::shape::normalize_axis(*axis, g.value(x).shape.len())
@@ -512,7 +512,11 @@ pub fn quantize(
                 ));
             }
         };
-        let inputs = data_inputs(n).into_iter().map(t).collect();
+        let mut inputs: Vec<TensorId> = data_inputs(n).into_iter().map(t).collect();
+        if swapped {
+            // canonical operand order: the operand with the output's shape first
+            inputs.reverse();
+        }
         layers.push(QLayer {
             name: n.name.clone(),
             op,

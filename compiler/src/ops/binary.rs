@@ -1,0 +1,195 @@
+//! Elementwise Mul and Add (Sub is an Add with a negative factor) of two operands: their
+//! canonical operand order, the broadcast form of the second operand, their tile geometry, where
+//! the second operand travels, its constant block and the kernel's constants.
+//!
+//! The operands are put in canonical order once, when the layer is quantized ([`canonical_order`]):
+//! the operand with the output's shape first, the broadcast one second. Both integer formulas are
+//! symmetric under the swap (`requant(a * b)`, and `a * a_mul + b * b_mul` with the factors
+//! swapped along), so the order changes no result, only which operand the kernels stream.
+
+use serde::Serialize;
+
+use super::{dims, elements};
+use crate::emit::kernel::KernelCtx;
+use crate::ir::numel;
+use crate::plan::tile::{Geometry, RowMap};
+use crate::quant::arith::{AddRescale, Requant};
+use crate::quant::qgraph::{QGraph, QLayer, QOp, QTensor, TensorId};
+use crate::target::KernelClass;
+
+/// The two binary operations of the quantized graph.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum BinaryOp {
+    /// `requant(a * b)`
+    Mul,
+    /// `round_shift(a * a_mul + b * b_mul)` (Sub: a negative `b_mul`)
+    Add,
+}
+
+/// How the second operand covers the output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum SecondOperand {
+    /// an activation of the output's shape, loaded into L1 right after the first operand
+    Same,
+    /// one value per output channel (`[1, C, 1, 1]`): an activation loaded into the constants
+    /// slot, or constants from the weight image
+    PerChannel {
+        /// the values are constants (in the weight image)
+        constant: bool,
+    },
+    /// one constant for every element, written into the kernel
+    Scalar {
+        /// its code
+        value: i32,
+    },
+}
+
+/// A binary layer's operation and the form of its second operand.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct BinaryForm {
+    /// the operation
+    pub op: BinaryOp,
+    /// the second operand's form
+    pub second: SecondOperand,
+}
+
+/// Whether the operands `a`, `b` of a binary op with output shape `out` must be swapped to be
+/// in canonical order (the operand with the output's shape first).
+pub fn canonical_order(a: &[usize], b: &[usize], out: &[usize]) -> bool {
+    a != out && b == out
+}
+
+/// The quantized Mul or Add for operand scales `sa`, `sb` (in canonical order) and output scale
+/// `so`; `subtract` negates the second operand's factor (for a swapped Sub, the first's).
+pub fn quantize(
+    op: BinaryOp,
+    (sa, sb, so): (f64, f64, f64),
+    (sign_a, sign_b): (f64, f64),
+    clamp: [i32; 2],
+) -> Result<QOp, String> {
+    Ok(match op {
+        BinaryOp::Mul => QOp::Mul {
+            requant: Requant::from_real(sa * sb / so)?,
+            clamp,
+        },
+        BinaryOp::Add => QOp::Add {
+            rescale: AddRescale::from_reals(sign_a * sa / so, sign_b * sb / so)?,
+            clamp,
+        },
+    })
+}
+
+/// The form of a Mul or Add layer (operands already in canonical order), or why the kernels
+/// cannot compute it.
+pub fn classify(q: &QGraph, layer: &QLayer) -> Result<BinaryForm, String> {
+    let op = match layer.op {
+        QOp::Mul { .. } => BinaryOp::Mul,
+        QOp::Add { .. } => BinaryOp::Add,
+        _ => return Err("is not a binary operation".into()),
+    };
+    let [a, b] = layer.inputs[..] else {
+        return Err("needs two inputs".into());
+    };
+    let (x, b, y) = (&q.tensors[a], &q.tensors[b], &q.tensors[layer.output]);
+    if x.shape != y.shape {
+        return Err(format!(
+            "supports a first operand of the output's shape {:?} (here {:?} with {:?}); a broadcast in both operands is not supported",
+            y.shape, x.shape, b.shape
+        ));
+    }
+    let c = dims(&y.shape)[0];
+    let second = if b.shape == y.shape && b.data.is_none() {
+        SecondOperand::Same
+    } else if b.shape.len() == 4 && b.shape[..2] == [1, c] && b.shape[2..] == [1, 1] {
+        SecondOperand::PerChannel {
+            constant: b.data.is_some(),
+        }
+    } else if numel(&b.shape) == 1 && b.data.is_some() {
+        SecondOperand::Scalar {
+            value: b.data.as_ref().map_or(0, |d| d[0]),
+        }
+    } else {
+        return Err(format!(
+            "supports a second operand of the output's shape, one value per channel, or one constant (here {:?} with output {:?})",
+            b.shape, y.shape
+        ));
+    };
+    Ok(BinaryForm { op, second })
+}
+
+/// The second operand's tensor and its form, for a binary layer.
+pub fn second(layer: &QLayer) -> TensorId {
+    layer.inputs[1]
+}
+
+/// The tiler's view: row for row; a same-shape second operand is tiled alongside the input, a
+/// per-channel or scalar one travels with the constants.
+pub fn geometry(q: &QGraph, layer: &QLayer, form: BinaryForm) -> Geometry {
+    let (x, b, y) = (
+        &q.tensors[layer.inputs[0]],
+        &q.tensors[second(layer)],
+        &q.tensors[layer.output],
+    );
+    let (in_bytes, params_per_channel) = match form.second {
+        SecondOperand::Same => (x.qtype.bytes() + b.qtype.bytes(), 0),
+        // a scalar is replicated per channel in the image like a per-channel operand (the
+        // kernel only reads it from its constants; the block is a few bytes)
+        SecondOperand::PerChannel { .. } | SecondOperand::Scalar { .. } => {
+            (x.qtype.bytes(), b.qtype.bytes())
+        }
+    };
+    Geometry {
+        class: KernelClass::Elementwise,
+        input: dims(&x.shape),
+        in_bytes,
+        output: dims(&y.shape),
+        out_bytes: y.qtype.bytes(),
+        rows: RowMap::Same,
+        channelwise: true,
+        weights_per_pair: 0,
+        params_per_channel,
+        work: (elements(&x.shape) + elements(&b.shape)).max(elements(&y.shape)),
+    }
+}
+
+/// Appends the constant block of channels `c0..c1`: the second operand's code per channel
+/// (a scalar repeated), as int8/uint8 bytes or little-endian int16.
+pub fn image_block(side: &QTensor, (c0, c1): (usize, usize), out: &mut Vec<u8>) {
+    let data = side.data.as_deref().unwrap_or(&[]);
+    for c in c0..c1 {
+        let v = data.get(c).or(data.first()).copied().unwrap_or(0);
+        match side.qtype.bytes() {
+            1 => out.push(v as u8),
+            _ => out.extend((v as i16).to_le_bytes()),
+        }
+    }
+}
+
+/// The kernel's constants: the second operand's type and form, the clamp, the factors.
+pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer, form: BinaryForm) {
+    k.b = q.tensors[second(layer)].qtype.into();
+    k.side = match form.second {
+        SecondOperand::Same => "full",
+        SecondOperand::PerChannel { .. } => "channel",
+        SecondOperand::Scalar { value } => {
+            k.scalar = value;
+            "scalar"
+        }
+    };
+    match &layer.op {
+        QOp::Add { rescale, clamp } => {
+            [k.lo, k.hi] = *clamp;
+            k.kind = "add";
+            k.a_mul = rescale.a_mul;
+            k.b_mul = rescale.b_mul;
+            k.add_shift = rescale.shift;
+        }
+        QOp::Mul { requant, clamp } => {
+            [k.lo, k.hi] = *clamp;
+            k.kind = "mul";
+            k.mult = vec![requant.multiplier];
+            k.shift = vec![requant.shift];
+        }
+        _ => {}
+    }
+}

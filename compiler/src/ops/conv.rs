@@ -1,0 +1,191 @@
+//! Convolutions: which forms the kernels cover, their tile geometry and cost class, the layout of
+//! their constants in the weight image and in L1, and their kernel's constants.
+
+use serde::Serialize;
+
+use super::{dims, elements};
+use crate::emit::kernel::KernelCtx;
+use crate::plan::tile::{Geometry, RowMap};
+use crate::quant::qgraph::{QGraph, QLayer, QOp};
+use crate::target::KernelClass;
+
+/// Bytes of per-output-channel constants after a channel tile's weights, in the weight image and
+/// in L1: an int32 bias, an int32 multiplier and a uint8 shift.
+pub const CONSTS_PER_CHANNEL: usize = 4 + 4 + 1;
+
+/// The convolution forms the kernels compute.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum ConvKind {
+    /// dense 1x1, stride 1, no padding: a dot product over the input channels per pixel
+    Pointwise,
+    /// one input channel per output channel (groups = channels)
+    Depthwise,
+    /// any other dense (groups = 1) convolution
+    Dense,
+}
+
+/// A convolution's form and the cost-model class it is planned with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct ConvForm {
+    /// the kernel that computes it
+    pub kind: ConvKind,
+    /// its class in the cost model: every 1x1 dense convolution (strided or padded too) at the
+    /// pointwise rate, a 3x3 depthwise at the depthwise rate, everything else at the conv rate
+    pub class: KernelClass,
+}
+
+impl ConvForm {
+    /// The class the cost model rates this convolution with.
+    pub fn cost_class(&self) -> KernelClass {
+        self.class
+    }
+}
+
+/// True when a convolution with `group` groups, `out_channels` outputs, `per_group` input
+/// channels per group and `in_channels` inputs is depthwise: the one rule for the quantized and
+/// the float graph alike.
+pub fn is_depthwise(
+    group: usize,
+    out_channels: usize,
+    per_group: usize,
+    in_channels: usize,
+) -> bool {
+    group == out_channels && per_group == 1 && group == in_channels
+}
+
+/// The form of a Conv layer, or why the kernels cannot compute it.
+pub fn classify(q: &QGraph, layer: &QLayer) -> Result<ConvForm, String> {
+    let QOp::Conv {
+        window,
+        group,
+        weight_shape,
+        ..
+    } = &layer.op
+    else {
+        return Err("is not a convolution".into());
+    };
+    let [m, cg, kh, kw] = *weight_shape;
+    let ic = dims(&q.tensors[layer.inputs[0]].shape)[0];
+    let depthwise = is_depthwise(*group, m, cg, ic);
+    if *group != 1 && !depthwise {
+        return Err("supports dense and depthwise convolutions, not other groupings".into());
+    }
+    let kind = if depthwise {
+        ConvKind::Depthwise
+    } else if kh == 1 && kw == 1 && window.strides == [1, 1] && window.pads == [0; 4] {
+        ConvKind::Pointwise
+    } else {
+        ConvKind::Dense
+    };
+    let class = if kh == 1 && kw == 1 && *group == 1 {
+        KernelClass::Pointwise
+    } else if depthwise && kh == 3 && kw == 3 {
+        KernelClass::Depthwise
+    } else {
+        KernelClass::Conv
+    };
+    Ok(ConvForm { kind, class })
+}
+
+/// The tiler's view: a sliding window over rows, weights per (output, input) channel pair and
+/// the per-channel constants streamed with them.
+pub fn geometry(q: &QGraph, layer: &QLayer, form: ConvForm) -> Geometry {
+    let (x, y) = (&q.tensors[layer.inputs[0]], &q.tensors[layer.output]);
+    let QOp::Conv {
+        window,
+        weight_shape,
+        ..
+    } = &layer.op
+    else {
+        unreachable!("classified as a convolution");
+    };
+    let [_, cg, kh, kw] = *weight_shape;
+    Geometry {
+        class: form.class,
+        input: dims(&x.shape),
+        in_bytes: x.qtype.bytes(),
+        output: dims(&y.shape),
+        out_bytes: y.qtype.bytes(),
+        rows: RowMap::Window {
+            extent: window.dilations[0] * (kh - 1) + 1,
+            stride: window.strides[0],
+        },
+        channelwise: form.kind == ConvKind::Depthwise,
+        weights_per_pair: kh * kw,
+        params_per_channel: CONSTS_PER_CHANNEL,
+        work: elements(&y.shape) * (cg * kh * kw) as u64,
+    }
+}
+
+/// Bytes of all of a convolution's constants (weights and per-channel constants) in the image.
+pub fn image_bytes(op: &QOp) -> usize {
+    match op {
+        QOp::Conv { weights, bias, .. } => weights.len() + CONSTS_PER_CHANNEL * bias.len(),
+        _ => 0,
+    }
+}
+
+/// Appends the constant block of output channels `channels` over input channels `in_channels`
+/// to the image: int8 weights `[channel][input channel][kh][kw]`, then the channels' int32
+/// biases, int32 multipliers and uint8 shifts, little-endian.
+pub fn image_block(
+    op: &QOp,
+    form: ConvForm,
+    (c0, c1): (usize, usize),
+    in_channels: (usize, usize),
+    out: &mut Vec<u8>,
+) {
+    let QOp::Conv {
+        weights,
+        weight_shape,
+        bias,
+        requant,
+        ..
+    } = op
+    else {
+        return;
+    };
+    let [_, cg, kh, kw] = *weight_shape;
+    let kk = kh * kw;
+    // a depthwise channel has its one input channel; a dense one the block's range
+    let (k0, k1) = if form.kind == ConvKind::Depthwise {
+        (0, 1)
+    } else {
+        in_channels
+    };
+    for m in c0..c1 {
+        for ci in k0..k1 {
+            let at = (m * cg + ci) * kk;
+            out.extend(weights[at..at + kk].iter().map(|&v| v as u8));
+        }
+    }
+    out.extend(bias[c0..c1].iter().flat_map(|v| v.to_le_bytes()));
+    out.extend(
+        requant[c0..c1]
+            .iter()
+            .flat_map(|r| r.multiplier.to_le_bytes()),
+    );
+    out.extend(requant[c0..c1].iter().map(|r| r.shift as u8));
+}
+
+/// The kernel's constants: window, form, clamp (the per-channel bias, multiplier and shift live
+/// in the weight image).
+pub fn kernel(k: &mut KernelCtx, op: &QOp, form: ConvForm) {
+    let QOp::Conv {
+        window,
+        weight_shape,
+        clamp,
+        requant,
+        ..
+    } = op
+    else {
+        return;
+    };
+    let [_, _, kh, kw] = *weight_shape;
+    k.high_shift = requant.iter().all(|r| r.shift > 32);
+    k.set_window(window, kh, kw);
+    k.kind = "conv";
+    k.channelwise = form.kind == ConvKind::Depthwise;
+    k.pointwise = form.kind == ConvKind::Pointwise;
+    [k.lo, k.hi] = *clamp;
+}

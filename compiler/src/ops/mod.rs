@@ -1,0 +1,196 @@
+//! Operator families: every rule of a quantized operator class in one place.
+//!
+//! A layer of the quantized graph is classified once, by [`classify`], into a [`Family`]; the
+//! planner (its tile geometry and cost class), the schedule (where a second operand travels), the
+//! emitter (its kernel's constants and template branch), the weight image (its constant blocks)
+//! and the reports all read that one value, so two parts of the compiler cannot classify the
+//! same layer differently. Each family's module holds the rest of its rules:
+//!
+//! | family | module | kernel template branch |
+//! | --- | --- | --- |
+//! | pointwise, depthwise, dense convolution | [`conv`] | `conv` |
+//! | average and max pooling, global average pool | [`pool`] | `pool`, `gap` |
+//! | one code in, one code out: table, clamp, requantize | [`unary`] | `lut`, `clamp`, `requant` |
+//! | Mul, Add/Sub with their broadcast form | [`binary`] | `mul`, `add` |
+//! | resize | [`resize`] | `resize` |
+//! | concat, reshape (aliasing, no kernel) | [`alias`] | none |
+//!
+//! A family that the C kernels do not cover (a grouped convolution, a broadcast the kernels
+//! cannot read) is rejected here, with the layer's name, before anything is planned.
+
+pub mod alias;
+pub mod binary;
+pub mod conv;
+pub mod pool;
+pub mod resize;
+pub mod unary;
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::plan::tile::Geometry;
+use crate::quant::qgraph::{QGraph, QLayer, QOp};
+use crate::target::KernelClass;
+
+/// What a quantized layer is, decided once for every consumer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Family {
+    /// a convolution in one of the forms the kernels cover
+    Conv(conv::ConvForm),
+    /// average or max pooling over a window
+    Pool(pool::PoolForm),
+    /// the mean over H and W
+    GlobalAvgPool,
+    /// one input code gives one output code
+    Unary(unary::UnaryForm),
+    /// Mul or Add of two operands, the second in a broadcast form the kernels read
+    Binary(binary::BinaryForm),
+    /// spatial resize of an NCHW tensor
+    Resize,
+    /// no kernel: the output shares the input's bytes
+    Alias(alias::AliasForm),
+}
+
+impl Family {
+    /// The kernel class of the cost model (`Free` for aliasing layers).
+    pub fn cost_class(&self) -> KernelClass {
+        match self {
+            Family::Conv(c) => c.cost_class(),
+            Family::Alias(_) => KernelClass::Free,
+            _ => KernelClass::Elementwise,
+        }
+    }
+
+    /// True for layers that have no kernel (concat and reshape alias their inputs).
+    pub fn is_alias(&self) -> bool {
+        matches!(self, Family::Alias(_))
+    }
+}
+
+/// Why a layer cannot be classified: what the kernels support instead.
+pub type Unsupported = String;
+
+/// The family of `layer`, or what the C kernels cannot do about it.
+pub fn classify(q: &QGraph, layer: &QLayer) -> Result<Family, Unsupported> {
+    let x = &q.tensors[layer.inputs[0]];
+    let y = &q.tensors[layer.output];
+    if !matches!(layer.op, QOp::Concat { .. } | QOp::Reshape)
+        && (kernel_chw(&x.shape).is_none() || kernel_chw(&y.shape).is_none())
+    {
+        return Err("supports batch 1 with NCHW (or [1, C]) tensors only".into());
+    }
+    Ok(match &layer.op {
+        QOp::Conv { .. } => Family::Conv(conv::classify(q, layer)?),
+        QOp::AvgPool { .. } => Family::Pool(pool::PoolForm::Average),
+        QOp::MaxPool { .. } => Family::Pool(pool::PoolForm::Max),
+        QOp::GlobalAvgPool { .. } => Family::GlobalAvgPool,
+        QOp::Lut { .. } => Family::Unary(unary::UnaryForm::Table),
+        QOp::Clamp { .. } => Family::Unary(unary::UnaryForm::Clamp),
+        QOp::Requantize { .. } => Family::Unary(unary::UnaryForm::Requantize),
+        QOp::Mul { .. } | QOp::Add { .. } => Family::Binary(binary::classify(q, layer)?),
+        QOp::Resize { .. } => {
+            resize::check(q, layer)?;
+            Family::Resize
+        }
+        QOp::Concat { .. } => Family::Alias(alias::AliasForm::Concat),
+        QOp::Reshape => Family::Alias(alias::AliasForm::Reshape),
+    })
+}
+
+/// The family of every layer, in layer order; the first layer the kernels cannot compute is an
+/// error naming it.
+pub fn classify_all(q: &QGraph) -> Result<Vec<Family>> {
+    q.layers
+        .iter()
+        .map(|l| {
+            classify(q, l).map_err(|msg| Error::Codegen {
+                file: q.source.clone(),
+                layer: l.name.clone(),
+                op: l.op.name().to_string(),
+                msg,
+            })
+        })
+        .collect()
+}
+
+/// The tiler's view of a layer of family `f`; None for aliasing layers.
+pub fn geometry(q: &QGraph, layer: &QLayer, f: &Family) -> Option<Geometry> {
+    match f {
+        Family::Conv(form) => Some(conv::geometry(q, layer, *form)),
+        Family::Pool(_) | Family::GlobalAvgPool => Some(pool::geometry(q, layer)),
+        Family::Unary(_) => Some(unary::geometry(q, layer)),
+        Family::Binary(form) => Some(binary::geometry(q, layer, *form)),
+        Family::Resize => Some(resize::geometry(q, layer)),
+        Family::Alias(_) => None,
+    }
+}
+
+/// (channels, height, width) of a tensor as the kernels address it: `[1, C, H, W]`, or `[1, C]`
+/// as C x 1 x 1; None for any other shape.
+pub fn kernel_chw(shape: &[usize]) -> Option<[usize; 3]> {
+    match *shape {
+        [1, c, h, w] => Some([c, h, w]),
+        [1, c] => Some([c, 1, 1]),
+        _ => None,
+    }
+}
+
+/// (channels, height, width) of a kernel operand; every layer that [`classify`] accepts has
+/// kernel shapes, so this is only called on those.
+pub(crate) fn dims(shape: &[usize]) -> [usize; 3] {
+    kernel_chw(shape).unwrap_or([0, 0, 0])
+}
+
+/// Elements of a shape, as the cost model counts work.
+pub(crate) fn elements(shape: &[usize]) -> u64 {
+    shape.iter().product::<usize>() as u64
+}
+
+/// The geometry of a kernel that maps each input channel to the same output channel (pooling,
+/// elementwise, resize), with `rows` input rows per output rows.
+pub(crate) fn channelwise(
+    q: &QGraph,
+    layer: &QLayer,
+    rows: crate::plan::tile::RowMap,
+    params_per_channel: usize,
+    work: u64,
+) -> Geometry {
+    let (x, y) = (&q.tensors[layer.inputs[0]], &q.tensors[layer.output]);
+    Geometry {
+        class: KernelClass::Elementwise,
+        input: dims(&x.shape),
+        in_bytes: x.qtype.bytes(),
+        output: dims(&y.shape),
+        out_bytes: y.qtype.bytes(),
+        rows,
+        channelwise: true,
+        weights_per_pair: 0,
+        params_per_channel,
+        work,
+    }
+}
+
+/// Where the schedule takes a layer's second activation operand from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SecondInput {
+    /// none: the layer reads one activation (its constants, if any, come from the weight image)
+    None,
+    /// an activation tiled like the input and loaded right after it (a same-shape operand)
+    WithInput(crate::quant::qgraph::TensorId),
+    /// an activation with one value per channel, loaded into the constants slot
+    InConstSlot(crate::quant::qgraph::TensorId),
+}
+
+/// The second activation operand of a layer of family `f` and how it travels.
+pub fn second_input(layer: &QLayer, f: &Family) -> SecondInput {
+    match f {
+        Family::Binary(b) => match b.second {
+            binary::SecondOperand::Same => SecondInput::WithInput(binary::second(layer)),
+            binary::SecondOperand::PerChannel { constant: false } => {
+                SecondInput::InConstSlot(binary::second(layer))
+            }
+            _ => SecondInput::None,
+        },
+        _ => SecondInput::None,
+    }
+}

@@ -1,0 +1,75 @@
+//! Pooling: average (with per-position divisors at the borders) and max over a window, and the
+//! global average pool over H and W.
+
+use serde::Serialize;
+
+use super::{channelwise, dims, elements};
+use crate::emit::kernel::KernelCtx;
+use crate::plan::tile::{Geometry, RowMap};
+use crate::quant::qgraph::{QGraph, QLayer, QOp};
+
+/// Which window pool.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum PoolForm {
+    /// the mean of the valid (or, with count_include_pad, all) taps
+    Average,
+    /// the largest code
+    Max,
+}
+
+/// The tiler's view: a window over rows (the whole height for the global pool).
+pub fn geometry(q: &QGraph, layer: &QLayer) -> Geometry {
+    let (x, y) = (&q.tensors[layer.inputs[0]], &q.tensors[layer.output]);
+    match &layer.op {
+        QOp::AvgPool { window, .. } | QOp::MaxPool { window } => channelwise(
+            q,
+            layer,
+            RowMap::Window {
+                extent: window.dilations[0] * (window.kernel[0] - 1) + 1,
+                stride: window.strides[0],
+            },
+            0,
+            elements(&x.shape).max(elements(&y.shape)),
+        ),
+        _ => channelwise(
+            q,
+            layer,
+            RowMap::Window {
+                extent: dims(&x.shape)[1],
+                stride: 1,
+            },
+            0,
+            elements(&x.shape),
+        ),
+    }
+}
+
+/// The kernel's constants: the window, the divisor tables or the max flag, the global pool's
+/// factor.
+pub fn kernel(k: &mut KernelCtx, op: &QOp) {
+    match op {
+        QOp::AvgPool {
+            window,
+            count_include_pad,
+            requant,
+        } => {
+            k.set_window(window, window.kernel[0], window.kernel[1]);
+            k.kind = "pool";
+            k.count_include_pad = *count_include_pad;
+            k.mult = requant.iter().map(|r| r.multiplier).collect();
+            k.shift = requant.iter().map(|r| r.shift).collect();
+        }
+        QOp::MaxPool { window } => {
+            k.set_window(window, window.kernel[0], window.kernel[1]);
+            k.kind = "pool";
+            k.max = true;
+        }
+        QOp::GlobalAvgPool { requant, clamp } => {
+            k.kind = "gap";
+            k.mult = vec![requant.multiplier];
+            k.shift = vec![requant.shift];
+            [k.lo, k.hi] = *clamp;
+        }
+        _ => {}
+    }
+}
