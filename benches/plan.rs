@@ -46,8 +46,8 @@ fn main() {
                 .collect();
             let p = plan::plan(&q, &target, plan::PlanOptions { fusion }).expect("plan");
             let t = Instant::now();
-            let s = schedule::build(&q, &p);
-            let problems = schedule::check(&q, &p, &s);
+            let s = schedule::build(&q, &p).unwrap();
+            let problems = schedule::violations(&q, &p, &s);
             let t_sched = t.elapsed().as_secs_f64();
             println!(
                 "L2 {l2:>7} fusion {fusion:<5}: plan {:6.1} ms (median of 5), schedule {} steps built and checked in {:5.1} ms ({} problems); {:.3}x the compute bound",

@@ -266,6 +266,22 @@ fn impossible_budgets_name_the_layer_and_the_smallest_budget() {
     let (code, _, err) = run("--l2", "2000");
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--l2 "), "{err}");
+    // weights that do not fit L3: the error names L3, the bytes needed and the flag, and the
+    // flag with that value is enough
+    let (code, _, err) = run("--l3", "100000");
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("L3 = 100000 B cannot hold the weight image") && err.contains("--l3 "),
+        "{err}"
+    );
+    let needed = err
+        .rsplit("--l3 ")
+        .next()
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|n| n.parse::<usize>().ok())
+        .unwrap();
+    let (code, _, err) = run("--l3", &needed.to_string());
+    assert_eq!(code, 0, "--l3 {needed}: {err}");
 }
 
 /// The schedule of every plan replays clean against its budgets and lifetimes.
@@ -283,8 +299,8 @@ fn schedules_replay_clean() {
                 plan::PlanOptions { fusion },
             )
             .unwrap();
-            let s = plan::schedule::build(&q, &p);
-            let errors = plan::schedule::check(&q, &p, &s);
+            let s = plan::schedule::build(&q, &p).unwrap();
+            let errors = plan::schedule::violations(&q, &p, &s);
             let kernels = s
                 .steps
                 .iter()

@@ -39,9 +39,8 @@ fn plan_text(bytes: &[u8], inputs: &[(&str, Vec<usize>)], l1: usize, l2: usize) 
         l3: 8_000_000,
     });
     let p = nfc::plan::plan(&q, &target, Default::default()).unwrap();
-    let s = nfc::plan::schedule::build(&q, &p);
-    let problems = nfc::plan::schedule::check(&q, &p, &s);
-    assert!(problems.is_empty(), "{}", problems.join("\n"));
+    let s = nfc::plan::schedule::build(&q, &p).unwrap();
+    nfc::plan::schedule::check(&q, &p, &s).unwrap();
     nfc::report::plan::to_text(&p)
 }
 

@@ -75,6 +75,73 @@ pub enum Error {
         /// what is not supported
         msg: String,
     },
+    /// A layer's smallest tile does not fit the L1 budget.
+    #[error(
+        "{file}: layer '{layer}' does not fit L1 = {l1} B even with its smallest tile; it needs --l1 {needed} or more"
+    )]
+    L1Budget {
+        /// the model
+        file: String,
+        /// the layer
+        layer: String,
+        /// the L1 budget given
+        l1: usize,
+        /// the smallest L1 budget that fits the layer
+        needed: usize,
+    },
+    /// The L2 budget cannot hold the staging buffers L3 streams pass through.
+    #[error(
+        "{file}: L2 = {l2} B cannot hold the L3 staging buffers of layer '{layer}'; it needs --l2 {needed} or more"
+    )]
+    L2Budget {
+        /// the model
+        file: String,
+        /// the layer needing the most staging
+        layer: String,
+        /// the L2 budget given
+        l2: usize,
+        /// the smallest L2 budget that works
+        needed: usize,
+    },
+    /// L3 cannot hold the weight image and the activations spilled to it.
+    #[error(
+        "{file}: L3 = {l3} B cannot hold the weight image ({weights} B) and the activations spilled to L3 ({spilled} B); it needs --l3 {needed} or more{hint}"
+    )]
+    L3Budget {
+        /// the model
+        file: String,
+        /// the L3 budget given
+        l3: usize,
+        /// bytes of the weight image
+        weights: usize,
+        /// bytes of spilled activations
+        spilled: usize,
+        /// weights + spilled
+        needed: usize,
+        /// what else helps ("", or that more L2 spills less)
+        hint: &'static str,
+    },
+    /// A graph structure the planner does not handle.
+    #[error("{file}: {msg}")]
+    Unplannable {
+        /// the model
+        file: String,
+        /// what is not handled
+        msg: String,
+    },
+    /// A stage's output failed the verifier that runs after it: a bug in nfc, never in the model.
+    #[error(
+        "{file}: internal error: the {stage} failed its check (please report this): {}",
+        problems.join("; ")
+    )]
+    Verify {
+        /// the model
+        file: String,
+        /// the stage whose output was checked ("quantized graph", "schedule", ...)
+        stage: &'static str,
+        /// every violation found (at most a few dozen)
+        problems: Vec<String>,
+    },
     /// The user's request does not fit the model (input names, shapes, flags).
     #[error("{0}")]
     Usage(String),

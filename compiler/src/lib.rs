@@ -38,6 +38,7 @@ pub mod ir;
 pub mod onnx;
 pub mod ops;
 pub mod passes;
+pub mod pipeline;
 pub mod plan;
 pub mod quant;
 pub mod report;

@@ -7,6 +7,7 @@ use anyhow::Context;
 
 use super::ModelArgs;
 use crate::io::InputNorm;
+use crate::pipeline::{self, QuantRequest};
 use crate::quant::{self, Method, calibrate, report};
 
 /// Everything `nfc compile` is asked to do.
@@ -49,7 +50,8 @@ pub fn write_atomic(dir: &Path, name: &str, contents: &[u8]) -> anyhow::Result<(
     Ok(())
 }
 
-/// Runs the compile command.
+/// Runs the compile command: the library's pipeline (quantize, then plan, schedule and emit,
+/// each verified), then the build directory and its reports.
 pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     let g = crate::load_model(a.model, &a.model_args.import_options())?;
     let norm = a.input_norm.unwrap_or_default();
@@ -58,7 +60,6 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         .eval
         .map(|d| calibrate::load_samples(d, &g, norm))
         .transpose()?;
-    let stats = calibrate::collect(&g, &samples)?;
     let names = match &a.int16 {
         Int16::Names(n) => n.clone(),
         _ => BTreeSet::new(),
@@ -72,121 +73,26 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
             a.model.display()
         );
     }
-    let mut opts = quant::QuantOptions {
-        method: a.method,
-        input_norm: a.input_norm,
-        int16: names,
+    let request = QuantRequest {
+        options: quant::QuantOptions {
+            method: a.method,
+            input_norm: a.input_norm,
+            int16: names,
+        },
+        int16_auto: match a.int16 {
+            Int16::Auto(budget) => Some(budget),
+            _ => None,
+        },
+        target_sqnr: a.target_sqnr,
+        data_aware: !a.plain_rounding,
     };
-    let conv_inputs = if a.plain_rounding {
-        Default::default()
-    } else {
-        calibrate::conv_input_stats(&g, &samples)?
-    };
-    let mut mixed_text = String::new();
-    if let Int16::Auto(budget) = a.int16 {
-        let sel = quant::mixed::select_int16(
-            &g,
-            &stats,
-            &conv_inputs,
-            &opts,
-            &samples,
-            budget,
-            a.target_sqnr,
-        )?;
-        mixed_text = format!(
-            "mixed precision (--int16 auto{}): output SQNR over the calibration set {:.2} dB with int8 only, {:.2} dB with all eligible tensors in int16, {:.2} dB with {} tensors in int16 (+{} bytes of activations); target {:.1} dB\n",
-            budget.map_or(String::new(), |b| format!(":{b}")),
-            sel.base_db,
-            sel.all_int16_db,
-            sel.final_db,
-            sel.int16.len(),
-            sel.extra_bytes,
-            a.target_sqnr
-        );
-        for (group, gain, bytes) in &sel.steps {
-            mixed_text.push_str(&format!(
-                "  int16 {:<40} 8-bit would cost {gain:.2} dB, int16 costs {bytes} bytes\n",
-                group.join(",")
-            ));
-        }
-        mixed_text.push('\n');
-        opts.int16 = sel.int16;
-    }
-    let (q, warnings) = quant::quantize(&g, &stats, &conv_inputs, &opts)?;
-    for w in &warnings {
+    let quantized = pipeline::quantize(&g, &samples, &request)?;
+    let q = &quantized.qgraph;
+    for w in &quantized.warnings {
         eprintln!("warning: {w}");
     }
-    let mut text = format!(
-        "nfc quantization report\nmodel        {}\ncalibration  {} samples from {}, method {}\ninput norm   {}\n\n",
-        a.model.display(),
-        samples.len(),
-        a.calib.display(),
-        a.method,
-        a.input_norm.map_or(
-            "none (inputs quantized from calibration)".to_string(),
-            |n| format!("{},{}", n.mean, n.scale)
-        ),
-    );
-    text.push_str(&mixed_text);
-    let calib_rows = report::layer_errors(&g, &q, &samples)?;
-    let output_name = &q.tensors[q.outputs[0]].name;
-    let output_row = |rows: &[report::TensorError]| {
-        rows.iter()
-            .find(|r| &r.tensor == output_name)
-            .map_or(f64::NAN, |r| r.sqnr_db)
-    };
-    text.push_str(&report::to_text(
-        "per-layer error over the calibration set",
-        &calib_rows,
-        5,
-    ));
-    let mut summary = format!(
-        "output SQNR {:.2} dB on the calibration set",
-        output_row(&calib_rows)
-    );
-    if let (Some(eval), Some(dir)) = (&eval, a.eval) {
-        let rows = report::layer_errors(&g, &q, eval)?;
-        text.push('\n');
-        text.push_str(&report::to_text(
-            &format!(
-                "per-layer error over the evaluation set ({} samples from {})",
-                eval.len(),
-                dir.display()
-            ),
-            &rows,
-            5,
-        ));
-        summary.push_str(&format!(
-            ", {:.2} dB on the evaluation set",
-            output_row(&rows)
-        ));
-    }
-    for w in &warnings {
-        text.push_str(&format!("warning: {w}\n"));
-    }
+    let (text, summary) = quant_report(a, &g, &quantized, &samples, eval.as_deref())?;
     let target = crate::target::Target::gap8(a.budgets);
-    let plan = crate::plan::plan(&q, &target, crate::plan::PlanOptions { fusion: !a.no_fusion }).map_err(|e| match e {
-        crate::plan::PlanError::L1 { layer, needed } => anyhow::anyhow!(
-            "{}: layer '{layer}' does not fit L1 = {} B even with its smallest tile; it needs --l1 {needed} or more",
-            a.model.display(),
-            a.budgets.l1
-        ),
-        crate::plan::PlanError::Unsupported(msg) => anyhow::anyhow!("{}: {msg}", a.model.display()),
-        crate::plan::PlanError::L2 { layer, needed } => anyhow::anyhow!(
-            "{}: L2 = {} B cannot hold the L3 staging buffers of layer '{layer}'; it needs --l2 {needed} or more",
-            a.model.display(),
-            a.budgets.l2
-        ),
-    })?;
-    let schedule = crate::plan::schedule::build(&q, &plan);
-    let problems = crate::plan::schedule::check(&q, &plan, &schedule);
-    if !problems.is_empty() {
-        anyhow::bail!(
-            "internal error: the schedule for {} failed its replay check (please report this): {}",
-            a.model.display(),
-            problems.join("; ")
-        );
-    }
     let name = crate::emit::c_ident(a.name.as_deref().unwrap_or_else(|| {
         a.model
             .file_stem()
@@ -194,36 +100,37 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
             .unwrap_or("network")
     }));
     // generate everything before writing anything, so a failure leaves BUILD untouched
-    let sources = crate::emit::emit(&q, &plan, &schedule, &name)?;
-    std::fs::create_dir_all(a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    for (path, bytes) in &sources {
-        let full = a.out.join(path);
-        let dir = full.parent().unwrap_or(a.out);
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let file = full.file_name().and_then(|f| f.to_str()).unwrap_or(path);
-        write_atomic(dir, file, bytes)?;
-    }
+    let built = pipeline::plan_and_emit(
+        q,
+        &target,
+        crate::plan::PlanOptions {
+            fusion: !a.no_fusion,
+        },
+        &name,
+    )?;
+    let (plan, schedule) = (&built.plan, &built.schedule);
+    write_build(a.out, &built.files)?;
     write_atomic(a.out, "model.nfc.json", q.to_json().as_bytes())?;
     write_atomic(a.out, "quant.txt", text.as_bytes())?;
     write_atomic(
         a.out,
         "report.json",
-        serde_json::to_string_pretty(&plan)?.as_bytes(),
+        serde_json::to_string_pretty(plan)?.as_bytes(),
     )?;
     write_atomic(
         a.out,
         "report.txt",
-        crate::report::plan::to_text(&plan).as_bytes(),
+        crate::report::plan::to_text(plan).as_bytes(),
     )?;
     write_atomic(
         a.out,
         "memory.svg",
-        crate::report::svg::memory(&plan).as_bytes(),
+        crate::report::svg::memory(plan).as_bytes(),
     )?;
     write_atomic(
         a.out,
         "schedule.json",
-        serde_json::to_string(&schedule)?.as_bytes(),
+        serde_json::to_string(schedule)?.as_bytes(),
     )?;
     let t = &plan.totals;
     println!(
@@ -240,6 +147,98 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         t.fps_est
     );
     Ok(())
+}
+
+/// Writes the emitted files under `out`, each through a temporary file.
+fn write_build(out: &Path, files: &[(String, Vec<u8>)]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    for (path, bytes) in files {
+        let full = out.join(path);
+        let dir = full.parent().unwrap_or(out);
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let file = full.file_name().and_then(|f| f.to_str()).unwrap_or(path);
+        write_atomic(dir, file, bytes)?;
+    }
+    Ok(())
+}
+
+/// The text of `quant.txt` (header, the mixed-precision choice, per-layer error over the
+/// calibration and evaluation sets, warnings) and the one-line accuracy summary.
+fn quant_report(
+    a: &CompileArgs,
+    g: &crate::ir::Graph,
+    quantized: &pipeline::Quantized,
+    samples: &[calibrate::Sample],
+    eval: Option<&[calibrate::Sample]>,
+) -> anyhow::Result<(String, String)> {
+    let q = &quantized.qgraph;
+    let mut text = format!(
+        "nfc quantization report\nmodel        {}\ncalibration  {} samples from {}, method {}\ninput norm   {}\n\n",
+        a.model.display(),
+        samples.len(),
+        a.calib.display(),
+        a.method,
+        a.input_norm.map_or(
+            "none (inputs quantized from calibration)".to_string(),
+            |n| format!("{},{}", n.mean, n.scale)
+        ),
+    );
+    if let (Some(sel), Int16::Auto(budget)) = (&quantized.mixed, &a.int16) {
+        text.push_str(&format!(
+            "mixed precision (--int16 auto{}): output SQNR over the calibration set {:.2} dB with int8 only, {:.2} dB with all eligible tensors in int16, {:.2} dB with {} tensors in int16 (+{} bytes of activations); target {:.1} dB\n",
+            budget.map_or(String::new(), |b| format!(":{b}")),
+            sel.base_db,
+            sel.all_int16_db,
+            sel.final_db,
+            sel.int16.len(),
+            sel.extra_bytes,
+            a.target_sqnr
+        ));
+        for (group, gain, bytes) in &sel.steps {
+            text.push_str(&format!(
+                "  int16 {:<40} 8-bit would cost {gain:.2} dB, int16 costs {bytes} bytes\n",
+                group.join(",")
+            ));
+        }
+        text.push('\n');
+    }
+    let calib_rows = report::layer_errors(g, q, samples)?;
+    let output_name = &q.tensors[q.outputs[0]].name;
+    let output_row = |rows: &[report::TensorError]| {
+        rows.iter()
+            .find(|r| &r.tensor == output_name)
+            .map_or(f64::NAN, |r| r.sqnr_db)
+    };
+    text.push_str(&report::to_text(
+        "per-layer error over the calibration set",
+        &calib_rows,
+        5,
+    ));
+    let mut summary = format!(
+        "output SQNR {:.2} dB on the calibration set",
+        output_row(&calib_rows)
+    );
+    if let (Some(eval), Some(dir)) = (eval, a.eval) {
+        let rows = report::layer_errors(g, q, eval)?;
+        text.push('\n');
+        text.push_str(&report::to_text(
+            &format!(
+                "per-layer error over the evaluation set ({} samples from {})",
+                eval.len(),
+                dir.display()
+            ),
+            &rows,
+            5,
+        ));
+        summary.push_str(&format!(
+            ", {:.2} dB on the evaluation set",
+            output_row(&rows)
+        ));
+    }
+    for w in &quantized.warnings {
+        text.push_str(&format!("warning: {w}\n"));
+    }
+    Ok((text, summary))
 }
 
 /// The `--int16` choice.
@@ -325,7 +324,10 @@ pub fn sweep(
                 );
                 points.push((l2, t.fps_est, ratio));
             }
-            Err(e) => println!("{l2:>10} does not fit: {e:?}"),
+            Err(e) => println!(
+                "{l2:>10} does not fit: {}",
+                e.into_error(&model.display().to_string(), &target.budgets)
+            ),
         }
     }
     std::fs::write(svg, crate::report::svg::sweep(&points))

@@ -40,6 +40,47 @@ pub enum PlanError {
         /// the smallest L2 budget that works
         needed: usize,
     },
+    /// L3 cannot hold the weight image and the spilled activations
+    L3 {
+        /// bytes of the weight image
+        weights: usize,
+        /// bytes of activations spilled to L3
+        spilled: usize,
+    },
+}
+
+impl PlanError {
+    /// The user-facing error for a plan of `file` at `budgets`.
+    pub fn into_error(self, file: &str, budgets: &crate::target::Budgets) -> crate::Error {
+        let file = file.to_string();
+        match self {
+            PlanError::L1 { layer, needed } => crate::Error::L1Budget {
+                file,
+                layer,
+                l1: budgets.l1,
+                needed,
+            },
+            PlanError::L2 { layer, needed } => crate::Error::L2Budget {
+                file,
+                layer,
+                l2: budgets.l2,
+                needed,
+            },
+            PlanError::L3 { weights, spilled } => crate::Error::L3Budget {
+                file,
+                l3: budgets.l3,
+                weights,
+                spilled,
+                needed: weights + spilled,
+                hint: if spilled > 0 {
+                    " (or a larger --l2, so that fewer activations spill)"
+                } else {
+                    ""
+                },
+            },
+            PlanError::Unsupported(msg) => crate::Error::Unplannable { file, msg },
+        }
+    }
 }
 
 /// The plan of one layer.
@@ -833,9 +874,9 @@ fn plan_at(
         fusion_saved_cycles: layers.iter().map(|l| l.fusion_saved_cycles).sum(),
     };
     if totals.l3_bytes > budgets.l3 {
-        return Err(PlanError::L2 {
-            layer: "(L3 spill)".into(),
-            needed: budgets.l2 + (totals.l3_bytes - budgets.l3),
+        return Err(PlanError::L3 {
+            weights: weight_bytes,
+            spilled: spilled_bytes,
         });
     }
     let spilled = (0..in_l3.len())

@@ -483,8 +483,9 @@ fn l1(offset: usize, bytes: usize) -> Region {
     }
 }
 
-/// Builds the schedule of a plan.
-pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
+/// Builds the schedule of a plan (of a graph whose every layer [`crate::ops::classify`] accepts,
+/// as [`super::plan`] checks).
+pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
     let staging = plan.totals.l2_arena_bytes;
     let mut b = Builder {
         q,
@@ -496,7 +497,9 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
         flash: 0,
     };
     let mut layer_start = Vec::new();
-    let geos = super::geometries(q).unwrap_or_default();
+    let geos = super::geometries(q)?;
+    let families =
+        crate::ops::classify_all(q).map_err(|e| super::PlanError::Unsupported(e.to_string()))?;
     for (li, (l, lp)) in q.layers.iter().zip(&plan.layers).enumerate() {
         layer_start.push(b.steps.len());
         let Some(g) = &geos[li] else { continue };
@@ -505,10 +508,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
         let x = l.inputs[0];
         // a second operand that is an activation travels like the input (same shape) or like
         // the constants (per channel); a constant one is part of the weight image
-        let side = match crate::ops::classify(q, l) {
-            Ok(f) => crate::ops::second_input(l, &f),
-            Err(_) => SecondInput::None,
-        };
+        let side = crate::ops::second_input(l, &families[li]);
         if let Some(fused) = lp.fused_tile {
             // the depthwise layer (li - 1 in order) was skipped; this is the pointwise layer
             let Some(dwi) = (0..li)
@@ -734,20 +734,21 @@ pub fn build(q: &QGraph, plan: &Plan) -> Schedule {
             }
         }
     }
-    Schedule {
+    Ok(Schedule {
         steps: b.steps,
         layer_start,
         flash_bytes: b.flash,
         blocks: b.blocks,
-    }
+    })
 }
 
 /// Replays a schedule against the plan's budgets and lifetimes. Checks: every range lies inside
 /// its space (L1, L2, L3 budgets; the weight image; each caller buffer); staging ranges lie in the
 /// staging area and arena ranges inside a buffer alive at that layer; nothing is read from L1 or
 /// staging before it was written in the same layer; a layer reads only tensors whose every byte
-/// was stored before; live L2 buffers never overlap. Returns every violation found.
-pub fn check(q: &QGraph, plan: &Plan, s: &Schedule) -> Vec<String> {
+/// was stored before; live L2 buffers never overlap. Returns every violation found (the
+/// first few dozen); [`check`] is the verifier form the pipeline runs.
+pub fn violations(q: &QGraph, plan: &Plan, s: &Schedule) -> Vec<String> {
     let b = &plan.target.budgets;
     let mut errors = Vec::new();
     let staging = (
@@ -932,6 +933,20 @@ pub fn check(q: &QGraph, plan: &Plan, s: &Schedule) -> Vec<String> {
         }
     }
     errors
+}
+
+/// The schedule verifier: `Error::Verify` with every violation [`violations`] finds.
+pub fn check(q: &QGraph, plan: &Plan, s: &Schedule) -> crate::Result<()> {
+    let problems = violations(q, plan, s);
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(crate::Error::Verify {
+            file: q.source.clone(),
+            stage: "schedule replay",
+            problems,
+        })
+    }
 }
 
 /// True when every byte of t has been stored (a concat when all its inputs are, a reshape when

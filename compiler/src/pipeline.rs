@@ -1,0 +1,134 @@
+//! The compiler driver: runs the stages in order and each stage's verifier after it, as
+//! Cranelift's `Context` runs its verifier between passes, so no caller can forget a check.
+//!
+//! ```text
+//! Graph + samples ─quantize─▶ QGraph ─verify: QGraph::validate, ops::classify_all
+//!                 ─plan─────▶ Plan   ─schedule::build─▶ Schedule ─verify: schedule::check (replay)
+//!                 ─emit─────▶ files  (emit checks that every tile's loaded rows cover its reads)
+//! ```
+//!
+//! The CLI, the tests and the benchmarks call [`quantize`] and [`plan_and_emit`]; a verifier that
+//! fails is an [`Error::Verify`] naming the stage, never a list of strings left to the caller.
+
+use std::collections::BTreeMap;
+
+use crate::error::{Error, Result};
+use crate::ir::Graph;
+use crate::ops::Family;
+use crate::plan::schedule::{self, Schedule};
+use crate::plan::{Plan, PlanOptions};
+use crate::quant::calibrate::{self, Sample};
+use crate::quant::mixed::Selection;
+use crate::quant::quantize::Warnings;
+use crate::quant::{QGraph, QuantOptions};
+use crate::target::Target;
+
+/// How to quantize: the quantizer's options and the choices around it.
+#[derive(Clone, Debug)]
+pub struct QuantRequest {
+    /// ranges, input normalisation, tensors named for int16
+    pub options: QuantOptions,
+    /// choose int16 tensors automatically, within an optional byte budget
+    pub int16_auto: Option<Option<usize>>,
+    /// output SQNR (dB, calibration set) the automatic int16 choice aims at
+    pub target_sqnr: f64,
+    /// data-aware weight rounding with bias correction (else round to nearest)
+    pub data_aware: bool,
+}
+
+/// The quantized graph and what the quantizer has to say about it.
+#[derive(Clone, Debug)]
+pub struct Quantized {
+    /// the quantized graph, validated
+    pub qgraph: QGraph,
+    /// warnings (the build went on with a sane fallback)
+    pub warnings: Warnings,
+    /// the automatic int16 selection, when asked for
+    pub mixed: Option<Selection>,
+    /// the options the graph was quantized with (int16 names include the automatic choice)
+    pub options: QuantOptions,
+}
+
+/// Calibrates `g` on `samples` and quantizes it; verifies the result (`QGraph::validate`) and
+/// that the C kernels cover every layer (`ops::classify_all`), so an unsupported layer stops
+/// here with its name rather than in the planner or the emitter.
+pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Quantized> {
+    let stats = calibrate::collect(g, samples)?;
+    let conv_inputs = if req.data_aware {
+        calibrate::conv_input_stats(g, samples)?
+    } else {
+        BTreeMap::new()
+    };
+    let mut options = req.options.clone();
+    let mixed = match req.int16_auto {
+        Some(budget) => {
+            let sel = crate::quant::mixed::select_int16(
+                g,
+                &stats,
+                &conv_inputs,
+                &options,
+                samples,
+                budget,
+                req.target_sqnr,
+            )?;
+            options.int16 = sel.int16.clone();
+            Some(sel)
+        }
+        None => None,
+    };
+    let (qgraph, warnings) = crate::quant::quantize(g, &stats, &conv_inputs, &options)?;
+    verify_qgraph(&qgraph)?;
+    crate::ops::classify_all(&qgraph)?;
+    Ok(Quantized {
+        qgraph,
+        warnings,
+        mixed,
+        options,
+    })
+}
+
+/// The quantized-graph verifier: `QGraph::validate` as an [`Error::Verify`].
+pub fn verify_qgraph(q: &QGraph) -> Result<()> {
+    q.validate().map_err(|problem| Error::Verify {
+        file: q.source.clone(),
+        stage: "quantized graph",
+        problems: vec![problem],
+    })
+}
+
+/// Everything the back end made of a quantized graph.
+#[derive(Clone, Debug)]
+pub struct Backend {
+    /// every layer's family, in layer order
+    pub families: Vec<Family>,
+    /// the plan: tiles, placement, cost estimate
+    pub plan: Plan,
+    /// the schedule, replayed clean
+    pub schedule: Schedule,
+    /// the build directory's files, as (relative path, contents), in a fixed order
+    pub files: Vec<(String, Vec<u8>)>,
+}
+
+/// Plans `q` for `target`, builds and replays the schedule, and emits the C sources of a
+/// network called `name`. Budgets that do not fit are the `Error::L1Budget` family of errors;
+/// a schedule that fails its replay is `Error::Verify`.
+pub fn plan_and_emit(
+    q: &QGraph,
+    target: &Target,
+    opts: PlanOptions,
+    name: &str,
+) -> Result<Backend> {
+    verify_qgraph(q)?;
+    let families = crate::ops::classify_all(q)?;
+    let plan_error = |e: crate::plan::PlanError| e.into_error(&q.source, &target.budgets);
+    let plan = crate::plan::plan(q, target, opts).map_err(plan_error)?;
+    let schedule = schedule::build(q, &plan).map_err(plan_error)?;
+    schedule::check(q, &plan, &schedule)?;
+    let files = crate::emit::emit(q, &plan, &schedule, name)?;
+    Ok(Backend {
+        families,
+        plan,
+        schedule,
+        files,
+    })
+}
