@@ -53,10 +53,13 @@ pub struct BinaryForm {
     pub second: SecondOperand,
 }
 
-/// Whether the operands `a`, `b` of a binary op with output shape `out` must be swapped to be
-/// in canonical order (the operand with the output's shape first).
-pub fn canonical_order(a: &[usize], b: &[usize], out: &[usize]) -> bool {
-    a != out && b == out
+/// Whether the operands `a`, `b` (shape, and whether it is a constant) of a binary op with
+/// output shape `out` must be swapped to be in canonical order: first the operand that is a
+/// computed tensor of the output's shape, the one the kernel streams; second the broadcast or
+/// constant one.
+pub fn canonical_order(a: (&[usize], bool), b: (&[usize], bool), out: &[usize]) -> bool {
+    let score = |(shape, constant): (&[usize], bool)| 2 * (shape == out) as u8 + !constant as u8;
+    score(b) > score(a)
 }
 
 /// The quantized Mul or Add for operand scales `sa`, `sb` (in canonical order) and output scale
@@ -91,6 +94,9 @@ pub fn classify(q: &QGraph, layer: &QLayer) -> Result<BinaryForm, String> {
         return Err("needs two inputs".into());
     };
     let (x, b, y) = (&q.tensors[a], &q.tensors[b], &q.tensors[layer.output]);
+    if x.data.is_some() {
+        return Err("supports a computed first operand, not two constants".into());
+    }
     if x.shape != y.shape {
         return Err(format!(
             "supports a first operand of the output's shape {:?} (here {:?} with {:?}); a broadcast in both operands is not supported",

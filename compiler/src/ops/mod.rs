@@ -92,7 +92,15 @@ pub fn classify(q: &QGraph, layer: &QLayer) -> Result<Family, Unsupported> {
             resize::check(q, layer)?;
             Family::Resize
         }
-        QOp::Concat { .. } => Family::Alias(alias::AliasForm::Concat),
+        QOp::Concat { .. } => {
+            if layer.inputs.iter().any(|&i| q.tensors[i].data.is_some()) {
+                return Err(
+                    "supports concatenating computed tensors and graph inputs, not constants"
+                        .into(),
+                );
+            }
+            Family::Alias(alias::AliasForm::Concat)
+        }
         QOp::Reshape => Family::Alias(alias::AliasForm::Reshape),
     })
 }

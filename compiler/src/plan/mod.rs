@@ -277,8 +277,9 @@ fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
         p[x] = r;
         r
     }
+    let split = crate::ops::alias::split_concats(q);
     for l in &q.layers {
-        if crate::ops::alias::is_alias(&l.op) {
+        if crate::ops::alias::is_alias(&l.op) && !split[l.output] {
             for &i in &l.inputs {
                 let (a, b) = (find(&mut parent, i), find(&mut parent, l.output));
                 if a != b {
@@ -291,6 +292,7 @@ fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
     let caller: Vec<bool> = (0..n)
         .map(|t| {
             skip[t]
+                || split[t]
                 || q.inputs.contains(&t)
                 || q.outputs.contains(&t)
                 || q.tensors[t].data.is_some()
@@ -317,7 +319,14 @@ fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
             .copied()
             .flatten()
             .unwrap_or(index_of_layer);
-        for &t in l.inputs.iter().chain(std::iter::once(&l.output)) {
+        // reading a concat that is read piece by piece reads each of its pieces
+        let touched: Vec<usize> = l
+            .inputs
+            .iter()
+            .flat_map(|&t| crate::ops::alias::pieces(q, &split, t))
+            .chain(std::iter::once(l.output))
+            .collect();
+        for t in touched {
             let r = find(&mut parent, t);
             if group_caller[r] {
                 continue;
@@ -358,9 +367,12 @@ pub fn staging_bytes(fp: &tile::Footprint) -> usize {
 /// its input's bytes.
 fn slice_offsets(q: &QGraph) -> Vec<usize> {
     let mut off = vec![0usize; q.tensors.len()];
+    let split = crate::ops::alias::split_concats(q);
     // outer concats come later in layer order: walk backwards so a concat's own offset is known
     for l in q.layers.iter().rev() {
-        if let QOp::Concat { axis } = l.op {
+        if let QOp::Concat { axis } = l.op
+            && !split[l.output]
+        {
             let base = off[l.output];
             let mut acc = 0;
             for &i in &l.inputs {
@@ -533,26 +545,51 @@ fn choose_spills(bufs: &Buffers, steps: usize, budget: usize, order: Spill) -> V
     in_l3
 }
 
-/// Plans the quantized graph for the target.
-pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, PlanError> {
-    // a graph input inside a concat that is a graph output would need a copy into the caller's
-    // output buffer, which the planner does not insert yet
+/// Rejects the concats and reshapes whose bytes cannot be aliased without a copy, which the
+/// planner does not insert yet: a graph output that concatenates a graph input or another graph
+/// output (directly or through an inner concat), and a reshape of a concat read piece by piece
+/// (see [`crate::ops::alias::split_concats`]).
+fn check_aliasing(q: &QGraph) -> Result<(), PlanError> {
+    let split = crate::ops::alias::split_concats(q);
     for l in &q.layers {
-        if let QOp::Concat { .. } = l.op {
-            let top = crate::ops::alias::outermost(q, l.output);
-            if let Some(&i) = l
-                .inputs
-                .iter()
-                .find(|i| q.inputs.contains(i))
-                .filter(|_| q.outputs.contains(&top))
-            {
+        match l.op {
+            QOp::Concat { .. } => {
+                let top = crate::ops::alias::outermost(q, l.output);
+                if !q.outputs.contains(&top) {
+                    continue;
+                }
+                let apart = l.inputs.iter().find(|&&i| {
+                    q.inputs.contains(&i) || (q.outputs.contains(&i) && i != top) || split[i]
+                });
+                if let Some(&i) = apart {
+                    let what = if q.inputs.contains(&i) {
+                        "graph input"
+                    } else if q.outputs.contains(&i) {
+                        "graph output"
+                    } else {
+                        "concat of a graph input,"
+                    };
+                    return Err(PlanError::Unsupported(format!(
+                        "graph output '{}' concatenates {what} '{}' directly; nfc would need a copy there, which it does not insert yet",
+                        q.tensors[top].name, q.tensors[i].name
+                    )));
+                }
+            }
+            QOp::Reshape if split[l.inputs[0]] => {
                 return Err(PlanError::Unsupported(format!(
-                    "graph output '{}' concatenates graph input '{}' directly; nfc would need a copy there, which it does not insert yet",
-                    q.tensors[top].name, q.tensors[i].name
+                    "layer '{}' reshapes '{}', a concat of a graph input and computed tensors; nfc would need a copy there, which it does not insert yet",
+                    l.name, q.tensors[l.inputs[0]].name
                 )));
             }
+            _ => {}
         }
     }
+    Ok(())
+}
+
+/// Plans the quantized graph for the target.
+pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, PlanError> {
+    check_aliasing(q)?;
     let cm = &target.cost;
     let budgets = target.budgets;
     let geos = geometries(q)?;

@@ -459,8 +459,8 @@ pub fn quantize(
                 };
                 let sign = if *b == Binary::Sub { -1.0 } else { 1.0 };
                 let (sx, sy) = (scale[x.0], scale[y.0]);
-                let shapes = (&g.value(x).shape, &g.value(y).shape, &g.value(out).shape);
-                swapped = binary::canonical_order(shapes.0, shapes.1, shapes.2);
+                let operand = |v: ValueId| (&g.value(v).shape[..], g.constant(v).is_some());
+                swapped = binary::canonical_order(operand(x), operand(y), &g.value(out).shape);
                 let (scales, signs) = if swapped {
                     ((sy, sx, so), (sign, 1.0))
                 } else {

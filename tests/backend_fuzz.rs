@@ -1,0 +1,112 @@
+//! The back end's differential fuzzer, deterministic: random small CNNs over every operator
+//! family (see `tests/fuzzgen`), each compiled with random budgets and checked with
+//! `nfc verify --layers` (every layer of the host C bit for bit against the integer
+//! interpreter). A proptest with a fixed seed, so CI runs the same cases every time; the
+//! cargo-fuzz target `fuzz/fuzz_targets/backend.rs` explores beyond them.
+
+mod common;
+mod fuzzgen;
+
+use std::path::Path;
+
+use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+/// Runs `cases` generated cases from proptest's deterministic generator `stream`; fails with
+/// every case that showed a bug (its seed, its operators, what went wrong).
+fn fuzz(stream: u8, cases: u32) {
+    let root = common::temp_dir(&format!("backend-fuzz-{stream}"));
+    // NFC_FUZZ_BIN runs the same cases against another nfc build (an older commit, say)
+    let bin = std::env::var_os("NFC_FUZZ_BIN").map(std::path::PathBuf::from);
+    let nfc = bin
+        .as_deref()
+        .unwrap_or(Path::new(env!("CARGO_BIN_EXE_nfc")));
+    let config = Config {
+        cases,
+        failure_persistence: None,
+        ..Config::default()
+    };
+    let mut runner = TestRunner::new_with_rng(
+        config,
+        TestRng::from_seed(RngAlgorithm::ChaCha, &[stream; 32]),
+    );
+    let counts = std::cell::RefCell::new([0usize; 2]);
+    let bugs = std::cell::RefCell::new(Vec::<String>::new());
+    let start = std::time::Instant::now();
+    let result = runner.run(&proptest::num::u64::ANY, |seed| {
+        let case = fuzzgen::generate(seed);
+        let dir = fuzzgen::case_dir(&root, seed);
+        match fuzzgen::check(nfc, &case, &dir, seed) {
+            fuzzgen::Outcome::Exact => {
+                counts.borrow_mut()[0] += 1;
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+            fuzzgen::Outcome::Rejected(_) => {
+                counts.borrow_mut()[1] += 1;
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+            fuzzgen::Outcome::Bug(what) => bugs.borrow_mut().push(format!(
+                "seed {seed} ({}; {}):\n{what}",
+                case.ops.join(" -> "),
+                case.flags.join(" ")
+            )),
+        }
+        // keep going: report every bug of the run at once, not the first one shrunk
+        Ok(())
+    });
+    let [exact, rejected] = *counts.borrow();
+    eprintln!(
+        "backend fuzz stream {stream}: {cases} graphs in {:.1} s: {exact} bit-exact, {rejected} rejected with a user-facing error, {} bugs",
+        start.elapsed().as_secs_f64(),
+        bugs.borrow().len()
+    );
+    result.expect("fuzz run");
+    let bugs = bugs.borrow();
+    assert!(
+        bugs.is_empty(),
+        "{} bugs:\n{}",
+        bugs.len(),
+        bugs.join("\n\n")
+    );
+    // the generator stays useful: most cases must get all the way through verify
+    assert!(
+        exact * 10 >= cases as usize * 7,
+        "only {exact} of {cases} cases compiled; the generator makes too many graphs nfc rejects"
+    );
+}
+
+#[test]
+fn random_graphs_bit_exact_a() {
+    fuzz(1, 150);
+}
+
+#[test]
+fn random_graphs_bit_exact_b() {
+    fuzz(2, 150);
+}
+
+/// The cases in which the fuzzer found each class of wrong code before it was fixed, run on
+/// every CI run by name: a Mul of two `[1, C, 1, 1]` vectors (the C computed `a * a`), a
+/// broadcast operand first (schedule replay failure), a concat of a graph input and a computed
+/// tensor (the computed slice had no home and was never stored), and a constant first operand
+/// of the output's shape (never loaded).
+#[test]
+fn seeds_that_found_bugs() {
+    let root = common::temp_dir("backend-fuzz-seeds");
+    let nfc = Path::new(env!("CARGO_BIN_EXE_nfc"));
+    for seed in [
+        10919147212367062217u64,
+        4601183587367074916,
+        2714927341114686731,
+        12059657394170523765,
+        18433030489662218671,
+    ] {
+        let case = fuzzgen::generate(seed);
+        let outcome = fuzzgen::check(nfc, &case, &fuzzgen::case_dir(&root, seed), seed);
+        assert_eq!(
+            outcome,
+            fuzzgen::Outcome::Exact,
+            "seed {seed}: {}",
+            case.ops.join(" -> ")
+        );
+    }
+}

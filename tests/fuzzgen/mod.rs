@@ -1,0 +1,539 @@
+//! A generator of small random CNNs for differential testing of the back end, in the manner of
+//! `cranelift-fuzzgen`: every operator family (pointwise, depthwise and dense convolutions with
+//! random strides, dilations and paddings; average, max and global pools; tables and clamps;
+//! Mul/Add/Sub with every broadcast form in either operand order; x2 resizes; channel concats),
+//! random shapes, random int16 tensors and random L1/L2 budgets that force splits, remainder
+//! tiles and L3 spills. Each case is run through the whole `nfc compile` and
+//! `nfc verify --layers` (the host C against the integer interpreter, every layer bit for bit).
+//!
+//! Shared by `tests/backend_fuzz.rs` (a fixed, deterministic set of seeds that CI runs) and the
+//! cargo-fuzz target `fuzz/fuzz_targets/backend.rs` (seeds from the fuzzer's bytes).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use nfc::onnx::write::{Attr, ModelWriter};
+
+/// SplitMix64: a small, fixed generator, so a seed names one case forever.
+pub struct Rng(u64);
+
+impl Rng {
+    /// The generator for `seed`.
+    pub fn new(seed: u64) -> Rng {
+        Rng(seed ^ 0x5DEE_CE66_D1CE_4E5B)
+    }
+
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in lo..=hi.
+    pub fn range(&mut self, lo: usize, hi: usize) -> usize {
+        lo + (self.next() % (hi - lo + 1) as u64) as usize
+    }
+
+    /// True with probability 1/n.
+    pub fn one_in(&mut self, n: usize) -> bool {
+        self.range(1, n) == 1
+    }
+
+    /// One of the items.
+    pub fn pick<T: Copy>(&mut self, items: &[T]) -> T {
+        items[self.range(0, items.len() - 1)]
+    }
+
+    /// `n` values in about [-scale, scale].
+    pub fn values(&mut self, n: usize, scale: f32) -> Vec<f32> {
+        (0..n)
+            .map(|_| ((self.next() >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale)
+            .collect()
+    }
+}
+
+/// One generated case: the model, its input shapes, the flags to compile it with.
+pub struct Case {
+    /// the serialized ONNX model
+    pub model: Vec<u8>,
+    /// graph inputs
+    pub inputs: Vec<(String, Vec<usize>)>,
+    /// `nfc compile` flags beyond the model, build and calibration folder
+    pub flags: Vec<String>,
+    /// the operators, in order, for the failure message
+    pub ops: Vec<String>,
+}
+
+/// A tensor the graph has made so far: its name and [C, H, W].
+#[derive(Clone)]
+struct Value {
+    name: String,
+    chw: [usize; 3],
+}
+
+struct Builder {
+    w: ModelWriter,
+    rng: Rng,
+    values: Vec<Value>,
+    ops: Vec<String>,
+    n: usize,
+    /// outputs of convolutions (candidates for --int16)
+    conv_outputs: Vec<String>,
+}
+
+fn ints(v: &[usize]) -> Attr {
+    Attr::Ints(v.iter().map(|&x| x as i64).collect())
+}
+
+impl Builder {
+    fn fresh(&mut self, what: &str) -> String {
+        self.n += 1;
+        format!("{what}{}", self.n)
+    }
+
+    fn push(&mut self, name: String, chw: [usize; 3], op: String) -> Value {
+        self.ops.push(op);
+        let v = Value { name, chw };
+        self.values.push(v.clone());
+        v
+    }
+
+    /// A recent value (later values more likely), so chains grow deep.
+    fn operand(&mut self) -> Value {
+        let n = self.values.len();
+        let i = n - 1 - self.rng.range(0, (n - 1).min(2));
+        self.values[i].clone()
+    }
+
+    fn conv(
+        &mut self,
+        x: &Value,
+        m: usize,
+        k: usize,
+        group: usize,
+        stride: usize,
+        dil: usize,
+        pads: [usize; 4],
+    ) -> Option<Value> {
+        let [c, h, w] = x.chw;
+        let ext = dil * (k - 1) + 1;
+        if h + pads[0] + pads[2] < ext || w + pads[1] + pads[3] < ext {
+            return None;
+        }
+        let oh = (h + pads[0] + pads[2] - ext) / stride + 1;
+        let ow = (w + pads[1] + pads[3] - ext) / stride + 1;
+        let name = self.fresh("conv");
+        let cg = c / group;
+        let wv = self
+            .rng
+            .values(m * cg * k * k, 1.0 / ((cg * k * k) as f32).sqrt());
+        let bv = self.rng.values(m, 0.3);
+        self.w.init_f32(&format!("{name}_w"), &[m, cg, k, k], &wv);
+        self.w.init_f32(&format!("{name}_b"), &[m], &bv);
+        let out = format!("{name}_y");
+        self.w.node(
+            "Conv",
+            &name,
+            &[&x.name, &format!("{name}_w"), &format!("{name}_b")],
+            &[&out],
+            &[
+                ("kernel_shape", ints(&[k, k])),
+                ("strides", ints(&[stride, stride])),
+                ("dilations", ints(&[dil, dil])),
+                ("pads", ints(&pads)),
+                ("group", Attr::Int(group as i64)),
+            ],
+        );
+        self.conv_outputs.push(out.clone());
+        Some(self.push(
+            out,
+            [m, oh, ow],
+            format!("Conv(m={m},k={k},g={group},s={stride},d={dil},p={pads:?})"),
+        ))
+    }
+
+    fn pads(&mut self, k: usize) -> [usize; 4] {
+        match self.rng.range(0, 3) {
+            0 => [0; 4],
+            1 => [k / 2; 4],
+            // TF "SAME" style: bottom/right only
+            2 => [0, 0, k / 2, k / 2],
+            _ => [
+                self.rng.range(0, k / 2),
+                self.rng.range(0, k / 2),
+                self.rng.range(0, k / 2),
+                self.rng.range(0, k / 2),
+            ],
+        }
+    }
+
+    fn unary(&mut self, x: &Value, op: &str) -> Value {
+        let name = self.fresh("u");
+        let out = format!("{name}_y");
+        match op {
+            "Clip" => {
+                self.w.init_f32(&format!("{name}_lo"), &[], &[0.0]);
+                self.w.init_f32(&format!("{name}_hi"), &[], &[1.5]);
+                self.w.node(
+                    "Clip",
+                    &name,
+                    &[&x.name, &format!("{name}_lo"), &format!("{name}_hi")],
+                    &[&out],
+                    &[],
+                );
+            }
+            "LeakyRelu" => self.w.node(
+                op,
+                &name,
+                &[&x.name],
+                &[&out],
+                &[("alpha", Attr::Float(0.1))],
+            ),
+            _ => self.w.node(op, &name, &[&x.name], &[&out], &[]),
+        }
+        self.push(out, x.chw, op.to_string())
+    }
+
+    fn gap(&mut self, x: &Value) -> Value {
+        let name = self.fresh("gap");
+        let out = format!("{name}_y");
+        self.w
+            .node("GlobalAveragePool", &name, &[&x.name], &[&out], &[]);
+        self.push(out, [x.chw[0], 1, 1], "GlobalAveragePool".into())
+    }
+
+    fn binary(&mut self, x: &Value) -> Value {
+        let op = self.rng.pick(&["Mul", "Add", "Sub"]);
+        let [c, _, _] = x.chw;
+        let (b, form) = match self.rng.range(0, 4) {
+            // same shape: another branch on the same tensor
+            0 => {
+                let f = self.rng.pick(&["Relu", "Sigmoid", "Tanh"]);
+                (self.unary(x, f).name, "same")
+            }
+            // one per channel, an activation: squeeze-excitation
+            1 => {
+                let g = self.gap(x);
+                let v = self.conv(&g, c, 1, 1, 1, 1, [0; 4]).expect("1x1 on 1x1");
+                let s = if self.rng.one_in(2) {
+                    self.unary(&v, "Sigmoid")
+                } else {
+                    v
+                };
+                (s.name, "channel")
+            }
+            // one per channel, constant
+            2 => {
+                let name = self.fresh("k");
+                let v = self.rng.values(c, 1.0);
+                self.w.init_f32(&name, &[1, c, 1, 1], &v);
+                (name, "channel-const")
+            }
+            // one constant
+            _ => {
+                let name = self.fresh("s");
+                let v = self.rng.values(1, 1.0);
+                self.w.init_f32(&name, &[1], &[v[0] + 1.5]);
+                (name, "scalar")
+            }
+        };
+        let name = self.fresh("bin");
+        let out = format!("{name}_y");
+        let swap = self.rng.one_in(2);
+        let (a0, a1) = if swap {
+            (b.as_str(), x.name.as_str())
+        } else {
+            (x.name.as_str(), b.as_str())
+        };
+        self.w.node(op, &name, &[a0, a1], &[&out], &[]);
+        self.push(
+            out,
+            x.chw,
+            format!(
+                "{op}({form}{})",
+                if swap { ", broadcast first" } else { "" }
+            ),
+        )
+    }
+
+    fn pool(&mut self, x: &Value) -> Option<Value> {
+        let [c, h, w] = x.chw;
+        let k = self.rng.pick(&[2, 3]);
+        let stride = self.rng.pick(&[1, 2]);
+        let pads = if self.rng.one_in(2) {
+            [0; 4]
+        } else {
+            [0, 0, 1, 1]
+        };
+        if h + pads[0] + pads[2] < k || w + pads[1] + pads[3] < k {
+            return None;
+        }
+        let oh = (h + pads[0] + pads[2] - k) / stride + 1;
+        let ow = (w + pads[1] + pads[3] - k) / stride + 1;
+        let max = self.rng.one_in(2);
+        let name = self.fresh("pool");
+        let out = format!("{name}_y");
+        let mut attrs = vec![
+            ("kernel_shape", ints(&[k, k])),
+            ("strides", ints(&[stride, stride])),
+            ("pads", ints(&pads)),
+        ];
+        let cip = !max && self.rng.one_in(3);
+        if cip {
+            attrs.push(("count_include_pad", Attr::Int(1)));
+        }
+        self.w.node(
+            if max { "MaxPool" } else { "AveragePool" },
+            &name,
+            &[&x.name],
+            &[&out],
+            &attrs,
+        );
+        Some(self.push(
+            out,
+            [c, oh, ow],
+            format!(
+                "{}(k={k},s={stride},p={pads:?}{})",
+                if max { "MaxPool" } else { "AveragePool" },
+                if cip { ",cip" } else { "" }
+            ),
+        ))
+    }
+
+    fn resize(&mut self, x: &Value) -> Option<Value> {
+        let [c, h, w] = x.chw;
+        if h * w > 100 {
+            return None;
+        }
+        let mode = self.rng.pick(&["linear", "nearest"]);
+        let name = self.fresh("up");
+        let out = format!("{name}_y");
+        self.w.init_f32(&format!("{name}_roi"), &[0], &[]);
+        self.w
+            .init_f32(&format!("{name}_sc"), &[4], &[1.0, 1.0, 2.0, 2.0]);
+        let mut attrs = vec![("mode", Attr::Str(mode.into()))];
+        if mode == "linear" {
+            attrs.push((
+                "coordinate_transformation_mode",
+                Attr::Str("half_pixel".into()),
+            ));
+        }
+        self.w.node(
+            "Resize",
+            &name,
+            &[&x.name, &format!("{name}_roi"), &format!("{name}_sc")],
+            &[&out],
+            &attrs,
+        );
+        Some(self.push(out, [c, 2 * h, 2 * w], format!("Resize({mode})")))
+    }
+
+    fn concat(&mut self, x: &Value) -> Value {
+        // a second branch of the same spatial size: a 1x1 conv of x
+        let m = self.rng.range(1, 6);
+        let other = self.conv(x, m, 1, 1, 1, 1, [0; 4]).expect("1x1");
+        let name = self.fresh("cat");
+        let out = format!("{name}_y");
+        let (a, b) = if self.rng.one_in(2) {
+            (&x.name, &other.name)
+        } else {
+            (&other.name, &x.name)
+        };
+        self.w
+            .node("Concat", &name, &[a, b], &[&out], &[("axis", Attr::Int(1))]);
+        self.push(out, [x.chw[0] + m, x.chw[1], x.chw[2]], "Concat".into())
+    }
+
+    /// One random layer (or a few, for patterns) on a recent value.
+    fn step(&mut self) {
+        let x = self.operand();
+        let [c, h, w] = x.chw;
+        match self.rng.range(0, 9) {
+            0 | 1 => {
+                let m = self.rng.range(1, 12);
+                self.conv(&x, m, 1, 1, 1, 1, [0; 4]);
+            }
+            2 => {
+                let k = self.rng.pick(&[3, 3, 5]);
+                let stride = self.rng.pick(&[1, 2]);
+                let pads = self.pads(k);
+                self.conv(&x, c, k, c, stride, 1, pads);
+            }
+            3 => {
+                let k = self.rng.pick(&[1, 3]);
+                let stride = self.rng.pick(&[1, 2]);
+                let dil = if k == 3 && self.rng.one_in(4) { 2 } else { 1 };
+                let m = self.rng.range(1, 10);
+                let pads = self.pads(k * dil);
+                self.conv(&x, m, k, 1, stride, dil, pads);
+            }
+            4 => {
+                self.pool(&x);
+            }
+            5 => {
+                let op = self
+                    .rng
+                    .pick(&["Relu", "Clip", "Sigmoid", "Tanh", "LeakyRelu"]);
+                self.unary(&x, op);
+            }
+            6 | 7 => {
+                self.binary(&x);
+            }
+            8 => {
+                self.resize(&x);
+            }
+            _ => {
+                if h * w * c < 2000 {
+                    self.concat(&x);
+                }
+            }
+        }
+    }
+}
+
+/// The case of `seed`.
+pub fn generate(seed: u64) -> Case {
+    let mut rng = Rng::new(seed);
+    let chw = [rng.range(1, 8), rng.range(3, 14), rng.range(3, 16)];
+    let mut b = Builder {
+        w: ModelWriter::new("fuzz", 13, "nfc-fuzzgen"),
+        rng,
+        values: vec![],
+        ops: vec![],
+        n: 0,
+        conv_outputs: vec![],
+    };
+    b.w.input("x", &[1, chw[0], chw[1], chw[2]]);
+    b.values.push(Value {
+        name: "x".into(),
+        chw,
+    });
+    let layers = b.rng.range(2, 7);
+    while b.ops.len() < layers {
+        b.step();
+    }
+    let last = b.values.last().cloned().expect("a value");
+    b.w.output(&last.name, &[1, last.chw[0], last.chw[1], last.chw[2]]);
+    let mut flags: Vec<String> = vec!["--calib-method".into(), "minmax".into()];
+    if !b.rng.one_in(4) {
+        // tight budgets: splits, remainder tiles, spills
+        flags.extend(["--l1".into(), b.rng.range(600, 6000).to_string()]);
+        flags.extend(["--l2".into(), b.rng.range(1500, 16000).to_string()]);
+    }
+    if b.rng.one_in(3) {
+        flags.push("--no-fusion".into());
+    }
+    if b.rng.one_in(4) && !b.conv_outputs.is_empty() {
+        let t = b
+            .rng
+            .pick(
+                &b.conv_outputs
+                    .iter()
+                    .map(|s| s.as_str())
+                    .collect::<Vec<_>>(),
+            )
+            .to_string();
+        flags.extend(["--int16".into(), t]);
+    }
+    Case {
+        model: b.w.to_bytes(),
+        inputs: vec![("x".into(), vec![1, chw[0], chw[1], chw[2]])],
+        flags,
+        ops: b.ops,
+    }
+}
+
+/// What running a case gave.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// compiled and bit-exact on every layer of every sample
+    Exact,
+    /// rejected with a user-facing error (a budget no tile fits, an operator form nfc does not
+    /// compile); the message
+    Rejected(String),
+    /// a bug: a wrong result, an internal error, a crash; what happened
+    Bug(String),
+}
+
+fn run(nfc: &Path, args: &[&str]) -> (i32, String) {
+    let out = Command::new(nfc).args(args).output().expect("run nfc");
+    (
+        out.status.code().unwrap_or(-1),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ),
+    )
+}
+
+/// Writes the case into `dir` (model, two calibration samples) and runs `nfc compile` and
+/// `nfc verify --layers` (host C at -O0: the check is the arithmetic, not the optimiser).
+pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
+    std::fs::create_dir_all(dir).expect("case dir");
+    let model = dir.join("model.onnx");
+    std::fs::write(&model, &case.model).expect("write model");
+    let mut rng = Rng::new(seed ^ 0xABCD);
+    for s in 0..2 {
+        let sd = dir.join(format!("samples/s{s}"));
+        std::fs::create_dir_all(&sd).expect("sample dir");
+        for (name, shape) in &case.inputs {
+            let n = shape.iter().product();
+            let t = nfc::ir::Tensor::f32(shape.clone(), rng.values(n, 2.0));
+            nfc::io::npy::write_f32(&sd.join(format!("{name}.npy")), &t).expect("write sample");
+        }
+    }
+    let build = dir.join("build");
+    let samples = dir.join("samples");
+    let mut args: Vec<&str> = vec![
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        samples.to_str().unwrap(),
+    ];
+    args.extend(case.flags.iter().map(|s| s.as_str()));
+    let (code, out) = run(nfc, &args);
+    if code != 0 {
+        let user_facing = code == 2
+            && !out.contains("internal error")
+            && !out.contains("panicked")
+            && (out.contains("does not fit")
+                || out.contains("cannot hold")
+                || out.contains("supports")
+                || out.contains("needs an 8-bit input")
+                || out.contains("which is not a tensor of")
+                || out.contains("which it does not insert yet"));
+        return if user_facing {
+            Outcome::Rejected(out)
+        } else {
+            Outcome::Bug(format!("compile exited {code}: {out}"))
+        };
+    }
+    let (code, out) = run(
+        nfc,
+        &[
+            "verify",
+            build.to_str().unwrap(),
+            "--inputs",
+            samples.to_str().unwrap(),
+            "--layers",
+            "--extra-cflags",
+            "-O0",
+        ],
+    );
+    if code == 0 && out.contains("all 2 samples bit-exact") {
+        Outcome::Exact
+    } else {
+        Outcome::Bug(format!("verify exited {code}: {out}"))
+    }
+}
+
+/// A scratch folder for case `seed` under `root`.
+pub fn case_dir(root: &Path, seed: u64) -> PathBuf {
+    root.join(format!("case-{seed}"))
+}
