@@ -74,6 +74,17 @@ struct Value {
     chw: [usize; 3],
 }
 
+/// A convolution to add: output channels, kernel size, groups, stride, dilation, pads.
+#[derive(Clone, Copy)]
+struct Conv {
+    m: usize,
+    k: usize,
+    group: usize,
+    stride: usize,
+    dil: usize,
+    pads: [usize; 4],
+}
+
 struct Builder {
     w: ModelWriter,
     rng: Rng,
@@ -108,16 +119,15 @@ impl Builder {
         self.values[i].clone()
     }
 
-    fn conv(
-        &mut self,
-        x: &Value,
-        m: usize,
-        k: usize,
-        group: usize,
-        stride: usize,
-        dil: usize,
-        pads: [usize; 4],
-    ) -> Option<Value> {
+    fn conv(&mut self, x: &Value, spec: Conv) -> Option<Value> {
+        let Conv {
+            m,
+            k,
+            group,
+            stride,
+            dil,
+            pads,
+        } = spec;
         let [c, h, w] = x.chw;
         let ext = dil * (k - 1) + 1;
         if h + pads[0] + pads[2] < ext || w + pads[1] + pads[3] < ext {
@@ -217,7 +227,19 @@ impl Builder {
             // one per channel, an activation: squeeze-excitation
             1 => {
                 let g = self.gap(x);
-                let v = self.conv(&g, c, 1, 1, 1, 1, [0; 4]).expect("1x1 on 1x1");
+                let v = self
+                    .conv(
+                        &g,
+                        Conv {
+                            m: c,
+                            k: 1,
+                            group: 1,
+                            stride: 1,
+                            dil: 1,
+                            pads: [0; 4],
+                        },
+                    )
+                    .expect("1x1 on 1x1");
                 let s = if self.rng.one_in(2) {
                     self.unary(&v, "Sigmoid")
                 } else {
@@ -334,7 +356,19 @@ impl Builder {
     fn concat(&mut self, x: &Value) -> Value {
         // a second branch of the same spatial size: a 1x1 conv of x
         let m = self.rng.range(1, 6);
-        let other = self.conv(x, m, 1, 1, 1, 1, [0; 4]).expect("1x1");
+        let other = self
+            .conv(
+                x,
+                Conv {
+                    m,
+                    k: 1,
+                    group: 1,
+                    stride: 1,
+                    dil: 1,
+                    pads: [0; 4],
+                },
+            )
+            .expect("1x1");
         let name = self.fresh("cat");
         let out = format!("{name}_y");
         let (a, b) = if self.rng.one_in(2) {
@@ -354,13 +388,33 @@ impl Builder {
         match self.rng.range(0, 9) {
             0 | 1 => {
                 let m = self.rng.range(1, 12);
-                self.conv(&x, m, 1, 1, 1, 1, [0; 4]);
+                self.conv(
+                    &x,
+                    Conv {
+                        m,
+                        k: 1,
+                        group: 1,
+                        stride: 1,
+                        dil: 1,
+                        pads: [0; 4],
+                    },
+                );
             }
             2 => {
                 let k = self.rng.pick(&[3, 3, 5]);
                 let stride = self.rng.pick(&[1, 2]);
                 let pads = self.pads(k);
-                self.conv(&x, c, k, c, stride, 1, pads);
+                self.conv(
+                    &x,
+                    Conv {
+                        m: c,
+                        k,
+                        group: c,
+                        stride,
+                        dil: 1,
+                        pads,
+                    },
+                );
             }
             3 => {
                 let k = self.rng.pick(&[1, 3]);
@@ -368,7 +422,17 @@ impl Builder {
                 let dil = if k == 3 && self.rng.one_in(4) { 2 } else { 1 };
                 let m = self.rng.range(1, 10);
                 let pads = self.pads(k * dil);
-                self.conv(&x, m, k, 1, stride, dil, pads);
+                self.conv(
+                    &x,
+                    Conv {
+                        m,
+                        k,
+                        group: 1,
+                        stride,
+                        dil,
+                        pads,
+                    },
+                );
             }
             4 => {
                 self.pool(&x);
