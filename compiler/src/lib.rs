@@ -9,7 +9,9 @@
 //!                               │ quant (calibrate, int8/u8/int16)
 //!                               ▼
 //!                           QGraph ──(integer interpreter: the golden model)
+//!                               │ ops::classify (one Family per layer) ─ verify: QGraph::validate
 //!                               │ plan (L1/L2/L3 tiling, fusion, schedule, cost model v1)
+//!                               │   ─ verify: schedule replay
 //!                               ▼
 //!                   Plan + Schedule ──emit──▶ build/ (C kernels, step table, weight image,
 //!                               │                      runtime-c, Makefiles, reports)
@@ -22,6 +24,8 @@
 //! Module map: [`onnx`] reads models (prost types generated at build time), [`ir`] is the graph
 //! with its operators and shape inference, [`passes`] rewrites it into canonical form, [`interp`]
 //! runs it in f32, [`quant`] calibrates and quantizes it and holds the integer interpreter,
+//! [`ops`] classifies every quantized layer into its operator family and holds each family's
+//! rules, [`pipeline`] runs the stages from quantization to the C with their verifiers,
 //! [`target`] describes GAP8 and its cost model, [`plan`] tiles and places every layer and
 //! builds the schedule, [`emit`] prints the C and the weight image, [`io`] reads and writes tensors and images, [`report`] describes graphs,
 //! plans, accuracy and the rv32 instruction counts, and [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.

@@ -1,7 +1,8 @@
 //! The C emitter: turns a quantized graph, its plan and its schedule into a build directory a
 //! user can compile. It makes no decisions: every tile, offset, stride, shift and multiplier comes
 //! from the plan, the schedule or the quantized graph; this module only gathers them into the
-//! templates' context, and the templates (in `templates/`) only loop and print.
+//! templates' context, and the templates (in `templates/`) loop, print and branch on the values
+//! they are given; they compute no sizes or offsets.
 //!
 //! Files: `<name>.h` (API and every memory size), `<name>.c` (kernels, schedule table, entry
 //! points), `<name>_L3_Flash_Const.dat` (the weight image), `main.c` (the host and rv32 program),
@@ -151,12 +152,17 @@ struct Rv32Layout {
 
 const MIB: usize = 1 << 20;
 
-/// Code and constants get the step table (at most 40 bytes a step), the kernels' tables and
+/// `sizeof(nfc_step)` in `runtime-c/nfc_runtime.h` on every target nfc builds for (a 1-byte kind,
+/// a 2-byte layer, then the 40-byte union at 4-byte alignment; no pointers, so the same on the
+/// 32-bit and 64-bit ABIs).
+pub const STEP_BYTES: usize = 44;
+
+/// Code and constants get the step table (`sizeof(nfc_step)`, [`STEP_BYTES`], a step), the kernels' tables and
 /// 8 MiB for code; RAM gets the three memories at their budgets, the weight image, the program's
 /// float and code copies of every input and output (reading a sample holds one more), and 8 MiB
 /// for the stack, stdio and the profile.
 fn rv32_layout(sizes: &Sizes, io_elements: usize) -> Rv32Layout {
-    let code = (sizes.steps * 40 + sizes.tables + 8 * MIB).div_ceil(MIB) * MIB;
+    let code = (sizes.steps * STEP_BYTES + sizes.tables + 8 * MIB).div_ceil(MIB) * MIB;
     let ram = (sizes.l1_budget
         + sizes.l2_budget
         + sizes.l3_budget
