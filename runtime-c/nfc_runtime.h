@@ -55,6 +55,15 @@ typedef struct {
     } u;
 } nfc_step;
 
+/* The step table's layout, checked at compile time on every target (STEP_BYTES in
+ * compiler/src/emit/mod.rs sizes the rv32 code region by it): a 1-byte kind, a 2-byte layer, then
+ * the union at 4-byte alignment. */
+_Static_assert(sizeof(nfc_dma) == 28, "nfc_dma layout");
+_Static_assert(sizeof(nfc_tile) == 40, "nfc_tile layout");
+_Static_assert(sizeof(nfc_step) == 44, "nfc_step layout: update STEP_BYTES in emit/mod.rs");
+_Static_assert(offsetof(nfc_step, layer) == 2 && offsetof(nfc_step, u) == 4, "nfc_step field offsets");
+_Static_assert(offsetof(nfc_tile, first) == 16 && offsetof(nfc_tile, in) == 20, "nfc_tile field offsets");
+
 /** What a kernel function receives (the same for every core); nfc_fork's argument is always one. */
 typedef struct {
     const nfc_tile *tile;

@@ -242,6 +242,8 @@ fn space_index(s: Space) -> usize {
     }
 }
 
+/// One step as a C99 designated initializer, every field named (so a reordered `nfc_step` cannot
+/// silently shift values between fields).
 fn step_init(s: &Step) -> String {
     match s {
         Step::Dma {
@@ -256,7 +258,7 @@ fn step_init(s: &Step) -> String {
                 Engine::Micro => "NFC_MICRO_DMA",
             };
             format!(
-                "{{NFC_STEP_DMA, 0, {{.dma = {{{e}, {}, {}, {}, {}, {}, {}, {}, {}}}}}}}",
+                "{{.kind = NFC_STEP_DMA, .layer = 0, .u.dma = {{.engine = {e}, .src_space = {}, .dst_space = {}, .src = {}, .dst = {}, .chunks = {}, .chunk = {}, .src_stride = {}, .dst_stride = {}}}}}",
                 space_index(from.space),
                 space_index(to.space),
                 from.offset,
@@ -268,7 +270,7 @@ fn step_init(s: &Step) -> String {
             )
         }
         Step::Kernel { layer, tile: t, .. } => format!(
-            "{{NFC_STEP_KERNEL, {layer}, {{.tile = {{{}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}}}}}}}",
+            "{{.kind = NFC_STEP_KERNEL, .layer = {layer}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
             t.rows.0,
             t.rows.1,
             t.channels.0,
