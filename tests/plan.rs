@@ -391,6 +391,21 @@ fn compile_report_and_sweep_on_the_command_line() {
     assert_eq!(report["totals"]["macs"], 10_158_112);
     let fused = report["totals"]["fused_pairs"].as_u64().unwrap();
     assert!(fused > 0);
+    // the plan and the schedule read back typed, and write out the same bytes again
+    let text = std::fs::read_to_string(build.join("report.json")).unwrap();
+    let typed: plan::Report = serde_json::from_str(&text).unwrap();
+    let again = serde_json::to_string_pretty(&typed.plan).unwrap();
+    assert_eq!(again, text);
+    let pairs = typed.plan.layers.iter().enumerate();
+    for (i, l) in pairs.filter(|(_, l)| l.fused_tile.is_some()) {
+        let dw = l
+            .fused_with
+            .expect("a fused pointwise layer names its depthwise layer");
+        assert_eq!(typed.plan.layers[dw].fused_with, Some(i), "layer {i}");
+    }
+    let text = std::fs::read_to_string(build.join("schedule.json")).unwrap();
+    let schedule: plan::schedule::Schedule = serde_json::from_str(&text).unwrap();
+    assert_eq!(serde_json::to_string(&schedule).unwrap(), text);
     let (code, table, err) = common::nfc(&["report", build.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert!(

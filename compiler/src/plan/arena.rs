@@ -1,10 +1,10 @@
 //! The static L2 arena: every buffer lives from its first to its last step of the schedule, and
 //! gets an offset so that no two buffers alive at the same step overlap.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// A buffer to place: size in bytes and the inclusive range of steps it is alive.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Lifetime {
     /// bytes
     pub size: usize,
@@ -22,7 +22,7 @@ impl Lifetime {
 }
 
 /// Offsets for each buffer and the arena size.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Arena {
     /// offset of each buffer, in input order
     pub offsets: Vec<usize>,

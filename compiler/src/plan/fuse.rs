@@ -4,13 +4,13 @@
 //! A fused tile covers `rows` output rows: the depthwise kernel computes those rows of every
 //! intermediate channel into L1, then the pointwise kernel consumes them for its channel tiles.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::tile::{Geometry, Homes, RowMap, TileCost};
 use crate::target::CostModel;
 
 /// A fused tile: output rows, and the pointwise output channels per inner tile.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FusedTile {
     /// output rows per tile (of both kernels: the pointwise keeps the spatial size)
     pub rows: usize,

@@ -14,7 +14,7 @@ pub mod fuse;
 pub mod schedule;
 pub mod tile;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::quant::{QGraph, QOp};
 use crate::target::{KernelClass, Target};
@@ -84,7 +84,7 @@ impl PlanError {
 }
 
 /// The plan of one layer.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct LayerPlan {
     /// layer name
     pub name: String,
@@ -120,9 +120,9 @@ pub struct LayerPlan {
     pub cycles_est: f64,
     /// what bound the tile choice
     pub binding: Option<Binding>,
-    /// fusion: for a depthwise layer, the pointwise layer it is computed with; for that
-    /// pointwise layer, the depthwise layer computed on its tiles
-    pub fused_with: Option<String>,
+    /// fusion: for a depthwise layer, the index of the pointwise layer it is computed with; for
+    /// that pointwise layer, the index of the depthwise layer computed on its tiles
+    pub fused_with: Option<usize>,
     /// the fused tile (on the pointwise layer of a fused pair)
     pub fused_tile: Option<fuse::FusedTile>,
     /// cycles the fusion saves against the two layers planned separately (pointwise layer)
@@ -130,7 +130,7 @@ pub struct LayerPlan {
 }
 
 /// A caller-owned buffer (graph input or output).
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct IoBuffer {
     /// tensor name
     pub name: String,
@@ -139,7 +139,7 @@ pub struct IoBuffer {
 }
 
 /// Whole-network figures.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Totals {
     /// the largest L1 footprint of any layer
     pub l1_peak_bytes: usize,
@@ -187,7 +187,7 @@ impl Default for PlanOptions {
 }
 
 /// The plan.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Plan {
     /// the target with its budgets
     pub target: Target,
@@ -205,8 +205,21 @@ pub struct Plan {
     pub l2_buffers: Vec<(usize, Lifetime)>,
 }
 
+/// `report.json`: the plan, and the measurements added to it later (`nfc verify --backend rv32`
+/// adds `rv32_instructions`). Written and read back through these types, so a report this nfc
+/// cannot read is an error, not a silently missing field.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Report {
+    /// the plan
+    #[serde(flatten)]
+    pub plan: Plan,
+    /// the rv32 instruction profile of one inference (`report::rv32`)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rv32_instructions: Option<serde_json::Value>,
+}
+
 /// Where a tensor lives.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum TensorHome {
     /// a constant, part of the weight image (or folded into a layer's constants)
     Constant,
@@ -783,7 +796,7 @@ fn plan_at(
         };
         if let Some(j) = fused_next[step] {
             // computed on the tiles of layer j
-            lp.fused_with = Some(q.layers[j].name.clone());
+            lp.fused_with = Some(j);
             lp.macs = g.as_ref().map_or(0, |g| g.work);
             lp.compute_bound_cycles = g
                 .as_ref()
@@ -840,7 +853,7 @@ fn plan_at(
             } else {
                 Binding::L3Traffic
             });
-            lp.fused_with = Some(dl.name.clone());
+            lp.fused_with = Some(i);
             lp.fused_tile = Some(t);
             let sb = staging_bytes(&fuse::footprint(dw, pw, &t));
             if sb > need {

@@ -6,7 +6,7 @@
 //! two input slots, two output slots, one or two weight slots, then int32 accumulators (or, for a
 //! fused pair, the intermediate rows).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::tile::{Footprint, Geometry, Order};
 use super::{Plan, TensorHome, chw};
@@ -14,7 +14,7 @@ use crate::ops::SecondInput;
 use crate::quant::{QGraph, QOp, qgraph::TensorId};
 
 /// A memory space.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Space {
     /// cluster L1 (TCDM)
     L1,
@@ -29,7 +29,7 @@ pub enum Space {
 }
 
 /// A byte range in a space; for a strided (2-D/3-D) transfer, the range it spans.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Region {
     /// space
     pub space: Space,
@@ -40,7 +40,7 @@ pub struct Region {
 }
 
 /// The DMA engine of a transfer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Engine {
     /// cluster DMA, L2 <-> L1
     Cluster,
@@ -50,7 +50,7 @@ pub enum Engine {
 
 /// The shape of a transfer: `chunks` runs of `chunk` bytes, the source advancing by
 /// `from_stride` and the destination by `to_stride` between runs (a 1-D copy is one chunk).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Strides {
     /// number of runs
     pub chunks: usize,
@@ -76,7 +76,7 @@ impl Strides {
 
 /// What a kernel call computes and where its operands sit in L1: the tile's output rows and
 /// channels, the input channels and rows loaded, and the L1 byte offsets of its buffers.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct KernelTile {
     /// output rows [start, end)
     pub rows: (usize, usize),
@@ -104,7 +104,7 @@ pub struct KernelTile {
 
 /// A block of a layer's constants in the weight image: the weights of output channels
 /// `channels` over input channels `in_channels`, then their per-channel constants.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ConstBlock {
     /// layer index
     pub layer: usize,
@@ -119,7 +119,7 @@ pub struct ConstBlock {
 }
 
 /// One step of the schedule.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Step {
     /// a transfer of `moved` bytes
     Dma {
@@ -152,7 +152,7 @@ pub enum Step {
 }
 
 /// The schedule of one inference.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Schedule {
     /// steps in order
     pub steps: Vec<Step>,
@@ -510,11 +510,8 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
         // the constants (per channel); a constant one is part of the weight image
         let side = crate::ops::second_input(l, &families[li]);
         if let Some(fused) = lp.fused_tile {
-            // the depthwise layer (li - 1 in order) was skipped; this is the pointwise layer
-            let Some(dwi) = (0..li)
-                .rev()
-                .find(|&i| plan.layers[i].fused_with.as_deref() == Some(l.name.as_str()))
-            else {
+            // this is the pointwise layer; its depthwise partner was skipped
+            let Some(dwi) = lp.fused_with else {
                 continue;
             };
             let Some(dw) = &geos[dwi] else { continue };

@@ -2,12 +2,12 @@
 //! int32 accumulators for dense convolutions) that fits the L1 budget and minimises the cost
 //! model's cycles, found by searching the whole space.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::target::{CostModel, KernelClass};
 
 /// How output rows map to the input rows a tile needs.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum RowMap {
     /// a sliding window: rows (t-1)*stride + extent
     Window {
@@ -37,7 +37,7 @@ impl RowMap {
 }
 
 /// What the tiler needs to know about one kernel.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Geometry {
     /// cost class
     pub class: KernelClass,
@@ -62,7 +62,7 @@ pub struct Geometry {
 }
 
 /// Loop order of a dense convolution's tiles.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Order {
     /// weights loaded once per channel tile; the input is re-read for every channel tile
     ChannelsOuter,
@@ -71,7 +71,7 @@ pub enum Order {
 }
 
 /// One tiling choice.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct Tile {
     /// output rows per tile
     pub rows: usize,
@@ -84,7 +84,7 @@ pub struct Tile {
 }
 
 /// Where a layer's operands live, which decides what the micro-DMA moves.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Homes {
     /// the input is in L3
     pub input_l3: bool,
@@ -93,7 +93,7 @@ pub struct Homes {
 }
 
 /// The cost of one tiling choice.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TileCost {
     /// estimated cycles: max(compute, cluster DMA, micro-DMA) + exposed first load and last store
     pub cycles: f64,
@@ -125,7 +125,7 @@ fn band_rows(g: &Geometry, rows: usize) -> usize {
 
 /// The L1 buffers of a tile, in bytes: one definition for the cost model, the L2 staging and
 /// the schedule.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Footprint {
     /// one input tile
     pub input: usize,
@@ -284,7 +284,7 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
 }
 
 /// The best tile, its cost and what bound the choice.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Choice {
     /// the tile
     pub tile: Tile,
@@ -295,7 +295,7 @@ pub struct Choice {
 }
 
 /// What limits a layer's chosen tile.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Binding {
     /// a larger tile would be cheaper but does not fit L1
     L1Capacity,

@@ -37,7 +37,7 @@ pub fn to_text(p: &Plan) -> String {
                 }
             ),
             (None, Some(f), _) => format!("fused {}x{}", f.rows, f.channels),
-            (None, None, Some(next)) => format!("in {next}"),
+            (None, None, Some(next)) => format!("in {}", p.layers[*next].name),
             (None, None, None) => "aliasing".to_string(),
         };
         let homes = format!(

@@ -5,7 +5,6 @@
 use std::path::Path;
 
 use serde::Serialize;
-use serde_json::Value;
 
 use super::inspect::{grouped, name_width};
 use crate::error::{Error, Result};
@@ -137,28 +136,6 @@ struct MeasurementJson<'a> {
     layers: Vec<LayerJson<'a>>,
 }
 
-/// What a layer of the plan says, as read back from `report.json`.
-struct PlanLayer {
-    name: String,
-    macs: u64,
-    cycles_est: f64,
-}
-
-fn plan_layers(report: &Value) -> Vec<PlanLayer> {
-    report["layers"]
-        .as_array()
-        .map(|ls| {
-            ls.iter()
-                .map(|l| PlanLayer {
-                    name: l["name"].as_str().unwrap_or("?").to_string(),
-                    macs: l["macs"].as_u64().unwrap_or(0),
-                    cycles_est: l["cycles_est"].as_f64().unwrap_or(0.0),
-                })
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 /// Adds the measurement of `profile` (from sample `sample`; `totals` are every sample's totals)
 /// to the build's `report.json` and `report.txt`. `classes` gives each layer's kernel class.
 /// Returns the network's MACs, as the plan counts them.
@@ -171,11 +148,11 @@ pub fn record(
 ) -> Result<u64> {
     let json_path = build.join("report.json");
     let text = std::fs::read_to_string(&json_path).map_err(|e| Error::io(&json_path, e))?;
-    let mut report: Value = serde_json::from_str(&text).map_err(|e| Error::Data {
+    let mut report: crate::plan::Report = serde_json::from_str(&text).map_err(|e| Error::Data {
         path: json_path.clone(),
-        msg: format!("not a plan report: {e}"),
+        msg: format!("not a plan report of this nfc ({e}): recompile the build"),
     })?;
-    let plan = plan_layers(&report);
+    let plan = &report.plan.layers;
     if plan.len() != profile.layers.len() || classes.len() != profile.layers.len() {
         return Err(Error::Data {
             path: json_path,
@@ -205,7 +182,7 @@ pub fn record(
         layers: profile
             .layers
             .iter()
-            .zip(&plan)
+            .zip(plan)
             .zip(classes)
             .enumerate()
             .map(|(i, ((c, p), class))| LayerJson {
@@ -223,8 +200,8 @@ pub fn record(
             .collect(),
     };
     let table = to_text(&m);
-    report["rv32_instructions"] =
-        serde_json::to_value(&m).map_err(|e| Error::Usage(e.to_string()))?;
+    report.rv32_instructions =
+        Some(serde_json::to_value(&m).map_err(|e| Error::Usage(e.to_string()))?);
     let json = serde_json::to_string_pretty(&report).map_err(|e| Error::Usage(e.to_string()))?;
     std::fs::write(&json_path, json).map_err(|e| Error::io(&json_path, e))?;
     let txt_path = build.join("report.txt");

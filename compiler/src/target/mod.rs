@@ -1,13 +1,15 @@
 //! The GAP8 target: memory levels and their budgets, cores, clocks, DMA engines, and the cost
 //! model nfc plans against. Every constant is here, once, with its source.
 
-use serde::Serialize;
+use std::borrow::Cow;
+
+use serde::{Deserialize, Serialize};
 
 /// Cost model constants. Change them only with a source, and bump `version`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CostModel {
     /// version string reported with every estimate
-    pub version: &'static str,
+    pub version: Cow<'static, str>,
     /// cluster clock, Hz (NanoFlowNet deployment Makefile)
     pub cluster_hz: f64,
     /// fabric-controller clock, Hz (NanoFlowNet deployment Makefile)
@@ -38,7 +40,7 @@ pub struct CostModel {
 
 /// GAP8 cost model v1, exactly as `../shared/DESIGN.md` gives it.
 pub const COST_MODEL_V1: CostModel = CostModel {
-    version: "gap8-cost-model-v1",
+    version: Cow::Borrowed("gap8-cost-model-v1"),
     cluster_hz: 230e6,
     fc_hz: 250e6,
     cores: 8,
@@ -54,7 +56,7 @@ pub const COST_MODEL_V1: CostModel = CostModel {
 };
 
 /// Memory budgets, in bytes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Budgets {
     /// cluster L1 (TCDM) for tiles
     pub l1: usize,
@@ -82,10 +84,10 @@ impl Default for Budgets {
 }
 
 /// A target: its budgets and cost model.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Target {
     /// target name
-    pub name: &'static str,
+    pub name: Cow<'static, str>,
     /// memory budgets
     pub budgets: Budgets,
     /// the cost model
@@ -96,7 +98,7 @@ impl Target {
     /// GAP8 with the given budgets and cost model v1.
     pub fn gap8(budgets: Budgets) -> Target {
         Target {
-            name: "gap8",
+            name: Cow::Borrowed("gap8"),
             budgets,
             cost: COST_MODEL_V1,
         }
@@ -104,7 +106,7 @@ impl Target {
 }
 
 /// A compute kernel's class in the cost model.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum KernelClass {
     /// 1x1 convolution or matrix product
     Pointwise,
