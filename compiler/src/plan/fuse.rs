@@ -28,17 +28,12 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     let n_c = m.div_ceil(t.channels);
     let rows_in = |r: usize| dw.rows.input_rows(r).min(ih);
     let in_tile = k * rows_in(t.rows) * iw * dw.in_bytes;
-    let mid = k * t.rows * ow * dw.out_bytes;
     let dw_consts = k * (dw.weights_per_pair + dw.params_per_channel);
     let pw_tile = t.channels * (k * pw.weights_per_pair + pw.params_per_channel);
     let out_tile = t.channels * t.rows * ow * pw.out_bytes;
     // the pointwise weights stay in L1 when one channel tile holds them all
     let pw_streamed = n_c > 1;
-    let l1_bytes = 2 * in_tile
-        + mid
-        + dw_consts
-        + if pw_streamed { 2 * pw_tile } else { pw_tile }
-        + 2 * out_tile;
+    let l1_bytes = super::layout::fused(dw, pw, t).l1.bytes();
     let band = (oh / t.rows) * rows_in(t.rows)
         + if oh % t.rows > 0 {
             rows_in(oh % t.rows)
@@ -85,21 +80,6 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     }
 }
 
-/// The L1 footprint of a fused tile as the staging sees it: the depthwise input tile, the
-/// pointwise output tile and the larger of the weight tiles.
-pub fn footprint(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> super::tile::Footprint {
-    let [k, ih, iw] = dw.input;
-    let ow = dw.output[2];
-    super::tile::Footprint {
-        input: k * dw.rows.input_rows(t.rows).min(ih) * iw * dw.in_bytes,
-        output: t.channels * t.rows * ow * pw.out_bytes,
-        weights: (k * (dw.weights_per_pair + dw.params_per_channel))
-            .max(t.channels * (k * pw.weights_per_pair + pw.params_per_channel)),
-        acc: k * t.rows * ow * dw.out_bytes,
-        weight_buffers: 2,
-    }
-}
-
 /// The cheapest fused tile that fits `l1`, over every balanced row count and channel tile (see
 /// `tile::balanced` for why the others cannot win).
 ///
@@ -119,7 +99,7 @@ pub fn solve(
             let t = FusedTile { rows, channels };
             let c = cost(dw, pw, &t, cm, homes);
             if c.l1_bytes <= l1
-                && super::staging_bytes(&footprint(dw, pw, &t)) <= staging
+                && super::layout::fused(dw, pw, &t).staging.bytes <= staging
                 && best
                     .as_ref()
                     .is_none_or(|b| (c.cycles, c.l1_bytes) < (b.1.cycles, b.1.l1_bytes))

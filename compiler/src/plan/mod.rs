@@ -11,6 +11,7 @@
 
 pub mod arena;
 pub mod fuse;
+pub mod layout;
 pub mod schedule;
 pub mod tile;
 
@@ -369,12 +370,6 @@ fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
     b
 }
 
-/// L2 staging a tile streams through: its input, output and weight tiles, double-buffered
-/// (weights always come from the flash image through L2; activations when they live in L3).
-pub fn staging_bytes(fp: &tile::Footprint) -> usize {
-    2 * (fp.input + fp.output + fp.weights)
-}
-
 /// Byte offset of each tensor inside its buffer: a Concat input sits at its slice of the
 /// concat's buffer (channels are outermost in NCHW, so a slice is contiguous), a Reshape shares
 /// its input's bytes.
@@ -668,7 +663,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                 layer: l.name.clone(),
                 needed,
             })?;
-            let s = staging_bytes(&tile::footprint(g, &c.tile));
+            let s = layout::plain(g, &c.tile).staging.bytes;
             if s > staging {
                 staging = s;
                 staging_layer = l.name.clone();
@@ -855,7 +850,7 @@ fn plan_at(
             });
             lp.fused_with = Some(i);
             lp.fused_tile = Some(t);
-            let sb = staging_bytes(&fuse::footprint(dw, pw, &t));
+            let sb = layout::fused(dw, pw, &t).staging.bytes;
             if sb > need {
                 need = sb;
                 need_layer = l.name.clone();
@@ -872,7 +867,7 @@ fn plan_at(
                 g.work
             };
             lp.tile = Some(c.tile);
-            let sb = staging_bytes(&tile::footprint(g, &c.tile));
+            let sb = layout::plain(g, &c.tile).staging.bytes;
             if sb > need {
                 need = sb;
                 need_layer = l.name.clone();

@@ -8,7 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::tile::{Footprint, Geometry, Order};
+use super::fuse::FusedTile;
+use super::tile::{Geometry, Order, Tile};
 use super::{Plan, TensorHome, chw};
 use crate::ops::SecondInput;
 use crate::quant::{QGraph, QOp, qgraph::TensorId};
@@ -486,12 +487,11 @@ fn l1(offset: usize, bytes: usize) -> Region {
 /// Builds the schedule of a plan (of a graph whose every layer [`crate::ops::classify`] accepts,
 /// as [`super::plan`] checks).
 pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
-    let staging = plan.totals.l2_arena_bytes;
     let mut b = Builder {
         q,
         plan,
         steps: Vec::new(),
-        staging,
+        staging: plan.totals.l2_arena_bytes,
         blocks: Vec::new(),
         block_at: Default::default(),
         flash: 0,
@@ -500,148 +500,76 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
     let geos = super::geometries(q)?;
     let families =
         crate::ops::classify_all(q).map_err(|e| super::PlanError::Unsupported(e.to_string()))?;
-    for (li, (l, lp)) in q.layers.iter().zip(&plan.layers).enumerate() {
+    for (li, lp) in plan.layers.iter().enumerate() {
         layer_start.push(b.steps.len());
         let Some(g) = &geos[li] else { continue };
+        match (lp.fused_tile, lp.fused_with, lp.tile) {
+            // the pointwise layer of a fused pair computes its depthwise partner too
+            (Some(t), Some(dwi), _) => {
+                if let Some(dw) = &geos[dwi] {
+                    b.fused_layer(dwi, li, dw, g, &t);
+                }
+            }
+            // a depthwise layer computed on its pointwise layer's tiles
+            (None, Some(_), _) => {}
+            (_, _, Some(t)) => {
+                let side = crate::ops::second_input(&q.layers[li], &families[li]);
+                b.plain_layer(li, g, &t, side);
+            }
+            _ => {}
+        }
+    }
+    Ok(Schedule {
+        steps: b.steps,
+        layer_start,
+        flash_bytes: b.flash,
+        blocks: b.blocks,
+    })
+}
+
+/// The tiles of a layer-by-layer tile `t` in loop order, as (row, channel, input-channel) tile
+/// indices.
+fn tile_order(g: &Geometry, t: &Tile) -> Vec<(usize, usize, usize)> {
+    let (n_r, n_c, n_k) = super::tile::counts(g, t);
+    let mut tiles = Vec::with_capacity(n_r * n_c * n_k);
+    for a in 0..if t.order == Order::ChannelsOuter {
+        n_c
+    } else {
+        n_r
+    } {
+        for b in 0..if t.order == Order::ChannelsOuter {
+            n_r
+        } else {
+            n_c
+        } {
+            for k in 0..n_k {
+                tiles.push(match t.order {
+                    Order::ChannelsOuter => (b, a, k),
+                    Order::RowsOuter => (a, b, k),
+                });
+            }
+        }
+    }
+    tiles
+}
+
+impl Builder<'_> {
+    /// The steps of layer `li` tiled on its own: for every tile, its weights (when they change),
+    /// its input (when it changes; a same-shape second operand right after it), the kernel, and
+    /// the store of a finished output tile; every address from `layout::plain`.
+    fn plain_layer(&mut self, li: usize, g: &Geometry, t: &Tile, side: SecondInput) {
+        let l = &self.q.layers[li];
+        let (x, output) = (l.inputs[0], l.output);
+        let top = pad_top(&l.op);
         let [oc, oh, ow] = g.output;
         let ic = g.input[0];
-        let x = l.inputs[0];
-        // a second operand that is an activation travels like the input (same shape) or like
-        // the constants (per channel); a constant one is part of the weight image
-        let side = crate::ops::second_input(l, &families[li]);
-        if let Some(fused) = lp.fused_tile {
-            // this is the pointwise layer; its depthwise partner was skipped
-            let Some(dwi) = lp.fused_with else {
-                continue;
-            };
-            let Some(dw) = &geos[dwi] else { continue };
-            let fp = super::fuse::footprint(dw, g, &fused);
-            let k = dw.input[0];
-            let dw_consts = k * (dw.weights_per_pair + dw.params_per_channel);
-            let dwx = q.layers[dwi].inputs[0];
-            let n_r = oh.div_ceil(fused.rows);
-            let n_c = oc.div_ceil(fused.channels);
-            // L1 as fuse::cost counts it: inputs, outputs, the depthwise constants, one or (when
-            // streamed) two pointwise weight tiles, then the intermediate rows
-            let pw_tile = fused.channels * (k * g.weights_per_pair + g.params_per_channel);
-            let pw_slots = if n_c > 1 { 2 } else { 1 };
-            let (in0, out0, w0) = (0, 2 * fp.input, 2 * fp.input + 2 * fp.output);
-            let w1 = w0 + dw_consts;
-            let mid = w1 + pw_slots * pw_tile;
-            let mut pw_slot = pw_slots - 1;
-            let mut slot = 0;
-            for r in 0..n_r {
-                let (o0, o1) = (r * fused.rows, ((r + 1) * fused.rows).min(oh));
-                let (i0, i1) = input_rows(dw, pad_top(&q.layers[dwi].op), o0, o1);
-                let input = in0 + slot * fp.input;
-                let moved = b.load(dwx, (0, k), (i0, i1), input, slot * fp.input);
-                if r == 0 {
-                    // the depthwise weights stay in L1 for the whole layer
-                    b.constants(
-                        (dwi, (0, k), (0, k)),
-                        dw_consts,
-                        w0,
-                        2 * fp.input + 2 * fp.output,
-                    );
-                }
-                let mid_bytes = k * (o1 - o0) * ow * dw.out_bytes;
-                b.kernel(
-                    dwi,
-                    KernelTile {
-                        rows: (o0, o1),
-                        channels: (0, k),
-                        in_channels: (0, k),
-                        in_rows: (i0, i1),
-                        first: true,
-                        last: true,
-                        input,
-                        input2: None,
-                        weights: w0,
-                        output: mid,
-                        acc: None,
-                    },
-                    vec![l1(input, moved), l1(w0, dw_consts)],
-                    l1(mid, mid_bytes),
-                );
-                for cix in 0..n_c {
-                    let (c0, c1) = (cix * fused.channels, ((cix + 1) * fused.channels).min(oc));
-                    let wbytes = (c1 - c0) * (k * g.weights_per_pair + g.params_per_channel);
-                    if n_c > 1 || r == 0 {
-                        pw_slot = (pw_slot + 1) % pw_slots;
-                        b.constants(
-                            (li, (c0, c1), (0, k)),
-                            wbytes,
-                            w1 + pw_slot * pw_tile,
-                            2 * fp.input + 2 * fp.output + fp.weights,
-                        );
-                    }
-                    let w1 = w1 + pw_slot * pw_tile;
-                    let out = out0 + slot * fp.output;
-                    b.kernel(
-                        li,
-                        KernelTile {
-                            rows: (o0, o1),
-                            channels: (c0, c1),
-                            in_channels: (0, k),
-                            in_rows: (o0, o1),
-                            first: true,
-                            last: true,
-                            input: mid,
-                            input2: None,
-                            weights: w1,
-                            output: out,
-                            acc: None,
-                        },
-                        vec![l1(mid, mid_bytes), l1(w1, wbytes)],
-                        l1(out, (c1 - c0) * (o1 - o0) * ow * g.out_bytes),
-                    );
-                    b.store(
-                        l.output,
-                        (c0, c1),
-                        (o0, o1),
-                        out,
-                        2 * fp.input + slot * fp.output,
-                    );
-                }
-                slot ^= 1;
-            }
-            continue;
-        }
-        if lp.fused_with.is_some() {
-            continue; // a depthwise layer computed on its pointwise layer's tiles
-        }
-        let Some(t) = lp.tile else { continue };
-        let fp: Footprint = super::tile::footprint(g, &t);
-        let (in0, out0, w0) = (0, 2 * fp.input, 2 * fp.input + 2 * fp.output);
-        let acc = (fp.acc > 0).then_some(w0 + fp.weight_buffers * fp.weights);
-        let (sin, sout, sw) = (0, 2 * fp.input, 2 * fp.input + 2 * fp.output);
-        let (n_r, n_c, n_k) = super::tile::counts(g, &t);
-        let mut tiles: Vec<(usize, usize, usize)> = Vec::new();
-        match t.order {
-            Order::ChannelsOuter => {
-                for c in 0..n_c {
-                    for r in 0..n_r {
-                        for k in 0..n_k {
-                            tiles.push((r, c, k));
-                        }
-                    }
-                }
-            }
-            Order::RowsOuter => {
-                for r in 0..n_r {
-                    for c in 0..n_c {
-                        for k in 0..n_k {
-                            tiles.push((r, c, k));
-                        }
-                    }
-                }
-            }
-        }
+        let lay = super::layout::plain(g, t);
+        let (_, _, n_k) = super::tile::counts(g, t);
         let mut loaded_w: Option<(usize, usize)> = None;
         let mut loaded_in: Option<(usize, usize, usize)> = None;
         let (mut in_bytes, mut x_bytes, mut w_bytes) = (0usize, 0usize, 0usize);
         let (mut in_slot, mut out_slot, mut w_slot) = (1usize, 1usize, 1usize);
-        for (r, c, k) in tiles {
+        for (r, c, k) in tile_order(g, t) {
             let (o0, o1) = (r * t.rows, ((r + 1) * t.rows).min(oh));
             let (c0, c1) = (c * t.channels, ((c + 1) * t.channels).min(oc));
             let (k0, k1) = if g.channelwise {
@@ -650,21 +578,17 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
                 (k * t.in_channels, ((k + 1) * t.in_channels).min(ic))
             };
             if loaded_w != Some((c, k)) {
-                w_slot = (w_slot + 1) % fp.weight_buffers;
-                let wl1 = w0 + w_slot * fp.weights;
+                w_slot = (w_slot + 1) % lay.l1.weight_slots;
+                let (wl1, wst) = (
+                    lay.l1.weights[w_slot].offset,
+                    lay.staging.weights[w_slot].offset,
+                );
                 let pairs = if g.channelwise { 1 } else { k1 - k0 };
                 let wbytes = (c1 - c0) * (pairs * g.weights_per_pair + g.params_per_channel);
                 w_bytes = match side {
-                    SecondInput::InConstSlot(s) => {
-                        b.load(s, (c0, c1), (0, 1), wl1, sw + w_slot * fp.weights)
-                    }
+                    SecondInput::InConstSlot(s) => self.load(s, (c0, c1), (0, 1), wl1, wst),
                     _ => {
-                        b.constants(
-                            (li, (c0, c1), (k0, k1)),
-                            wbytes,
-                            wl1,
-                            sw + w_slot * fp.weights,
-                        );
+                        self.constants((li, (c0, c1), (k0, k1)), wbytes, wl1, wst);
                         wbytes
                     }
                 };
@@ -676,33 +600,30 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
             } else {
                 (r, c, k)
             };
-            let (i0, i1) = input_rows(g, pad_top(&l.op), o0, o1);
+            let (i0, i1) = input_rows(g, top, o0, o1);
             if loaded_in != Some(need_in) {
                 in_slot ^= 1;
-                let at = in0 + in_slot * fp.input;
-                x_bytes = b.load(x, (k0, k1), (i0, i1), at, sin + in_slot * fp.input);
+                let (at, st) = (
+                    lay.l1.input[in_slot].offset,
+                    lay.staging.input[in_slot].offset,
+                );
+                x_bytes = self.load(x, (k0, k1), (i0, i1), at, st);
                 in_bytes = x_bytes;
                 if let SecondInput::WithInput(s) = side {
-                    in_bytes += b.load(
-                        s,
-                        (k0, k1),
-                        (i0, i1),
-                        at + x_bytes,
-                        sin + in_slot * fp.input + x_bytes,
-                    );
+                    in_bytes += self.load(s, (k0, k1), (i0, i1), at + x_bytes, st + x_bytes);
                 }
                 loaded_in = Some(need_in);
             }
             if k == 0 {
                 out_slot ^= 1;
             }
-            let input = in0 + in_slot * fp.input;
-            let out = out0 + out_slot * fp.output;
-            let weights = w0 + w_slot * fp.weights;
+            let input = lay.l1.input[in_slot].offset;
+            let out = lay.l1.output[out_slot].offset;
+            let weights = lay.l1.weights[w_slot].offset;
             let out_bytes = (c1 - c0) * (o1 - o0) * ow * g.out_bytes;
             // the accumulators are scratch that only this layer's kernels touch
             let reads = vec![l1(input, in_bytes), l1(weights, w_bytes)];
-            b.kernel(
+            self.kernel(
                 li,
                 KernelTile {
                     rows: (o0, o1),
@@ -715,28 +636,101 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
                     input2: matches!(side, SecondInput::WithInput(_)).then_some(input + x_bytes),
                     weights,
                     output: out,
-                    acc,
+                    acc: lay.l1.acc.map(|a| a.offset),
                 },
                 reads,
                 l1(out, out_bytes),
             );
             if k + 1 == n_k {
-                b.store(
-                    l.output,
-                    (c0, c1),
-                    (o0, o1),
-                    out,
-                    sout + out_slot * fp.output,
-                );
+                let st = lay.staging.output[out_slot].offset;
+                self.store(output, (c0, c1), (o0, o1), out, st);
             }
         }
     }
-    Ok(Schedule {
-        steps: b.steps,
-        layer_start,
-        flash_bytes: b.flash,
-        blocks: b.blocks,
-    })
+
+    /// The steps of the fused pair depthwise `dwi` -> pointwise `li`: per row tile, the
+    /// depthwise input, the depthwise constants (once), the depthwise kernel into the
+    /// intermediate rows, then per pointwise channel tile its weights (when they stream), the
+    /// pointwise kernel and the store; every address from `layout::fused`.
+    fn fused_layer(&mut self, dwi: usize, li: usize, dw: &Geometry, pw: &Geometry, t: &FusedTile) {
+        let q = self.q;
+        let (dwx, output) = (q.layers[dwi].inputs[0], q.layers[li].output);
+        let top = pad_top(&q.layers[dwi].op);
+        let [oc, oh, ow] = pw.output;
+        let k = dw.input[0];
+        let lay = super::layout::fused(dw, pw, t);
+        let (dwc, mid) = match (lay.l1.dw_consts, lay.l1.mid) {
+            (Some(d), Some(m)) => (d, m),
+            _ => return,
+        };
+        let dw_staged = lay.staging.dw_consts.map_or(0, |s| s.offset);
+        let n_r = oh.div_ceil(t.rows);
+        let n_c = oc.div_ceil(t.channels);
+        let mut pw_slot = lay.l1.weight_slots - 1;
+        let mut slot = 0;
+        for r in 0..n_r {
+            let (o0, o1) = (r * t.rows, ((r + 1) * t.rows).min(oh));
+            let (i0, i1) = input_rows(dw, top, o0, o1);
+            let input = lay.l1.input[slot].offset;
+            let moved = self.load(dwx, (0, k), (i0, i1), input, lay.staging.input[slot].offset);
+            if r == 0 {
+                // the depthwise weights stay in L1 for the whole layer
+                self.constants((dwi, (0, k), (0, k)), dwc.bytes, dwc.offset, dw_staged);
+            }
+            let mid_bytes = k * (o1 - o0) * ow * dw.out_bytes;
+            self.kernel(
+                dwi,
+                KernelTile {
+                    rows: (o0, o1),
+                    channels: (0, k),
+                    in_channels: (0, k),
+                    in_rows: (i0, i1),
+                    first: true,
+                    last: true,
+                    input,
+                    input2: None,
+                    weights: dwc.offset,
+                    output: mid.offset,
+                    acc: None,
+                },
+                vec![l1(input, moved), l1(dwc.offset, dwc.bytes)],
+                l1(mid.offset, mid_bytes),
+            );
+            for cix in 0..n_c {
+                let (c0, c1) = (cix * t.channels, ((cix + 1) * t.channels).min(oc));
+                let wbytes = (c1 - c0) * (k * pw.weights_per_pair + pw.params_per_channel);
+                if n_c > 1 || r == 0 {
+                    pw_slot = (pw_slot + 1) % lay.l1.weight_slots;
+                    let at = lay.l1.weights[pw_slot].offset;
+                    let st = lay.staging.weights[pw_slot].offset;
+                    self.constants((li, (c0, c1), (0, k)), wbytes, at, st);
+                }
+                let w = lay.l1.weights[pw_slot].offset;
+                let out = lay.l1.output[slot].offset;
+                self.kernel(
+                    li,
+                    KernelTile {
+                        rows: (o0, o1),
+                        channels: (c0, c1),
+                        in_channels: (0, k),
+                        in_rows: (o0, o1),
+                        first: true,
+                        last: true,
+                        input: mid.offset,
+                        input2: None,
+                        weights: w,
+                        output: out,
+                        acc: None,
+                    },
+                    vec![l1(mid.offset, mid_bytes), l1(w, wbytes)],
+                    l1(out, (c1 - c0) * (o1 - o0) * ow * pw.out_bytes),
+                );
+                let st = lay.staging.output[slot].offset;
+                self.store(output, (c0, c1), (o0, o1), out, st);
+            }
+            slot ^= 1;
+        }
+    }
 }
 
 /// Replays a schedule against the plan's budgets and lifetimes. Checks: every range lies inside

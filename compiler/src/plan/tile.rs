@@ -123,8 +123,8 @@ fn band_rows(g: &Geometry, rows: usize) -> usize {
     full * clip(rows) + if rest > 0 { clip(rest) } else { 0 }
 }
 
-/// The L1 buffers of a tile, in bytes: one definition for the cost model, the L2 staging and
-/// the schedule.
+/// The sizes of a tile's L1 buffers, in bytes; `plan::layout` lays them out (offsets, slots,
+/// staging), and everything else reads that layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Footprint {
     /// one input tile
@@ -137,13 +137,6 @@ pub struct Footprint {
     pub acc: usize,
     /// weight buffers: 2 when weights stream (double-buffered), else 1
     pub weight_buffers: usize,
-}
-
-impl Footprint {
-    /// Total L1 bytes: double-buffered input and output, the weight buffers, the accumulators.
-    pub fn total(&self) -> usize {
-        2 * self.input + 2 * self.output + self.weight_buffers * self.weights + self.acc
-    }
 }
 
 /// Tile counts along rows, channels and input channels.
@@ -248,7 +241,7 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     } else {
         in_bytes
     };
-    let l1_bytes = fp.total();
+    let l1_bytes = super::layout::plain(g, t).l1.bytes();
     let out_bytes = (oc * oh * ow * g.out_bytes) as u64;
     let in_loads = if !g.channelwise && t.order == Order::RowsOuter && n_k == 1 {
         (n_r * n_k) as u64

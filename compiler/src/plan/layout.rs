@@ -1,0 +1,192 @@
+//! The memory layout of one layer's tiles: every L1 buffer with its offset and size, and the L2
+//! staging ranges its streams pass through. [`plain`] (a layer tiled on its own) and [`fused`]
+//! (a depthwise -> pointwise pair on one tile) are the only places that lay buffers out; the cost
+//! model (`l1_bytes`), the staging size, the schedule's addresses and the replay checker's L1
+//! bound all read them, so they cannot disagree.
+
+use serde::{Deserialize, Serialize};
+
+use super::fuse::FusedTile;
+use super::tile::{Footprint, Geometry, Tile};
+
+/// A byte range: `bytes` bytes from `offset`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Slot {
+    /// first byte
+    pub offset: usize,
+    /// size in bytes
+    pub bytes: usize,
+}
+
+impl Slot {
+    /// The first byte after the slot.
+    pub fn end(&self) -> usize {
+        self.offset + self.bytes
+    }
+
+    /// The `i`-th of `n` equal slots of `bytes` from `offset`.
+    fn nth(offset: usize, bytes: usize, i: usize) -> Slot {
+        Slot {
+            offset: offset + i * bytes,
+            bytes,
+        }
+    }
+}
+
+/// Every L1 buffer of a layer's tiles.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct L1Layout {
+    /// the two input tiles (double-buffered); a same-shape second operand sits right after the
+    /// first operand inside each
+    pub input: [Slot; 2],
+    /// the two output tiles (double-buffered)
+    pub output: [Slot; 2],
+    /// the weight tiles with their per-channel constants (or a per-channel second operand):
+    /// `weight_slots` of them (one, or two when they stream); on a fused pair, the pointwise
+    /// layer's
+    pub weights: [Slot; 2],
+    /// how many of `weights` are used (1 or 2)
+    pub weight_slots: usize,
+    /// a fused pair's depthwise constants, loaded once per layer
+    pub dw_consts: Option<Slot>,
+    /// int32 partial sums, when the input channels are split
+    pub acc: Option<Slot>,
+    /// a fused pair's intermediate: the depthwise output rows of every channel
+    pub mid: Option<Slot>,
+}
+
+impl L1Layout {
+    /// L1 bytes of the layout: the end of its last buffer.
+    pub fn bytes(&self) -> usize {
+        self.input
+            .iter()
+            .chain(&self.output)
+            .chain(&self.weights[..self.weight_slots])
+            .chain(self.dw_consts.iter())
+            .chain(self.acc.iter())
+            .chain(self.mid.iter())
+            .map(Slot::end)
+            .max()
+            .unwrap_or(0)
+    }
+}
+
+/// The L2 staging ranges of a layer's streams, as offsets into the staging area: each L1 input,
+/// output and weight slot has its staging twin (an L3 activation or a flash constant goes
+/// through it on its way to L1).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Staging {
+    /// staging of the two input tiles
+    pub input: [Slot; 2],
+    /// staging of the two output tiles
+    pub output: [Slot; 2],
+    /// staging of the weight slots (a fused pair: both pointwise weight tiles pass through one)
+    pub weights: [Slot; 2],
+    /// a fused pair's depthwise constants
+    pub dw_consts: Option<Slot>,
+    /// bytes reserved: every input, output and weight slot double-buffered
+    pub bytes: usize,
+}
+/// A layer's L1 layout and its staging.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TileLayout {
+    /// the L1 buffers
+    pub l1: L1Layout,
+    /// the L2 staging ranges
+    pub staging: Staging,
+}
+
+/// Staging with one twin per input and output slot and two weight slots of `weights` bytes each,
+/// in that order (double-buffered everything: the staging does not know what streams).
+fn staging(fp: &Footprint, weights: usize) -> Staging {
+    let (i, o) = (fp.input, fp.output);
+    let w0 = 2 * i + 2 * o;
+    Staging {
+        input: [Slot::nth(0, i, 0), Slot::nth(0, i, 1)],
+        output: [Slot::nth(2 * i, o, 0), Slot::nth(2 * i, o, 1)],
+        weights: [Slot::nth(w0, weights, 0), Slot::nth(w0, weights, 1)],
+        dw_consts: None,
+        bytes: 2 * (i + o + weights),
+    }
+}
+
+/// The layout of layer-by-layer tile `t` of geometry `g`: two inputs, two outputs, one or two
+/// weight slots, then the accumulators.
+pub fn plain(g: &Geometry, t: &Tile) -> TileLayout {
+    let fp = super::tile::footprint(g, t);
+    let (i, o, w) = (fp.input, fp.output, fp.weights);
+    let w0 = 2 * i + 2 * o;
+    let acc = (fp.acc > 0).then(|| Slot {
+        offset: w0 + fp.weight_buffers * w,
+        bytes: fp.acc,
+    });
+    TileLayout {
+        l1: L1Layout {
+            input: [Slot::nth(0, i, 0), Slot::nth(0, i, 1)],
+            output: [Slot::nth(2 * i, o, 0), Slot::nth(2 * i, o, 1)],
+            weights: [Slot::nth(w0, w, 0), Slot::nth(w0, w, 1)],
+            weight_slots: fp.weight_buffers,
+            dw_consts: None,
+            acc,
+            mid: None,
+        },
+        staging: staging(&fp, w),
+    }
+}
+
+/// The layout of fused tile `t` of depthwise `dw` then pointwise `pw`: two depthwise inputs, two
+/// pointwise outputs, the depthwise constants (kept for the whole layer), one or (when streamed)
+/// two pointwise weight tiles, then the intermediate rows. The staging holds the depthwise
+/// constants and one pointwise weight tile side by side where plain tiles keep two weight slots.
+pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
+    let [k, ih, iw] = dw.input;
+    let ow = dw.output[2];
+    let m = pw.output[0];
+    let input = k * dw.rows.input_rows(t.rows).min(ih) * iw * dw.in_bytes;
+    let output = t.channels * t.rows * ow * pw.out_bytes;
+    let dw_consts = k * (dw.weights_per_pair + dw.params_per_channel);
+    let pw_tile = t.channels * (k * pw.weights_per_pair + pw.params_per_channel);
+    let pw_slots = if m.div_ceil(t.channels) > 1 { 2 } else { 1 };
+    let mid = k * t.rows * ow * dw.out_bytes;
+    let w0 = 2 * input + 2 * output;
+    let w1 = w0 + dw_consts;
+    let fp = Footprint {
+        input,
+        output,
+        weights: dw_consts.max(pw_tile),
+        acc: 0,
+        weight_buffers: 2,
+    };
+    // the depthwise constants in the first weight slot, each pointwise tile in the second
+    let mut st = staging(&fp, fp.weights);
+    st.dw_consts = Some(Slot {
+        offset: w0,
+        bytes: dw_consts,
+    });
+    let pw_staged = Slot {
+        offset: st.weights[1].offset,
+        bytes: pw_tile,
+    };
+    st.weights = [pw_staged, pw_staged];
+    TileLayout {
+        l1: L1Layout {
+            input: [Slot::nth(0, input, 0), Slot::nth(0, input, 1)],
+            output: [
+                Slot::nth(2 * input, output, 0),
+                Slot::nth(2 * input, output, 1),
+            ],
+            weights: [Slot::nth(w1, pw_tile, 0), Slot::nth(w1, pw_tile, 1)],
+            weight_slots: pw_slots,
+            dw_consts: Some(Slot {
+                offset: w0,
+                bytes: dw_consts,
+            }),
+            acc: None,
+            mid: Some(Slot {
+                offset: w1 + pw_slots * pw_tile,
+                bytes: mid,
+            }),
+        },
+        staging: st,
+    }
+}
