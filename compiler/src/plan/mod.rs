@@ -673,16 +673,17 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     // the final tiles may stream more than the all-L2 ones: grow the staging until it holds
     // every layer's tiles
     for _ in 0..8 {
-        let (p, need, layer) = plan_at(
+        let planner = Planner {
             q,
             target,
-            &geos,
-            &fused_next,
-            &fused_prev,
-            &skip,
-            staging,
-            &staging_layer,
-        )?;
+            geos: &geos,
+            fusion: Fusion {
+                next: &fused_next,
+                prev: &fused_prev,
+                skip: &skip,
+            },
+        };
+        let (p, need, layer) = planner.at(staging, &staging_layer)?;
         if need <= staging {
             // fusion is kept only where the whole plan gains (spilling is a heuristic, and fusing
             // changes what spills)
@@ -700,56 +701,103 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     })
 }
 
-/// Steps (2) and (3) of planning for a given L2 staging size; also returns the staging the final
-/// tiles need and the layer needing the most.
-#[allow(clippy::too_many_arguments)]
-fn plan_at(
-    q: &QGraph,
-    target: &Target,
-    geos: &[Option<Geometry>],
-    fused_next: &[Option<usize>],
-    fused_prev: &[Option<usize>],
-    skip: &[bool],
-    staging: usize,
-    staging_layer: &str,
-) -> Result<(Plan, usize, String), PlanError> {
-    let cm = &target.cost;
-    let budgets = target.budgets;
-    let staging_layer = staging_layer.to_string();
-    let mut need = 0;
-    let mut need_layer = String::new();
-    if staging > budgets.l2 {
-        return Err(PlanError::L2 {
-            layer: staging_layer,
-            needed: staging,
-        });
+/// Which layers are fused: `next[i]` is the pointwise layer a depthwise layer i is computed in,
+/// `prev[j]` the depthwise layer computed on pointwise layer j's tiles, `skip[t]` the tensors that
+/// only ever live in L1 (fused intermediates).
+#[derive(Clone, Copy)]
+struct Fusion<'a> {
+    next: &'a [Option<usize>],
+    prev: &'a [Option<usize>],
+    skip: &'a [bool],
+}
+
+/// Steps (2) and (3) of planning: the graph, the target, every layer's geometry and the fusion
+/// decisions.
+struct Planner<'a> {
+    q: &'a QGraph,
+    target: &'a Target,
+    geos: &'a [Option<Geometry>],
+    fusion: Fusion<'a>,
+}
+
+/// Where the buffers went: which spilled to L3 and the L2 arena of the rest.
+struct Residency {
+    bufs: Buffers,
+    in_l3: Vec<bool>,
+    resident: Vec<Lifetime>,
+    arena: arena::Arena,
+}
+
+impl Planner<'_> {
+    /// The plan for a given L2 staging size; also the staging the final tiles need and the layer
+    /// needing the most.
+    fn at(&self, staging: usize, staging_layer: &str) -> Result<(Plan, usize, String), PlanError> {
+        if staging > self.target.budgets.l2 {
+            return Err(PlanError::L2 {
+                layer: staging_layer.to_string(),
+                needed: staging,
+            });
+        }
+        let res = self.residency(self.target.budgets.l2 - staging);
+        let (mut need, mut need_layer) = (0, String::new());
+        let mut layers = Vec::new();
+        for step in 0..self.q.layers.len() {
+            let (lp, sb) = self.layer(step, &res, staging)?;
+            if sb > need {
+                need = sb;
+                need_layer = lp.name.clone();
+            }
+            layers.push(lp);
+        }
+        Ok((self.assemble(layers, res, staging)?, need, need_layer))
     }
-    // (2) the arena, spilling to L3 until it fits
-    let bufs = buffers(q, skip, fused_next);
-    let arena_budget = budgets.l2 - staging;
-    // several spill orders; keep the one that moves the fewest bytes through L3
-    let traffic = |in_l3: &[bool]| -> usize {
-        (0..in_l3.len())
-            .filter(|&i| in_l3[i])
-            .map(|i| bufs.lifetimes[i].size * (1 + bufs.readers[i]))
-            .sum()
-    };
-    let in_l3 = [
-        Spill::LeastTrafficPerByte,
-        Spill::Largest,
-        Spill::LongestLived,
-    ]
-    .into_iter()
-    .map(|s| choose_spills(&bufs, q.layers.len(), arena_budget, s))
-    .min_by_key(|v| traffic(v))
-    .unwrap_or_default();
-    let resident = resident_of(&bufs, &in_l3);
-    // the final offsets get the full search (never larger than the greedy arena that fitted)
-    let arena = arena::place(&resident);
-    let homes_of_tensors = tensor_homes(q, &bufs, &in_l3, &arena, skip);
-    // (3) final tiling with known homes
-    let mut layers = Vec::new();
-    for (step, (l, g)) in q.layers.iter().zip(geos).enumerate() {
+
+    /// Step (2): the arena, spilling to L3 until it fits `arena_budget`.
+    fn residency(&self, arena_budget: usize) -> Residency {
+        let q = self.q;
+        let bufs = buffers(q, self.fusion.skip, self.fusion.next);
+        // several spill orders; keep the one that moves the fewest bytes through L3
+        let traffic = |in_l3: &[bool]| -> usize {
+            (0..in_l3.len())
+                .filter(|&i| in_l3[i])
+                .map(|i| bufs.lifetimes[i].size * (1 + bufs.readers[i]))
+                .sum()
+        };
+        let in_l3 = [
+            Spill::LeastTrafficPerByte,
+            Spill::Largest,
+            Spill::LongestLived,
+        ]
+        .into_iter()
+        .map(|s| choose_spills(&bufs, q.layers.len(), arena_budget, s))
+        .min_by_key(|v| traffic(v))
+        .unwrap_or_default();
+        let resident = resident_of(&bufs, &in_l3);
+        // the final offsets get the full search (never larger than the greedy arena that fitted)
+        let arena = arena::place(&resident);
+        Residency {
+            bufs,
+            in_l3,
+            resident,
+            arena,
+        }
+    }
+
+    /// Step (3) for one layer: its tile with its operands' homes known, and the L2 staging its
+    /// tiles stream through.
+    fn layer(
+        &self,
+        step: usize,
+        res: &Residency,
+        staging: usize,
+    ) -> Result<(LayerPlan, usize), PlanError> {
+        let (q, geos) = (self.q, self.geos);
+        let (fused_next, fused_prev) = (self.fusion.next, self.fusion.prev);
+        let (bufs, in_l3, resident) = (&res.bufs, &res.in_l3, &res.resident);
+        let cm = &self.target.cost;
+        let budgets = self.target.budgets;
+        let mut need = 0;
+        let (l, g) = (&q.layers[step], &geos[step]);
         let home = |t: usize| bufs.of_tensor[t].is_some_and(|b| in_l3[b]);
         let homes = Homes {
             input_l3: l.inputs.iter().any(|&t| home(t)),
@@ -851,10 +899,7 @@ fn plan_at(
             lp.fused_with = Some(i);
             lp.fused_tile = Some(t);
             let sb = layout::fused(dw, pw, &t).staging.bytes;
-            if sb > need {
-                need = sb;
-                need_layer = l.name.clone();
-            }
+            need = sb;
             lp.fusion_saved_cycles = apart - c.cycles;
         } else if let Some(g) = g {
             let c = tile::solve(g, cm, homes, budgets.l1).map_err(|needed| PlanError::L1 {
@@ -868,10 +913,7 @@ fn plan_at(
             };
             lp.tile = Some(c.tile);
             let sb = layout::plain(g, &c.tile).staging.bytes;
-            if sb > need {
-                need = sb;
-                need_layer = l.name.clone();
-            }
+            need = sb;
             lp.tiles = c.cost.tiles;
             lp.l1_bytes = c.cost.l1_bytes;
             lp.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
@@ -880,68 +922,89 @@ fn plan_at(
             lp.cycles_est = c.cost.cycles;
             lp.binding = Some(c.binding);
         }
-        layers.push(lp);
+        Ok((lp, need))
     }
-    let io: Vec<IoBuffer> = q
-        .inputs
-        .iter()
-        .chain(&q.outputs)
-        .map(|&t| IoBuffer {
-            name: q.tensors[t].name.clone(),
-            bytes: q.tensors[t].shape.iter().product::<usize>() * q.tensors[t].qtype.bytes(),
-        })
-        .collect();
-    let weight_bytes: usize = q
-        .layers
-        .iter()
-        .map(|l| crate::ops::conv::image_bytes(&l.op))
-        .sum();
-    let spilled_bytes: usize = (0..in_l3.len())
-        .filter(|&i| in_l3[i])
-        .map(|i| bufs.lifetimes[i].size)
-        .sum();
-    let cycles: f64 = layers.iter().map(|l| l.cycles_est).sum();
-    let totals = Totals {
-        l1_peak_bytes: layers.iter().map(|l| l.l1_bytes).max().unwrap_or(0),
-        l2_peak_bytes: arena.size + staging,
-        l2_arena_bytes: arena.size,
-        l2_lower_bound_bytes: arena::lower_bound(&resident),
-        l2_staging_bytes: staging,
-        l3_bytes: spilled_bytes + weight_bytes,
-        l3_traffic_bytes: layers.iter().map(|l| l.l3_traffic_bytes).sum(),
-        macs: layers.iter().map(|l| l.macs).sum(),
-        compute_bound_cycles: layers.iter().map(|l| l.compute_bound_cycles).sum(),
-        cycles_est: cycles,
-        fps_est: cm.fps(cycles),
-        cost_model: cm.version.to_string(),
-        io_bytes: io.iter().map(|b| b.bytes).sum(),
-        fused_pairs: fused_next.iter().flatten().count(),
-        fusion_saved_cycles: layers.iter().map(|l| l.fusion_saved_cycles).sum(),
-    };
-    if totals.l3_bytes > budgets.l3 {
-        return Err(PlanError::L3 {
-            weights: weight_bytes,
-            spilled: spilled_bytes,
-        });
+
+    /// The whole-network figures and the plan, from every layer's plan; an L3 that cannot hold
+    /// the weights and the spills is `PlanError::L3`.
+    fn assemble(
+        &self,
+        layers: Vec<LayerPlan>,
+        res: Residency,
+        staging: usize,
+    ) -> Result<Plan, PlanError> {
+        let (q, target) = (self.q, self.target);
+        let cm = &target.cost;
+        let budgets = target.budgets;
+        let fused_next = self.fusion.next;
+        let Residency {
+            bufs,
+            in_l3,
+            resident,
+            arena,
+        } = res;
+        let homes_of_tensors = tensor_homes(q, &bufs, &in_l3, &arena, self.fusion.skip);
+        let io: Vec<IoBuffer> = q
+            .inputs
+            .iter()
+            .chain(&q.outputs)
+            .map(|&t| IoBuffer {
+                name: q.tensors[t].name.clone(),
+                bytes: q.tensors[t].shape.iter().product::<usize>() * q.tensors[t].qtype.bytes(),
+            })
+            .collect();
+        let weight_bytes: usize = q
+            .layers
+            .iter()
+            .map(|l| crate::ops::conv::image_bytes(&l.op))
+            .sum();
+        let spilled_bytes: usize = (0..in_l3.len())
+            .filter(|&i| in_l3[i])
+            .map(|i| bufs.lifetimes[i].size)
+            .sum();
+        let cycles: f64 = layers.iter().map(|l| l.cycles_est).sum();
+        let totals = Totals {
+            l1_peak_bytes: layers.iter().map(|l| l.l1_bytes).max().unwrap_or(0),
+            l2_peak_bytes: arena.size + staging,
+            l2_arena_bytes: arena.size,
+            l2_lower_bound_bytes: arena::lower_bound(&resident),
+            l2_staging_bytes: staging,
+            l3_bytes: spilled_bytes + weight_bytes,
+            l3_traffic_bytes: layers.iter().map(|l| l.l3_traffic_bytes).sum(),
+            macs: layers.iter().map(|l| l.macs).sum(),
+            compute_bound_cycles: layers.iter().map(|l| l.compute_bound_cycles).sum(),
+            cycles_est: cycles,
+            fps_est: cm.fps(cycles),
+            cost_model: cm.version.to_string(),
+            io_bytes: io.iter().map(|b| b.bytes).sum(),
+            fused_pairs: fused_next.iter().flatten().count(),
+            fusion_saved_cycles: layers.iter().map(|l| l.fusion_saved_cycles).sum(),
+        };
+        if totals.l3_bytes > budgets.l3 {
+            return Err(PlanError::L3 {
+                weights: weight_bytes,
+                spilled: spilled_bytes,
+            });
+        }
+        let spilled = (0..in_l3.len())
+            .filter(|&i| in_l3[i])
+            .map(|i| bufs.names[i].clone())
+            .collect();
+        let l2_buffers = resident
+            .iter()
+            .zip(&arena.offsets)
+            .filter(|(b, _)| b.size > 0)
+            .map(|(b, &o)| (o, *b))
+            .collect();
+        let plan = Plan {
+            target: target.clone(),
+            layers,
+            spilled,
+            io,
+            totals,
+            homes: homes_of_tensors,
+            l2_buffers,
+        };
+        Ok(plan)
     }
-    let spilled = (0..in_l3.len())
-        .filter(|&i| in_l3[i])
-        .map(|i| bufs.names[i].clone())
-        .collect();
-    let l2_buffers = resident
-        .iter()
-        .zip(&arena.offsets)
-        .filter(|(b, _)| b.size > 0)
-        .map(|(b, &o)| (o, *b))
-        .collect();
-    let plan = Plan {
-        target: target.clone(),
-        layers,
-        spilled,
-        io,
-        totals,
-        homes: homes_of_tensors,
-        l2_buffers,
-    };
-    Ok((plan, need, need_layer))
 }
