@@ -11,10 +11,13 @@ use serde::Serialize;
 
 use super::{dims, elements};
 use crate::emit::kernel::KernelCtx;
+use crate::error::Result;
 use crate::ir::numel;
+use crate::ir::{Binary, ValueId};
 use crate::plan::tile::{Geometry, RowMap};
 use crate::quant::arith::{AddRescale, Requant};
 use crate::quant::qgraph::{QGraph, QLayer, QOp, QTensor, TensorId};
+use crate::quant::quantize::NodeCtx;
 use crate::target::KernelClass;
 
 /// The two binary operations of the quantized graph.
@@ -198,4 +201,26 @@ pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer, form: BinaryForm) {
         }
         _ => {}
     }
+}
+
+/// Quantizes a Mul, Add or Sub node with its operands in canonical order; also whether they were
+/// swapped (the layer's inputs are then stored the other way round).
+pub fn quantize_node(c: &NodeCtx, b: Binary) -> Result<(QOp, bool)> {
+    let (x, y) = (c.input(0)?, c.input(1)?);
+    let op = match b {
+        Binary::Mul => BinaryOp::Mul,
+        Binary::Add | Binary::Sub => BinaryOp::Add,
+        Binary::Div => return Err(c.err("nfc cannot quantize Div yet")),
+    };
+    let sign = if b == Binary::Sub { -1.0 } else { 1.0 };
+    let (sx, sy, so) = (c.scale[x.0], c.scale[y.0], c.out_scale());
+    let operand = |v: ValueId| (c.shape(v), c.g.constant(v).is_some());
+    let swapped = canonical_order(operand(x), operand(y), c.shape(c.out()));
+    let (scales, signs) = if swapped {
+        ((sy, sx, so), (sign, 1.0))
+    } else {
+        ((sx, sy, so), (1.0, sign))
+    };
+    let q = quantize(op, scales, signs, c.full()).map_err(|m| c.err(m))?;
+    Ok((q, swapped))
 }

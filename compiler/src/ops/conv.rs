@@ -5,8 +5,11 @@ use serde::Serialize;
 
 use super::{dims, elements};
 use crate::emit::kernel::KernelCtx;
+use crate::error::Result;
+use crate::ir::{Activation, Tensor, Window};
 use crate::plan::tile::{Geometry, RowMap};
 use crate::quant::qgraph::{QGraph, QLayer, QOp};
+use crate::quant::quantize::{NodeCtx, round_weights};
 use crate::target::KernelClass;
 
 /// Bytes of per-output-channel constants after a channel tile's weights, in the weight image and
@@ -188,4 +191,90 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp, form: ConvForm) {
     k.channelwise = form.kind == ConvKind::Depthwise;
     k.pointwise = form.kind == ConvKind::Pointwise;
     [k.lo, k.hi] = *clamp;
+}
+
+/// Quantizes a Conv node: per output channel, symmetric int8 weights (data-aware rounding with
+/// bias correction where the calibration has the input's patch statistics, else round to
+/// nearest), the int32 bias at `s_in * s_w`, the requantization `s_in * s_w / s_out`, and the
+/// output clamp (the type's range intersected with a fused activation).
+pub fn quantize(
+    c: &NodeCtx,
+    window: &Window,
+    group: usize,
+    activation: Option<&Activation>,
+) -> Result<QOp> {
+    let si = c.scale[c.input(0)?.0];
+    let (so, full) = (c.out_scale(), c.full());
+    let w = c
+        .constant(1)
+        .ok_or_else(|| c.err("weights must be constant"))?;
+    let ws: [usize; 4] = w
+        .shape
+        .clone()
+        .try_into()
+        .map_err(|_| c.err("weights must be 4-D"))?;
+    let b = c
+        .constant(2)
+        .map(Tensor::to_f32_vec)
+        .unwrap_or_else(|| vec![0.0; ws[0]]);
+    let wv = w.to_f32_vec();
+    let per = wv.len() / ws[0];
+    let mut weights = Vec::with_capacity(wv.len());
+    let mut weight_scales = Vec::with_capacity(ws[0]);
+    let mut bias = Vec::with_capacity(ws[0]);
+    let mut requant = Vec::with_capacity(ws[0]);
+    let inputs = c.conv_inputs.get(&c.index).filter(|st| st.len == per);
+    let per_group = ws[0] / group;
+    for m in 0..ws[0] {
+        let row = &wv[m * per..][..per];
+        let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
+        let sw = if top > 0.0 { top / 127.0 } else { 1.0 };
+        let scaled: Vec<f64> = row.iter().map(|&x| x as f64 / sw).collect();
+        let (codes, bias_shift) = match inputs {
+            Some(st) => {
+                let gi = m / per_group;
+                let codes = round_weights(&scaled, &st.gram[gi]);
+                // bias correction: keep the expected output what the float weights give
+                let shift: f64 = (0..per)
+                    .map(|i| (row[i] as f64 - sw * codes[i] as f64) * st.mean[gi][i])
+                    .sum();
+                (codes, shift)
+            }
+            None => (
+                scaled
+                    .iter()
+                    .map(|&x| x.round().clamp(-127.0, 127.0) as i32)
+                    .collect(),
+                0.0,
+            ),
+        };
+        weights.extend(codes.iter().map(|&c| c as i8));
+        weight_scales.push(sw);
+        let b_real = b[m] as f64 + bias_shift;
+        bias.push(
+            (b_real / (si * sw))
+                .round()
+                .clamp(i32::MIN as f64, i32::MAX as f64) as i32,
+        );
+        requant.push(c.requant(si * sw / so)?);
+    }
+    let clamp = match activation {
+        None => full,
+        Some(Activation::Relu) => [0.max(full[0]), full[1]],
+        Some(Activation::Clip { min, max }) => {
+            let lo = ((*min as f64 / so).round().max(full[0] as f64)) as i32;
+            let hi = ((*max as f64 / so).round().min(full[1] as f64)) as i32;
+            [lo, hi.max(lo)]
+        }
+    };
+    Ok(QOp::Conv {
+        window: window.clone(),
+        group,
+        weights,
+        weight_shape: ws,
+        weight_scales,
+        bias,
+        requant,
+        clamp,
+    })
 }

@@ -5,8 +5,11 @@ use serde::Serialize;
 
 use super::{channelwise, dims, elements};
 use crate::emit::kernel::KernelCtx;
+use crate::error::Result;
+use crate::ir::{Op, PoolKind};
 use crate::plan::tile::{Geometry, RowMap};
 use crate::quant::qgraph::{QGraph, QLayer, QOp};
+use crate::quant::quantize::NodeCtx;
 
 /// Which window pool.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -72,4 +75,40 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
         }
         _ => {}
     }
+}
+
+/// Quantizes a pool: an average pool's requantization per tap count (the border divisors), a
+/// max pool as it is (input and output share the scale), the global pool's `s_in / (H W s_out)`.
+pub fn quantize(c: &NodeCtx) -> Result<QOp> {
+    let x = c.input(0)?;
+    let (si, so) = (c.scale[x.0], c.out_scale());
+    Ok(match &c.n.op {
+        Op::Pool {
+            kind: PoolKind::Average { count_include_pad },
+            window,
+        } => {
+            let taps = window.kernel[0] * window.kernel[1];
+            let requant = (1..=taps)
+                .map(|n| c.requant(si / (n as f64 * so)))
+                .collect::<Result<Vec<_>>>()?;
+            QOp::AvgPool {
+                window: window.clone(),
+                count_include_pad: *count_include_pad,
+                requant,
+            }
+        }
+        Op::Pool {
+            kind: PoolKind::Max,
+            window,
+        } => QOp::MaxPool {
+            window: window.clone(),
+        },
+        _ => {
+            let s = c.shape(x);
+            QOp::GlobalAvgPool {
+                requant: c.requant(si / ((s[2] * s[3]) as f64 * so))?,
+                clamp: c.full(),
+            }
+        }
+    })
 }

@@ -3,9 +3,12 @@
 
 use super::{channelwise, dims, elements};
 use crate::emit::kernel::KernelCtx;
+use crate::error::Result;
+use crate::ir::{CoordMode, NearestMode, ResizeMode, Tensor};
 use crate::plan::tile::{Geometry, RowMap};
 use crate::quant::interp::resize_taps;
 use crate::quant::qgraph::{QGraph, QLayer, QOp};
+use crate::quant::quantize::NodeCtx;
 
 /// Whether the kernels can resize this layer: H and W only, of a 4-D tensor.
 pub fn check(q: &QGraph, layer: &QLayer) -> Result<(), String> {
@@ -52,4 +55,30 @@ pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer) {
     k.kind = "resize";
     k.taps_y = taps(scales[2], h, oh);
     k.taps_x = taps(scales[3], w, ow);
+}
+
+/// Quantizes a Resize of H and W (same scale in and out): its per-axis scale factors.
+pub fn quantize(
+    c: &NodeCtx,
+    mode: ResizeMode,
+    coord: CoordMode,
+    nearest: NearestMode,
+) -> Result<QOp> {
+    let xs = c.shape(c.input(0)?);
+    let os = c.shape(c.out());
+    if xs[..xs.len() - 2] != os[..os.len() - 2] || xs.len() != 4 {
+        return Err(c.err("only Resize of H and W of a 4-D tensor can be quantized"));
+    }
+    let scales: Vec<f32> = (0..4).map(|a| os[a] as f32 / xs[a] as f32).collect();
+    let given = c
+        .constant(2)
+        .map(Tensor::to_f32_vec)
+        .filter(|s| s.len() == 4)
+        .unwrap_or(scales);
+    Ok(QOp::Resize {
+        mode,
+        coord,
+        nearest,
+        scales: given,
+    })
 }

@@ -13,8 +13,8 @@ use super::calibrate::{ConvInputStats, Method, Stats};
 use super::qgraph::{FORMAT, QGraph, QLayer, QOp, QTensor, QType, TensorId};
 use crate::error::{Error, Result};
 use crate::io::InputNorm;
-use crate::ir::{Activation, Binary, Graph, Node, Op, PoolKind, Tensor, Unary, ValueId};
-use crate::ops::binary;
+use crate::ir::{Activation, Binary, Graph, Node, Op, Tensor, Unary, ValueId};
+use crate::ops;
 
 /// What the quantizer needs besides the graph.
 #[derive(Clone, Debug)]
@@ -292,236 +292,28 @@ pub fn quantize(
         });
     }
     let t = |v: ValueId| tid[v.0].expect("every data input is a tensor");
-    // --- layers --------------------------------------------------------------------------------
+    // --- layers: each family quantizes its own operator ------------------------------------------
     let mut layers = Vec::new();
-    for (node_index, n) in g.nodes.iter().enumerate() {
-        let out = n.outputs[0];
-        let (so, qo) = (scale[out.0], qtype[out.0]);
-        let full = [qo.min(), qo.max()];
-        let x = n
-            .input(0)
-            .ok_or_else(|| node_err(g, n, "input 0 is missing"))?;
-        let si = scale[x.0];
-        let rq = |r: f64| Requant::from_real(r).map_err(|m| node_err(g, n, m));
-        let mut swapped = false;
-        let op = match &n.op {
-            Op::Conv {
-                window,
-                group,
-                activation,
-            } => {
-                let w = n
-                    .input(1)
-                    .and_then(|v| g.constant(v))
-                    .ok_or_else(|| node_err(g, n, "weights must be constant"))?;
-                let ws: [usize; 4] = w
-                    .shape
-                    .clone()
-                    .try_into()
-                    .map_err(|_| node_err(g, n, "weights must be 4-D"))?;
-                let b = n
-                    .input(2)
-                    .and_then(|v| g.constant(v))
-                    .map(Tensor::to_f32_vec)
-                    .unwrap_or_else(|| vec![0.0; ws[0]]);
-                let wv = w.to_f32_vec();
-                let per = wv.len() / ws[0];
-                let mut weights = Vec::with_capacity(wv.len());
-                let mut weight_scales = Vec::with_capacity(ws[0]);
-                let mut bias = Vec::with_capacity(ws[0]);
-                let mut requant = Vec::with_capacity(ws[0]);
-                let inputs = conv_inputs.get(&node_index).filter(|st| st.len == per);
-                let per_group = ws[0] / group;
-                for m in 0..ws[0] {
-                    let row = &wv[m * per..][..per];
-                    let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
-                    let sw = if top > 0.0 { top / 127.0 } else { 1.0 };
-                    let scaled: Vec<f64> = row.iter().map(|&x| x as f64 / sw).collect();
-                    let (codes, bias_shift) = match inputs {
-                        Some(st) => {
-                            let gi = m / per_group;
-                            let codes = round_weights(&scaled, &st.gram[gi]);
-                            // bias correction: keep the expected output what the float weights give
-                            let shift: f64 = (0..per)
-                                .map(|i| (row[i] as f64 - sw * codes[i] as f64) * st.mean[gi][i])
-                                .sum();
-                            (codes, shift)
-                        }
-                        None => (
-                            scaled
-                                .iter()
-                                .map(|&x| x.round().clamp(-127.0, 127.0) as i32)
-                                .collect(),
-                            0.0,
-                        ),
-                    };
-                    weights.extend(codes.iter().map(|&c| c as i8));
-                    weight_scales.push(sw);
-                    let b_real = b[m] as f64 + bias_shift;
-                    bias.push(
-                        (b_real / (si * sw))
-                            .round()
-                            .clamp(i32::MIN as f64, i32::MAX as f64) as i32,
-                    );
-                    requant.push(rq(si * sw / so)?);
-                }
-                let clamp = match activation {
-                    None => full,
-                    Some(Activation::Relu) => [0.max(full[0]), full[1]],
-                    Some(Activation::Clip { min, max }) => {
-                        let lo = ((*min as f64 / so).round().max(full[0] as f64)) as i32;
-                        let hi = ((*max as f64 / so).round().min(full[1] as f64)) as i32;
-                        [lo, hi.max(lo)]
-                    }
-                };
-                QOp::Conv {
-                    window: window.clone(),
-                    group: *group,
-                    weights,
-                    weight_shape: ws,
-                    weight_scales,
-                    bias,
-                    requant,
-                    clamp,
-                }
-            }
-            Op::Pool {
-                kind: PoolKind::Average { count_include_pad },
-                window,
-            } => {
-                let taps = window.kernel[0] * window.kernel[1];
-                let requant = (1..=taps)
-                    .map(|c| rq(si / (c as f64 * so)))
-                    .collect::<Result<Vec<_>>>()?;
-                QOp::AvgPool {
-                    window: window.clone(),
-                    count_include_pad: *count_include_pad,
-                    requant,
-                }
-            }
-            Op::Pool {
-                kind: PoolKind::Max,
-                window,
-            } => QOp::MaxPool {
-                window: window.clone(),
-            },
-            Op::GlobalAvgPool { .. } => {
-                let s = &g.value(x).shape;
-                QOp::GlobalAvgPool {
-                    requant: rq(si / ((s[2] * s[3]) as f64 * so))?,
-                    clamp: full,
-                }
-            }
-            Op::Unary(Unary::Relu) => QOp::Clamp {
-                clamp: [0, full[1]],
-            },
-            Op::Clip => {
-                let bound = |i: usize, d: f32| {
-                    n.input(i)
-                        .and_then(|v| g.constant(v))
-                        .and_then(|t| t.to_f32_vec().first().copied())
-                        .unwrap_or(d)
-                };
-                let lo = (bound(1, f32::MIN) as f64 / so).round().max(full[0] as f64) as i32;
-                let hi = (bound(2, f32::MAX) as f64 / so).round().min(full[1] as f64) as i32;
-                QOp::Clamp {
-                    clamp: [lo, hi.max(lo)],
-                }
-            }
-            Op::Unary(u) => {
-                let qi = qtype[x.0];
-                if qi == QType::I16 {
-                    return Err(node_err(
-                        g,
-                        n,
-                        "a table-driven activation needs an 8-bit input; remove its input from --int16",
-                    ));
-                }
-                let table = (qi.min()..=qi.max())
-                    .map(|code| {
-                        let y = crate::interp::unary_f32(u, (code as f64 * si) as f32) as f64;
-                        (y / so).round().clamp(full[0] as f64, full[1] as f64) as i32
-                    })
-                    .collect();
-                QOp::Lut {
-                    op: n.op.name().to_string(),
-                    table,
-                }
-            }
-            Op::Binary(b) => {
-                let y = n
-                    .input(1)
-                    .ok_or_else(|| node_err(g, n, "input 1 is missing"))?;
-                let op = match b {
-                    Binary::Mul => binary::BinaryOp::Mul,
-                    Binary::Add | Binary::Sub => binary::BinaryOp::Add,
-                    Binary::Div => return Err(node_err(g, n, "nfc cannot quantize Div yet")),
-                };
-                let sign = if *b == Binary::Sub { -1.0 } else { 1.0 };
-                let (sx, sy) = (scale[x.0], scale[y.0]);
-                let operand = |v: ValueId| (&g.value(v).shape[..], g.constant(v).is_some());
-                swapped = binary::canonical_order(operand(x), operand(y), &g.value(out).shape);
-                let (scales, signs) = if swapped {
-                    ((sy, sx, so), (sign, 1.0))
-                } else {
-                    ((sx, sy, so), (1.0, sign))
-                };
-                binary::quantize(op, scales, signs, full).map_err(|m| node_err(g, n, m))?
-            }
-            Op::Concat { axis } => QOp::Concat {
-                axis: crate::ir::shape::normalize_axis(*axis, g.value(x).shape.len())
-                    .map_err(|m| node_err(g, n, m))?,
-            },
-            Op::Reshape { .. } => QOp::Reshape,
-            Op::Resize {
-                mode,
-                coord,
-                nearest,
-            } => {
-                let xs = &g.value(x).shape;
-                let os = &g.value(out).shape;
-                if xs[..xs.len() - 2] != os[..os.len() - 2] || xs.len() != 4 {
-                    return Err(node_err(
-                        g,
-                        n,
-                        "only Resize of H and W of a 4-D tensor can be quantized",
-                    ));
-                }
-                let scales: Vec<f32> = (0..4).map(|a| os[a] as f32 / xs[a] as f32).collect();
-                let given = n
-                    .input(2)
-                    .and_then(|v| g.constant(v))
-                    .map(Tensor::to_f32_vec)
-                    .filter(|s| s.len() == 4)
-                    .unwrap_or(scales);
-                QOp::Resize {
-                    mode: *mode,
-                    coord: *coord,
-                    nearest: *nearest,
-                    scales: given,
-                }
-            }
-            other => {
-                return Err(node_err(
-                    g,
-                    n,
-                    format!(
-                        "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, Add, Sub, Mul, Concat, Resize, Reshape)",
-                        other.name()
-                    ),
-                ));
-            }
+    for (index, n) in g.nodes.iter().enumerate() {
+        let c = NodeCtx {
+            g,
+            n,
+            index,
+            scale: &scale,
+            qtype: &qtype,
+            conv_inputs,
         };
+        let (op, swapped) = quantize_node(&c)?;
         let mut inputs: Vec<TensorId> = data_inputs(n).into_iter().map(t).collect();
         if swapped {
-            // canonical operand order: the operand with the output's shape first
+            // canonical operand order (ops::binary::canonical_order)
             inputs.reverse();
         }
         layers.push(QLayer {
             name: n.name.clone(),
             op,
             inputs,
-            output: t(out),
+            output: t(n.outputs[0]),
         });
     }
     let q = QGraph {
@@ -535,6 +327,101 @@ pub fn quantize(
         layers,
     };
     Ok((q, warnings))
+}
+
+/// What quantizing one node needs: the graph, the node, every value's scale and code type, and
+/// the calibration statistics of convolution inputs (for data-aware weight rounding).
+pub struct NodeCtx<'a> {
+    /// the float graph
+    pub g: &'a Graph,
+    /// the node
+    pub n: &'a Node,
+    /// its index in `g.nodes`
+    pub index: usize,
+    /// every value's scale
+    pub scale: &'a [f64],
+    /// every value's code type
+    pub qtype: &'a [QType],
+    /// patch statistics of convolution inputs, by node index
+    pub conv_inputs: &'a BTreeMap<usize, ConvInputStats>,
+}
+
+impl NodeCtx<'_> {
+    /// An error naming the node.
+    pub fn err(&self, msg: impl Into<String>) -> Error {
+        node_err(self.g, self.n, msg)
+    }
+
+    /// Input `i`, or an error naming it.
+    pub fn input(&self, i: usize) -> Result<ValueId> {
+        self.n
+            .input(i)
+            .ok_or_else(|| self.err(format!("input {i} is missing")))
+    }
+
+    /// Input `i` when it is a constant.
+    pub fn constant(&self, i: usize) -> Option<&Tensor> {
+        self.n.input(i).and_then(|v| self.g.constant(v))
+    }
+
+    /// The output value.
+    pub fn out(&self) -> ValueId {
+        self.n.outputs[0]
+    }
+
+    /// The output's scale.
+    pub fn out_scale(&self) -> f64 {
+        self.scale[self.out().0]
+    }
+
+    /// The output type's full code range.
+    pub fn full(&self) -> [i32; 2] {
+        let q = self.qtype[self.out().0];
+        [q.min(), q.max()]
+    }
+
+    /// The requantization of real factor `r`, or an error naming the node.
+    pub fn requant(&self, r: f64) -> Result<Requant> {
+        Requant::from_real(r).map_err(|m| self.err(m))
+    }
+
+    /// The shape of value `v`.
+    pub fn shape(&self, v: ValueId) -> &[usize] {
+        &self.g.value(v).shape
+    }
+}
+
+/// The quantized operator of one node, and whether its two operands were swapped into canonical
+/// order; each family's module quantizes its own operators.
+fn quantize_node(c: &NodeCtx) -> Result<(QOp, bool)> {
+    let x = c.input(0)?;
+    let op = match &c.n.op {
+        Op::Conv {
+            window,
+            group,
+            activation,
+        } => ops::conv::quantize(c, window, *group, activation.as_ref())?,
+        Op::Pool { .. } | Op::GlobalAvgPool { .. } => ops::pool::quantize(c)?,
+        Op::Unary(_) | Op::Clip => ops::unary::quantize(c)?,
+        Op::Binary(b) => return ops::binary::quantize_node(c, *b),
+        Op::Concat { axis } => QOp::Concat {
+            axis: crate::ir::shape::normalize_axis(*axis, c.shape(x).len())
+                .map_err(|m| c.err(m))?,
+        },
+        Op::Reshape { .. } => QOp::Reshape,
+        Op::Resize {
+            mode,
+            coord,
+            nearest,
+        } => ops::resize::quantize(c, *mode, *coord, *nearest)?,
+        other => {
+            return Err(c.err(format!(
+                "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, Add, Sub, Mul, Concat, Resize, Reshape)",
+                other.name()
+            )));
+        }
+    };
+    Ok((op, false))
 }
 
 /// Codes of a float tensor: clamp(round(x / scale)) to the type's range.
