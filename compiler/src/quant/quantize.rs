@@ -153,144 +153,11 @@ pub fn quantize(
     opts: &QuantOptions,
 ) -> Result<(QGraph, Warnings)> {
     let mut warnings = Vec::new();
-    // --- which values become quantized tensors -----------------------------------------------
-    let mut is_tensor = vec![false; g.values.len()];
-    for &i in g.inputs.iter().chain(&g.outputs) {
-        is_tensor[i.0] = true;
-    }
-    for n in &g.nodes {
-        for v in data_inputs(n).into_iter().chain(n.outputs.iter().copied()) {
-            is_tensor[v.0] = true;
-        }
-    }
-    // --- non-negativity by construction --------------------------------------------------------
-    let mut nonneg = vec![false; g.values.len()];
-    for &i in &g.inputs {
-        nonneg[i.0] = opts
-            .input_norm
-            .is_some_and(|n| n.mean == 0.0 && n.scale > 0.0);
-    }
-    for v in 0..g.values.len() {
-        if let Some(t) = g.values[v].constant.as_ref() {
-            nonneg[v] = t.to_f32_vec().iter().all(|&x| x >= 0.0);
-        }
-    }
-    for n in &g.nodes {
-        let nn = non_negative(g, n, &nonneg);
-        for o in &n.outputs {
-            nonneg[o.0] = nn;
-        }
-    }
-    // --- tie groups --------------------------------------------------------------------------
-    let mut uf = tie_union_find(g);
-    // fixed scales: inputs under --input-norm with an integer mean of 0 or 128, Sigmoid outputs
-    let mut fixed: BTreeMap<usize, (f64, QType, String)> = BTreeMap::new();
-    for &i in &g.inputs {
-        if let Some(norm) = opts.input_norm {
-            let qtype = match norm.mean {
-                0.0 => Some(QType::U8),
-                128.0 => Some(QType::I8),
-                _ => None,
-            };
-            match qtype {
-                Some(q) if norm.scale > 0.0 => {
-                    fixed.insert(i.0, (1.0 / norm.scale as f64, q, format!("input '{}'", g.value(i).name)));
-                }
-                _ => warnings.push(format!(
-                    "--input-norm {},{}: the camera bytes cannot feed input '{}' directly (use a mean of 0 or 128 and a positive scale); it is quantized from calibration instead",
-                    norm.mean,
-                    norm.scale,
-                    g.value(i).name
-                )),
-            }
-        }
-    }
-    for n in &g.nodes {
-        if n.op == Op::Unary(Unary::Sigmoid) {
-            fixed.insert(
-                n.outputs[0].0,
-                (1.0 / 255.0, QType::U8, format!("Sigmoid '{}'", n.name)),
-            );
-        }
-    }
-    // --- group types and scales ----------------------------------------------------------------
-    let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
-    for v in 0..g.values.len() {
-        if is_tensor[v] {
-            groups.entry(uf.find(v)).or_default().push(v);
-        }
-    }
-    let mut scale = vec![0f64; g.values.len()];
-    let mut qtype = vec![QType::I8; g.values.len()];
-    for members in groups.values() {
-        let fixed_here: Vec<&(f64, QType, String)> =
-            members.iter().filter_map(|m| fixed.get(m)).collect();
-        let (s, q) = if let Some(&&(s, q, ref what)) = fixed_here.first() {
-            if let Some(other) = fixed_here.iter().find(|f| f.0 != s || f.1 != q) {
-                return Err(Error::Usage(format!(
-                    "{}: {what} and {} must share one scale (they meet in a Concat or similar) but have different fixed scales",
-                    g.source, other.2
-                )));
-            }
-            (s, q)
-        } else {
-            let q = if members
-                .iter()
-                .any(|&m| opts.int16.contains(&g.values[m].name))
-            {
-                QType::I16
-            } else if members.iter().all(|&m| nonneg[m]) {
-                QType::U8
-            } else {
-                QType::I8
-            };
-            let mut range = 0f32;
-            for &m in members {
-                let r = match (&g.values[m].constant, &stats[m]) {
-                    (Some(t), _) => t.to_f32_vec().iter().fold(0f32, |a, &x| a.max(x.abs())),
-                    // int16 has levels to spare: clipping would only add error
-                    (None, Some(st)) if q == QType::I16 => st.range(Method::MinMax, q.levels()),
-                    (None, Some(st)) => st.range(opts.method, q.levels()),
-                    (None, None) => 0.0,
-                };
-                range = range.max(r);
-            }
-            if range == 0.0 || !range.is_finite() {
-                let names: Vec<&str> = members.iter().map(|&m| g.values[m].name.as_str()).collect();
-                warnings.push(format!(
-                    "tensor '{}' is constant zero over the calibration set; it gets the range 1.0 (check the samples)",
-                    names.join("', '")
-                ));
-                range = 1.0;
-            }
-            (range as f64 / q.levels(), q)
-        };
-        for &m in members {
-            scale[m] = s;
-            qtype[m] = q;
-        }
-    }
-    // --- tensors ------------------------------------------------------------------------------
-    let mut tid: Vec<Option<TensorId>> = vec![None; g.values.len()];
-    let mut tensors = Vec::new();
-    for v in 0..g.values.len() {
-        if !is_tensor[v] {
-            continue;
-        }
-        let val = &g.values[v];
-        let data = val
-            .constant
-            .as_ref()
-            .map(|t| quantize_values(t, scale[v], qtype[v]));
-        tid[v] = Some(tensors.len());
-        tensors.push(QTensor {
-            name: val.name.clone(),
-            shape: val.shape.clone(),
-            qtype: qtype[v],
-            scale: scale[v],
-            data,
-        });
-    }
+    let is_tensor = tensor_values(g);
+    let nonneg = non_negativity(g, opts);
+    let fixed = fixed_scales(g, opts, &mut warnings);
+    let (scale, qtype) = group_scales(g, stats, opts, &is_tensor, &nonneg, &fixed, &mut warnings)?;
+    let (tensors, tid) = quantized_tensors(g, &is_tensor, &scale, &qtype);
     let t = |v: ValueId| tid[v.0].expect("every data input is a tensor");
     // --- layers: each family quantizes its own operator ------------------------------------------
     let mut layers = Vec::new();
@@ -389,6 +256,184 @@ impl NodeCtx<'_> {
     pub fn shape(&self, v: ValueId) -> &[usize] {
         &self.g.value(v).shape
     }
+}
+
+/// Which values become quantized tensors: graph inputs and outputs, and every node's data inputs
+/// and outputs (weights and biases are folded into their layers instead).
+fn tensor_values(g: &Graph) -> Vec<bool> {
+    let mut is_tensor = vec![false; g.values.len()];
+    for &i in g.inputs.iter().chain(&g.outputs) {
+        is_tensor[i.0] = true;
+    }
+    for n in &g.nodes {
+        for v in data_inputs(n).into_iter().chain(n.outputs.iter().copied()) {
+            is_tensor[v.0] = true;
+        }
+    }
+    is_tensor
+}
+
+/// Which values are non-negative by construction (so they can be uint8): inputs under a
+/// non-negative normalisation, non-negative constants, and what `non_negative` propagates.
+fn non_negativity(g: &Graph, opts: &QuantOptions) -> Vec<bool> {
+    let mut nonneg = vec![false; g.values.len()];
+    for &i in &g.inputs {
+        nonneg[i.0] = opts
+            .input_norm
+            .is_some_and(|n| n.mean == 0.0 && n.scale > 0.0);
+    }
+    for v in 0..g.values.len() {
+        if let Some(t) = g.values[v].constant.as_ref() {
+            nonneg[v] = t.to_f32_vec().iter().all(|&x| x >= 0.0);
+        }
+    }
+    for n in &g.nodes {
+        let nn = non_negative(g, n, &nonneg);
+        for o in &n.outputs {
+            nonneg[o.0] = nn;
+        }
+    }
+    nonneg
+}
+
+/// A scale and type fixed by construction, with what fixed it (for the error when two meet).
+type Fixed = BTreeMap<usize, (f64, QType, String)>;
+
+/// Scales fixed by construction: inputs under --input-norm with an integer mean of 0 or 128 (the
+/// camera bytes are the codes), Sigmoid outputs (1/255, uint8).
+fn fixed_scales(g: &Graph, opts: &QuantOptions, warnings: &mut Warnings) -> Fixed {
+    let mut fixed = Fixed::new();
+    for &i in &g.inputs {
+        if let Some(norm) = opts.input_norm {
+            let qtype = match norm.mean {
+                0.0 => Some(QType::U8),
+                128.0 => Some(QType::I8),
+                _ => None,
+            };
+            match qtype {
+                Some(q) if norm.scale > 0.0 => {
+                    fixed.insert(i.0, (1.0 / norm.scale as f64, q, format!("input '{}'", g.value(i).name)));
+                }
+                _ => warnings.push(format!(
+                    "--input-norm {},{}: the camera bytes cannot feed input '{}' directly (use a mean of 0 or 128 and a positive scale); it is quantized from calibration instead",
+                    norm.mean,
+                    norm.scale,
+                    g.value(i).name
+                )),
+            }
+        }
+    }
+    for n in &g.nodes {
+        if n.op == Op::Unary(Unary::Sigmoid) {
+            fixed.insert(
+                n.outputs[0].0,
+                (1.0 / 255.0, QType::U8, format!("Sigmoid '{}'", n.name)),
+            );
+        }
+    }
+    fixed
+}
+
+/// Every value's scale and code type, one per tie group: a fixed scale where a member has one,
+/// else int16 where asked for, uint8 where every member is non-negative, int8 otherwise, with the
+/// largest of the members' calibrated ranges.
+fn group_scales(
+    g: &Graph,
+    stats: &[Option<Stats>],
+    opts: &QuantOptions,
+    is_tensor: &[bool],
+    nonneg: &[bool],
+    fixed: &Fixed,
+    warnings: &mut Warnings,
+) -> Result<(Vec<f64>, Vec<QType>)> {
+    let mut uf = tie_union_find(g);
+    let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for v in 0..g.values.len() {
+        if is_tensor[v] {
+            groups.entry(uf.find(v)).or_default().push(v);
+        }
+    }
+    let mut scale = vec![0f64; g.values.len()];
+    let mut qtype = vec![QType::I8; g.values.len()];
+    for members in groups.values() {
+        let fixed_here: Vec<&(f64, QType, String)> =
+            members.iter().filter_map(|m| fixed.get(m)).collect();
+        let (s, q) = if let Some(&&(s, q, ref what)) = fixed_here.first() {
+            if let Some(other) = fixed_here.iter().find(|f| f.0 != s || f.1 != q) {
+                return Err(Error::Usage(format!(
+                    "{}: {what} and {} must share one scale (they meet in a Concat or similar) but have different fixed scales",
+                    g.source, other.2
+                )));
+            }
+            (s, q)
+        } else {
+            let q = if members
+                .iter()
+                .any(|&m| opts.int16.contains(&g.values[m].name))
+            {
+                QType::I16
+            } else if members.iter().all(|&m| nonneg[m]) {
+                QType::U8
+            } else {
+                QType::I8
+            };
+            let mut range = 0f32;
+            for &m in members {
+                let r = match (&g.values[m].constant, &stats[m]) {
+                    (Some(t), _) => t.to_f32_vec().iter().fold(0f32, |a, &x| a.max(x.abs())),
+                    // int16 has levels to spare: clipping would only add error
+                    (None, Some(st)) if q == QType::I16 => st.range(Method::MinMax, q.levels()),
+                    (None, Some(st)) => st.range(opts.method, q.levels()),
+                    (None, None) => 0.0,
+                };
+                range = range.max(r);
+            }
+            if range == 0.0 || !range.is_finite() {
+                let names: Vec<&str> = members.iter().map(|&m| g.values[m].name.as_str()).collect();
+                warnings.push(format!(
+                    "tensor '{}' is constant zero over the calibration set; it gets the range 1.0 (check the samples)",
+                    names.join("', '")
+                ));
+                range = 1.0;
+            }
+            (range as f64 / q.levels(), q)
+        };
+        for &m in members {
+            scale[m] = s;
+            qtype[m] = q;
+        }
+    }
+    Ok((scale, qtype))
+}
+
+/// The quantized tensors (constants' codes at their scale), and each value's tensor id.
+fn quantized_tensors(
+    g: &Graph,
+    is_tensor: &[bool],
+    scale: &[f64],
+    qtype: &[QType],
+) -> (Vec<QTensor>, Vec<Option<TensorId>>) {
+    let mut tid: Vec<Option<TensorId>> = vec![None; g.values.len()];
+    let mut tensors = Vec::new();
+    for v in 0..g.values.len() {
+        if !is_tensor[v] {
+            continue;
+        }
+        let val = &g.values[v];
+        let data = val
+            .constant
+            .as_ref()
+            .map(|t| quantize_values(t, scale[v], qtype[v]));
+        tid[v] = Some(tensors.len());
+        tensors.push(QTensor {
+            name: val.name.clone(),
+            shape: val.shape.clone(),
+            qtype: qtype[v],
+            scale: scale[v],
+            data,
+        });
+    }
+    (tensors, tid)
 }
 
 /// The quantized operator of one node, and whether its two operands were swapped into canonical
