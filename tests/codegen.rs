@@ -537,6 +537,13 @@ fn a_wrong_kernel_is_caught() {
     let (w, inputs) = small_block();
     let dir = write_case("mutant", &w, &inputs);
     let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    // the SQNR verify prints for a sample is that of the C's output, not the interpreter's
+    let sqnr_of = |out: &str, sample: &str| -> Option<String> {
+        let line = out.lines().find(|l| l.starts_with(sample))?;
+        let at = line.find("SQNR ")?;
+        Some(line[at..].split(" dB").next()?.to_string())
+    };
+    let (_, exact) = verify(&build, &dir.join("samples"), &[]);
     let k = build.join("runtime/nfc_kernels.h");
     let src = std::fs::read_to_string(&k).unwrap();
     // the rounding term of the requantization the int8 kernels use (shift > 32), one bit off
@@ -549,6 +556,10 @@ fn a_wrong_kernel_is_caught() {
         out.contains("DIFFERS") && out.contains("first differing layer"),
         "{out}"
     );
+    let s0 = out.lines().find(|l| l.starts_with("s0")).unwrap_or("");
+    if s0.contains("output 'y' differs") {
+        assert_ne!(sqnr_of(&out, "s0"), sqnr_of(&exact, "s0"), "{exact}\n{out}");
+    }
 }
 
 /// The GAP8 backend and the generated sources compile against a stub pmsis.h with the host gcc,

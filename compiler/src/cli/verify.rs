@@ -151,28 +151,207 @@ fn first_difference(got: &[i32], want: &[i32]) -> Option<(usize, i32, i32)> {
         .map(|i| (i, got[i], want[i]))
 }
 
-/// Runs the verify command.
+/// The built programs of one backend and where they run.
+struct Programs<'a> {
+    /// the build directory as given (for messages)
+    build: &'a Path,
+    /// the build directory, absolute
+    run_dir: std::path::PathBuf,
+    /// `host` or `rv32`
+    folder: &'static str,
+    /// the program for the outputs
+    program: &'static str,
+    /// the program that dumps intermediate tensors
+    debug_program: &'static str,
+    /// the rv32 backend (instruction profile, qemu time-outs)
+    rv32: bool,
+}
+
+impl Programs<'_> {
+    /// Builds the programs `a` asks for.
+    fn build<'a>(a: &VerifyArgs<'a>) -> anyhow::Result<Programs<'a>> {
+        let (folder, program, debug_program) = match a.backend {
+            Backend::Host => {
+                make(a.build, "host", &a.cc, a.extra_cflags)?;
+                if a.layers {
+                    make(a.build, "host-debug", &a.cc, a.extra_cflags)?;
+                }
+                ("host", "run", "run-debug")
+            }
+            Backend::Rv32 => {
+                check_rv32_tools()?;
+                make(a.build, "rv32", &a.cc, a.extra_cflags)?;
+                // one program for both; the dumps get a run of their own so that their file
+                // writes stay out of the measured instructions
+                ("rv32", "run", "run")
+            }
+        };
+        Ok(Programs {
+            build: a.build,
+            run_dir: std::fs::canonicalize(a.build)?,
+            folder,
+            program,
+            debug_program,
+            rv32: a.backend == Backend::Rv32,
+        })
+    }
+
+    /// Runs `program` on sample `dir`, writing raw output codes to `out`; the program's output
+    /// and why it failed when it does.
+    fn run(&self, program: &str, dir: &Path, out: &Path, extra: &[&str]) -> anyhow::Result<()> {
+        let folder = self.folder;
+        let o = Command::new(self.run_dir.join(folder).join(program))
+            .arg(dir)
+            .arg(out)
+            .arg("--raw")
+            .args(extra)
+            .output()
+            .with_context(|| format!("running {}/{folder}/{program}", self.build.display()))?;
+        if !o.status.success() {
+            let why = match (self.rv32, o.status.code()) {
+                (true, Some(124)) => " (timed out: NFC_RV32_TIMEOUT, default 600 s)".to_string(),
+                (_, Some(c)) => format!(" (exit status {c})"),
+                (_, None) => " (killed by a signal)".to_string(),
+            };
+            bail!(
+                "{}/{folder}/{program} failed on {}{why}:\n{}{}",
+                self.build.display(),
+                dir.display(),
+                String::from_utf8_lossy(&o.stdout),
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Compares the program's output codes (in `out`) with the interpreter's `want`; the C's codes
+/// and what differs, if anything.
+fn compare_outputs(
+    q: &QGraph,
+    out: &Path,
+    want: &[Vec<i32>],
+) -> anyhow::Result<(Vec<Vec<i32>>, Option<String>)> {
+    let mut got_all = Vec::new();
+    let mut line = String::new();
+    for (k, &o) in q.outputs.iter().enumerate() {
+        let path = if q.outputs.len() == 1 {
+            out.to_path_buf()
+        } else {
+            out.join(format!("{}.npy", crate::emit::c_ident(&q.tensors[o].name)))
+        };
+        let got = read_codes(&path)?;
+        if let Some((i, g, w)) = first_difference(&got, &want[k]) {
+            line.push_str(&format!(
+                " output '{}' differs at index {i}: C {g}, interpreter {w};",
+                q.tensors[o].name
+            ));
+        }
+        got_all.push(got);
+    }
+    Ok((got_all, (!line.is_empty()).then_some(line)))
+}
+
+/// Compares every intermediate tensor the debug program dumped into `dump` with the
+/// interpreter's (`observed`, by tensor id); whether all agree, and the line saying so or naming
+/// the first layer that differs.
+fn compare_layers(
+    q: &QGraph,
+    dump: &Path,
+    observed: &[Option<Vec<i32>>],
+) -> anyhow::Result<(bool, String)> {
+    let (mut compared, mut first_bad) = (0, None);
+    for (li, l) in q.layers.iter().enumerate() {
+        let f = dump.join(format!("{}.bin", l.output));
+        if !f.is_file() {
+            continue;
+        }
+        compared += 1;
+        let got = read_dump(&f, q.tensors[l.output].qtype)?;
+        let want = observed[l.output].as_deref().unwrap_or(&[]);
+        if first_bad.is_none()
+            && let Some(d) = first_difference(&got, want)
+        {
+            first_bad = Some((li, d));
+        }
+    }
+    Ok(match first_bad {
+        Some((li, (i, g, w))) => (
+            false,
+            format!(
+                " first differing layer {li} '{}' ({}) at index {i}: C {g}, interpreter {w};",
+                q.layers[li].name,
+                q.layers[li].op.name()
+            ),
+        ),
+        None => (true, format!(" {compared} intermediate tensors exact;")),
+    })
+}
+
+/// Accuracy of one sample against the float model: SQNR and, with ground truth, EPE.
+#[derive(Default)]
+struct Accuracy {
+    sqnr: Vec<f64>,
+    epe_float: Vec<f64>,
+    epe_quant: Vec<f64>,
+}
+
+impl Accuracy {
+    /// Adds the figures of `codes` (what the C produced for output 0) on sample `dir` with float
+    /// inputs `tensors`; the text for the sample's line.
+    fn add(
+        &mut self,
+        g: &crate::ir::Graph,
+        q: &QGraph,
+        tensors: &[crate::ir::Tensor],
+        codes: &[i32],
+        dir: &Path,
+    ) -> anyhow::Result<String> {
+        let f = crate::interp::run(g, tensors)?;
+        let deq = interp::dequantize(q, q.outputs[0], codes);
+        let mut acc = crate::quant::report::ErrorAcc::default();
+        acc.add(&f[0].to_f32_vec(), &deq.to_f32_vec());
+        let s = acc.sqnr();
+        self.sqnr.push(s);
+        let mut figures = format!(" SQNR {s:.2} dB vs float;");
+        let gt = dir.join("flow_gt.flo");
+        if gt.is_file() && deq.shape.len() == 4 && deq.shape[1] == 2 {
+            use crate::report::flow;
+            let truth = flow::read_flo(&gt)?;
+            let ef = flow::epe(&flow::to_pixels(&f[0], truth.width, truth.height)?, &truth)?;
+            let eq = flow::epe(&flow::to_pixels(&deq, truth.width, truth.height)?, &truth)?;
+            self.epe_float.push(ef);
+            self.epe_quant.push(eq);
+            figures.push_str(&format!(" EPE {eq:.3} px (float {ef:.3} px);"));
+        }
+        Ok(figures)
+    }
+
+    /// The closing line: mean SQNR and EPE.
+    fn summary(&self) -> String {
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let mut s = format!(
+            "mean SQNR {:.2} dB against the float model",
+            mean(&self.sqnr)
+        );
+        if !self.epe_quant.is_empty() {
+            s.push_str(&format!(
+                ", mean EPE {:.3} px (float model {:.3} px)",
+                mean(&self.epe_quant),
+                mean(&self.epe_float)
+            ));
+        }
+        s
+    }
+}
+
+/// Runs the verify command: builds the programs, then per sample runs the program and the integer
+/// interpreter and compares them (every output; with `--layers` every dumped tensor), and reports
+/// the accuracy of what the C produced against the float model.
 pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     let q = QGraph::load(&super::compile::build_model_file(a.build))?;
     let name = network_name(a.build)?;
-    // the program for the outputs, and the one that dumps intermediate tensors
-    let (folder, program, debug_program) = match a.backend {
-        Backend::Host => {
-            make(a.build, "host", &a.cc, a.extra_cflags)?;
-            if a.layers {
-                make(a.build, "host-debug", &a.cc, a.extra_cflags)?;
-            }
-            ("host", "run", "run-debug")
-        }
-        Backend::Rv32 => {
-            check_rv32_tools()?;
-            make(a.build, "rv32", &a.cc, a.extra_cflags)?;
-            // one program for both; the dumps get a run of their own so that their file
-            // writes stay out of the measured instructions
-            ("rv32", "run", "run")
-        }
-    };
-    let rv32 = a.backend == Backend::Rv32;
+    let programs = Programs::build(a)?;
     let norm = q.input_norm.unwrap_or_default();
     let names: Vec<String> = q
         .inputs
@@ -191,7 +370,6 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         .flatten();
     let work = std::env::temp_dir().join(format!("nfc-verify-{}", std::process::id()));
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    let run_dir = std::fs::canonicalize(a.build)?;
     match a.backend {
         Backend::Host => println!(
             "verify {} ({name}): host build with {} -std=c99 -Wall -Wextra -Werror -O2 {}; {} samples",
@@ -209,7 +387,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     }
     let mut failures = 0;
     let mut profiles: Vec<(String, crate::report::rv32::Profile)> = Vec::new();
-    let (mut sq, mut epe_f, mut epe_q) = (Vec::new(), Vec::new(), Vec::new());
+    let mut accuracy = Accuracy::default();
     for dir in &samples {
         let label = dir
             .file_name()
@@ -220,11 +398,8 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             .zip(&names)
             .map(|(&i, n)| io::read_input(&io::sample_file(dir, n)?, &q.tensors[i].shape, norm))
             .collect::<crate::Result<Vec<_>>>()?;
-        let codes = q
-            .inputs
-            .iter()
-            .enumerate()
-            .map(|(k, _)| interp::quantize_input(&q, k, &tensors[k]))
+        let codes = (0..q.inputs.len())
+            .map(|k| interp::quantize_input(&q, k, &tensors[k]))
             .collect::<crate::Result<Vec<_>>>()?;
         let mut observed: Vec<Option<Vec<i32>>> = vec![None; q.tensors.len()];
         let want = interp::run_codes(&q, codes, |t, y| observed[t] = Some(y.to_vec()))?;
@@ -236,116 +411,35 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         if q.outputs.len() > 1 {
             std::fs::create_dir_all(&out)?;
         }
-        let run = |program: &str, extra: &[&str]| -> anyhow::Result<()> {
-            let o = Command::new(run_dir.join(folder).join(program))
-                .arg(dir)
-                .arg(&out)
-                .arg("--raw")
-                .args(extra)
-                .output()
-                .with_context(|| format!("running {}/{folder}/{program}", a.build.display()))?;
-            if !o.status.success() {
-                let why = match (rv32, o.status.code()) {
-                    (true, Some(124)) => {
-                        " (timed out: NFC_RV32_TIMEOUT, default 600 s)".to_string()
-                    }
-                    (_, Some(c)) => format!(" (exit status {c})"),
-                    (_, None) => " (killed by a signal)".to_string(),
-                };
-                bail!(
-                    "{}/{folder}/{program} failed on {}{why}:\n{}{}",
-                    a.build.display(),
-                    dir.display(),
-                    String::from_utf8_lossy(&o.stdout),
-                    String::from_utf8_lossy(&o.stderr)
-                );
-            }
-            Ok(())
-        };
         let profile_file = work.join("profile.txt");
-        if rv32 {
-            run(program, &["--profile", &profile_file.to_string_lossy()])?;
+        if programs.rv32 {
+            let profile = profile_file.to_string_lossy();
+            programs.run(programs.program, dir, &out, &["--profile", &profile])?;
         } else {
-            run(program, &[])?;
+            programs.run(programs.program, dir, &out, &[])?;
         }
-        let mut exact = true;
-        let mut line = String::new();
-        for (k, &o) in q.outputs.iter().enumerate() {
-            let path = if q.outputs.len() == 1 {
-                out.clone()
-            } else {
-                out.join(format!("{}.npy", crate::emit::c_ident(&q.tensors[o].name)))
-            };
-            let got = read_codes(&path)?;
-            if let Some((i, g, w)) = first_difference(&got, &want[k]) {
-                exact = false;
-                line.push_str(&format!(
-                    " output '{}' differs at index {i}: C {g}, interpreter {w};",
-                    q.tensors[o].name
-                ));
-            }
-        }
+        let (got, differs) = compare_outputs(&q, &out, &want)?;
+        let mut exact = differs.is_none();
+        let mut line = differs.unwrap_or_default();
         if a.layers {
             let dump = work.join("dump");
             let _ = std::fs::remove_dir_all(&dump);
             std::fs::create_dir_all(&dump)?;
-            run(debug_program, &["--dump", dump.to_str().unwrap_or(".")])?;
-            let (mut compared, mut first_bad) = (0, None);
-            for (li, l) in q.layers.iter().enumerate() {
-                let f = dump.join(format!("{}.bin", l.output));
-                if !f.is_file() {
-                    continue;
-                }
-                compared += 1;
-                let got = read_dump(&f, q.tensors[l.output].qtype)?;
-                let want = observed[l.output].as_deref().unwrap_or(&[]);
-                if first_bad.is_none()
-                    && let Some(d) = first_difference(&got, want)
-                {
-                    first_bad = Some((li, d));
-                }
-            }
-            match first_bad {
-                Some((li, (i, g, w))) => {
-                    exact = false;
-                    line.push_str(&format!(
-                        " first differing layer {li} '{}' ({}) at index {i}: C {g}, interpreter {w};",
-                        q.layers[li].name,
-                        q.layers[li].op.name()
-                    ));
-                }
-                None => line.push_str(&format!(" {compared} intermediate tensors exact;")),
-            }
+            let dump_arg = dump.to_str().unwrap_or(".");
+            programs.run(programs.debug_program, dir, &out, &["--dump", dump_arg])?;
+            let (layers_exact, text) = compare_layers(&q, &dump, &observed)?;
+            exact &= layers_exact;
+            line.push_str(&text);
         }
         if !exact {
             failures += 1;
         }
-        let mut figures = String::new();
-        if let Some(g) = &float {
-            let f = crate::interp::run(g, &tensors)?;
-            let deq = interp::dequantize(&q, q.outputs[0], &want[0]);
-            let mut acc = crate::quant::report::ErrorAcc::default();
-            acc.add(&f[0].to_f32_vec(), &deq.to_f32_vec());
-            let s = acc.sqnr();
-            sq.push(s);
-            figures.push_str(&format!(" SQNR {s:.2} dB vs float;"));
-            let gt = dir.join("flow_gt.flo");
-            if gt.is_file() && deq.shape.len() == 4 && deq.shape[1] == 2 {
-                let truth = crate::report::flow::read_flo(&gt)?;
-                let ef = crate::report::flow::epe(
-                    &crate::report::flow::to_pixels(&f[0], truth.width, truth.height)?,
-                    &truth,
-                )?;
-                let eq = crate::report::flow::epe(
-                    &crate::report::flow::to_pixels(&deq, truth.width, truth.height)?,
-                    &truth,
-                )?;
-                epe_f.push(ef);
-                epe_q.push(eq);
-                figures.push_str(&format!(" EPE {eq:.3} px (float {ef:.3} px);"));
-            }
-        }
-        if rv32 {
+        // the figures are those of what the C produced, bit-exact or not
+        let mut figures = match &float {
+            Some(g) => accuracy.add(g, &q, &tensors, &got[0], dir)?,
+            None => String::new(),
+        };
+        if programs.rv32 {
             let p = crate::report::rv32::read(&profile_file, q.layers.len())?;
             figures.push_str(&format!(
                 " {} instructions;",
@@ -359,37 +453,15 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         );
     }
     let _ = std::fs::remove_dir_all(&work);
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    if !sq.is_empty() {
-        print!("mean SQNR {:.2} dB against the float model", mean(&sq));
-        if !epe_q.is_empty() {
-            print!(
-                ", mean EPE {:.3} px (float model {:.3} px)",
-                mean(&epe_q),
-                mean(&epe_f)
-            );
-        }
-        println!();
-    } else {
+    if accuracy.sqnr.is_empty() {
         println!("(float model {} not found: no accuracy figures)", q.source);
+    } else {
+        println!("{}", accuracy.summary());
     }
     if let Some((sample, p)) = profiles.first()
         && failures == 0
     {
-        let families = crate::ops::classify_all(&q)?;
-        let classes: Vec<String> = (0..q.layers.len())
-            .map(|i| crate::emit::kernel::kernel(&q, i, &families[i]).class())
-            .collect();
-        let totals: Vec<u64> = profiles.iter().map(|(_, p)| p.total).collect();
-        let macs = crate::report::rv32::record(a.build, p, sample, &totals, &classes)?;
-        println!(
-            "rv32: {} instructions per inference on {sample} ({:.2} per MAC; kernels {}, DMA copies {}); per layer in {}/report.txt and report.json",
-            crate::report::inspect::grouped(p.total),
-            p.total as f64 / macs.max(1) as f64,
-            crate::report::inspect::grouped(p.kernels()),
-            crate::report::inspect::grouped(p.dma()),
-            a.build.display()
-        );
+        record_profile(a.build, &q, sample, p, &profiles)?;
     }
     if failures > 0 {
         bail!(
@@ -400,6 +472,32 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     println!(
         "all {} samples bit-exact with the integer interpreter",
         samples.len()
+    );
+    Ok(())
+}
+
+/// Records the rv32 instruction profile of `sample` (and every sample's total) in the build's
+/// report, and says so.
+fn record_profile(
+    build: &Path,
+    q: &QGraph,
+    sample: &str,
+    p: &crate::report::rv32::Profile,
+    profiles: &[(String, crate::report::rv32::Profile)],
+) -> anyhow::Result<()> {
+    let families = crate::ops::classify_all(q)?;
+    let classes: Vec<String> = (0..q.layers.len())
+        .map(|i| crate::emit::kernel::kernel(q, i, &families[i]).class())
+        .collect();
+    let totals: Vec<u64> = profiles.iter().map(|(_, p)| p.total).collect();
+    let macs = crate::report::rv32::record(build, p, sample, &totals, &classes)?;
+    println!(
+        "rv32: {} instructions per inference on {sample} ({:.2} per MAC; kernels {}, DMA copies {}); per layer in {}/report.txt and report.json",
+        crate::report::inspect::grouped(p.total),
+        p.total as f64 / macs.max(1) as f64,
+        crate::report::inspect::grouped(p.kernels()),
+        crate::report::inspect::grouped(p.dma()),
+        build.display()
     );
     Ok(())
 }
