@@ -33,7 +33,9 @@ impl From<QType> for ElemType {
     }
 }
 
-/// Everything a layer's kernel needs; fields an operator does not use are zero or empty.
+/// Everything a layer's kernel needs: what every kernel has, then one group of fields per family
+/// (flattened, so the template reads `k.window.kh`, `k.binary.side`, ...; a family's group is at its defaults
+/// in other families' kernels).
 #[derive(Clone, Debug, Serialize)]
 pub struct KernelCtx {
     /// layer index
@@ -48,29 +50,59 @@ pub struct KernelCtx {
     pub x: ElemType,
     /// output element type
     pub y: ElemType,
-    /// second operand element type (mul/add), else the input's
-    pub b: ElemType,
-    /// input width and height
+    /// input width
     pub w: usize,
     /// input height
     pub h: usize,
     /// output width
     pub ow: usize,
-    /// kernel height, width, and their product
+    /// output clamp
+    pub lo: i32,
+    /// output clamp upper bound
+    pub hi: i32,
+    /// resize/add: the arithmetic fits 32 bits for these element types and factors
+    pub narrow: bool,
+    /// the window of convolutions and pools
+    #[serde(flatten)]
+    pub window: WindowCtx,
+    /// convolutions
+    #[serde(flatten)]
+    pub conv: ConvCtx,
+    /// pools
+    #[serde(flatten)]
+    pub pool: PoolCtx,
+    /// one multiplier and shift (gap, requant, mul), or the per-count tables (average pool)
+    #[serde(flatten)]
+    pub rescale: RescaleCtx,
+    /// Mul and Add
+    #[serde(flatten)]
+    pub binary: BinaryCtx,
+    /// tables
+    #[serde(flatten)]
+    pub lut: LutCtx,
+    /// resize
+    #[serde(flatten)]
+    pub resize: ResizeCtx,
+}
+
+/// A window's geometry, and which output columns run without bounds checks.
+#[derive(Clone, Debug, Serialize)]
+pub struct WindowCtx {
+    /// kernel height
     pub kh: usize,
     /// kernel width
     pub kw: usize,
     /// kh * kw
     pub kk: usize,
-    /// strides
+    /// stride along H
     pub sy: usize,
     /// stride along W
     pub sx: usize,
-    /// dilations
+    /// dilation along H
     pub dy: usize,
     /// dilation along W
     pub dx: usize,
-    /// pads: top, left, bottom, right
+    /// top pad
     pub pt: usize,
     /// left pad
     pub pl: usize,
@@ -78,55 +110,102 @@ pub struct KernelCtx {
     pub pb: usize,
     /// right pad
     pub pr: usize,
-    /// conv: one input channel per output channel (depthwise)
+    /// the output columns [ox_lo, ox_hi) whose window lies inside the input's width (the kernels
+    /// run them without bounds checks)
+    pub ox_lo: usize,
+    /// end of the inside columns
+    pub ox_hi: usize,
+    /// the window is small enough (at most 25 taps) to be written out tap by tap
+    pub unroll: bool,
+}
+
+impl Default for WindowCtx {
+    fn default() -> WindowCtx {
+        WindowCtx {
+            kh: 1,
+            kw: 1,
+            kk: 1,
+            sy: 1,
+            sx: 1,
+            dy: 1,
+            dx: 1,
+            pt: 0,
+            pl: 0,
+            pb: 0,
+            pr: 0,
+            ox_lo: 0,
+            ox_hi: 0,
+            unroll: false,
+        }
+    }
+}
+
+/// A convolution's kernel form.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ConvCtx {
+    /// one input channel per output channel (depthwise)
     pub channelwise: bool,
-    /// conv: dense 1x1, stride 1, no padding (a dot product over the input channels per pixel;
-    /// int8 and uint8 inputs use the 4-way dot product)
+    /// dense 1x1, stride 1, no padding (a dot product over the input channels per pixel; int8
+    /// and uint8 inputs use the 4-way dot product)
     pub pointwise: bool,
+    /// every channel's requantization shift is above 32 (the high word of the product is all it
+    /// needs)
+    pub high_shift: bool,
+    /// no tile of the schedule splits the input channels, so no partial sums are kept (set by
+    /// the emitter from the schedule)
+    pub single_pass: bool,
+}
+
+/// A pool's kind.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PoolCtx {
     /// max pool (else average)
     pub max: bool,
-    /// average pool divides by the padded window
+    /// an average pool divides by the padded window
     pub count_include_pad: bool,
-    /// output clamp
-    pub lo: i32,
-    /// output clamp upper bound
-    pub hi: i32,
-    /// one multiplier and shift (gap, requant, mul), or the per-count tables (avg pool)
+}
+
+/// Requantization factors held in the kernel.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RescaleCtx {
+    /// multipliers
     pub mult: Vec<i32>,
     /// shifts matching `mult`
     pub shift: Vec<u32>,
-    /// add: factors and shift
+}
+
+/// A Mul's or Add's second operand and an Add's factors.
+#[derive(Clone, Debug, Serialize)]
+pub struct BinaryCtx {
+    /// the second operand's element type
+    pub b: ElemType,
+    /// "full" (same shape, next to the input), "channel" (one per channel, with the constants),
+    /// "scalar" (one constant) or "none"
+    pub side: &'static str,
+    /// the scalar second operand
+    pub scalar: i32,
+    /// add: factor of the first operand
     pub a_mul: i32,
     /// add: factor of the second operand
     pub b_mul: i32,
     /// add: common shift
     pub add_shift: u32,
-    /// mul/add second operand: "full" (same shape, next to the input), "channel" (one per
-    /// channel, with the constants) or "scalar" (one constant)
-    pub side: &'static str,
-    /// the scalar second operand
-    pub scalar: i32,
-    /// lut: the table, indexed by code - x.min
+}
+
+/// A table's entries.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LutCtx {
+    /// the table, indexed by code - x.min
     pub table: Vec<i32>,
-    /// resize: per output row (y0, y1, weight of y1), per output column likewise
+}
+
+/// A resize's taps.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ResizeCtx {
+    /// per output row (y0, y1, weight of y1)
     pub taps_y: Vec<[i64; 3]>,
-    /// resize taps along W
+    /// per output column likewise
     pub taps_x: Vec<[i64; 3]>,
-    /// conv/pool: the output columns [ox_lo, ox_hi) whose window lies inside the input's width
-    /// (the kernels run them without bounds checks)
-    pub ox_lo: usize,
-    /// end of the inside columns
-    pub ox_hi: usize,
-    /// conv/pool: the window is small enough (at most 25 taps) to be written out tap by tap
-    pub unroll: bool,
-    /// resize/add: the arithmetic fits 32 bits for these element types and factors
-    pub narrow: bool,
-    /// conv: every channel's requantization shift is above 32 (the high word of the product is
-    /// all it needs)
-    pub high_shift: bool,
-    /// conv: no tile of the schedule splits the input channels, so no partial sums are kept
-    /// (set by the emitter from the schedule)
-    pub single_pass: bool,
 }
 
 impl KernelCtx {
@@ -135,11 +214,13 @@ impl KernelCtx {
     /// "add", or "none" (aliasing layers).
     pub fn class(&self) -> String {
         match self.kind {
-            "conv" if self.pointwise => "1x1 conv".into(),
-            "conv" if self.channelwise => format!("{}x{} depthwise", self.kh, self.kw),
-            "conv" => format!("{}x{} conv", self.kh, self.kw),
-            "pool" if self.max => format!("{}x{} max pool", self.kh, self.kw),
-            "pool" => format!("{}x{} avg pool", self.kh, self.kw),
+            "conv" if self.conv.pointwise => "1x1 conv".into(),
+            "conv" if self.conv.channelwise => {
+                format!("{}x{} depthwise", self.window.kh, self.window.kw)
+            }
+            "conv" => format!("{}x{} conv", self.window.kh, self.window.kw),
+            "pool" if self.pool.max => format!("{}x{} max pool", self.window.kh, self.window.kw),
+            "pool" => format!("{}x{} avg pool", self.window.kh, self.window.kw),
             "gap" => "global avg pool".into(),
             "requant" | "clamp" => "requant".into(),
             "lut" => "table".into(),
@@ -151,12 +232,17 @@ impl KernelCtx {
 impl KernelCtx {
     /// Sets the window fields: kernel size, strides, dilations and pads.
     pub fn set_window(&mut self, win: &Window, kh: usize, kw: usize) {
-        self.kh = kh;
-        self.kw = kw;
-        self.kk = kh * kw;
-        [self.sy, self.sx] = win.strides;
-        [self.dy, self.dx] = win.dilations;
-        [self.pt, self.pl, self.pb, self.pr] = win.pads;
+        self.window.kh = kh;
+        self.window.kw = kw;
+        self.window.kk = kh * kw;
+        [self.window.sy, self.window.sx] = win.strides;
+        [self.window.dy, self.window.dx] = win.dilations;
+        [
+            self.window.pt,
+            self.window.pl,
+            self.window.pb,
+            self.window.pr,
+        ] = win.pads;
     }
 }
 
@@ -178,43 +264,26 @@ pub fn kernel(q: &QGraph, index: usize, family: &Family) -> KernelCtx {
         kind: "none",
         x: x.qtype.into(),
         y: y.qtype.into(),
-        b: x.qtype.into(),
         w,
         h,
         ow,
-        kh: 1,
-        kw: 1,
-        kk: 1,
-        sy: 1,
-        sx: 1,
-        dy: 1,
-        dx: 1,
-        pt: 0,
-        pl: 0,
-        pb: 0,
-        pr: 0,
-        channelwise: false,
-        pointwise: false,
-        max: false,
-        count_include_pad: false,
         lo: y.qtype.min(),
         hi: y.qtype.max(),
-        mult: vec![],
-        shift: vec![],
-        a_mul: 0,
-        b_mul: 0,
-        add_shift: 1,
-        side: "none",
-        scalar: 0,
-        table: vec![],
-        taps_y: vec![],
-        taps_x: vec![],
-        ox_lo: 0,
-        ox_hi: 0,
-        unroll: false,
         narrow: false,
-        high_shift: false,
-        single_pass: false,
+        window: WindowCtx::default(),
+        conv: ConvCtx::default(),
+        pool: PoolCtx::default(),
+        rescale: RescaleCtx::default(),
+        binary: BinaryCtx {
+            b: x.qtype.into(),
+            side: "none",
+            scalar: 0,
+            a_mul: 0,
+            b_mul: 0,
+            add_shift: 1,
+        },
+        lut: LutCtx::default(),
+        resize: ResizeCtx::default(),
     };
     match *family {
         Family::Conv(form) => crate::ops::conv::kernel(&mut k, &l.op, form),
@@ -225,8 +294,8 @@ pub fn kernel(q: &QGraph, index: usize, family: &Family) -> KernelCtx {
         Family::Alias(_) => return k,
     }
     if matches!(k.kind, "conv" | "pool") {
-        [k.ox_lo, k.ox_hi] = inside_columns(&k);
-        k.unroll = k.kk <= 25;
+        [k.window.ox_lo, k.window.ox_hi] = inside_columns(&k);
+        k.window.unroll = k.window.kk <= 25;
     }
     let magnitude = |e: &ElemType| e.min.unsigned_abs().max(e.max.unsigned_abs()) as u64;
     k.narrow = match k.kind {
@@ -234,15 +303,15 @@ pub fn kernel(q: &QGraph, index: usize, family: &Family) -> KernelCtx {
         "resize" => magnitude(&k.x) << 16 < 1 << 31,
         // |a * a_mul| + |b * b_mul| + 2^(shift - 1), with b a code or the scalar
         "add" => {
-            let b = if k.side == "scalar" {
-                k.scalar.unsigned_abs() as u64
+            let b = if k.binary.side == "scalar" {
+                k.binary.scalar.unsigned_abs() as u64
             } else {
-                magnitude(&k.b)
+                magnitude(&k.binary.b)
             };
-            let bound = magnitude(&k.x) * k.a_mul.unsigned_abs() as u64
-                + b * k.b_mul.unsigned_abs() as u64
-                + (1u64 << k.add_shift.saturating_sub(1).min(40));
-            k.add_shift <= 31 && bound < 1 << 31
+            let bound = magnitude(&k.x) * k.binary.a_mul.unsigned_abs() as u64
+                + b * k.binary.b_mul.unsigned_abs() as u64
+                + (1u64 << k.binary.add_shift.saturating_sub(1).min(40));
+            k.binary.add_shift <= 31 && bound < 1 << 31
         }
         _ => false,
     };
@@ -252,11 +321,11 @@ pub fn kernel(q: &QGraph, index: usize, family: &Family) -> KernelCtx {
 /// The output columns whose whole window (kw taps, dilated) lies inside [0, w): from the first
 /// with ox * sx >= pl to the last with ox * sx - pl + (kw - 1) * dx <= w - 1; empty as [0, 0).
 fn inside_columns(k: &KernelCtx) -> [usize; 2] {
-    let lo = k.pl.div_ceil(k.sx);
-    let reach = (k.kw - 1) * k.dx;
-    if k.w + k.pl < reach + 1 {
+    let lo = k.window.pl.div_ceil(k.window.sx);
+    let reach = (k.window.kw - 1) * k.window.dx;
+    if k.w + k.window.pl < reach + 1 {
         return [0, 0];
     }
-    let hi = ((k.w - 1 + k.pl - reach) / k.sx + 1).min(k.ow);
+    let hi = ((k.w - 1 + k.window.pl - reach) / k.window.sx + 1).min(k.ow);
     if hi <= lo { [0, 0] } else { [lo, hi] }
 }

@@ -329,16 +329,16 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
         let needed: Option<(usize, usize)> = match k.kind {
             "conv" | "pool" => {
                 let rows = (o0..o1).flat_map(|oy| {
-                    (0..k.kh).filter_map(move |ky| {
-                        (oy * k.sy + ky * k.dy)
-                            .checked_sub(k.pt)
+                    (0..k.window.kh).filter_map(move |ky| {
+                        (oy * k.window.sy + ky * k.window.dy)
+                            .checked_sub(k.window.pt)
                             .filter(|&iy| iy < k.h)
                     })
                 });
                 rows.clone().min().zip(rows.max())
             }
             "resize" => {
-                let taps = &k.taps_y[o0..o1];
+                let taps = &k.resize.taps_y[o0..o1];
                 let lo = taps.iter().map(|t| t[0].min(t[1])).min();
                 let hi = taps.iter().map(|t| t[0].max(t[1])).max();
                 lo.zip(hi).map(|(a, b)| (a as usize, b as usize))
@@ -382,7 +382,7 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
         }
     }
     for (k, split) in kernels.iter_mut().zip(split) {
-        k.single_pass = !split;
+        k.conv.single_pass = !split;
     }
     let image = image::image(q, s, &families, &file)?;
     let mut layer_start = s.layer_start.clone();
@@ -413,8 +413,8 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
     let tables: usize = kernels
         .iter()
         .map(|k| {
-            4 * (k.table.len() + k.mult.len() + k.shift.len())
-                + 12 * (k.taps_x.len() + k.taps_y.len())
+            4 * (k.lut.table.len() + k.rescale.mult.len() + k.rescale.shift.len())
+                + 12 * (k.resize.taps_x.len() + k.resize.taps_y.len())
         })
         .sum();
     let norm = q.input_norm.unwrap_or_default();

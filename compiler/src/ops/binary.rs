@@ -176,12 +176,12 @@ pub fn image_block(side: &QTensor, (c0, c1): (usize, usize), out: &mut Vec<u8>) 
 
 /// The kernel's constants: the second operand's type and form, the clamp, the factors.
 pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer, form: BinaryForm) {
-    k.b = q.tensors[second(layer)].qtype.into();
-    k.side = match form.second {
+    k.binary.b = q.tensors[second(layer)].qtype.into();
+    k.binary.side = match form.second {
         SecondOperand::Same => "full",
         SecondOperand::PerChannel { .. } => "channel",
         SecondOperand::Scalar { value } => {
-            k.scalar = value;
+            k.binary.scalar = value;
             "scalar"
         }
     };
@@ -189,15 +189,15 @@ pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer, form: BinaryForm) {
         QOp::Add { rescale, clamp } => {
             [k.lo, k.hi] = *clamp;
             k.kind = "add";
-            k.a_mul = rescale.a_mul;
-            k.b_mul = rescale.b_mul;
-            k.add_shift = rescale.shift;
+            k.binary.a_mul = rescale.a_mul;
+            k.binary.b_mul = rescale.b_mul;
+            k.binary.add_shift = rescale.shift;
         }
         QOp::Mul { requant, clamp } => {
             [k.lo, k.hi] = *clamp;
             k.kind = "mul";
-            k.mult = vec![requant.multiplier];
-            k.shift = vec![requant.shift];
+            k.rescale.mult = vec![requant.multiplier];
+            k.rescale.shift = vec![requant.shift];
         }
         _ => {}
     }

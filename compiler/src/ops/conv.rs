@@ -185,11 +185,11 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp, form: ConvForm) {
         return;
     };
     let [_, _, kh, kw] = *weight_shape;
-    k.high_shift = requant.iter().all(|r| r.shift > 32);
+    k.conv.high_shift = requant.iter().all(|r| r.shift > 32);
     k.set_window(window, kh, kw);
     k.kind = "conv";
-    k.channelwise = form.kind == ConvKind::Depthwise;
-    k.pointwise = form.kind == ConvKind::Pointwise;
+    k.conv.channelwise = form.kind == ConvKind::Depthwise;
+    k.conv.pointwise = form.kind == ConvKind::Pointwise;
     [k.lo, k.hi] = *clamp;
 }
 

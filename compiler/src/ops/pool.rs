@@ -58,19 +58,19 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
         } => {
             k.set_window(window, window.kernel[0], window.kernel[1]);
             k.kind = "pool";
-            k.count_include_pad = *count_include_pad;
-            k.mult = requant.iter().map(|r| r.multiplier).collect();
-            k.shift = requant.iter().map(|r| r.shift).collect();
+            k.pool.count_include_pad = *count_include_pad;
+            k.rescale.mult = requant.iter().map(|r| r.multiplier).collect();
+            k.rescale.shift = requant.iter().map(|r| r.shift).collect();
         }
         QOp::MaxPool { window } => {
             k.set_window(window, window.kernel[0], window.kernel[1]);
             k.kind = "pool";
-            k.max = true;
+            k.pool.max = true;
         }
         QOp::GlobalAvgPool { requant, clamp } => {
             k.kind = "gap";
-            k.mult = vec![requant.multiplier];
-            k.shift = vec![requant.shift];
+            k.rescale.mult = vec![requant.multiplier];
+            k.rescale.shift = vec![requant.shift];
             [k.lo, k.hi] = *clamp;
         }
         _ => {}

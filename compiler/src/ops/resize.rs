@@ -53,8 +53,8 @@ pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer) {
             .collect()
     };
     k.kind = "resize";
-    k.taps_y = taps(scales[2], h, oh);
-    k.taps_x = taps(scales[3], w, ow);
+    k.resize.taps_y = taps(scales[2], h, oh);
+    k.resize.taps_x = taps(scales[3], w, ow);
 }
 
 /// Quantizes a Resize of H and W (same scale in and out): its per-axis scale factors.

@@ -34,7 +34,7 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
     match op {
         QOp::Lut { table, .. } => {
             k.kind = "lut";
-            k.table = table.clone();
+            k.lut.table = table.clone();
         }
         QOp::Clamp { clamp } => {
             k.kind = "clamp";
@@ -42,8 +42,8 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
         }
         QOp::Requantize { requant, clamp } => {
             k.kind = "requant";
-            k.mult = vec![requant.multiplier];
-            k.shift = vec![requant.shift];
+            k.rescale.mult = vec![requant.multiplier];
+            k.rescale.shift = vec![requant.shift];
             [k.lo, k.hi] = *clamp;
         }
         _ => {}
