@@ -40,7 +40,10 @@ fn fuzz(stream: u8, cases: u32) {
                 counts.borrow_mut()[0] += 1;
                 let _ = std::fs::remove_dir_all(&dir);
             }
-            fuzzgen::Outcome::Rejected(_) => {
+            fuzzgen::Outcome::Rejected(why) => {
+                if std::env::var_os("NFC_FUZZ_SHOW_REJECTED").is_some() {
+                    eprintln!("seed {seed} rejected: {}", why.trim());
+                }
                 counts.borrow_mut()[1] += 1;
                 let _ = std::fs::remove_dir_all(&dir);
             }

@@ -330,6 +330,69 @@ fn broadcast_operand_first() {
     compile_and_verify(&dir, &[]);
 }
 
+/// What the back end cannot compile is listed, every node at once, before calibration starts
+/// (a grouped convolution, a Transpose, a Gemm head), and nothing is written.
+#[test]
+fn unsupported_nodes_are_listed_before_calibrating() {
+    let mut w = ModelWriter::new("heads", 13, "test");
+    w.input("x", &[1, 4, 6, 6]);
+    conv(
+        &mut w,
+        "grouped",
+        "x",
+        "a",
+        [4, 2, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1])), ("group", Attr::Int(2))],
+    );
+    w.node(
+        "Transpose",
+        "swap_hw",
+        &["a"],
+        &["t"],
+        &[("perm", ints(&[0, 1, 3, 2]))],
+    );
+    w.node("GlobalAveragePool", "gap", &["t"], &["g"], &[]);
+    w.node("Flatten", "flat", &["g"], &["f"], &[]);
+    w.init_f32("fc_w", &[3, 4], &values(12, 3));
+    w.init_f32("fc_b", &[3], &values(3, 4));
+    w.node(
+        "Gemm",
+        "fc",
+        &["f", "fc_w", "fc_b"],
+        &["y"],
+        &[("transB", Attr::Int(1))],
+    );
+    w.output("y", &[1, 3]);
+    let dir = write_case("heads", &w, &[("x", vec![1, 4, 6, 6])]);
+    let build = dir.join("build");
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        dir.join("model.onnx").to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        dir.join("samples").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{out}{err}");
+    assert!(
+        err.contains("3 node(s) cannot be compiled") && err.contains("before calibrating"),
+        "{err}"
+    );
+    for what in [
+        "node 'grouped' (Conv): supports dense and depthwise convolutions",
+        "node 'swap_hw' (Transpose): nfc cannot quantize Transpose yet",
+        "(Gemm): nfc cannot quantize Gemm yet",
+    ] {
+        assert!(err.contains(what), "{what}: {err}");
+    }
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
+    assert!(
+        !build.exists(),
+        "a failed compile wrote {}",
+        build.display()
+    );
+}
+
 /// Bilinear (half-pixel) and nearest x2 resizes, a same-shape Add of two branches, a Sub, a
 /// standalone Relu, a Tanh table, and a Concat of the two graph inputs (as NanoFlowNet does).
 #[test]

@@ -121,6 +121,18 @@ pub enum Error {
         /// what else helps ("", or that more L2 spills less)
         hint: &'static str,
     },
+    /// Nodes the GAP8 back end cannot compile, all of them, found before calibration.
+    #[error(
+        "{file}: {} node(s) cannot be compiled for GAP8 (found before calibrating): {}",
+        problems.len(),
+        problems.join("; ")
+    )]
+    UnsupportedNodes {
+        /// the model
+        file: String,
+        /// one "node 'NAME' (OP): what" per node
+        problems: Vec<String>,
+    },
     /// A graph structure the planner does not handle.
     #[error("{file}: {msg}")]
     Unplannable {

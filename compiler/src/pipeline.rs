@@ -53,6 +53,7 @@ pub struct Quantized {
 /// that the C kernels cover every layer (`ops::classify_all`), so an unsupported layer stops
 /// here with its name rather than in the planner or the emitter.
 pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Quantized> {
+    precheck(g)?;
     let stats = calibrate::collect(g, samples)?;
     let conv_inputs = if req.data_aware {
         calibrate::conv_input_stats(g, samples)?
@@ -85,6 +86,20 @@ pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Qua
         mixed,
         options,
     })
+}
+
+/// Every node the back end cannot compile, at once, before any calibration: `ops::precheck` as
+/// an [`Error::UnsupportedNodes`].
+pub fn precheck(g: &Graph) -> Result<()> {
+    let problems = crate::ops::precheck(g);
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::UnsupportedNodes {
+            file: g.source.clone(),
+            problems,
+        })
+    }
 }
 
 /// The quantized-graph verifier: `QGraph::validate` as an [`Error::Verify`].

@@ -97,33 +97,57 @@ pub fn classify(q: &QGraph, layer: &QLayer) -> Result<BinaryForm, String> {
         return Err("needs two inputs".into());
     };
     let (x, b, y) = (&q.tensors[a], &q.tensors[b], &q.tensors[layer.output]);
-    if x.data.is_some() {
+    fn operand(t: &QTensor) -> Operand<'_> {
+        Operand {
+            shape: &t.shape,
+            constant: t.data.as_ref().map(|d| d.first().copied().unwrap_or(0)),
+        }
+    }
+    let second = second_operand(operand(x), operand(b), &y.shape)?;
+    Ok(BinaryForm { op, second })
+}
+
+/// An operand as the broadcast rules see it: its shape, and for a constant its first code (the
+/// value of a scalar).
+#[derive(Clone, Copy, Debug)]
+pub struct Operand<'a> {
+    /// the shape
+    pub shape: &'a [usize],
+    /// Some(first value) for a constant, None for a computed tensor
+    pub constant: Option<i32>,
+}
+
+/// The form of the second operand `b` of a binary op whose first operand is `x` and whose output
+/// has shape `out` (operands in canonical order), or why the kernels cannot read it. The one rule,
+/// applied to the quantized graph by [`classify`] and to the float graph before calibration by
+/// [`super::precheck`].
+pub fn second_operand(x: Operand, b: Operand, out: &[usize]) -> Result<SecondOperand, String> {
+    if x.constant.is_some() {
         return Err("supports a computed first operand, not two constants".into());
     }
-    if x.shape != y.shape {
+    if x.shape != out {
         return Err(format!(
-            "supports a first operand of the output's shape {:?} (here {:?} with {:?}); a broadcast in both operands is not supported",
-            y.shape, x.shape, b.shape
+            "supports a first operand of the output's shape {out:?} (here {:?} with {:?}); a broadcast in both operands is not supported",
+            x.shape, b.shape
         ));
     }
-    let c = dims(&y.shape)[0];
-    let second = if b.shape == y.shape && b.data.is_none() {
+    let c = dims(out)[0];
+    Ok(if b.shape == out && b.constant.is_none() {
         SecondOperand::Same
     } else if b.shape.len() == 4 && b.shape[..2] == [1, c] && b.shape[2..] == [1, 1] {
         SecondOperand::PerChannel {
-            constant: b.data.is_some(),
+            constant: b.constant.is_some(),
         }
-    } else if numel(&b.shape) == 1 && b.data.is_some() {
+    } else if numel(b.shape) == 1 && b.constant.is_some() {
         SecondOperand::Scalar {
-            value: b.data.as_ref().map_or(0, |d| d[0]),
+            value: b.constant.unwrap_or(0),
         }
     } else {
         return Err(format!(
-            "supports a second operand of the output's shape, one value per channel, or one constant (here {:?} with output {:?})",
-            b.shape, y.shape
+            "supports a second operand of the output's shape, one value per channel, or one constant (here {:?} with output {out:?})",
+            b.shape
         ));
-    };
-    Ok(BinaryForm { op, second })
+    })
 }
 
 /// The second operand's tensor and its form, for a binary layer.

@@ -67,10 +67,22 @@ pub fn classify(q: &QGraph, layer: &QLayer) -> Result<ConvForm, String> {
     else {
         return Err("is not a convolution".into());
     };
-    let [m, cg, kh, kw] = *weight_shape;
     let ic = dims(&q.tensors[layer.inputs[0]].shape)[0];
-    let depthwise = is_depthwise(*group, m, cg, ic);
-    if *group != 1 && !depthwise {
+    form(window, *group, *weight_shape, ic)
+}
+
+/// The form of a convolution with `group` groups and OIHW weights of `weight_shape` over `ic`
+/// input channels, or why the kernels cannot compute it: the one rule, for the quantized graph
+/// ([`classify`]) and the float graph before calibration ([`super::precheck`]).
+pub fn form(
+    window: &Window,
+    group: usize,
+    weight_shape: [usize; 4],
+    ic: usize,
+) -> Result<ConvForm, String> {
+    let [m, cg, kh, kw] = weight_shape;
+    let depthwise = is_depthwise(group, m, cg, ic);
+    if group != 1 && !depthwise {
         return Err("supports dense and depthwise convolutions, not other groupings".into());
     }
     let kind = if depthwise {
@@ -80,7 +92,7 @@ pub fn classify(q: &QGraph, layer: &QLayer) -> Result<ConvForm, String> {
     } else {
         ConvKind::Dense
     };
-    let class = if kh == 1 && kw == 1 && *group == 1 {
+    let class = if kh == 1 && kw == 1 && group == 1 {
         KernelClass::Pointwise
     } else if depthwise && kh == 3 && kw == 3 {
         KernelClass::Depthwise

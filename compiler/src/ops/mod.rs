@@ -202,3 +202,74 @@ pub fn second_input(layer: &QLayer, f: &Family) -> SecondInput {
         _ => SecondInput::None,
     }
 }
+
+/// Every node of the float graph that the GAP8 back end cannot compile, with what it supports
+/// instead, as "node 'NAME' (OP): WHAT" lines, in node order. It applies the families' own rules
+/// (`quant::quantize::quantizable`, `conv::form`, `binary::second_operand`, the kernels' tensor
+/// shapes) to the float graph, so `nfc compile` can list them all before calibrating.
+pub fn precheck(g: &crate::ir::Graph) -> Vec<String> {
+    use crate::ir::Op;
+    let mut problems = Vec::new();
+    for n in &g.nodes {
+        let say = |msg: String| format!("node '{}' ({}): {msg}", n.name, n.op.name());
+        let problem = (|| -> Result<(), String> {
+            crate::quant::quantize::quantizable(&n.op)?;
+            let shape = |i: usize| n.input(i).map(|v| &g.value(v).shape[..]);
+            let out = &g.value(n.outputs[0]).shape[..];
+            let x = shape(0).ok_or("input 0 is missing")?;
+            // (a binary op's kernel operand is the one of the output's shape, whichever input)
+            let first = if matches!(n.op, Op::Binary(_)) {
+                out
+            } else {
+                x
+            };
+            if !matches!(n.op, Op::Concat { .. } | Op::Reshape { .. })
+                && (kernel_chw(first).is_none() || kernel_chw(out).is_none())
+            {
+                return Err("supports batch 1 with NCHW (or [1, C]) tensors only".into());
+            }
+            match &n.op {
+                Op::Conv { window, group, .. } => {
+                    let w = n.input(1).and_then(|v| g.constant(v));
+                    let ws: [usize; 4] = w
+                        .and_then(|w| w.shape.clone().try_into().ok())
+                        .ok_or("needs constant 4-D weights")?;
+                    conv::form(window, *group, ws, dims(x)[0]).map(|_| ())
+                }
+                Op::Binary(_) => {
+                    let operand = |i: usize| -> Result<binary::Operand<'_>, String> {
+                        let v = n.input(i).ok_or(format!("input {i} is missing"))?;
+                        Ok(binary::Operand {
+                            shape: &g.value(v).shape,
+                            constant: g.constant(v).map(|_| 0),
+                        })
+                    };
+                    let (a, b) = (operand(0)?, operand(1)?);
+                    let swap = binary::canonical_order(
+                        (a.shape, a.constant.is_some()),
+                        (b.shape, b.constant.is_some()),
+                        out,
+                    );
+                    let (a, b) = if swap { (b, a) } else { (a, b) };
+                    binary::second_operand(a, b, out).map(|_| ())
+                }
+                Op::Concat { .. } => {
+                    let constant = n.inputs.iter().flatten().any(|&v| g.constant(v).is_some());
+                    if constant {
+                        Err("supports concatenating computed tensors and graph inputs, not constants".into())
+                    } else {
+                        Ok(())
+                    }
+                }
+                Op::Resize { .. } if x.len() != 4 || x[..2] != out[..2] => {
+                    Err("supports spatial resizing of NCHW tensors only".into())
+                }
+                _ => Ok(()),
+            }
+        })();
+        if let Err(msg) = problem {
+            problems.push(say(msg));
+        }
+    }
+    problems
+}

@@ -459,14 +459,30 @@ fn quantize_node(c: &NodeCtx) -> Result<(QOp, bool)> {
             coord,
             nearest,
         } => ops::resize::quantize(c, *mode, *coord, *nearest)?,
-        other => {
-            return Err(c.err(format!(
-                "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, Add, Sub, Mul, Concat, Resize, Reshape)",
-                other.name()
-            )));
-        }
+        other => return Err(c.err(quantizable(other).err().unwrap_or_default())),
     };
     Ok((op, false))
+}
+
+/// Whether the quantizer has a form for `op` (what [`quantize_node`] dispatches on), or what to
+/// say about it; checked on every node before calibration starts.
+pub fn quantizable(op: &Op) -> Result<(), String> {
+    match op {
+        Op::Conv { .. }
+        | Op::Pool { .. }
+        | Op::GlobalAvgPool { .. }
+        | Op::Unary(_)
+        | Op::Clip
+        | Op::Binary(Binary::Mul | Binary::Add | Binary::Sub)
+        | Op::Concat { .. }
+        | Op::Reshape { .. }
+        | Op::Resize { .. } => Ok(()),
+        Op::Binary(Binary::Div) => Err("nfc cannot quantize Div yet".into()),
+        other => Err(format!(
+            "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, Add, Sub, Mul, Concat, Resize, Reshape)",
+            other.name()
+        )),
+    }
 }
 
 /// Codes of a float tensor: clamp(round(x / scale)) to the type's range.
