@@ -80,6 +80,29 @@ proptest! {
         }
     }
 
+    /// The tiler's closed-form L1 bytes are the layout's, every buffer of the layout lies inside
+    /// them and no two overlap (plain tiles; fused pairs are checked by every schedule replay).
+    #[test]
+    fn l1_layout_is_the_costed_one(g in geometry(), rows in 1usize..40, channels in 1usize..40, in_channels in 1usize..40, rows_outer in prop::bool::ANY) {
+        let t = tile::Tile {
+            rows: rows.min(g.output[1]),
+            channels: channels.min(g.output[0]),
+            in_channels: if g.channelwise { channels.min(g.output[0]) } else { in_channels.min(g.input[0]) },
+            order: if rows_outer && !g.channelwise { tile::Order::RowsOuter } else { tile::Order::ChannelsOuter },
+        };
+        let fp = tile::footprint(&g, &t);
+        let lay = plan::layout::plain(&g, &t);
+        prop_assert_eq!(plan::layout::plain_l1_bytes(&fp), lay.l1.bytes());
+        prop_assert_eq!(tile::cost(&g, &t, &COST_MODEL_V1, tile::Homes::default()).l1_bytes, lay.l1.bytes());
+        let l1 = &lay.l1;
+        let mut slots: Vec<plan::layout::Slot> = l1.input.iter().chain(&l1.output).chain(&l1.weights[..l1.weight_slots]).chain(l1.acc.iter()).copied().filter(|s| s.bytes > 0).collect();
+        slots.sort_by_key(|s| s.offset);
+        for w in slots.windows(2) {
+            prop_assert!(w[0].end() <= w[1].offset, "{:?} overlaps {:?}", w[0], w[1]);
+        }
+        prop_assert!(slots.last().is_none_or(|s| s.end() <= l1.bytes()));
+    }
+
     /// The arena never overlaps buffers alive at the same step, and is never below the bound.
     #[test]
     fn arena_is_valid(spec in prop::collection::vec((1usize..5000, 0usize..30, 0usize..10), 0..40)) {

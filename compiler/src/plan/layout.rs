@@ -113,7 +113,17 @@ fn staging(fp: &Footprint, weights: usize) -> Staging {
 /// The layout of layer-by-layer tile `t` of geometry `g`: two inputs, two outputs, one or two
 /// weight slots, then the accumulators.
 pub fn plain(g: &Geometry, t: &Tile) -> TileLayout {
-    let fp = super::tile::footprint(g, t);
+    plain_of(&super::tile::footprint(g, t))
+}
+
+/// The L1 bytes of [`plain`]'s layout, `plain_of(fp).l1.bytes()`, in closed form for the tiler's
+/// inner loop (which evaluates millions of tiles); `tests/plan.rs` holds the two equal.
+pub fn plain_l1_bytes(fp: &Footprint) -> usize {
+    2 * fp.input + 2 * fp.output + fp.weight_buffers * fp.weights + fp.acc
+}
+
+/// [`plain`] from the tile's buffer sizes.
+pub fn plain_of(fp: &Footprint) -> TileLayout {
     let (i, o, w) = (fp.input, fp.output, fp.weights);
     let w0 = 2 * i + 2 * o;
     let acc = (fp.acc > 0).then(|| Slot {
@@ -130,7 +140,7 @@ pub fn plain(g: &Geometry, t: &Tile) -> TileLayout {
             acc,
             mid: None,
         },
-        staging: staging(&fp, w),
+        staging: staging(fp, w),
     }
 }
 

@@ -12,6 +12,7 @@
 pub mod arena;
 pub mod fuse;
 pub mod layout;
+pub mod replay;
 pub mod schedule;
 pub mod tile;
 

@@ -241,7 +241,7 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     } else {
         in_bytes
     };
-    let l1_bytes = super::layout::plain(g, t).l1.bytes();
+    let l1_bytes = super::layout::plain_l1_bytes(&fp);
     let out_bytes = (oc * oh * ow * g.out_bytes) as u64;
     let in_loads = if !g.channelwise && t.order == Order::RowsOuter && n_k == 1 {
         (n_r * n_k) as u64
