@@ -200,3 +200,36 @@ pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
         staging: st,
     }
 }
+
+/// The L2 memory of a plan: the arena of resident activation buffers from offset 0, then the
+/// staging area the L3 and flash streams pass through. The graph inputs and outputs are the
+/// caller's buffers, outside this budget (as with AutoTiler). The schedule, the replay checker
+/// and the emitter read the ranges from here.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct L2Layout {
+    /// the arena: every resident buffer at its offset (`Plan::l2_buffers`)
+    pub arena: Slot,
+    /// the staging area
+    pub staging: Slot,
+}
+
+impl L2Layout {
+    /// The arena from 0, the staging right after it.
+    pub fn new(arena: usize, staging: usize) -> L2Layout {
+        L2Layout {
+            arena: Slot {
+                offset: 0,
+                bytes: arena,
+            },
+            staging: Slot {
+                offset: arena,
+                bytes: staging,
+            },
+        }
+    }
+
+    /// L2 bytes used.
+    pub fn bytes(&self) -> usize {
+        self.staging.end().max(self.arena.end())
+    }
+}

@@ -205,6 +205,8 @@ pub struct Plan {
     pub homes: Vec<TensorHome>,
     /// each resident L2 buffer: byte range and the steps it is alive
     pub l2_buffers: Vec<(usize, Lifetime)>,
+    /// where the arena and the staging area lie in L2
+    pub l2: layout::L2Layout,
 }
 
 /// `report.json`: the plan, and the measurements added to it later (`nfc verify --backend rv32`
@@ -1005,6 +1007,7 @@ impl Planner<'_> {
             totals,
             homes: homes_of_tensors,
             l2_buffers,
+            l2: layout::L2Layout::new(arena.size, staging),
         };
         Ok(plan)
     }

@@ -58,10 +58,7 @@ impl<'a> Replay<'a> {
     fn new(q: &'a QGraph, plan: &'a Plan, s: &'a Schedule) -> Replay<'a> {
         let b = &plan.target.budgets;
         let mut errors = Vec::new();
-        let staging = (
-            plan.totals.l2_arena_bytes,
-            plan.totals.l2_arena_bytes + plan.totals.l2_staging_bytes,
-        );
+        let staging = (plan.l2.staging.offset, plan.l2.staging.end());
         if staging.1 > b.l2 {
             errors.push(format!(
                 "staging ends at {} beyond L2 = {}",
@@ -72,7 +69,7 @@ impl<'a> Replay<'a> {
         let bufs: Vec<super::arena::Lifetime> = plan.l2_buffers.iter().map(|x| x.1).collect();
         let arena = super::arena::Arena {
             offsets: plan.l2_buffers.iter().map(|x| x.0).collect(),
-            size: plan.totals.l2_arena_bytes,
+            size: plan.l2.arena.bytes,
         };
         if !super::arena::is_valid(&bufs, &arena) {
             errors.push("two L2 buffers alive at the same step overlap".into());
@@ -88,7 +85,7 @@ impl<'a> Replay<'a> {
             errors,
             staging,
             l1_valid: vec![false; b.l1],
-            st_valid: vec![false; plan.totals.l2_staging_bytes],
+            st_valid: vec![false; plan.l2.staging.bytes],
             written,
             layer: 0,
         }

@@ -491,7 +491,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
         q,
         plan,
         steps: Vec::new(),
-        staging: plan.totals.l2_arena_bytes,
+        staging: plan.l2.staging.offset,
         blocks: Vec::new(),
         block_at: Default::default(),
         flash: 0,
