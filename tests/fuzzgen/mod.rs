@@ -85,6 +85,20 @@ struct Conv {
     pads: [usize; 4],
 }
 
+impl Conv {
+    /// A 1x1 convolution to `m` channels.
+    fn pointwise(m: usize) -> Conv {
+        Conv {
+            m,
+            k: 1,
+            group: 1,
+            stride: 1,
+            dil: 1,
+            pads: [0; 4],
+        }
+    }
+}
+
 struct Builder {
     w: ModelWriter,
     rng: Rng,
@@ -227,19 +241,7 @@ impl Builder {
             // one per channel, an activation: squeeze-excitation
             1 => {
                 let g = self.gap(x);
-                let v = self
-                    .conv(
-                        &g,
-                        Conv {
-                            m: c,
-                            k: 1,
-                            group: 1,
-                            stride: 1,
-                            dil: 1,
-                            pads: [0; 4],
-                        },
-                    )
-                    .expect("1x1 on 1x1");
+                let v = self.conv(&g, Conv::pointwise(c)).expect("1x1 on 1x1");
                 let s = if self.rng.one_in(2) {
                     self.unary(&v, "Sigmoid")
                 } else {
@@ -356,19 +358,7 @@ impl Builder {
     fn concat(&mut self, x: &Value) -> Value {
         // a second branch of the same spatial size: a 1x1 conv of x
         let m = self.rng.range(1, 6);
-        let other = self
-            .conv(
-                x,
-                Conv {
-                    m,
-                    k: 1,
-                    group: 1,
-                    stride: 1,
-                    dil: 1,
-                    pads: [0; 4],
-                },
-            )
-            .expect("1x1");
+        let other = self.conv(x, Conv::pointwise(m)).expect("1x1");
         let name = self.fresh("cat");
         let out = format!("{name}_y");
         let (a, b) = if self.rng.one_in(2) {
@@ -388,17 +378,7 @@ impl Builder {
         match self.rng.range(0, 9) {
             0 | 1 => {
                 let m = self.rng.range(1, 12);
-                self.conv(
-                    &x,
-                    Conv {
-                        m,
-                        k: 1,
-                        group: 1,
-                        stride: 1,
-                        dil: 1,
-                        pads: [0; 4],
-                    },
-                );
+                self.conv(&x, Conv::pointwise(m));
             }
             2 => {
                 let k = self.rng.pick(&[3, 3, 5]);

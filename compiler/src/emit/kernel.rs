@@ -230,6 +230,13 @@ impl KernelCtx {
 }
 
 impl KernelCtx {
+    /// Sets one requantization factor (global pool, requantize, Mul) and the output clamp.
+    pub fn set_requant(&mut self, requant: &crate::quant::arith::Requant, clamp: [i32; 2]) {
+        self.rescale.mult = vec![requant.multiplier];
+        self.rescale.shift = vec![requant.shift];
+        [self.lo, self.hi] = clamp;
+    }
+
     /// Sets the window fields: kernel size, strides, dilations and pads.
     pub fn set_window(&mut self, win: &Window, kh: usize, kw: usize) {
         self.window.kh = kh;

@@ -150,7 +150,7 @@ pub fn second_operand(x: Operand, b: Operand, out: &[usize]) -> Result<SecondOpe
     })
 }
 
-/// The second operand's tensor and its form, for a binary layer.
+/// The second operand's tensor of a binary layer (its inputs are in canonical order).
 pub fn second(layer: &QLayer) -> TensorId {
     layer.inputs[1]
 }
@@ -218,10 +218,8 @@ pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer, form: BinaryForm) {
             k.binary.add_shift = rescale.shift;
         }
         QOp::Mul { requant, clamp } => {
-            [k.lo, k.hi] = *clamp;
             k.kind = "mul";
-            k.rescale.mult = vec![requant.multiplier];
-            k.rescale.shift = vec![requant.shift];
+            k.set_requant(requant, *clamp);
         }
         _ => {}
     }

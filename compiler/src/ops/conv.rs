@@ -37,13 +37,6 @@ pub struct ConvForm {
     pub class: KernelClass,
 }
 
-impl ConvForm {
-    /// The class the cost model rates this convolution with.
-    pub fn cost_class(&self) -> KernelClass {
-        self.class
-    }
-}
-
 /// True when a convolution with `group` groups, `out_channels` outputs, `per_group` input
 /// channels per group and `in_channels` inputs is depthwise: the one rule for the quantized and
 /// the float graph alike.

@@ -51,22 +51,6 @@ pub enum Family {
     Alias(alias::AliasForm),
 }
 
-impl Family {
-    /// The kernel class of the cost model (`Free` for aliasing layers).
-    pub fn cost_class(&self) -> KernelClass {
-        match self {
-            Family::Conv(c) => c.cost_class(),
-            Family::Alias(_) => KernelClass::Free,
-            _ => KernelClass::Elementwise,
-        }
-    }
-
-    /// True for layers that have no kernel (concat and reshape alias their inputs).
-    pub fn is_alias(&self) -> bool {
-        matches!(self, Family::Alias(_))
-    }
-}
-
 /// Why a layer cannot be classified: what the kernels support instead.
 pub type Unsupported = String;
 

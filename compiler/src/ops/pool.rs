@@ -69,9 +69,7 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
         }
         QOp::GlobalAvgPool { requant, clamp } => {
             k.kind = "gap";
-            k.rescale.mult = vec![requant.multiplier];
-            k.rescale.shift = vec![requant.shift];
-            [k.lo, k.hi] = *clamp;
+            k.set_requant(requant, *clamp);
         }
         _ => {}
     }

@@ -42,9 +42,7 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
         }
         QOp::Requantize { requant, clamp } => {
             k.kind = "requant";
-            k.rescale.mult = vec![requant.multiplier];
-            k.rescale.shift = vec![requant.shift];
-            [k.lo, k.hi] = *clamp;
+            k.set_requant(requant, *clamp);
         }
         _ => {}
     }
