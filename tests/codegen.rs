@@ -330,6 +330,39 @@ fn broadcast_operand_first() {
     compile_and_verify(&dir, &[]);
 }
 
+/// HardSwish (opset 14, MobileNetV3's activation) after a convolution and in a
+/// squeeze-excitation gate: a table like every one-input activation, so it is one case in the
+/// importer and the float interpreter and nothing else.
+#[test]
+fn hardswish_block() {
+    let mut w = ModelWriter::new("hardswish", 14, "test");
+    w.input("x", &[1, 3, 10, 12]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [8, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("HardSwish", "hs1", &["a"], &["ah"], &[]);
+    w.node("GlobalAveragePool", "gap", &["ah"], &["g"], &[]);
+    conv(&mut w, "fc", "g", "gf", [8, 8, 1, 1], &[]);
+    w.node(
+        "HardSigmoid",
+        "gate",
+        &["gf"],
+        &["gs"],
+        &[("alpha", Attr::Float(1.0 / 6.0))],
+    );
+    w.node("Mul", "excite", &["gs", "ah"], &["e"], &[]);
+    conv(&mut w, "pw", "e", "p", [6, 8, 1, 1], &[]);
+    w.node("HardSwish", "hs2", &["p"], &["y"], &[]);
+    w.output("y", &[1, 6, 10, 12]);
+    let dir = write_case("hardswish", &w, &[("x", vec![1, 3, 10, 12])]);
+    compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000"]);
+}
+
 /// What the back end cannot compile is listed, every node at once, before calibration starts
 /// (a grouped convolution, a Transpose, a Gemm head), and nothing is written.
 #[test]

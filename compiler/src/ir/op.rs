@@ -105,6 +105,8 @@ pub enum Unary {
         /// offset
         beta: f32,
     },
+    /// x * max(0, min(1, x / 6 + 1/2)) (ONNX HardSwish, opset 14)
+    HardSwish,
 }
 
 /// Elementwise binary functions with numpy broadcasting.
@@ -323,6 +325,7 @@ impl Op {
                 Unary::Tanh => "Tanh",
                 Unary::LeakyRelu { .. } => "LeakyRelu",
                 Unary::HardSigmoid { .. } => "HardSigmoid",
+                Unary::HardSwish => "HardSwish",
             },
             Op::Clip => "Clip",
             Op::Binary(b) => match b {

@@ -44,6 +44,7 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "Gemm",
     "GlobalAveragePool",
     "HardSigmoid",
+    "HardSwish",
     "Identity",
     "LeakyRelu",
     "MatMul",
@@ -556,6 +557,7 @@ impl Builder<'_> {
             "LeakyRelu" => Op::Unary(Unary::LeakyRelu {
                 alpha: a.float_or("alpha", 0.01)?,
             }),
+            "HardSwish" => Op::Unary(Unary::HardSwish),
             "HardSigmoid" => Op::Unary(Unary::HardSigmoid {
                 alpha: a.float_or("alpha", 0.2)?,
                 beta: a.float_or("beta", 0.5)?,

@@ -479,7 +479,7 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
         | Op::Resize { .. } => Ok(()),
         Op::Binary(Binary::Div) => Err("nfc cannot quantize Div yet".into()),
         other => Err(format!(
-            "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, Add, Sub, Mul, Concat, Resize, Reshape)",
+            "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, HardSwish, Add, Sub, Mul, Concat, Resize, Reshape)",
             other.name()
         )),
     }
