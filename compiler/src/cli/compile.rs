@@ -54,8 +54,6 @@ pub fn write_atomic(dir: &Path, name: &str, contents: &[u8]) -> anyhow::Result<(
 /// each verified), then the build directory and its reports.
 pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     let g = crate::load_model(a.model, &a.model_args.import_options())?;
-    // everything the back end cannot compile, before the samples are even read
-    pipeline::precheck(&g)?;
     let norm = a.input_norm.unwrap_or_default();
     let samples = calibrate::load_samples(a.calib, &g, norm)?;
     let eval = a

@@ -58,10 +58,8 @@ pub type Unsupported = String;
 pub fn classify(q: &QGraph, layer: &QLayer) -> Result<Family, Unsupported> {
     let x = &q.tensors[layer.inputs[0]];
     let y = &q.tensors[layer.output];
-    if !matches!(layer.op, QOp::Concat { .. } | QOp::Reshape)
-        && (kernel_chw(&x.shape).is_none() || kernel_chw(&y.shape).is_none())
-    {
-        return Err("supports batch 1 with NCHW (or [1, C]) tensors only".into());
+    if !matches!(layer.op, QOp::Concat { .. } | QOp::Reshape) {
+        kernel_shapes(&x.shape, &y.shape)?;
     }
     Ok(match &layer.op {
         QOp::Conv { .. } => Family::Conv(conv::classify(q, layer)?),
@@ -124,6 +122,15 @@ pub fn kernel_chw(shape: &[usize]) -> Option<[usize; 3]> {
         [1, c, h, w] => Some([c, h, w]),
         [1, c] => Some([c, 1, 1]),
         _ => None,
+    }
+}
+
+/// Whether a kernel can stream input `x` into output `y`: both batch 1, NCHW or `[1, C]`.
+fn kernel_shapes(x: &[usize], y: &[usize]) -> Result<(), String> {
+    if kernel_chw(x).is_none() || kernel_chw(y).is_none() {
+        Err("supports batch 1 with NCHW (or [1, C]) tensors only".into())
+    } else {
+        Ok(())
     }
 }
 
@@ -207,10 +214,8 @@ pub fn precheck(g: &crate::ir::Graph) -> Vec<String> {
             } else {
                 x
             };
-            if !matches!(n.op, Op::Concat { .. } | Op::Reshape { .. })
-                && (kernel_chw(first).is_none() || kernel_chw(out).is_none())
-            {
-                return Err("supports batch 1 with NCHW (or [1, C]) tensors only".into());
+            if !matches!(n.op, Op::Concat { .. } | Op::Reshape { .. }) {
+                kernel_shapes(first, out)?;
             }
             match &n.op {
                 Op::Conv { window, group, .. } => {

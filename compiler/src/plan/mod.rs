@@ -258,19 +258,20 @@ fn chw(shape: &[usize]) -> [usize; 3] {
     }
 }
 
-/// The tiler's view of every layer (None for aliasing layers), from each layer's family
-/// ([`crate::ops::classify`]); a layer the kernels cannot compute is `PlanError::Unsupported`.
-pub fn geometries(q: &QGraph) -> Result<Vec<Option<Geometry>>, PlanError> {
-    q.layers
+/// Every layer's family ([`crate::ops::classify`]) and the tiler's view of it (None for aliasing
+/// layers); a layer the kernels cannot compute is `PlanError::Unsupported`.
+pub fn geometries(
+    q: &QGraph,
+) -> Result<(Vec<crate::ops::Family>, Vec<Option<Geometry>>), PlanError> {
+    let families =
+        crate::ops::classify_all(q).map_err(|e| PlanError::Unsupported(e.to_string()))?;
+    let geos = q
+        .layers
         .iter()
-        .map(|l| {
-            crate::ops::classify(q, l)
-                .map(|f| crate::ops::geometry(q, l, &f))
-                .map_err(|msg| {
-                    PlanError::Unsupported(format!("layer '{}' ({}): {msg}", l.name, l.op.name()))
-                })
-        })
-        .collect()
+        .zip(&families)
+        .map(|(l, f)| crate::ops::geometry(q, l, f))
+        .collect();
+    Ok((families, geos))
 }
 
 struct Buffers {
@@ -603,7 +604,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     check_aliasing(q)?;
     let cm = &target.cost;
     let budgets = target.budgets;
-    let geos = geometries(q)?;
+    let (_, geos) = geometries(q)?;
     // fusion: a depthwise layer i whose output only the pointwise layer j reads is fused where
     // that beats planning the two apart, judged with the homes the layer-by-layer plan gives
     // (so a fused pair is credited with the L3 traffic of an intermediate that would spill)

@@ -497,9 +497,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
         flash: 0,
     };
     let mut layer_start = Vec::new();
-    let geos = super::geometries(q)?;
-    let families =
-        crate::ops::classify_all(q).map_err(|e| super::PlanError::Unsupported(e.to_string()))?;
+    let (families, geos) = super::geometries(q)?;
     for (li, lp) in plan.layers.iter().enumerate() {
         layer_start.push(b.steps.len());
         let Some(g) = &geos[li] else { continue };

@@ -459,7 +459,15 @@ fn quantize_node(c: &NodeCtx) -> Result<(QOp, bool)> {
             coord,
             nearest,
         } => ops::resize::quantize(c, *mode, *coord, *nearest)?,
-        other => return Err(c.err(quantizable(other).err().unwrap_or_default())),
+        other => {
+            let why = quantizable(other).err();
+            return Err(c.err(why.unwrap_or_else(|| {
+                format!(
+                    "internal error: no quantizer for {} (please report)",
+                    other.name()
+                )
+            })));
+        }
     };
     Ok((op, false))
 }
