@@ -136,9 +136,11 @@ pub fn plan_and_emit(
     verify_qgraph(q)?;
     let families = crate::ops::classify_all(q)?;
     let plan_error = |e: crate::plan::PlanError| e.into_error(&q.source, &target.budgets);
-    let plan = crate::plan::plan(q, target, opts).map_err(plan_error)?;
+    let mut plan = crate::plan::plan(q, target, opts).map_err(plan_error)?;
     let schedule = schedule::build(q, &plan).map_err(plan_error)?;
     schedule::check(q, &plan, &schedule)?;
+    let timing = crate::plan::simulate::simulate(q, &plan, &schedule).map_err(plan_error)?;
+    plan.set_timing(&timing);
     let files = crate::emit::emit(q, &plan, &schedule, name)?;
     Ok(Backend {
         families,

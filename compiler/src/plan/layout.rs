@@ -167,17 +167,20 @@ pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
         acc: 0,
         weight_buffers: 2,
     };
-    // the depthwise constants in the first weight slot, each pointwise tile in the second
+    // the depthwise constants pass through the first weight slot once, before the first
+    // pointwise tile; the pointwise tiles then alternate between both slots, so that one tile's
+    // weights can stream in while the previous tile's leave staging
     let mut st = staging(&fp, fp.weights);
     st.dw_consts = Some(Slot {
         offset: w0,
         bytes: dw_consts,
     });
-    let pw_staged = Slot {
-        offset: st.weights[1].offset,
+    // (the first pointwise tile in the second slot, away from the depthwise constants)
+    let [first, second] = st.weights;
+    st.weights = [second, first].map(|s| Slot {
+        offset: s.offset,
         bytes: pw_tile,
-    };
-    st.weights = [pw_staged, pw_staged];
+    });
     TileLayout {
         l1: L1Layout {
             input: [Slot::nth(0, input, 0), Slot::nth(0, input, 1)],

@@ -9,11 +9,15 @@
 //! (4) Every layer is tiled for L1 with its operands' homes known, and the costs are summed.
 //! Weights live in L3 (the flash image) and are streamed.
 
+pub mod access;
 pub mod arena;
 pub mod fuse;
 pub mod layout;
+pub mod prefetch;
+pub mod races;
 pub mod replay;
 pub mod schedule;
+pub mod simulate;
 pub mod tile;
 
 use serde::{Deserialize, Serialize};
@@ -118,8 +122,14 @@ pub struct LayerPlan {
     pub homes: Homes,
     /// compute-only cycles (no launch, no memory)
     pub compute_bound_cycles: f64,
-    /// estimated cycles
+    /// estimated cycles (the per-layer formula, the tiler's objective)
     pub cycles_est: f64,
+    /// simulated cycles of the layer's emitted steps, overlapped as the runtime overlaps them
+    #[serde(default)]
+    pub cycles_sim: f64,
+    /// the layer's steps one after another, nothing overlapped
+    #[serde(default)]
+    pub cycles_serial: f64,
     /// what bound the tile choice
     pub binding: Option<Binding>,
     /// fusion: for a depthwise layer, the index of the pointwise layer it is computed with; for
@@ -161,8 +171,14 @@ pub struct Totals {
     pub macs: u64,
     /// sum over layers of MACs or elements over the cost model's rates, no memory cost at all
     pub compute_bound_cycles: f64,
-    /// estimated cycles per inference
+    /// estimated cycles per inference: the per-layer formula summed (the tiler's objective)
     pub cycles_est: f64,
+    /// the simulated makespan of the emitted schedule ([`simulate`]): the time nfc reports
+    #[serde(default)]
+    pub cycles_sim: f64,
+    /// the emitted schedule's steps one after another, nothing overlapped
+    #[serde(default)]
+    pub cycles_serial: f64,
     /// frames per second at the cluster clock (a cost-model estimate, not a measurement)
     pub fps_est: f64,
     /// cost model version
@@ -207,6 +223,19 @@ pub struct Plan {
     pub l2_buffers: Vec<(usize, Lifetime)>,
     /// where the arena and the staging area lie in L2
     pub l2: layout::L2Layout,
+}
+
+impl Plan {
+    /// Records the simulated and serial cycles of the plan's emitted schedule, per layer and
+    /// in total.
+    pub fn set_timing(&mut self, t: &simulate::Timing) {
+        for (l, (sim, serial)) in self.layers.iter_mut().zip(t.layer_sim.iter().zip(&t.layer_serial)) {
+            l.cycles_sim = *sim;
+            l.cycles_serial = *serial;
+        }
+        self.totals.cycles_sim = t.cycles_sim;
+        self.totals.cycles_serial = t.cycles_serial;
+    }
 }
 
 /// `report.json`: the plan, and the measurements added to it later (`nfc verify --backend rv32`
@@ -836,6 +865,8 @@ impl Planner<'_> {
             homes,
             compute_bound_cycles: 0.0,
             cycles_est: 0.0,
+            cycles_sim: 0.0,
+            cycles_serial: 0.0,
             binding: None,
             fused_with: None,
             fused_tile: None,
@@ -978,6 +1009,8 @@ impl Planner<'_> {
             macs: layers.iter().map(|l| l.macs).sum(),
             compute_bound_cycles: layers.iter().map(|l| l.compute_bound_cycles).sum(),
             cycles_est: cycles,
+            cycles_sim: 0.0,
+            cycles_serial: 0.0,
             fps_est: cm.fps(cycles),
             cost_model: cm.version.to_string(),
             io_bytes: io.iter().map(|b| b.bytes).sum(),

@@ -152,11 +152,26 @@ pub enum Step {
     },
 }
 
+/// What a step waits for before it is issued: per engine, the last transfer (a step index) that
+/// must be complete. Each engine completes its queue in order, so a token also covers every
+/// earlier transfer on that engine. A kernel needs no token: the runtime's walk resumes only when
+/// a kernel is done, so every later step is issued after it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Waits {
+    /// the last cluster-DMA transfer to wait for
+    pub cluster: Option<usize>,
+    /// the last micro-DMA transfer to wait for
+    pub micro: Option<usize>,
+}
+
 /// The schedule of one inference.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Schedule {
-    /// steps in order
+    /// steps in issue order (prefetch order, see [`super::prefetch`])
     pub steps: Vec<Step>,
+    /// each step's tokens, in step order
+    #[serde(default)]
+    pub waits: Vec<Waits>,
     /// index of the first step of each layer
     pub layer_start: Vec<usize>,
     /// bytes of the weight image
@@ -517,12 +532,15 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
             _ => {}
         }
     }
-    Ok(Schedule {
+    let mut s = Schedule {
         steps: b.steps,
+        waits: Vec::new(),
         layer_start,
         flash_bytes: b.flash,
         blocks: b.blocks,
-    })
+    };
+    super::prefetch::reorder(&mut s, &plan.target.cost, &geos);
+    Ok(s)
 }
 
 /// The tiles of a layer-by-layer tile `t` in loop order, as (row, channel, input-channel) tile
@@ -737,16 +755,20 @@ pub fn violations(q: &QGraph, plan: &Plan, s: &Schedule) -> Vec<String> {
     super::replay::violations(q, plan, s)
 }
 
-/// The schedule verifier: `Error::Verify` with every violation [`violations`] finds.
+/// The schedule verifier: `Error::Verify` with every violation the replay ([`violations`]) or
+/// the race checker ([`super::races`]) finds.
 pub fn check(q: &QGraph, plan: &Plan, s: &Schedule) -> crate::Result<()> {
-    let problems = violations(q, plan, s);
-    if problems.is_empty() {
-        Ok(())
-    } else {
-        Err(crate::Error::Verify {
-            file: q.source.clone(),
-            stage: "schedule replay",
-            problems,
-        })
+    for (stage, problems) in [
+        ("schedule replay", violations(q, plan, s)),
+        ("race check", super::races::races(q, s)),
+    ] {
+        if !problems.is_empty() {
+            return Err(crate::Error::Verify {
+                file: q.source.clone(),
+                stage,
+                problems,
+            });
+        }
     }
+    Ok(())
 }

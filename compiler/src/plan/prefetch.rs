@@ -1,0 +1,258 @@
+//! Prefetch order and dependency tokens: turns the schedule builder's step list (every transfer
+//! just before the kernel that needs it, every store just after the kernel that made it) into the
+//! order the runtime overlaps, and gives each step the transfers it must wait for.
+//!
+//! The runtime issues steps in table order from one core: a transfer starts on its engine's queue
+//! and the walk goes on; a kernel is forked to the cluster and the walk resumes when it is done.
+//! So a transfer placed before kernel i runs while kernel i computes. Within each layer:
+//! - a transfer moves up past as many kernels as it can, at most [`DEPTH`], as long as it
+//!   conflicts with nothing it moves past: so tile i+1's input loads while tile i computes, and
+//!   an L3 tile's micro-DMA leg runs two tiles ahead and its cluster-DMA leg one (the double
+//!   buffers in L1 and in staging stop them going further);
+//! - a transfer that stays where it is but would have to wait there for a transfer issued just
+//!   before it on the other engine (the L3 leg of a store) is issued after the next kernel
+//!   instead, when that is legal, so the walk does not stall before that kernel.
+//!
+//! Then [`waits`] gives every step its tokens: for each engine, the last transfer in flight that
+//! the step conflicts with. A layer ends with every transfer complete (the runtime waits for all
+//! before its per-layer checks and dumps), so nothing is overlapped or waited on across layers.
+
+use super::access::Access;
+use super::schedule::{Engine, Schedule, Waits};
+use super::tile::Geometry;
+use crate::target::CostModel;
+
+/// How many kernels a transfer may move ahead of: two, so that with double-buffered L1 slots
+/// and staging the micro-DMA leg of an L3 load runs two tiles ahead, its cluster-DMA leg one.
+pub const DEPTH: usize = 2;
+
+/// How far a transfer moves up.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Policy {
+    /// as far as it legally can: the walk may stall on a transfer it waits for, but every
+    /// stream gets its full lead (best when the pipeline must first fill: a layer's first tiles)
+    Earliest,
+    /// not into a gap where it must wait for a transfer issued just before it
+    AvoidStalls,
+}
+
+/// The steps of one layer between kernels: `gaps[g]` are the transfers issued before kernel g
+/// (`kernels[g]`); the last gap follows the last kernel.
+struct Gaps<'a> {
+    access: &'a [Access],
+    policy: Policy,
+    gaps: Vec<Vec<usize>>,
+    kernels: Vec<usize>,
+    /// transfers held back to be issued right after the next kernel
+    deferred: Vec<usize>,
+}
+
+impl Gaps<'_> {
+    fn clash(&self, s: usize, others: &[usize]) -> bool {
+        others
+            .iter()
+            .any(|&o| self.access[s].conflicts(&self.access[o]))
+    }
+
+    /// Whether transfer `s` depends on a transfer of the other engine in gap `g`.
+    fn stalls_in(&self, s: usize, g: usize) -> bool {
+        self.gaps[g]
+            .iter()
+            .any(|&o| self.access[s].must_wait_for(&self.access[o]))
+    }
+
+    /// Places transfer `s`, which comes after everything placed so far.
+    fn place_transfer(&mut self, s: usize) {
+        if self.clash(s, &self.deferred) {
+            // stays behind the deferred transfers it conflicts with
+            self.deferred.push(s);
+            return;
+        }
+        let cur = self.gaps.len() - 1;
+        // the earliest gap it can move to without passing a step it conflicts with (and, when
+        // avoiding stalls, without landing next to a transfer it must wait for)
+        let mut best = cur;
+        let mut g = cur;
+        while g > 0 && cur - (g - 1) <= DEPTH {
+            let passes_kernel = self.access[s].conflicts(&self.access[self.kernels[g - 1]]);
+            if passes_kernel || self.clash(s, &self.gaps[g]) {
+                break;
+            }
+            g -= 1;
+            if self.policy == Policy::Earliest || !self.stalls_in(s, g) {
+                best = g;
+            }
+        }
+        if best == cur && self.stalls_in(s, cur) {
+            // would stall the walk: issue it after the next kernel instead, if that is legal
+            // (decided when the kernel comes)
+            self.deferred.push(s);
+            return;
+        }
+        self.gaps[best].push(s);
+    }
+
+    /// Places kernel `k`: the deferred transfers it conflicts with go before it, the others
+    /// right after it.
+    fn place_kernel(&mut self, k: usize) {
+        let mut after = std::mem::take(&mut self.deferred);
+        // the deferred transfers up to the last one the kernel conflicts with go before it (in
+        // their order), the rest right after it
+        let before = after
+            .iter()
+            .rposition(|&d| self.access[d].conflicts(&self.access[k]))
+            .map_or(0, |i| i + 1);
+        let last = self.gaps.last_mut().expect("a gap");
+        last.extend(after.drain(..before));
+        self.kernels.push(k);
+        self.gaps.push(after);
+    }
+
+    fn finish(mut self) -> Vec<usize> {
+        let deferred = std::mem::take(&mut self.deferred);
+        self.gaps.last_mut().expect("a gap").extend(deferred);
+        let mut order = Vec::new();
+        for (g, gap) in self.gaps.iter().enumerate() {
+            order.extend(gap);
+            if let Some(&k) = self.kernels.get(g) {
+                order.push(k);
+            }
+        }
+        order
+    }
+}
+
+/// Reorders the steps of every layer into prefetch order (see the module comment) and sets
+/// `s.waits`. Each layer takes whichever placement policy the simulation of its steps under `cm`
+/// finds faster (the first on a tie), so the choice is the emitted code's time, not a guess.
+pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
+    let access: Vec<Access> = s.steps.iter().map(Access::of).collect();
+    let mut order = Vec::with_capacity(s.steps.len());
+    for (start, end) in layer_ranges(s) {
+        let mut best: Option<(f64, Vec<usize>)> = None;
+        for policy in [Policy::AvoidStalls, Policy::Earliest] {
+            let candidate = layer_order(&access, (start, end), policy);
+            let trial = Schedule {
+                steps: candidate.iter().map(|&n| s.steps[n].clone()).collect(),
+                layer_start: vec![0],
+                ..Schedule::default()
+            };
+            let trial = Schedule {
+                waits: waits(&trial),
+                ..trial
+            };
+            let cycles = super::simulate::run(cm, geos, &trial).cycles_sim;
+            if best.as_ref().is_none_or(|(c, _)| cycles < *c) {
+                best = Some((cycles, candidate));
+            }
+        }
+        order.extend(best.map(|b| b.1).unwrap_or_default());
+    }
+    let mut steps: Vec<Option<_>> = std::mem::take(&mut s.steps).into_iter().map(Some).collect();
+    s.steps = order
+        .iter()
+        .map(|&n| steps[n].take().expect("each step placed once"))
+        .collect();
+    s.waits = waits(s);
+}
+
+/// The order of steps `start..end` (one layer) under `policy`.
+fn layer_order(access: &[Access], (start, end): (usize, usize), policy: Policy) -> Vec<usize> {
+    let mut gaps = Gaps {
+        access,
+        policy,
+        gaps: vec![Vec::new()],
+        kernels: Vec::new(),
+        deferred: Vec::new(),
+    };
+    for n in start..end {
+        if access[n].engine.is_none() {
+            gaps.place_kernel(n);
+        } else {
+            gaps.place_transfer(n);
+        }
+    }
+    gaps.finish()
+}
+
+/// `[start, end)` of every layer's steps.
+pub fn layer_ranges(s: &Schedule) -> Vec<(usize, usize)> {
+    (0..s.layer_start.len())
+        .map(|l| {
+            let end = s.layer_start.get(l + 1).copied().unwrap_or(s.steps.len());
+            (s.layer_start[l], end)
+        })
+        .collect()
+}
+
+/// The transfers in flight at one point of the walk, per engine in issue order.
+#[derive(Default)]
+pub struct InFlight {
+    queues: [Vec<usize>; 2],
+}
+
+fn queue(e: Engine) -> usize {
+    match e {
+        Engine::Cluster => 0,
+        Engine::Micro => 1,
+    }
+}
+
+impl InFlight {
+    /// Marks transfer `n` on engine `e` and every earlier one on it complete.
+    pub fn wait(&mut self, e: Engine, n: usize) {
+        self.queues[queue(e)].retain(|&m| m > n);
+    }
+
+    /// Applies a step's waits.
+    pub fn apply(&mut self, w: &Waits) {
+        if let Some(n) = w.cluster {
+            self.wait(Engine::Cluster, n);
+        }
+        if let Some(n) = w.micro {
+            self.wait(Engine::Micro, n);
+        }
+    }
+
+    /// Issues transfer `n` on engine `e`.
+    pub fn start(&mut self, e: Engine, n: usize) {
+        self.queues[queue(e)].push(n);
+    }
+
+    /// Every transfer still in flight.
+    pub fn all(&self) -> impl Iterator<Item = usize> + '_ {
+        self.queues.iter().flatten().copied()
+    }
+
+    /// Completes everything (a layer's end).
+    pub fn clear(&mut self) {
+        self.queues = Default::default();
+    }
+}
+
+/// The tokens of every step: per engine, the last transfer in flight it must wait for.
+pub fn waits(s: &Schedule) -> Vec<Waits> {
+    let access: Vec<Access> = s.steps.iter().map(Access::of).collect();
+    let mut waits = vec![Waits::default(); s.steps.len()];
+    for (start, end) in layer_ranges(s) {
+        let mut flight = InFlight::default();
+        for n in start..end {
+            let mut w = Waits::default();
+            for m in flight.all() {
+                if access[n].must_wait_for(&access[m]) {
+                    let slot = match access[m].engine {
+                        Some(Engine::Cluster) => &mut w.cluster,
+                        _ => &mut w.micro,
+                    };
+                    *slot = Some(slot.map_or(m, |x: usize| x.max(m)));
+                }
+            }
+            flight.apply(&w);
+            if let Some(e) = access[n].engine {
+                flight.start(e, n);
+            }
+            waits[n] = w;
+        }
+    }
+    waits
+}
