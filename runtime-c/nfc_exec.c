@@ -1,5 +1,6 @@
-/* The schedule executor: walks a network's step table in order. It is the same for every
- * backend; only the memory, DMA and fork primitives differ. */
+/* The schedule executor: walks a network's step table in order, waiting before each step for
+ * the transfers the step's tokens name, so that transfers run while kernels compute. It is the
+ * same for every backend; only the memory, DMA and fork primitives differ. */
 #include "nfc_runtime.h"
 
 #include <stdio.h>
@@ -53,6 +54,11 @@ int nfc_exec(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
     for (layer = 0; layer < net->n_layers; layer++) {
         for (n = net->layer_start[layer]; n < net->layer_start[layer + 1]; n++) {
             const nfc_step *s = &net->steps[n];
+            /* the transfers this step depends on (the schedule's tokens, checked race-free) */
+            if (s->wait[NFC_CLUSTER_DMA] != 0)
+                nfc_dma_wait(NFC_CLUSTER_DMA, s->wait[NFC_CLUSTER_DMA]);
+            if (s->wait[NFC_MICRO_DMA] != 0)
+                nfc_dma_wait(NFC_MICRO_DMA, s->wait[NFC_MICRO_DMA]);
             if (s->kind == NFC_STEP_DMA) {
                 const nfc_dma *d = &s->u.dma;
                 uint32_t src_size, dst_size;
@@ -61,17 +67,17 @@ int nfc_exec(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
                 if (check_range(net, n, d->src_space, d->src, span(d, d->src_stride), src_size) ||
                     check_range(net, n, d->dst_space, d->dst, span(d, d->dst_stride), dst_size))
                     return (int)layer + 1;
-                nfc_dma_start(d, dst + d->dst, src + d->src);
+                nfc_dma_start(d, dst + d->dst, src + d->src, n + 1);
             } else {
                 nfc_call call;
                 call.tile = &s->u.tile;
                 call.l1 = mem->base[NFC_L1];
                 call.layer = s->layer;
-                /* a kernel reads what the transfers before it brought in */
-                nfc_dma_wait_all();
                 nfc_fork(net->kernels[s->layer], &call);
             }
         }
+        /* a layer ends with its stores complete: the next layer, the guard checks and the
+         * dumps read them */
         nfc_dma_wait_all();
         if (nfc_layer_done(net, mem, layer) != 0)
             return (int)layer + 1;

@@ -45,10 +45,15 @@ typedef struct {
     uint32_t in, in2, w, out, acc;
 } nfc_tile;
 
-/** One step of the schedule. */
+/** One step of the schedule. Before issuing it, the executor waits for wait[e] on each engine e:
+ *  the token of the last transfer on that engine the step depends on (0: none). A transfer's
+ *  token is its step index + 1; each engine completes its transfers in order, so waiting for one
+ *  token also waits for every earlier transfer on that engine. A kernel has no token: the
+ *  executor continues only when it is done. */
 typedef struct {
     uint8_t kind;
     uint16_t layer;
+    uint32_t wait[2];
     union {
         nfc_dma dma;
         nfc_tile tile;
@@ -56,12 +61,14 @@ typedef struct {
 } nfc_step;
 
 /* The step table's layout, checked at compile time on every target (STEP_BYTES in
- * compiler/src/emit/mod.rs sizes the rv32 code region by it): a 1-byte kind, a 2-byte layer, then
- * the union at 4-byte alignment. */
+ * compiler/src/emit/mod.rs sizes the rv32 code region by it): a 1-byte kind, a 2-byte layer, the
+ * two wait tokens, then the union at 4-byte alignment. */
 _Static_assert(sizeof(nfc_dma) == 28, "nfc_dma layout");
 _Static_assert(sizeof(nfc_tile) == 40, "nfc_tile layout");
-_Static_assert(sizeof(nfc_step) == 44, "nfc_step layout: update STEP_BYTES in emit/mod.rs");
-_Static_assert(offsetof(nfc_step, layer) == 2 && offsetof(nfc_step, u) == 4, "nfc_step field offsets");
+_Static_assert(sizeof(nfc_step) == 52, "nfc_step layout: update STEP_BYTES in emit/mod.rs");
+_Static_assert(offsetof(nfc_step, layer) == 2 && offsetof(nfc_step, wait) == 4 &&
+                   offsetof(nfc_step, u) == 12,
+               "nfc_step field offsets");
 _Static_assert(offsetof(nfc_tile, first) == 16 && offsetof(nfc_tile, in) == 20, "nfc_tile field offsets");
 
 /** What a kernel function receives (the same for every core); nfc_fork's argument is always one. */
@@ -117,9 +124,13 @@ int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path);
 /** Writes the outputs of `layer` the schedule keeps in L2 or L3 to nfc_dump_dir/<tensor>.bin
  *  when nfc_dump_dir is set (host and rv32: host/nfc_files.c). */
 void nfc_dump_layer(const nfc_network *net, const nfc_memory *mem, uint32_t layer);
-/** Starts a transfer (asynchronous where the backend can). */
-void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src);
-/** Waits for every started transfer. */
+/** Starts transfer `token` (its step index + 1) on its engine, asynchronously where the backend
+ *  can. */
+void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t token);
+/** Waits until transfer `token` on `engine`, and every transfer started before it on that
+ *  engine, is complete. */
+void nfc_dma_wait(uint32_t engine, uint32_t token);
+/** Waits for every started transfer (the end of a layer). */
 void nfc_dma_wait_all(void);
 /** Runs fn(arg) on every cluster core and returns when all are done. */
 void nfc_fork(void (*fn)(void *), void *arg);

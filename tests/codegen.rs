@@ -81,6 +81,11 @@ fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
     let (code, out) = verify(&build, &samples, &["--layers", "--extra-cflags", SANITIZE]);
     assert_eq!(code, 0, "verify {}: {out}", dir.display());
     assert!(out.contains("all 3 samples bit-exact"), "{out}");
+    // the same with the adversarial asynchronous DMA: every transfer completes only when a step
+    // waits for it, so a missing wait would give a wrong output
+    let (code, out) = verify(&build, &samples, &["--async-check", "--extra-cflags", SANITIZE]);
+    assert_eq!(code, 0, "verify --async-check {}: {out}", dir.display());
+    assert!(out.contains("all 3 samples bit-exact"), "{out}");
     // the GAP8 forms of the kernels (4-way dot products, clip), with the builtins of the stub
     // pmsis.h, compute the same as the portable forms
     let gap8 = format!(
@@ -658,6 +663,30 @@ fn a_wrong_kernel_is_caught() {
     }
 }
 
+/// One wait dropped from the generated step table (the first kernel's wait for its input) goes
+/// unnoticed by the synchronous host program, and is caught by `verify --async-check`.
+#[test]
+fn a_missing_wait_is_caught_by_the_async_check() {
+    let (w, inputs) = small_block();
+    let dir = write_case("nowait", &w, &inputs);
+    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    let c = build.join("model.c");
+    let src = std::fs::read_to_string(&c).unwrap();
+    let line = src
+        .lines()
+        .find(|l| l.contains("NFC_STEP_KERNEL") && !l.contains(".wait = {0, 0}"))
+        .expect("a kernel that waits");
+    let at = line.find(".wait = {").unwrap();
+    let end = at + line[at..].find('}').unwrap() + 1;
+    let dropped = format!("{}.wait = {{0, 0}}{}", &line[..at], &line[end..]);
+    std::fs::write(&c, src.replacen(line, &dropped, 1)).unwrap();
+    let (code, out) = verify(&build, &dir.join("samples"), &[]);
+    assert_eq!(code, 0, "the synchronous copies hide the missing wait: {out}");
+    let (code, out) = verify(&build, &dir.join("samples"), &["--async-check"]);
+    assert_ne!(code, 0, "{out}");
+    assert!(out.contains("DIFFERS"), "{out}");
+}
+
 /// The GAP8 backend and the generated sources compile against a stub pmsis.h with the host gcc,
 /// and cross-compile for a 32-bit RISC-V core (GAP8's integer widths and alignment).
 #[test]
@@ -736,6 +765,9 @@ fn nanoflownet_s_is_bit_exact() {
     let (code, out) = verify(&build, &frames, &["--layers", "--extra-cflags", SANITIZE]);
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("all 1 samples bit-exact"), "{out}");
+    let (code, out) = verify(&build, &frames, &["--async-check", "--extra-cflags", SANITIZE]);
+    assert_eq!(code, 0, "--async-check: {out}");
+    assert!(out.contains("all 1 samples bit-exact"), "{out}");
     // deterministic: a second compile gives a byte-identical build directory
     let again = common::temp_dir("nfs-build-again");
     compile(&model, &again, &frames, &norm);
@@ -810,7 +842,8 @@ fn nanoflownet_s_is_bit_exact() {
 }
 
 /// The shared NanoFlowNet at the deployment budgets and at L2 = 256 KB, int8 and with int16
-/// tensors: all 16 pairs bit-exact (the deployment build also under the sanitizers).
+/// tensors: all 16 pairs bit-exact, with synchronous and with adversarial asynchronous copies
+/// (the deployment build also under the sanitizers).
 #[test]
 fn shared_nanoflownet_is_bit_exact_on_all_pairs() {
     let Some(shared) = common::shared() else {
@@ -831,6 +864,10 @@ fn shared_nanoflownet_is_bit_exact_on_all_pairs() {
         let (code, out) = verify(&build, &pairs, &["--extra-cflags", flags]);
         eprintln!("{label}:\n{out}");
         assert_eq!(code, 0, "{label}: {out}");
+        assert!(out.contains("all 16 samples bit-exact"), "{out}");
+        // and with the adversarial asynchronous DMA, which needs every wait of the schedule
+        let (code, out) = verify(&build, &pairs, &["--async-check", "--extra-cflags", flags]);
+        assert_eq!(code, 0, "{label} --async-check: {out}");
         assert!(out.contains("all 16 samples bit-exact"), "{out}");
     }
 }

@@ -144,27 +144,7 @@ fn arena_is_close_to_the_live_set_bound_on_random_lifetimes() {
     assert!(ratio < 1.15, "{ratio}");
 }
 
-fn nanoflownet() -> Option<nfc::quant::QGraph> {
-    let shared = common::shared()?;
-    let g = nfc::load_model(&shared.join("models/nanoflownet.onnx"), &Default::default()).unwrap();
-    let norm = nfc::io::InputNorm {
-        mean: 128.0,
-        scale: 128.0,
-    };
-    let samples =
-        nfc::quant::calibrate::load_samples(&common::pairs(&shared)[0], &g, norm).unwrap();
-    let stats = nfc::quant::calibrate::collect(&g, &samples).unwrap();
-    let opts = nfc::quant::QuantOptions {
-        method: nfc::quant::Method::Percentile(99.99),
-        input_norm: Some(norm),
-        int16: Default::default(),
-    };
-    Some(
-        nfc::quant::quantize(&g, &stats, &Default::default(), &opts)
-            .unwrap()
-            .0,
-    )
-}
+use common::nanoflownet_q as nanoflownet;
 
 #[test]
 fn nanoflownet_plans_within_the_budgets_and_the_cost_targets() {

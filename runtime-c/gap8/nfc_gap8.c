@@ -9,15 +9,22 @@
 
 #include "../nfc_runtime.h"
 
-#define MAX_PENDING 16
+/* Requests in flight per engine. The cluster DMA (mchan) gives each command one of its hardware
+ * transfer counters, and pushing a command when none is free stalls the issuing core until one
+ * is; the micro-DMA queues HyperRAM requests in software. nfc keeps at most this many per engine
+ * and, when an engine's ring is full, waits for its oldest request first: an extra wait is always
+ * legal, it only costs overlap. */
+#define MAX_PENDING 8
 
 static struct pi_device *ram_dev, *fs_dev;
 static struct pi_device cluster_dev;
 static uint32_t l3_base, flash_base;
 
+/* one ring per engine: the requests in issue order with their tokens */
 static pi_cl_dma_cmd_t dma_cmds[MAX_PENDING];
 static pi_cl_ram_req_t ram_reqs[MAX_PENDING];
-static int dma_pending, ram_pending;
+static uint32_t tokens[2][MAX_PENDING];
+static uint32_t head[2], tail[2];
 
 /** Hands the runtime the application's open HyperRAM and filesystem devices. */
 void nfc_gap8_set_devices(struct pi_device *ram, struct pi_device *fs);
@@ -92,33 +99,49 @@ int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path)
     return 0;
 }
 
-void nfc_dma_wait_all(void)
+/* Waits for the oldest request of `engine` and drops it from its ring. */
+static void wait_oldest(uint32_t engine)
 {
-    int i;
-    for (i = 0; i < dma_pending; i++)
-        pi_cl_dma_cmd_wait(&dma_cmds[i]);
-    for (i = 0; i < ram_pending; i++)
+    const uint32_t i = head[engine] % MAX_PENDING;
+    if (engine == NFC_MICRO_DMA)
         pi_cl_ram_copy_wait(&ram_reqs[i]);
-    dma_pending = 0;
-    ram_pending = 0;
+    else
+        pi_cl_dma_cmd_wait(&dma_cmds[i]);
+    head[engine]++;
 }
 
-void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
+void nfc_dma_wait(uint32_t engine, uint32_t token)
+{
+    while (head[engine] != tail[engine] && tokens[engine][head[engine] % MAX_PENDING] <= token)
+        wait_oldest(engine);
+}
+
+void nfc_dma_wait_all(void)
+{
+    nfc_dma_wait(NFC_CLUSTER_DMA, UINT32_MAX);
+    nfc_dma_wait(NFC_MICRO_DMA, UINT32_MAX);
+}
+
+void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t token)
 {
     const uint32_t size = d->chunks * d->chunk;
-    if (dma_pending == MAX_PENDING || ram_pending == MAX_PENDING)
-        nfc_dma_wait_all();
-    if (d->engine == NFC_MICRO_DMA) {
+    const uint32_t e = d->engine == NFC_MICRO_DMA ? NFC_MICRO_DMA : NFC_CLUSTER_DMA;
+    uint32_t slot;
+    if (tail[e] - head[e] == MAX_PENDING)
+        wait_oldest(e);
+    slot = tail[e] % MAX_PENDING;
+    tokens[e][slot] = token;
+    tail[e]++;
+    if (e == NFC_MICRO_DMA) {
         /* HyperRAM (L3 or the weight copy) on one side, L2 on the other */
         const int ext2loc = d->src_space == NFC_L3 || d->src_space == NFC_FLASH;
         const uint32_t ram = (uint32_t)(uintptr_t)(ext2loc ? src : dst);
         uint8_t *l2 = ext2loc ? dst : (uint8_t *)(uintptr_t)src;
         const uint32_t stride = ext2loc ? d->src_stride : d->dst_stride;
         if (d->chunks == 1)
-            pi_cl_ram_copy(ram_dev, ram, l2, size, ext2loc, &ram_reqs[ram_pending++]);
+            pi_cl_ram_copy(ram_dev, ram, l2, size, ext2loc, &ram_reqs[slot]);
         else
-            pi_cl_ram_copy_2d(ram_dev, ram, l2, size, stride, d->chunk, ext2loc,
-                              &ram_reqs[ram_pending++]);
+            pi_cl_ram_copy_2d(ram_dev, ram, l2, size, stride, d->chunk, ext2loc, &ram_reqs[slot]);
     } else {
         /* L2 (or a caller buffer in L2) is the external side, L1 the local one */
         const int ext2loc = d->dst_space == NFC_L1;
@@ -127,9 +150,9 @@ void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
         const uint32_t stride = ext2loc ? d->src_stride : d->dst_stride;
         const pi_cl_dma_dir_e dir = ext2loc ? PI_CL_DMA_DIR_EXT2LOC : PI_CL_DMA_DIR_LOC2EXT;
         if (d->chunks == 1)
-            pi_cl_dma_cmd(ext, loc, size, dir, &dma_cmds[dma_pending++]);
+            pi_cl_dma_cmd(ext, loc, size, dir, &dma_cmds[slot]);
         else
-            pi_cl_dma_cmd_2d(ext, loc, size, stride, d->chunk, dir, &dma_cmds[dma_pending++]);
+            pi_cl_dma_cmd_2d(ext, loc, size, stride, d->chunk, dir, &dma_cmds[slot]);
     }
 }
 

@@ -2,7 +2,9 @@
  *
  * L1 and L2 are allocated at exactly the planned sizes (NFC_HOST_L1_BYTES / NFC_HOST_L2_BYTES
  * override them, to test that a mismatch is caught), each between two runs of guard bytes that are
- * checked after every layer. DMA is memcpy; the 8 cluster cores run one after another. */
+ * checked after every layer. DMA is memcpy (or, built with -DNFC_ASYNC_CHECK, an adversarial
+ * asynchronous DMA that turns every missing wait into wrong output); the 8 cluster cores run one
+ * after another. */
 #define _POSIX_C_SOURCE 200112L /* clock_gettime */
 #include "../nfc_runtime.h"
 
@@ -77,14 +79,84 @@ void nfc_memory_free(nfc_memory *mem)
     }
 }
 
-void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
+static void copy(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
 {
     uint32_t i;
     for (i = 0; i < d->chunks; i++)
         memcpy(dst + (size_t)i * d->dst_stride, src + (size_t)i * d->src_stride, d->chunk);
 }
 
+#ifndef NFC_ASYNC_CHECK
+
+/* memcpy DMA: every transfer is complete when it starts, so waits have nothing to do */
+void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t token)
+{
+    (void)token;
+    copy(d, dst, src);
+}
+
+void nfc_dma_wait(uint32_t engine, uint32_t token)
+{
+    (void)engine;
+    (void)token;
+}
+
 void nfc_dma_wait_all(void) {}
+
+#else
+
+/* Adversarial DMA (make host-async): a transfer fills its destination with POISON when it starts
+ * and copies only when a step waits for it (or a later transfer on its engine), at the end of its
+ * layer, or when its engine's queue is full. So a kernel that reads a buffer before waiting for
+ * the transfer that fills it reads poison, and a transfer whose source is overwritten before
+ * anyone waited for it copies the wrong bytes: a missing wait gives wrong output. */
+#define POISON 0x5B
+#define QUEUE 4096
+
+typedef struct {
+    nfc_dma d;
+    uint8_t *dst;
+    const uint8_t *src;
+    uint32_t token;
+} pending;
+
+static pending queue[2][QUEUE];
+static uint32_t head[2], tail[2];
+
+static void complete_until(uint32_t engine, uint32_t token)
+{
+    while (head[engine] != tail[engine] && queue[engine][head[engine] % QUEUE].token <= token) {
+        const pending *p = &queue[engine][head[engine] % QUEUE];
+        copy(&p->d, p->dst, p->src);
+        head[engine]++;
+    }
+}
+
+void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t token)
+{
+    uint32_t i, e = d->engine;
+    pending *p;
+    if (tail[e] - head[e] == QUEUE)
+        complete_until(e, queue[e][head[e] % QUEUE].token);
+    for (i = 0; i < d->chunks; i++)
+        memset(dst + (size_t)i * d->dst_stride, POISON, d->chunk);
+    p = &queue[e][tail[e] % QUEUE];
+    p->d = *d;
+    p->dst = dst;
+    p->src = src;
+    p->token = token;
+    tail[e]++;
+}
+
+void nfc_dma_wait(uint32_t engine, uint32_t token) { complete_until(engine, token); }
+
+void nfc_dma_wait_all(void)
+{
+    complete_until(NFC_CLUSTER_DMA, UINT32_MAX);
+    complete_until(NFC_MICRO_DMA, UINT32_MAX);
+}
+
+#endif
 
 void nfc_fork(void (*fn)(void *), void *arg)
 {

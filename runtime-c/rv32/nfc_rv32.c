@@ -146,12 +146,20 @@ static uint64_t *profile_row(uint32_t layer)
     return profile + (size_t)layer * (1 + NFC_CORES);
 }
 
-void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src)
+void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t token)
 {
     uint32_t i, t0 = instret();
+    (void)token;
     for (i = 0; i < d->chunks; i++)
         memcpy(dst + i * d->dst_stride, src + i * d->src_stride, d->chunk);
     profile_row(dma_layer)[0] += instret() - t0 - read_cost;
+}
+
+/* copies are synchronous here: every transfer is complete when nfc_dma_start returns */
+void nfc_dma_wait(uint32_t engine, uint32_t token)
+{
+    (void)engine;
+    (void)token;
 }
 
 void nfc_dma_wait_all(void) {}

@@ -109,3 +109,26 @@ pub fn rv32_tools() -> bool {
     }
     ok
 }
+
+/// The shared NanoFlowNet quantized from its first pair (percentile ranges, camera-byte input),
+/// or None when `../shared` is absent outside CI.
+pub fn nanoflownet_q() -> Option<nfc::quant::QGraph> {
+    let shared = shared()?;
+    let g = nfc::load_model(&shared.join("models/nanoflownet.onnx"), &Default::default()).unwrap();
+    let norm = nfc::io::InputNorm {
+        mean: 128.0,
+        scale: 128.0,
+    };
+    let samples = nfc::quant::calibrate::load_samples(&pairs(&shared)[0], &g, norm).unwrap();
+    let stats = nfc::quant::calibrate::collect(&g, &samples).unwrap();
+    let opts = nfc::quant::QuantOptions {
+        method: nfc::quant::Method::Percentile(99.99),
+        input_norm: Some(norm),
+        int16: Default::default(),
+    };
+    Some(
+        nfc::quant::quantize(&g, &stats, &Default::default(), &opts)
+            .unwrap()
+            .0,
+    )
+}

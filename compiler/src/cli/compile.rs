@@ -134,7 +134,7 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     )?;
     let t = &plan.totals;
     println!(
-        "{}: {name}.c, {name}.h and a {}-byte weight image for {} layers; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate)",
+        "{}: {name}.c, {name}.h and a {}-byte weight image for {} layers; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate); the emitted schedule simulated: {:.0} cycles ({:.2}x), {:.0} with nothing overlapped",
         a.out.display(),
         schedule.flash_bytes,
         q.layers.len(),
@@ -144,7 +144,10 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         t.l3_bytes,
         t.cycles_est,
         t.cycles_est / t.compute_bound_cycles.max(1.0),
-        t.fps_est
+        t.fps_est,
+        t.cycles_sim,
+        t.cycles_sim / t.compute_bound_cycles.max(1.0),
+        t.cycles_serial
     );
     Ok(())
 }

@@ -198,6 +198,11 @@ enum Command {
         /// BUILD/report.json and report.txt). With rv32, --extra-cflags go to the cross compiler.
         #[arg(long, value_enum, default_value_t = verify::Backend::Host)]
         backend: verify::Backend,
+        /// Run the host program with an adversarial asynchronous DMA: every transfer fills its
+        /// destination with a poison pattern when it starts and copies only when a step waits
+        /// for it, so a wait missing from the schedule shows up as a wrong output (host only).
+        #[arg(long = "async-check")]
+        async_check: bool,
     },
 }
 
@@ -322,6 +327,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             cc,
             extra_cflags,
             backend,
+            async_check,
         } => verify::verify(&verify::VerifyArgs {
             build: &build,
             inputs: &inputs,
@@ -331,6 +337,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 .unwrap_or_else(|| "cc".into()),
             extra_cflags: &extra_cflags,
             backend,
+            async_check,
         }),
         Command::Sweep {
             model,

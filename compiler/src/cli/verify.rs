@@ -35,6 +35,8 @@ pub struct VerifyArgs<'a> {
     pub extra_cflags: &'a str,
     /// where the program runs
     pub backend: Backend,
+    /// run the host program with the adversarial asynchronous DMA (`make host-async`)
+    pub async_check: bool,
 }
 
 /// The network name of a build: the prefix of its `<name>_L3_Flash_Const.dat`.
@@ -172,12 +174,21 @@ impl Programs<'_> {
     fn build<'a>(a: &VerifyArgs<'a>) -> anyhow::Result<Programs<'a>> {
         let (folder, program, debug_program) = match a.backend {
             Backend::Host => {
-                make(a.build, "host", &a.cc, a.extra_cflags)?;
+                let (target, program) = if a.async_check {
+                    ("host-async", "run-async")
+                } else {
+                    ("host", "run")
+                };
+                make(a.build, target, &a.cc, a.extra_cflags)?;
                 if a.layers {
                     make(a.build, "host-debug", &a.cc, a.extra_cflags)?;
                 }
-                ("host", "run", "run-debug")
+                ("host", program, "run-debug")
             }
+            Backend::Rv32 if a.async_check => bail!(
+                "--async-check runs the host program with an adversarial DMA; the rv32 backend's \
+                 copies are synchronous: use --backend host with it"
+            ),
             Backend::Rv32 => {
                 check_rv32_tools()?;
                 make(a.build, "rv32", &a.cc, a.extra_cflags)?;
@@ -372,10 +383,15 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     match a.backend {
         Backend::Host => println!(
-            "verify {} ({name}): host build with {} -std=c99 -Wall -Wextra -Werror -O2 {}; {} samples",
+            "verify {} ({name}): host build with {} -std=c99 -Wall -Wextra -Werror -O2 {}{}; {} samples",
             a.build.display(),
             a.cc,
             a.extra_cflags,
+            if a.async_check {
+                " -DNFC_ASYNC_CHECK (adversarial asynchronous DMA)"
+            } else {
+                ""
+            },
             samples.len()
         ),
         Backend::Rv32 => println!(

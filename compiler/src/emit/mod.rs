@@ -16,7 +16,7 @@ use minijinja::{Environment, UndefinedBehavior};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::plan::schedule::{Engine, Schedule, Space, Step};
+use crate::plan::schedule::{Engine, Schedule, Space, Step, Waits};
 use crate::plan::{Plan, TensorHome};
 use crate::quant::qgraph::QGraph;
 
@@ -155,7 +155,7 @@ const MIB: usize = 1 << 20;
 /// `sizeof(nfc_step)` in `runtime-c/nfc_runtime.h` on every target nfc builds for (a 1-byte kind,
 /// a 2-byte layer, then the 40-byte union at 4-byte alignment; no pointers, so the same on the
 /// 32-bit and 64-bit ABIs).
-pub const STEP_BYTES: usize = 44;
+pub const STEP_BYTES: usize = 52;
 
 /// Code and constants get the step table (`sizeof(nfc_step)`, [`STEP_BYTES`], a step), the kernels' tables and
 /// 8 MiB for code; RAM gets the three memories at their budgets, the weight image, the program's
@@ -244,7 +244,10 @@ fn space_index(s: Space) -> usize {
 
 /// One step as a C99 designated initializer, every field named (so a reordered `nfc_step` cannot
 /// silently shift values between fields).
-fn step_init(s: &Step) -> String {
+fn step_init(s: &Step, w: &Waits) -> String {
+    // a token is the transfer's step index + 1; 0 waits for nothing
+    let token = |t: Option<usize>| t.map_or(0, |n| n + 1);
+    let wait = format!(".wait = {{{}, {}}}", token(w.cluster), token(w.micro));
     match s {
         Step::Dma {
             engine,
@@ -258,7 +261,7 @@ fn step_init(s: &Step) -> String {
                 Engine::Micro => "NFC_MICRO_DMA",
             };
             format!(
-                "{{.kind = NFC_STEP_DMA, .layer = 0, .u.dma = {{.engine = {e}, .src_space = {}, .dst_space = {}, .src = {}, .dst = {}, .chunks = {}, .chunk = {}, .src_stride = {}, .dst_stride = {}}}}}",
+                "{{.kind = NFC_STEP_DMA, .layer = 0, {wait}, .u.dma = {{.engine = {e}, .src_space = {}, .dst_space = {}, .src = {}, .dst = {}, .chunks = {}, .chunk = {}, .src_stride = {}, .dst_stride = {}}}}}",
                 space_index(from.space),
                 space_index(to.space),
                 from.offset,
@@ -270,7 +273,7 @@ fn step_init(s: &Step) -> String {
             )
         }
         Step::Kernel { layer, tile: t, .. } => format!(
-            "{{.kind = NFC_STEP_KERNEL, .layer = {layer}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
+            "{{.kind = NFC_STEP_KERNEL, .layer = {layer}, {wait}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
             t.rows.0,
             t.rows.1,
             t.channels.0,
@@ -457,8 +460,9 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
         steps: s
             .steps
             .iter()
-            .map(|st| StepCtx {
-                init: step_init(st),
+            .zip(&s.waits)
+            .map(|(st, w)| StepCtx {
+                init: step_init(st, w),
             })
             .collect(),
         dumps,

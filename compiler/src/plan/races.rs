@@ -18,6 +18,12 @@ const MAX_RACES: usize = 20;
 
 /// Every race of `s` (the first few dozen), as messages naming both steps.
 pub fn races(q: &QGraph, s: &Schedule) -> Vec<String> {
+    let names: Vec<&str> = q.layers.iter().map(|l| l.name.as_str()).collect();
+    races_named(&names, s, MAX_RACES)
+}
+
+/// The first `limit` races of `s`, naming layers by `names`.
+pub fn races_named(names: &[&str], s: &Schedule, limit: usize) -> Vec<String> {
     let mut out = Vec::new();
     if s.waits.len() != s.steps.len() {
         out.push(format!(
@@ -38,7 +44,7 @@ pub fn races(q: &QGraph, s: &Schedule) -> Vec<String> {
                 {
                     out.push(format!(
                         "{} waits for step {m}, which is not an earlier {} transfer of its layer",
-                        describe(q, s, n),
+                        describe(names, s, n),
                         engine_name(engine)
                     ));
                 }
@@ -48,8 +54,8 @@ pub fn races(q: &QGraph, s: &Schedule) -> Vec<String> {
                 if access[n].must_wait_for(&access[m]) {
                     out.push(format!(
                         "{} touches bytes that {} (still in flight) {}: it must wait for step {m}",
-                        describe(q, s, n),
-                        describe(q, s, m),
+                        describe(names, s, n),
+                        describe(names, s, m),
                         if access[m].writes.iter().any(|b| {
                             access[n].reads.iter().chain(&access[n].writes).any(|x| x.overlaps(b))
                         }) {
@@ -63,7 +69,7 @@ pub fn races(q: &QGraph, s: &Schedule) -> Vec<String> {
             if let Some(e) = access[n].engine {
                 flight.start(e, n);
             }
-            if out.len() >= MAX_RACES {
+            if out.len() >= limit {
                 return out;
             }
         }
@@ -89,9 +95,9 @@ fn space_name(s: Space) -> String {
 }
 
 /// "step N (layer 'x': what it does)".
-pub fn describe(q: &QGraph, s: &Schedule, n: usize) -> String {
+pub fn describe(names: &[&str], s: &Schedule, n: usize) -> String {
     let layer = s.layer_start.partition_point(|&st| st <= n).saturating_sub(1);
-    let name = q.layers.get(layer).map_or("?", |l| l.name.as_str());
+    let name = names.get(layer).copied().unwrap_or("?");
     match &s.steps[n] {
         Step::Dma {
             engine,
@@ -109,7 +115,7 @@ pub fn describe(q: &QGraph, s: &Schedule, n: usize) -> String {
         ),
         Step::Kernel { layer, tile, .. } => format!(
             "step {n} (layer '{name}': kernel of '{}', rows {}..{}, channels {}..{})",
-            q.layers.get(*layer).map_or("?", |l| l.name.as_str()),
+            names.get(*layer).copied().unwrap_or("?"),
             tile.rows.0,
             tile.rows.1,
             tile.channels.0,

@@ -20,8 +20,8 @@ pub fn to_text(p: &Plan) -> String {
     );
     let w = name_width(p.layers.iter().map(|l| l.name.as_str()));
     s.push_str(&format!(
-        "{:>3}  {:<w$}  {:<13} {:<14} {:>11} {:<17} {:>5} {:>7} {:>7} {:>10} {:>10} {:>10} {:<5} {}\n",
-        "#", "layer", "op", "output", "MACs", "tile r x c x k", "tiles", "L1 B", "L2 B", "L3 traffic", "L2-L1", "cycles", "homes", "bound"
+        "{:>3}  {:<w$}  {:<13} {:<14} {:>11} {:<17} {:>5} {:>7} {:>7} {:>10} {:>10} {:>10} {:>10} {:<5} {}\n",
+        "#", "layer", "op", "output", "MACs", "tile r x c x k", "tiles", "L1 B", "L2 B", "L3 traffic", "L2-L1", "cycles", "simulated", "homes", "bound"
     ));
     for (i, l) in p.layers.iter().enumerate() {
         let tile = match (&l.tile, &l.fused_tile, &l.fused_with) {
@@ -53,7 +53,7 @@ pub fn to_text(p: &Plan) -> String {
             Some(Binding::L3Traffic) => "L3 traffic",
         };
         s.push_str(&format!(
-            "{:>3}  {:<w$}  {:<13} {:<14} {:>11} {:<17} {:>5} {:>7} {:>7} {:>10} {:>10} {:>10} {:<5} {}\n",
+            "{:>3}  {:<w$}  {:<13} {:<14} {:>11} {:<17} {:>5} {:>7} {:>7} {:>10} {:>10} {:>10} {:>10} {:<5} {}\n",
             i,
             l.name,
             l.op,
@@ -66,12 +66,14 @@ pub fn to_text(p: &Plan) -> String {
             grouped(l.l3_traffic_bytes),
             grouped(l.l2_l1_traffic_bytes),
             grouped(l.cycles_est.round() as u64),
+            grouped(l.cycles_sim.round() as u64),
             homes,
             bound
         ));
     }
     s.push_str(&format!(
         "\nhomes: input/output in L2 (2) or L3 (3). tile: rows x channels x input channels (R: rows-outer loop);\n\
+         cycles: the per-layer estimate the tiler minimises; simulated: the layer's emitted steps, overlapped as the runtime runs them;\n\
          fused RxC: a depthwise -> pointwise pair on one L1 tile of R rows and C pointwise channels.\n\
          Spilled to L3: {}\nFused pairs: {} (saving {} cycles against planning them apart)\n\n",
         if p.spilled.is_empty() { "nothing".to_string() } else { p.spilled.join(", ") },
@@ -85,7 +87,9 @@ pub fn to_text(p: &Plan) -> String {
          caller buffers  {} B ({}), not in the L2 budget\n\
          MACs            {}\n\
          compute bound   {} cycles\n\
-         estimate        {} cycles = {:.2}x the compute bound, {:.2} frames/s at 230 MHz (cost model v1 estimate)\n",
+         estimate        {} cycles = {:.2}x the compute bound, {:.2} frames/s at 230 MHz (cost model v1 estimate)\n\
+         simulated       {} cycles = {:.2}x the compute bound, {:.2} frames/s: the emitted schedule on the cores, the cluster DMA and the micro-DMA\n\
+         serial          {} cycles = {:.2}x the compute bound: the same steps with nothing overlapped\n",
         grouped(t.l1_peak_bytes as u64),
         grouped(b.l1 as u64),
         grouped(t.l2_peak_bytes as u64),
@@ -101,7 +105,12 @@ pub fn to_text(p: &Plan) -> String {
         grouped(t.compute_bound_cycles.round() as u64),
         grouped(t.cycles_est.round() as u64),
         t.cycles_est / t.compute_bound_cycles.max(1.0),
-        t.fps_est
+        t.fps_est,
+        grouped(t.cycles_sim.round() as u64),
+        t.cycles_sim / t.compute_bound_cycles.max(1.0),
+        p.target.cost.fps(t.cycles_sim),
+        grouped(t.cycles_serial.round() as u64),
+        t.cycles_serial / t.compute_bound_cycles.max(1.0),
     ));
     s
 }
