@@ -76,11 +76,14 @@ int nfc_exec(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
                 nfc_fork(net->kernels[s->layer], &call);
             }
         }
-        /* a layer ends with its stores complete: the next layer, the guard checks and the
-         * dumps read them */
-        nfc_dma_wait_all();
+        /* no wait here: the next layer's steps wait for what they need, so this layer's last
+         * stores overlap the next layer's start; a dump reads the layer's outputs, so it waits */
+        if (nfc_dump_dir != NULL)
+            nfc_dma_wait_all();
         if (nfc_layer_done(net, mem, layer) != 0)
             return (int)layer + 1;
     }
+    /* the outputs are complete when the inference returns */
+    nfc_dma_wait_all();
     return 0;
 }

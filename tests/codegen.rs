@@ -83,7 +83,11 @@ fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
     assert!(out.contains("all 3 samples bit-exact"), "{out}");
     // the same with the adversarial asynchronous DMA: every transfer completes only when a step
     // waits for it, so a missing wait would give a wrong output
-    let (code, out) = verify(&build, &samples, &["--async-check", "--extra-cflags", SANITIZE]);
+    let (code, out) = verify(
+        &build,
+        &samples,
+        &["--async-check", "--extra-cflags", SANITIZE],
+    );
     assert_eq!(code, 0, "verify --async-check {}: {out}", dir.display());
     assert!(out.contains("all 3 samples bit-exact"), "{out}");
     // the GAP8 forms of the kernels (4-way dot products, clip), with the builtins of the stub
@@ -681,7 +685,10 @@ fn a_missing_wait_is_caught_by_the_async_check() {
     let dropped = format!("{}.wait = {{0, 0}}{}", &line[..at], &line[end..]);
     std::fs::write(&c, src.replacen(line, &dropped, 1)).unwrap();
     let (code, out) = verify(&build, &dir.join("samples"), &[]);
-    assert_eq!(code, 0, "the synchronous copies hide the missing wait: {out}");
+    assert_eq!(
+        code, 0,
+        "the synchronous copies hide the missing wait: {out}"
+    );
     let (code, out) = verify(&build, &dir.join("samples"), &["--async-check"]);
     assert_ne!(code, 0, "{out}");
     assert!(out.contains("DIFFERS"), "{out}");
@@ -765,7 +772,11 @@ fn nanoflownet_s_is_bit_exact() {
     let (code, out) = verify(&build, &frames, &["--layers", "--extra-cflags", SANITIZE]);
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("all 1 samples bit-exact"), "{out}");
-    let (code, out) = verify(&build, &frames, &["--async-check", "--extra-cflags", SANITIZE]);
+    let (code, out) = verify(
+        &build,
+        &frames,
+        &["--async-check", "--extra-cflags", SANITIZE],
+    );
     assert_eq!(code, 0, "--async-check: {out}");
     assert!(out.contains("all 1 samples bit-exact"), "{out}");
     // deterministic: a second compile gives a byte-identical build directory

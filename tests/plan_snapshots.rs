@@ -38,10 +38,9 @@ fn plan_text(bytes: &[u8], inputs: &[(&str, Vec<usize>)], l1: usize, l2: usize) 
         l2,
         l3: 8_000_000,
     });
-    let p = nfc::plan::plan(&q, &target, Default::default()).unwrap();
-    let s = nfc::plan::schedule::build(&q, &p).unwrap();
-    nfc::plan::schedule::check(&q, &p, &s).unwrap();
-    nfc::report::plan::to_text(&p)
+    // the pipeline's path: plan, schedule, replay and race check, simulated timing
+    let built = nfc::pipeline::plan_and_emit(&q, &target, Default::default(), "snap").unwrap();
+    nfc::report::plan::to_text(&built.plan)
 }
 
 #[test]

@@ -229,21 +229,22 @@ fn the_wait_all_runtime_races_on_cross_engine_chains() {
     for l2 in [30_000usize, 262_144] {
         let p = plan::plan(&q, &deployment(l2), Default::default()).unwrap();
         let mut s = plan::schedule::build(&q, &p).unwrap();
+        // the last transfer started on each engine; that runtime also waited for everything at
+        // the end of each layer
         let mut last: [Option<usize>; 2] = [None, None];
         for (n, st) in s.steps.iter().enumerate() {
-            if s.layer_start.contains(&n) {
-                last = [None, None];
-            }
-            s.waits[n] = match st {
-                Step::Kernel { .. } => Waits {
-                    cluster: last[0],
-                    micro: last[1],
-                },
-                Step::Dma { engine, .. } => {
-                    last[usize::from(*engine == Engine::Micro)] = Some(n);
-                    NONE
-                }
+            let all = Waits {
+                cluster: last[0],
+                micro: last[1],
             };
+            s.waits[n] = match st {
+                Step::Kernel { .. } => all,
+                Step::Dma { .. } if s.layer_start.contains(&n) => all,
+                Step::Dma { .. } => NONE,
+            };
+            if let Step::Dma { engine, .. } = st {
+                last[usize::from(*engine == Engine::Micro)] = Some(n);
+            }
         }
         let r = races_named(&names, &s, usize::MAX);
         let chains = r

@@ -3,7 +3,9 @@
 //!
 //! ```text
 //! Graph + samples ─quantize─▶ QGraph ─verify: QGraph::validate, ops::classify_all
-//!                 ─plan─────▶ Plan   ─schedule::build─▶ Schedule ─verify: schedule::check (replay)
+//!                 ─plan─────▶ Plan   ─schedule::build─▶ Schedule ─verify: schedule::check (replay,
+//!                                                                      race check)
+//!                                                           ─simulate─▶ Timing (cycles_sim in Plan)
 //!                 ─emit─────▶ files  (emit checks that every tile's loaded rows cover its reads)
 //! ```
 //!
@@ -118,8 +120,10 @@ pub struct Backend {
     pub families: Vec<Family>,
     /// the plan: tiles, placement, cost estimate
     pub plan: Plan,
-    /// the schedule, replayed clean
+    /// the schedule, replayed clean and race-free
     pub schedule: Schedule,
+    /// the schedule's simulated timing (its totals are also in `plan`)
+    pub timing: crate::plan::simulate::Timing,
     /// the build directory's files, as (relative path, contents), in a fixed order
     pub files: Vec<(String, Vec<u8>)>,
 }
@@ -146,6 +150,7 @@ pub fn plan_and_emit(
         families,
         plan,
         schedule,
+        timing,
         files,
     })
 }

@@ -105,11 +105,13 @@ void nfc_dma_wait_all(void) {}
 
 #else
 
-/* Adversarial DMA (make host-async): a transfer fills its destination with POISON when it starts
- * and copies only when a step waits for it (or a later transfer on its engine), at the end of its
- * layer, or when its engine's queue is full. So a kernel that reads a buffer before waiting for
- * the transfer that fills it reads poison, and a transfer whose source is overwritten before
- * anyone waited for it copies the wrong bytes: a missing wait gives wrong output. */
+/* Adversarial DMA (make host-async): each engine works through its queue in order, as GAP8's do.
+ * A transfer fills its destination with POISON when it begins (when it reaches the head of its
+ * engine's queue) and copies only when a step waits for it (or for a later transfer on its
+ * engine), at the end of the inference, or when its engine's queue is full. So a kernel that
+ * reads a buffer before waiting for the transfer that fills it reads poison, and a transfer whose
+ * source is overwritten before anyone waited for it copies the wrong bytes: a missing wait gives
+ * wrong output. */
 #define POISON 0x5B
 #define QUEUE 4096
 
@@ -123,29 +125,38 @@ typedef struct {
 static pending queue[2][QUEUE];
 static uint32_t head[2], tail[2];
 
+static void begin(const pending *p)
+{
+    uint32_t i;
+    for (i = 0; i < p->d.chunks; i++)
+        memset(p->dst + (size_t)i * p->d.dst_stride, POISON, p->d.chunk);
+}
+
 static void complete_until(uint32_t engine, uint32_t token)
 {
     while (head[engine] != tail[engine] && queue[engine][head[engine] % QUEUE].token <= token) {
         const pending *p = &queue[engine][head[engine] % QUEUE];
         copy(&p->d, p->dst, p->src);
         head[engine]++;
+        if (head[engine] != tail[engine])
+            begin(&queue[engine][head[engine] % QUEUE]);
     }
 }
 
 void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t token)
 {
-    uint32_t i, e = d->engine;
+    uint32_t e = d->engine;
     pending *p;
     if (tail[e] - head[e] == QUEUE)
         complete_until(e, queue[e][head[e] % QUEUE].token);
-    for (i = 0; i < d->chunks; i++)
-        memset(dst + (size_t)i * d->dst_stride, POISON, d->chunk);
     p = &queue[e][tail[e] % QUEUE];
     p->d = *d;
     p->dst = dst;
     p->src = src;
     p->token = token;
     tail[e]++;
+    if (tail[e] - head[e] == 1)
+        begin(p);
 }
 
 void nfc_dma_wait(uint32_t engine, uint32_t token) { complete_until(engine, token); }

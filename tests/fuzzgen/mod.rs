@@ -4,7 +4,8 @@
 //! Mul/Add/Sub with every broadcast form in either operand order; x2 resizes; channel concats),
 //! random shapes, random int16 tensors and random L1/L2 budgets that force splits, remainder
 //! tiles and L3 spills. Each case is run through the whole `nfc compile` and
-//! `nfc verify --layers` (the host C against the integer interpreter, every layer bit for bit).
+//! `nfc verify --layers --async-check` (the host C against the integer interpreter, every layer
+//! bit for bit, the outputs with the adversarial asynchronous DMA).
 //!
 //! Shared by `tests/backend_fuzz.rs` (a fixed, deterministic set of seeds that CI runs) and the
 //! cargo-fuzz target `fuzz/fuzz_targets/backend.rs` (seeds from the fuzzer's bytes).
@@ -515,7 +516,9 @@ fn run(nfc: &Path, args: &[&str]) -> (i32, String) {
 }
 
 /// Writes the case into `dir` (model, two calibration samples) and runs `nfc compile` and
-/// `nfc verify --layers` (host C at -O0: the check is the arithmetic, not the optimiser).
+/// `nfc verify --layers --async-check` (host C at -O0: the check is the arithmetic and the
+/// schedule's waits, not the optimiser): the outputs from the program with the adversarial
+/// asynchronous DMA, every layer from the debug build.
 pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
     std::fs::create_dir_all(dir).expect("case dir");
     let model = dir.join("model.onnx");
@@ -566,6 +569,7 @@ pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
             "--inputs",
             samples.to_str().unwrap(),
             "--layers",
+            "--async-check",
             "--extra-cflags",
             "-O0",
         ],

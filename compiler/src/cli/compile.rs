@@ -129,6 +129,11 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     )?;
     write_atomic(
         a.out,
+        "timeline.svg",
+        crate::report::svg::timeline(plan, &built.timing).as_bytes(),
+    )?;
+    write_atomic(
+        a.out,
         "schedule.json",
         serde_json::to_string(schedule)?.as_bytes(),
     )?;

@@ -376,6 +376,17 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
         .map(|i| kernel::kernel(q, i, &families[i]))
         .collect();
     check_tiles(q, s, &kernels, &file)?;
+    if s.waits.len() != s.steps.len() {
+        return Err(crate::Error::Verify {
+            file,
+            stage: "emit",
+            problems: vec![format!(
+                "the schedule has {} steps but {} wait entries",
+                s.steps.len(),
+                s.waits.len()
+            )],
+        });
+    }
     // a layer whose every tile is both the first and the last over its input channels needs no
     // partial sums: its kernel skips the accumulator buffer
     let mut split = vec![false; kernels.len()];

@@ -229,7 +229,11 @@ impl Plan {
     /// Records the simulated and serial cycles of the plan's emitted schedule, per layer and
     /// in total.
     pub fn set_timing(&mut self, t: &simulate::Timing) {
-        for (l, (sim, serial)) in self.layers.iter_mut().zip(t.layer_sim.iter().zip(&t.layer_serial)) {
+        for (l, (sim, serial)) in self
+            .layers
+            .iter_mut()
+            .zip(t.layer_sim.iter().zip(&t.layer_serial))
+        {
             l.cycles_sim = *sim;
             l.cycles_serial = *serial;
         }

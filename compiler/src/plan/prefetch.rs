@@ -13,9 +13,11 @@
 //!   before it on the other engine (the L3 leg of a store) is issued after the next kernel
 //!   instead, when that is legal, so the walk does not stall before that kernel.
 //!
-//! Then [`waits`] gives every step its tokens: for each engine, the last transfer in flight that
-//! the step conflicts with. A layer ends with every transfer complete (the runtime waits for all
-//! before its per-layer checks and dumps), so nothing is overlapped or waited on across layers.
+//! Steps stay in their layer: the table's layer ranges are what the runtime's per-layer checks
+//! and dumps see. Then [`waits`] gives every step its tokens: for each engine, the last transfer
+//! in flight that the step conflicts with, across layers too. The runtime does not wait at a
+//! layer's end (only the debug build, before it dumps a layer's outputs, and the end of the
+//! inference wait for everything), so a layer's last stores overlap the next layer's start.
 
 use super::access::Access;
 use super::schedule::{Engine, Schedule, Waits};
@@ -223,36 +225,31 @@ impl InFlight {
     pub fn all(&self) -> impl Iterator<Item = usize> + '_ {
         self.queues.iter().flatten().copied()
     }
-
-    /// Completes everything (a layer's end).
-    pub fn clear(&mut self) {
-        self.queues = Default::default();
-    }
 }
 
-/// The tokens of every step: per engine, the last transfer in flight it must wait for.
+/// The tokens of every step: per engine, the last transfer in flight it must wait for. Layers
+/// are not barriers: a layer's last stores may still be in flight while the next layer starts,
+/// and whatever the next layer's steps conflict with, they wait for.
 pub fn waits(s: &Schedule) -> Vec<Waits> {
     let access: Vec<Access> = s.steps.iter().map(Access::of).collect();
     let mut waits = vec![Waits::default(); s.steps.len()];
-    for (start, end) in layer_ranges(s) {
-        let mut flight = InFlight::default();
-        for n in start..end {
-            let mut w = Waits::default();
-            for m in flight.all() {
-                if access[n].must_wait_for(&access[m]) {
-                    let slot = match access[m].engine {
-                        Some(Engine::Cluster) => &mut w.cluster,
-                        _ => &mut w.micro,
-                    };
-                    *slot = Some(slot.map_or(m, |x: usize| x.max(m)));
-                }
+    let mut flight = InFlight::default();
+    for n in 0..s.steps.len() {
+        let mut w = Waits::default();
+        for m in flight.all() {
+            if access[n].must_wait_for(&access[m]) {
+                let slot = match access[m].engine {
+                    Some(Engine::Cluster) => &mut w.cluster,
+                    _ => &mut w.micro,
+                };
+                *slot = Some(slot.map_or(m, |x: usize| x.max(m)));
             }
-            flight.apply(&w);
-            if let Some(e) = access[n].engine {
-                flight.start(e, n);
-            }
-            waits[n] = w;
         }
+        flight.apply(&w);
+        if let Some(e) = access[n].engine {
+            flight.start(e, n);
+        }
+        waits[n] = w;
     }
     waits
 }

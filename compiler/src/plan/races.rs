@@ -9,7 +9,7 @@
 //! schedule assumes (the old wait-all-before-kernels runtime) all show up as races.
 
 use super::access::Access;
-use super::prefetch::{InFlight, layer_ranges};
+use super::prefetch::InFlight;
 use super::schedule::{Engine, Schedule, Space, Step};
 use crate::quant::QGraph;
 
@@ -34,44 +34,43 @@ pub fn races_named(names: &[&str], s: &Schedule, limit: usize) -> Vec<String> {
         return out;
     }
     let access: Vec<Access> = s.steps.iter().map(Access::of).collect();
-    for (start, end) in layer_ranges(s) {
-        let mut flight = InFlight::default();
-        for n in start..end {
-            let w = &s.waits[n];
-            for (token, engine) in [(w.cluster, Engine::Cluster), (w.micro, Engine::Micro)] {
-                if let Some(m) = token
-                    && !(start <= m && m < n && access[m].engine == Some(engine))
-                {
-                    out.push(format!(
-                        "{} waits for step {m}, which is not an earlier {} transfer of its layer",
-                        describe(names, s, n),
-                        engine_name(engine)
-                    ));
-                }
+    let mut flight = InFlight::default();
+    for n in 0..s.steps.len() {
+        let w = &s.waits[n];
+        for (token, engine) in [(w.cluster, Engine::Cluster), (w.micro, Engine::Micro)] {
+            if let Some(m) = token
+                && !(m < n && access[m].engine == Some(engine))
+            {
+                out.push(format!(
+                    "{} waits for step {m}, which is not an earlier {} transfer",
+                    describe(names, s, n),
+                    engine_name(engine)
+                ));
             }
-            flight.apply(w);
-            for m in flight.all() {
-                if access[n].must_wait_for(&access[m]) {
-                    out.push(format!(
-                        "{} touches bytes that {} (still in flight) {}: it must wait for step {m}",
-                        describe(names, s, n),
-                        describe(names, s, m),
-                        if access[m].writes.iter().any(|b| {
-                            access[n].reads.iter().chain(&access[n].writes).any(|x| x.overlaps(b))
-                        }) {
-                            "writes"
-                        } else {
-                            "reads"
-                        }
-                    ));
-                }
+        }
+        flight.apply(w);
+        for m in flight.all() {
+            if access[n].must_wait_for(&access[m]) {
+                let writes = access[m].writes.iter().any(|b| {
+                    access[n]
+                        .reads
+                        .iter()
+                        .chain(&access[n].writes)
+                        .any(|x| x.overlaps(b))
+                });
+                out.push(format!(
+                    "{} touches bytes that {} (still in flight) {}: it must wait for step {m}",
+                    describe(names, s, n),
+                    describe(names, s, m),
+                    if writes { "writes" } else { "reads" }
+                ));
             }
-            if let Some(e) = access[n].engine {
-                flight.start(e, n);
-            }
-            if out.len() >= limit {
-                return out;
-            }
+        }
+        if let Some(e) = access[n].engine {
+            flight.start(e, n);
+        }
+        if out.len() >= limit {
+            return out;
         }
     }
     out
@@ -96,7 +95,10 @@ fn space_name(s: Space) -> String {
 
 /// "step N (layer 'x': what it does)".
 pub fn describe(names: &[&str], s: &Schedule, n: usize) -> String {
-    let layer = s.layer_start.partition_point(|&st| st <= n).saturating_sub(1);
+    let layer = s
+        .layer_start
+        .partition_point(|&st| st <= n)
+        .saturating_sub(1);
     let name = names.get(layer).copied().unwrap_or("?");
     match &s.steps[n] {
         Step::Dma {

@@ -5,8 +5,9 @@
 //! (the cluster DMA or the micro-DMA), which completes its transfers one after another, each
 //! taking `bytes / rate + set-up`. A kernel waits for its tokens, then holds the cluster for the
 //! fork and its share of the layer's compute (its output and input-channel fraction of the
-//! layer's work at the class's rate); the walk resumes when it ends. A layer ends when all its
-//! transfers are complete. The makespan is what nfc reports as `cycles_sim`; `cycles_serial` is
+//! layer's work at the class's rate); the walk resumes when it ends. Layers are not barriers: a
+//! layer's time runs from the walk reaching its first step to the walk reaching the next layer's;
+//! the inference ends when every transfer is complete. The makespan is what nfc reports as `cycles_sim`; `cycles_serial` is
 //! the same steps with nothing overlapped. The per-layer formula (`cycles_est`) stays the tiler's
 //! objective.
 
@@ -91,8 +92,9 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
     let mut clock = 0.0f64;
     let mut free = [0.0f64; 2];
     let mut done = vec![0.0f64; s.steps.len()];
-    for (start, end) in super::prefetch::layer_ranges(s) {
-        let began = clock;
+    let ranges = super::prefetch::layer_ranges(s);
+    let mut began = 0.0;
+    for (l, &(start, end)) in ranges.iter().enumerate() {
         let mut serial = 0.0;
         for n in start..end {
             let w = s.waits.get(n).copied().unwrap_or_default();
@@ -124,9 +126,14 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
                 end: from + d,
             });
         }
-        clock = clock.max(free[0]).max(free[1]);
+        // a layer's time runs until the walk reaches the next layer (the last one's until every
+        // transfer is done: the inference ends with a wait for all)
+        if l + 1 == ranges.len() {
+            clock = clock.max(free[0]).max(free[1]);
+        }
         t.layer_sim.push(clock - began);
         t.layer_serial.push(serial);
+        began = clock;
     }
     t.cycles_sim = clock;
     t.cycles_serial = t.layer_serial.iter().sum();

@@ -177,3 +177,77 @@ pub fn sweep(points: &[(usize, f64, f64)]) -> String {
     s.push_str("</svg>\n");
     s
 }
+
+/// The simulated timeline of the emitted schedule: the cluster's cores, the cluster DMA and the
+/// micro-DMA over one inference, with the layer boundaries (`timeline.svg`).
+pub fn timeline(p: &Plan, t: &crate::plan::simulate::Timing) -> String {
+    use crate::plan::simulate::Resource;
+    let (width, left, right) = (1400.0, 110.0, 20.0);
+    let span = t.cycles_sim.max(1.0);
+    let x = |c: f64| left + c / span * (width - left - right);
+    let lanes = [
+        (Resource::Cores, "cores (kernels)", "#3a7bd5"),
+        (Resource::ClusterDma, "cluster DMA", "#2e9e5b"),
+        (Resource::MicroDma, "micro-DMA", "#e08a1e"),
+    ];
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"190\" font-family=\"sans-serif\">\n<rect width=\"{width}\" height=\"190\" fill=\"white\"/>\n"
+    );
+    s.push_str(&format!(
+        "<text x=\"{left}\" y=\"18\" font-size=\"14\">simulated schedule: {} cycles ({} serial, {} estimated), {}</text>\n",
+        grouped(t.cycles_sim.round() as u64),
+        grouped(t.cycles_serial.round() as u64),
+        grouped(p.totals.cycles_est.round() as u64),
+        esc(&p.totals.cost_model)
+    ));
+    // layer boundaries: every layer is a barrier, so layer l starts where the ones before end
+    let mut at = 0.0;
+    for (l, d) in p.layers.iter().zip(&t.layer_sim) {
+        if *d > 0.0 {
+            s.push_str(&format!(
+                "<line x1=\"{0:.1}\" y1=\"28\" x2=\"{0:.1}\" y2=\"160\" stroke=\"#ddd\"><title>{1}</title></line>\n",
+                x(at),
+                esc(&l.name)
+            ));
+        }
+        at += d;
+    }
+    for (i, (resource, name, color)) in lanes.iter().enumerate() {
+        let y = 36.0 + i as f64 * 40.0;
+        s.push_str(&format!(
+            "<text x=\"4\" y=\"{:.1}\" font-size=\"12\">{name}</text>\n",
+            y + 18.0
+        ));
+        // busy intervals closer than half a pixel are drawn as one
+        let mut run: Option<(f64, f64, f64)> = None;
+        let flush = |s: &mut String, r: (f64, f64, f64)| {
+            s.push_str(&format!(
+                "<rect x=\"{:.1}\" y=\"{y:.1}\" width=\"{:.2}\" height=\"28\" fill=\"{color}\"><title>{} busy cycles</title></rect>\n",
+                x(r.0),
+                (x(r.1) - x(r.0)).max(0.3),
+                grouped(r.2.round() as u64)
+            ));
+        };
+        let half_px = 0.5 * span / (width - left - right);
+        for b in t.busy.iter().filter(|b| b.resource == *resource) {
+            run = match run {
+                Some((a, e, busy)) if b.start - e <= half_px => {
+                    Some((a, b.end.max(e), busy + b.end - b.start))
+                }
+                Some(r) => {
+                    flush(&mut s, r);
+                    Some((b.start, b.end, b.end - b.start))
+                }
+                None => Some((b.start, b.end, b.end - b.start)),
+            };
+        }
+        if let Some(r) = run {
+            flush(&mut s, r);
+        }
+    }
+    s.push_str(&format!(
+        "<text x=\"{left}\" y=\"180\" font-size=\"11\">0 to {} cycles; grey lines: layer boundaries (hover for names); each lane runs one thing at a time</text>\n</svg>\n",
+        grouped(t.cycles_sim.round() as u64)
+    ));
+    s
+}
