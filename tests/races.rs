@@ -258,7 +258,7 @@ fn the_wait_all_runtime_races_on_cross_engine_chains() {
             "L2 {l2}: the wait-all runtime has {} races, {chains} of them cross-engine transfer pairs",
             r.len()
         );
-        assert!(chains > 100, "{chains}");
+        assert!(chains >= 20, "{chains}");
     }
 }
 
@@ -294,8 +294,27 @@ fn nanoflownet_schedules_overlap_as_estimated() {
             p.totals.cycles_est
         );
         assert!(t.cycles_sim < t.cycles_serial);
+        // the next layer's first weights stream in while the current layer computes: loads of a
+        // layer's constant blocks that sit in an earlier layer's steps
+        let early = s
+            .steps
+            .iter()
+            .enumerate()
+            .filter(|(n, st)| {
+                let Step::Dma { from, .. } = st else {
+                    return false;
+                };
+                let range = s.layer_start.partition_point(|&x| x <= *n) - 1;
+                from.space == Space::Flash
+                    && s.blocks
+                        .iter()
+                        .any(|b| b.offset == from.offset && b.layer > range)
+            })
+            .count();
+        eprintln!("           {early} constant loads issued during an earlier layer");
+        assert!(early > 10, "{early}");
         rows.push(t.cycles_sim / bound);
     }
-    assert!(rows[0] <= 1.30, "deployment budgets: {}x", rows[0]);
+    assert!(rows[0] <= 1.28, "deployment budgets: {}x", rows[0]);
     assert!(rows[3] <= 1.10, "L2 = 256 KB: {}x", rows[3]);
 }

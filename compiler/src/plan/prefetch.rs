@@ -20,7 +20,7 @@
 //! inference wait for everything), so a layer's last stores overlap the next layer's start.
 
 use super::access::Access;
-use super::schedule::{Engine, Schedule, Waits};
+use super::schedule::{Engine, Schedule, Space, Step, Waits};
 use super::tile::Geometry;
 use crate::target::CostModel;
 
@@ -155,7 +155,71 @@ pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
         .iter()
         .map(|&n| steps[n].take().expect("each step placed once"))
         .collect();
+    across_layers(s);
     s.waits = waits(s);
+}
+
+/// Moves the micro-DMA legs that open a layer (its first weights and input tile, flash or L3 to
+/// staging, before its first kernel) back into the previous layer, ahead of up to [`DEPTH`] of
+/// its last kernels, where they conflict with nothing they pass and land in no gap where they
+/// must wait for a transfer on the other engine. Staging is laid out from opposite ends on
+/// consecutive layers (`schedule::Builder::staged`), which is what usually leaves them room.
+/// The moved steps become part of the previous layer's range of the table.
+fn across_layers(s: &mut Schedule) {
+    let mut access: Vec<Access> = s.steps.iter().map(Access::of).collect();
+    for l in 1..s.layer_start.len() {
+        let (prev, start) = (s.layer_start[l - 1], s.layer_start[l]);
+        let end = s.layer_start.get(l + 1).copied().unwrap_or(s.steps.len());
+        let mut n = start;
+        while n < end && access[n].engine.is_some() {
+            let opening_load = matches!(
+                &s.steps[n],
+                Step::Dma { engine: Engine::Micro, from, .. }
+                    if matches!(from.space, Space::Flash | Space::L3)
+            );
+            let target = if opening_load {
+                earliest_slot(&access, prev, n)
+            } else {
+                None
+            };
+            if let Some(at) = target {
+                let step = s.steps.remove(n);
+                s.steps.insert(at, step);
+                let a = access.remove(n);
+                access.insert(at, a);
+                // one step fewer in layer l, one more in layer l - 1
+                s.layer_start[l] += 1;
+            }
+            n += 1;
+        }
+    }
+}
+
+/// The earliest position before one of the last [`DEPTH`] kernels in `lo..n` that transfer `n`
+/// can move to: it passes nothing it conflicts with, and the gap it lands in (back to the kernel
+/// before) holds no transfer on the other engine it depends on.
+fn earliest_slot(access: &[Access], lo: usize, n: usize) -> Option<usize> {
+    let mut best = None;
+    let mut kernels = 0;
+    let mut p = n;
+    while p > lo && kernels < DEPTH {
+        p -= 1;
+        if access[n].conflicts(&access[p]) {
+            break;
+        }
+        if access[p].engine.is_none() {
+            kernels += 1;
+            // the gap before kernel p: back to the previous kernel
+            let gap = (lo..p)
+                .rev()
+                .take_while(|&q| access[q].engine.is_some())
+                .any(|q| access[n].must_wait_for(&access[q]));
+            if !gap {
+                best = Some(p);
+            }
+        }
+    }
+    best
 }
 
 /// The order of steps `start..end` (one layer) under `policy`.

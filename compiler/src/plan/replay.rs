@@ -3,15 +3,20 @@
 //! lies inside its space (L1 within the bytes the layer's plan counted, L2, L3, the weight image,
 //! each caller buffer); staging ranges lie in the staging area and arena ranges inside a buffer
 //! alive at that layer; nothing is read from L1 or staging before it was written in the same
-//! layer; a transfer's layout covers exactly the ranges it names; a layer reads only tensors
-//! whose every byte was stored before; live L2 buffers never overlap; every output is stored.
+//! layer; a transfer's layout covers exactly the ranges it names; a load reads only bytes that its
+//! tensor (or one aliased with it through a concat or reshape) stored before, byte by byte, so
+//! the next layer may start on rows the current one has finished; live L2 buffers never
+//! overlap; every output is stored.
 
-use super::Plan;
 use super::schedule::{Region, Schedule, Space, Step, Strides};
-use crate::quant::{QGraph, QOp, qgraph::TensorId};
+use super::{Plan, TensorHome};
+use crate::quant::{QGraph, qgraph::TensorId};
 
 /// Stop collecting after this many violations: the first ones say what is wrong.
 const MAX_VIOLATIONS: usize = 20;
+
+/// No tensor has stored this byte.
+const NONE: u32 = u32::MAX;
 
 /// The replay's state: what each byte of L1 and staging holds, how much of each tensor is stored.
 struct Replay<'a> {
@@ -23,8 +28,11 @@ struct Replay<'a> {
     staging: (usize, usize),
     l1_valid: Vec<bool>,
     st_valid: Vec<bool>,
-    /// bytes stored of each tensor
-    written: Vec<usize>,
+    /// per home space (L2, L3, then each caller buffer): the tensor that stored each byte, so
+    /// that a load reads only bytes its own tensor (or one aliased with it) stored before
+    owners: Vec<Vec<u32>>,
+    /// the outermost tensor of each tensor through concats and reshapes
+    root: Vec<TensorId>,
     /// the layer the current step belongs to
     layer: usize,
 }
@@ -74,10 +82,28 @@ impl<'a> Replay<'a> {
         if !super::arena::is_valid(&bufs, &arena) {
             errors.push("two L2 buffers alive at the same step overlap".into());
         }
-        let mut written = vec![0usize; q.tensors.len()];
+        let l3_used = q
+            .tensors
+            .iter()
+            .enumerate()
+            .filter_map(|(t, _)| match plan.homes[t] {
+                TensorHome::L3 { offset } => Some(offset + size_of(q, t)),
+                _ => None,
+            })
+            .max()
+            .unwrap_or(0);
+        let mut owners = vec![vec![NONE; b.l2], vec![NONE; l3_used.min(b.l3)]];
+        owners.extend(plan.io.iter().map(|io| vec![NONE; io.bytes]));
         for &i in &q.inputs {
-            written[i] = size_of(q, i);
+            if let TensorHome::Caller { index, offset } = plan.homes[i]
+                && let Some(bytes) = owners[2 + index].get_mut(offset..offset + size_of(q, i))
+            {
+                bytes.fill(i as u32);
+            }
         }
+        let root = (0..q.tensors.len())
+            .map(|t| crate::ops::alias::outermost(q, t))
+            .collect();
         Replay {
             q,
             plan,
@@ -86,7 +112,8 @@ impl<'a> Replay<'a> {
             staging,
             l1_valid: vec![false; b.l1],
             st_valid: vec![false; plan.l2.staging.bytes],
-            written,
+            owners,
+            root,
             layer: 0,
         }
     }
@@ -159,14 +186,56 @@ impl<'a> Replay<'a> {
         self.touch(n, from, true);
         self.touch(n, to, false);
         if let Some(t) = tensor {
-            if store {
-                self.written[t] += moved;
-            } else if !complete(self.q, &self.written, t) {
-                self.errors.push(format!(
-                    "step {n}: layer {} reads tensor '{}' before all of it is stored",
-                    self.layer, self.q.tensors[t].name
-                ));
+            let (home, stride) = if store {
+                (to, strides.to_stride)
+            } else {
+                (from, strides.from_stride)
+            };
+            let runs = (0..strides.chunks).map(|i| home.offset + i * stride);
+            for lo in runs {
+                self.tensor_bytes(n, t, home.space, (lo, lo + strides.chunk), store);
             }
+        }
+    }
+
+    /// Bytes `lo..hi` of tensor `t`'s home in `space`: a store marks them stored by `t`; a load
+    /// needs every one stored by `t` or a tensor aliased with it (a concat's input, a reshape's).
+    fn tensor_bytes(
+        &mut self,
+        n: usize,
+        t: TensorId,
+        space: Space,
+        (lo, hi): (usize, usize),
+        store: bool,
+    ) {
+        let slot = match space {
+            Space::L2 => 0,
+            Space::L3 => 1,
+            Space::Caller(i) => 2 + i,
+            Space::L1 | Space::Flash => return,
+        };
+        let Some(bytes) = self.owners.get_mut(slot).and_then(|o| o.get_mut(lo..hi)) else {
+            self.errors.push(format!(
+                "step {n}: tensor '{}' bytes {lo}..{hi} lie outside its {space:?} home",
+                self.q.tensors[t].name
+            ));
+            return;
+        };
+        if store {
+            bytes.fill(t as u32);
+            return;
+        }
+        let root = &self.root;
+        let missing = bytes
+            .iter()
+            .position(|&o| o == NONE || root.get(o as usize) != Some(&root[t]));
+        if let Some(i) = missing {
+            self.errors.push(format!(
+                "step {n}: layer {} reads tensor '{}' at {space:?} byte {} before it is stored",
+                self.layer,
+                self.q.tensors[t].name,
+                lo + i
+            ));
         }
     }
 
@@ -244,7 +313,16 @@ impl<'a> Replay<'a> {
     /// After the last step: every output stored.
     fn finish(mut self) -> Vec<String> {
         for &o in &self.q.outputs {
-            if !complete(self.q, &self.written, o) {
+            let stored = match self.plan.homes[o] {
+                TensorHome::Caller { index, offset } => self.owners[2 + index]
+                    .get(offset..offset + size_of(self.q, o))
+                    .is_some_and(|b| {
+                        b.iter()
+                            .all(|&w| w != NONE && self.root.get(w as usize) == Some(&self.root[o]))
+                    }),
+                _ => false,
+            };
+            if !stored {
                 self.errors.push(format!(
                     "output '{}' is not completely stored",
                     self.q.tensors[o].name
@@ -258,22 +336,4 @@ impl<'a> Replay<'a> {
 /// Bytes of tensor `t`.
 fn size_of(q: &QGraph, t: TensorId) -> usize {
     q.tensors[t].shape.iter().product::<usize>() * q.tensors[t].qtype.bytes()
-}
-
-/// True when every byte of t has been stored (a constant always; a concat when all its inputs
-/// are, a reshape when its input is).
-fn complete(q: &QGraph, written: &[usize], t: TensorId) -> bool {
-    if written[t] >= size_of(q, t) || q.tensors[t].data.is_some() {
-        return true;
-    }
-    match q
-        .layers
-        .iter()
-        .find(|l| l.output == t)
-        .map(|l| (&l.op, &l.inputs))
-    {
-        Some((QOp::Concat { .. }, ins)) => ins.iter().all(|&i| complete(q, written, i)),
-        Some((QOp::Reshape, ins)) => complete(q, written, ins[0]),
-        _ => false,
-    }
 }

@@ -287,6 +287,10 @@ struct Builder<'a> {
     q: &'a QGraph,
     plan: &'a Plan,
     steps: Vec<Step>,
+    /// lay this layer's staging ranges out from the top of the staging area down (every other
+    /// layer with steps), so that the next layer's first streams can fill staging while this
+    /// layer's last ones still use it
+    mirrored: bool,
     staging: usize,
     blocks: Vec<ConstBlock>,
     /// offset of each block already in the image, by (layer, channels, input channels)
@@ -317,6 +321,11 @@ impl Builder<'_> {
 
     /// The staging range `slot` bytes into the staging area.
     fn staged(&self, slot: usize, bytes: usize) -> Region {
+        let area = self.plan.l2.staging.bytes;
+        let slot = match area.checked_sub(slot + bytes) {
+            Some(mirror) if self.mirrored => mirror,
+            _ => slot,
+        };
         Region {
             space: Space::L2,
             offset: self.staging + slot,
@@ -507,6 +516,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
         plan,
         steps: Vec::new(),
         staging: plan.l2.staging.offset,
+        mirrored: true,
         blocks: Vec::new(),
         block_at: Default::default(),
         flash: 0,
@@ -516,6 +526,9 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
     for (li, lp) in plan.layers.iter().enumerate() {
         layer_start.push(b.steps.len());
         let Some(g) = &geos[li] else { continue };
+        if lp.fused_tile.is_some() || lp.tile.is_some() {
+            b.mirrored = !b.mirrored;
+        }
         match (lp.fused_tile, lp.fused_with, lp.tile) {
             // the pointwise layer of a fused pair computes its depthwise partner too
             (Some(t), Some(dwi), _) => {
