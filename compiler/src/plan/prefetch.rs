@@ -13,8 +13,10 @@
 //!   before it on the other engine (the L3 leg of a store) is issued after the next kernel
 //!   instead, when that is legal, so the walk does not stall before that kernel.
 //!
-//! Steps stay in their layer: the table's layer ranges are what the runtime's per-layer checks
-//! and dumps see. Then [`waits`] gives every step its tokens: for each engine, the last transfer
+//! Between layers, only the micro-DMA legs that open a layer (its first weights and input tile,
+//! from flash or L3 into staging) move back into the previous layer's last gaps
+//! (`across_layers`); everything else stays in its layer, since the L1 layouts of consecutive
+//! layers overlap. Then [`waits`] gives every step its tokens: for each engine, the last transfer
 //! in flight that the step conflicts with, across layers too. The runtime does not wait at a
 //! layer's end (only the debug build, before it dumps a layer's outputs, and the end of the
 //! inference wait for everything), so a layer's last stores overlap the next layer's start.
