@@ -372,8 +372,70 @@ fn hardswish_block() {
     compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000"]);
 }
 
+/// Classifier heads as PyTorch and TensorFlow export them, each a fully connected layer that
+/// nfc compiles as a convolution over the flattened image: global pool -> Flatten -> Gemm ->
+/// Relu -> Gemm; ReduceMean without keepdims -> Gemm (weights not transposed); and Flatten of a
+/// whole 4x6x6 feature map -> MatMul -> Add (a 6x6 kernel). Bit-exact, every layer.
+#[test]
+fn classifier_heads() {
+    let mut w = ModelWriter::new("heads", 13, "test");
+    w.input("x", &[1, 3, 12, 12]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [8, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1])), ("strides", ints(&[2, 2]))],
+    );
+    w.node("Relu", "r1", &["a"], &["ar"], &[]);
+    w.node("GlobalAveragePool", "gap", &["ar"], &["g"], &[]);
+    w.node("Flatten", "flat", &["g"], &["f"], &[]);
+    w.init_f32("fc1_w", &[16, 8], &values(128, 5));
+    w.init_f32("fc1_b", &[16], &values(16, 6));
+    w.node(
+        "Gemm",
+        "fc1",
+        &["f", "fc1_w", "fc1_b"],
+        &["h"],
+        &[("transB", Attr::Int(1))],
+    );
+    w.node("Relu", "r2", &["h"], &["hr"], &[]);
+    w.init_f32("fc2_w", &[10, 16], &values(160, 8));
+    w.init_f32("fc2_b", &[10], &values(10, 9));
+    w.node(
+        "Gemm",
+        "fc2",
+        &["hr", "fc2_w", "fc2_b"],
+        &["y1"],
+        &[("transB", Attr::Int(1))],
+    );
+    w.output("y1", &[1, 10]);
+    w.node(
+        "ReduceMean",
+        "mean",
+        &["ar"],
+        &["m"],
+        &[("axes", ints(&[2, 3])), ("keepdims", Attr::Int(0))],
+    );
+    w.init_f32("fc3_w", &[8, 4], &values(32, 10));
+    w.node("Gemm", "fc3", &["m", "fc3_w"], &["y2"], &[]);
+    w.output("y2", &[1, 4]);
+    conv(&mut w, "c2", "ar", "b", [4, 8, 1, 1], &[]);
+    w.node("Flatten", "flat2", &["b"], &["bf"], &[]);
+    w.init_f32("mm_w", &[144, 5], &values(720, 11));
+    w.init_f32("mm_b", &[5], &values(5, 12));
+    w.node("MatMul", "mm", &["bf", "mm_w"], &["mmy"], &[]);
+    w.node("Add", "mm_bias", &["mmy", "mm_b"], &["y3"], &[]);
+    w.output("y3", &[1, 5]);
+    let dir = write_case("classifier", &w, &[("x", vec![1, 3, 12, 12])]);
+    compile_and_verify(&dir, &["--l1", "4000", "--l2", "8000"]);
+    compile_and_verify(&dir, &[]);
+}
+
 /// What the back end cannot compile is listed, every node at once, before calibration starts
-/// (a grouped convolution, a Transpose, a Gemm head), and nothing is written.
+/// (a grouped convolution, a Transpose, a Gemm by weights that are not constant), and nothing
+/// is written.
 #[test]
 fn unsupported_nodes_are_listed_before_calibrating() {
     let mut w = ModelWriter::new("heads", 13, "test");
@@ -397,15 +459,21 @@ fn unsupported_nodes_are_listed_before_calibrating() {
     w.node("Flatten", "flat", &["g"], &["f"], &[]);
     w.init_f32("fc_w", &[3, 4], &values(12, 3));
     w.init_f32("fc_b", &[3], &values(3, 4));
+    // a Gemm whose weights are an input, not a constant: no fully connected layer
+    w.input("fc_w_in", &[3, 4]);
     w.node(
         "Gemm",
         "fc",
-        &["f", "fc_w", "fc_b"],
+        &["f", "fc_w_in", "fc_b"],
         &["y"],
         &[("transB", Attr::Int(1))],
     );
     w.output("y", &[1, 3]);
-    let dir = write_case("heads", &w, &[("x", vec![1, 4, 6, 6])]);
+    let dir = write_case(
+        "heads",
+        &w,
+        &[("x", vec![1, 4, 6, 6]), ("fc_w_in", vec![3, 4])],
+    );
     let build = dir.join("build");
     let (code, out, err) = common::nfc(&[
         "compile",
@@ -417,7 +485,7 @@ fn unsupported_nodes_are_listed_before_calibrating() {
     ]);
     assert_eq!(code, 2, "{out}{err}");
     assert!(
-        err.contains("3 node(s) cannot be compiled") && err.contains("before calibrating"),
+        err.contains("node(s) cannot be compiled") && err.contains("before calibrating"),
         "{err}"
     );
     for what in [

@@ -11,7 +11,7 @@ use nfc::ir::{Graph, Op, Tensor};
 use nfc::onnx::write::{Attr, ModelWriter};
 
 /// A graph with something for every pass: Pad -> Conv -> BN -> Clip(0,6) -> Identity ->
-/// ReduceMean(H,W) -> Flatten, and a dead branch.
+/// ReduceMean(H,W) -> Flatten -> Gemm, and a dead branch.
 fn exporter_style() -> Vec<u8> {
     let mut w = ModelWriter::new("exporter", 13, "test");
     w.input("x", &[1, 3, 9, 8]);
@@ -58,7 +58,17 @@ fn exporter_style() -> Vec<u8> {
         &[("axes", Attr::Ints(vec![2, 3])), ("keepdims", Attr::Int(1))],
     );
     w.node("Flatten", "flat", &["m"], &["y"], &[]);
+    w.init_f32("fc_w", &[3, 4], &data(12, 0.2));
+    w.init_f32("fc_b", &[3], &data(3, 0.1));
+    w.node(
+        "Gemm",
+        "fc",
+        &["y", "fc_w", "fc_b"],
+        &["z"],
+        &[("transB", Attr::Int(1))],
+    );
     w.output("y", &[1, 4]);
+    w.output("z", &[1, 3]);
     w.output("i", &[1, 4, 4, 4]);
     w.to_bytes()
 }
@@ -99,8 +109,10 @@ fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
                 .zip(&b)
                 .map(|(x, y)| (x - y).abs())
                 .fold(0f32, f32::max);
-            if pass.name == "fold-batchnorm"
-                || changes.iter().any(|c| c.0 == "fold-batchnorm" && c.1 > 0)
+            // the passes that refold weights change the float sums' order
+            let refolds = ["fold-batchnorm", "dense-to-conv"];
+            if refolds.contains(&pass.name)
+                || changes.iter().any(|c| refolds.contains(&c.0) && c.1 > 0)
             {
                 assert!(
                     err <= 1e-5 * max_ref,
@@ -130,7 +142,7 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
     let ops: Vec<&str> = g.nodes.iter().map(|n| n.op.name()).collect();
     assert_eq!(
         ops,
-        ["Conv", "GlobalAveragePool", "Reshape"],
+        ["Conv", "GlobalAveragePool", "Reshape", "Conv", "Reshape"],
         "canonical graph"
     );
     assert!(

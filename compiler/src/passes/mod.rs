@@ -4,6 +4,7 @@
 //! rewrites in a fixed order; each one keeps the float interpreter's output unchanged (up to f32
 //! rounding where weights are refolded), which the tests check on every pass.
 
+mod dense;
 mod fuse;
 pub mod infer;
 mod simplify;
@@ -37,6 +38,11 @@ pub const PASSES: &[Pass] = &[
         name: "global-pool",
         about: "ReduceMean over H,W and GlobalAveragePool become one op",
         run: simplify::global_pool,
+    },
+    Pass {
+        name: "dense-to-conv",
+        about: "Gemm and MatMul of a flattened image by constant weights become a Conv over the image",
+        run: dense::dense_to_conv,
     },
     Pass {
         name: "fold-pad",
