@@ -372,6 +372,60 @@ fn hardswish_block() {
     compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000"]);
 }
 
+/// HardSwish and HardSigmoid as exporters before opset 14 write them: `x * relu6(x + 3) / 6`,
+/// `x * HardSigmoid(x)` (torch's opset-13 Hardswish) and `relu6(3 + x) * (1/6)` as a gate on x.
+/// Each becomes one table (no Add, Clip, Mul or Div layer is left); bit-exact, every layer.
+#[test]
+fn hard_activations_written_out() {
+    let mut w = ModelWriter::new("hardforms", 13, "test");
+    w.input("x", &[1, 3, 8, 8]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [6, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.init_f32("three", &[], &[3.0]);
+    w.init_f32("six", &[], &[6.0]);
+    w.init_f32("zero", &[], &[0.0]);
+    w.init_f32("sixth", &[], &[1.0 / 6.0]);
+    w.node("Add", "a3", &["a", "three"], &["a3"], &[]);
+    w.node("Clip", "a6", &["a3", "zero", "six"], &["a6"], &[]);
+    w.node("Mul", "am", &["a", "a6"], &["am"], &[]);
+    w.node("Div", "hs1", &["am", "six"], &["h1"], &[]);
+    conv(&mut w, "c2", "h1", "b", [6, 6, 1, 1], &[]);
+    w.node(
+        "HardSigmoid",
+        "bs",
+        &["b"],
+        &["bs"],
+        &[("alpha", Attr::Float(1.0 / 6.0))],
+    );
+    w.node("Mul", "hs2", &["b", "bs"], &["h2"], &[]);
+    w.node("Add", "g3", &["three", "h2"], &["g3"], &[]);
+    w.node("Clip", "g6", &["g3", "zero", "six"], &["g6"], &[]);
+    w.node("Mul", "gate", &["g6", "sixth"], &["gate"], &[]);
+    w.node("Mul", "hs3", &["gate", "h2"], &["y"], &[]);
+    w.output("y", &[1, 6, 8, 8]);
+    let dir = write_case("hardforms", &w, &[("x", vec![1, 3, 8, 8])]);
+    let build = compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000"]);
+    let report = std::fs::read_to_string(build.join("report.txt")).unwrap();
+    let ops: Vec<&str> = report
+        .lines()
+        .skip_while(|l| !l.trim_start().starts_with("#  layer"))
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .filter_map(|l| l.split_whitespace().nth(2))
+        .collect();
+    assert_eq!(
+        ops,
+        ["Conv", "HardSwish", "Conv", "HardSwish", "HardSwish"],
+        "{report}"
+    );
+}
+
 /// Classifier heads as PyTorch and TensorFlow export them, each a fully connected layer that
 /// nfc compiles as a convolution over the flattened image: global pool -> Flatten -> Gemm ->
 /// Relu -> Gemm; ReduceMean without keepdims -> Gemm (weights not transposed); and Flatten of a

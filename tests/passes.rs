@@ -11,7 +11,7 @@ use nfc::ir::{Graph, Op, Tensor};
 use nfc::onnx::write::{Attr, ModelWriter};
 
 /// A graph with something for every pass: Pad -> Conv -> BN -> Clip(0,6) -> Identity ->
-/// ReduceMean(H,W) -> Flatten -> Gemm, and a dead branch.
+/// ReduceMean(H,W) -> Flatten -> Gemm, a written-out hard-swish, and a dead branch.
 fn exporter_style() -> Vec<u8> {
     let mut w = ModelWriter::new("exporter", 13, "test");
     w.input("x", &[1, 3, 9, 8]);
@@ -67,8 +67,16 @@ fn exporter_style() -> Vec<u8> {
         &["z"],
         &[("transB", Attr::Int(1))],
     );
+    // hard-swish as exporters before opset 14 write it: x * relu6(x + 3) / 6
+    w.init_f32("three", &[], &[3.0]);
+    w.init_f32("six", &[], &[6.0]);
+    w.node("Add", "hs_add", &["i", "three"], &["hs_a"], &[]);
+    w.node("Clip", "hs_clip", &["hs_a", "lo", "hi"], &["hs_c"], &[]);
+    w.node("Mul", "hs_mul", &["i", "hs_c"], &["hs_m"], &[]);
+    w.node("Div", "hs_div", &["hs_m", "six"], &["hsw"], &[]);
     w.output("y", &[1, 4]);
     w.output("z", &[1, 3]);
+    w.output("hsw", &[1, 4, 4, 4]);
     w.output("i", &[1, 4, 4, 4]);
     w.to_bytes()
 }
@@ -110,7 +118,7 @@ fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
                 .map(|(x, y)| (x - y).abs())
                 .fold(0f32, f32::max);
             // the passes that refold weights change the float sums' order
-            let refolds = ["fold-batchnorm", "dense-to-conv"];
+            let refolds = ["fold-batchnorm", "dense-to-conv", "hard-activations"];
             if refolds.contains(&pass.name)
                 || changes.iter().any(|c| refolds.contains(&c.0) && c.1 > 0)
             {
@@ -142,7 +150,14 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
     let ops: Vec<&str> = g.nodes.iter().map(|n| n.op.name()).collect();
     assert_eq!(
         ops,
-        ["Conv", "GlobalAveragePool", "Reshape", "Conv", "Reshape"],
+        [
+            "Conv",
+            "HardSwish",
+            "GlobalAveragePool",
+            "Reshape",
+            "Conv",
+            "Reshape"
+        ],
         "canonical graph"
     );
     assert!(

@@ -169,6 +169,10 @@ case("gemm_row", 13, [N("Gemm", ["a", "b", "c"], ["y"], alpha=0.5, beta=2.0, tra
 case("gemm_row_scalar_c", 13, [N("Gemm", ["a", "b", "c"], ["y"])], {"a": rand(1, 4)}, {"b": rand(4, 5), "c": np.array([0.25], np.float32)})
 case("flatten_matmul_add", 13, [N("Flatten", ["x"], ["f"]), N("MatMul", ["f", "b"], ["m"]), N("Add", ["m", "c"], ["y"])], {"x": rand(1, 2, 3, 4)}, {"b": rand(24, 5), "c": rand(5)})
 case("mean_relu_gemm", 13, [N("ReduceMean", ["x"], ["m"], axes=[2, 3], keepdims=0), N("Relu", ["m"], ["r"]), N("Gemm", ["r", "b"], ["y"], transB=1)], {"x": rand(1, 3, 4, 4)}, {"b": rand(2, 3)})
+# hard activations written out, as exporters before opset 14 do: the passes make them one operator
+case("hardswish_written_out", 13, [N("Add", ["x", "three"], ["a"]), N("Clip", ["a", "zero", "six"], ["c"]), N("Mul", ["x", "c"], ["m"]), N("Div", ["m", "six"], ["y"])], {"x": rand(1, 3, 4, 4) * 8}, {"three": np.array(3.0, np.float32), "six": np.array(6.0, np.float32), "zero": np.array(0.0, np.float32)})
+case("hardsigmoid_written_out", 13, [N("Add", ["three", "x"], ["a"]), N("Clip", ["a", "zero", "six"], ["c"]), N("Mul", ["c", "sixth"], ["y"])], {"x": rand(1, 3, 4, 4) * 8}, {"three": np.array(3.0, np.float32), "six": np.array(6.0, np.float32), "zero": np.array(0.0, np.float32), "sixth": np.array(1.0 / 6.0, np.float32)})
+case("hardswish_from_hardsigmoid", 13, [N("HardSigmoid", ["x"], ["s"], alpha=1.0 / 6.0), N("Mul", ["s", "x"], ["y"])], {"x": rand(1, 3, 4, 4) * 8}, {})
 case("matmul_2d", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(3, 4)}, {"b": rand(4, 2)})
 case("matmul_batched", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(2, 3, 4), "b": rand(4, 5)})
 case("matmul_bcast", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(2, 1, 3, 4), "b": rand(3, 4, 2)})

@@ -6,6 +6,7 @@
 
 mod dense;
 mod fuse;
+mod hard;
 pub mod infer;
 mod simplify;
 
@@ -43,6 +44,11 @@ pub const PASSES: &[Pass] = &[
         name: "dense-to-conv",
         about: "Gemm and MatMul of a flattened image by constant weights become a Conv over the image",
         run: dense::dense_to_conv,
+    },
+    Pass {
+        name: "hard-activations",
+        about: "relu6(x + 3) / 6 becomes HardSigmoid, x * HardSigmoid(x) and x * relu6(x + 3) / 6 HardSwish",
+        run: hard::hard_activations,
     },
     Pass {
         name: "fold-pad",

@@ -1,0 +1,122 @@
+//! The hard activations as older exporters write them become the one operator each is:
+//! `relu6(x + 3) / 6` (Add, Clip(0, 6), Div by 6 or Mul by 1/6) is HardSigmoid(1/6, 1/2);
+//! `x * HardSigmoid(x)` with those constants, and `x * relu6(x + 3) / 6` (the Mul before or after
+//! the division) are HardSwish. Each is then one table in the quantized graph instead of three or
+//! four layers with their rounding.
+
+use crate::error::Result;
+use crate::ir::{Binary, Graph, Op, Unary, ValueId};
+
+/// The scalar value of constant `v`, if it is one.
+fn scalar(g: &Graph, v: Option<ValueId>) -> Option<f32> {
+    let t = g.constant(v?)?;
+    match t.to_f32_vec().as_slice() {
+        [x] => Some(*x),
+        _ => None,
+    }
+}
+
+/// The node making `v` and its two operands, if it is `op`. (The operands' other uses do not
+/// matter: the rewritten node computes the same value, and what is left unused goes.)
+fn binary(g: &Graph, v: ValueId, op: Binary) -> Option<(usize, ValueId, ValueId)> {
+    let p = g.producer(v)?;
+    let n = &g.nodes[p];
+    (n.op == Op::Binary(op)).then_some((p, n.input(0)?, n.input(1)?))
+}
+
+/// Whether `v` is `c * w` or `w / (1/c)` for a scalar constant: the other operand, given
+/// `v` = `Div(w, d)` with d = 1/c or `Mul(w, c)` in either order.
+fn scaled(g: &Graph, v: ValueId, c: f32) -> Option<ValueId> {
+    let close = |a: f32, b: f32| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+    if let Some((_, w, d)) = binary(g, v, Binary::Div)
+        && scalar(g, Some(d)).is_some_and(|d| close(d, 1.0 / c))
+    {
+        return Some(w);
+    }
+    let (_, a, b) = binary(g, v, Binary::Mul)?;
+    match (scalar(g, Some(a)), scalar(g, Some(b))) {
+        (_, Some(s)) if close(s, c) => Some(a),
+        (Some(s), _) if close(s, c) => Some(b),
+        _ => None,
+    }
+}
+
+/// `x` when `v` is `Clip(x + 3, 0, 6)` (the 3 on either side of the Add).
+fn relu6_plus_3(g: &Graph, v: ValueId) -> Option<ValueId> {
+    let p = g.producer(v)?;
+    let n = &g.nodes[p];
+    if n.op != Op::Clip || scalar(g, n.input(1)) != Some(0.0) || scalar(g, n.input(2)) != Some(6.0)
+    {
+        return None;
+    }
+    let (_, a, b) = binary(g, n.input(0)?, Binary::Add)?;
+    match (scalar(g, Some(a)), scalar(g, Some(b))) {
+        (_, Some(3.0)) => Some(a),
+        (Some(3.0), _) => Some(b),
+        _ => None,
+    }
+}
+
+/// `x` when `v` is HardSigmoid(x) in either form: the operator with alpha 1/6 and beta 1/2, or
+/// `relu6(x + 3) / 6`.
+fn hard_sigmoid_of(g: &Graph, v: ValueId) -> Option<ValueId> {
+    let p = g.producer(v)?;
+    if let Op::Unary(Unary::HardSigmoid { alpha, beta }) = g.nodes[p].op {
+        return ((alpha - 1.0 / 6.0).abs() < 1e-6 && (beta - 0.5).abs() < 1e-6)
+            .then(|| g.nodes[p].input(0))
+            .flatten();
+    }
+    relu6_plus_3(g, scaled(g, v, 1.0 / 6.0)?)
+}
+
+/// `x` when `v` is HardSwish(x) written out: `x * HardSigmoid(x)`, or `(x * relu6(x + 3)) / 6`.
+fn hard_swish_of(g: &Graph, v: ValueId) -> Option<ValueId> {
+    let of_product = |m: ValueId| {
+        let (_, a, b) = binary(g, m, Binary::Mul)?;
+        [(a, b), (b, a)].into_iter().find_map(|(x, other)| {
+            let inner = hard_sigmoid_of(g, other).or_else(|| relu6_plus_3(g, other))?;
+            (inner == x).then_some((x, other))
+        })
+    };
+    // x * HardSigmoid(x)
+    if let Some((x, other)) = of_product(v)
+        && hard_sigmoid_of(g, other) == Some(x)
+    {
+        return Some(x);
+    }
+    // (x * relu6(x + 3)) / 6
+    let m = scaled(g, v, 1.0 / 6.0)?;
+    let (x, other) = of_product(m)?;
+    (relu6_plus_3(g, other) == Some(x)).then_some(x)
+}
+
+/// Rewrites the written-out forms (see the module comment); the nodes they leave unused go with
+/// the dead-code pass.
+pub fn hard_activations(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        let Some(&out) = g.nodes[i].outputs.first() else {
+            continue;
+        };
+        let (unary, x) = if let Some(x) = hard_swish_of(g, out) {
+            (Unary::HardSwish, x)
+        } else if matches!(g.nodes[i].op, Op::Binary(_))
+            && let Some(x) = hard_sigmoid_of(g, out)
+        {
+            (
+                Unary::HardSigmoid {
+                    alpha: 1.0 / 6.0,
+                    beta: 0.5,
+                },
+                x,
+            )
+        } else {
+            continue;
+        };
+        let node = &mut g.nodes[i];
+        node.op = Op::Unary(unary);
+        node.inputs = vec![Some(x)];
+        count += 1;
+    }
+    Ok(count)
+}
