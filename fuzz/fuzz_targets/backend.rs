@@ -1,6 +1,7 @@
 //! The back end's differential fuzzer: the fuzzer's bytes choose a seed, the seed a random small
-//! CNN (`tests/fuzzgen`), and the whole `nfc compile` + `nfc verify --layers` must give a
-//! bit-exact build or a user-facing rejection, never wrong C, an internal error or a crash.
+//! CNN (`tests/fuzzgen`), and the whole `nfc compile` + `nfc verify --layers --async-check` must
+//! give a bit-exact build or a user-facing rejection, never wrong C, an internal error or a
+//! crash.
 //! Needs a release nfc: `cargo build --release` in the crate root, or NFC_BIN=path/to/nfc.
 #![no_main]
 
