@@ -426,6 +426,47 @@ fn hard_activations_written_out() {
     );
 }
 
+/// An EfficientNet MBConv block as torchvision exports it: SiLU written as `x * sigmoid(x)`
+/// (in both operand orders) after the expansion, the depthwise and inside the squeeze-excitation,
+/// a sigmoid gate (`x * gate`, not SiLU: the operands differ), the projection and the residual
+/// Add. Each SiLU becomes one table; bit-exact, every layer.
+#[test]
+fn silu_mbconv_block() {
+    let mut w = ModelWriter::new("mbconv", 13, "test");
+    w.input("x", &[1, 4, 10, 10]);
+    conv(&mut w, "expand", "x", "e", [12, 4, 1, 1], &[]);
+    w.node("Sigmoid", "e_sig", &["e"], &["es"], &[]);
+    w.node("Mul", "e_silu", &["e", "es"], &["ea"], &[]);
+    conv(
+        &mut w,
+        "dw",
+        "ea",
+        "d",
+        [12, 1, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1])), ("group", Attr::Int(12))],
+    );
+    w.node("Sigmoid", "d_sig", &["d"], &["ds"], &[]);
+    w.node("Mul", "d_silu", &["ds", "d"], &["da"], &[]);
+    w.node("GlobalAveragePool", "se_pool", &["da"], &["sp"], &[]);
+    conv(&mut w, "se_reduce", "sp", "sr", [3, 12, 1, 1], &[]);
+    w.node("Sigmoid", "sr_sig", &["sr"], &["srs"], &[]);
+    w.node("Mul", "sr_silu", &["sr", "srs"], &["sra"], &[]);
+    conv(&mut w, "se_expand", "sra", "se", [12, 3, 1, 1], &[]);
+    w.node("Sigmoid", "se_gate", &["se"], &["gate"], &[]);
+    w.node("Mul", "excite", &["da", "gate"], &["ex"], &[]);
+    conv(&mut w, "project", "ex", "p", [4, 12, 1, 1], &[]);
+    w.node("Add", "residual", &["p", "x"], &["y"], &[]);
+    w.output("y", &[1, 4, 10, 10]);
+    let dir = write_case("mbconv", &w, &[("x", vec![1, 4, 10, 10])]);
+    let build = compile_and_verify(&dir, &["--l1", "4000", "--l2", "12000"]);
+    let report = std::fs::read_to_string(build.join("report.txt")).unwrap();
+    let silu = report
+        .lines()
+        .filter(|l| l.split_whitespace().nth(2) == Some("SiLU"))
+        .count();
+    assert_eq!(silu, 3, "{report}");
+}
+
 /// Classifier heads as PyTorch and TensorFlow export them, each a fully connected layer that
 /// nfc compiles as a convolution over the flattened image: global pool -> Flatten -> Gemm ->
 /// Relu -> Gemm; ReduceMean without keepdims -> Gemm (weights not transposed); and Flatten of a

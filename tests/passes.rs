@@ -118,7 +118,7 @@ fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
                 .map(|(x, y)| (x - y).abs())
                 .fold(0f32, f32::max);
             // the passes that refold weights change the float sums' order
-            let refolds = ["fold-batchnorm", "dense-to-conv", "hard-activations"];
+            let refolds = ["fold-batchnorm", "dense-to-conv", "written-out-activations"];
             if refolds.contains(&pass.name)
                 || changes.iter().any(|c| refolds.contains(&c.0) && c.1 > 0)
             {

@@ -173,6 +173,7 @@ case("mean_relu_gemm", 13, [N("ReduceMean", ["x"], ["m"], axes=[2, 3], keepdims=
 case("hardswish_written_out", 13, [N("Add", ["x", "three"], ["a"]), N("Clip", ["a", "zero", "six"], ["c"]), N("Mul", ["x", "c"], ["m"]), N("Div", ["m", "six"], ["y"])], {"x": rand(1, 3, 4, 4) * 8}, {"three": np.array(3.0, np.float32), "six": np.array(6.0, np.float32), "zero": np.array(0.0, np.float32)})
 case("hardsigmoid_written_out", 13, [N("Add", ["three", "x"], ["a"]), N("Clip", ["a", "zero", "six"], ["c"]), N("Mul", ["c", "sixth"], ["y"])], {"x": rand(1, 3, 4, 4) * 8}, {"three": np.array(3.0, np.float32), "six": np.array(6.0, np.float32), "zero": np.array(0.0, np.float32), "sixth": np.array(1.0 / 6.0, np.float32)})
 case("hardswish_from_hardsigmoid", 13, [N("HardSigmoid", ["x"], ["s"], alpha=1.0 / 6.0), N("Mul", ["s", "x"], ["y"])], {"x": rand(1, 3, 4, 4) * 8}, {})
+case("silu_written_out", 13, [N("Sigmoid", ["x"], ["s"]), N("Mul", ["x", "s"], ["y"])], {"x": rand(1, 3, 4, 4) * 6}, {})
 case("matmul_2d", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(3, 4)}, {"b": rand(4, 2)})
 case("matmul_batched", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(2, 3, 4), "b": rand(4, 5)})
 case("matmul_bcast", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(2, 1, 3, 4), "b": rand(3, 4, 2)})

@@ -88,6 +88,8 @@ pub fn unary_f32(u: &Unary, x: f32) -> f32 {
         Unary::HardSigmoid { alpha, beta } => (alpha * x + beta).clamp(0.0, 1.0),
         // onnxruntime's form: x * HardSigmoid(x) with alpha = 1/6, beta = 1/2
         Unary::HardSwish => x * (x * (1.0 / 6.0) + 0.5).clamp(0.0, 1.0),
+        // the same products as the Mul of x and Sigmoid(x) it replaces
+        Unary::Silu => x * (1.0 / (1.0 + (-x).exp())),
     }
 }
 

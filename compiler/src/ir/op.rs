@@ -107,6 +107,8 @@ pub enum Unary {
     },
     /// x * max(0, min(1, x / 6 + 1/2)) (ONNX HardSwish, opset 14)
     HardSwish,
+    /// x * sigmoid(x) (SiLU, Swish): no ONNX operator; the passes recognise the Mul
+    Silu,
 }
 
 /// Elementwise binary functions with numpy broadcasting.
@@ -326,6 +328,7 @@ impl Op {
                 Unary::LeakyRelu { .. } => "LeakyRelu",
                 Unary::HardSigmoid { .. } => "HardSigmoid",
                 Unary::HardSwish => "HardSwish",
+                Unary::Silu => "SiLU",
             },
             Op::Clip => "Clip",
             Op::Binary(b) => match b {

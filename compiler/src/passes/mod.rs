@@ -4,9 +4,9 @@
 //! rewrites in a fixed order; each one keeps the float interpreter's output unchanged (up to f32
 //! rounding where weights are refolded), which the tests check on every pass.
 
+mod activations;
 mod dense;
 mod fuse;
-mod hard;
 pub mod infer;
 mod simplify;
 
@@ -46,9 +46,9 @@ pub const PASSES: &[Pass] = &[
         run: dense::dense_to_conv,
     },
     Pass {
-        name: "hard-activations",
-        about: "relu6(x + 3) / 6 becomes HardSigmoid, x * HardSigmoid(x) and x * relu6(x + 3) / 6 HardSwish",
-        run: hard::hard_activations,
+        name: "written-out-activations",
+        about: "relu6(x + 3) / 6 becomes HardSigmoid, x * HardSigmoid(x) and x * relu6(x + 3) / 6 HardSwish, x * sigmoid(x) SiLU",
+        run: activations::written_out,
     },
     Pass {
         name: "fold-pad",

@@ -487,7 +487,7 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
         | Op::Resize { .. } => Ok(()),
         Op::Binary(Binary::Div) => Err("nfc cannot quantize Div yet".into()),
         other => Err(format!(
-            "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, HardSwish, Add, Sub, Mul, Concat, Resize, Reshape)",
+            "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, HardSwish, SiLU, Add, Sub, Mul, Concat, Resize, Reshape)",
             other.name()
         )),
     }

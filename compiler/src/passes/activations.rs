@@ -1,7 +1,8 @@
-//! The hard activations as older exporters write them become the one operator each is:
+//! Activations as exporters write them out become the one operator each is:
 //! `relu6(x + 3) / 6` (Add, Clip(0, 6), Div by 6 or Mul by 1/6) is HardSigmoid(1/6, 1/2);
 //! `x * HardSigmoid(x)` with those constants, and `x * relu6(x + 3) / 6` (the Mul before or after
-//! the division) are HardSwish. Each is then one table in the quantized graph instead of three or
+//! the division) are HardSwish (what exporters before opset 14 write); `x * sigmoid(x)` is SiLU
+//! (ONNX has no operator for it). Each is then one table in the quantized graph instead of two to
 //! four layers with their rounding.
 
 use crate::error::Result;
@@ -90,9 +91,18 @@ fn hard_swish_of(g: &Graph, v: ValueId) -> Option<ValueId> {
     (relu6_plus_3(g, other) == Some(x)).then_some(x)
 }
 
+/// `x` when `v` is `x * Sigmoid(x)` (either order).
+fn silu_of(g: &Graph, v: ValueId) -> Option<ValueId> {
+    let (_, a, b) = binary(g, v, Binary::Mul)?;
+    [(a, b), (b, a)].into_iter().find_map(|(x, s)| {
+        let p = g.producer(s)?;
+        (g.nodes[p].op == Op::Unary(Unary::Sigmoid) && g.nodes[p].input(0) == Some(x)).then_some(x)
+    })
+}
+
 /// Rewrites the written-out forms (see the module comment); the nodes they leave unused go with
 /// the dead-code pass.
-pub fn hard_activations(g: &mut Graph) -> Result<usize> {
+pub fn written_out(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
     for i in 0..g.nodes.len() {
         let Some(&out) = g.nodes[i].outputs.first() else {
@@ -100,6 +110,8 @@ pub fn hard_activations(g: &mut Graph) -> Result<usize> {
         };
         let (unary, x) = if let Some(x) = hard_swish_of(g, out) {
             (Unary::HardSwish, x)
+        } else if let Some(x) = silu_of(g, out) {
+            (Unary::Silu, x)
         } else if matches!(g.nodes[i].op, Op::Binary(_))
             && let Some(x) = hard_sigmoid_of(g, out)
         {
