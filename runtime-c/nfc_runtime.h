@@ -21,6 +21,11 @@
 /** Cores of the GAP8 cluster: every kernel splits its tile between them. */
 #define NFC_CORES 8
 
+/** Transfers the GAP8 backend keeps in flight per engine; when an engine has this many, the
+ *  executor waits for its oldest first. nfc's timing simulation models the same limit
+ *  (target::DMA_QUEUE, checked equal by the tests). */
+#define NFC_DMA_QUEUE 8
+
 /** Memory spaces a step addresses; caller buffer n is NFC_CALLER + n. */
 enum nfc_space { NFC_L1 = 0, NFC_L2 = 1, NFC_L3 = 2, NFC_FLASH = 3, NFC_CALLER = 4 };
 

@@ -262,6 +262,17 @@ fn the_wait_all_runtime_races_on_cross_engine_chains() {
     }
 }
 
+/// The runtime's queue depth and the simulation's are one number.
+#[test]
+fn the_simulated_queue_depth_is_the_runtimes() {
+    let header = std::fs::read_to_string(common::root().join("runtime-c/nfc_runtime.h")).unwrap();
+    let line = format!("#define NFC_DMA_QUEUE {}", nfc::target::DMA_QUEUE);
+    assert!(
+        header.lines().any(|l| l.trim() == line),
+        "{line} not in nfc_runtime.h"
+    );
+}
+
 /// The emitted schedule is race-free and its simulated time is close to the per-layer
 /// estimate and well below the serial time, at every L2 budget.
 #[test]

@@ -9,12 +9,12 @@
 
 #include "../nfc_runtime.h"
 
-/* Requests in flight per engine. The cluster DMA (mchan) gives each command one of its hardware
- * transfer counters, and pushing a command when none is free stalls the issuing core until one
- * is; the micro-DMA queues HyperRAM requests in software. nfc keeps at most this many per engine
- * and, when an engine's ring is full, waits for its oldest request first: an extra wait is always
- * legal, it only costs overlap. */
-#define MAX_PENDING 8
+/* Requests in flight per engine (NFC_DMA_QUEUE). The cluster DMA (mchan) gives each command one
+ * of its hardware transfer counters, and pushing a command when none is free stalls the issuing
+ * core until one is; the micro-DMA queues HyperRAM requests in software. nfc keeps at most this
+ * many per engine and, when an engine's ring is full, waits for its oldest request first: an
+ * extra wait is always legal, it only costs overlap. */
+#define MAX_PENDING NFC_DMA_QUEUE
 
 static struct pi_device *ram_dev, *fs_dev;
 static struct pi_device cluster_dev;

@@ -3,7 +3,8 @@
 //!
 //! One core issues the steps in order. A transfer waits for its tokens, then queues on its engine
 //! (the cluster DMA or the micro-DMA), which completes its transfers one after another, each
-//! taking `bytes / rate + set-up`. A kernel waits for its tokens, then holds the cluster for the
+//! taking `bytes / rate + set-up`; an engine holds at most [`DMA_QUEUE`] transfers, as the GAP8
+//! runtime does, so issuing one more first waits for its oldest. A kernel waits for its tokens, then holds the cluster for the
 //! fork and its share of the layer's compute (its output and input-channel fraction of the
 //! layer's work at the class's rate); the walk resumes when it ends. Layers are not barriers: a
 //! layer's time runs from the walk reaching its first step to the walk reaching the next layer's;
@@ -17,7 +18,7 @@ use super::schedule::{Engine, Schedule, Step};
 use super::tile::Geometry;
 use super::{Plan, PlanError};
 use crate::quant::QGraph;
-use crate::target::CostModel;
+use crate::target::{CostModel, DMA_QUEUE};
 
 /// What ran on a resource from `start` to `end` (cycles since the inference began).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,6 +93,8 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
     let mut clock = 0.0f64;
     let mut free = [0.0f64; 2];
     let mut done = vec![0.0f64; s.steps.len()];
+    // completion times of each engine's transfers still in flight, oldest first
+    let mut queued: [std::collections::VecDeque<f64>; 2] = Default::default();
     let ranges = super::prefetch::layer_ranges(s);
     let mut began = 0.0;
     for (l, &(start, end)) in ranges.iter().enumerate() {
@@ -106,9 +109,15 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
             let (resource, from) = match &s.steps[n] {
                 Step::Dma { engine, .. } => {
                     let e = usize::from(*engine == Engine::Micro);
+                    // a full queue: the walk first waits for the engine's oldest transfer
+                    queued[e].retain(|&end| end > clock);
+                    if queued[e].len() >= DMA_QUEUE {
+                        clock = clock.max(queued[e].pop_front().unwrap_or(0.0));
+                    }
                     let from = clock.max(free[e]);
                     free[e] = from + d;
                     done[n] = from + d;
+                    queued[e].push_back(from + d);
                     let r = [Resource::ClusterDma, Resource::MicroDma][e];
                     (r, from)
                 }

@@ -55,6 +55,11 @@ pub const COST_MODEL_V1: CostModel = CostModel {
     l3_setup_cycles: 300.0,
 };
 
+/// Transfers the GAP8 runtime keeps in flight per DMA engine (`NFC_DMA_QUEUE` in
+/// `runtime-c/nfc_runtime.h`): issuing one more first waits for the engine's oldest. A property
+/// of nfc's runtime, chosen below mchan's transfer counters; the timing simulation models it.
+pub const DMA_QUEUE: usize = 8;
+
 /// Memory budgets, in bytes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Budgets {
