@@ -529,8 +529,8 @@ fn classifier_heads() {
 }
 
 /// What the back end cannot compile is listed, every node at once, before calibration starts
-/// (a grouped convolution, a Transpose, a Gemm by weights that are not constant), and nothing
-/// is written.
+/// (a grouped convolution, a Transpose, a Gemm by weights that are not constant, a final
+/// Softmax), and nothing is written.
 #[test]
 fn unsupported_nodes_are_listed_before_calibrating() {
     let mut w = ModelWriter::new("heads", 13, "test");
@@ -560,8 +560,15 @@ fn unsupported_nodes_are_listed_before_calibrating() {
         "Gemm",
         "fc",
         &["f", "fc_w_in", "fc_b"],
-        &["y"],
+        &["logits"],
         &[("transB", Attr::Int(1))],
+    );
+    w.node(
+        "Softmax",
+        "probs",
+        &["logits"],
+        &["y"],
+        &[("axis", Attr::Int(1))],
     );
     w.output("y", &[1, 3]);
     let dir = write_case(
@@ -580,13 +587,14 @@ fn unsupported_nodes_are_listed_before_calibrating() {
     ]);
     assert_eq!(code, 2, "{out}{err}");
     assert!(
-        err.contains("node(s) cannot be compiled") && err.contains("before calibrating"),
+        err.contains("4 node(s) cannot be compiled") && err.contains("before calibrating"),
         "{err}"
     );
     for what in [
         "node 'grouped' (Conv): supports dense and depthwise convolutions",
         "node 'swap_hw' (Transpose): nfc cannot quantize Transpose yet",
         "(Gemm): nfc cannot quantize Gemm yet",
+        "node 'probs' (Softmax): nfc leaves Softmax to the application",
     ] {
         assert!(err.contains(what), "{what}: {err}");
     }

@@ -486,6 +486,12 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
         | Op::Reshape { .. }
         | Op::Resize { .. } => Ok(()),
         Op::Binary(Binary::Div) => Err("nfc cannot quantize Div yet".into()),
+        Op::Softmax { .. } => Err(
+            "nfc leaves Softmax to the application: export the model without its final \
+             Softmax (the largest output stays the largest) and apply it to the dequantized \
+             output"
+                .into(),
+        ),
         other => Err(format!(
             "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, HardSwish, SiLU, Add, Sub, Mul, Concat, Resize, Reshape)",
             other.name()
