@@ -113,6 +113,11 @@ fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
     build
 }
 
+/// A Gemm node with transB = 1 (PyTorch's Linear): `y = a * b^T + c`.
+fn gemm_t(w: &mut ModelWriter, name: &str, inputs: &[&str], y: &str) {
+    w.node("Gemm", name, inputs, &[y], &[("transB", Attr::Int(1))]);
+}
+
 /// A x2 spatial Resize node (`linear` is half-pixel bilinear, `nearest` the default rounding);
 /// the graph needs the initializers `roi` (empty) and `sc` (1, 1, 2, 2).
 fn resize_x2(w: &mut ModelWriter, name: &str, x: &str, y: &str, mode: &str) {
@@ -488,23 +493,11 @@ fn classifier_heads() {
     w.node("Flatten", "flat", &["g"], &["f"], &[]);
     w.init_f32("fc1_w", &[16, 8], &values(128, 5));
     w.init_f32("fc1_b", &[16], &values(16, 6));
-    w.node(
-        "Gemm",
-        "fc1",
-        &["f", "fc1_w", "fc1_b"],
-        &["h"],
-        &[("transB", Attr::Int(1))],
-    );
+    gemm_t(&mut w, "fc1", &["f", "fc1_w", "fc1_b"], "h");
     w.node("Relu", "r2", &["h"], &["hr"], &[]);
     w.init_f32("fc2_w", &[10, 16], &values(160, 8));
     w.init_f32("fc2_b", &[10], &values(10, 9));
-    w.node(
-        "Gemm",
-        "fc2",
-        &["hr", "fc2_w", "fc2_b"],
-        &["y1"],
-        &[("transB", Attr::Int(1))],
-    );
+    gemm_t(&mut w, "fc2", &["hr", "fc2_w", "fc2_b"], "y1");
     w.output("y1", &[1, 10]);
     w.node(
         "ReduceMean",
@@ -556,13 +549,7 @@ fn unsupported_nodes_are_listed_before_calibrating() {
     w.init_f32("fc_b", &[3], &values(3, 4));
     // a Gemm whose weights are an input, not a constant: no fully connected layer
     w.input("fc_w_in", &[3, 4]);
-    w.node(
-        "Gemm",
-        "fc",
-        &["f", "fc_w_in", "fc_b"],
-        &["logits"],
-        &[("transB", Attr::Int(1))],
-    );
+    gemm_t(&mut w, "fc", &["f", "fc_w_in", "fc_b"], "logits");
     w.node(
         "Softmax",
         "probs",
