@@ -6,16 +6,9 @@
 //! layer. A Reshape back to `[1, N]` keeps the graph's shapes; a constant Add after a MatMul
 //! becomes the Conv's bias.
 
+use super::sole_consumer;
 use crate::error::Result;
 use crate::ir::{AutoPad, Graph, Node, Op, Tensor, Value, ValueId, Window};
-
-/// The node's single consumer when exactly one node reads `v` and it is not a graph output.
-fn sole_consumer(g: &Graph, v: ValueId) -> Option<usize> {
-    match g.consumers(v).as_slice() {
-        [c] if !g.is_output(v) => Some(*c),
-        _ => None,
-    }
-}
 
 /// The `[1, K]` row `a` as a 4-D image `[1, C, H, W]` with C*H*W = K, looking through what made
 /// it: a Reshape (or Flatten) of a 4-D value, a global pool without keepdims (given them back),

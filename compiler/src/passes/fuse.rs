@@ -2,16 +2,9 @@
 //! AveragePool, BatchNormalization into the Conv before it, and Relu/Clip into the Conv as its
 //! activation.
 
+use super::sole_consumer;
 use crate::error::Result;
-use crate::ir::{Activation, Graph, Op, PadMode, PoolKind, Tensor, ValueId};
-
-/// The single consumer of `v`, if exactly one node reads it and it is not a graph output.
-fn sole_consumer(g: &Graph, v: ValueId) -> Option<usize> {
-    match g.consumers(v).as_slice() {
-        [c] if !g.is_output(v) => Some(*c),
-        _ => None,
-    }
-}
+use crate::ir::{Activation, Graph, Op, PadMode, PoolKind, Tensor};
 
 /// Zero padding of only H and W (non-negative), as [top, left, bottom, right].
 fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {

@@ -13,6 +13,15 @@ mod simplify;
 use crate::error::Result;
 use crate::ir::Graph;
 
+/// The single consumer of `v`, if exactly one node reads it and it is not a graph output: the
+/// condition for a rewrite to fold a node into the next one.
+fn sole_consumer(g: &Graph, v: crate::ir::ValueId) -> Option<usize> {
+    match g.consumers(v).as_slice() {
+        [c] if !g.is_output(v) => Some(*c),
+        _ => None,
+    }
+}
+
 /// One named rewrite, so tests and `--dump` can run and report them one by one.
 pub struct Pass {
     /// Short name.

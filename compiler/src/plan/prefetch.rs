@@ -136,14 +136,12 @@ pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
         let mut best: Option<(f64, Vec<usize>)> = None;
         for policy in [Policy::AvoidStalls, Policy::Earliest] {
             let candidate = layer_order(&access, (start, end), policy);
+            let trial_access: Vec<Access> = candidate.iter().map(|&n| access[n].clone()).collect();
             let trial = Schedule {
                 steps: candidate.iter().map(|&n| s.steps[n].clone()).collect(),
+                waits: waits_of(&trial_access),
                 layer_start: vec![0],
                 ..Schedule::default()
-            };
-            let trial = Schedule {
-                waits: waits(&trial),
-                ..trial
             };
             let cycles = super::simulate::run(cm, geos, &trial).cycles_sim;
             if best.as_ref().is_none_or(|(c, _)| cycles < *c) {
@@ -152,13 +150,19 @@ pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
         }
         order.extend(best.map(|b| b.1).unwrap_or_default());
     }
-    let mut steps: Vec<Option<_>> = std::mem::take(&mut s.steps).into_iter().map(Some).collect();
-    s.steps = order
-        .iter()
-        .map(|&n| steps[n].take().expect("each step placed once"))
+    // the steps and their accesses in the new order, each computed once
+    let mut placed: Vec<Option<_>> = std::mem::take(&mut s.steps)
+        .into_iter()
+        .zip(access)
+        .map(Some)
         .collect();
-    across_layers(s);
-    s.waits = waits(s);
+    let (steps, mut access): (Vec<Step>, Vec<Access>) = order
+        .iter()
+        .map(|&n| placed[n].take().expect("each step placed once"))
+        .unzip();
+    s.steps = steps;
+    across_layers(s, &mut access);
+    s.waits = waits_of(&access);
 }
 
 /// Moves the micro-DMA legs that open a layer (its first weights and input tile, flash or L3 to
@@ -167,8 +171,8 @@ pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
 /// must wait for a transfer on the other engine. Staging is laid out from opposite ends on
 /// consecutive layers (`schedule::Builder::staged`), which is what usually leaves them room.
 /// The moved steps become part of the previous layer's range of the table.
-fn across_layers(s: &mut Schedule) {
-    let mut access: Vec<Access> = s.steps.iter().map(Access::of).collect();
+/// `access` is the steps' accesses, kept in the same order.
+fn across_layers(s: &mut Schedule, access: &mut Vec<Access>) {
     for l in 1..s.layer_start.len() {
         let (prev, start) = (s.layer_start[l - 1], s.layer_start[l]);
         let end = s.layer_start.get(l + 1).copied().unwrap_or(s.steps.len());
@@ -180,7 +184,7 @@ fn across_layers(s: &mut Schedule) {
                     if matches!(from.space, Space::Flash | Space::L3)
             );
             let target = if opening_load {
-                earliest_slot(&access, prev, n)
+                earliest_slot(access, prev, n)
             } else {
                 None
             };
@@ -297,10 +301,14 @@ impl InFlight {
 /// are not barriers: a layer's last stores may still be in flight while the next layer starts,
 /// and whatever the next layer's steps conflict with, they wait for.
 pub fn waits(s: &Schedule) -> Vec<Waits> {
-    let access: Vec<Access> = s.steps.iter().map(Access::of).collect();
-    let mut waits = vec![Waits::default(); s.steps.len()];
+    waits_of(&s.steps.iter().map(Access::of).collect::<Vec<_>>())
+}
+
+/// [`waits`] of steps given by their accesses, in step order.
+fn waits_of(access: &[Access]) -> Vec<Waits> {
+    let mut waits = vec![Waits::default(); access.len()];
     let mut flight = InFlight::default();
-    for n in 0..s.steps.len() {
+    for n in 0..access.len() {
         let mut w = Waits::default();
         for m in flight.all() {
             if access[n].must_wait_for(&access[m]) {
