@@ -103,7 +103,7 @@ fn seeds_that_found_bugs() {
         12059657394170523765,
         18433030489662218671,
     ] {
-        let case = fuzzgen::generate(seed);
+        let case = fuzzgen::generate_before_transposed(seed);
         let outcome = fuzzgen::check(nfc, &case, &fuzzgen::case_dir(&root, seed), seed);
         assert_eq!(
             outcome,

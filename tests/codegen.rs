@@ -472,6 +472,172 @@ fn silu_mbconv_block() {
     assert_eq!(silu, 3, "{report}");
 }
 
+/// A ConvTranspose node with weights `[C_in, C_out / group, kH, kW]` and a bias, as
+/// `nn.ConvTranspose2d` exports it.
+fn conv_t(
+    w: &mut ModelWriter,
+    name: &str,
+    x: &str,
+    y: &str,
+    shape: [usize; 4],
+    group: usize,
+    attrs: &[(&str, Attr)],
+) {
+    let n = shape.iter().product();
+    w.init_f32(
+        &format!("{name}_w"),
+        &shape,
+        &values(n, n + 3).iter().map(|v| v * 0.3).collect::<Vec<_>>(),
+    );
+    let m = shape[1] * group;
+    w.init_f32(&format!("{name}_b"), &[m], &values(m, 5));
+    let mut attrs = attrs.to_vec();
+    attrs.push(("group", Attr::Int(group as i64)));
+    w.node(
+        "ConvTranspose",
+        name,
+        &[x, &format!("{name}_w"), &format!("{name}_b")],
+        &[y],
+        &attrs,
+    );
+}
+
+/// A U-Net decoder step as torchvision-style code exports it: the bottleneck upsampled by a
+/// stride-2 ConvTranspose (kernel 2), concatenated with the skip connection, then a 3x3 conv
+/// with ReLU; beside it the other transposed forms decoders use: kernel 3 with pads and
+/// output_padding followed by BatchNorm and ReLU (folded and fused into it), and a depthwise
+/// kernel-4 upsampling. Budgets small enough that rows and input channels are split into tiles.
+/// Bit-exact, every layer, host (sanitizers, asynchronous DMA, GAP8 forms) and rv32.
+#[test]
+fn unet_decoder_with_transposed_convolutions() {
+    let mut w = ModelWriter::new("unet", 13, "test");
+    w.input("x", &[1, 3, 16, 16]);
+    conv(
+        &mut w,
+        "enc1",
+        "x",
+        "e1",
+        [8, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "enc1_relu", &["e1"], &["e1r"], &[]);
+    conv(
+        &mut w,
+        "enc2",
+        "e1r",
+        "e2",
+        [32, 8, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1])), ("strides", ints(&[2, 2]))],
+    );
+    w.node("Relu", "enc2_relu", &["e2"], &["e2r"], &[]);
+    conv_t(
+        &mut w,
+        "up",
+        "e2r",
+        "u",
+        [32, 8, 2, 2],
+        1,
+        &[("strides", ints(&[2, 2]))],
+    );
+    w.node(
+        "Concat",
+        "skip",
+        &["u", "e1r"],
+        &["cat"],
+        &[("axis", Attr::Int(1))],
+    );
+    conv(
+        &mut w,
+        "dec",
+        "cat",
+        "d",
+        [6, 16, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "dec_relu", &["d"], &["y"], &[]);
+    w.output("y", &[1, 6, 16, 16]);
+    // kernel 3, stride 2, pads 1, output_padding 1 (PyTorch's "exact x2"), BatchNorm, ReLU
+    conv_t(
+        &mut w,
+        "up3",
+        "e2r",
+        "v",
+        [32, 4, 3, 3],
+        1,
+        &[
+            ("strides", ints(&[2, 2])),
+            ("pads", ints(&[1, 1, 1, 1])),
+            ("output_padding", ints(&[1, 1])),
+        ],
+    );
+    for (k, (name, base)) in [("s", 1.0), ("bb", 0.1), ("mean", 0.05), ("var", 1.5)]
+        .into_iter()
+        .enumerate()
+    {
+        let v: Vec<f32> = values(4, 20 + k)
+            .iter()
+            .map(|x| base + 0.2 * x.abs())
+            .collect();
+        w.init_f32(&format!("bn_{name}"), &[4], &v);
+    }
+    w.node(
+        "BatchNormalization",
+        "up3_bn",
+        &["v", "bn_s", "bn_bb", "bn_mean", "bn_var"],
+        &["vb"],
+        &[],
+    );
+    w.node("Relu", "up3_relu", &["vb"], &["y2"], &[]);
+    w.output("y2", &[1, 4, 16, 16]);
+    // depthwise, kernel 4, stride 2, pads 1 (bilinear-like learned upsampling)
+    conv_t(
+        &mut w,
+        "up_dw",
+        "e2r",
+        "y3",
+        [32, 1, 4, 4],
+        32,
+        &[("strides", ints(&[2, 2])), ("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.output("y3", &[1, 32, 16, 16]);
+    let dir = write_case("unet", &w, &[("x", vec![1, 3, 16, 16])]);
+    let build = compile_and_verify(&dir, &["--l1", "1600", "--l2", "60000"]);
+    let report = std::fs::read_to_string(build.join("report.txt")).unwrap();
+    let transposed = report
+        .lines()
+        .filter(|l| l.split_whitespace().nth(2) == Some("ConvTranspose"))
+        .count();
+    assert_eq!(transposed, 3, "{report}");
+    // the budgets split the dense transposed layers into row tiles and input-channel tiles, so
+    // the kernels' row mapping and partial sums are what is verified
+    let schedule: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(build.join("schedule.json")).unwrap()).unwrap();
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(build.join("model.nfc.json")).unwrap()).unwrap();
+    let layers = model["layers"].as_array().unwrap();
+    let index = |n: &str| layers.iter().position(|l| l["name"] == n).unwrap();
+    let tiles = |layer: usize| -> Vec<serde_json::Value> {
+        schedule["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|s| s.get("Kernel"))
+            .filter(|k| k["layer"] == layer)
+            .map(|k| k["tile"].clone())
+            .collect()
+    };
+    for n in ["up3", "up"] {
+        let t = tiles(index(n));
+        assert!(t.iter().any(|t| t["rows"][0] != 0), "{n}: no row tiles");
+    }
+    for n in ["up3", "up"] {
+        assert!(
+            tiles(index(n)).iter().any(|t| t["first"] == false),
+            "{n}: no input-channel tiles"
+        );
+    }
+}
+
 /// Classifier heads as PyTorch and TensorFlow export them, each a fully connected layer that
 /// nfc compiles as a convolution over the flattened image: global pool -> Flatten -> Gemm ->
 /// Relu -> Gemm; ReduceMean without keepdims -> Gemm (weights not transposed); and Flatten of a

@@ -78,6 +78,40 @@ for i, (cin, cout, g, k, s, d, pads, bias, auto) in enumerate([
         ins.append("b")
     case(f"conv_{i}", 13, [N("Conv", ins, ["y"], **attrs)], {"x": rand(2 if i % 3 == 0 else 1, cin, h, w)}, inits)
 
+# --- ConvTranspose: kernels 2/3/4, stride 2, groups 1 and depthwise, output_padding, pads,
+# output_shape and auto_pad (the forms U-Net / FCN decoders export) ----------------------------------
+for i, (cin, cout, g, k, s, d, pads, op, oshape, bias, auto) in enumerate([
+    (4, 3, 1, (2, 2), (2, 2), (1, 1), None, None, None, True, None),
+    (3, 5, 1, (3, 3), (2, 2), (1, 1), [1, 1, 1, 1], [1, 1], None, True, None),
+    (4, 4, 1, (4, 4), (2, 2), (1, 1), [1, 1, 1, 1], None, None, False, None),
+    (6, 6, 6, (3, 3), (2, 2), (1, 1), [1, 1, 1, 1], [1, 1], None, True, None),
+    (6, 6, 6, (4, 4), (2, 2), (1, 1), [1, 1, 1, 1], None, None, False, None),
+    (4, 6, 2, (3, 3), (2, 1), (1, 1), [0, 1, 2, 0], None, None, True, None),
+    (3, 2, 1, (3, 3), (1, 1), (2, 2), [1, 1, 1, 1], None, None, True, None),
+    (3, 4, 1, (3, 3), (2, 2), (1, 1), None, None, [14, 12], True, None),
+    (3, 4, 1, (3, 3), (2, 2), (1, 1), None, None, [13, 11], True, "SAME_UPPER"),
+    (2, 3, 1, (3, 3), (2, 2), (1, 1), None, None, None, True, "SAME_UPPER"),
+    (2, 3, 1, (4, 3), (2, 2), (1, 1), None, None, None, False, "SAME_LOWER"),
+    (2, 3, 1, (3, 3), (3, 2), (1, 1), None, [2, 1], None, True, "VALID"),
+]):
+    h, w = int(rng.integers(5, 9)), int(rng.integers(5, 9))
+    if oshape is not None:
+        h, w = 7, 6
+    attrs = dict(kernel_shape=list(k), strides=list(s), dilations=list(d), group=g)
+    for key, v in (("pads", pads), ("output_padding", op), ("output_shape", oshape), ("auto_pad", auto)):
+        if v is not None:
+            attrs[key] = v
+    inits = {"w": rand(cin, cout // g, *k)}
+    ins = ["x", "w"]
+    if bias:
+        inits["b"] = rand(cout)
+        ins.append("b")
+    case(f"convtranspose_{i}", 13, [N("ConvTranspose", ins, ["y"], **attrs)], {"x": rand(2 if i % 4 == 0 else 1, cin, h, w)}, inits)
+case("convtranspose_opset11_relu", 11, [N("ConvTranspose", ["x", "w", "b"], ["c"], kernel_shape=[2, 2], strides=[2, 2]),
+                                       N("Relu", ["c"], ["y"])],
+     {"x": rand(1, 4, 5, 6)}, {"w": rand(4, 3, 2, 2), "b": rand(3)})
+case("globalmaxpool", 13, [N("GlobalMaxPool", ["x"], ["y"])], {"x": rand(2, 3, 5, 4)})
+
 # --- activations -------------------------------------------------------------------------------
 x = rand(2, 3, 5, 4, low=-8, high=8)
 case("relu", 13, [N("Relu", ["x"], ["y"])], {"x": x})

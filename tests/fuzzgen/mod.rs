@@ -1,6 +1,6 @@
 //! A generator of small random CNNs for differential testing of the back end, in the manner of
 //! `cranelift-fuzzgen`: every operator family (pointwise, depthwise and dense convolutions with
-//! random strides, dilations and paddings; average, max and global pools; tables and clamps;
+//! random strides, dilations and paddings; transposed ones with random crops and output padding; average, max and global pools; tables and clamps;
 //! Mul/Add/Sub with every broadcast form in either operand order; x2 resizes; channel concats),
 //! random shapes, random int16 tensors and random L1/L2 budgets that force splits, remainder
 //! tiles and L3 spills. Each case is run through the whole `nfc compile` and
@@ -108,6 +108,9 @@ struct Builder {
     n: usize,
     /// outputs of convolutions (candidates for --int16)
     conv_outputs: Vec<String>,
+    /// whether transposed convolutions are among the layers drawn (off, the cases are the ones
+    /// seeds gave before they were added)
+    transposed: bool,
 }
 
 fn ints(v: &[usize]) -> Attr {
@@ -177,6 +180,55 @@ impl Builder {
             out,
             [m, oh, ow],
             format!("Conv(m={m},k={k},g={group},s={stride},d={dil},p={pads:?})"),
+        ))
+    }
+
+    /// A transposed convolution (kernel 1 to 4, stride 1 or 2, random crop pads and
+    /// output_padding, dense or depthwise), while the image stays small.
+    fn conv_transpose(&mut self, x: &Value) -> Option<Value> {
+        let [c, h, w] = x.chw;
+        let k = self.rng.range(1, 4);
+        let stride = self.rng.pick(&[1, 2, 2]);
+        let depthwise = self.rng.one_in(3);
+        let (m, group) = if depthwise {
+            (c, c)
+        } else {
+            (self.rng.range(1, 8), 1)
+        };
+        let pads = [0; 4].map(|_| self.rng.range(0, (k - 1).min(1)));
+        let op = self.rng.range(0, stride - 1);
+        let oh = (stride * (h - 1) + op + k).checked_sub(pads[0] + pads[2])?;
+        let ow = (stride * (w - 1) + op + k).checked_sub(pads[1] + pads[3])?;
+        if oh == 0 || ow == 0 || oh > 24 || ow > 24 {
+            return None;
+        }
+        let name = self.fresh("convt");
+        let mg = m / group;
+        let wv = self
+            .rng
+            .values(c * mg * k * k, 1.0 / ((mg * k * k) as f32).sqrt());
+        let bv = self.rng.values(m, 0.3);
+        self.w.init_f32(&format!("{name}_w"), &[c, mg, k, k], &wv);
+        self.w.init_f32(&format!("{name}_b"), &[m], &bv);
+        let out = format!("{name}_y");
+        self.w.node(
+            "ConvTranspose",
+            &name,
+            &[&x.name, &format!("{name}_w"), &format!("{name}_b")],
+            &[&out],
+            &[
+                ("kernel_shape", ints(&[k, k])),
+                ("strides", ints(&[stride, stride])),
+                ("pads", ints(&pads)),
+                ("output_padding", ints(&[op, op])),
+                ("group", Attr::Int(group as i64)),
+            ],
+        );
+        self.conv_outputs.push(out.clone());
+        Some(self.push(
+            out,
+            [m, oh, ow],
+            format!("ConvTranspose(m={m},k={k},g={group},s={stride},p={pads:?},op={op})"),
         ))
     }
 
@@ -376,7 +428,8 @@ impl Builder {
     fn step(&mut self) {
         let x = self.operand();
         let [c, h, w] = x.chw;
-        match self.rng.range(0, 9) {
+        let last = if self.transposed { 10 } else { 9 };
+        match self.rng.range(0, last) {
             0 | 1 => {
                 let m = self.rng.range(1, 12);
                 self.conv(&x, Conv::pointwise(m));
@@ -430,6 +483,9 @@ impl Builder {
             8 => {
                 self.resize(&x);
             }
+            9 if self.transposed => {
+                self.conv_transpose(&x);
+            }
             _ => {
                 if h * w * c < 2000 {
                     self.concat(&x);
@@ -441,6 +497,16 @@ impl Builder {
 
 /// The case of `seed`.
 pub fn generate(seed: u64) -> Case {
+    generate_with(seed, true)
+}
+
+/// The case `seed` gave before transposed convolutions were drawn (the seeds that found bugs
+/// name these cases).
+pub fn generate_before_transposed(seed: u64) -> Case {
+    generate_with(seed, false)
+}
+
+fn generate_with(seed: u64, transposed: bool) -> Case {
     let mut rng = Rng::new(seed);
     let chw = [rng.range(1, 8), rng.range(3, 14), rng.range(3, 16)];
     let mut b = Builder {
@@ -450,6 +516,7 @@ pub fn generate(seed: u64) -> Case {
         ops: vec![],
         n: 0,
         conv_outputs: vec![],
+        transposed,
     };
     b.w.input("x", &[1, chw[0], chw[1], chw[2]]);
     b.values.push(Value {

@@ -148,6 +148,8 @@ pub struct ConvCtx {
     /// dense 1x1, stride 1, no padding (a dot product over the input channels per pixel; int8
     /// and uint8 inputs use the 4-way dot product)
     pub pointwise: bool,
+    /// a transposed convolution: output `o = i * stride - pad + k` takes input `i` times tap `k`
+    pub transposed: bool,
     /// every channel's requantization shift is above 32 (the high word of the product is all it
     /// needs)
     pub high_shift: bool,

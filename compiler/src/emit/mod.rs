@@ -330,6 +330,18 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
         let (o0, o1) = tile.rows;
         let (i0, i1) = tile.in_rows;
         let needed: Option<(usize, usize)> = match k.kind {
+            "conv" if k.conv.transposed => {
+                // input row iy reaches output row iy * sy - pt + ky
+                let w = &k.window;
+                let rows = (0..k.h).filter(|&iy| {
+                    (0..w.kh).any(|ky| {
+                        (iy * w.sy + ky)
+                            .checked_sub(w.pt)
+                            .is_some_and(|oy| (o0..o1).contains(&oy))
+                    })
+                });
+                rows.clone().min().zip(rows.max())
+            }
             "conv" | "pool" => {
                 let rows = (o0..o1).flat_map(|oy| {
                     (0..k.window.kh).filter_map(move |ky| {

@@ -72,6 +72,78 @@ pub fn conv2d(
     Tensor::f32(vec![n, m, oh, ow], out)
 }
 
+/// 2-D transposed convolution, NCHW input, weights `[C_in, C_out / group, kH, kW]`, optional
+/// bias, resolved pads; `out_hw` from shape inference. Each input pixel scatters its products
+/// to `o = i * stride - pad_begin + k * dilation`, the definition written out.
+pub fn conv_transpose2d(
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    window: &Window,
+    group: usize,
+    out_hw: [usize; 2],
+) -> Tensor {
+    let (xs, ws) = (&x.shape, &w.shape);
+    let (n, c, h, wd) = (xs[0], xs[1], xs[2], xs[3]);
+    let (mg, kh, kw) = (ws[1], ws[2], ws[3]);
+    let (m, cg) = (mg * group, c / group);
+    let [oh, ow] = out_hw;
+    let xd = x.to_f32_vec();
+    let wdata = w.to_f32_vec();
+    let bias = b.map(|t| t.to_f32_vec());
+    let mut out = vec![0f32; n * m * oh * ow];
+    let [sy, sx] = window.strides;
+    let [dy, dx] = window.dilations;
+    let (pt, pl) = (window.pads[0] as isize, window.pads[1] as isize);
+    for ni in 0..n {
+        for mi in 0..m {
+            let plane = &mut out[(ni * m + mi) * oh * ow..][..oh * ow];
+            plane.fill(bias.as_ref().map_or(0.0, |b| b[mi]));
+        }
+        for ch in 0..c {
+            let (g, xplane) = (ch / cg, &xd[(ni * c + ch) * h * wd..][..h * wd]);
+            for mo in 0..mg {
+                let mi = g * mg + mo;
+                let plane = &mut out[(ni * m + mi) * oh * ow..][..oh * ow];
+                for ky in 0..kh {
+                    for kx in 0..kw {
+                        let wv = wdata[((ch * mg + mo) * kh + ky) * kw + kx];
+                        for iy in 0..h {
+                            let oy = (iy * sy + ky * dy) as isize - pt;
+                            if oy < 0 || oy >= oh as isize {
+                                continue;
+                            }
+                            for ix in 0..wd {
+                                let ox = (ix * sx + kx * dx) as isize - pl;
+                                if ox >= 0 && ox < ow as isize {
+                                    plane[oy as usize * ow + ox as usize] +=
+                                        wv * xplane[iy * wd + ix];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Tensor::f32(vec![n, m, oh, ow], out)
+}
+
+/// GlobalMaxPool over NCHW: the maximum of each channel's plane, as `[N, C, 1, 1]`.
+pub fn global_max_pool(x: &Tensor) -> Tensor {
+    let xs = &x.shape;
+    let (n, c, plane) = (xs[0], xs[1], xs[2] * xs[3]);
+    let xd = x.to_f32_vec();
+    let out = (0..n * c)
+        .map(|i| {
+            xd[i * plane..][..plane]
+                .iter()
+                .fold(f32::NEG_INFINITY, |a, &v| a.max(v))
+        })
+        .collect();
+    Tensor::f32(vec![n, c, 1, 1], out)
+}
+
 /// Max or average pooling over NCHW with ONNX's border rules: padding never counts for max; for
 /// average it counts (up to the padded extent) only with `count_include_pad`.
 pub fn pool2d(x: &Tensor, kind: PoolKind, window: &Window, out_hw: [usize; 2]) -> Tensor {

@@ -50,7 +50,21 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             }
             y
         }
+        Op::ConvTranspose {
+            window,
+            group,
+            activation,
+            ..
+        } => {
+            let w = input(1).ok_or("weights are missing")?;
+            let mut y = conv::conv_transpose2d(x, w, input(2), window, *group, [out[2], out[3]]);
+            if let Some(act) = activation {
+                y = tensor_ops::map_f32(&y, |v| act.apply(v));
+            }
+            y
+        }
         Op::Pool { kind, window } => conv::pool2d(x, *kind, window, [out[2], out[3]]),
+        Op::GlobalMaxPool => conv::global_max_pool(x),
         Op::Gemm {
             alpha,
             beta,

@@ -195,6 +195,20 @@ pub enum Op {
         /// activation fused in by the passes
         activation: Option<Activation>,
     },
+    /// inputs: `X, W, [B]`; weights `[C_in, C_out / group, kH, kW]` as ONNX has them. Output
+    /// position `o = i * stride - pad_begin + k * dilation` receives input `i` times tap `k`.
+    ConvTranspose {
+        /// window geometry; shape inference resolves `pads` (from `auto_pad` or `output_shape`)
+        window: Window,
+        /// number of groups
+        group: usize,
+        /// extra rows and columns at the end of the output (H, W)
+        output_padding: [usize; 2],
+        /// the output's H and W when the model gives them; shape inference turns them into pads
+        output_shape: Option<[usize; 2]>,
+        /// activation fused in by the passes
+        activation: Option<Activation>,
+    },
     /// inputs: `A, B, [C]`
     Gemm {
         /// scale of A*B
@@ -231,6 +245,9 @@ pub enum Op {
         /// keep H and W as dimensions of size 1
         keepdims: bool,
     },
+    /// max over H and W, keeping them as dimensions of size 1 (the passes turn it into a MaxPool
+    /// whose window is the whole image)
+    GlobalMaxPool,
     /// inputs: `data, [axes]`
     ReduceMean {
         /// keep reduced dims as size 1
@@ -318,6 +335,7 @@ impl Op {
     pub fn name(&self) -> &'static str {
         match self {
             Op::Conv { .. } => "Conv",
+            Op::ConvTranspose { .. } => "ConvTranspose",
             Op::Gemm { .. } => "Gemm",
             Op::MatMul => "MatMul",
             Op::BatchNorm { .. } => "BatchNormalization",
@@ -346,6 +364,7 @@ impl Op {
                 ..
             } => "AveragePool",
             Op::GlobalAvgPool { .. } => "GlobalAveragePool",
+            Op::GlobalMaxPool => "GlobalMaxPool",
             Op::ReduceMean { .. } => "ReduceMean",
             Op::Concat { .. } => "Concat",
             Op::Resize { .. } => "Resize",

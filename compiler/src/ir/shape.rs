@@ -138,6 +138,96 @@ pub fn resolve_window(
     Ok(w)
 }
 
+/// Resolves a ConvTranspose window for an input of spatial size `hw` and weights of `kernel`:
+/// the kernel size from the weights where the model omits it, and the pads from `output_shape`
+/// or `auto_pad` by the ONNX rule (total padding = the full output minus the one asked for; with
+/// SAME_UPPER the odd pad goes to the end, otherwise to the beginning).
+pub fn resolve_transposed(
+    window: &Window,
+    hw: [usize; 2],
+    kernel: [usize; 2],
+    output_padding: [usize; 2],
+    output_shape: Option<[usize; 2]>,
+) -> R<Window> {
+    let mut w = window.clone();
+    if w.kernel == [0, 0] {
+        w.kernel = kernel;
+    }
+    if w.kernel.contains(&0) || w.strides.contains(&0) || w.dilations.contains(&0) {
+        return Err(format!(
+            "kernel {:?}, strides {:?} and dilations {:?} must be positive",
+            w.kernel, w.strides, w.dilations
+        ));
+    }
+    if (0..2).any(|a| output_padding[a] >= w.strides[a].max(w.dilations[a])) {
+        return Err(format!(
+            "output_padding {output_padding:?} must be smaller than the stride {:?} or the dilation {:?}",
+            w.strides, w.dilations
+        ));
+    }
+    let wanted = match (output_shape, w.auto_pad) {
+        (Some(out), _) => Some(out),
+        (None, AutoPad::SameUpper | AutoPad::SameLower) => {
+            Some([hw[0] * w.strides[0], hw[1] * w.strides[1]])
+        }
+        (None, AutoPad::Valid) => {
+            w.pads = [0; 4];
+            None
+        }
+        (None, AutoPad::NotSet) => None,
+    };
+    if let Some(out) = wanted {
+        for axis in 0..2 {
+            let full = transposed_extent(&w, axis, hw[axis], output_padding[axis]);
+            let total = full.checked_sub(out[axis]).ok_or_else(|| {
+                format!(
+                    "output_shape {out:?} is larger than the {full} the input of {hw:?} gives along axis {axis}"
+                )
+            })?;
+            let small = total / 2;
+            let (begin, end) = if w.auto_pad == AutoPad::SameUpper {
+                (small, total - small)
+            } else {
+                (total - small, small)
+            };
+            w.pads[axis] = begin;
+            w.pads[axis + 2] = end;
+        }
+    }
+    w.auto_pad = AutoPad::NotSet;
+    Ok(w)
+}
+
+/// The output length of a transposed convolution along `axis` before its pads crop it:
+/// `stride * (size - 1) + output_padding + dilated kernel`.
+fn transposed_extent(w: &Window, axis: usize, size: usize, output_padding: usize) -> usize {
+    w.strides[axis] * size.saturating_sub(1)
+        + output_padding
+        + w.dilations[axis] * (w.kernel[axis] - 1)
+        + 1
+}
+
+/// Output H and W of a resolved ConvTranspose window over an `h` x `wd` input.
+pub fn transposed_output(
+    w: &Window,
+    h: usize,
+    wd: usize,
+    output_padding: [usize; 2],
+) -> R<[usize; 2]> {
+    let mut out = [0; 2];
+    for (axis, size) in [h, wd].into_iter().enumerate() {
+        let full = transposed_extent(w, axis, size, output_padding[axis]);
+        let pads = w.pads[axis] + w.pads[axis + 2];
+        out[axis] = full.checked_sub(pads).filter(|&o| o > 0).ok_or_else(|| {
+            format!(
+                "pads {:?} crop away the whole output ({full} along axis {axis})",
+                w.pads
+            )
+        })?;
+    }
+    Ok(out)
+}
+
 fn window_output(w: &Window, h: usize, wd: usize) -> R<[usize; 2]> {
     let oh = w.output_size(0, h);
     let ow = w.output_size(1, wd);
@@ -168,6 +258,29 @@ pub fn resolve_op(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Op> {
             Ok(Op::Conv {
                 window: resolve_window(window, [x[2], x[3]], kw)?,
                 group: *group,
+                activation: activation.clone(),
+            })
+        }
+        Op::ConvTranspose {
+            window,
+            group,
+            output_padding,
+            output_shape,
+            activation,
+        } => {
+            let x = rank4(&arg(inputs, 0, "X")?, "X")?;
+            let w = rank4(&arg(inputs, 1, "W")?, "W")?;
+            Ok(Op::ConvTranspose {
+                window: resolve_transposed(
+                    window,
+                    [x[2], x[3]],
+                    [w[2], w[3]],
+                    *output_padding,
+                    *output_shape,
+                )?,
+                group: *group,
+                output_padding: *output_padding,
+                output_shape: None,
                 activation: activation.clone(),
             })
         }
@@ -353,6 +466,42 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             }
             let [oh, ow] = window_output(window, h, wd)?;
             f(vec![n, m, oh, ow])
+        }
+        Op::ConvTranspose {
+            window,
+            group,
+            output_padding,
+            ..
+        } => {
+            let [n, c, h, wd] = rank4(&x, "X")?;
+            let w = arg(inputs, 1, "W")?;
+            let [wc, mg, kh, kw] = rank4(&w, "W")?;
+            let g = *group;
+            if g == 0 || wc != c || c % g != 0 {
+                return Err(format!(
+                    "group {g} does not fit input channels {c} and weights {:?} ([C_in, C_out / group, kH, kW])",
+                    w.shape
+                ));
+            }
+            if [kh, kw] != window.kernel {
+                return Err(format!(
+                    "kernel_shape {:?} differs from the weights' {:?}",
+                    window.kernel,
+                    [kh, kw]
+                ));
+            }
+            let m = mg * g;
+            if let Some(b) = inputs.get(2).copied().flatten()
+                && b.shape != [m]
+            {
+                return Err(format!("bias shape {:?} must be [{m}]", b.shape));
+            }
+            let [oh, ow] = transposed_output(window, h, wd, *output_padding)?;
+            f(vec![n, m, oh, ow])
+        }
+        Op::GlobalMaxPool => {
+            let [n, c, _, _] = rank4(&x, "X")?;
+            f(vec![n, c, 1, 1])
         }
         Op::Pool { window, kind } => {
             let [n, c, h, wd] = rank4(&x, "X")?;

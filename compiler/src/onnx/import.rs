@@ -37,12 +37,14 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "Constant",
     "ConstantOfShape",
     "Conv",
+    "ConvTranspose",
     "Div",
     "Dropout",
     "Flatten",
     "Gather",
     "Gemm",
     "GlobalAveragePool",
+    "GlobalMaxPool",
     "HardSigmoid",
     "HardSwish",
     "Identity",
@@ -514,6 +516,28 @@ impl Builder<'_> {
                     activation: None,
                 }
             }
+            "ConvTranspose" => {
+                need(2, &inputs)?;
+                let group = a.int_or("group", 1)?;
+                if group < 1 {
+                    return Err(Convert::Bad(format!("group {group} must be positive")));
+                }
+                let pair = |name: &str| -> Result<Option<[usize; 2]>, String> {
+                    Ok(a.usizes(name, 2)?.map(|v| [v[0], v[1]]))
+                };
+                // output_shape may also list N and C (older exporters): keep the spatial pair
+                let output_shape = match a.usizes("output_shape", 2) {
+                    Ok(v) => v.map(|v| [v[0], v[1]]),
+                    Err(_) => a.usizes("output_shape", 4)?.map(|v| [v[2], v[3]]),
+                };
+                Op::ConvTranspose {
+                    window: self.window(a, false)?,
+                    group: group as usize,
+                    output_padding: pair("output_padding")?.unwrap_or([0, 0]),
+                    output_shape,
+                    activation: None,
+                }
+            }
             "MaxPool" | "AveragePool" => {
                 need(1, &inputs)?;
                 if n.op_type == "MaxPool" && a.int_or("storage_order", 0)? != 0 {
@@ -532,6 +556,7 @@ impl Builder<'_> {
                 }
             }
             "GlobalAveragePool" => Op::GlobalAvgPool { keepdims: true },
+            "GlobalMaxPool" => Op::GlobalMaxPool,
             "Gemm" => {
                 need(2, &inputs)?;
                 Op::Gemm {

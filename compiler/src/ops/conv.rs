@@ -25,6 +25,22 @@ pub enum ConvKind {
     Depthwise,
     /// any other dense (groups = 1) convolution
     Dense,
+    /// a dense transposed convolution (ConvTranspose, groups = 1, no dilation)
+    Transposed,
+    /// a depthwise transposed convolution (groups = channels, no dilation)
+    TransposedDepthwise,
+}
+
+impl ConvKind {
+    /// Whether each output channel reads only its own input channel.
+    pub fn channelwise(self) -> bool {
+        matches!(self, ConvKind::Depthwise | ConvKind::TransposedDepthwise)
+    }
+
+    /// Whether the kernel scatters input rows to output rows (`o = i * stride - pad + k`).
+    pub fn transposed(self) -> bool {
+        matches!(self, ConvKind::Transposed | ConvKind::TransposedDepthwise)
+    }
 }
 
 /// A convolution's form and the cost-model class it is planned with.
@@ -55,28 +71,71 @@ pub fn classify(q: &QGraph, layer: &QLayer) -> Result<ConvForm, String> {
         window,
         group,
         weight_shape,
+        transposed,
         ..
     } = &layer.op
     else {
         return Err("is not a convolution".into());
     };
     let ic = dims(&q.tensors[layer.inputs[0]].shape)[0];
-    form(window, *group, *weight_shape, ic)
+    form(window, *group, *weight_shape, ic, *transposed)
 }
 
-/// The form of a convolution with `group` groups and OIHW weights of `weight_shape` over `ic`
-/// input channels, or why the kernels cannot compute it: the one rule, for the quantized graph
-/// ([`classify`]) and the float graph before calibration ([`super::precheck`]).
+/// Whether a layer of family `dw` feeding one of family `pw` may run as one fused kernel: a
+/// depthwise convolution (not a transposed one: the fused kernel slides a window) into a
+/// pointwise one. The geometries must also fit ([`crate::plan::fuse::fusable`]).
+pub fn fusable(dw: &super::Family, pw: &super::Family) -> bool {
+    matches!(
+        (dw, pw),
+        (
+            super::Family::Conv(ConvForm {
+                kind: ConvKind::Depthwise,
+                ..
+            }),
+            super::Family::Conv(ConvForm {
+                kind: ConvKind::Pointwise,
+                ..
+            })
+        )
+    )
+}
+
+/// The form of a convolution (`transposed`: a ConvTranspose) with `group` groups and OIHW
+/// weights of `weight_shape` over `ic` input channels, or why the kernels cannot compute it: the
+/// one rule, for the quantized graph ([`classify`]) and the float graph before calibration
+/// ([`super::precheck`]).
 pub fn form(
     window: &Window,
     group: usize,
     weight_shape: [usize; 4],
     ic: usize,
+    transposed: bool,
 ) -> Result<ConvForm, String> {
     let [m, cg, kh, kw] = weight_shape;
     let depthwise = is_depthwise(group, m, cg, ic);
     if group != 1 && !depthwise {
-        return Err("supports dense and depthwise convolutions, not other groupings".into());
+        return Err(format!(
+            "supports dense and depthwise {}, not other groupings",
+            if transposed {
+                "transposed convolutions"
+            } else {
+                "convolutions"
+            }
+        ));
+    }
+    if transposed {
+        if window.dilations != [1, 1] {
+            return Err("supports transposed convolutions without dilation".into());
+        }
+        let kind = if depthwise {
+            ConvKind::TransposedDepthwise
+        } else {
+            ConvKind::Transposed
+        };
+        return Ok(ConvForm {
+            kind,
+            class: KernelClass::Conv,
+        });
     }
     let kind = if depthwise {
         ConvKind::Depthwise
@@ -107,21 +166,38 @@ pub fn geometry(q: &QGraph, layer: &QLayer, form: ConvForm) -> Geometry {
     else {
         unreachable!("classified as a convolution");
     };
-    let [_, cg, kh, kw] = *weight_shape;
+    let [m, cg, kh, kw] = *weight_shape;
+    let extent = window.dilations[0] * (kh - 1) + 1;
+    let (rows, work) = if form.kind.transposed() {
+        // every input pixel meets each tap of its output channels once
+        let per_input = m / (dims(&x.shape)[0] / cg).max(1) * kh * kw;
+        (
+            RowMap::Transposed {
+                extent,
+                stride: window.strides[0],
+            },
+            elements(&x.shape) * per_input as u64,
+        )
+    } else {
+        (
+            RowMap::Window {
+                extent,
+                stride: window.strides[0],
+            },
+            elements(&y.shape) * (cg * kh * kw) as u64,
+        )
+    };
     Geometry {
         class: form.class,
         input: dims(&x.shape),
         in_bytes: x.qtype.bytes(),
         output: dims(&y.shape),
         out_bytes: y.qtype.bytes(),
-        rows: RowMap::Window {
-            extent: window.dilations[0] * (kh - 1) + 1,
-            stride: window.strides[0],
-        },
-        channelwise: form.kind == ConvKind::Depthwise,
+        rows,
+        channelwise: form.kind.channelwise(),
         weights_per_pair: kh * kw,
         params_per_channel: CONSTS_PER_CHANNEL,
-        work: elements(&y.shape) * (cg * kh * kw) as u64,
+        work,
     }
 }
 
@@ -156,7 +232,7 @@ pub fn image_block(
     let [_, cg, kh, kw] = *weight_shape;
     let kk = kh * kw;
     // a depthwise channel has its one input channel; a dense one the block's range
-    let (k0, k1) = if form.kind == ConvKind::Depthwise {
+    let (k0, k1) = if form.kind.channelwise() {
         (0, 1)
     } else {
         in_channels
@@ -193,8 +269,9 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp, form: ConvForm) {
     k.conv.high_shift = requant.iter().all(|r| r.shift > 32);
     k.set_window(window, kh, kw);
     k.kind = "conv";
-    k.conv.channelwise = form.kind == ConvKind::Depthwise;
+    k.conv.channelwise = form.kind.channelwise();
     k.conv.pointwise = form.kind == ConvKind::Pointwise;
+    k.conv.transposed = form.kind.transposed();
     [k.lo, k.hi] = *clamp;
 }
 
@@ -208,11 +285,52 @@ pub fn quantize(
     group: usize,
     activation: Option<&Activation>,
 ) -> Result<QOp> {
-    let si = c.scale[c.input(0)?.0];
-    let (so, full) = (c.out_scale(), c.full());
     let w = c
         .constant(1)
         .ok_or_else(|| c.err("weights must be constant"))?;
+    quantize_oihw(c, w, window, group, activation, false)
+}
+
+/// Quantizes a ConvTranspose node as [`quantize`] does a Conv, after laying its weights out
+/// output channel first: ONNX's `[C_in, C_out / group, kH, kW]` becomes OIHW
+/// `[C_out, C_in / group, kH, kW]`, so the weight image, the per-channel constants and the
+/// kernels' channel tiles are the same as a convolution's.
+pub fn quantize_transposed(
+    c: &NodeCtx,
+    window: &Window,
+    group: usize,
+    activation: Option<&Activation>,
+) -> Result<QOp> {
+    let w = c
+        .constant(1)
+        .ok_or_else(|| c.err("weights must be constant"))?;
+    let &[ci, mg, kh, kw] = &w.shape[..] else {
+        return Err(c.err("weights must be 4-D"));
+    };
+    let (cg, kk) = (ci / group.max(1), kh * kw);
+    let wv = w.to_f32_vec();
+    let mut oihw = Vec::with_capacity(wv.len());
+    for m in 0..mg * group {
+        let (g, mo) = (m / mg, m % mg);
+        for i in 0..cg {
+            oihw.extend_from_slice(&wv[((g * cg + i) * mg + mo) * kk..][..kk]);
+        }
+    }
+    let w = Tensor::f32(vec![mg * group, cg, kh, kw], oihw);
+    quantize_oihw(c, &w, window, group, activation, true)
+}
+
+/// The quantization of a convolution with OIHW weights `w`, plain or transposed.
+fn quantize_oihw(
+    c: &NodeCtx,
+    w: &Tensor,
+    window: &Window,
+    group: usize,
+    activation: Option<&Activation>,
+    transposed: bool,
+) -> Result<QOp> {
+    let si = c.scale[c.input(0)?.0];
+    let (so, full) = (c.out_scale(), c.full());
     let ws: [usize; 4] = w
         .shape
         .clone()
@@ -228,7 +346,10 @@ pub fn quantize(
     let mut weight_scales = Vec::with_capacity(ws[0]);
     let mut bias = Vec::with_capacity(ws[0]);
     let mut requant = Vec::with_capacity(ws[0]);
-    let inputs = c.conv_inputs.get(&c.index).filter(|st| st.len == per);
+    // patch statistics are a plain convolution's (calibration gathers none for a transposed one)
+    let inputs = (!transposed)
+        .then(|| c.conv_inputs.get(&c.index).filter(|st| st.len == per))
+        .flatten();
     let per_group = ws[0] / group;
     for m in 0..ws[0] {
         let row = &wv[m * per..][..per];
@@ -281,5 +402,6 @@ pub fn quantize(
         bias,
         requant,
         clamp,
+        transposed,
     })
 }

@@ -223,7 +223,15 @@ pub fn precheck(g: &crate::ir::Graph) -> Vec<String> {
                     let ws: [usize; 4] = w
                         .and_then(|w| w.shape.clone().try_into().ok())
                         .ok_or("needs constant 4-D weights")?;
-                    conv::form(window, *group, ws, dims(x)[0]).map(|_| ())
+                    conv::form(window, *group, ws, dims(x)[0], false).map(|_| ())
+                }
+                Op::ConvTranspose { window, group, .. } => {
+                    let w = n.input(1).and_then(|v| g.constant(v));
+                    let [ci, mg, kh, kw]: [usize; 4] = w
+                        .and_then(|w| w.shape.clone().try_into().ok())
+                        .ok_or("needs constant 4-D weights")?;
+                    let oihw = [mg * group, ci / (*group).max(1), kh, kw];
+                    conv::form(window, *group, oihw, dims(x)[0], true).map(|_| ())
                 }
                 Op::Binary(_) => {
                     let operand = |i: usize| -> Result<binary::Operand<'_>, String> {

@@ -90,7 +90,35 @@ pub fn fold_pad(g: &mut Graph) -> Result<usize> {
     Ok(count)
 }
 
-/// Folds an inference BatchNormalization into the Conv that feeds it:
+/// For a Conv or ConvTranspose without a fused activation and with 4-D weights `w`: the output
+/// channel that weight element `at` belongs to (OIHW for Conv; `[C_in, C_out / group, kH, kW]`
+/// for ConvTranspose, so a group's input channels share its block of output channels).
+fn output_channel_of(op: &Op, w: Option<&Tensor>) -> Option<impl Fn(usize) -> usize + use<>> {
+    let w = w?;
+    let &[c, mg, kh, kw] = &w.shape[..] else {
+        return None;
+    };
+    let (per_out, transposed_group) = match op {
+        Op::Conv {
+            activation: None, ..
+        } => (mg * kh * kw, None),
+        Op::ConvTranspose {
+            activation: None,
+            group,
+            ..
+        } => (kh * kw, Some(((c / group).max(1), mg))),
+        _ => return None,
+    };
+    Some(move |at: usize| match transposed_group {
+        None => at / per_out,
+        Some((cg, mg)) => {
+            let (ch, mo) = (at / per_out / mg, at / per_out % mg);
+            ch / cg * mg + mo
+        }
+    })
+}
+
+/// Folds an inference BatchNormalization into the Conv or ConvTranspose that feeds it:
 /// w' = w * s / sqrt(var + eps), b' = (b - mean) * s / sqrt(var + eps) + beta.
 pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
@@ -117,31 +145,32 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
         };
         let cn = &g.nodes[c];
         let weights = cn.input(1).and_then(|w| g.constant(w)).cloned();
+        let channels = weights
+            .as_ref()
+            .and_then(|w| output_channel_of(&cn.op, Some(w)).map(|f| f(w.len() - 1) + 1));
         let bias = match cn.input(2) {
             Some(b) => g.constant(b).map(Tensor::to_f32_vec),
-            None => weights.as_ref().map(|w| vec![0.0; w.shape[0]]),
+            None => channels.map(|m| vec![0.0; m]),
         };
-        let (
-            Op::Conv {
-                activation: None, ..
-            },
-            Some(w),
-            Some(b),
-        ) = (&cn.op, weights, bias)
-        else {
+        let (Some(channel_of), Some(w), Some(b)) = (
+            output_channel_of(&cn.op, weights.as_ref()),
+            weights.clone(),
+            bias,
+        ) else {
             i += 1;
             continue;
         };
-        let m = w.shape[0];
-        let per = w.len() / m.max(1);
+        let m = b.len();
         let mut wv = w.to_f32_vec();
         let mut bv = b;
+        let k: Vec<f32> = (0..m)
+            .map(|o| p[0][o] / (p[3][o] + epsilon).sqrt())
+            .collect();
+        for (at, x) in wv.iter_mut().enumerate() {
+            *x *= k[channel_of(at)];
+        }
         for o in 0..m {
-            let k = p[0][o] / (p[3][o] + epsilon).sqrt();
-            for x in &mut wv[o * per..][..per] {
-                *x *= k;
-            }
-            bv[o] = (bv[o] - p[2][o]) * k + p[1][o];
+            bv[o] = (bv[o] - p[2][o]) * k[o] + p[1][o];
         }
         let name = g.nodes[c].name.clone();
         let wid = g.add_constant(&format!("{name}_w_bn"), Tensor::f32(w.shape.clone(), wv));
@@ -156,8 +185,8 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
     Ok(count)
 }
 
-/// Makes a Relu, or a Clip with constant bounds, that alone reads a Conv's output the Conv's
-/// activation.
+/// Makes a Relu, or a Clip with constant bounds, that alone reads a Conv's (or ConvTranspose's)
+/// output its activation.
 pub fn fuse_activation(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
     let mut i = 0;
@@ -191,6 +220,9 @@ pub fn fuse_activation(g: &mut Graph) -> Result<usize> {
             Op::Conv {
                 activation: None,
                 ..
+            } | Op::ConvTranspose {
+                activation: None,
+                ..
             }
         ) || g.value(g.nodes[i].outputs[0]).dtype != crate::ir::DType::F32
         {
@@ -198,7 +230,9 @@ pub fn fuse_activation(g: &mut Graph) -> Result<usize> {
             continue;
         }
         let out = g.nodes[i].outputs[0];
-        if let Op::Conv { activation, .. } = &mut g.nodes[c].op {
+        if let Op::Conv { activation, .. } | Op::ConvTranspose { activation, .. } =
+            &mut g.nodes[c].op
+        {
             *activation = Some(act);
         }
         g.nodes[c].outputs = vec![out];

@@ -637,7 +637,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     check_aliasing(q)?;
     let cm = &target.cost;
     let budgets = target.budgets;
-    let (_, geos) = geometries(q)?;
+    let (families, geos) = geometries(q)?;
     // fusion: a depthwise layer i whose output only the pointwise layer j reads is fused where
     // that beats planning the two apart, judged with the homes the layer-by-layer plan gives
     // (so a fused pair is credited with the L3 traffic of an intermediate that would spill)
@@ -656,7 +656,11 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                 continue;
             };
             let Some(pw) = &geos[*j] else { continue };
-            if q.outputs.contains(&t) || q.layers[*j].inputs.len() != 1 || !fuse::fusable(dw, pw) {
+            if q.outputs.contains(&t)
+                || q.layers[*j].inputs.len() != 1
+                || !crate::ops::conv::fusable(&families[i], &families[*j])
+                || !fuse::fusable(dw, pw)
+            {
                 continue;
             }
             let apart = apart_plan.layers[i].cycles_est + apart_plan.layers[*j].cycles_est;

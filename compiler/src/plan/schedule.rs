@@ -276,6 +276,13 @@ fn input_rows(g: &Geometry, pad_top: usize, o0: usize, o1: usize) -> (usize, usi
             let lo = (o0 / factor).saturating_sub(1);
             ((lo).min(h - 1), ((o1 - 1) / factor + 2).min(h))
         }
+        super::tile::RowMap::Transposed { extent, stride } => {
+            // input rows i with o0 <= i * stride - pad_top + k < o1 for some tap k < extent
+            let lo = (o0 + pad_top).saturating_sub(extent - 1).div_ceil(stride);
+            let hi = ((o1 - 1 + pad_top) / stride + 1).min(h);
+            let lo = lo.min(h.saturating_sub(1));
+            (lo, hi.max(lo + 1))
+        }
         super::tile::RowMap::Same => (o0, o1),
     }
 }

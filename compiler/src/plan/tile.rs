@@ -21,6 +21,14 @@ pub enum RowMap {
         /// factor
         factor: usize,
     },
+    /// a transposed convolution: output row `i * stride - pad + k` reads input row `i` for the
+    /// taps `k < extent`
+    Transposed {
+        /// kernel height
+        extent: usize,
+        /// row stride (of the output)
+        stride: usize,
+    },
     /// output row r reads input row r
     Same,
 }
@@ -31,6 +39,7 @@ impl RowMap {
         match *self {
             RowMap::Window { extent, stride } => (rows - 1) * stride + extent,
             RowMap::Upsample { factor } => rows.div_ceil(factor) + 2,
+            RowMap::Transposed { extent, stride } => (rows + extent - 2) / stride + 1,
             RowMap::Same => rows,
         }
     }

@@ -40,6 +40,7 @@ fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
         bias,
         requant,
         clamp: [lo, hi],
+        transposed,
         ..
     } = op
     else {
@@ -60,6 +61,11 @@ fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
             acc.fill(bias[mi]);
             for ci in 0..cg {
                 let plane = &x[(ni * c + g * cg + ci) * h * w..][..h * w];
+                if *transposed {
+                    let taps = &weights[(mi * cg + ci) * kh * kw..][..kh * kw];
+                    scatter_transposed(&mut acc, [oh, ow], plane, [h, w], taps, [kh, kw], window);
+                    continue;
+                }
                 for ky in 0..kh {
                     let y_off = (ky * dy) as isize - pt;
                     let (y0, y1) = crate::interp::valid_range(oh, sy, y_off, h);
@@ -85,6 +91,41 @@ fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
         }
     }
     out
+}
+
+/// Adds one input plane's contribution to one output channel of a transposed convolution: input
+/// `(iy, ix)` times tap `(ky, kx)` lands on output `(iy * sy - pt + ky * dy, ix * sx - pl + kx *
+/// dx)` when that is inside the output (the pads crop it). The sums wrap as the C's do.
+fn scatter_transposed(
+    acc: &mut [i32],
+    [oh, ow]: [usize; 2],
+    plane: &[i32],
+    [h, w]: [usize; 2],
+    taps: &[i8],
+    [kh, kw]: [usize; 2],
+    window: &Window,
+) {
+    let [sy, sx] = window.strides;
+    let [dy, dx] = window.dilations;
+    let (pt, pl) = (window.pads[0] as isize, window.pads[1] as isize);
+    for ky in 0..kh {
+        for kx in 0..kw {
+            let wv = taps[ky * kw + kx] as i32;
+            for iy in 0..h {
+                let oy = (iy * sy + ky * dy) as isize - pt;
+                if oy < 0 || oy >= oh as isize {
+                    continue;
+                }
+                for ix in 0..w {
+                    let ox = (ix * sx + kx * dx) as isize - pl;
+                    if ox >= 0 && ox < ow as isize {
+                        let a = &mut acc[oy as usize * ow + ox as usize];
+                        *a = a.wrapping_add(wv * plane[iy * w + ix]);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Visits the valid taps of every output position of a 2-D window: `f(out_index, taps, padded)`

@@ -100,6 +100,11 @@ pub enum QOp {
         requant: Vec<Requant>,
         /// output clamp (type range intersected with a fused activation)
         clamp: [i32; 2],
+        /// a transposed convolution (ONNX ConvTranspose): output `o = i * stride - pad + k *
+        /// dilation` takes input `i` times tap `k`; `weights` are still OIHW (output channel
+        /// first), re-laid out by the quantizer
+        #[serde(default)]
+        transposed: bool,
     },
     /// average pool: sum of the valid taps, then requant\[count - 1\] (border divisors).
     AvgPool {
@@ -179,6 +184,9 @@ impl QOp {
     /// A short name for reports.
     pub fn name(&self) -> &str {
         match self {
+            QOp::Conv {
+                transposed: true, ..
+            } => "ConvTranspose",
             QOp::Conv {
                 group,
                 weight_shape,

@@ -82,8 +82,16 @@ fn non_negative(g: &Graph, n: &Node, nonneg: &[bool]) -> bool {
         Op::Conv {
             activation: Some(Activation::Relu),
             ..
+        }
+        | Op::ConvTranspose {
+            activation: Some(Activation::Relu),
+            ..
         } => true,
         Op::Conv {
+            activation: Some(Activation::Clip { min, .. }),
+            ..
+        }
+        | Op::ConvTranspose {
             activation: Some(Activation::Clip { min, .. }),
             ..
         } => *min >= 0.0,
@@ -446,6 +454,12 @@ fn quantize_node(c: &NodeCtx) -> Result<(QOp, bool)> {
             group,
             activation,
         } => ops::conv::quantize(c, window, *group, activation.as_ref())?,
+        Op::ConvTranspose {
+            window,
+            group,
+            activation,
+            ..
+        } => ops::conv::quantize_transposed(c, window, *group, activation.as_ref())?,
         Op::Pool { .. } | Op::GlobalAvgPool { .. } => ops::pool::quantize(c)?,
         Op::Unary(_) | Op::Clip => ops::unary::quantize(c)?,
         Op::Binary(b) => return ops::binary::quantize_node(c, *b),
@@ -477,6 +491,7 @@ fn quantize_node(c: &NodeCtx) -> Result<(QOp, bool)> {
 pub fn quantizable(op: &Op) -> Result<(), String> {
     match op {
         Op::Conv { .. }
+        | Op::ConvTranspose { .. }
         | Op::Pool { .. }
         | Op::GlobalAvgPool { .. }
         | Op::Unary(_)
@@ -493,7 +508,7 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
                 .into(),
         ),
         other => Err(format!(
-            "nfc cannot quantize {} yet (quantizable: Conv, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, HardSwish, SiLU, Add, Sub, Mul, Concat, Resize, Reshape)",
+            "nfc cannot quantize {} yet (quantizable: Conv, ConvTranspose, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, HardSwish, SiLU, Add, Sub, Mul, Concat, Resize, Reshape)",
             other.name()
         )),
     }

@@ -49,7 +49,7 @@ pub struct Inspection {
 /// Which inputs of an op are trained parameters.
 fn param_inputs(op: &Op) -> &'static [usize] {
     match op {
-        Op::Conv { .. } => &[1, 2],
+        Op::Conv { .. } | Op::ConvTranspose { .. } => &[1, 2],
         Op::Gemm { .. } => &[1, 2],
         Op::MatMul => &[1],
         Op::BatchNorm { .. } => &[1, 2, 3, 4],
@@ -69,6 +69,11 @@ fn macs(g: &Graph, n: &Node) -> u64 {
         Op::Conv { .. } => {
             let w = input(1);
             (numel(out) * w.iter().skip(1).product::<usize>()) as u64
+        }
+        Op::ConvTranspose { .. } => {
+            // every input pixel meets every tap of its group's output channels once
+            let w = input(1);
+            (numel(&input(0)) * w.iter().skip(1).product::<usize>()) as u64
         }
         Op::Gemm { trans_a, .. } => {
             let a = input(0);
