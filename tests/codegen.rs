@@ -641,7 +641,8 @@ fn unet_decoder_with_transposed_convolutions() {
 /// Classifier heads as PyTorch and TensorFlow export them, each a fully connected layer that
 /// nfc compiles as a convolution over the flattened image: global pool -> Flatten -> Gemm ->
 /// Relu -> Gemm; ReduceMean without keepdims -> Gemm (weights not transposed); and Flatten of a
-/// whole 4x6x6 feature map -> MatMul -> Add (a 6x6 kernel). Bit-exact, every layer.
+/// whole 4x6x6 feature map -> MatMul -> Add (a 6x6 kernel); GlobalMaxPool -> Flatten -> Gemm
+/// without bias (a whole-image max pool). Bit-exact, every layer.
 #[test]
 fn classifier_heads() {
     let mut w = ModelWriter::new("heads", 13, "test");
@@ -682,6 +683,11 @@ fn classifier_heads() {
     w.node("MatMul", "mm", &["bf", "mm_w"], &["mmy"], &[]);
     w.node("Add", "mm_bias", &["mmy", "mm_b"], &["y3"], &[]);
     w.output("y3", &[1, 5]);
+    w.node("GlobalMaxPool", "gmp", &["ar"], &["gm"], &[]);
+    w.node("Flatten", "flat3", &["gm"], &["gmf"], &[]);
+    w.init_f32("fc4_w", &[3, 8], &values(24, 13));
+    gemm_t(&mut w, "fc4", &["gmf", "fc4_w"], "y4");
+    w.output("y4", &[1, 3]);
     let dir = write_case("classifier", &w, &[("x", vec![1, 3, 12, 12])]);
     compile_and_verify(&dir, &["--l1", "4000", "--l2", "8000"]);
     compile_and_verify(&dir, &[]);
@@ -757,6 +763,67 @@ fn unsupported_nodes_are_listed_before_calibrating() {
         "a failed compile wrote {}",
         build.display()
     );
+}
+
+/// A weight image larger than the L3 budget is an error that names L3, the bytes the weights
+/// need and the flag that fixes it (not advice to grow L2).
+#[test]
+fn weights_larger_than_l3_name_l3_and_the_bytes() {
+    let mut w = ModelWriter::new("big", 13, "test");
+    w.input("x", &[1, 16, 8, 8]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [64, 16, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    conv(
+        &mut w,
+        "c2",
+        "a",
+        "y",
+        [16, 64, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.output("y", &[1, 16, 8, 8]);
+    let dir = write_case("big", &w, &[("x", vec![1, 16, 8, 8])]);
+    let build = dir.join("build");
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        dir.join("model.onnx").to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        dir.join("samples").to_str().unwrap(),
+        "--l3",
+        "10000",
+    ]);
+    assert_eq!(code, 2, "{out}{err}");
+    // 2 x 9216 weights + 80 channels x 9 bytes of per-channel constants, at least
+    let needed: usize = err
+        .split("--l3 ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no --l3 figure: {err}"));
+    assert!(
+        err.contains("L3 = 10000 B cannot hold the weight image") && needed >= 2 * 9216 + 80 * 9,
+        "{err}"
+    );
+    assert!(!err.contains("--l2"), "{err}");
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        dir.join("model.onnx").to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        dir.join("samples").to_str().unwrap(),
+        "--l3",
+        &needed.to_string(),
+    ]);
+    assert_eq!(code, 0, "the figure the error gives is enough: {out}{err}");
 }
 
 /// Bilinear (half-pixel) and nearest x2 resizes, a same-shape Add of two branches, a Sub, a

@@ -74,9 +74,12 @@ fn exporter_style() -> Vec<u8> {
     w.node("Clip", "hs_clip", &["hs_a", "lo", "hi"], &["hs_c"], &[]);
     w.node("Mul", "hs_mul", &["i", "hs_c"], &["hs_m"], &[]);
     w.node("Div", "hs_div", &["hs_m", "six"], &["hsw"], &[]);
+    // a normalisation written as a Div by per-channel constants
+    w.init_f32("std", &[1, 4, 1, 1], &[0.5, 2.0, 4.0, 0.25]);
+    w.node("Div", "norm", &["hsw", "std"], &["hsn"], &[]);
     w.output("y", &[1, 4]);
     w.output("z", &[1, 3]);
-    w.output("hsw", &[1, 4, 4, 4]);
+    w.output("hsn", &[1, 4, 4, 4]);
     w.output("i", &[1, 4, 4, 4]);
     w.to_bytes()
 }
@@ -118,7 +121,12 @@ fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
                 .map(|(x, y)| (x - y).abs())
                 .fold(0f32, f32::max);
             // the passes that refold weights change the float sums' order
-            let refolds = ["fold-batchnorm", "dense-to-conv", "written-out-activations"];
+            let refolds = [
+                "fold-batchnorm",
+                "dense-to-conv",
+                "written-out-activations",
+                "div-by-constant",
+            ];
             if refolds.contains(&pass.name)
                 || changes.iter().any(|c| refolds.contains(&c.0) && c.1 > 0)
             {
@@ -153,6 +161,7 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
         [
             "Conv",
             "HardSwish",
+            "Mul",
             "GlobalAveragePool",
             "Reshape",
             "Conv",

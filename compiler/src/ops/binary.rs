@@ -144,7 +144,12 @@ pub fn second_operand(x: Operand, b: Operand, out: &[usize]) -> Result<SecondOpe
         }
     } else {
         return Err(format!(
-            "supports a second operand of the output's shape, one value per channel, or one constant (here {:?} with output {out:?})",
+            "supports a computed second operand of the output's shape, one value per channel, or a single constant value (here {} {:?} with output {out:?})",
+            if b.constant.is_some() {
+                "a constant"
+            } else {
+                "a computed"
+            },
             b.shape
         ));
     })

@@ -23,6 +23,7 @@ pub mod binary;
 pub mod conv;
 pub mod pool;
 pub mod resize;
+pub mod support;
 pub mod unary;
 
 use serde::Serialize;
@@ -49,6 +50,20 @@ pub enum Family {
     Resize,
     /// no kernel: the output shares the input's bytes
     Alias(alias::AliasForm),
+}
+
+impl Family {
+    /// The module of `ops/` that holds the family's rules (the operator table names it).
+    pub fn module(&self) -> &'static str {
+        match self {
+            Family::Conv(_) => "conv",
+            Family::Pool(_) | Family::GlobalAvgPool => "pool",
+            Family::Unary(_) => "unary",
+            Family::Binary(_) => "binary",
+            Family::Resize => "resize",
+            Family::Alias(_) => "alias",
+        }
+    }
 }
 
 /// Why a layer cannot be classified: what the kernels support instead.

@@ -46,7 +46,7 @@ pub const PASSES: &[Pass] = &[
     },
     Pass {
         name: "global-pool",
-        about: "ReduceMean over H,W and GlobalAveragePool become one op",
+        about: "ReduceMean over H,W and GlobalAveragePool become one op; GlobalMaxPool a whole-image MaxPool",
         run: simplify::global_pool,
     },
     Pass {
@@ -58,6 +58,11 @@ pub const PASSES: &[Pass] = &[
         name: "written-out-activations",
         about: "relu6(x + 3) / 6 becomes HardSigmoid, x * HardSigmoid(x) and x * relu6(x + 3) / 6 HardSwish, x * sigmoid(x) SiLU",
         run: activations::written_out,
+    },
+    Pass {
+        name: "div-by-constant",
+        about: "Div by a constant becomes Mul by its reciprocal",
+        run: simplify::div_by_constant,
     },
     Pass {
         name: "fold-pad",

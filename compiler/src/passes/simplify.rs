@@ -69,11 +69,30 @@ pub fn static_reshape(g: &mut Graph) -> Result<usize> {
     Ok(count)
 }
 
-/// ReduceMean over exactly H and W of a 4-D tensor becomes `GlobalAvgPool`.
+/// ReduceMean over exactly H and W of a 4-D tensor becomes `GlobalAvgPool`; GlobalMaxPool a
+/// MaxPool whose window is the whole image (so the pool family is its one home).
 pub fn global_pool(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
     for i in 0..g.nodes.len() {
         let node = &g.nodes[i];
+        if let (Op::GlobalMaxPool, Some(x)) = (&node.op, node.input(0))
+            && let &[_, _, h, w] = &g.value(x).shape[..]
+        {
+            // the max over H and W is a max pool whose window is the whole image
+            g.nodes[i].op = Op::Pool {
+                kind: crate::ir::PoolKind::Max,
+                window: crate::ir::Window {
+                    kernel: [h, w],
+                    strides: [1, 1],
+                    dilations: [1, 1],
+                    pads: [0; 4],
+                    auto_pad: crate::ir::AutoPad::NotSet,
+                    ceil_mode: false,
+                },
+            };
+            count += 1;
+            continue;
+        }
         let Op::ReduceMean { keepdims, .. } = node.op else {
             continue;
         };
@@ -96,6 +115,34 @@ pub fn global_pool(g: &mut Graph) -> Result<usize> {
             node.inputs.truncate(1);
             count += 1;
         }
+    }
+    Ok(count)
+}
+
+/// A float Div by a constant becomes a Mul by its reciprocal (within one rounding of f32), so
+/// the binary family, which multiplies, is its one home. Divisors with a zero or a
+/// non-finite reciprocal stay a Div.
+pub fn div_by_constant(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        let n = &g.nodes[i];
+        let (Op::Binary(crate::ir::Binary::Div), Some(d)) = (&n.op, n.input(1)) else {
+            continue;
+        };
+        let Some(t) = g.constant(d).filter(|t| t.dtype() == crate::ir::DType::F32) else {
+            continue;
+        };
+        let inv: Vec<f32> = t.to_f32_vec().iter().map(|v| 1.0 / v).collect();
+        if inv.iter().any(|v| !v.is_finite()) {
+            continue;
+        }
+        let shape = t.shape.clone();
+        let name = format!("{}_reciprocal", n.name);
+        let c = g.add_constant(&name, Tensor::f32(shape, inv));
+        let node = &mut g.nodes[i];
+        node.op = Op::Binary(crate::ir::Binary::Mul);
+        node.inputs[1] = Some(c);
+        count += 1;
     }
     Ok(count)
 }

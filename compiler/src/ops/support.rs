@@ -1,0 +1,250 @@
+//! What nfc does with each ONNX operator it imports, per stage: the float interpreter, the int8
+//! quantizer and the GAP8 C. The README's operator table is [`markdown`] of [`TABLE`];
+//! `tests/operator_table.rs` holds the README to it, the table to the importer's
+//! [`crate::onnx::SUPPORTED_OPS`], and every row's claim to what `nfc compile` does with a model
+//! of that operator.
+
+/// How the int8 GAP8 back end treats an operator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Gap8 {
+    /// a kernel of this family computes it (the family's module in `ops/`)
+    Kernel(&'static str),
+    /// a canonicalizing pass rewrites it into the named form before quantization
+    Rewritten(&'static str),
+    /// no kernel: its output shares its input's bytes (concat, reshape)
+    Alias,
+    /// evaluated at compile time: shape plumbing on static shapes and constants
+    Folded,
+    /// not compiled; `nfc compile` stops before calibrating and says so
+    No(&'static str),
+}
+
+/// One row of the operator table.
+#[derive(Clone, Copy, Debug)]
+pub struct OpSupport {
+    /// the ONNX operator (default domain)
+    pub op: &'static str,
+    /// what the importer and float interpreter cover
+    pub float: &'static str,
+    /// what the int8 GAP8 back end does with it
+    pub gap8: Gap8,
+    /// the forms and limits of the GAP8 treatment
+    pub note: &'static str,
+}
+
+const fn row(op: &'static str, float: &'static str, gap8: Gap8, note: &'static str) -> OpSupport {
+    OpSupport {
+        op,
+        float,
+        gap8,
+        note,
+    }
+}
+
+/// Every imported operator, alphabetically.
+pub const TABLE: &[OpSupport] = &[
+    row(
+        "Add",
+        "numpy broadcasting",
+        Gap8::Kernel("binary"),
+        "second operand computed with the output's shape, one value per channel, or a single constant (either order)",
+    ),
+    row(
+        "AveragePool",
+        "pads, count_include_pad, ceil_mode, dilations",
+        Gap8::Kernel("pool"),
+        "",
+    ),
+    row(
+        "BatchNormalization",
+        "inference mode",
+        Gap8::Rewritten("folded into the Conv or ConvTranspose before it"),
+        "",
+    ),
+    row(
+        "Cast",
+        "all numeric types",
+        Gap8::Folded,
+        "on shapes and constants (on activations: not compiled)",
+    ),
+    row(
+        "Clip",
+        "attribute (opset < 11) and input bounds",
+        Gap8::Kernel("unary"),
+        "a clamp, or the producing convolution's activation",
+    ),
+    row(
+        "Concat",
+        "any axis",
+        Gap8::Alias,
+        "channels of computed tensors and graph inputs; on shapes folded",
+    ),
+    row(
+        "Constant",
+        "value, value_float(s), value_int(s)",
+        Gap8::Folded,
+        "",
+    ),
+    row("ConstantOfShape", "", Gap8::Folded, ""),
+    row(
+        "Conv",
+        "groups, strides, dilations, pads, auto_pad",
+        Gap8::Kernel("conv"),
+        "dense and depthwise, not other groupings",
+    ),
+    row(
+        "ConvTranspose",
+        "groups, strides, dilations, pads, output_padding, output_shape, auto_pad",
+        Gap8::Kernel("conv"),
+        "dense and depthwise, no dilation",
+    ),
+    row(
+        "Div",
+        "numpy broadcasting",
+        Gap8::Rewritten("Mul by the reciprocal, when the divisor is a constant"),
+        "by a computed tensor: not compiled",
+    ),
+    row("Dropout", "inference mode", Gap8::Rewritten("removed"), ""),
+    row("Flatten", "any axis", Gap8::Alias, "a reshape"),
+    row(
+        "Gather",
+        "any axis",
+        Gap8::Folded,
+        "on shapes and constants (on activations: not compiled)",
+    ),
+    row(
+        "Gemm",
+        "alpha, beta, transposes",
+        Gap8::Rewritten("a Conv over the image the row was flattened or pooled from"),
+        "one row by constant weights",
+    ),
+    row("GlobalAveragePool", "", Gap8::Kernel("pool"), ""),
+    row(
+        "GlobalMaxPool",
+        "",
+        Gap8::Rewritten("a MaxPool whose window is the whole image"),
+        "",
+    ),
+    row(
+        "HardSigmoid",
+        "alpha, beta",
+        Gap8::Kernel("unary"),
+        "a table",
+    ),
+    row(
+        "HardSwish",
+        "opset 14; the forms older exporters write",
+        Gap8::Kernel("unary"),
+        "a table",
+    ),
+    row("Identity", "", Gap8::Rewritten("removed"), ""),
+    row("LeakyRelu", "alpha", Gap8::Kernel("unary"), "a table"),
+    row(
+        "MatMul",
+        "numpy semantics",
+        Gap8::Rewritten("a Conv over the image the row was flattened or pooled from"),
+        "one row by constant weights",
+    ),
+    row(
+        "MaxPool",
+        "pads, ceil_mode, dilations",
+        Gap8::Kernel("pool"),
+        "",
+    ),
+    row(
+        "Mul",
+        "numpy broadcasting",
+        Gap8::Kernel("binary"),
+        "as Add; `x * sigmoid(x)` is SiLU, a table",
+    ),
+    row(
+        "Pad",
+        "constant, reflect, edge, negative pads, axes",
+        Gap8::Rewritten("folded into the Conv or AveragePool after it"),
+        "zero pads of H and W only",
+    ),
+    row(
+        "ReduceMean",
+        "axes as attribute or input",
+        Gap8::Rewritten("GlobalAveragePool"),
+        "over H and W",
+    ),
+    row(
+        "Relu",
+        "",
+        Gap8::Kernel("unary"),
+        "a clamp, or the producing convolution's activation",
+    ),
+    row("Reshape", "allowzero", Gap8::Alias, ""),
+    row(
+        "Resize",
+        "nearest (four roundings), linear; every coordinate mode; scales or sizes",
+        Gap8::Kernel("resize"),
+        "spatial, integer factors",
+    ),
+    row("Shape", "start, end", Gap8::Folded, ""),
+    row("Sigmoid", "", Gap8::Kernel("unary"), "a table"),
+    row(
+        "Slice",
+        "starts, ends, axes, steps",
+        Gap8::Folded,
+        "on shapes and constants (on activations: not compiled)",
+    ),
+    row(
+        "Softmax",
+        "any axis; opset < 13 2-D coercion",
+        Gap8::No("left to the application: export without the final Softmax"),
+        "",
+    ),
+    row(
+        "Squeeze",
+        "axes as attribute or input",
+        Gap8::Alias,
+        "a reshape",
+    ),
+    row(
+        "Sub",
+        "numpy broadcasting",
+        Gap8::Kernel("binary"),
+        "as Add",
+    ),
+    row("Tanh", "", Gap8::Kernel("unary"), "a table"),
+    row(
+        "Transpose",
+        "any permutation",
+        Gap8::No("not compiled yet (channel shuffle is the planned case)"),
+        "",
+    ),
+    row(
+        "Unsqueeze",
+        "axes as attribute or input",
+        Gap8::Alias,
+        "a reshape",
+    ),
+    row(
+        "Upsample",
+        "opsets 7 to 9",
+        Gap8::Kernel("resize"),
+        "as Resize",
+    ),
+];
+
+/// The operator table as Markdown, the form the README carries.
+pub fn markdown() -> String {
+    let mut s = String::from(
+        "| ONNX operator | float (import, interpreter) | int8 GAP8 code | forms and limits |\n\
+         | --- | --- | --- | --- |\n",
+    );
+    for r in TABLE {
+        let gap8 = match r.gap8 {
+            Gap8::Kernel(family) => format!("kernel (`ops::{family}`)"),
+            Gap8::Rewritten(into) => format!("rewritten: {into}"),
+            Gap8::Alias => "no kernel: shares its input's bytes".to_string(),
+            Gap8::Folded => "folded at compile time".to_string(),
+            Gap8::No(why) => format!("no: {why}"),
+        };
+        let float = if r.float.is_empty() { "yes" } else { r.float };
+        s.push_str(&format!("| {} | {float} | {gap8} | {} |\n", r.op, r.note));
+    }
+    s
+}
