@@ -159,7 +159,7 @@ impl Net {
 
 /// MobileNetV2: stem, then an inverted residual (expand x6, ReLU6; depthwise 3x3, ReLU6;
 /// project) with its Add.
-fn mobilenet_v2_block() -> (ModelWriter, Vec<usize>) {
+fn mobilenet_v2_block() -> ModelWriter {
     let mut n = Net::new("mobilenet_v2_block", 13, 1);
     let stem = n.conv("x", 3, 16, 3, 2, 1, Act::Relu6);
     let e = n.conv(&stem, 16, 96, 1, 1, 1, Act::Relu6);
@@ -167,12 +167,12 @@ fn mobilenet_v2_block() -> (ModelWriter, Vec<usize>) {
     let p = n.conv(&d, 96, 16, 1, 1, 1, Act::None);
     n.w.node("Add", "residual", &[&p, &stem], &["y"], &[]);
     n.w.output("y", &[1, 16, 32, 32]);
-    (n.w, vec![1, 16, 32, 32])
+    n.w
 }
 
 /// MobileNetV3: stem with HardSwish, expand, depthwise 5x5 with HardSwish, squeeze-excitation
 /// with a HardSigmoid gate, project.
-fn mobilenet_v3_block() -> (ModelWriter, Vec<usize>) {
+fn mobilenet_v3_block() -> ModelWriter {
     let mut n = Net::new("mobilenet_v3_block", 17, 2);
     let stem = n.conv("x", 3, 16, 3, 2, 1, Act::HardSwish);
     let e = n.conv(&stem, 16, 64, 1, 1, 1, Act::HardSwish);
@@ -181,12 +181,12 @@ fn mobilenet_v3_block() -> (ModelWriter, Vec<usize>) {
     let p = n.conv(&s, 64, 24, 1, 1, 1, Act::None);
     n.w.node("Identity", "out", &[&p], &["y"], &[]);
     n.w.output("y", &[1, 24, 16, 16]);
-    (n.w, vec![1, 24, 16, 16])
+    n.w
 }
 
 /// EfficientNet-B0's first MBConv: stem with SiLU, depthwise 3x3 with SiLU, squeeze-excitation
 /// (SiLU bottleneck, Sigmoid gate), project.
-fn efficientnet_mbconv() -> (ModelWriter, Vec<usize>) {
+fn efficientnet_mbconv() -> ModelWriter {
     let mut n = Net::new("efficientnet_mbconv", 13, 3);
     let stem = n.conv("x", 3, 32, 3, 2, 1, Act::Silu);
     let d = n.conv(&stem, 32, 32, 3, 1, 32, Act::Silu);
@@ -194,12 +194,12 @@ fn efficientnet_mbconv() -> (ModelWriter, Vec<usize>) {
     let p = n.conv(&s, 32, 16, 1, 1, 1, Act::None);
     n.w.node("Identity", "out", &[&p], &["y"], &[]);
     n.w.output("y", &[1, 16, 32, 32]);
-    (n.w, vec![1, 16, 32, 32])
+    n.w
 }
 
 /// A U-Net decoder step: encoder (two 3x3 convs, the second strided), the bottleneck upsampled by
 /// ConvTranspose (kernel 2, stride 2), concatenated with the skip connection, a 3x3 conv, ReLU.
-fn unet_decoder_step() -> (ModelWriter, Vec<usize>) {
+fn unet_decoder_step() -> ModelWriter {
     let mut n = Net::new("unet_decoder_step", 13, 4);
     let e1 = n.conv("x", 3, 16, 3, 1, 1, Act::Relu);
     let e2 = n.conv(&e1, 16, 32, 3, 2, 1, Act::Relu);
@@ -227,11 +227,11 @@ fn unet_decoder_step() -> (ModelWriter, Vec<usize>) {
     let d = n.conv("cat", 32, 8, 3, 1, 1, Act::Relu);
     n.w.node("Identity", "out", &[&d], &["y"], &[]);
     n.w.output("y", &[1, 8, 64, 64]);
-    (n.w, vec![1, 8, 64, 64])
+    n.w
 }
 
 /// A classifier head: two strided convs, GlobalAveragePool, Flatten, Gemm to 10 classes.
-fn classifier_head() -> (ModelWriter, Vec<usize>) {
+fn classifier_head() -> ModelWriter {
     let mut n = Net::new("classifier_head", 13, 5);
     let a = n.conv("x", 3, 16, 3, 2, 1, Act::Relu);
     let b = n.conv(&a, 16, 32, 3, 2, 1, Act::Relu);
@@ -249,7 +249,7 @@ fn classifier_head() -> (ModelWriter, Vec<usize>) {
         &[("transB", Attr::Int(1))],
     );
     n.w.output("y", &[1, 10]);
-    (n.w, vec![1, 10])
+    n.w
 }
 
 /// Writes the model and `SAMPLES` samples of uniform [-1, 1) inputs.
@@ -289,7 +289,7 @@ struct Row {
     bound_ratio: f64,
 }
 
-fn check(name: &'static str, (w, _out): (ModelWriter, Vec<usize>), py: &Path) -> Row {
+fn check(name: &'static str, w: ModelWriter, py: &Path) -> Row {
     let slug: String = name
         .chars()
         .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
@@ -370,7 +370,7 @@ fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
     // 1.05 dB at the output). Closing that needs a zero point (or an offset folded into the
     // consumers' biases, with the padded borders corrected), which nfc's scheme does not have
     // yet; the bound below holds the figure where it is so that it cannot get worse.
-    let patterns: [(&'static str, fn() -> (ModelWriter, Vec<usize>), f64); 5] = [
+    let patterns: [(&'static str, fn() -> ModelWriter, f64); 5] = [
         ("MobileNetV2 inverted residual", mobilenet_v2_block, 1.0),
         ("MobileNetV3 block (HardSwish, SE)", mobilenet_v3_block, 3.0),
         ("EfficientNet MBConv (SiLU, SE)", efficientnet_mbconv, 1.5),
