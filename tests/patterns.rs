@@ -278,6 +278,9 @@ fn figure(text: &str, before: &str) -> f64 {
     rest[..end].replace(',', "").parse().unwrap()
 }
 
+/// A pattern: its name, its model, and how many dB below onnxruntime's int8 it may be.
+type Pattern = (&'static str, fn() -> ModelWriter, f64);
+
 /// What one pattern measured.
 struct Row {
     name: &'static str,
@@ -370,7 +373,7 @@ fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
     // 1.05 dB at the output). Closing that needs a zero point (or an offset folded into the
     // consumers' biases, with the padded borders corrected), which nfc's scheme does not have
     // yet; the bound below holds the figure where it is so that it cannot get worse.
-    let patterns: [(&'static str, fn() -> ModelWriter, f64); 5] = [
+    let patterns: [Pattern; 5] = [
         ("MobileNetV2 inverted residual", mobilenet_v2_block, 1.0),
         ("MobileNetV3 block (HardSwish, SE)", mobilenet_v3_block, 3.0),
         ("EfficientNet MBConv (SiLU, SE)", efficientnet_mbconv, 1.5),
