@@ -638,6 +638,116 @@ fn unet_decoder_with_transposed_convolutions() {
     }
 }
 
+/// ShuffleNet's channel shuffle as torchvision exports it: Reshape to `[1, 2, C/2, H, W]`,
+/// Transpose `[0, 2, 1, 3, 4]`, Reshape back.
+fn channel_shuffle(w: &mut ModelWriter, name: &str, x: &str, y: &str, [c, h, wd]: [usize; 3]) {
+    let dims = |v: &[usize]| v.iter().map(|&d| d as i64).collect::<Vec<_>>();
+    w.init_i64(
+        &format!("{name}_groups"),
+        &[5],
+        &dims(&[1, 2, c / 2, h, wd]),
+    );
+    w.init_i64(&format!("{name}_back"), &[4], &dims(&[1, c, h, wd]));
+    let (r, t) = (format!("{name}_r"), format!("{name}_t"));
+    w.node(
+        "Reshape",
+        &format!("{name}_in"),
+        &[x, &format!("{name}_groups")],
+        &[&r],
+        &[],
+    );
+    w.node(
+        "Transpose",
+        &format!("{name}_swap"),
+        &[&r],
+        &[&t],
+        &[("perm", ints(&[0, 2, 1, 3, 4]))],
+    );
+    w.node(
+        "Reshape",
+        &format!("{name}_out"),
+        &[&t, &format!("{name}_back")],
+        &[y],
+        &[],
+    );
+}
+
+/// Two ShuffleNetV2 units as torchvision writes them: a stride-2 unit (both branches read the
+/// whole input, concatenated, shuffled) and a stride-1 unit (torch.chunk's Split, the second half
+/// through the branch, concatenated with the first, shuffled). The split halves and shuffles are
+/// channel gathers; bit-exact at budgets that split their rows and channels into tiles.
+#[test]
+fn shufflenet_v2_units() {
+    let mut w = ModelWriter::new("shufflenet", 13, "test");
+    w.input("x", &[1, 8, 16, 16]);
+    let dw = |w: &mut ModelWriter, name: &str, x: &str, y: &str, c: usize, s: i64| {
+        conv(
+            w,
+            name,
+            x,
+            y,
+            [c, 1, 3, 3],
+            &[
+                ("pads", ints(&[1, 1, 1, 1])),
+                ("strides", ints(&[s, s])),
+                ("group", Attr::Int(c as i64)),
+            ],
+        )
+    };
+    // stride-2 unit: 8 -> 16 channels, 16x16 -> 8x8
+    dw(&mut w, "b1_dw", "x", "b1d", 8, 2);
+    conv(&mut w, "b1_pw", "b1d", "b1p", [8, 8, 1, 1], &[]);
+    w.node("Relu", "b1_relu", &["b1p"], &["b1"], &[]);
+    conv(&mut w, "b2_pw1", "x", "b2a", [8, 8, 1, 1], &[]);
+    w.node("Relu", "b2_relu1", &["b2a"], &["b2ar"], &[]);
+    dw(&mut w, "b2_dw", "b2ar", "b2d", 8, 2);
+    conv(&mut w, "b2_pw2", "b2d", "b2p", [8, 8, 1, 1], &[]);
+    w.node("Relu", "b2_relu2", &["b2p"], &["b2"], &[]);
+    w.node(
+        "Concat",
+        "cat1",
+        &["b1", "b2"],
+        &["c1"],
+        &[("axis", Attr::Int(1))],
+    );
+    channel_shuffle(&mut w, "shuffle1", "c1", "u1", [16, 8, 8]);
+    // stride-1 unit: chunk, branch on the second half, concat, shuffle
+    w.node(
+        "Split",
+        "chunk",
+        &["u1"],
+        &["h0", "h1"],
+        &[("axis", Attr::Int(1))],
+    );
+    conv(&mut w, "u2_pw1", "h1", "u2a", [8, 8, 1, 1], &[]);
+    w.node("Relu", "u2_relu1", &["u2a"], &["u2ar"], &[]);
+    dw(&mut w, "u2_dw", "u2ar", "u2d", 8, 1);
+    conv(&mut w, "u2_pw2", "u2d", "u2p", [8, 8, 1, 1], &[]);
+    w.node("Relu", "u2_relu2", &["u2p"], &["u2"], &[]);
+    w.node(
+        "Concat",
+        "cat2",
+        &["h0", "u2"],
+        &["c2"],
+        &[("axis", Attr::Int(1))],
+    );
+    channel_shuffle(&mut w, "shuffle2", "c2", "u3", [16, 8, 8]);
+    conv(&mut w, "head", "u3", "y", [4, 16, 1, 1], &[]);
+    w.output("y", &[1, 4, 8, 8]);
+    let dir = write_case("shufflenet", &w, &[("x", vec![1, 8, 16, 16])]);
+    for budgets in [&["--l1", "1200", "--l2", "20000"][..], &[]] {
+        let build = compile_and_verify(&dir, budgets);
+        let report = std::fs::read_to_string(build.join("report.txt")).unwrap();
+        let gathers = report
+            .lines()
+            .filter(|l| l.split_whitespace().nth(2) == Some("GatherChannels"))
+            .count();
+        // shuffle1 (read by the two halves of the chunk: composed into them), the chunk's two
+        // halves, shuffle2
+        assert_eq!(gathers, 3, "{report}");
+    }
+}
+
 /// Classifier heads as PyTorch and TensorFlow export them, each a fully connected layer that
 /// nfc compiles as a convolution over the flattened image: global pool -> Flatten -> Gemm ->
 /// Relu -> Gemm; ReduceMean without keepdims -> Gemm (weights not transposed); and Flatten of a

@@ -101,7 +101,7 @@ fn model_of(op: &str) -> Vec<u8> {
         }
         // shape plumbing as exporters write a flatten: Reshape(a, [Shape(a)[0], -1]), with the
         // batch size through Cast, Slice and Gather, and a ConstantOfShape operand (one value)
-        "Shape" | "Gather" | "Slice" | "Cast" | "Constant" | "ConstantOfShape" => {
+        "Shape" | "Gather" | "Cast" | "Constant" | "ConstantOfShape" => {
             w.node("Shape", "shape", &["a"], &["s"], &[]);
             w.init_i64("zero", &[], &[0]);
             w.node(
@@ -235,6 +235,28 @@ fn model_of(op: &str) -> Vec<u8> {
             return w.to_bytes();
         }
         "Transpose" => single(&mut w, &["a"], &[("perm", ints(&[0, 1, 3, 2]))]),
+        // channels 1 and 3 (a strided channel slice), and torch.chunk's halves added
+        "Slice" => {
+            w.init_i64("st", &[1], &[1]);
+            w.init_i64("en", &[1], &[4]);
+            w.init_i64("ax", &[1], &[1]);
+            w.init_i64("step", &[1], &[2]);
+            single(&mut w, &["a", "st", "en", "ax", "step"], &[]);
+            w.output("y", &[1, 2, 8, 8]);
+            return w.to_bytes();
+        }
+        "Split" => {
+            w.node(
+                "Split",
+                "the_op",
+                &["a"],
+                &["h0", "h1"],
+                &[("axis", Attr::Int(1))],
+            );
+            w.node("Add", "halves", &["h0", "h1"], &["y"], &[]);
+            w.output("y", &[1, 2, 8, 8]);
+            return w.to_bytes();
+        }
         other => panic!("no model for {other}: add one"),
     }
     w.output("y", &[1, c, 8, 8]);
@@ -285,8 +307,18 @@ fn every_row_says_what_the_compiler_does() {
         let fine = match (&row.gap8, &outcome) {
             // the operator's own family computes a layer
             (Gap8::Kernel(family), Ok(families)) => families.contains(family),
-            // gone into other layers, or no kernel
-            (Gap8::Rewritten(_) | Gap8::Folded, Ok(_)) => true,
+            // gone into other layers; a rewrite into a named family makes a layer of it
+            (Gap8::Rewritten(into), Ok(families)) => {
+                match into
+                    .split("`ops::")
+                    .nth(1)
+                    .and_then(|r| r.split('`').next())
+                {
+                    Some(family) => families.contains(&family),
+                    None => true,
+                }
+            }
+            (Gap8::Folded, Ok(_)) => true,
             (Gap8::Alias, Ok(families)) => families.contains(&"alias"),
             // stopped before calibrating, naming the node and its operator
             (Gap8::No(_), Err(e)) => {

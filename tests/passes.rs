@@ -77,8 +77,29 @@ fn exporter_style() -> Vec<u8> {
     // a normalisation written as a Div by per-channel constants
     w.init_f32("std", &[1, 4, 1, 1], &[0.5, 2.0, 4.0, 0.25]);
     w.node("Div", "norm", &["hsw", "std"], &["hsn"], &[]);
+    // ShuffleNet's channel shuffle, then torch.chunk's Split
+    w.init_i64("groups_shape", &[5], &[1, 2, 2, 4, 4]);
+    w.init_i64("back_shape", &[4], &[1, 4, 4, 4]);
+    w.node("Reshape", "sh_in", &["i", "groups_shape"], &["sh_r"], &[]);
+    w.node(
+        "Transpose",
+        "sh_t",
+        &["sh_r"],
+        &["sh_tr"],
+        &[("perm", Attr::Ints(vec![0, 2, 1, 3, 4]))],
+    );
+    w.node("Reshape", "sh_out", &["sh_tr", "back_shape"], &["sh"], &[]);
+    w.node(
+        "Split",
+        "chunk",
+        &["sh"],
+        &["ch0", "ch1"],
+        &[("axis", Attr::Int(1))],
+    );
+    w.node("Add", "halves", &["ch0", "ch1"], &["hh"], &[]);
     w.output("y", &[1, 4]);
     w.output("z", &[1, 3]);
+    w.output("hh", &[1, 2, 4, 4]);
     w.output("hsn", &[1, 4, 4, 4]);
     w.output("i", &[1, 4, 4, 4]);
     w.to_bytes()
@@ -160,6 +181,9 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
         ops,
         [
             "Conv",
+            "GatherChannels",
+            "GatherChannels",
+            "Add",
             "HardSwish",
             "Mul",
             "GlobalAveragePool",
@@ -169,6 +193,16 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
         ],
         "canonical graph"
     );
+    // the shuffle of 4 channels in 2 groups is [0, 2, 1, 3]; the chunks take its halves
+    let gathers: Vec<&Vec<usize>> = g
+        .nodes
+        .iter()
+        .filter_map(|n| match &n.op {
+            Op::GatherChannels { indices } => Some(indices),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(gathers, [&vec![0, 2], &vec![1, 3]]);
     assert!(
         matches!(&g.nodes[0].op, Op::Conv { activation: Some(nfc::ir::Activation::Clip { .. }), window, .. } if window.pads == [0, 0, 1, 1])
     );

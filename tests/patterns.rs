@@ -2,8 +2,9 @@
 //! gives it (BatchNorm folded into the convolutions' biases, ReLU6 as Clip(0, 6), HardSwish as
 //! the opset-14 operator, SiLU as Sigmoid and Mul, heads as GlobalAveragePool, Flatten, Gemm),
 //! with He-scaled random weights and 1x3x64x64 inputs: a MobileNetV2 inverted residual, a
-//! MobileNetV3 block with squeeze-excitation, an EfficientNet MBConv with SiLU, a U-Net decoder
-//! step with ConvTranspose and skip concat, a classifier head. Each is compiled at the
+//! MobileNetV3 block with squeeze-excitation, an EfficientNet MBConv with SiLU, two ShuffleNetV2
+//! units (Split, channel shuffle), a U-Net decoder step with ConvTranspose and skip concat, a
+//! classifier head. Each is compiled at the
 //! deployment budgets, verified bit-exact every layer (host under the sanitizers, and rv32), and
 //! its int8 SQNR against the float model is held to onnxruntime's own per-channel static int8 of
 //! the same model on the same samples, minus 1 dB. The table it prints is the closing note's.
@@ -155,6 +156,77 @@ impl Net {
         self.w.node("Mul", &y, &[x, &gate], &[&y], &[]);
         y
     }
+}
+
+impl Net {
+    /// ShuffleNet's channel shuffle of `x` (`[1, c, h, w]`, 2 groups) as torchvision writes it.
+    fn channel_shuffle(&mut self, x: &str, [c, h, w]: [usize; 3]) -> String {
+        let name = self.fresh("shuffle");
+        let dims = |v: &[usize]| v.iter().map(|&d| d as i64).collect::<Vec<_>>();
+        self.w
+            .init_i64(&format!("{name}_groups"), &[5], &dims(&[1, 2, c / 2, h, w]));
+        self.w
+            .init_i64(&format!("{name}_back"), &[4], &dims(&[1, c, h, w]));
+        let (r, t, y) = (
+            format!("{name}_r"),
+            format!("{name}_t"),
+            format!("{name}_y"),
+        );
+        self.w
+            .node("Reshape", &r, &[x, &format!("{name}_groups")], &[&r], &[]);
+        self.w.node(
+            "Transpose",
+            &t,
+            &[&r],
+            &[&t],
+            &[("perm", Attr::Ints(vec![0, 2, 1, 3, 4]))],
+        );
+        self.w
+            .node("Reshape", &y, &[&t, &format!("{name}_back")], &[&y], &[]);
+        y
+    }
+}
+
+/// ShuffleNetV2: stem, a stride-2 unit (both branches on the whole input, concatenated,
+/// shuffled) and a stride-1 unit (torch.chunk's Split, the branch on the second half, concat,
+/// shuffle).
+fn shufflenet_v2_units() -> ModelWriter {
+    let mut n = Net::new("shufflenet_v2_units", 13, 6);
+    let stem = n.conv("x", 3, 24, 3, 2, 1, Act::Relu);
+    let b1 = n.conv(&stem, 24, 24, 3, 2, 24, Act::None);
+    let b1 = n.conv(&b1, 24, 24, 1, 1, 1, Act::Relu);
+    let b2 = n.conv(&stem, 24, 24, 1, 1, 1, Act::Relu);
+    let b2 = n.conv(&b2, 24, 24, 3, 2, 24, Act::None);
+    let b2 = n.conv(&b2, 24, 24, 1, 1, 1, Act::Relu);
+    n.w.node(
+        "Concat",
+        "cat1",
+        &[&b1, &b2],
+        &["cat1"],
+        &[("axis", Attr::Int(1))],
+    );
+    let u1 = n.channel_shuffle("cat1", [48, 16, 16]);
+    n.w.node(
+        "Split",
+        "chunk",
+        &[&u1],
+        &["h0", "h1"],
+        &[("axis", Attr::Int(1))],
+    );
+    let b = n.conv("h1", 24, 24, 1, 1, 1, Act::Relu);
+    let b = n.conv(&b, 24, 24, 3, 1, 24, Act::None);
+    let b = n.conv(&b, 24, 24, 1, 1, 1, Act::Relu);
+    n.w.node(
+        "Concat",
+        "cat2",
+        &["h0", &b],
+        &["cat2"],
+        &[("axis", Attr::Int(1))],
+    );
+    let u2 = n.channel_shuffle("cat2", [48, 16, 16]);
+    n.w.node("Identity", "out", &[&u2], &["y"], &[]);
+    n.w.output("y", &[1, 48, 16, 16]);
+    n.w
 }
 
 /// MobileNetV2: stem, then an inverted residual (expand x6, ReLU6; depthwise 3x3, ReLU6;
@@ -373,10 +445,15 @@ fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
     // 1.05 dB at the output). Closing that needs a zero point (or an offset folded into the
     // consumers' biases, with the padded borders corrected), which nfc's scheme does not have
     // yet; the bound below holds the figure where it is so that it cannot get worse.
-    let patterns: [Pattern; 5] = [
+    let patterns: [Pattern; 6] = [
         ("MobileNetV2 inverted residual", mobilenet_v2_block, 1.0),
         ("MobileNetV3 block (HardSwish, SE)", mobilenet_v3_block, 3.0),
         ("EfficientNet MBConv (SiLU, SE)", efficientnet_mbconv, 1.5),
+        (
+            "ShuffleNetV2 units (Split, channel shuffle)",
+            shufflenet_v2_units,
+            1.0,
+        ),
         (
             "U-Net decoder (ConvTranspose, skip)",
             unet_decoder_step,

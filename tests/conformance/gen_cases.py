@@ -112,6 +112,20 @@ case("convtranspose_opset11_relu", 11, [N("ConvTranspose", ["x", "w", "b"], ["c"
      {"x": rand(1, 4, 5, 6)}, {"w": rand(4, 3, 2, 2), "b": rand(3)})
 case("globalmaxpool", 13, [N("GlobalMaxPool", ["x"], ["y"])], {"x": rand(2, 3, 5, 4)})
 
+# --- Split: attribute sizes (opset 11), input sizes and equal parts (13), num_outputs with an
+# uneven last part (18), negative axis ----------------------------------------------------------
+case("split_attr_opset11", 11, [N("Split", ["x"], ["y0", "y1"], axis=1, split=[2, 4])], {"x": rand(1, 6, 3, 4)}, outputs=("y0", "y1"))
+case("split_input_opset13", 13, [N("Split", ["x", "s"], ["y0", "y1", "y2"], axis=1)], {"x": rand(2, 7, 3, 2)},
+     {"s": np.array([3, 1, 3], np.int64)}, outputs=("y0", "y1", "y2"))
+case("split_equal_opset13", 13, [N("Split", ["x"], ["y0", "y1"], axis=1)], {"x": rand(1, 8, 2, 3)}, outputs=("y0", "y1"))
+case("split_num_outputs_opset18", 18, [N("Split", ["x"], ["y0", "y1", "y2"], axis=-1, num_outputs=3)], {"x": rand(1, 2, 3, 7)},
+     outputs=("y0", "y1", "y2"))
+case("split_then_add", 13, [N("Split", ["x"], ["a", "b"], axis=1), N("Add", ["a", "b"], ["y"])], {"x": rand(1, 4, 3, 3)})
+# --- ShuffleNet's channel shuffle: Reshape -> Transpose -> Reshape -------------------------------
+case("channel_shuffle", 13, [N("Reshape", ["x", "s5"], ["r"]), N("Transpose", ["r"], ["t"], perm=[0, 2, 1, 3, 4]),
+                             N("Reshape", ["t", "s4"], ["y"])],
+     {"x": rand(1, 6, 3, 4)}, {"s5": np.array([1, 2, 3, 3, 4], np.int64), "s4": np.array([1, -1, 3, 4], np.int64)})
+
 # --- activations -------------------------------------------------------------------------------
 x = rand(2, 3, 5, 4, low=-8, high=8)
 case("relu", 13, [N("Relu", ["x"], ["y"])], {"x": x})

@@ -1,7 +1,7 @@
 //! The weight image (`<name>_L3_Flash_Const.dat`): every constant block of the schedule, in
 //! image order, little-endian. Each family writes its own blocks: a convolution's weights and
 //! per-channel constants (`ops::conv::image_block`), a Mul/Add's per-channel second operand
-//! (`ops::binary::image_block`).
+//! (`ops::binary::image_block`), a channel gather's indices (`ops::gather::image_block`).
 
 use crate::error::{Error, Result};
 use crate::ops::Family;
@@ -23,6 +23,7 @@ pub fn image(q: &QGraph, s: &Schedule, families: &[Family], file: &str) -> Resul
                 b.channels,
                 &mut out,
             ),
+            Family::Gather => crate::ops::gather::image_block(&l.op, b.channels, &mut out),
             _ => {}
         }
         if out.len() - start != b.bytes || start != b.offset {

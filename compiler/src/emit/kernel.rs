@@ -300,6 +300,7 @@ pub fn kernel(q: &QGraph, index: usize, family: &Family) -> KernelCtx {
         Family::Unary(_) => crate::ops::unary::kernel(&mut k, &l.op),
         Family::Binary(form) => crate::ops::binary::kernel(&mut k, q, l, form),
         Family::Resize => crate::ops::resize::kernel(&mut k, q, l),
+        Family::Gather => crate::ops::gather::kernel(&mut k),
         Family::Alias(_) => return k,
     }
     if matches!(k.kind, "conv" | "pool") {

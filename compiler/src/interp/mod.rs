@@ -151,6 +151,26 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             out,
         )?,
         Op::Slice => tensor_ops::slice(x, &shape::slice_ranges(&x.shape, &args)?),
+        Op::SplitPart {
+            axis,
+            index,
+            parts,
+            sizes,
+        } => {
+            let a = shape::normalize_axis(*axis, x.shape.len())?;
+            let (start, len) = shape::split_range(x.shape[a], *index, *parts, sizes.as_deref())?;
+            let ranges: Vec<(i64, i64, usize)> = (0..x.shape.len())
+                .map(|d| {
+                    if d == a {
+                        (start as i64, 1, len)
+                    } else {
+                        (0, 1, x.shape[d])
+                    }
+                })
+                .collect();
+            tensor_ops::slice(x, &ranges)
+        }
+        Op::GatherChannels { indices } => tensor_ops::gather_channels(x, indices),
         Op::Cast { to } => tensor_ops::cast(x, *to),
         Op::ConstantOfShape { value, dtype } => tensor_ops::cast(
             &Tensor::f32(out.clone(), vec![*value; crate::ir::numel(out)]),

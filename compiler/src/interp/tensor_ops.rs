@@ -178,6 +178,22 @@ pub fn slice(x: &Tensor, ranges: &[(i64, i64, usize)]) -> Tensor {
     take(x, idx.into_iter(), count)
 }
 
+/// Channel `c` of the output is channel `indices[c]` of `x` (axis 1, f32).
+pub fn gather_channels(x: &Tensor, indices: &[usize]) -> Tensor {
+    let (n, c) = (x.shape[0], x.shape[1]);
+    let inner = numel(&x.shape[2..]);
+    let xd = x.to_f32_vec();
+    let mut out = Vec::with_capacity(n * indices.len() * inner);
+    for b in 0..n {
+        for &i in indices {
+            out.extend_from_slice(&xd[(b * c + i) * inner..][..inner]);
+        }
+    }
+    let mut shape = x.shape.clone();
+    shape[1] = indices.len();
+    Tensor::f32(shape, out)
+}
+
 /// Concatenation along `axis` (already normalised).
 pub fn concat(inputs: &[&Tensor], axis: usize, out_shape: &[usize]) -> Tensor {
     let outer = numel(&out_shape[..axis]);

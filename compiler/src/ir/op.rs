@@ -314,6 +314,25 @@ pub enum Op {
     },
     /// inputs: `data, starts, ends, [axes], [steps]`
     Slice,
+    /// one output of an ONNX Split (the importer gives each output its own node): part `index`
+    /// of `parts` along `axis`, of the sizes `sizes` when the model gives them, else equal
+    /// parts (the last one smaller, as opset 18 defines)
+    SplitPart {
+        /// axis (may be negative)
+        axis: i64,
+        /// which part
+        index: usize,
+        /// how many parts
+        parts: usize,
+        /// the parts' sizes, when given (attribute or constant input)
+        sizes: Option<Vec<usize>>,
+    },
+    /// channel `c` of the output is channel `indices[c]` of the input (axis 1): the canonical
+    /// form of channel splits, slices and shuffles
+    GatherChannels {
+        /// input channel of each output channel
+        indices: Vec<usize>,
+    },
     /// conversion to `to`
     Cast {
         /// target type
@@ -378,6 +397,8 @@ impl Op {
             Op::Shape { .. } => "Shape",
             Op::Gather { .. } => "Gather",
             Op::Slice => "Slice",
+            Op::SplitPart { .. } => "Split",
+            Op::GatherChannels { .. } => "GatherChannels",
             Op::Cast { .. } => "Cast",
             Op::ConstantOfShape { .. } => "ConstantOfShape",
             Op::Identity => "Identity",

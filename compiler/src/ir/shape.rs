@@ -295,6 +295,30 @@ pub fn resolve_op(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Op> {
     }
 }
 
+/// The (start, length) along the normalised axis of part `index` of a Split of a `dim`-long
+/// axis into `parts`: the given sizes (which must add up to `dim`), else equal parts of
+/// ceil(dim / parts), the last one what remains.
+pub fn split_range(
+    dim: usize,
+    index: usize,
+    parts: usize,
+    sizes: Option<&[usize]>,
+) -> R<(usize, usize)> {
+    match sizes {
+        Some(sz) => {
+            if sz.iter().sum::<usize>() != dim {
+                return Err(format!("split sizes {sz:?} do not add up to {dim}"));
+            }
+            Ok((sz[..index].iter().sum(), sz[index]))
+        }
+        None => {
+            let chunk = dim.div_ceil(parts.max(1));
+            let start = (chunk * index).min(dim);
+            Ok((start, chunk.min(dim - start)))
+        }
+    }
+}
+
 /// Output shape of Resize and the per-axis scale factors actually used.
 pub fn resize_output(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<(Vec<usize>, Vec<f32>)> {
     let scales = const_floats(inputs, 2, "scales")?.filter(|s| !s.is_empty());
@@ -502,6 +526,29 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
         Op::GlobalMaxPool => {
             let [n, c, _, _] = rank4(&x, "X")?;
             f(vec![n, c, 1, 1])
+        }
+        Op::SplitPart {
+            axis,
+            index,
+            parts,
+            sizes,
+        } => {
+            let a = normalize_axis(*axis, x.shape.len())?;
+            let (_, len) = split_range(x.shape[a], *index, *parts, sizes.as_deref())?;
+            let mut shape = x.shape.to_vec();
+            shape[a] = len;
+            return Ok(vec![(shape, x.dtype)]);
+        }
+        Op::GatherChannels { indices } => {
+            if x.shape.len() < 2 || indices.iter().any(|&i| i >= x.shape[1]) {
+                return Err(format!(
+                    "channel indices {indices:?} do not fit the input {:?}",
+                    x.shape
+                ));
+            }
+            let mut shape = x.shape.to_vec();
+            shape[1] = indices.len();
+            f(shape)
         }
         Op::Pool { window, kind } => {
             let [n, c, h, wd] = rank4(&x, "X")?;

@@ -61,6 +61,7 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "Sigmoid",
     "Slice",
     "Softmax",
+    "Split",
     "Squeeze",
     "Sub",
     "Tanh",
@@ -379,6 +380,12 @@ impl Builder<'_> {
             Some(o) => self.by_name[o.as_str()],
             None => return Err(err("the node has no output".into())),
         };
+        if n.op_type == "Split" {
+            return self.split(n, &name, opset).map_err(|e| match e {
+                Convert::Bad(m) => err(m),
+                Convert::Unsupported(m) => unsupported(m),
+            });
+        }
         for extra in n.output.iter().skip(1).filter(|o| !o.is_empty()) {
             if used.contains(extra.as_str()) {
                 return Err(unsupported(format!(
@@ -416,6 +423,76 @@ impl Builder<'_> {
             inputs,
             outputs: vec![first],
         });
+        Ok(())
+    }
+
+    /// A Split: one `SplitPart` node per output, so every node of the IR has one output. The
+    /// sizes come from the `split` attribute (opset < 13) or a constant input (13+); without
+    /// them the parts are equal (`num_outputs` in opset 18, else the output count).
+    fn split(&mut self, n: &NodeProto, name: &str, opset: i64) -> Result<(), Convert> {
+        let a = Attrs::new(&n.attribute);
+        let x = n
+            .input
+            .first()
+            .filter(|s| !s.is_empty())
+            .map(|s| self.by_name[s.as_str()])
+            .ok_or_else(|| Convert::Bad("needs an input".into()))?;
+        let axis = a.int_or("axis", 0)?;
+        let sizes: Option<Vec<i64>> = if opset < 13 {
+            a.ints("split")?
+        } else {
+            match n.input.get(1).filter(|s| !s.is_empty()) {
+                None => None,
+                Some(s) => {
+                    let v = self.by_name[s.as_str()];
+                    let t = self.g.value(v).constant.as_ref().ok_or_else(|| {
+                        Convert::Unsupported("a split sizes input that is not constant".into())
+                    })?;
+                    Some(t.to_i64_vec())
+                }
+            }
+        };
+        let parts = n.output.len();
+        if parts == 0 {
+            return Err(Convert::Bad("the node has no output".into()));
+        }
+        if let Some(k) = a.int("num_outputs")?
+            && k as usize != parts
+        {
+            return Err(Convert::Bad(format!(
+                "num_outputs = {k} but the node has {parts} outputs"
+            )));
+        }
+        let sizes = match sizes {
+            Some(v) if v.len() != parts || v.iter().any(|&s| !(0..=1 << 24).contains(&s)) => {
+                return Err(Convert::Bad(format!(
+                    "split sizes {v:?} must be {parts} non-negative sizes"
+                )));
+            }
+            Some(v) => Some(v.iter().map(|&s| s as usize).collect()),
+            None => None,
+        };
+        for (index, out) in n.output.iter().enumerate() {
+            if out.is_empty() {
+                continue;
+            }
+            let id = self.by_name[out.as_str()];
+            self.g.nodes.push(Node {
+                name: if index == 0 {
+                    name.to_string()
+                } else {
+                    format!("{name}:{index}")
+                },
+                op: Op::SplitPart {
+                    axis,
+                    index,
+                    parts,
+                    sizes: sizes.clone(),
+                },
+                inputs: vec![Some(x)],
+                outputs: vec![id],
+            });
+        }
         Ok(())
     }
 

@@ -13,6 +13,7 @@
 //! | one code in, one code out: table, clamp, requantize | [`unary`] | `lut`, `clamp`, `requant` |
 //! | Mul, Add/Sub with their broadcast form | [`binary`] | `mul`, `add` |
 //! | resize | [`resize`] | `resize` |
+//! | channel gather (split, slice, shuffle) | [`gather`] | `gather` |
 //! | concat, reshape (aliasing, no kernel) | [`alias`] | none |
 //!
 //! A family that the C kernels do not cover (a grouped convolution, a broadcast the kernels
@@ -21,6 +22,7 @@
 pub mod alias;
 pub mod binary;
 pub mod conv;
+pub mod gather;
 pub mod pool;
 pub mod resize;
 pub mod support;
@@ -48,6 +50,8 @@ pub enum Family {
     Binary(binary::BinaryForm),
     /// spatial resize of an NCHW tensor
     Resize,
+    /// output channels copied from any input channels
+    Gather,
     /// no kernel: the output shares the input's bytes
     Alias(alias::AliasForm),
 }
@@ -61,6 +65,7 @@ impl Family {
             Family::Unary(_) => "unary",
             Family::Binary(_) => "binary",
             Family::Resize => "resize",
+            Family::Gather => "gather",
             Family::Alias(_) => "alias",
         }
     }
@@ -99,6 +104,10 @@ pub fn classify(q: &QGraph, layer: &QLayer) -> Result<Family, Unsupported> {
             Family::Alias(alias::AliasForm::Concat)
         }
         QOp::Reshape => Family::Alias(alias::AliasForm::Reshape),
+        QOp::GatherChannels { .. } => {
+            gather::check(q, layer)?;
+            Family::Gather
+        }
     })
 }
 
@@ -126,6 +135,7 @@ pub fn geometry(q: &QGraph, layer: &QLayer, f: &Family) -> Option<Geometry> {
         Family::Unary(_) => Some(unary::geometry(q, layer)),
         Family::Binary(form) => Some(binary::geometry(q, layer, *form)),
         Family::Resize => Some(resize::geometry(q, layer)),
+        Family::Gather => Some(gather::geometry(q, layer)),
         Family::Alias(_) => None,
     }
 }

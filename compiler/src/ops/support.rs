@@ -187,14 +187,20 @@ pub const TABLE: &[OpSupport] = &[
     row(
         "Slice",
         "starts, ends, axes, steps",
-        Gap8::Folded,
-        "on shapes and constants (on activations: not compiled)",
+        Gap8::Rewritten("a channel gather (`ops::gather`) when it slices the channels"),
+        "on shapes and constants folded; along H or W: not compiled",
     ),
     row(
         "Softmax",
         "any axis; opset < 13 2-D coercion",
         Gap8::No("left to the application: export without the final Softmax"),
         "",
+    ),
+    row(
+        "Split",
+        "sizes as attribute or input, equal parts, num_outputs",
+        Gap8::Rewritten("one channel gather (`ops::gather`) per part"),
+        "along the channels (torch.chunk); along H or W: not compiled",
     ),
     row(
         "Squeeze",
@@ -212,8 +218,8 @@ pub const TABLE: &[OpSupport] = &[
     row(
         "Transpose",
         "any permutation",
-        Gap8::No("not compiled yet (channel shuffle is the planned case)"),
-        "",
+        Gap8::No("except as ShuffleNet's channel shuffle"),
+        "Reshape to [N, g, C/g, H, W], Transpose [0, 2, 1, 3, 4], Reshape back: a channel gather",
     ),
     row(
         "Unsqueeze",

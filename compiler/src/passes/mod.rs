@@ -5,6 +5,7 @@
 //! rounding where weights are refolded), which the tests check on every pass.
 
 mod activations;
+mod channels;
 mod dense;
 mod fuse;
 pub mod infer;
@@ -43,6 +44,11 @@ pub const PASSES: &[Pass] = &[
         name: "static-reshape",
         about: "Reshape/Flatten/Squeeze/Unsqueeze become one Reshape to a constant shape",
         run: simplify::static_reshape,
+    },
+    Pass {
+        name: "gather-channels",
+        about: "channel Split/Slice and ShuffleNet's Reshape-Transpose-Reshape become GatherChannels; gathers of gathers compose",
+        run: channels::gather_channels,
     },
     Pass {
         name: "global-pool",

@@ -70,6 +70,15 @@ pub struct Geometry {
     pub work: u64,
 }
 
+impl Geometry {
+    /// Whether a tile may hold some of the input channels only: a dense convolution keeps
+    /// partial sums across input-channel tiles; a kernel without weights that reads across
+    /// channels (a channel gather) needs all of them in every tile.
+    pub fn splits_inputs(&self) -> bool {
+        !self.channelwise && self.weights_per_pair > 0
+    }
+}
+
 /// Loop order of a dense convolution's tiles.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Order {
@@ -381,8 +390,10 @@ pub fn solve(g: &Geometry, cm: &CostModel, homes: Homes, l1: usize) -> Result<Ch
         for channels in 1..=oc {
             let ks: Vec<usize> = if g.channelwise {
                 vec![channels]
-            } else {
+            } else if g.splits_inputs() {
                 (1..=ic).collect()
+            } else {
+                vec![ic]
             };
             for in_channels in ks {
                 let base = Tile {

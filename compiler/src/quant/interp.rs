@@ -280,6 +280,17 @@ fn eval(op: &QOp, ins: &[(&[i32], &QTensor)], out: &QTensor) -> Result<Vec<i32>,
             y
         }
         QOp::Reshape => x.to_vec(),
+        QOp::GatherChannels { indices } => {
+            let xs = &xt.shape;
+            let (c, inner) = (xs[1], xs[2..].iter().product::<usize>());
+            let mut y = Vec::with_capacity(x.len() / c.max(1) * indices.len());
+            for b in 0..xs[0] {
+                for &i in indices {
+                    y.extend_from_slice(&x[(b * c + i) * inner..][..inner]);
+                }
+            }
+            y
+        }
     })
 }
 

@@ -178,6 +178,11 @@ pub enum QOp {
     },
     /// same codes, new shape
     Reshape,
+    /// output channel c is input channel indices\[c\] (codes copied; one scale)
+    GatherChannels {
+        /// input channel of each output channel
+        indices: Vec<usize>,
+    },
 }
 
 impl QOp {
@@ -204,6 +209,7 @@ impl QOp {
             QOp::Requantize { .. } => "Requantize",
             QOp::Resize { .. } => "Resize",
             QOp::Reshape => "Reshape",
+            QOp::GatherChannels { .. } => "GatherChannels",
         }
     }
 }

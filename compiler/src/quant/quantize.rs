@@ -105,6 +105,7 @@ fn non_negative(g: &Graph, n: &Node, nonneg: &[bool]) -> bool {
         | Op::GlobalAvgPool { .. }
         | Op::Concat { .. }
         | Op::Reshape { .. }
+        | Op::GatherChannels { .. }
         | Op::Resize { .. } => all_in(),
         _ => false,
     }
@@ -119,6 +120,7 @@ fn tie_union_find(g: &Graph) -> UnionFind {
             n.op,
             Op::Concat { .. }
                 | Op::Reshape { .. }
+                | Op::GatherChannels { .. }
                 | Op::Pool { .. }
                 | Op::Resize { .. }
                 | Op::Clip
@@ -468,6 +470,9 @@ fn quantize_node(c: &NodeCtx) -> Result<(QOp, bool)> {
                 .map_err(|m| c.err(m))?,
         },
         Op::Reshape { .. } => QOp::Reshape,
+        Op::GatherChannels { indices } => QOp::GatherChannels {
+            indices: indices.clone(),
+        },
         Op::Resize {
             mode,
             coord,
@@ -499,6 +504,7 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
         | Op::Binary(Binary::Mul | Binary::Add | Binary::Sub)
         | Op::Concat { .. }
         | Op::Reshape { .. }
+        | Op::GatherChannels { .. }
         | Op::Resize { .. } => Ok(()),
         Op::Binary(Binary::Div) => Err("nfc cannot quantize Div yet".into()),
         Op::Softmax { .. } => Err(

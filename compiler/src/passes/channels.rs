@@ -1,0 +1,134 @@
+//! Channel moves in one canonical form, `GatherChannels` (output channel `c` is input channel
+//! `indices[c]`): a Split or Slice along the channels of an NCHW tensor, ShuffleNet's channel
+//! shuffle (Reshape to `[N, g, C/g, H, W]`, Transpose `[0, 2, 1, 3, 4]`, Reshape back), and a
+//! gather of a gather composed into one. The back end then has one family for all of them.
+
+use crate::error::Result;
+use crate::ir::shape::{self, Arg};
+use crate::ir::{DType, Graph, Op, ValueId};
+
+/// Applies the rewrites; returns how many nodes changed.
+pub fn gather_channels(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        if let Some((x, indices)) = channel_range(g, i).or_else(|| shuffle(g, i)) {
+            let node = &mut g.nodes[i];
+            node.op = Op::GatherChannels { indices };
+            node.inputs = vec![Some(x)];
+            count += 1;
+        }
+    }
+    // a gather of a gather reads the first one's input directly
+    for i in 0..g.nodes.len() {
+        let Op::GatherChannels { indices } = &g.nodes[i].op else {
+            continue;
+        };
+        let Some(x) = g.nodes[i].input(0) else {
+            continue;
+        };
+        let Some(p) = g.producer(x) else { continue };
+        if let Op::GatherChannels { indices: inner } = &g.nodes[p].op {
+            let composed: Vec<usize> = indices.iter().map(|&k| inner[k]).collect();
+            let from = g.nodes[p].input(0);
+            g.nodes[i].op = Op::GatherChannels { indices: composed };
+            g.nodes[i].inputs = vec![from];
+            count += 1;
+        }
+    }
+    Ok(count)
+}
+
+/// The input and the channels a Split part or a Slice along axis 1 of a 4-D float tensor keeps.
+fn channel_range(g: &Graph, i: usize) -> Option<(ValueId, Vec<usize>)> {
+    let n = &g.nodes[i];
+    let x = n.input(0)?;
+    let xv = g.value(x);
+    if xv.shape.len() != 4 || xv.dtype != DType::F32 {
+        return None;
+    }
+    match &n.op {
+        Op::SplitPart {
+            axis,
+            index,
+            parts,
+            sizes,
+        } if shape::normalize_axis(*axis, 4).ok()? == 1 => {
+            let (start, len) =
+                shape::split_range(xv.shape[1], *index, *parts, sizes.as_deref()).ok()?;
+            Some((x, (start..start + len).collect()))
+        }
+        Op::Slice => {
+            let args: Vec<Option<Arg<'_>>> = n
+                .inputs
+                .iter()
+                .map(|v| {
+                    v.map(|v| Arg {
+                        shape: &g.value(v).shape,
+                        dtype: g.value(v).dtype,
+                        data: g.constant(v),
+                    })
+                })
+                .collect();
+            let ranges = shape::slice_ranges(&xv.shape, &args).ok()?;
+            let whole = |d: usize| ranges[d] == (0, 1, xv.shape[d]);
+            if !(whole(0) && whole(2) && whole(3)) {
+                return None;
+            }
+            let (start, step, len) = ranges[1];
+            Some((
+                x,
+                (0..len as i64)
+                    .map(|k| (start + k * step) as usize)
+                    .collect(),
+            ))
+        }
+        _ => None,
+    }
+}
+
+/// The input and channel order of a shuffle ending at Reshape node `i`: `[N, C, H, W]` reshaped to
+/// `[N, g, C/g, H, W]`, the two group axes swapped, reshaped back to `[N, C, H, W]`; output
+/// channel `a * g + b` is input channel `b * C/g + a`. The intermediate values must have no
+/// other reader.
+fn shuffle(g: &Graph, i: usize) -> Option<(ValueId, Vec<usize>)> {
+    let back = &g.nodes[i];
+    if !matches!(back.op, Op::Reshape { .. }) {
+        return None;
+    }
+    let t_out = back.input(0)?;
+    let t = g.producer(t_out)?;
+    let Op::Transpose { perm } = &g.nodes[t].op else {
+        return None;
+    };
+    let r_out = g.nodes[t].input(0)?;
+    let r = g.producer(r_out)?;
+    if !matches!(g.nodes[r].op, Op::Reshape { .. }) || perm != &[0, 2, 1, 3, 4] {
+        return None;
+    }
+    let x = g.nodes[r].input(0)?;
+    let (xs, mid, out) = (
+        &g.value(x).shape,
+        &g.value(r_out).shape,
+        &g.value(back.outputs[0]).shape,
+    );
+    let sole = |v: ValueId| g.consumers(v).len() == 1 && !g.is_output(v);
+    if xs.len() != 4
+        || out != xs
+        || g.value(x).dtype != DType::F32
+        || !sole(r_out)
+        || !sole(t_out)
+        || mid.len() != 5
+        || mid[0] != xs[0]
+        || mid[1] * mid[2] != xs[1]
+        || mid[3..] != xs[2..]
+    {
+        return None;
+    }
+    let (groups, per) = (mid[1], mid[2]);
+    Some((
+        x,
+        (0..xs[1])
+            .map(|j| (j % groups) * per + j / groups)
+            .collect(),
+    ))
+}
