@@ -5,9 +5,11 @@
 //! MobileNetV3 block with squeeze-excitation, an EfficientNet MBConv with SiLU, two ShuffleNetV2
 //! units (Split, channel shuffle), a U-Net decoder step with ConvTranspose and skip concat, a
 //! classifier head. Each is compiled at the
-//! deployment budgets, verified bit-exact every layer (host under the sanitizers, and rv32), and
-//! its int8 SQNR against the float model is held to onnxruntime's own per-channel static int8 of
-//! the same model on the same samples, minus 1 dB. The table it prints is the closing note's.
+//! deployment budgets, verified bit-exact every layer (host under the sanitizers, and rv32), its
+//! float interpreter output held to onnxruntime's (1e-4 of the largest value), and its int8 SQNR
+//! against the float model to onnxruntime's own per-channel static int8 of the same model on
+//! the same samples, minus 1 dB (see the bounds for the two that miss it). The table it prints is
+//! the closing note's.
 
 mod common;
 
@@ -424,6 +426,7 @@ fn check(name: &'static str, w: ModelWriter, py: &Path) -> Row {
         String::from_utf8_lossy(&ort.stderr)
     );
     let ort_db: f64 = String::from_utf8_lossy(&ort.stdout).trim().parse().unwrap();
+    float_matches_onnxruntime(name, &model, &samples);
     Row {
         name,
         macs,
@@ -432,6 +435,36 @@ fn check(name: &'static str, w: ModelWriter, py: &Path) -> Row {
         ort_db,
         cycles,
         bound_ratio,
+    }
+}
+
+/// nfc's float interpreter, on the imported and on the canonical graph, against onnxruntime's
+/// float output of every sample (`ort_float.npy`, written by the script): 1e-4 relative to the
+/// output's largest magnitude, elementwise.
+fn float_matches_onnxruntime(name: &str, model: &Path, samples: &Path) {
+    let bytes = std::fs::read(model).unwrap();
+    let imported = nfc::onnx::import_bytes(&bytes, name, &Default::default()).unwrap();
+    let mut canonical = imported.clone();
+    nfc::passes::canonicalize(&mut canonical).unwrap();
+    for s in 0..SAMPLES {
+        let dir = samples.join(format!("s{s}"));
+        let x = nfc::io::npy::read(&dir.join("x.npy")).unwrap();
+        let want = nfc::io::npy::read(&dir.join("ort_float.npy")).unwrap();
+        let want = want.to_f32_vec();
+        let top = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+        for (label, g) in [("imported", &imported), ("canonical", &canonical)] {
+            let got = nfc::interp::run(g, std::slice::from_ref(&x)).unwrap();
+            let err = got[0]
+                .to_f32_vec()
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            assert!(
+                err <= 1e-4 * top,
+                "{name} ({label}), sample {s}: nfc's float output is {err} from onnxruntime's (largest {top})"
+            );
+        }
     }
 }
 

@@ -2,7 +2,8 @@
 //!
 //! ```text
 //!  model.onnx ──onnx::load──▶ Graph (f32, static shapes, constants folded)
-//!                               │ passes::canonicalize (Pad/BN/activation folding, reshapes, global pool)
+//!                               │ passes::canonicalize (Pad/BN/activation folding, reshapes, global pools,
+//!                               │   FC heads as Conv, written-out activations, channel gathers)
 //!                               ▼
 //!                        canonical Graph ──interp::run──▶ f32 outputs (the quantizer's reference)
 //!                               │

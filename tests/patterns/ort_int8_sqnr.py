@@ -6,7 +6,9 @@ SAMPLES_DIR holds one folder per sample with one NAME.npy per graph input (nfc's
 layout). The model is quantized with onnxruntime's quantize_static (QDQ, per-channel int8
 weights, its default uint8 activations and MinMax calibration) on those samples, run on the same
 samples, and compared with the float model's output 0. Prints the mean over samples of the SQNR
-in dB (10 log10 of signal over error energy), the figure `nfc verify` prints for nfc's int8.
+in dB (10 log10 of signal over error energy), the figure `nfc verify` prints for nfc's int8, and
+writes onnxruntime's float output 0 of each sample as `ort_float.npy` in the sample's folder (the
+reference nfc's float interpreter is compared with).
 """
 import math
 import os
@@ -37,8 +39,10 @@ with tempfile.TemporaryDirectory() as tmp:
     quantize_static(model, q, Reader(), quant_format=QuantFormat.QDQ, per_channel=True)
     int8_session = ort.InferenceSession(q, providers=["CPUExecutionProvider"])
     sqnr = []
-    for f in feeds:
-        want = float_session.run(None, f)[0].astype(np.float64)
+    for d, f in zip(dirs, feeds):
+        want = float_session.run(None, f)[0]
+        np.save(os.path.join(d, "ort_float.npy"), want.astype(np.float32))
+        want = want.astype(np.float64)
         got = int8_session.run(None, f)[0].astype(np.float64)
         signal, noise = float((want**2).sum()), float(((want - got) ** 2).sum())
         sqnr.append(10 * math.log10(signal / max(noise, 1e-30)))
