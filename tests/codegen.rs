@@ -601,7 +601,11 @@ fn unet_decoder_with_transposed_convolutions() {
     );
     w.output("y3", &[1, 32, 16, 16]);
     let dir = write_case("unet", &w, &[("x", vec![1, 3, 16, 16])]);
-    let build = compile_and_verify(&dir, &["--l1", "1600", "--l2", "60000"]);
+    // (cost model v1: the tiles these budgets give under it split rows and input channels)
+    let build = compile_and_verify(
+        &dir,
+        &["--l1", "1600", "--l2", "60000", "--cost-model", "v1"],
+    );
     let report = std::fs::read_to_string(build.join("report.txt")).unwrap();
     let transposed = report
         .lines()

@@ -499,7 +499,7 @@ fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
         .map(|(name, build, allowed)| (check(name, build(), &py), allowed))
         .collect();
     eprintln!(
-        "| pattern | MACs | compile (s) | SQNR nfc (dB) | SQNR onnxruntime int8 (dB) | cycles (cost model v1) | x compute bound |"
+        "| pattern | MACs | compile (s) | SQNR nfc (dB) | SQNR onnxruntime int8 (dB) | cycles (cost model v2) | x compute bound (v2) |"
     );
     eprintln!("| --- | --- | --- | --- | --- | --- | --- |");
     for (r, _) in &rows {

@@ -4,7 +4,7 @@
 mod common;
 
 use nfc::plan::{self, arena, tile};
-use nfc::target::{Budgets, COST_MODEL_V1, KernelClass, Target};
+use nfc::target::{Budgets, COST_MODEL_V1, COST_MODEL_V2, KernelClass, Target};
 use proptest::prelude::*;
 
 fn geometry() -> impl Strategy<Value = tile::Geometry> {
@@ -46,11 +46,13 @@ fn geometry() -> impl Strategy<Value = tile::Geometry> {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, .. ProptestConfig::default() })]
 
-    /// No tile of the whole space that fits L1 is cheaper than the solver's, and when nothing
-    /// fits the solver names the smallest L1 that would.
+    /// No tile of the whole space that fits L1 is cheaper than the solver's (under either cost
+    /// model), and when nothing fits the solver names the smallest L1 that would.
     #[test]
-    fn tiler_is_optimal(g in geometry(), l1 in 64usize..8192, input_l3 in prop::bool::ANY, output_l3 in prop::bool::ANY) {
+    fn tiler_is_optimal(g in geometry(), l1 in 64usize..8192, input_l3 in prop::bool::ANY, output_l3 in prop::bool::ANY, v2 in prop::bool::ANY) {
         let homes = tile::Homes { input_l3, output_l3 };
+        // both cost models: v2's per-step executor cost must not break the balanced-size argument
+        let cm = if v2 { &COST_MODEL_V2 } else { &COST_MODEL_V1 };
         let mut best = f64::INFINITY;
         let mut smallest = usize::MAX;
         let orders: &[tile::Order] = if g.channelwise { &[tile::Order::ChannelsOuter] } else { &[tile::Order::ChannelsOuter, tile::Order::RowsOuter] };
@@ -59,7 +61,7 @@ proptest! {
                 let ks: Vec<usize> = if g.channelwise { vec![channels] } else { (1..=g.input[0]).collect() };
                 for in_channels in ks {
                     for rows in 1..=g.output[1] {
-                        let c = tile::cost(&g, &tile::Tile { rows, channels, in_channels, order }, &COST_MODEL_V1, homes);
+                        let c = tile::cost(&g, &tile::Tile { rows, channels, in_channels, order }, cm, homes);
                         smallest = smallest.min(c.l1_bytes);
                         if c.l1_bytes <= l1 {
                             best = best.min(c.cycles);
@@ -68,7 +70,7 @@ proptest! {
                 }
             }
         }
-        match tile::solve(&g, &COST_MODEL_V1, homes, l1) {
+        match tile::solve(&g, cm, homes, l1) {
             Ok(choice) => {
                 prop_assert!(choice.cost.l1_bytes <= l1);
                 prop_assert!(choice.cost.cycles <= best * (1.0 + 1e-12), "solver {} > brute force {best}", choice.cost.cycles);
@@ -349,7 +351,24 @@ fn compile_report_and_sweep_on_the_command_line() {
     let run = |a: Vec<String>| common::nfc(&a.iter().map(String::as_str).collect::<Vec<_>>());
     let (code, out, err) = run(args(&[]));
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("cost model v1 estimate"), "{out}");
+    // cost model v2 by default, with frames/s at both L3 rates; v1 on request
+    assert!(
+        out.contains("gap8-cost-model-v2 estimate")
+            && out.contains("frames/s at L3 0.17 B/cycle")
+            && out.contains("frames/s at L3 0.87 B/cycle"),
+        "{out}"
+    );
+    let (code, v1, err) = run(args(&["--cost-model", "v1", "--l3-rate", "0.5"]));
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        v1.contains("gap8-cost-model-v1, L3 0.5 B/cycle estimate"),
+        "{v1}"
+    );
+    let (code, _, err) = run(args(&["--cost-model", "v3"]));
+    assert!(
+        code == 2 && err.contains("v1") && err.contains("v2"),
+        "{err}"
+    );
     for f in [
         "model.nfc.json",
         "quant.txt",

@@ -145,6 +145,19 @@ pub fn plan_and_emit(
     schedule::check(q, &plan, &schedule)?;
     let timing = crate::plan::simulate::simulate(q, &plan, &schedule).map_err(plan_error)?;
     plan.set_timing(&timing);
+    // what the same schedule takes at the L3 rates the report compares (HyperRAM measured with
+    // blocking copies, and v1's figure): L3 time is the least certain constant
+    let (_, geos) = crate::plan::geometries(q).map_err(plan_error)?;
+    plan.totals.cycles_sim_at_l3 = crate::target::L3_REPORT_RATES
+        .iter()
+        .map(|&r| {
+            let cm = target.cost.with_l3_rate(r);
+            (
+                r,
+                crate::plan::simulate::run(&cm, &geos, &schedule).cycles_sim,
+            )
+        })
+        .collect();
     let files = crate::emit::emit(q, &plan, &schedule, name)?;
     Ok(Backend {
         families,

@@ -34,6 +34,8 @@ pub struct CompileArgs<'a> {
     pub budgets: crate::target::Budgets,
     /// plan layer by layer, without depthwise -> pointwise fusion
     pub no_fusion: bool,
+    /// the cost model to plan and time with
+    pub cost: crate::target::CostModel,
     /// name of the generated network (default: from the model file name)
     pub name: Option<String>,
     /// model options
@@ -92,7 +94,7 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         eprintln!("warning: {w}");
     }
     let (text, summary) = quant_report(a, &g, &quantized, &samples, eval.as_deref())?;
-    let target = crate::target::Target::gap8(a.budgets);
+    let target = crate::target::Target::gap8_with(a.budgets, a.cost.clone());
     let name = crate::emit::c_ident(a.name.as_deref().unwrap_or_else(|| {
         a.model
             .file_stem()
@@ -139,7 +141,7 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     )?;
     let t = &plan.totals;
     println!(
-        "{}: {name}.c, {name}.h and a {}-byte weight image for {} layers; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s (cost model v1 estimate); the emitted schedule simulated: {:.0} cycles ({:.2}x), {:.0} with nothing overlapped",
+        "{}: {name}.c, {name}.h and a {}-byte weight image for {} layers; {summary}\nplan: {} fused pairs, L1 peak {} B, L2 peak {} B, L3 {} B; {:.0} cycles ({:.2}x the compute bound), {:.2} frames/s ({} estimate); the emitted schedule simulated: {:.0} cycles ({:.2}x), {:.0} with nothing overlapped{}",
         a.out.display(),
         schedule.flash_bytes,
         q.layers.len(),
@@ -150,9 +152,17 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         t.cycles_est,
         t.cycles_est / t.compute_bound_cycles.max(1.0),
         t.fps_est,
+        t.cost_model,
         t.cycles_sim,
         t.cycles_sim / t.compute_bound_cycles.max(1.0),
-        t.cycles_serial
+        t.cycles_serial,
+        t.cycles_sim_at_l3
+            .iter()
+            .map(|&(r, c)| format!(
+                "; {:.2} frames/s at L3 {r} B/cycle",
+                plan.target.cost.fps(c)
+            ))
+            .collect::<String>()
     );
     Ok(())
 }
@@ -298,7 +308,7 @@ pub fn sweep(
     (from, to, steps): (usize, usize, usize),
     input_norm: Option<InputNorm>,
     svg: &Path,
-    l1: usize,
+    (l1, cost): (usize, crate::target::CostModel),
     model_args: &ModelArgs,
 ) -> anyhow::Result<()> {
     let g = crate::load_model(model, &model_args.import_options())?;
@@ -311,17 +321,20 @@ pub fn sweep(
     };
     let (q, _) = quant::quantize(&g, &stats, &Default::default(), &opts)?;
     println!(
-        "{:>10} {:>12} {:>10} {:>9}  (cost model v1 estimates, not measurements)",
-        "L2 bytes", "cycles", "x bound", "frames/s"
+        "{:>10} {:>12} {:>10} {:>9}  ({} estimates, not measurements)",
+        "L2 bytes", "cycles", "x bound", "frames/s", cost.version
     );
     let mut points = Vec::new();
     for k in 0..steps {
         let l2 = from + (to - from) * k / (steps - 1);
-        let target = crate::target::Target::gap8(crate::target::Budgets {
-            l1,
-            l2,
-            ..Default::default()
-        });
+        let target = crate::target::Target::gap8_with(
+            crate::target::Budgets {
+                l1,
+                l2,
+                ..Default::default()
+            },
+            cost.clone(),
+        );
         match crate::plan::plan(&q, &target, Default::default()) {
             Ok(p) => {
                 let t = &p.totals;

@@ -42,6 +42,40 @@ impl ModelArgs {
     }
 }
 
+/// Which GAP8 cost model plans and times the network.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CostArgs {
+    /// The cost model: v2 (the default) has the rates of nfc's kernels and runtime measured on a
+    /// cycle-level GAP8 cluster simulator (fork, per-step executor cost, HyperRAM at 0.17
+    /// B/cycle); v1 is the design card's first model (faster kernels, no executor cost).
+    #[arg(long = "cost-model", value_name = "MODEL", default_value = "v2", value_parser = ["v1", "v2"])]
+    pub cost_model: String,
+    /// L3 (HyperRAM) rate in bytes per cluster cycle, instead of the model's (v2 0.17, v1 0.87).
+    #[arg(long = "l3-rate", value_name = "B/CYCLE", value_parser = parse_rate)]
+    pub l3_rate: Option<f64>,
+}
+
+impl CostArgs {
+    /// The cost model these options choose.
+    pub fn model(&self) -> crate::target::CostModel {
+        let cm = crate::target::CostModel::named(&self.cost_model)
+            .unwrap_or(crate::target::COST_MODEL_V2);
+        match self.l3_rate {
+            Some(r) => cm.with_l3_rate(r),
+            None => cm,
+        }
+    }
+}
+
+fn parse_rate(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() && v <= 1000.0 => Ok(v),
+        _ => Err(format!(
+            "'{s}' is not a rate in bytes per cycle (a number above 0)"
+        )),
+    }
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// List the layers of a model: operator, shapes, parameters, MACs and activation sizes.
@@ -104,6 +138,8 @@ enum Command {
         #[arg(long, value_name = "BYTES", default_value_t = crate::target::Budgets::DEPLOYMENT.l1)]
         l1: usize,
         #[command(flatten)]
+        cost: CostArgs,
+        #[command(flatten)]
         model_args: ModelArgs,
     },
     /// Print the memory-budget report of a build.
@@ -161,6 +197,8 @@ enum Command {
         /// Plan layer by layer: no depthwise -> pointwise fusion (to measure what fusion gains).
         #[arg(long)]
         no_fusion: bool,
+        #[command(flatten)]
+        cost: CostArgs,
         /// Name of the generated network: file names and C prefix (default: the model file's
         /// name as a C identifier, e.g. nanoflownet).
         #[arg(long, value_name = "NAME")]
@@ -303,6 +341,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             l2,
             l3,
             no_fusion,
+            cost,
             name,
             model_args,
         } => compile::compile(&compile::CompileArgs {
@@ -317,6 +356,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             plain_rounding,
             budgets: crate::target::Budgets { l1, l2, l3 },
             no_fusion,
+            cost: cost.model(),
             name,
             model_args: &model_args,
         }),
@@ -346,8 +386,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             input_norm,
             output,
             l1,
+            cost,
             model_args,
-        } => compile::sweep(&model, &calib, l2, input_norm, &output, l1, &model_args),
+        } => compile::sweep(
+            &model,
+            &calib,
+            l2,
+            input_norm,
+            &output,
+            (l1, cost.model()),
+            &model_args,
+        ),
         Command::Report { build } => {
             let path = build.join("report.txt");
             let text = std::fs::read_to_string(&path).map_err(|e| crate::Error::io(&path, e))?;

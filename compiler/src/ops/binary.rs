@@ -177,7 +177,10 @@ pub fn geometry(q: &QGraph, layer: &QLayer, form: BinaryForm) -> Geometry {
         }
     };
     Geometry {
-        class: KernelClass::Elementwise,
+        class: match layer.op {
+            QOp::Mul { .. } => KernelClass::Mul,
+            _ => KernelClass::Add,
+        },
         input: dims(&x.shape),
         in_bytes,
         output: dims(&y.shape),

@@ -29,7 +29,7 @@ pub fn check(q: &QGraph, layer: &QLayer) -> Result<(), String> {
 pub fn geometry(q: &QGraph, layer: &QLayer) -> Geometry {
     let (x, y) = (&q.tensors[layer.inputs[0]], &q.tensors[layer.output]);
     Geometry {
-        class: KernelClass::Elementwise,
+        class: KernelClass::Copy,
         input: dims(&x.shape),
         in_bytes: x.qtype.bytes(),
         output: dims(&y.shape),

@@ -171,17 +171,17 @@ pub(crate) fn elements(shape: &[usize]) -> u64 {
 }
 
 /// The geometry of a kernel that maps each input channel to the same output channel (pooling,
-/// elementwise, resize), with `rows` input rows per output rows.
+/// elementwise, resize) of cost class `class`, with `rows` input rows per output rows.
 pub(crate) fn channelwise(
     q: &QGraph,
     layer: &QLayer,
-    rows: crate::plan::tile::RowMap,
+    (class, rows): (KernelClass, crate::plan::tile::RowMap),
     params_per_channel: usize,
     work: u64,
 ) -> Geometry {
     let (x, y) = (&q.tensors[layer.inputs[0]], &q.tensors[layer.output]);
     Geometry {
-        class: KernelClass::Elementwise,
+        class,
         input: dims(&x.shape),
         in_bytes: x.qtype.bytes(),
         output: dims(&y.shape),

@@ -10,6 +10,7 @@ use crate::ir::{Op, PoolKind};
 use crate::plan::tile::{Geometry, RowMap};
 use crate::quant::qgraph::{QGraph, QLayer, QOp};
 use crate::quant::quantize::NodeCtx;
+use crate::target::KernelClass;
 
 /// Which window pool.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -27,20 +28,26 @@ pub fn geometry(q: &QGraph, layer: &QLayer) -> Geometry {
         QOp::AvgPool { window, .. } | QOp::MaxPool { window } => channelwise(
             q,
             layer,
-            RowMap::Window {
-                extent: window.dilations[0] * (window.kernel[0] - 1) + 1,
-                stride: window.strides[0],
-            },
+            (
+                KernelClass::Pool,
+                RowMap::Window {
+                    extent: window.dilations[0] * (window.kernel[0] - 1) + 1,
+                    stride: window.strides[0],
+                },
+            ),
             0,
             elements(&x.shape).max(elements(&y.shape)),
         ),
         _ => channelwise(
             q,
             layer,
-            RowMap::Window {
-                extent: dims(&x.shape)[1],
-                stride: 1,
-            },
+            (
+                KernelClass::GlobalPool,
+                RowMap::Window {
+                    extent: dims(&x.shape)[1],
+                    stride: 1,
+                },
+            ),
             0,
             elements(&x.shape),
         ),

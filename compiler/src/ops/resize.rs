@@ -9,6 +9,7 @@ use crate::plan::tile::{Geometry, RowMap};
 use crate::quant::interp::resize_taps;
 use crate::quant::qgraph::{QGraph, QLayer, QOp};
 use crate::quant::quantize::NodeCtx;
+use crate::target::KernelClass;
 
 /// Whether the kernels can resize this layer: H and W only, of a 4-D tensor.
 pub fn check(q: &QGraph, layer: &QLayer) -> Result<(), String> {
@@ -30,7 +31,13 @@ pub fn geometry(q: &QGraph, layer: &QLayer) -> Geometry {
     };
     let work = elements(&q.tensors[layer.output].shape);
     let factor = scales[2].round().max(1.0) as usize;
-    channelwise(q, layer, RowMap::Upsample { factor }, 0, work)
+    channelwise(
+        q,
+        layer,
+        (KernelClass::Resize, RowMap::Upsample { factor }),
+        0,
+        work,
+    )
 }
 
 /// The kernel's constants: the taps of every output row and column.

@@ -11,6 +11,7 @@ use crate::plan::tile::{Geometry, RowMap};
 use crate::quant::qgraph::QType;
 use crate::quant::qgraph::{QGraph, QLayer, QOp};
 use crate::quant::quantize::NodeCtx;
+use crate::target::KernelClass;
 
 /// Which elementwise function of one code.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -26,7 +27,7 @@ pub enum UnaryForm {
 /// The tiler's view: row for row, nothing besides the input.
 pub fn geometry(q: &QGraph, layer: &QLayer) -> Geometry {
     let work = elements(&q.tensors[layer.inputs[0]].shape);
-    channelwise(q, layer, RowMap::Same, 0, work)
+    channelwise(q, layer, (KernelClass::Elementwise, RowMap::Same), 0, work)
 }
 
 /// The kernel's constants: the table, the clamp, or the factor.

@@ -64,9 +64,12 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     }
     let l3 = cm.l3_cycles(l3_bytes, l3_transfers);
     let tiles = n_r * (1 + n_c);
+    // the executor walks every kernel and transfer step on one core, between the kernels
+    let steps = tiles as u64 + transfers + l3_transfers;
     let compute = cm.compute_cycles(dw.class, dw.work)
         + cm.compute_cycles(pw.class, pw.work)
-        + tiles as f64 * cm.launch_cycles;
+        + tiles as f64 * cm.launch_cycles
+        + steps as f64 * cm.step_cycles;
     let (first, last) = super::tile::exposed(cm, homes, in_tile, dw_consts + pw_tile, 2, out_tile);
     TileCost {
         cycles: compute.max(dma).max(l3) + first + last,

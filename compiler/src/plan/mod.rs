@@ -179,6 +179,10 @@ pub struct Totals {
     /// the emitted schedule's steps one after another, nothing overlapped
     #[serde(default)]
     pub cycles_serial: f64,
+    /// the emitted schedule simulated at other L3 rates: (bytes per cycle, cycles), for
+    /// `target::L3_REPORT_RATES`
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cycles_sim_at_l3: Vec<(f64, f64)>,
     /// frames per second at the cluster clock (a cost-model estimate, not a measurement)
     pub fps_est: f64,
     /// cost model version
@@ -949,11 +953,7 @@ impl Planner<'_> {
                 layer: l.name.clone(),
                 needed,
             })?;
-            lp.macs = if g.class == KernelClass::Elementwise {
-                0
-            } else {
-                g.work
-            };
+            lp.macs = if g.class.counts_elements() { 0 } else { g.work };
             lp.tile = Some(c.tile);
             let sb = layout::plain(g, &c.tile).staging.bytes;
             need = sb;
@@ -1019,6 +1019,7 @@ impl Planner<'_> {
             cycles_est: cycles,
             cycles_sim: 0.0,
             cycles_serial: 0.0,
+            cycles_sim_at_l3: Vec::new(),
             fps_est: cm.fps(cycles),
             cost_model: cm.version.to_string(),
             io_bytes: io.iter().map(|b| b.bytes).sum(),

@@ -104,8 +104,10 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
             for m in [w.cluster, w.micro].into_iter().flatten() {
                 clock = clock.max(done[m]);
             }
+            // the executor decodes and issues the step on one core
+            clock += cm.step_cycles;
             let d = duration(cm, geos, &s.steps[n]);
-            serial += d;
+            serial += d + cm.step_cycles;
             let (resource, from) = match &s.steps[n] {
                 Step::Dma { engine, .. } => {
                     let e = usize::from(*engine == Engine::Micro);

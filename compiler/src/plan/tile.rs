@@ -280,7 +280,12 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
         l3_transfers += out_stores;
     }
     let l3 = cm.l3_cycles(l3_bytes, l3_transfers);
-    let compute = cm.compute_cycles(g.class, g.work) + tiles as f64 * cm.launch_cycles;
+    // the executor walks every kernel and transfer step on one core, between the kernels
+    let weight_loads = if w_tile > 0 { w_loads } else { 0 };
+    let steps = tiles as u64 + in_loads + weight_loads + out_stores + l3_transfers;
+    let compute = cm.compute_cycles(g.class, g.work)
+        + tiles as f64 * cm.launch_cycles
+        + steps as f64 * cm.step_cycles;
     let (first, last) = exposed(cm, homes, in_tile, w_tile, 1, out_tile);
     TileCost {
         cycles: compute.max(dma).max(l3) + first + last,

@@ -87,7 +87,7 @@ pub fn to_text(p: &Plan) -> String {
          caller buffers  {} B ({}), not in the L2 budget\n\
          MACs            {}\n\
          compute bound   {} cycles\n\
-         estimate        {} cycles = {:.2}x the compute bound, {:.2} frames/s at 230 MHz (cost model v1 estimate)\n\
+         estimate        {} cycles = {:.2}x the compute bound, {:.2} frames/s at 230 MHz ({} estimate)\n\
          simulated       {} cycles = {:.2}x the compute bound, {:.2} frames/s: the emitted schedule on the cores, the cluster DMA and the micro-DMA\n\
          serial          {} cycles = {:.2}x the compute bound: the same steps with nothing overlapped\n",
         grouped(t.l1_peak_bytes as u64),
@@ -106,11 +106,19 @@ pub fn to_text(p: &Plan) -> String {
         grouped(t.cycles_est.round() as u64),
         t.cycles_est / t.compute_bound_cycles.max(1.0),
         t.fps_est,
+        t.cost_model,
         grouped(t.cycles_sim.round() as u64),
         t.cycles_sim / t.compute_bound_cycles.max(1.0),
         p.target.cost.fps(t.cycles_sim),
         grouped(t.cycles_serial.round() as u64),
         t.cycles_serial / t.compute_bound_cycles.max(1.0),
     ));
+    for &(rate, cycles) in &t.cycles_sim_at_l3 {
+        s.push_str(&format!(
+            "at L3 {rate} B/cycle {} cycles simulated, {:.2} frames/s\n",
+            grouped(cycles.round() as u64),
+            p.target.cost.fps(cycles)
+        ));
+    }
     s
 }

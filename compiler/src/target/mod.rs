@@ -23,11 +23,26 @@ pub struct CostModel {
     pub macs_per_cycle_depthwise: f64,
     /// other k x k convolutions, MAC per cycle (PULP-NN-class kernels)
     pub macs_per_cycle_conv: f64,
-    /// elementwise, pooling, resize, requantization: elements per cycle, counting the larger of
-    /// all input and all output elements (8 cores, ~2 cycles per element)
+    /// tables, clamps, requantizing copies: elements per cycle, counting the larger of all input
+    /// and all output elements (v1: every elementwise, pooling and resize kernel)
     pub elements_per_cycle: f64,
+    /// windowed pooling (average and max): elements per cycle, counted as above
+    pub pool_elements_per_cycle: f64,
+    /// global average pool: input elements per cycle
+    pub global_pool_elements_per_cycle: f64,
+    /// Mul of two operands: elements per cycle
+    pub mul_elements_per_cycle: f64,
+    /// Add/Sub of two operands (two requantizations): elements per cycle
+    pub add_elements_per_cycle: f64,
+    /// resize: output elements per cycle
+    pub resize_elements_per_cycle: f64,
+    /// channel gathers (code copies): elements per cycle
+    pub copy_elements_per_cycle: f64,
     /// cluster fork + barrier per tile, cycles
     pub launch_cycles: f64,
+    /// the executor walking one schedule step (decoding it, issuing its transfer or fork, its
+    /// waits) on one core while the others idle, cycles
+    pub step_cycles: f64,
     /// cluster DMA L2 <-> L1, bytes per cycle (DORY's GAP8 description)
     pub dma_bytes_per_cycle: f64,
     /// cluster DMA set-up per transfer, cycles (DORY's GAP8 description)
@@ -48,12 +63,89 @@ pub const COST_MODEL_V1: CostModel = CostModel {
     macs_per_cycle_depthwise: 2.5,
     macs_per_cycle_conv: 6.0,
     elements_per_cycle: 4.0,
+    pool_elements_per_cycle: 4.0,
+    global_pool_elements_per_cycle: 4.0,
+    mul_elements_per_cycle: 4.0,
+    add_elements_per_cycle: 4.0,
+    resize_elements_per_cycle: 4.0,
+    copy_elements_per_cycle: 4.0,
     launch_cycles: 200.0,
+    step_cycles: 0.0,
     dma_bytes_per_cycle: 8.0,
     dma_setup_cycles: 50.0,
     l3_bytes_per_cycle: 0.87,
     l3_setup_cycles: 300.0,
 };
+
+/// GAP8 cost model v2: the rates of nfc's own kernels (their GAP8 form) and runtime measured on a
+/// cycle-level simulator of the GAP8 cluster (8 RI5CY cores, L1 TCDM, mchan), as issue 17
+/// reports them for the generated NanoFlowNet; where a range was measured, its middle. What was
+/// not measured says so and keeps a stated assumption.
+pub const COST_MODEL_V2: CostModel = CostModel {
+    version: Cow::Borrowed("gap8-cost-model-v2"),
+    cluster_hz: 230e6,
+    fc_hz: 250e6,
+    cores: 8,
+    // measured: 1x1 conv, 2.5 MAC/cycle (CHW tiles, 4 channels gathered per 4-way dot product)
+    macs_per_cycle_pointwise: 2.5,
+    // measured: 3x3 depthwise, 0.8-0.96 MAC/cycle
+    macs_per_cycle_depthwise: 0.88,
+    // not measured: the dense k x k path is the portable loop; assumed no faster than the 1x1
+    macs_per_cycle_conv: 2.5,
+    // not measured: tables and clamps are one load, one lookup and one store per element;
+    // assumed the measured Add rate
+    elements_per_cycle: 0.2,
+    // measured: average pool 3x3, 0.12-0.16 output elements/cycle (max pool assumed the same)
+    pool_elements_per_cycle: 0.14,
+    // measured: global average pool, 0.85 input elements/cycle
+    global_pool_elements_per_cycle: 0.85,
+    // measured: Mul (the channel gate), 0.28 elements/cycle
+    mul_elements_per_cycle: 0.28,
+    // measured: Add, 0.20 output elements/cycle; the model counts both operands of a
+    // same-shape Add (twice the output elements), so per counted element it is 0.40
+    add_elements_per_cycle: 0.4,
+    // measured: bilinear x2 resize, 0.09-0.12 elements/cycle
+    resize_elements_per_cycle: 0.105,
+    // not measured: a gather copies one code per element with no arithmetic; assumed the Mul rate
+    copy_elements_per_cycle: 0.28,
+    // measured: fork of one empty kernel on 8 cores, 67-71 cycles
+    launch_cycles: 70.0,
+    // measured: walking one schedule step on core 0, about 300 cycles
+    step_cycles: 300.0,
+    // measured: cluster DMA, large 2-D transfers, about 7.6 B/cycle; set-up not measured (v1's)
+    dma_bytes_per_cycle: 7.6,
+    dma_setup_cycles: 50.0,
+    // measured elsewhere: HyperRAM with blocking 2 KB pi_ram_copy, about 38 MB/s (0.17 B/cycle
+    // at 230 MHz) and 5 us per transfer (1,150 cycles); `--l3-rate` sets another rate
+    l3_bytes_per_cycle: 0.17,
+    l3_setup_cycles: 1150.0,
+};
+
+/// The L3 rates the report gives frames/s at: the measured blocking HyperRAM copies (0.17
+/// B/cycle) and cost model v1's derated HyperBus figure (0.87 B/cycle).
+pub const L3_REPORT_RATES: [f64; 2] = [0.17, 0.87];
+
+impl CostModel {
+    /// The cost model named `name` (`v1` or `v2`).
+    pub fn named(name: &str) -> Option<CostModel> {
+        match name {
+            "v1" => Some(COST_MODEL_V1),
+            "v2" => Some(COST_MODEL_V2),
+            _ => None,
+        }
+    }
+
+    /// The same model with the micro-DMA moving `bytes_per_cycle` between L3 and L2 (the
+    /// version string says so).
+    pub fn with_l3_rate(&self, bytes_per_cycle: f64) -> CostModel {
+        let mut cm = self.clone();
+        if bytes_per_cycle != self.l3_bytes_per_cycle {
+            cm.l3_bytes_per_cycle = bytes_per_cycle;
+            cm.version = Cow::Owned(format!("{}, L3 {bytes_per_cycle} B/cycle", self.version));
+        }
+        cm
+    }
+}
 
 /// Transfers the GAP8 runtime keeps in flight per DMA engine (`NFC_DMA_QUEUE` in
 /// `runtime-c/nfc_runtime.h`): issuing one more first waits for the engine's oldest. A property
@@ -102,11 +194,26 @@ pub struct Target {
 impl Target {
     /// GAP8 with the given budgets and cost model v1.
     pub fn gap8(budgets: Budgets) -> Target {
+        Target::gap8_with(budgets, COST_MODEL_V1)
+    }
+
+    /// GAP8 with the given budgets and cost model.
+    pub fn gap8_with(budgets: Budgets, cost: CostModel) -> Target {
         Target {
             name: Cow::Borrowed("gap8"),
             budgets,
-            cost: COST_MODEL_V1,
+            cost,
         }
+    }
+}
+
+impl KernelClass {
+    /// Whether the class counts elements (not MACs) as its work.
+    pub fn counts_elements(self) -> bool {
+        !matches!(
+            self,
+            KernelClass::Pointwise | KernelClass::Depthwise | KernelClass::Conv | KernelClass::Free
+        )
     }
 }
 
@@ -119,8 +226,20 @@ pub enum KernelClass {
     Depthwise,
     /// any other convolution
     Conv,
-    /// elementwise, pooling, resize, requantization
+    /// tables, clamps, requantizing copies
     Elementwise,
+    /// average and max pooling over a window
+    Pool,
+    /// global average pool
+    GlobalPool,
+    /// Mul of two operands
+    Mul,
+    /// Add or Sub of two operands
+    Add,
+    /// resize
+    Resize,
+    /// channel gather (a copy)
+    Copy,
     /// no kernel: concat (aliasing) and reshape
     Free,
 }
@@ -134,6 +253,12 @@ impl CostModel {
             KernelClass::Depthwise => self.macs_per_cycle_depthwise,
             KernelClass::Conv => self.macs_per_cycle_conv,
             KernelClass::Elementwise => self.elements_per_cycle,
+            KernelClass::Pool => self.pool_elements_per_cycle,
+            KernelClass::GlobalPool => self.global_pool_elements_per_cycle,
+            KernelClass::Mul => self.mul_elements_per_cycle,
+            KernelClass::Add => self.add_elements_per_cycle,
+            KernelClass::Resize => self.resize_elements_per_cycle,
+            KernelClass::Copy => self.copy_elements_per_cycle,
             KernelClass::Free => return 0.0,
         };
         work as f64 / rate

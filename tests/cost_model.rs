@@ -1,0 +1,89 @@
+//! Cost model v2 against v1 on the shared NanoFlowNet: v2's compute bound is the kernel time the
+//! cycle-level GAP8 cluster simulator measured for this network (19.6 M cycles, issue 17), the
+//! schedule it plans verifies like any other, the per-step executor cost shows in the simulated
+//! time, and the report gives frames/s at both L3 rates. Prints how the tiles change.
+
+mod common;
+
+use nfc::target::{Budgets, COST_MODEL_V1, COST_MODEL_V2, CostModel, Target};
+
+fn build(q: &nfc::quant::QGraph, l2: usize, cm: &CostModel) -> nfc::pipeline::Backend {
+    let target = Target::gap8_with(
+        Budgets {
+            l2,
+            ..Budgets::DEPLOYMENT
+        },
+        cm.clone(),
+    );
+    nfc::pipeline::plan_and_emit(q, &target, Default::default(), "nanoflownet").unwrap()
+}
+
+#[test]
+fn v2_replans_nanoflownet_at_the_measured_kernel_rates() {
+    let Some(q) = common::nanoflownet_q() else {
+        return;
+    };
+    for l2 in [30_000, 256_000] {
+        let (v1, v2) = (build(&q, l2, &COST_MODEL_V1), build(&q, l2, &COST_MODEL_V2));
+        let (t1, t2) = (&v1.plan.totals, &v2.plan.totals);
+        eprintln!(
+            "L2 {l2}: v1 compute bound {:.0}, estimate {:.0}, simulated {:.0}; v2 compute bound {:.0}, estimate {:.0}, simulated {:.0} ({:.2} frames/s), at L3 {:?}",
+            t1.compute_bound_cycles,
+            t1.cycles_est,
+            t1.cycles_sim,
+            t2.compute_bound_cycles,
+            t2.cycles_est,
+            t2.cycles_sim,
+            t2.fps_est,
+            t2.cycles_sim_at_l3
+        );
+        // the kernels' measured total on the cluster simulator: 19.6 M cycles
+        assert!(
+            (t2.compute_bound_cycles - 19.6e6).abs() < 0.15 * 19.6e6,
+            "v2 compute bound {:.0} is not the measured 19.6 M",
+            t2.compute_bound_cycles
+        );
+        assert!((t1.compute_bound_cycles - 5_743_512.0).abs() < 1.0);
+        // every step costs the executor 300 cycles: the simulation can beat the estimate only
+        // by overlap it finds, never by dropping that cost
+        let steps = v2.schedule.steps.len() as f64;
+        assert!(
+            t2.cycles_sim >= t2.compute_bound_cycles + 300.0 * steps * 0.99,
+            "simulated {:.0} < compute bound {:.0} + 300 x {steps} steps",
+            t2.cycles_sim,
+            t2.compute_bound_cycles
+        );
+        // the report's frames/s at both L3 rates: the slower HyperRAM costs frames
+        let at: Vec<(f64, f64)> = t2.cycles_sim_at_l3.clone();
+        assert_eq!(at.iter().map(|a| a.0).collect::<Vec<_>>(), [0.17, 0.87]);
+        assert!(at[0].1 >= at[1].1, "{at:?}");
+        assert_eq!(at[0].1, t2.cycles_sim, "v2's own L3 rate is 0.17");
+        let text = nfc::report::plan::to_text(&v2.plan);
+        assert!(
+            text.contains("at L3 0.17 B/cycle") && text.contains("at L3 0.87 B/cycle"),
+            "{text}"
+        );
+        // how the tiles change
+        let mut changed = Vec::new();
+        for (a, b) in v1.plan.layers.iter().zip(&v2.plan.layers) {
+            if a.tile != b.tile || a.fused_with != b.fused_with {
+                changed.push(format!(
+                    "{}: {:?} -> {:?}",
+                    a.name,
+                    a.tile.map(|t| (t.rows, t.channels, t.in_channels)),
+                    b.tile.map(|t| (t.rows, t.channels, t.in_channels))
+                ));
+            }
+        }
+        eprintln!(
+            "L2 {l2}: {} of {} layers change their tile under v2 (rows, channels, input channels); fused pairs {} under v1, {} under v2; steps {} under v1, {} under v2:\n  {}",
+            changed.len(),
+            v1.plan.layers.len(),
+            t1.fused_pairs,
+            t2.fused_pairs,
+            v1.schedule.steps.len(),
+            v2.schedule.steps.len(),
+            changed.join("\n  ")
+        );
+    }
+}
