@@ -1,4 +1,5 @@
 //! Quantization benchmark on the shared NanoFlowNet: calibration time over the 16 shared pairs
+//! (on one thread and on every core, the ratio measured in the same run)
 //! (statistics + Gram matrices for data-aware rounding + quantization), and integer-interpreter
 //! inference time against the float interpreter's, in the same run.
 //!
@@ -19,12 +20,30 @@ fn main() {
     };
     let g = nfc::load_model(&model, &Default::default()).expect("load");
     let samples = calibrate::load_samples(&shared.join("data/pairs"), &g, norm).expect("samples");
-    let t = Instant::now();
-    let stats = calibrate::collect(&g, &samples).expect("stats");
-    let t_stats = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    let convs = calibrate::conv_input_stats(&g, &samples).expect("gram");
-    let t_gram = t.elapsed().as_secs_f64();
+    // the same statistics on one thread and on every core, timed in the same run
+    let calibrate_on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| {
+            let t = Instant::now();
+            let stats = calibrate::collect(&g, &samples).expect("stats");
+            let t_stats = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let convs = calibrate::conv_input_stats(&g, &samples).expect("gram");
+            (stats, convs, t_stats, t.elapsed().as_secs_f64())
+        })
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let (_, _, one_stats, one_gram) = calibrate_on(1);
+    let (stats, convs, t_stats, t_gram) = calibrate_on(cores);
+    println!(
+        "calibration statistics + Gram matrices: {:.2} s on 1 thread, {:.2} s on {cores} ({:.2}x)",
+        one_stats + one_gram,
+        t_stats + t_gram,
+        (one_stats + one_gram) / (t_stats + t_gram)
+    );
     let opts = quant::QuantOptions {
         method: quant::Method::Percentile(99.99),
         input_norm: Some(norm),

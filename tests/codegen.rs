@@ -1206,6 +1206,19 @@ fn gap8_sources_compile_for_rv32() {
     let (w, inputs) = small_block();
     let dir = write_case("gap8", &w, &inputs);
     let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    // the application mounts the read-only filesystem on the opened HyperFlash, as every GAP SDK
+    // example does (a null flash device would fail the mount on the board), and the Makefile
+    // puts the weight image in it
+    let main = std::fs::read_to_string(build.join("gap8_main.c")).unwrap();
+    assert!(
+        main.contains("pi_flash_open(&flash)") && main.contains("fs_conf.fs.flash = &flash;"),
+        "{main}"
+    );
+    let mk = std::fs::read_to_string(build.join("gap8.mk")).unwrap();
+    assert!(
+        mk.contains("READFS_FILES = model_L3_Flash_Const.dat"),
+        "{mk}"
+    );
     let stub = common::root().join("tests/gap8_stub");
     let sources = [
         "model.c",

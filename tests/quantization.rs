@@ -325,3 +325,56 @@ fn a_tensor_that_is_constant_zero_warns_and_falls_back() {
             .all(|t| t.scale > 0.0 && t.scale.is_finite())
     );
 }
+
+/// Calibration runs its samples in parallel and gives bit-identical statistics (ranges,
+/// histograms, the Gram matrices data-aware rounding uses) for any number of threads.
+#[test]
+fn calibration_is_the_same_on_any_number_of_threads() {
+    let g = nfc::load_model(
+        &common::root().join("examples/nanoflownet-s.onnx"),
+        &Default::default(),
+    )
+    .unwrap();
+    let frame = |k: usize| {
+        let n = 112 * 160;
+        nfc::ir::Tensor::f32(
+            vec![1, 1, 112, 160],
+            (0..n)
+                .map(|i| (((i * (7 + k) + k * 31) % 251) as f32 - 125.0) / 128.0)
+                .collect(),
+        )
+    };
+    let samples: Vec<calibrate::Sample> = (0..11)
+        .map(|k| calibrate::Sample {
+            dir: format!("s{k}").into(),
+            inputs: vec![frame(2 * k), frame(2 * k + 1)],
+        })
+        .collect();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let stats = calibrate::collect(&g, &samples).unwrap();
+            let convs = calibrate::conv_input_stats(&g, &samples).unwrap();
+            let ranges: Vec<Option<(u32, u32, Vec<u64>)>> = stats
+                .into_iter()
+                .map(|s| s.map(|s| (s.min.to_bits(), s.max.to_bits(), s.hist)))
+                .collect();
+            let grams: Vec<(usize, Vec<u64>, u64)> = convs
+                .into_iter()
+                .map(|(i, c)| {
+                    let bits = c.gram.iter().chain(&c.mean).flatten().map(|v| v.to_bits());
+                    (i, bits.collect(), c.count)
+                })
+                .collect();
+            (ranges, grams)
+        })
+    };
+    let one = run(1);
+    assert!(one.0.iter().flatten().count() > 50 && one.1.len() > 20);
+    for threads in [2, 3] {
+        assert!(run(threads) == one, "{threads} threads differ from one");
+    }
+}

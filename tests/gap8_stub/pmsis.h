@@ -19,7 +19,8 @@ struct pi_cluster_conf { int id; };
 struct pi_cluster_task { void (*entry)(void *); void *arg; };
 typedef struct { int fd; } pi_fs_file_t;
 struct pi_hyperram_conf { int id; };
-struct pi_readfs_conf { struct { void *flash; } fs; };
+struct pi_readfs_conf { struct { struct pi_device *flash; } fs; };
+struct pi_hyperflash_conf { int id; };
 #define PI_PERF_CYCLES 0
 
 void pi_cl_dma_cmd(uint32_t ext, uint32_t loc, uint32_t size, pi_cl_dma_dir_e dir, pi_cl_dma_cmd_t *cmd);
@@ -43,6 +44,8 @@ void pi_ram_write(struct pi_device *device, uint32_t pi_ram_addr, void *addr, ui
 int pi_ram_open(struct pi_device *device);
 void pi_hyperram_conf_init(struct pi_hyperram_conf *conf);
 void pi_readfs_conf_init(struct pi_readfs_conf *conf);
+void pi_hyperflash_conf_init(struct pi_hyperflash_conf *conf);
+int32_t pi_flash_open(struct pi_device *device);
 int32_t pi_fs_mount(struct pi_device *device);
 pi_fs_file_t *pi_fs_open(struct pi_device *device, const char *file, int flags);
 int32_t pi_fs_read(pi_fs_file_t *file, void *buffer, uint32_t size);

@@ -21,6 +21,10 @@ use crate::io::InputNorm;
 #[derive(Parser, Debug)]
 #[command(name = "nfc", version, about, long_about = None)]
 pub struct Cli {
+    /// Threads for the work that runs per sample (calibration statistics); default: every core.
+    /// The results are the same for any number.
+    #[arg(long, global = true, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    jobs: Option<u16>,
     #[command(subcommand)]
     command: Command,
 }
@@ -293,6 +297,12 @@ pub fn main() -> ExitCode {
 }
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    if let Some(n) = cli.jobs {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n.into())
+            .build_global()
+            .map_err(|e| anyhow::anyhow!("--jobs {n}: {e}"))?;
+    }
     match cli.command {
         Command::Inspect {
             model,

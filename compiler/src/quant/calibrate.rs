@@ -3,6 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
+
 use crate::error::{Error, Result};
 use crate::io::{self, InputNorm};
 use crate::ir::{Graph, Tensor};
@@ -182,8 +184,48 @@ pub fn load_samples(dir: &Path, g: &Graph, norm: InputNorm) -> Result<Vec<Sample
 /// value id; None for values no sample computed, such as constants).
 pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
     let n = g.values.len();
-    let mut minmax: Vec<Option<(f32, f32)>> = vec![None; n];
-    let mut record_minmax = |id: crate::ir::ValueId, t: &Tensor| {
+    // pass 1: ranges, one sample per task; min and max merge exactly in any order
+    let minmax = samples
+        .par_iter()
+        .map(|s| sample_minmax(g, s))
+        .try_reduce(|| vec![None; n], |a, b| Ok(merge_minmax(a, b)))?;
+    let bounds: Vec<Option<(f32, f32)>> = minmax;
+    // pass 2: histograms over those ranges; integer counts add exactly in any order
+    let hists = samples
+        .par_iter()
+        .map(|s| sample_hist(g, s, &bounds))
+        .try_reduce(
+            || vec![Vec::new(); n],
+            |mut a, b| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    if x.is_empty() {
+                        *x = y;
+                    } else {
+                        for (u, v) in x.iter_mut().zip(y) {
+                            *u += v;
+                        }
+                    }
+                }
+                Ok(a)
+            },
+        )?;
+    Ok(bounds
+        .into_iter()
+        .zip(hists)
+        .map(|(m, h)| {
+            m.map(|(min, max)| Stats {
+                min,
+                max,
+                hist: if h.is_empty() { vec![0; BINS] } else { h },
+            })
+        })
+        .collect())
+}
+
+/// Every value's (min, max) over one sample (graph inputs included).
+fn sample_minmax(g: &Graph, s: &Sample) -> Result<Vec<Option<(f32, f32)>>> {
+    let mut minmax: Vec<Option<(f32, f32)>> = vec![None; g.values.len()];
+    let mut record = |id: crate::ir::ValueId, t: &Tensor| {
         let v = t.to_f32_vec();
         let (lo, hi) = v
             .iter()
@@ -193,41 +235,49 @@ pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
         let e = minmax[id.0].get_or_insert((lo, hi));
         *e = (e.0.min(lo), e.1.max(hi));
     };
-    for s in samples {
-        for (&id, t) in g.inputs.iter().zip(&s.inputs) {
-            record_minmax(id, t);
-        }
-        crate::interp::run_observed(g, &s.inputs, &mut record_minmax)?;
+    for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+        record(id, t);
     }
-    let mut stats: Vec<Option<Stats>> = minmax
-        .iter()
-        .map(|m| {
-            m.map(|(min, max)| Stats {
-                min,
-                max,
-                hist: vec![0; BINS],
-            })
+    crate::interp::run_observed(g, &s.inputs, &mut record)?;
+    Ok(minmax)
+}
+
+fn merge_minmax(a: Vec<Option<(f32, f32)>>, b: Vec<Option<(f32, f32)>>) -> Vec<Option<(f32, f32)>> {
+    a.into_iter()
+        .zip(b)
+        .map(|(x, y)| match (x, y) {
+            (Some(x), Some(y)) => Some((x.0.min(y.0), x.1.max(y.1))),
+            (x, y) => x.or(y),
         })
-        .collect();
-    let mut record_hist = |id: crate::ir::ValueId, t: &Tensor| {
-        if let Some(st) = stats[id.0].as_mut() {
-            let top = st.abs_max();
-            if top > 0.0 {
-                let k = BINS as f32 / top;
-                for x in t.to_f32_vec() {
-                    let b = ((x.abs() * k) as usize).min(BINS - 1);
-                    st.hist[b] += 1;
-                }
+        .collect()
+}
+
+/// Every value's histogram of |x| over one sample, on the ranges of all samples (empty for a
+/// value with no range).
+fn sample_hist(g: &Graph, s: &Sample, bounds: &[Option<(f32, f32)>]) -> Result<Vec<Vec<u64>>> {
+    let mut hist: Vec<Vec<u64>> = vec![Vec::new(); g.values.len()];
+    let mut record = |id: crate::ir::ValueId, t: &Tensor| {
+        let Some((min, max)) = bounds[id.0] else {
+            return;
+        };
+        let h = &mut hist[id.0];
+        if h.is_empty() {
+            *h = vec![0; BINS];
+        }
+        let top = min.abs().max(max.abs());
+        if top > 0.0 {
+            let k = BINS as f32 / top;
+            for x in t.to_f32_vec() {
+                let b = ((x.abs() * k) as usize).min(BINS - 1);
+                h[b] += 1;
             }
         }
     };
-    for s in samples {
-        for (&id, t) in g.inputs.iter().zip(&s.inputs) {
-            record_hist(id, t);
-        }
-        crate::interp::run_observed(g, &s.inputs, &mut record_hist)?;
+    for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+        record(id, t);
     }
-    Ok(stats)
+    crate::interp::run_observed(g, &s.inputs, &mut record)?;
+    Ok(hist)
 }
 
 /// Second-order statistics of the input patches of one convolution, per group: the Gram matrix
@@ -304,6 +354,27 @@ fn accumulate_patches(
     st.count += positions.div_ceil(step) as u64;
 }
 
+/// Samples whose patch sums are held at once by [`conv_input_stats`] (a fixed number, so the
+/// order the sums are added in, and the result, do not depend on the thread count).
+const SAMPLES_PER_ROUND: usize = 8;
+
+impl ConvInputStats {
+    /// Adds another set of sums of the same convolution.
+    fn add(&mut self, other: &ConvInputStats) {
+        for (a, b) in self.gram.iter_mut().zip(&other.gram) {
+            for (x, y) in a.iter_mut().zip(b) {
+                *x += y;
+            }
+        }
+        for (a, b) in self.mean.iter_mut().zip(&other.mean) {
+            for (x, y) in a.iter_mut().zip(b) {
+                *x += y;
+            }
+        }
+        self.count += other.count;
+    }
+}
+
 /// Gram matrices of the inputs of every Conv (by node index), over the samples.
 pub fn conv_input_stats(
     g: &Graph,
@@ -330,20 +401,37 @@ pub fn conv_input_stats(
             readers.entry(x.0).or_default().push(i);
         }
     }
-    for s in samples {
-        let mut see = |id: crate::ir::ValueId, t: &Tensor| {
-            for &ni in readers.get(&id.0).into_iter().flatten() {
-                let node = &g.nodes[ni];
-                let out = &g.value(node.outputs[0]).shape;
+    // one sample per task, its sums added to the total in sample order: f64 sums are not
+    // associative, and a fixed order gives the same matrices for any number of threads
+    let empty = stats.clone();
+    for chunk in samples.chunks(SAMPLES_PER_ROUND) {
+        let partials: Vec<_> = chunk
+            .par_iter()
+            .map(|s| -> Result<_> {
+                let mut part = empty.clone();
+                let mut see = |id: crate::ir::ValueId, t: &Tensor| {
+                    for &ni in readers.get(&id.0).into_iter().flatten() {
+                        let node = &g.nodes[ni];
+                        let out = &g.value(node.outputs[0]).shape;
+                        if let Some(st) = part.get_mut(&ni) {
+                            accumulate_patches(st, t, node, [out[2], out[3]]);
+                        }
+                    }
+                };
+                for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+                    see(id, t);
+                }
+                crate::interp::run_observed(g, &s.inputs, &mut see)?;
+                Ok(part)
+            })
+            .collect::<Result<_>>()?;
+        for part in partials {
+            for (ni, p) in part {
                 if let Some(st) = stats.get_mut(&ni) {
-                    accumulate_patches(st, t, node, [out[2], out[3]]);
+                    st.add(&p);
                 }
             }
-        };
-        for (&id, t) in g.inputs.iter().zip(&s.inputs) {
-            see(id, t);
         }
-        crate::interp::run_observed(g, &s.inputs, &mut see)?;
     }
     for st in stats.values_mut() {
         let n = st.count.max(1) as f64;

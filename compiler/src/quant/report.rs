@@ -4,6 +4,7 @@
 
 use std::collections::HashMap;
 
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::calibrate::Sample;
@@ -55,6 +56,15 @@ impl ErrorAcc {
         }
     }
 
+    /// Adds the sums of `other` (in a fixed order, the totals do not depend on how the samples
+    /// were split between threads).
+    pub fn merge(&mut self, other: &ErrorAcc) {
+        self.signal += other.signal;
+        self.noise += other.noise;
+        self.dot += other.dot;
+        self.qq += other.qq;
+    }
+
     /// Signal (reference power) over noise (error power) in dB; infinite when exact.
     pub fn sqnr(&self) -> f64 {
         if self.noise == 0.0 {
@@ -79,57 +89,20 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
         .enumerate()
         .map(|(i, v)| (v.name.as_str(), i))
         .collect();
+    // one sample per task; the per-sample sums are added in sample order
+    let partials = samples
+        .par_iter()
+        .map(|s| sample_errors(g, q, &by_name, s))
+        .collect::<Result<Vec<_>>>()?;
     let mut acc = vec![ErrorAcc::default(); q.tensors.len()];
     let mut isolated = vec![ErrorAcc::default(); q.tensors.len()];
-    for s in samples {
-        let mut float: HashMap<usize, Vec<f32>> = HashMap::new();
-        for (&id, t) in g.inputs.iter().zip(&s.inputs) {
-            float.insert(id.0, t.to_f32_vec());
+    for (a, i) in &partials {
+        for (x, y) in acc.iter_mut().zip(a) {
+            x.merge(y);
         }
-        crate::interp::run_observed(g, &s.inputs, |id, t| {
-            float.insert(id.0, t.to_f32_vec());
-        })?;
-        let float_of = |tid: usize| {
-            by_name
-                .get(q.tensors[tid].name.as_str())
-                .and_then(|v| float.get(v))
-        };
-        for l in &q.layers {
-            let ins: Option<Vec<Vec<i32>>> = l
-                .inputs
-                .iter()
-                .map(|&i| {
-                    let t = &q.tensors[i];
-                    t.data.clone().or_else(|| {
-                        float_of(i).map(|f| {
-                            super::quantize::quantize_values(
-                                &crate::ir::Tensor::f32(t.shape.clone(), f.clone()),
-                                t.scale,
-                                t.qtype,
-                            )
-                        })
-                    })
-                })
-                .collect();
-            if let (Some(ins), Some(f)) = (ins, float_of(l.output)) {
-                let y = interp::eval_layer(q, l, &ins)?;
-                isolated[l.output].add(f, &interp::dequantize(q, l.output, &y).to_f32_vec());
-            }
+        for (x, y) in isolated.iter_mut().zip(i) {
+            x.merge(y);
         }
-        let codes = s
-            .inputs
-            .iter()
-            .enumerate()
-            .map(|(k, t)| interp::quantize_input(q, k, t))
-            .collect::<Result<Vec<_>>>()?;
-        interp::run_codes(q, codes, |tid, c| {
-            if let Some(f) = by_name
-                .get(q.tensors[tid].name.as_str())
-                .and_then(|v| float.get(v))
-            {
-                acc[tid].add(f, &interp::dequantize(q, tid, c).to_f32_vec());
-            }
-        })?;
     }
     Ok(q.layers
         .iter()
@@ -150,16 +123,84 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
         .collect())
 }
 
+/// One sample's error sums per tensor: the network up to each tensor, and each layer alone.
+fn sample_errors(
+    g: &Graph,
+    q: &QGraph,
+    by_name: &HashMap<&str, usize>,
+    s: &Sample,
+) -> Result<(Vec<ErrorAcc>, Vec<ErrorAcc>)> {
+    let mut acc = vec![ErrorAcc::default(); q.tensors.len()];
+    let mut isolated = vec![ErrorAcc::default(); q.tensors.len()];
+    let mut float: HashMap<usize, Vec<f32>> = HashMap::new();
+    for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+        float.insert(id.0, t.to_f32_vec());
+    }
+    crate::interp::run_observed(g, &s.inputs, |id, t| {
+        float.insert(id.0, t.to_f32_vec());
+    })?;
+    let float_of = |tid: usize| {
+        by_name
+            .get(q.tensors[tid].name.as_str())
+            .and_then(|v| float.get(v))
+    };
+    for l in &q.layers {
+        let ins: Option<Vec<Vec<i32>>> = l
+            .inputs
+            .iter()
+            .map(|&i| {
+                let t = &q.tensors[i];
+                t.data.clone().or_else(|| {
+                    float_of(i).map(|f| {
+                        super::quantize::quantize_values(
+                            &crate::ir::Tensor::f32(t.shape.clone(), f.clone()),
+                            t.scale,
+                            t.qtype,
+                        )
+                    })
+                })
+            })
+            .collect();
+        if let (Some(ins), Some(f)) = (ins, float_of(l.output)) {
+            let y = interp::eval_layer(q, l, &ins)?;
+            isolated[l.output].add(f, &interp::dequantize(q, l.output, &y).to_f32_vec());
+        }
+    }
+    let codes = s
+        .inputs
+        .iter()
+        .enumerate()
+        .map(|(k, t)| interp::quantize_input(q, k, t))
+        .collect::<Result<Vec<_>>>()?;
+    interp::run_codes(q, codes, |tid, c| {
+        if let Some(f) = by_name
+            .get(q.tensors[tid].name.as_str())
+            .and_then(|v| float.get(v))
+        {
+            acc[tid].add(f, &interp::dequantize(q, tid, c).to_f32_vec());
+        }
+    })?;
+    Ok((acc, isolated))
+}
+
 /// SQNR (dB) of the graph's first output over `samples`.
 pub fn output_sqnr(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<f64> {
+    let partials = samples
+        .par_iter()
+        .map(|s| -> Result<ErrorAcc> {
+            let f = crate::interp::run(g, &s.inputs)?;
+            let c = interp::run(q, &s.inputs)?;
+            let mut acc = ErrorAcc::default();
+            acc.add(
+                &f[0].to_f32_vec(),
+                &interp::dequantize(q, q.outputs[0], &c[0]).to_f32_vec(),
+            );
+            Ok(acc)
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut acc = ErrorAcc::default();
-    for s in samples {
-        let f = crate::interp::run(g, &s.inputs)?;
-        let c = interp::run(q, &s.inputs)?;
-        acc.add(
-            &f[0].to_f32_vec(),
-            &interp::dequantize(q, q.outputs[0], &c[0]).to_f32_vec(),
-        );
+    for p in &partials {
+        acc.merge(p);
     }
     Ok(acc.sqnr())
 }
