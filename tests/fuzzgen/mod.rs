@@ -1,6 +1,7 @@
 //! A generator of small random CNNs for differential testing of the back end, in the manner of
 //! `cranelift-fuzzgen`: every operator family (pointwise, depthwise and dense convolutions with
-//! random strides, dilations and paddings; transposed ones with random crops and output padding; average, max and global pools; tables and clamps;
+//! random strides, dilations and paddings; transposed ones with random crops and output padding;
+//! channel splits, slices and shuffles; average, max and global pools; tables and clamps;
 //! Mul/Add/Sub with every broadcast form in either operand order; x2 resizes; channel concats),
 //! random shapes, random int16 tensors and random L1/L2 budgets that force splits, remainder
 //! tiles and L3 spills. Each case is run through the whole `nfc compile` and
@@ -108,9 +109,9 @@ struct Builder {
     n: usize,
     /// outputs of convolutions (candidates for --int16)
     conv_outputs: Vec<String>,
-    /// whether transposed convolutions are among the layers drawn (off, the cases are the ones
-    /// seeds gave before they were added)
-    transposed: bool,
+    /// which later families are drawn: 0 none (the cases seeds gave before they were added),
+    /// 1 transposed convolutions, 2 also channel gathers (split, slice, shuffle)
+    families: usize,
 }
 
 fn ints(v: &[usize]) -> Attr {
@@ -408,6 +409,92 @@ impl Builder {
         Some(self.push(out, [c, 2 * h, 2 * w], format!("Resize({mode})")))
     }
 
+    /// A channel move the passes make a gather of: one part of a Split along the channels
+    /// (random sizes), a strided channel Slice, or ShuffleNet's Reshape-Transpose-Reshape.
+    fn channel_gather(&mut self, x: &Value) -> Option<Value> {
+        let [c, h, w] = x.chw;
+        if c < 2 {
+            return None;
+        }
+        let name = self.fresh("gather");
+        let out = format!("{name}_y");
+        let dims = |v: &[usize]| v.iter().map(|&d| d as i64).collect::<Vec<_>>();
+        let (m, op) = match self.rng.range(0, 2) {
+            0 => {
+                let first = self.rng.range(1, c - 1);
+                let sizes = format!("{name}_sizes");
+                self.w.init_i64(&sizes, &[2], &dims(&[first, c - first]));
+                let keep = self.rng.range(0, 1);
+                let outs = [format!("{name}_a"), format!("{name}_b")];
+                self.w.node(
+                    "Split",
+                    &name,
+                    &[&x.name, &sizes],
+                    &[&outs[0], &outs[1]],
+                    &[("axis", Attr::Int(1))],
+                );
+                self.w.node(
+                    "Identity",
+                    &format!("{name}_id"),
+                    &[&outs[keep]],
+                    &[&out],
+                    &[],
+                );
+                let m = if keep == 0 { first } else { c - first };
+                (m, format!("Split({first},{})[{keep}]", c - first))
+            }
+            1 => {
+                let (start, step) = (self.rng.range(0, 1), self.rng.range(1, 2));
+                let m = (c - start).div_ceil(step);
+                for (k, v) in [("st", start), ("en", c), ("ax", 1), ("sp", step)] {
+                    self.w.init_i64(&format!("{name}_{k}"), &[1], &[v as i64]);
+                }
+                let ins: Vec<String> = ["st", "en", "ax", "sp"]
+                    .iter()
+                    .map(|k| format!("{name}_{k}"))
+                    .collect();
+                self.w.node(
+                    "Slice",
+                    &name,
+                    &[&x.name, &ins[0], &ins[1], &ins[2], &ins[3]],
+                    &[&out],
+                    &[],
+                );
+                (m, format!("Slice(channels {start}..{c} step {step})"))
+            }
+            _ => {
+                if c % 2 != 0 {
+                    return None;
+                }
+                let (g, r, t) = (
+                    format!("{name}_groups"),
+                    format!("{name}_r"),
+                    format!("{name}_t"),
+                );
+                self.w.init_i64(&g, &[5], &dims(&[1, 2, c / 2, h, w]));
+                self.w
+                    .init_i64(&format!("{name}_back"), &[4], &dims(&[1, c, h, w]));
+                self.w.node("Reshape", &r, &[&x.name, &g], &[&r], &[]);
+                self.w.node(
+                    "Transpose",
+                    &t,
+                    &[&r],
+                    &[&t],
+                    &[("perm", Attr::Ints(vec![0, 2, 1, 3, 4]))],
+                );
+                self.w.node(
+                    "Reshape",
+                    &name,
+                    &[&t, &format!("{name}_back")],
+                    &[&out],
+                    &[],
+                );
+                (c, "ChannelShuffle(2)".to_string())
+            }
+        };
+        Some(self.push(out, [m, h, w], op))
+    }
+
     fn concat(&mut self, x: &Value) -> Value {
         // a second branch of the same spatial size: a 1x1 conv of x
         let m = self.rng.range(1, 6);
@@ -428,7 +515,7 @@ impl Builder {
     fn step(&mut self) {
         let x = self.operand();
         let [c, h, w] = x.chw;
-        let last = if self.transposed { 10 } else { 9 };
+        let last = 9 + self.families;
         match self.rng.range(0, last) {
             0 | 1 => {
                 let m = self.rng.range(1, 12);
@@ -483,8 +570,11 @@ impl Builder {
             8 => {
                 self.resize(&x);
             }
-            9 if self.transposed => {
+            9 if self.families >= 1 => {
                 self.conv_transpose(&x);
+            }
+            10 if self.families >= 2 => {
+                self.channel_gather(&x);
             }
             _ => {
                 if h * w * c < 2000 {
@@ -497,16 +587,16 @@ impl Builder {
 
 /// The case of `seed`.
 pub fn generate(seed: u64) -> Case {
-    generate_with(seed, true)
+    generate_with(seed, 2)
 }
 
-/// The case `seed` gave before transposed convolutions were drawn (the seeds that found bugs
-/// name these cases).
+/// The case `seed` gave before transposed convolutions and channel gathers were drawn (the
+/// seeds that found bugs name these cases).
 pub fn generate_before_transposed(seed: u64) -> Case {
-    generate_with(seed, false)
+    generate_with(seed, 0)
 }
 
-fn generate_with(seed: u64, transposed: bool) -> Case {
+fn generate_with(seed: u64, families: usize) -> Case {
     let mut rng = Rng::new(seed);
     let chw = [rng.range(1, 8), rng.range(3, 14), rng.range(3, 16)];
     let mut b = Builder {
@@ -516,7 +606,7 @@ fn generate_with(seed: u64, transposed: bool) -> Case {
         ops: vec![],
         n: 0,
         conv_outputs: vec![],
-        transposed,
+        families,
     };
     b.w.input("x", &[1, chw[0], chw[1], chw[2]]);
     b.values.push(Value {
