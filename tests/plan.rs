@@ -369,6 +369,12 @@ fn compile_report_and_sweep_on_the_command_line() {
         code == 2 && err.contains("v1") && err.contains("v2"),
         "{err}"
     );
+    // an --int16 tensor that a fused Relu replaced: the error names the tensor to use
+    let (code, _, err) = run(args(&["--int16", "conv_3_out"]));
+    assert!(
+        code == 2 && err.contains("(Relu)") && err.contains("'relu_4_out'"),
+        "{err}"
+    );
     for f in [
         "model.nfc.json",
         "quant.txt",

@@ -42,6 +42,34 @@ pub struct CompileArgs<'a> {
     pub model_args: &'a ModelArgs,
 }
 
+/// Where a tensor of the model that the canonical graph `g` no longer has went: ", which ..."
+/// naming the tensor that took its place (a Conv output that a Relu, Clip or BatchNormalization
+/// was folded into is that node's output now), or "" if it was never in the model.
+fn folded_into(a: &CompileArgs, g: &crate::ir::Graph, name: &str) -> String {
+    let Ok(raw) = crate::onnx::load(a.model, &a.model_args.import_options()) else {
+        return String::new();
+    };
+    let Some(mut v) = raw.values.iter().position(|v| v.name == name) else {
+        return String::new();
+    };
+    // follow single readers until a tensor the canonical graph has
+    for _ in 0..8 {
+        let readers = raw.consumers(crate::ir::ValueId(v));
+        let [r] = readers.as_slice() else { break };
+        let out = raw.nodes[*r].outputs[0];
+        let out_name = &raw.value(out).name;
+        if g.values.iter().any(|w| &w.name == out_name) {
+            return format!(
+                " once the passes have run: the node after it ({}) was folded into the one that makes it, so the layer's output is now '{out_name}'; name that instead",
+                raw.nodes[*r].op.name()
+            );
+        }
+        v = out.0;
+    }
+    " once the passes have run (it was folded away); `nfc inspect` lists the layers that remain"
+        .to_string()
+}
+
 /// Writes `contents` to `dir/name` through a temporary file, so a failed build never leaves a
 /// half-written file behind.
 pub fn write_atomic(dir: &Path, name: &str, contents: &[u8]) -> anyhow::Result<()> {
@@ -71,8 +99,9 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         .find(|n| !g.values.iter().any(|v| &v.name == *n))
     {
         anyhow::bail!(
-            "--int16 names '{name}', which is not a tensor of {}",
-            a.model.display()
+            "--int16 names '{name}', which is not a tensor of {}{}",
+            a.model.display(),
+            folded_into(a, &g, name)
         );
     }
     let request = QuantRequest {
