@@ -143,11 +143,17 @@ pub fn plan_and_emit(
     let mut plan = crate::plan::plan(q, target, opts).map_err(plan_error)?;
     let schedule = schedule::build(q, &plan).map_err(plan_error)?;
     schedule::check(q, &plan, &schedule)?;
-    let timing = crate::plan::simulate::simulate(q, &plan, &schedule).map_err(plan_error)?;
+    // the kernels' geometries from the one classification, for every simulation below
+    let geos: Vec<_> = q
+        .layers
+        .iter()
+        .zip(&families)
+        .map(|(l, f)| crate::ops::geometry(q, l, f))
+        .collect();
+    let timing = crate::plan::simulate::run(&target.cost, &geos, &schedule);
     plan.set_timing(&timing);
     // what the same schedule takes at the L3 rates the report compares (HyperRAM measured with
     // blocking copies, and v1's figure): L3 time is the least certain constant
-    let (_, geos) = crate::plan::geometries(q).map_err(plan_error)?;
     plan.totals.cycles_sim_at_l3 = crate::target::L3_REPORT_RATES
         .iter()
         .map(|&r| {

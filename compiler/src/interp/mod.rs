@@ -157,8 +157,8 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             parts,
             sizes,
         } => {
-            let a = shape::normalize_axis(*axis, x.shape.len())?;
-            let (start, len) = shape::split_range(x.shape[a], *index, *parts, sizes.as_deref())?;
+            let (a, start, len) =
+                shape::split_part(&x.shape, *axis, *index, *parts, sizes.as_deref())?;
             let ranges: Vec<(i64, i64, usize)> = (0..x.shape.len())
                 .map(|d| {
                     if d == a {

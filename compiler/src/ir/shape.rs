@@ -97,13 +97,9 @@ fn rank4<'a>(a: &Arg<'a>, what: &str) -> R<[usize; 4]> {
     }
 }
 
-/// Resolves `auto_pad` into explicit pads for an input of spatial size `hw`; also infers a missing
-/// kernel size from the weights' shape.
-pub fn resolve_window(
-    window: &Window,
-    hw: [usize; 2],
-    kernel_from_weights: Option<[usize; 2]>,
-) -> R<Window> {
+/// `window` with a missing kernel size taken from the weights, checked to have positive kernel,
+/// strides and dilations.
+fn with_kernel(window: &Window, kernel_from_weights: Option<[usize; 2]>) -> R<Window> {
     let mut w = window.clone();
     if w.kernel == [0, 0] {
         w.kernel = kernel_from_weights.ok_or("kernel_shape is missing")?;
@@ -114,6 +110,17 @@ pub fn resolve_window(
             w.kernel, w.strides, w.dilations
         ));
     }
+    Ok(w)
+}
+
+/// Resolves `auto_pad` into explicit pads for an input of spatial size `hw`; also infers a missing
+/// kernel size from the weights' shape.
+pub fn resolve_window(
+    window: &Window,
+    hw: [usize; 2],
+    kernel_from_weights: Option<[usize; 2]>,
+) -> R<Window> {
+    let mut w = with_kernel(window, kernel_from_weights)?;
     if w.auto_pad != AutoPad::NotSet {
         for axis in 0..2 {
             let (begin, end) = match w.auto_pad {
@@ -149,16 +156,7 @@ pub fn resolve_transposed(
     output_padding: [usize; 2],
     output_shape: Option<[usize; 2]>,
 ) -> R<Window> {
-    let mut w = window.clone();
-    if w.kernel == [0, 0] {
-        w.kernel = kernel;
-    }
-    if w.kernel.contains(&0) || w.strides.contains(&0) || w.dilations.contains(&0) {
-        return Err(format!(
-            "kernel {:?}, strides {:?} and dilations {:?} must be positive",
-            w.kernel, w.strides, w.dilations
-        ));
-    }
+    let mut w = with_kernel(window, Some(kernel))?;
     if (0..2).any(|a| output_padding[a] >= w.strides[a].max(w.dilations[a])) {
         return Err(format!(
             "output_padding {output_padding:?} must be smaller than the stride {:?} or the dilation {:?}",
@@ -317,6 +315,20 @@ pub fn split_range(
             Ok((start, chunk.min(dim - start)))
         }
     }
+}
+
+/// The normalised axis, start and length of Split part `index` of `parts` along `axis` of a
+/// tensor of shape `x` (see [`split_range`]).
+pub fn split_part(
+    x: &[usize],
+    axis: i64,
+    index: usize,
+    parts: usize,
+    sizes: Option<&[usize]>,
+) -> R<(usize, usize, usize)> {
+    let a = normalize_axis(axis, x.len())?;
+    let (start, len) = split_range(x[a], index, parts, sizes)?;
+    Ok((a, start, len))
 }
 
 /// Output shape of Resize and the per-axis scale factors actually used.
@@ -533,8 +545,7 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             parts,
             sizes,
         } => {
-            let a = normalize_axis(*axis, x.shape.len())?;
-            let (_, len) = split_range(x.shape[a], *index, *parts, sizes.as_deref())?;
+            let (a, _, len) = split_part(x.shape, *axis, *index, *parts, sizes.as_deref())?;
             let mut shape = x.shape.to_vec();
             shape[a] = len;
             return Ok(vec![(shape, x.dtype)]);

@@ -52,10 +52,10 @@ fn channel_range(g: &Graph, i: usize) -> Option<(ValueId, Vec<usize>)> {
             index,
             parts,
             sizes,
-        } if shape::normalize_axis(*axis, 4).ok()? == 1 => {
-            let (start, len) =
-                shape::split_range(xv.shape[1], *index, *parts, sizes.as_deref()).ok()?;
-            Some((x, (start..start + len).collect()))
+        } => {
+            let (a, start, len) =
+                shape::split_part(&xv.shape, *axis, *index, *parts, sizes.as_deref()).ok()?;
+            (a == 1).then(|| (x, (start..start + len).collect()))
         }
         Op::Slice => {
             let args: Vec<Option<Arg<'_>>> = n
