@@ -181,17 +181,17 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
         ops,
         [
             "Conv",
+            "GlobalAveragePool",
+            "Reshape",
+            "Conv",
+            "Reshape",
             "GatherChannels",
             "GatherChannels",
             "Add",
             "HardSwish",
-            "Mul",
-            "GlobalAveragePool",
-            "Reshape",
-            "Conv",
-            "Reshape"
+            "Mul"
         ],
-        "canonical graph"
+        "canonical graph (in canonical order: the gate's operand first)"
     );
     // the shuffle of 4 channels in 2 groups is [0, 2, 1, 3]; the chunks take its halves
     let gathers: Vec<&Vec<usize>> = g

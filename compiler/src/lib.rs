@@ -1,7 +1,8 @@
 //! nfc: an open model compiler for the GAP8 microcontroller.
 //!
 //! ```text
-//!  model.onnx ──onnx::load──▶ Graph (f32, static shapes, constants folded)
+//!  model.onnx ──onnx::import_bytes──┐
+//!  model.tflite ─tflite::import_bytes┴▶ Graph (f32, NCHW, static shapes, constants folded)
 //!                               │ passes::canonicalize (Pad/BN/activation folding, reshapes, global pools,
 //!                               │   FC heads as Conv, written-out activations, channel gathers)
 //!                               ▼
@@ -50,12 +51,27 @@ pub mod plan;
 pub mod quant;
 pub mod report;
 pub mod target;
+pub mod tflite;
 
 pub use error::{Error, Result};
 
+/// Imports a model file, ONNX or TFLite (told apart by content, not by the file name), into the
+/// IR as the model defines it, with `--input-names` applied.
+pub fn import_model(path: &std::path::Path, opts: &onnx::ImportOptions) -> Result<ir::Graph> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let file = path.display().to_string();
+    let mut g = if tflite::is_tflite(&bytes) {
+        tflite::import_bytes(&bytes, &file, opts)?
+    } else {
+        onnx::import_bytes(&bytes, &file, opts)?
+    };
+    opts.rename_inputs(&mut g)?;
+    Ok(g)
+}
+
 /// Imports a model and canonicalizes it: the front end every command starts with.
 pub fn load_model(path: &std::path::Path, opts: &onnx::ImportOptions) -> Result<ir::Graph> {
-    let mut g = onnx::load(path, opts)?;
+    let mut g = import_model(path, opts)?;
     passes::canonicalize(&mut g)?;
     Ok(g)
 }

@@ -32,14 +32,18 @@ pub fn shared() -> Option<PathBuf> {
     None
 }
 
-/// A Python with numpy, onnx and onnxruntime: `$NFC_PYTHON`, else `.venv/bin/python` in the crate
+/// A Python with numpy, onnx, onnxruntime and the TFLite packages (flatbuffers, tflite,
+/// ai-edge-litert): `$NFC_PYTHON`, else `.venv/bin/python` in the crate
 /// root (what `.ci/run` creates). In CI its absence fails the test; elsewhere it is skipped.
 pub fn python() -> Option<PathBuf> {
     let p = std::env::var_os("NFC_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|| root().join(".venv/bin/python"));
     let ok = Command::new(&p)
-        .args(["-c", "import numpy, onnx, onnxruntime"])
+        .args([
+            "-c",
+            "import numpy, onnx, onnxruntime, flatbuffers, tflite, ai_edge_litert",
+        ])
         .output()
         .is_ok_and(|o| o.status.success());
     if ok {

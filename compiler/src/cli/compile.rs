@@ -46,7 +46,7 @@ pub struct CompileArgs<'a> {
 /// naming the tensor that took its place (a Conv output that a Relu, Clip or BatchNormalization
 /// was folded into is that node's output now), or "" if it was never in the model.
 fn folded_into(a: &CompileArgs, g: &crate::ir::Graph, name: &str) -> String {
-    let Ok(raw) = crate::onnx::load(a.model, &a.model_args.import_options()) else {
+    let Ok(raw) = crate::import_model(a.model, &a.model_args.import_options()) else {
         return String::new();
     };
     let Some(mut v) = raw.values.iter().position(|v| v.name == name) else {

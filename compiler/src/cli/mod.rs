@@ -36,12 +36,18 @@ pub struct ModelArgs {
     /// May be repeated.
     #[arg(long = "input-shape", value_name = "NAME=DIMS", value_parser = parse_input_shape)]
     pub input_shape: Vec<(String, Vec<usize>)>,
+    /// Rename the graph inputs in order, e.g. `frame0,frame1`, so that calibration and sample
+    /// files (`frame0.pgm`) match a model whose inputs are named otherwise (TFLite's `input_1`).
+    /// `--input-shape` takes the model's own names.
+    #[arg(long = "input-names", value_name = "NAMES", value_delimiter = ',')]
+    pub input_names: Vec<String>,
 }
 
 impl ModelArgs {
     fn import_options(&self) -> crate::onnx::ImportOptions {
         crate::onnx::ImportOptions {
             input_shapes: self.input_shape.iter().cloned().collect::<BTreeMap<_, _>>(),
+            input_names: self.input_names.clone(),
         }
     }
 }

@@ -7,6 +7,7 @@
 mod conv;
 mod resize;
 mod tensor_ops;
+pub use tensor_ops::transpose;
 
 pub use conv::valid_range;
 pub use resize::tap as resize_tap;

@@ -63,7 +63,7 @@ pub struct Graph {
     pub inputs: Vec<ValueId>,
     /// Graph outputs, in the model's order.
     pub outputs: Vec<ValueId>,
-    /// The default-domain opset the model was written for.
+    /// The default-domain opset the model was written for (0: not ONNX, a TFLite model).
     pub opset: i64,
 }
 

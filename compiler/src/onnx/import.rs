@@ -24,6 +24,43 @@ use crate::ir::{
 pub struct ImportOptions {
     /// Static shapes for graph inputs, overriding (or pinning dynamic dimensions of) the model's.
     pub input_shapes: BTreeMap<String, Vec<usize>>,
+    /// New names for the graph inputs, in order (empty: keep the model's).
+    pub input_names: Vec<String>,
+}
+
+impl ImportOptions {
+    /// Gives the graph inputs the names of `input_names`, if any: one per input, each new.
+    pub fn rename_inputs(&self, g: &mut Graph) -> Result<()> {
+        if self.input_names.is_empty() {
+            return Ok(());
+        }
+        let old: Vec<String> = g.inputs.iter().map(|&i| g.value(i).name.clone()).collect();
+        if self.input_names.len() != old.len() {
+            return Err(Error::Usage(format!(
+                "--input-names gives {} names but {} has {} inputs ({})",
+                self.input_names.len(),
+                g.source,
+                old.len(),
+                old.join(", ")
+            )));
+        }
+        for (k, name) in self.input_names.iter().enumerate() {
+            let clash = g
+                .values
+                .iter()
+                .enumerate()
+                .any(|(v, value)| &value.name == name && v != g.inputs[k].0);
+            if name.is_empty() || clash || self.input_names[..k].contains(name) {
+                return Err(Error::Usage(format!(
+                    "--input-names: '{name}' is empty, repeated or already the name of another tensor of {}",
+                    g.source
+                )));
+            }
+            let id = g.inputs[k];
+            g.value_mut(id).name = name.clone();
+        }
+        Ok(())
+    }
 }
 
 /// The ONNX operators (default domain) nfc imports.

@@ -9,6 +9,7 @@ mod channels;
 mod dense;
 mod fuse;
 pub mod infer;
+mod order;
 mod simplify;
 
 use crate::error::Result;
@@ -89,6 +90,11 @@ pub const PASSES: &[Pass] = &[
         name: "dead-code",
         about: "remove nodes whose outputs nothing uses",
         run: simplify::dead_code,
+    },
+    Pass {
+        name: "canonical-order",
+        about: "nodes depth first from the outputs, inputs in operand order: the order depends on the graph, not on the file",
+        run: order::canonical_order,
     },
 ];
 

@@ -28,7 +28,7 @@ pub struct Layer {
 pub struct Inspection {
     /// the model file
     pub model: String,
-    /// opset of the default domain
+    /// opset of the default domain (0 for a TFLite model)
     pub opset: i64,
     /// graph inputs: name and shape
     pub inputs: Vec<(String, Vec<usize>)>,
@@ -189,9 +189,13 @@ pub fn to_text(ins: &Inspection) -> String {
             .join(", ")
     };
     s.push_str(&format!(
-        "model   {} (opset {})\ninputs  {}\noutputs {}\n\n",
+        "model   {} ({})\ninputs  {}\noutputs {}\n\n",
         ins.model,
-        ins.opset,
+        if ins.opset > 0 {
+            format!("opset {}", ins.opset)
+        } else {
+            "TFLite".to_string()
+        },
         io(&ins.inputs),
         io(&ins.outputs)
     ));
