@@ -257,6 +257,32 @@ fn model_of(op: &str) -> Vec<u8> {
             w.output("y", &[1, 2, 8, 8]);
             return w.to_bytes();
         }
+        // the model's own quantization of an activation, then of a convolution's weights
+        "QuantizeLinear" => {
+            w.init_f32("s", &[], &[0.02]);
+            w.init_i8("zp", &[], &[-3]);
+            w.node("QuantizeLinear", "the_op", &["a", "s", "zp"], &["q"], &[]);
+            w.node("DequantizeLinear", "dq", &["q", "s", "zp"], &["y"], &[]);
+        }
+        "DequantizeLinear" => {
+            let codes: Vec<i8> = (0..c * c * 9).map(|i| (i * 37 % 255) as i8).collect();
+            w.init_i8("wq", &[c, c, 3, 3], &codes);
+            w.init_f32("ws", &[c], &[0.01, 0.02, 0.005, 0.03]);
+            w.node(
+                "DequantizeLinear",
+                "the_op",
+                &["wq", "ws"],
+                &["w"],
+                &[("axis", Attr::Int(0))],
+            );
+            w.node(
+                "Conv",
+                "post",
+                &["a", "w"],
+                &["y"],
+                &[("pads", ints(&[1, 1, 1, 1]))],
+            );
+        }
         other => panic!("no model for {other}: add one"),
     }
     w.output("y", &[1, c, 8, 8]);
@@ -285,6 +311,7 @@ fn compile(op: &str) -> Result<Vec<&'static str>, String> {
         int16_auto: None,
         target_sqnr: 30.0,
         data_aware: true,
+        model_ranges: true,
     };
     let q = nfc::pipeline::quantize(&g, &samples, &request)
         .map_err(|e| e.to_string())?

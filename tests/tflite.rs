@@ -243,3 +243,61 @@ fn an_unsupported_operator_is_named_with_its_index_and_exit_code_2() {
     );
     assert_eq!(err.lines().count(), 1, "{err}");
 }
+
+/// Random byte changes to every per-operator model (tables, options and data all small, so the
+/// changes land in the flatbuffer's structure): each must import to a graph that survives the
+/// passes and the float interpreter, or give an error; never a panic.
+#[test]
+fn corrupted_operator_models_never_panic() {
+    let Some(root) = cases() else { return };
+    let rounds: usize = std::env::var("NFC_TFLITE_MUTATIONS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(150);
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    let (mut imported, mut total) = (0, 0);
+    for dir in case_dirs(&root.join("cases")) {
+        let good = std::fs::read(dir.join("model.tflite")).unwrap();
+        for _ in 0..rounds {
+            let mut b = good.clone();
+            for _ in 0..1 + next() % 3 {
+                let at = 8 + next() as usize % (b.len() - 8);
+                b[at] = next() as u8;
+            }
+            let outcome = std::panic::catch_unwind(|| {
+                let Ok(mut g) = nfc::tflite::import_bytes(&b, "mutant", &Default::default()) else {
+                    return false;
+                };
+                if nfc::passes::canonicalize(&mut g).is_ok()
+                    && g.values.iter().all(|v| nfc::ir::numel(&v.shape) <= 1 << 16)
+                {
+                    let inputs: Vec<_> = g
+                        .inputs
+                        .iter()
+                        .map(|&i| nfc::ir::Tensor::zeros(g.value(i).shape.clone()))
+                        .collect();
+                    let _ = nfc::interp::run(&g, &inputs);
+                }
+                true
+            });
+            let Ok(ok) = outcome else {
+                let out = common::temp_dir("tflite-crash").join("crash.tflite");
+                std::fs::write(&out, &b).unwrap();
+                panic!(
+                    "a corrupted {} panicked; saved as {}",
+                    dir.display(),
+                    out.display()
+                );
+            };
+            imported += ok as usize;
+            total += 1;
+        }
+    }
+    eprintln!("{total} corrupted models: {imported} imported, the rest refused");
+}

@@ -34,8 +34,11 @@ pub struct QuantRequest {
     pub int16_auto: Option<Option<usize>>,
     /// output SQNR (dB, calibration set) the automatic int16 choice aims at
     pub target_sqnr: f64,
-    /// data-aware weight rounding with bias correction (else round to nearest)
+    /// data-aware weight rounding with bias correction (else round to nearest); needs samples
     pub data_aware: bool,
+    /// take a pre-quantized model's own activation ranges (else calibrate everything from the
+    /// samples)
+    pub model_ranges: bool,
 }
 
 /// The quantized graph and what the quantizer has to say about it.
@@ -49,21 +52,50 @@ pub struct Quantized {
     pub mixed: Option<Selection>,
     /// the options the graph was quantized with (int16 names include the automatic choice)
     pub options: QuantOptions,
+    /// how many tensors took the model's ranges and how many the samples'
+    pub ranges: calibrate::RangeSources,
 }
 
-/// Calibrates `g` on `samples` and quantizes it; verifies the result (`QGraph::validate`) and
-/// that the C kernels cover every layer (`ops::classify_all`), so an unsupported layer stops
-/// here with its name rather than in the planner or the emitter.
+/// Calibrates `g` on `samples` (and, for a pre-quantized model, its own ranges) and quantizes
+/// it; verifies the result (`QGraph::validate`) and that the C kernels cover every layer
+/// (`ops::classify_all`), so an unsupported layer stops here with its name rather than in the
+/// planner or the emitter. A pre-quantized model needs no samples.
 pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Quantized> {
     precheck(g)?;
-    let stats = calibrate::collect(g, samples)?;
-    let conv_inputs = if req.data_aware {
+    let sampled = if samples.is_empty() {
+        None
+    } else {
+        Some(calibrate::collect(g, samples)?)
+    };
+    let (stats, ranges) = match sampled {
+        _ if req.model_ranges && !g.ranges.is_empty() => calibrate::with_model_ranges(g, sampled)?,
+        Some(stats) => {
+            let from_samples = stats.iter().filter(|s| s.is_some()).count();
+            let sources = calibrate::RangeSources {
+                from_model: 0,
+                from_samples,
+            };
+            (stats, sources)
+        }
+        None => {
+            return Err(Error::Usage(format!(
+                "{}: there are no calibration samples, and the model carries no quantization ranges of its own (it is a float model): give --calib DIR",
+                g.source
+            )));
+        }
+    };
+    let conv_inputs = if req.data_aware && !samples.is_empty() {
         calibrate::conv_input_stats(g, samples)?
     } else {
         BTreeMap::new()
     };
     let mut options = req.options.clone();
     let mixed = match req.int16_auto {
+        Some(_) if samples.is_empty() => {
+            return Err(Error::Usage(
+                "--int16 auto measures the SQNR on calibration samples: give --calib DIR".into(),
+            ));
+        }
         Some(budget) => {
             let sel = crate::quant::mixed::select_int16(
                 g,
@@ -87,6 +119,7 @@ pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Qua
         warnings,
         mixed,
         options,
+        ranges,
     })
 }
 

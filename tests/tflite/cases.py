@@ -69,8 +69,10 @@ class Net:
                                  name=f"t{len(self.tensors)}", quant=quant))
         return len(self.tensors) - 1
 
-    def input(self, shape):
+    def input(self, shape, name=None):
         t = self.tensor(shape)
+        if name:
+            self.tensors[t]["name"] = name
         self.inputs.append(t)
         return t
 
@@ -79,10 +81,10 @@ class Net:
             data = rng.normal(size=shape).astype(np.float32)
         return self.tensor(shape, data, dtype)
 
-    def op(self, code, inputs, out_shape, opt_type=0, opt=None):
+    def op(self, code, inputs, out_shape, opt_type=0, opt=None, dtype=np.float32, quant=None):
         if code not in self.codes:
             self.codes.append(code)
-        out = self.tensor(out_shape)
+        out = self.tensor(out_shape, dtype=dtype, quant=quant)
         self.ops.append(dict(code=self.codes.index(code), inputs=inputs, outputs=[out],
                              opt_type=opt_type, opt=opt))
         return out

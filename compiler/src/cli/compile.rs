@@ -16,8 +16,10 @@ pub struct CompileArgs<'a> {
     pub model: &'a Path,
     /// the build directory
     pub out: &'a Path,
-    /// folder of calibration samples
-    pub calib: &'a Path,
+    /// folder of calibration samples (optional for a pre-quantized model)
+    pub calib: Option<&'a Path>,
+    /// take a pre-quantized model's own ranges
+    pub model_ranges: bool,
     /// folder of evaluation samples
     pub eval: Option<&'a Path>,
     /// range choice
@@ -85,7 +87,10 @@ pub fn write_atomic(dir: &Path, name: &str, contents: &[u8]) -> anyhow::Result<(
 pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
     let g = crate::load_model(a.model, &a.model_args.import_options())?;
     let norm = a.input_norm.unwrap_or_default();
-    let samples = calibrate::load_samples(a.calib, &g, norm)?;
+    let samples = match a.calib {
+        Some(dir) => calibrate::load_samples(dir, &g, norm)?,
+        None => Vec::new(),
+    };
     let eval = a
         .eval
         .map(|d| calibrate::load_samples(d, &g, norm))
@@ -116,6 +121,7 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         },
         target_sqnr: a.target_sqnr,
         data_aware: !a.plain_rounding,
+        model_ranges: a.model_ranges,
     };
     let quantized = pipeline::quantize(&g, &samples, &request)?;
     let q = &quantized.qgraph;
@@ -219,12 +225,27 @@ fn quant_report(
     eval: Option<&[calibrate::Sample]>,
 ) -> anyhow::Result<(String, String)> {
     let q = &quantized.qgraph;
+    let r = &quantized.ranges;
+    let sampled = match a.calib {
+        Some(dir) => format!(
+            "{} samples from {}, method {}",
+            samples.len(),
+            dir.display(),
+            a.method
+        ),
+        None => "no samples".to_string(),
+    };
+    let calibration = if r.from_model > 0 {
+        format!(
+            "the model's own ranges (its scales and zero points) for {} tensors, the samples' for {} ({sampled})",
+            r.from_model, r.from_samples
+        )
+    } else {
+        sampled
+    };
     let mut text = format!(
-        "nfc quantization report\nmodel        {}\ncalibration  {} samples from {}, method {}\ninput norm   {}\n\n",
+        "nfc quantization report\nmodel        {}\ncalibration  {calibration}\ninput norm   {}\n\n",
         a.model.display(),
-        samples.len(),
-        a.calib.display(),
-        a.method,
         a.input_norm.map_or(
             "none (inputs quantized from calibration)".to_string(),
             |n| format!("{},{}", n.mean, n.scale)
@@ -249,6 +270,9 @@ fn quant_report(
         }
         text.push('\n');
     }
+    if r.from_model > 0 {
+        text.push_str(&widened_ranges(g, q));
+    }
     let calib_rows = report::layer_errors(g, q, samples)?;
     let output_name = &q.tensors[q.outputs[0]].name;
     let output_row = |rows: &[report::TensorError]| {
@@ -256,15 +280,21 @@ fn quant_report(
             .find(|r| &r.tensor == output_name)
             .map_or(f64::NAN, |r| r.sqnr_db)
     };
-    text.push_str(&report::to_text(
-        "per-layer error over the calibration set",
-        &calib_rows,
-        5,
-    ));
-    let mut summary = format!(
-        "output SQNR {:.2} dB on the calibration set",
-        output_row(&calib_rows)
-    );
+    if !samples.is_empty() {
+        text.push_str(&report::to_text(
+            "per-layer error over the calibration set",
+            &calib_rows,
+            5,
+        ));
+    }
+    // the output's SQNR against the float graph (for a pre-quantized model: its own, dequantized)
+    let mut measured = Vec::new();
+    if !samples.is_empty() {
+        measured.push(format!(
+            "{:.2} dB on the calibration set",
+            output_row(&calib_rows)
+        ));
+    }
     if let (Some(eval), Some(dir)) = (eval, a.eval) {
         let rows = report::layer_errors(g, q, eval)?;
         text.push('\n');
@@ -277,15 +307,69 @@ fn quant_report(
             &rows,
             5,
         ));
-        summary.push_str(&format!(
-            ", {:.2} dB on the evaluation set",
-            output_row(&rows)
-        ));
+        measured.push(format!("{:.2} dB on the evaluation set", output_row(&rows)));
+    }
+    let mut summary = if measured.is_empty() {
+        "no samples, so no SQNR (--eval DIR measures it against the model's float graph)"
+            .to_string()
+    } else {
+        format!("output SQNR {}", measured.join(", "))
+    };
+    if r.from_model > 0 {
+        summary = format!(
+            "ranges from the model for {} tensors; {summary}",
+            r.from_model
+        );
     }
     for w in &quantized.warnings {
         text.push_str(&format!("warning: {w}\n"));
     }
     Ok((text, summary))
+}
+
+/// Where nfc's quantization is coarser than a pre-quantized model's own: per tensor, the step
+/// nfc's codes have against the model's, split into what the missing zero point costs (an
+/// asymmetric range becomes symmetric int8, or uint8 from zero) and what sharing one scale with
+/// tied tensors costs (a Concat's inputs, an alias); 20 log10(ratio) dB of that tensor's SQNR.
+fn widened_ranges(g: &crate::ir::Graph, q: &crate::quant::QGraph) -> String {
+    use crate::quant::QType;
+    let mut rows: Vec<(f64, String)> = Vec::new();
+    let mut kept = 0;
+    for t in &q.tensors {
+        let Some(r) = g.ranges.get(&t.name) else {
+            continue;
+        };
+        let (lo, hi) = (r.min as f64, r.max as f64);
+        let own = match t.qtype {
+            QType::U8 => hi.max(0.0) / 255.0,
+            QType::I8 => lo.abs().max(hi.abs()) / 127.0,
+            QType::I16 => lo.abs().max(hi.abs()) / 32767.0,
+        };
+        let model = r.step() as f64;
+        let (total, zero_point, tie) = (t.scale / model, own / model, t.scale / own);
+        if total <= 1.0 + 1e-3 {
+            kept += 1;
+            continue;
+        }
+        rows.push((
+            20.0 * total.log10(),
+            format!(
+                "  {:<40} model [{lo:.4}, {hi:.4}] -> nfc {} step x{total:.2} (zero point x{zero_point:.2}, shared scale x{tie:.2})",
+                t.name,
+                format!("{:?}", t.qtype).to_lowercase()
+            ),
+        ));
+    }
+    rows.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut s = format!(
+        "model ranges: {kept} tensors keep the model's step; {} get a coarser one (nfc has no zero point, and tied tensors share one scale)\n",
+        rows.len()
+    );
+    for (db, line) in &rows {
+        s.push_str(&format!("{line}: {db:.2} dB\n"));
+    }
+    s.push('\n');
+    s
 }
 
 /// The `--int16` choice.

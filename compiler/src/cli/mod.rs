@@ -157,18 +157,24 @@ enum Command {
         /// The build directory.
         build: PathBuf,
     },
-    /// Quantize a model to int8 from calibration samples, plan it for GAP8 and write the build
-    /// directory.
+    /// Quantize a model to int8 from calibration samples (or, for an int8 TFLite or QDQ ONNX,
+    /// from its own ranges), plan it for GAP8 and write the build directory.
     Compile {
-        /// The ONNX model.
+        /// The model: ONNX (float or QDQ) or TFLite (float or int8), told apart by content.
         model: PathBuf,
         /// The build directory to write (model.nfc.json, quant.txt).
         #[arg(short = 'o', long = "output", value_name = "BUILD")]
         output: PathBuf,
         /// Calibration samples: a folder of sample folders, each with one file per graph input
-        /// named after it (frame0.pgm, frame1.pgm, or .png/.npy).
+        /// named after it (frame0.pgm, frame1.pgm, or .png/.npy). Optional for a pre-quantized
+        /// model (int8 TFLite, QDQ ONNX), whose own ranges are the calibration; samples then fill
+        /// the tensors it gives no range for and measure the error.
         #[arg(long, value_name = "DIR")]
-        calib: PathBuf,
+        calib: Option<PathBuf>,
+        /// With a pre-quantized model: calibrate every tensor from --calib instead of taking the
+        /// model's own ranges.
+        #[arg(long)]
+        ignore_model_ranges: bool,
         /// Evaluation samples (same layout) for the error report.
         #[arg(long, value_name = "DIR")]
         eval: Option<PathBuf>,
@@ -347,6 +353,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             model,
             output,
             calib,
+            ignore_model_ranges,
             eval,
             calib_method,
             input_norm,
@@ -363,7 +370,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         } => compile::compile(&compile::CompileArgs {
             model: &model,
             out: &output,
-            calib: &calib,
+            calib: calib.as_deref(),
+            model_ranges: !ignore_model_ranges,
             eval: eval.as_deref(),
             method: calib_method,
             input_norm,

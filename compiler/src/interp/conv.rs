@@ -144,6 +144,31 @@ pub fn global_max_pool(x: &Tensor) -> Tensor {
     Tensor::f32(vec![n, c, 1, 1], out)
 }
 
+/// Along one axis, for a window starting at `start` (padding included) over `size` pixels with
+/// `end_pad` padding after them: the taps `lo..hi` that fall inside the image and how many fall
+/// inside the padded image.
+fn taps(
+    start: isize,
+    size: isize,
+    end_pad: isize,
+    kernel: usize,
+    dilation: usize,
+) -> (usize, usize, usize) {
+    let (k, d) = (kernel as isize, dilation as isize);
+    let lo = if start < 0 { (-start + d - 1) / d } else { 0 }.min(k);
+    let hi = if size - 1 - start >= 0 {
+        ((size - 1 - start) / d + 1).min(k)
+    } else {
+        0
+    };
+    let padded = if size + end_pad - start > 0 {
+        ((size + end_pad - start + d - 1) / d).min(k)
+    } else {
+        0
+    };
+    (lo as usize, hi.max(lo) as usize, padded as usize)
+}
+
 /// Max or average pooling over NCHW with ONNX's border rules: padding never counts for max; for
 /// average it counts (up to the padded extent) only with `count_include_pad`.
 pub fn pool2d(x: &Tensor, kind: PoolKind, window: &Window, out_hw: [usize; 2]) -> Tensor {
@@ -167,23 +192,16 @@ pub fn pool2d(x: &Tensor, kind: PoolKind, window: &Window, out_hw: [usize; 2]) -
                     PoolKind::Max => f32::NEG_INFINITY,
                     PoolKind::Average { .. } => 0.0,
                 };
-                let (mut valid, mut padded) = (0usize, 0usize);
-                for ky in 0..kh {
-                    let iy = y_start + (ky * dy) as isize;
-                    if iy >= h_i + p[2] {
-                        continue;
-                    }
-                    for kx in 0..kw {
-                        let ix = x_start + (kx * dx) as isize;
-                        if ix >= w_i + p[3] {
-                            continue;
-                        }
-                        padded += 1;
-                        if iy < 0 || ix < 0 || iy >= h_i || ix >= w_i {
-                            continue;
-                        }
-                        valid += 1;
-                        let v = xplane[iy as usize * wd + ix as usize];
+                // only the taps inside the image are visited (a malformed window may be huge);
+                // the taps inside the padded image are counted
+                let (ky0, ky1, pad_y) = taps(y_start, h_i, p[2], kh, dy);
+                let (kx0, kx1, pad_x) = taps(x_start, w_i, p[3], kw, dx);
+                let (valid, padded) = ((ky1 - ky0) * (kx1 - kx0), pad_y * pad_x);
+                for ky in ky0..ky1 {
+                    let iy = (y_start + (ky * dy) as isize) as usize;
+                    for kx in kx0..kx1 {
+                        let ix = (x_start + (kx * dx) as isize) as usize;
+                        let v = xplane[iy * wd + ix];
                         acc = match kind {
                             PoolKind::Max => acc.max(v),
                             PoolKind::Average { .. } => acc + v,

@@ -173,6 +173,16 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
         }
         Op::GatherChannels { indices } => tensor_ops::gather_channels(x, indices),
         Op::Cast { to } => tensor_ops::cast(x, *to),
+        Op::QuantizeLinear { axis, lo, hi } => {
+            let a = shape::normalize_axis(*axis, x.shape.len())?;
+            let s = input(1).ok_or("scale is missing")?;
+            tensor_ops::quantize_linear(x, s, input(2), a, (*lo, *hi))
+        }
+        Op::DequantizeLinear { axis } => {
+            let a = shape::normalize_axis(*axis, x.shape.len())?;
+            let s = input(1).ok_or("scale is missing")?;
+            tensor_ops::dequantize_linear(x, s, input(2), a)
+        }
         Op::ConstantOfShape { value, dtype } => tensor_ops::cast(
             &Tensor::f32(out.clone(), vec![*value; crate::ir::numel(out)]),
             *dtype,

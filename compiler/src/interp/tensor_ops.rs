@@ -407,3 +407,56 @@ pub fn cast(x: &Tensor, to: DType) -> Tensor {
         DType::I64 => Tensor::i64(x.shape.clone(), x.to_i64_vec()),
     }
 }
+
+/// The parameter of element `i` of a tensor of `shape`: one value, or one per slice of `axis`.
+fn per_slice(p: &[f64], shape: &[usize], axis: usize, i: usize) -> f64 {
+    if p.len() == 1 {
+        p[0]
+    } else {
+        let inner: usize = shape[axis + 1..].iter().product();
+        p[(i / inner) % shape[axis]]
+    }
+}
+
+/// ONNX QuantizeLinear: clamp(round_half_even(x / scale) + zero_point, lo, hi) as integer codes.
+pub fn quantize_linear(
+    x: &Tensor,
+    scale: &Tensor,
+    zero: Option<&Tensor>,
+    axis: usize,
+    (lo, hi): (i64, i64),
+) -> Tensor {
+    let s: Vec<f64> = scale.to_f32_vec().iter().map(|&v| v as f64).collect();
+    let z: Vec<f64> = zero.map_or(vec![0.0], |t| {
+        t.to_i64_vec().iter().map(|&v| v as f64).collect()
+    });
+    let codes = x
+        .to_f32_vec()
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let q = (v as f64 / per_slice(&s, &x.shape, axis, i)).round_ties_even()
+                + per_slice(&z, &x.shape, axis, i);
+            q.clamp(lo as f64, hi as f64) as i64
+        })
+        .collect();
+    Tensor::i64(x.shape.clone(), codes)
+}
+
+/// ONNX DequantizeLinear: (x - zero_point) * scale.
+pub fn dequantize_linear(x: &Tensor, scale: &Tensor, zero: Option<&Tensor>, axis: usize) -> Tensor {
+    let s: Vec<f64> = scale.to_f32_vec().iter().map(|&v| v as f64).collect();
+    let z: Vec<f64> = zero.map_or(vec![0.0], |t| {
+        t.to_i64_vec().iter().map(|&v| v as f64).collect()
+    });
+    let data = x
+        .to_i64_vec()
+        .iter()
+        .enumerate()
+        .map(|(i, &q)| {
+            ((q as f64 - per_slice(&z, &x.shape, axis, i)) * per_slice(&s, &x.shape, axis, i))
+                as f32
+        })
+        .collect();
+    Tensor::f32(x.shape.clone(), data)
+}

@@ -65,6 +65,37 @@ pub struct Graph {
     pub outputs: Vec<ValueId>,
     /// The default-domain opset the model was written for (0: not ONNX, a TFLite model).
     pub opset: i64,
+    /// The activation ranges a pre-quantized model carries (an int8 TFLite's tensor scales and
+    /// zero points, a QDQ ONNX's QuantizeLinear parameters), by value name: the real interval
+    /// `[min, max]` the model's integer codes span. Quantization takes them as its calibration.
+    pub ranges: std::collections::BTreeMap<String, ModelRange>,
+}
+
+/// The real interval a pre-quantized model's integer codes span for one tensor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ModelRange {
+    /// the real value of the smallest code: scale * (code_min - zero_point)
+    pub min: f32,
+    /// the real value of the largest code
+    pub max: f32,
+    /// how many codes (256 for 8 bits)
+    pub codes: u32,
+}
+
+impl ModelRange {
+    /// The range of `codes` codes from `lo` at `scale` and `zero_point`.
+    pub fn of_codes(scale: f32, zero_point: f32, lo: f32, codes: u32) -> ModelRange {
+        ModelRange {
+            min: scale * (lo - zero_point),
+            max: scale * (lo + (codes - 1) as f32 - zero_point),
+            codes,
+        }
+    }
+
+    /// The real step between two codes.
+    pub fn step(&self) -> f32 {
+        (self.max - self.min) / (self.codes - 1) as f32
+    }
 }
 
 impl Graph {
@@ -132,8 +163,16 @@ impl Graph {
         self.outputs.contains(&id)
     }
 
-    /// Replaces every use of `from` (node inputs and graph outputs) by `to`.
+    /// Replaces every use of `from` (node inputs and graph outputs) by `to`; `to` takes over the
+    /// model's range of `from` when it has none of its own (a folded requantization or
+    /// activation leaves its range on the value that replaces it).
     pub fn replace_uses(&mut self, from: ValueId, to: ValueId) {
+        let (f, t) = (&self.values[from.0].name, &self.values[to.0].name);
+        if let Some(&r) = self.ranges.get(f)
+            && !self.ranges.contains_key(t)
+        {
+            self.ranges.insert(t.clone(), r);
+        }
         for node in &mut self.nodes {
             for input in node.inputs.iter_mut().flatten() {
                 if *input == from {

@@ -333,6 +333,23 @@ pub enum Op {
         /// input channel of each output channel
         indices: Vec<usize>,
     },
+    /// inputs: `x, scale, [zero_point]`: the integer codes
+    /// `clamp(round_half_even(x / scale) + zero_point, lo, hi)` (ONNX QuantizeLinear), per tensor
+    /// or per slice of `axis`. Folded on constants; on an activation the `qdq` pass turns a
+    /// QuantizeLinear -> DequantizeLinear pair into the model's range for that tensor.
+    QuantizeLinear {
+        /// the axis of per-slice parameters (may be negative)
+        axis: i64,
+        /// smallest code (-128 for int8, 0 for uint8)
+        lo: i64,
+        /// largest code
+        hi: i64,
+    },
+    /// inputs: `x, scale, [zero_point]`: `(x - zero_point) * scale` (ONNX DequantizeLinear)
+    DequantizeLinear {
+        /// the axis of per-slice parameters (may be negative)
+        axis: i64,
+    },
     /// conversion to `to`
     Cast {
         /// target type
@@ -399,6 +416,8 @@ impl Op {
             Op::Slice => "Slice",
             Op::SplitPart { .. } => "Split",
             Op::GatherChannels { .. } => "GatherChannels",
+            Op::QuantizeLinear { .. } => "QuantizeLinear",
+            Op::DequantizeLinear { .. } => "DequantizeLinear",
             Op::Cast { .. } => "Cast",
             Op::ConstantOfShape { .. } => "ConstantOfShape",
             Op::Identity => "Identity",

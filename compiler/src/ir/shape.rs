@@ -790,6 +790,26 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             x.dtype,
         )]),
         Op::Cast { to } => Ok(vec![(x.shape.to_vec(), *to)]),
+        Op::QuantizeLinear { axis, .. } | Op::DequantizeLinear { axis } => {
+            let a = normalize_axis(*axis, x.shape.len())?;
+            for (i, what) in [(1, "scale"), (2, "zero_point")] {
+                if let Some(Some(p)) = inputs.get(i) {
+                    let n = numel(p.shape);
+                    if n != 1 && (p.shape.len() != 1 || n != x.shape[a]) {
+                        return Err(format!(
+                            "{what} of shape {:?} is neither one value nor one per slice of axis {a} ({} slices)",
+                            p.shape, x.shape[a]
+                        ));
+                    }
+                }
+            }
+            let dtype = if matches!(op, Op::QuantizeLinear { .. }) {
+                DType::I64
+            } else {
+                DType::F32
+            };
+            Ok(vec![(x.shape.to_vec(), dtype)])
+        }
         Op::ConstantOfShape { dtype, .. } => {
             let s = const_ints(inputs, 0, "shape")?.ok_or("shape is missing")?;
             if s.iter().any(|&d| d < 0) {

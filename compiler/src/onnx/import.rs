@@ -75,6 +75,7 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "ConstantOfShape",
     "Conv",
     "ConvTranspose",
+    "DequantizeLinear",
     "Div",
     "Dropout",
     "Flatten",
@@ -90,6 +91,7 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "MaxPool",
     "Mul",
     "Pad",
+    "QuantizeLinear",
     "ReduceMean",
     "Relu",
     "Reshape",
@@ -156,6 +158,11 @@ pub fn import_bytes(bytes: &[u8], file: &str, opts: &ImportOptions) -> Result<Gr
             ..Default::default()
         },
         by_name: HashMap::new(),
+        elem_types: graph
+            .initializer
+            .iter()
+            .map(|t| (t.name.clone(), t.data_type))
+            .collect(),
     };
 
     for init in &graph.initializer {
@@ -239,6 +246,10 @@ pub fn import_bytes(bytes: &[u8], file: &str, opts: &ImportOptions) -> Result<Gr
     }
     let mut g = b.g;
     crate::passes::infer::infer_and_fold(&mut g)?;
+    // a QDQ model is imported as its own dequantized float graph, its pairs as ranges
+    if super::qdq::fake_quant_pairs(&mut g)? > 0 {
+        g.compact();
+    }
     Ok(g)
 }
 
@@ -365,6 +376,9 @@ struct Builder<'f> {
     opset: i64,
     g: Graph,
     by_name: HashMap<String, ValueId>,
+    /// the ONNX element type of every initializer (the IR keeps all integers as i64; QuantizeLinear
+    /// needs to know whether its zero point is int8 or uint8)
+    elem_types: HashMap<String, i32>,
 }
 
 impl Builder<'_> {
@@ -846,6 +860,38 @@ impl Builder<'_> {
                 Op::ConstantOfShape {
                     value,
                     dtype: t.dtype(),
+                }
+            }
+            "QuantizeLinear" | "DequantizeLinear" => {
+                if a.int_or("block_size", 0)? != 0 {
+                    return Err(Convert::Unsupported(
+                        "blocked quantization (block_size)".into(),
+                    ));
+                }
+                let axis = a.int_or("axis", 1)?;
+                if n.op_type == "DequantizeLinear" {
+                    Op::DequantizeLinear { axis }
+                } else {
+                    use super::proto::tensor_proto::DataType;
+                    // the code type is the zero point's (uint8 when it is absent)
+                    let ty = n
+                        .input
+                        .get(2)
+                        .and_then(|z| self.elem_types.get(z))
+                        .copied()
+                        .unwrap_or(a.int_or("output_dtype", DataType::Uint8 as i64)? as i32);
+                    let (lo, hi) = match DataType::try_from(ty) {
+                        Ok(DataType::Int8) => (-128, 127),
+                        Ok(DataType::Uint8) => (0, 255),
+                        Ok(DataType::Int16) => (-32768, 32767),
+                        Ok(DataType::Uint16) => (0, 65535),
+                        _ => {
+                            return Err(Convert::Unsupported(format!(
+                                "codes of ONNX type {ty} (supported: int8, uint8, int16, uint16)"
+                            )));
+                        }
+                    };
+                    Op::QuantizeLinear { axis, lo, hi }
                 }
             }
             "Identity" | "Dropout" => {

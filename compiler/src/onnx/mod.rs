@@ -3,6 +3,7 @@
 
 mod attrs;
 mod import;
+mod qdq;
 pub mod tensor;
 pub mod write;
 

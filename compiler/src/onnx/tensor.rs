@@ -213,3 +213,14 @@ pub fn encode_i64(name: &str, shape: &[usize], data: &[i64]) -> TensorProto {
         ..Default::default()
     }
 }
+
+/// An int8 tensor (raw data), for quantized weights and zero points.
+pub fn encode_i8(name: &str, shape: &[usize], data: &[i8]) -> TensorProto {
+    TensorProto {
+        name: name.to_string(),
+        dims: shape.iter().map(|&d| d as i64).collect(),
+        data_type: DataType::Int8 as i32,
+        raw_data: data.iter().map(|&v| v as u8).collect(),
+        ..Default::default()
+    }
+}

@@ -111,6 +111,13 @@ impl ModelWriter {
         self.graph.initializer.push(encode_f32(name, shape, data));
     }
 
+    /// Adds an int8 initializer (quantized weights, zero points).
+    pub fn init_i8(&mut self, name: &str, shape: &[usize], data: &[i8]) {
+        self.graph
+            .initializer
+            .push(super::tensor::encode_i8(name, shape, data));
+    }
+
     /// Adds an int64 initializer.
     pub fn init_i64(&mut self, name: &str, shape: &[usize], data: &[i64]) {
         self.graph.initializer.push(encode_i64(name, shape, data));

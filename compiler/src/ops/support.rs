@@ -99,6 +99,12 @@ pub const TABLE: &[OpSupport] = &[
         "dense and depthwise, no dilation",
     ),
     row(
+        "DequantizeLinear",
+        "per tensor and per axis, int8/uint8/int16/int32 codes",
+        Gap8::Folded,
+        "on weights; after a QuantizeLinear on an activation: the pair is the model's range for it",
+    ),
+    row(
         "Div",
         "numpy broadcasting",
         Gap8::Rewritten("Mul by the reciprocal, when the divisor is a constant"),
@@ -162,6 +168,14 @@ pub const TABLE: &[OpSupport] = &[
         "constant, reflect, edge, negative pads, axes",
         Gap8::Rewritten("folded into the Conv or AveragePool after it"),
         "zero pads of H and W only",
+    ),
+    row(
+        "QuantizeLinear",
+        "per tensor and per axis, int8/uint8/int16/uint16 codes",
+        Gap8::Rewritten(
+            "with its DequantizeLinear: the model's range for the tensor (a Clip after a Conv, a Relu where the range starts at 0)",
+        ),
+        "QDQ models compile without samples",
     ),
     row(
         "ReduceMean",

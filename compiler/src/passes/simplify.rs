@@ -22,6 +22,11 @@ pub fn remove_identity(g: &mut Graph) -> Result<usize> {
                     // the producer's value takes over the output's name
                     let name = g.value(out).name.clone();
                     g.value_mut(out).name = format!("{name}__removed");
+                    // and keeps its range (a dequantized output has none of its own)
+                    let old = g.value(input).name.clone();
+                    if let Some(r) = g.ranges.remove(&old) {
+                        g.ranges.entry(name.clone()).or_insert(r);
+                    }
                     g.value_mut(input).name = name;
                 }
                 g.nodes.remove(i);

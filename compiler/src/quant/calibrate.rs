@@ -441,3 +441,50 @@ pub fn conv_input_stats(
     }
     Ok(stats)
 }
+
+/// Where the tensors' ranges came from, for the report.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RangeSources {
+    /// tensors whose range is the model's own (its scales and zero points)
+    pub from_model: usize,
+    /// tensors calibrated from the samples
+    pub from_samples: usize,
+}
+
+/// Statistics that make every quantization method take exactly `[min, max]`: the histogram
+/// holds its one count at the top.
+fn stats_of_range(min: f32, max: f32) -> Stats {
+    let mut hist = vec![0; BINS];
+    hist[BINS - 1] = 1;
+    Stats { min, max, hist }
+}
+
+/// The statistics of every runtime value: the model's own range where it has one
+/// (`Graph::ranges`), else the samples' (`sampled`, when there are samples), else none (a value
+/// tied to one with a range, such as a reshape's input, shares that range; quantization stops
+/// with the tensor's name where no tied value has one).
+pub fn with_model_ranges(
+    g: &Graph,
+    sampled: Option<Vec<Option<Stats>>>,
+) -> Result<(Vec<Option<Stats>>, RangeSources)> {
+    let mut stats = sampled
+        .clone()
+        .unwrap_or_else(|| vec![None; g.values.len()]);
+    let mut sources = RangeSources::default();
+    let produced: std::collections::BTreeSet<usize> = g
+        .nodes
+        .iter()
+        .flat_map(|n| n.outputs.iter().map(|o| o.0))
+        .chain(g.inputs.iter().map(|i| i.0))
+        .collect();
+    for v in produced {
+        let value = &g.values[v];
+        if let Some(r) = g.ranges.get(&value.name) {
+            stats[v] = Some(stats_of_range(r.min, r.max));
+            sources.from_model += 1;
+        } else if sampled.is_some() {
+            sources.from_samples += 1;
+        }
+    }
+    Ok((stats, sources))
+}

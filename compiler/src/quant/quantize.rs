@@ -387,6 +387,17 @@ fn group_scales(
             } else {
                 QType::I8
             };
+            let known = members
+                .iter()
+                .any(|&m| g.values[m].constant.is_some() || stats[m].is_some());
+            if !known {
+                let names: Vec<&str> = members.iter().map(|&m| g.values[m].name.as_str()).collect();
+                return Err(Error::Usage(format!(
+                    "{}: no range for tensor '{}': the model gives it no quantization parameters and there are no calibration samples; give --calib DIR",
+                    g.source,
+                    names.join("', '")
+                )));
+            }
             let mut range = 0f32;
             for &m in members {
                 let r = match (&g.values[m].constant, &stats[m]) {

@@ -309,6 +309,8 @@ impl<'a, 'm> Importer<'a, 'm> {
             });
             self.g.inputs.push(id);
             self.values.insert(t as usize, id);
+            let name = self.g.value(id).name.clone();
+            self.record_range(t, &name);
         }
         let known: Vec<&str> = self
             .g
@@ -531,9 +533,33 @@ impl<'a, 'm> Importer<'a, 'm> {
         let shape = ir_shape(&self.shape(t)?);
         let name = self.g.fresh_name(&self.names[t as usize]);
         self.declared.insert(name.clone(), (op.index, shape));
+        self.record_range(t, &name);
         let id = self.value(name);
         self.values.insert(t as usize, id);
         Ok(id)
+    }
+
+    /// Keeps the real range a quantized tensor's codes span (per-tensor int8, uint8, int16):
+    /// an int8 model's own calibration.
+    fn record_range(&mut self, t: i32, name: &str) {
+        let Ok(tensor) = self.tensor(t) else { return };
+        let (lo, codes) = match tensor.dtype {
+            TensorType::I8 => (-128.0, 256),
+            TensorType::U8 => (0.0, 256),
+            TensorType::I16 => (-32768.0, 65536),
+            _ => return,
+        };
+        if let Some(q) = &tensor.quantization
+            && let ([scale], zero) = (
+                q.scale.as_slice(),
+                q.zero_point.first().copied().unwrap_or(0),
+            )
+            && scale.is_finite()
+            && *scale > 0.0
+        {
+            let range = crate::ir::ModelRange::of_codes(*scale, zero as f32, lo, codes);
+            self.g.ranges.insert(name.to_string(), range);
+        }
     }
 
     /// A fresh runtime value (shape filled in by inference).
