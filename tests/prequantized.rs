@@ -1,7 +1,7 @@
-//! Pre-quantized models: an int8 TFLite (written as TensorFlow's converter lays one out) and a
-//! QDQ ONNX of NanoFlowNet (made by onnxruntime's quantize_static) compile with no samples, from
-//! the models' own ranges, verify bit for bit, and come within 1 dB of the SQNR of the runtimes'
-//! own int8 execution against the float model.
+//! Pre-quantized models: int8 TFLites (a small CNN and NanoFlowNet, written as TensorFlow's
+//! converter lays them out) and a QDQ ONNX of NanoFlowNet (made by onnxruntime's
+//! quantize_static) compile with no samples, from the models' own ranges, verify bit for bit, and
+//! come within 1 dB of the SQNR of the runtimes' own int8 execution against the float model.
 
 mod common;
 
@@ -98,6 +98,72 @@ fn an_int8_tflite_compiles_from_its_own_ranges_and_verifies_bit_exact() {
     );
 }
 
+/// nfc's integer output of a NanoFlowNet build against the float model's references, mean SQNR
+/// over the 16 shared pairs.
+fn nanoflownet_sqnr(build: &Path, shared: &Path) -> f64 {
+    let all = common::pairs(shared);
+    let mut db = 0.0;
+    for pair in &all {
+        let y = run_build(
+            build,
+            &[
+                ("frame0", pair.join("frame0.pgm")),
+                ("frame1", pair.join("frame1.pgm")),
+            ],
+        );
+        let reference = nfc::io::npy::read(&pair.join("flow_ref.npy")).unwrap();
+        db += sqnr(&y, &reference) / all.len() as f64;
+    }
+    db
+}
+
+#[test]
+fn an_int8_tflite_nanoflownet_compiles_without_samples_within_1_db_of_tflite() {
+    let (Some(py), Some(shared)) = (common::python(), common::shared()) else {
+        return;
+    };
+    let dir = common::temp_dir("int8-nanoflownet");
+    let model = dir.join("nanoflownet_int8.tflite");
+    let made = std::process::Command::new(py)
+        .arg(common::root().join("tests/tflite/int8_nanoflownet.py"))
+        .arg(shared.join("models/nanoflownet.tflite"))
+        .arg(shared.join("data/pairs"))
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(
+        made.status.success(),
+        "int8_nanoflownet.py: {}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let tflite_db: f64 = String::from_utf8_lossy(&made.stdout)
+        .trim()
+        .parse()
+        .unwrap();
+    let build = dir.join("build");
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "--input-names",
+        "frame0,frame1",
+        "--input-norm",
+        "128,128",
+        "-o",
+        build.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "compile without samples: {out}{err}");
+    assert!(out.contains("ranges from the model for"), "{out}");
+    verify_bit_exact(&build, &common::pairs(&shared)[0]);
+    let nfc_db = nanoflownet_sqnr(&build, &shared);
+    eprintln!(
+        "int8 TFLite NanoFlowNet vs the float model (mean over 16 pairs): nfc {nfc_db:.2} dB, TensorFlow Lite {tflite_db:.2} dB"
+    );
+    assert!(
+        nfc_db > tflite_db - 1.0,
+        "nfc {nfc_db:.2} dB, TensorFlow Lite {tflite_db:.2} dB"
+    );
+}
+
 #[test]
 fn a_qdq_nanoflownet_compiles_without_samples_within_1_db_of_onnxruntime() {
     let (Some(py), Some(shared)) = (common::python(), common::shared()) else {
@@ -134,22 +200,9 @@ fn a_qdq_nanoflownet_compiles_without_samples_within_1_db_of_onnxruntime() {
     assert_eq!(code, 0, "compile without samples: {out}{err}");
     assert!(out.contains("ranges from the model for"), "{out}");
     verify_bit_exact(&build, &common::pairs(&shared)[0]);
-    let all = common::pairs(&shared);
-    let mut nfc_db = 0.0;
-    for pair in &all {
-        let y = run_build(
-            &build,
-            &[
-                ("frame0", pair.join("frame0.pgm")),
-                ("frame1", pair.join("frame1.pgm")),
-            ],
-        );
-        let reference = nfc::io::npy::read(&pair.join("flow_ref.npy")).unwrap();
-        nfc_db += sqnr(&y, &reference) / all.len() as f64;
-    }
+    let nfc_db = nanoflownet_sqnr(&build, &shared);
     eprintln!(
-        "QDQ NanoFlowNet vs the float model (mean over {} pairs): nfc {nfc_db:.2} dB, onnxruntime {ort_db:.2} dB",
-        all.len()
+        "QDQ NanoFlowNet vs the float model (mean over 16 pairs): nfc {nfc_db:.2} dB, onnxruntime {ort_db:.2} dB"
     );
     assert!(
         nfc_db > ort_db - 1.0,

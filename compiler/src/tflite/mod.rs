@@ -4,6 +4,7 @@
 mod flatbuf;
 mod import;
 pub mod opcodes;
+mod operators;
 pub mod schema;
 
 pub use import::{NHWC_AXIS, SUPPORTED_OPS, import_bytes, is_tflite, load};
