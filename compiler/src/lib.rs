@@ -8,7 +8,7 @@
 //!                               ▼
 //!                        canonical Graph ──interp::run──▶ f32 outputs (the quantizer's reference)
 //!                               │
-//!                               │ quant (calibrate, int8/u8/int16)
+//!                               │ quant (calibrate, or the model's own ranges; int8/u8/int16)
 //!                               ▼
 //!                           QGraph ──(integer interpreter: the golden model)
 //!                               │ ops::classify (one Family per layer) ─ verify: QGraph::validate
@@ -25,14 +25,17 @@
 //!                               └─(nfc verify compares them on every sample)
 //! ```
 //!
-//! Module map: [`onnx`] reads models (prost types generated at build time), [`ir`] is the graph
-//! with its operators and shape inference, [`passes`] rewrites it into canonical form, [`interp`]
-//! runs it in f32, [`quant`] calibrates and quantizes it and holds the integer interpreter,
-//! [`ops`] classifies every quantized layer into its operator family and holds each family's
-//! rules, [`pipeline`] runs the stages from quantization to the C with their verifiers,
-//! [`target`] describes GAP8 and its cost model, [`plan`] tiles and places every layer and
-//! builds the schedule, [`emit`] prints the C and the weight image, [`io`] reads and writes tensors and images, [`report`] describes graphs,
-//! plans, accuracy and the rv32 instruction counts, and [`cli`] is the `nfc` command line. See `ARCHITECTURE.md` for the invariants.
+//! Module map: [`onnx`] reads ONNX models (prost types generated at build time; QDQ pairs become
+//! the model's ranges), [`tflite`] reads TFLite models (a checked flatbuffer reader; NHWC to NCHW),
+//! [`ir`] is the graph with its operators and shape inference, [`passes`] rewrites it into
+//! canonical form, [`interp`] runs it in f32, [`quant`] calibrates and quantizes it and holds the
+//! integer interpreter, [`ops`] classifies every quantized layer into its operator family and
+//! holds each family's rules, [`pipeline`] runs the stages from quantization to the C with their
+//! verifiers, [`target`] describes GAP8 and its cost model, [`plan`] tiles and places every layer
+//! and builds the schedule, [`emit`] prints the C and the weight image, [`io`] reads and writes
+//! tensors and images, [`report`] describes graphs, plans, accuracy and the rv32 instruction
+//! counts, [`progress`] reports the long stages, and [`cli`] is the `nfc` command line. See
+//! `ARCHITECTURE.md` for the invariants.
 
 // Kernels index several parallel arrays with one loop variable; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
@@ -48,6 +51,7 @@ pub mod ops;
 pub mod passes;
 pub mod pipeline;
 pub mod plan;
+pub mod progress;
 pub mod quant;
 pub mod report;
 pub mod target;

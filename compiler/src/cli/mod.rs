@@ -25,6 +25,10 @@ pub struct Cli {
     /// The results are the same for any number.
     #[arg(long, global = true, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
     jobs: Option<u16>,
+    /// No progress bars. (They are drawn on stderr only when it is a terminal, so logs and
+    /// pipes never get them anyway.)
+    #[arg(long, short = 'q', global = true)]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -90,7 +94,7 @@ fn parse_rate(s: &str) -> Result<f64, String> {
 enum Command {
     /// List the layers of a model: operator, shapes, parameters, MACs and activation sizes.
     Inspect {
-        /// The ONNX model.
+        /// The model: ONNX or TFLite, told apart by content.
         model: PathBuf,
         /// Print JSON instead of a table.
         #[arg(long)]
@@ -100,7 +104,7 @@ enum Command {
     },
     /// Run a model (float interpreter) or a build (integer interpreter) and write its output as .npy.
     Run {
-        /// The ONNX model, or a build directory made by `nfc compile`.
+        /// The model (ONNX or TFLite), or a build directory made by `nfc compile`.
         model: PathBuf,
         /// An input as NAME=FILE (.npy, .pgm or .png); repeat for each graph input.
         #[arg(long = "input", value_name = "NAME=FILE", value_parser = parse_input, required = true)]
@@ -125,7 +129,7 @@ enum Command {
     /// Estimated frames/s against the L2 budget: quantize once, plan at every budget of a range,
     /// and write the curve as an SVG and a table.
     Sweep {
-        /// The ONNX model.
+        /// The model: ONNX or TFLite, told apart by content.
         model: PathBuf,
         /// Calibration samples (as for `compile`).
         #[arg(long, value_name = "DIR")]
@@ -309,6 +313,8 @@ pub fn main() -> ExitCode {
 }
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    use std::io::IsTerminal;
+    crate::progress::show(!cli.quiet && std::io::stderr().is_terminal());
     if let Some(n) = cli.jobs {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n.into())

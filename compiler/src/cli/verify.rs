@@ -404,7 +404,9 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     let mut failures = 0;
     let mut profiles: Vec<(String, crate::report::rv32::Profile)> = Vec::new();
     let mut accuracy = Accuracy::default();
+    let bar = crate::progress::stage("verify", samples.len());
     for dir in &samples {
+        bar.step();
         let label = dir
             .file_name()
             .map_or(dir.display().to_string(), |f| f.to_string_lossy().into());
@@ -463,11 +465,12 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             ));
             profiles.push((label.clone(), p));
         }
-        println!(
+        bar.println(&format!(
             "{label:<16} {}{line}{figures}",
             if exact { "exact" } else { "DIFFERS" }
-        );
+        ));
     }
+    drop(bar);
     let _ = std::fs::remove_dir_all(&work);
     if accuracy.sqnr.is_empty() {
         println!("(float model {} not found: no accuracy figures)", q.source);

@@ -786,7 +786,9 @@ impl Planner<'_> {
         let res = self.residency(self.target.budgets.l2 - staging);
         let (mut need, mut need_layer) = (0, String::new());
         let mut layers = Vec::new();
+        let bar = crate::progress::stage("planning: tiles", self.q.layers.len());
         for step in 0..self.q.layers.len() {
+            bar.step();
             let (lp, sb) = self.layer(step, &res, staging)?;
             if sb > need {
                 need = sb;

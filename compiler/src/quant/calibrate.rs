@@ -185,15 +185,26 @@ pub fn load_samples(dir: &Path, g: &Graph, norm: InputNorm) -> Result<Vec<Sample
 pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
     let n = g.values.len();
     // pass 1: ranges, one sample per task; min and max merge exactly in any order
+    let bar = crate::progress::stage("calibration: ranges", samples.len());
     let minmax = samples
         .par_iter()
-        .map(|s| sample_minmax(g, s))
+        .map(|s| {
+            let r = sample_minmax(g, s);
+            bar.step();
+            r
+        })
         .try_reduce(|| vec![None; n], |a, b| Ok(merge_minmax(a, b)))?;
+    drop(bar);
     let bounds: Vec<Option<(f32, f32)>> = minmax;
     // pass 2: histograms over those ranges; integer counts add exactly in any order
+    let bar = crate::progress::stage("calibration: histograms", samples.len());
     let hists = samples
         .par_iter()
-        .map(|s| sample_hist(g, s, &bounds))
+        .map(|s| {
+            let h = sample_hist(g, s, &bounds);
+            bar.step();
+            h
+        })
         .try_reduce(
             || vec![Vec::new(); n],
             |mut a, b| {
@@ -404,6 +415,7 @@ pub fn conv_input_stats(
     // one sample per task, its sums added to the total in sample order: f64 sums are not
     // associative, and a fixed order gives the same matrices for any number of threads
     let empty = stats.clone();
+    let bar = crate::progress::stage("calibration: patch moments", samples.len());
     for chunk in samples.chunks(SAMPLES_PER_ROUND) {
         let partials: Vec<_> = chunk
             .par_iter()
@@ -422,6 +434,7 @@ pub fn conv_input_stats(
                     see(id, t);
                 }
                 crate::interp::run_observed(g, &s.inputs, &mut see)?;
+                bar.step();
                 Ok(part)
             })
             .collect::<Result<_>>()?;

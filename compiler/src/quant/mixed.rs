@@ -93,8 +93,11 @@ pub fn select_int16(
     full.extend(groups.iter().flatten().cloned());
     let all_int16_db = measure(&full)?;
     let bytes_of = |grp: &[String]| -> usize { grp.iter().map(|n| size_of(n)).sum() };
+    // every group is measured twice: ranked, then demoted or kept
+    let bar = crate::progress::stage("mixed precision", 2 * groups.len());
     let mut ranked = Vec::new();
     for grp in &groups {
+        bar.step();
         let trial: BTreeSet<String> = full.iter().filter(|n| !grp.contains(n)).cloned().collect();
         let loss = (all_int16_db - measure(&trial)?).max(0.0);
         ranked.push((loss / bytes_of(grp).max(1) as f64, loss, grp.clone()));
@@ -106,6 +109,7 @@ pub fn select_int16(
     let mut extra: usize = groups.iter().map(|g| bytes_of(g)).sum();
     let mut kept = Vec::new();
     for (_, loss, grp) in ranked {
+        bar.step();
         let over_budget = budget.is_some_and(|b| extra > b);
         let trial: BTreeSet<String> = current
             .iter()

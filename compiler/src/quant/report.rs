@@ -90,10 +90,16 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
         .map(|(i, v)| (v.name.as_str(), i))
         .collect();
     // one sample per task; the per-sample sums are added in sample order
+    let bar = crate::progress::stage("error report", samples.len());
     let partials = samples
         .par_iter()
-        .map(|s| sample_errors(g, q, &by_name, s))
+        .map(|s| {
+            let e = sample_errors(g, q, &by_name, s);
+            bar.step();
+            e
+        })
         .collect::<Result<Vec<_>>>()?;
+    drop(bar);
     let mut acc = vec![ErrorAcc::default(); q.tensors.len()];
     let mut isolated = vec![ErrorAcc::default(); q.tensors.len()];
     for (a, i) in &partials {
