@@ -1,6 +1,8 @@
-//! Convolution, pooling and matrix products in f32, written for clarity first: direct loops over
-//! the window, with the valid output range of each tap computed once so the inner loop has no
-//! bounds tests.
+//! Convolution, pooling and matrix products in f32. Convolutions with several output channels per
+//! group are patch matrix x weight matrix products through `matrixmultiply` (the float
+//! interpreter runs the network many times per sample in calibration); the rest are direct loops
+//! over the window, with the valid output range of each tap computed once so the inner loop has
+//! no bounds tests.
 
 use crate::ir::{PoolKind, Tensor, Window, numel};
 
@@ -20,7 +22,120 @@ pub fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (us
 }
 
 /// 2-D convolution, NCHW input, OIHW weights, optional bias; `out_hw` from shape inference.
+/// Groups with several output channels are a matrix product (`gemm_conv`); depthwise and other
+/// one-output-per-group convolutions run the direct loops (`direct_conv`).
 pub fn conv2d(
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    window: &Window,
+    group: usize,
+    out_hw: [usize; 2],
+) -> Tensor {
+    if w.shape[0] / group.max(1) >= 2 {
+        gemm_conv(x, w, b, window, group, out_hw)
+    } else {
+        direct_conv(x, w, b, window, group, out_hw)
+    }
+}
+
+/// Convolution as one matrix product per image and group: `out[m][p] = sum_k W[m][k] col[k][p]`
+/// over the patch matrix `col` (k = input channel, tap row, tap column; p = output pixel), the
+/// bias preloaded into `out`. A 1x1, stride-1, unpadded convolution reads its input as `col`
+/// directly. The product is `matrixmultiply::sgemm`, deterministic for a given build.
+fn gemm_conv(
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    window: &Window,
+    group: usize,
+    out_hw: [usize; 2],
+) -> Tensor {
+    let (xs, ws) = (&x.shape, &w.shape);
+    let (n, c, h, wd) = (xs[0], xs[1], xs[2], xs[3]);
+    let (m, cg, kh, kw) = (ws[0], ws[1], ws[2], ws[3]);
+    let [oh, ow] = out_hw;
+    let (mg, k, p) = (m / group, cg * kh * kw, oh * ow);
+    let xd = x.to_f32_vec();
+    let wdata = w.to_f32_vec();
+    let bias = b.map(|t| t.to_f32_vec());
+    let mut out = vec![0f32; n * m * p];
+    for (mi, plane) in out.chunks_mut(p).enumerate() {
+        plane.fill(bias.as_ref().map_or(0.0, |b| b[mi % m]));
+    }
+    let [sy, sx] = window.strides;
+    let [dy, dx] = window.dilations;
+    let (pt, pl) = (window.pads[0] as isize, window.pads[1] as isize);
+    let direct =
+        kh == 1 && kw == 1 && sy == 1 && sx == 1 && pt == 0 && pl == 0 && (oh, ow) == (h, wd);
+    let mut col = if direct {
+        Vec::new()
+    } else {
+        vec![0f32; k * p]
+    };
+    for ni in 0..n {
+        for g in 0..group {
+            let xg = &xd[(ni * c + g * cg) * h * wd..][..cg * h * wd];
+            let b_matrix: &[f32] = if direct {
+                xg
+            } else {
+                col.fill(0.0);
+                for ci in 0..cg {
+                    let xplane = &xg[ci * h * wd..][..h * wd];
+                    for ky in 0..kh {
+                        let oy_off = (ky * dy) as isize - pt;
+                        let (y0, y1) = valid_range(oh, sy, oy_off, h);
+                        for kx in 0..kw {
+                            let ox_off = (kx * dx) as isize - pl;
+                            let (x0, x1) = valid_range(ow, sx, ox_off, wd);
+                            let row_k = &mut col[((ci * kh + ky) * kw + kx) * p..][..p];
+                            for oy in y0..y1 {
+                                let iy = ((oy * sy) as isize + oy_off) as usize;
+                                let src = &xplane[iy * wd..][..wd];
+                                let dst = &mut row_k[oy * ow..][..ow];
+                                if sx == 1 && x1 > x0 {
+                                    let from = (x0 as isize + ox_off) as usize;
+                                    dst[x0..x1].copy_from_slice(&src[from..from + x1 - x0]);
+                                } else {
+                                    for ox in x0..x1 {
+                                        dst[ox] = src[((ox * sx) as isize + ox_off) as usize];
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                &col
+            };
+            let a = &wdata[g * mg * k..][..mg * k];
+            let c_out = &mut out[(ni * m + g * mg) * p..][..mg * p];
+            // SAFETY: the three slices hold exactly mg x k, k x p and mg x p row-major matrices
+            // with the strides given, and `c_out` does not alias `a` or `b_matrix`.
+            unsafe {
+                matrixmultiply::sgemm(
+                    mg,
+                    k,
+                    p,
+                    1.0,
+                    a.as_ptr(),
+                    k as isize,
+                    1,
+                    b_matrix.as_ptr(),
+                    p as isize,
+                    1,
+                    1.0,
+                    c_out.as_mut_ptr(),
+                    p as isize,
+                    1,
+                );
+            }
+        }
+    }
+    Tensor::f32(vec![n, m, oh, ow], out)
+}
+
+/// Convolution by direct loops over the window, the valid output range of each tap computed once.
+fn direct_conv(
     x: &Tensor,
     w: &Tensor,
     b: Option<&Tensor>,
@@ -59,9 +174,17 @@ pub fn conv2d(
                             let iy = (oy * sy) as isize + oy_off;
                             let row = &xplane[iy as usize * wd..][..wd];
                             let orow = &mut plane[oy * ow..][..ow];
-                            for (ox, o) in orow.iter_mut().enumerate().take(x1).skip(x0) {
-                                let ix = ((ox * sx) as isize + ox_off) as usize;
-                                *o += wv * row[ix];
+                            if sx == 1 && x1 > x0 {
+                                // contiguous taps: a loop the compiler vectorizes
+                                let from = (x0 as isize + ox_off) as usize;
+                                for (o, &v) in orow[x0..x1].iter_mut().zip(&row[from..]) {
+                                    *o += wv * v;
+                                }
+                            } else {
+                                for (ox, o) in orow.iter_mut().enumerate().take(x1).skip(x0) {
+                                    let ix = ((ox * sx) as isize + ox_off) as usize;
+                                    *o += wv * row[ix];
+                                }
                             }
                         }
                     }
