@@ -76,6 +76,15 @@ fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
                         for oy in y0..y1 {
                             let row = &plane[((oy * sy) as isize + y_off) as usize * w..][..w];
                             let arow = &mut acc[oy * ow..][..ow];
+                            if sx == 1 && x1 > x0 {
+                                // contiguous taps, a loop the compiler vectorizes; wrapping sums
+                                // are the same in any order
+                                let from = (x0 as isize + x_off) as usize;
+                                for (a, &v) in arow[x0..x1].iter_mut().zip(&row[from..]) {
+                                    *a = a.wrapping_add(wv.wrapping_mul(v));
+                                }
+                                continue;
+                            }
                             for ox in x0..x1 {
                                 arow[ox] = arow[ox]
                                     .wrapping_add(wv * row[((ox * sx) as isize + x_off) as usize]);
