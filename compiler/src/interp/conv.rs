@@ -39,10 +39,7 @@ pub fn conv2d(
     }
 }
 
-/// Convolution as one matrix product per image and group: `out[m][p] = sum_k W[m][k] col[k][p]`
-/// over the patch matrix `col` (k = input channel, tap row, tap column; p = output pixel), the
-/// bias preloaded into `out`. A 1x1, stride-1, unpadded convolution reads its input as `col`
-/// directly. The product is `matrixmultiply::sgemm`, deterministic for a given build.
+/// Convolution as one matrix product per image and group (see [`gemm_conv_into`]).
 fn gemm_conv(
     x: &Tensor,
     w: &Tensor,
@@ -52,17 +49,57 @@ fn gemm_conv(
     out_hw: [usize; 2],
 ) -> Tensor {
     let (xs, ws) = (&x.shape, &w.shape);
-    let (n, c, h, wd) = (xs[0], xs[1], xs[2], xs[3]);
-    let (m, cg, kh, kw) = (ws[0], ws[1], ws[2], ws[3]);
-    let [oh, ow] = out_hw;
-    let (mg, k, p) = (m / group, cg * kh * kw, oh * ow);
-    let xd = x.to_f32_vec();
-    let wdata = w.to_f32_vec();
+    let (n, m) = (xs[0], ws[0]);
+    let p = out_hw[0] * out_hw[1];
     let bias = b.map(|t| t.to_f32_vec());
     let mut out = vec![0f32; n * m * p];
     for (mi, plane) in out.chunks_mut(p).enumerate() {
         plane.fill(bias.as_ref().map_or(0.0, |b| b[mi % m]));
     }
+    let shapes = ConvShapes {
+        x: [xs[0], xs[1], xs[2], xs[3]],
+        w: [ws[0], ws[1], ws[2], ws[3]],
+        out_hw,
+    };
+    gemm_conv_into(
+        &x.to_f32_vec(),
+        &w.to_f32_vec(),
+        &shapes,
+        window,
+        group,
+        &mut out,
+    );
+    Tensor::f32(vec![n, m, out_hw[0], out_hw[1]], out)
+}
+
+/// The shapes of a convolution: input NCHW, weights OIHW, output H and W.
+pub struct ConvShapes {
+    /// input `[N, C, H, W]`
+    pub x: [usize; 4],
+    /// weights `[M, C / group, kH, kW]`
+    pub w: [usize; 4],
+    /// output height and width
+    pub out_hw: [usize; 2],
+}
+
+/// Adds the convolution of `x` by `w` to `out` (`[N, M, oH, oW]`, preloaded with the bias), as
+/// one matrix product per image and group: `out[m][p] += sum_k W[m][k] col[k][p]` over the patch
+/// matrix `col` (k = input channel, tap row, tap column; p = output pixel). A 1x1, stride-1,
+/// unpadded convolution reads its input as `col` directly. The product is
+/// `matrixmultiply::sgemm`, deterministic for a given build. (The integer interpreter uses it too,
+/// where every partial sum is an integer f32 holds exactly.)
+pub fn gemm_conv_into(
+    xd: &[f32],
+    wdata: &[f32],
+    shapes: &ConvShapes,
+    window: &Window,
+    group: usize,
+    out: &mut [f32],
+) {
+    let [n, c, h, wd] = shapes.x;
+    let [m, cg, kh, kw] = shapes.w;
+    let [oh, ow] = shapes.out_hw;
+    let (mg, k, p) = (m / group, cg * kh * kw, oh * ow);
     let [sy, sx] = window.strides;
     let [dy, dx] = window.dilations;
     let (pt, pl) = (window.pads[0] as isize, window.pads[1] as isize);
@@ -131,7 +168,6 @@ fn gemm_conv(
             }
         }
     }
-    Tensor::f32(vec![n, m, oh, ow], out)
 }
 
 /// Convolution by direct loops over the window, the valid output range of each tap computed once.

@@ -9,7 +9,7 @@ mod resize;
 mod tensor_ops;
 pub use tensor_ops::transpose;
 
-pub use conv::valid_range;
+pub use conv::{ConvShapes, gemm_conv_into, valid_range};
 pub use resize::tap as resize_tap;
 pub use tensor_ops::{broadcast_index, unary_f32};
 

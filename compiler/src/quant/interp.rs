@@ -31,7 +31,73 @@ pub fn resize_taps(
         .collect()
 }
 
+/// A quantized convolution: the matrix product where its sums are exact in f32, else the direct
+/// loops (transposed convolutions, depthwise, int16 codes with wide sums).
 fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
+    let QOp::Conv {
+        group,
+        weights,
+        weight_shape: [m, cg, kh, kw],
+        transposed,
+        ..
+    } = op
+    else {
+        return vec![];
+    };
+    let mg = m / group;
+    if !*transposed && mg >= 2 && exact_in_f32(x, weights, cg * kh * kw) {
+        return conv_gemm(x, xs, out_shape, op);
+    }
+    conv_direct(x, xs, out_shape, op)
+}
+
+/// Whether every partial sum of a convolution over `k` taps of these codes and weights stays
+/// below 2^24 in magnitude: then f32 sums of them are exact integers in any order and none can
+/// wrap, so a float matrix product gives the i32 sums bit for bit.
+fn exact_in_f32(x: &[i32], weights: &[i8], k: usize) -> bool {
+    let max_x = x.iter().map(|v| v.unsigned_abs()).max().unwrap_or(0) as u64;
+    let max_w = weights.iter().map(|v| v.unsigned_abs()).max().unwrap_or(0) as u64;
+    (k as u64) * max_x * max_w < 1 << 24
+}
+
+/// The convolution as the float interpreter's matrix product (`exact_in_f32` must hold).
+fn conv_gemm(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
+    let QOp::Conv {
+        window,
+        group,
+        weights,
+        weight_shape,
+        bias,
+        requant,
+        clamp: [lo, hi],
+        ..
+    } = op
+    else {
+        return vec![];
+    };
+    let (n, c, h, w) = (xs[0], xs[1], xs[2], xs[3]);
+    let [m, cg, kh, kw] = *weight_shape;
+    let (oh, ow) = (out_shape[2], out_shape[3]);
+    let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+    let wf: Vec<f32> = weights.iter().map(|&v| v as f32).collect();
+    let mut sums = vec![0f32; n * m * oh * ow];
+    let shapes = crate::interp::ConvShapes {
+        x: [n, c, h, w],
+        w: [m, cg, kh, kw],
+        out_hw: [oh, ow],
+    };
+    crate::interp::gemm_conv_into(&xf, &wf, &shapes, window, *group, &mut sums);
+    sums.iter()
+        .enumerate()
+        .map(|(i, &s)| {
+            let mi = (i / (oh * ow)) % m;
+            clamp(requant[mi].apply(bias[mi].wrapping_add(s as i32)), *lo, *hi)
+        })
+        .collect()
+}
+
+/// The convolution by direct loops over the window, the sums wrapping as the C's do.
+fn conv_direct(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
     let QOp::Conv {
         window,
         group,
@@ -381,4 +447,67 @@ pub fn dequantize(q: &QGraph, id: TensorId, codes: &[i32]) -> Tensor {
         t.shape.clone(),
         codes.iter().map(|&c| (c as f64 * t.scale) as f32).collect(),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ir::AutoPad;
+    use crate::quant::arith::Requant;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(96))]
+        /// The matrix-product convolution gives the direct loops' codes bit for bit wherever it
+        /// is taken: strides, dilations, paddings, groups, kernels 1 to 3, int8 and uint8 codes.
+        #[test]
+        fn the_matrix_product_convolution_is_the_direct_one(
+            (c_per_group, m_per_group, group) in (1usize..5, 2usize..5, 1usize..3),
+            (h, w) in (1usize..9, 1usize..9),
+            k in 1usize..4,
+            (stride, dilation, pad) in (1usize..3, 1usize..3, 0usize..3),
+            unsigned in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let (c, m) = (c_per_group * group, m_per_group * group);
+            let window = Window {
+                kernel: [k, k],
+                strides: [stride, stride],
+                dilations: [dilation, dilation],
+                pads: [pad; 4],
+                auto_pad: AutoPad::NotSet,
+                ceil_mode: false,
+            };
+            let (Some(oh), Some(ow)) = (window.output_size(0, h), window.output_size(1, w)) else {
+                return Ok(());
+            };
+            let mut r = seed | 1;
+            let mut next = move || {
+                r ^= r << 13;
+                r ^= r >> 7;
+                r ^= r << 17;
+                r
+            };
+            let x: Vec<i32> = (0..c * h * w)
+                .map(|_| if unsigned { (next() % 256) as i32 } else { (next() % 256) as i32 - 128 })
+                .collect();
+            let weights: Vec<i8> = (0..m * c_per_group * k * k).map(|_| next() as i8).collect();
+            prop_assert!(exact_in_f32(&x, &weights, c_per_group * k * k));
+            let op = QOp::Conv {
+                window,
+                group,
+                weights,
+                weight_shape: [m, c_per_group, k, k],
+                weight_scales: vec![1.0; m],
+                bias: (0..m).map(|_| (next() % 2001) as i32 - 1000).collect(),
+                requant: (0..m)
+                    .map(|_| Requant::from_real(1.0 / (1 + next() % 4000) as f64).unwrap())
+                    .collect(),
+                clamp: [-128, 127],
+                transposed: false,
+            };
+            let (xs, out) = ([1, c, h, w], [1, m, oh, ow]);
+            prop_assert_eq!(conv_gemm(&x, &xs, &out, &op), conv_direct(&x, &xs, &out, &op));
+        }
+    }
 }
