@@ -148,6 +148,10 @@ fn check_declared_shapes(
         let Some((op, shape)) = declared.get(&v.name) else {
             continue;
         };
+        // some converters declare an unknown shape as rank 0: nothing to hold it to
+        if shape.is_empty() {
+            continue;
+        }
         if &v.shape != shape {
             return Err(Error::Malformed {
                 file: file.into(),
