@@ -117,30 +117,34 @@ fn nanoflownet_sqnr(build: &Path, shared: &Path) -> f64 {
     db
 }
 
-#[test]
-fn an_int8_tflite_nanoflownet_compiles_without_samples_within_1_db_of_tflite() {
+/// Makes a pre-quantized NanoFlowNet with `script` (arguments: the float model, the pairs, the
+/// output; it prints its own runtime's mean SQNR), compiles it with no samples, verifies it
+/// bit-exact, and holds nfc's mean SQNR against the float model to within 1 dB of the runtime's.
+fn prequantized_nanoflownet(script: &str, float_model: &str, made_model: &str, runtime: &str) {
     let (Some(py), Some(shared)) = (common::python(), common::shared()) else {
         return;
     };
-    let dir = common::temp_dir("int8-nanoflownet");
-    let model = dir.join("nanoflownet_int8.tflite");
+    let dir = common::temp_dir(made_model);
+    let model = dir.join(made_model);
     let made = std::process::Command::new(py)
-        .arg(common::root().join("tests/tflite/int8_nanoflownet.py"))
-        .arg(shared.join("models/nanoflownet.tflite"))
+        .arg(common::root().join(script))
+        .arg(shared.join("models").join(float_model))
         .arg(shared.join("data/pairs"))
         .arg(&model)
         .output()
         .unwrap();
     assert!(
         made.status.success(),
-        "int8_nanoflownet.py: {}",
+        "{script}: {}",
         String::from_utf8_lossy(&made.stderr)
     );
-    let tflite_db: f64 = String::from_utf8_lossy(&made.stdout)
+    let runtime_db: f64 = String::from_utf8_lossy(&made.stdout)
         .trim()
         .parse()
         .unwrap();
     let build = dir.join("build");
+    // the TFLite names its inputs input_1, input_2 and the pairs have frame0, frame1 (the ONNX
+    // already calls them so)
     let (code, out, err) = common::nfc(&[
         "compile",
         model.to_str().unwrap(),
@@ -156,57 +160,31 @@ fn an_int8_tflite_nanoflownet_compiles_without_samples_within_1_db_of_tflite() {
     verify_bit_exact(&build, &common::pairs(&shared)[0]);
     let nfc_db = nanoflownet_sqnr(&build, &shared);
     eprintln!(
-        "int8 TFLite NanoFlowNet vs the float model (mean over 16 pairs): nfc {nfc_db:.2} dB, TensorFlow Lite {tflite_db:.2} dB"
+        "{made_model} vs the float model (mean over 16 pairs): nfc {nfc_db:.2} dB, {runtime} {runtime_db:.2} dB"
     );
     assert!(
-        nfc_db > tflite_db - 1.0,
-        "nfc {nfc_db:.2} dB, TensorFlow Lite {tflite_db:.2} dB"
+        nfc_db > runtime_db - 1.0,
+        "nfc {nfc_db:.2} dB, {runtime} {runtime_db:.2} dB"
+    );
+}
+
+#[test]
+fn an_int8_tflite_nanoflownet_compiles_without_samples_within_1_db_of_tflite() {
+    prequantized_nanoflownet(
+        "tests/tflite/int8_nanoflownet.py",
+        "nanoflownet.tflite",
+        "nanoflownet_int8.tflite",
+        "TensorFlow Lite",
     );
 }
 
 #[test]
 fn a_qdq_nanoflownet_compiles_without_samples_within_1_db_of_onnxruntime() {
-    let (Some(py), Some(shared)) = (common::python(), common::shared()) else {
-        return;
-    };
-    let dir = common::temp_dir("qdq");
-    let model = dir.join("nanoflownet_qdq.onnx");
-    let pairs = shared.join("data/pairs");
-    let made = std::process::Command::new(py)
-        .arg(common::root().join("tests/qdq/make_qdq.py"))
-        .arg(shared.join("models/nanoflownet.onnx"))
-        .arg(&pairs)
-        .arg(&model)
-        .output()
-        .unwrap();
-    assert!(
-        made.status.success(),
-        "make_qdq.py: {}",
-        String::from_utf8_lossy(&made.stderr)
-    );
-    let ort_db: f64 = String::from_utf8_lossy(&made.stdout)
-        .trim()
-        .parse()
-        .unwrap();
-    let build = dir.join("build");
-    let (code, out, err) = common::nfc(&[
-        "compile",
-        model.to_str().unwrap(),
-        "--input-norm",
-        "128,128",
-        "-o",
-        build.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "compile without samples: {out}{err}");
-    assert!(out.contains("ranges from the model for"), "{out}");
-    verify_bit_exact(&build, &common::pairs(&shared)[0]);
-    let nfc_db = nanoflownet_sqnr(&build, &shared);
-    eprintln!(
-        "QDQ NanoFlowNet vs the float model (mean over 16 pairs): nfc {nfc_db:.2} dB, onnxruntime {ort_db:.2} dB"
-    );
-    assert!(
-        nfc_db > ort_db - 1.0,
-        "nfc {nfc_db:.2} dB, onnxruntime {ort_db:.2} dB"
+    prequantized_nanoflownet(
+        "tests/qdq/make_qdq.py",
+        "nanoflownet.onnx",
+        "nanoflownet_qdq.onnx",
+        "onnxruntime",
     );
 }
 

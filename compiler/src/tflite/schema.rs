@@ -334,6 +334,14 @@ pub struct WindowOptions {
     pub activation: FusedActivation,
 }
 
+/// Where a windowed operator's options table keeps its fields (W id, H id for pairs).
+struct WindowFieldIds {
+    dilation: Option<(usize, usize)>,
+    filter: Option<(usize, usize)>,
+    depth_multiplier: Option<usize>,
+    activation: usize,
+}
+
 /// `BuiltinOptions` union type numbers of the options nfc reads.
 pub mod options_type {
     /// Conv2DOptions
@@ -420,85 +428,80 @@ impl<'a> Operator<'a> {
         }
     }
 
-    /// Options of CONV_2D (`Conv2DOptions`).
-    pub fn conv_options(&self) -> ReadResult<WindowOptions> {
+    /// The options of a windowed operator: every such table has padding at field 0, stride_w at
+    /// 1 and stride_h at 2; `ids` says where the rest are.
+    fn window_options(&self, ty: u8, what: &str, ids: WindowFieldIds) -> ReadResult<WindowOptions> {
         let t = self
-            .options_of(options_type::CONV_2D)?
-            .ok_or("CONV_2D has no options")?;
+            .options_of(ty)?
+            .ok_or_else(|| format!("{what} has no options"))?;
+        // (W id, H id), the default, the schema's (H, W) field names
+        let pair = |(w, h): (usize, usize), default: i32, [hn, wn]: [&str; 2]| {
+            Ok::<_, String>([
+                positive(t.scalar(h, default)?, hn)?,
+                positive(t.scalar(w, default)?, wn)?,
+            ])
+        };
         Ok(WindowOptions {
             padding: padding(t.scalar(0, 0)?)?,
-            stride: [
-                positive(t.scalar(2, 0)?, "stride_h")?,
-                positive(t.scalar(1, 0)?, "stride_w")?,
-            ],
-            dilation: [
-                positive(t.scalar(5, 1)?, "dilation_h_factor")?,
-                positive(t.scalar(4, 1)?, "dilation_w_factor")?,
-            ],
-            filter: [0, 0],
-            depth_multiplier: 1,
-            activation: activation(t.scalar(3, 0)?),
+            stride: pair((1, 2), 0, ["stride_h", "stride_w"])?,
+            dilation: match ids.dilation {
+                Some(f) => pair(f, 1, ["dilation_h_factor", "dilation_w_factor"])?,
+                None => [1, 1],
+            },
+            filter: match ids.filter {
+                Some(f) => pair(f, 0, ["filter_height", "filter_width"])?,
+                None => [0, 0],
+            },
+            depth_multiplier: match ids.depth_multiplier {
+                Some(f) => t.scalar::<i32>(f, 0)?.max(0) as usize,
+                None => 1,
+            },
+            activation: activation(t.scalar(ids.activation, 0)?),
         })
+    }
+
+    /// Options of CONV_2D (`Conv2DOptions`).
+    pub fn conv_options(&self) -> ReadResult<WindowOptions> {
+        let ids = WindowFieldIds {
+            dilation: Some((4, 5)),
+            filter: None,
+            depth_multiplier: None,
+            activation: 3,
+        };
+        self.window_options(options_type::CONV_2D, "CONV_2D", ids)
     }
 
     /// Options of DEPTHWISE_CONV_2D (`DepthwiseConv2DOptions`).
     pub fn depthwise_options(&self) -> ReadResult<WindowOptions> {
-        let t = self
-            .options_of(options_type::DEPTHWISE_CONV_2D)?
-            .ok_or("DEPTHWISE_CONV_2D has no options")?;
-        Ok(WindowOptions {
-            padding: padding(t.scalar(0, 0)?)?,
-            stride: [
-                positive(t.scalar(2, 0)?, "stride_h")?,
-                positive(t.scalar(1, 0)?, "stride_w")?,
-            ],
-            dilation: [
-                positive(t.scalar(6, 1)?, "dilation_h_factor")?,
-                positive(t.scalar(5, 1)?, "dilation_w_factor")?,
-            ],
-            filter: [0, 0],
-            depth_multiplier: t.scalar::<i32>(3, 0)?.max(0) as usize,
-            activation: activation(t.scalar(4, 0)?),
-        })
+        let ids = WindowFieldIds {
+            dilation: Some((5, 6)),
+            filter: None,
+            depth_multiplier: Some(3),
+            activation: 4,
+        };
+        self.window_options(options_type::DEPTHWISE_CONV_2D, "DEPTHWISE_CONV_2D", ids)
     }
 
     /// Options of TRANSPOSE_CONV (`TransposeConvOptions`).
     pub fn transpose_conv_options(&self) -> ReadResult<WindowOptions> {
-        let t = self
-            .options_of(options_type::TRANSPOSE_CONV)?
-            .ok_or("TRANSPOSE_CONV has no options")?;
-        Ok(WindowOptions {
-            padding: padding(t.scalar(0, 0)?)?,
-            stride: [
-                positive(t.scalar(2, 0)?, "stride_h")?,
-                positive(t.scalar(1, 0)?, "stride_w")?,
-            ],
-            dilation: [1, 1],
-            filter: [0, 0],
-            depth_multiplier: 1,
-            activation: activation(t.scalar(3, 0)?),
-        })
+        let ids = WindowFieldIds {
+            dilation: None,
+            filter: None,
+            depth_multiplier: None,
+            activation: 3,
+        };
+        self.window_options(options_type::TRANSPOSE_CONV, "TRANSPOSE_CONV", ids)
     }
 
     /// Options of AVERAGE_POOL_2D and MAX_POOL_2D (`Pool2DOptions`).
     pub fn pool_options(&self) -> ReadResult<WindowOptions> {
-        let t = self
-            .options_of(options_type::POOL_2D)?
-            .ok_or("the pool has no options")?;
-        Ok(WindowOptions {
-            padding: padding(t.scalar(0, 0)?)?,
-            stride: [
-                positive(t.scalar(2, 0)?, "stride_h")?,
-                positive(t.scalar(1, 0)?, "stride_w")?,
-            ],
-            dilation: [1, 1],
-            filter: [
-                positive(t.scalar(4, 0)?, "filter_height")?,
-                positive(t.scalar(3, 0)?, "filter_width")?,
-            ],
-            depth_multiplier: 1,
-            activation: activation(t.scalar(5, 0)?),
-        })
+        let ids = WindowFieldIds {
+            dilation: None,
+            filter: Some((3, 4)),
+            depth_multiplier: None,
+            activation: 5,
+        };
+        self.window_options(options_type::POOL_2D, "the pool", ids)
     }
 
     /// The fused activation of ADD, SUB, MUL, DIV, CONCATENATION or FULLY_CONNECTED (field 0 of
