@@ -16,16 +16,8 @@ fn fuzz_corpus_never_panics() {
         for f in files {
             let bytes = std::fs::read(&f).unwrap();
             let result = std::panic::catch_unwind(|| {
-                if let Ok(mut g) = nfc::onnx::import_bytes(&bytes, "corpus", &Default::default())
-                    && nfc::passes::canonicalize(&mut g).is_ok()
-                    && g.values.iter().all(|v| nfc::ir::numel(&v.shape) <= 1 << 16)
-                {
-                    let inputs: Vec<_> = g
-                        .inputs
-                        .iter()
-                        .map(|&i| nfc::ir::Tensor::zeros(g.value(i).shape.clone()))
-                        .collect();
-                    let _ = nfc::interp::run(&g, &inputs);
+                if let Ok(g) = nfc::onnx::import_bytes(&bytes, "corpus", &Default::default()) {
+                    common::canonicalize_and_run_small(g);
                 }
             });
             assert!(result.is_ok(), "{} panicked", f.display());

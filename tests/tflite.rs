@@ -271,19 +271,10 @@ fn corrupted_operator_models_never_panic() {
                 b[at] = next() as u8;
             }
             let outcome = std::panic::catch_unwind(|| {
-                let Ok(mut g) = nfc::tflite::import_bytes(&b, "mutant", &Default::default()) else {
+                let Ok(g) = nfc::tflite::import_bytes(&b, "mutant", &Default::default()) else {
                     return false;
                 };
-                if nfc::passes::canonicalize(&mut g).is_ok()
-                    && g.values.iter().all(|v| nfc::ir::numel(&v.shape) <= 1 << 16)
-                {
-                    let inputs: Vec<_> = g
-                        .inputs
-                        .iter()
-                        .map(|&i| nfc::ir::Tensor::zeros(g.value(i).shape.clone()))
-                        .collect();
-                    let _ = nfc::interp::run(&g, &inputs);
-                }
+                common::canonicalize_and_run_small(g);
                 true
             });
             let Ok(ok) = outcome else {

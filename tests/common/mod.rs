@@ -136,3 +136,18 @@ pub fn nanoflownet_q() -> Option<nfc::quant::QGraph> {
             .0,
     )
 }
+
+/// What the importer fuzz targets do with a graph that imported: the passes, then, when every
+/// tensor is small, the float interpreter on zero inputs. Errors are fine; a panic is the bug.
+pub fn canonicalize_and_run_small(mut g: nfc::ir::Graph) {
+    if nfc::passes::canonicalize(&mut g).is_ok()
+        && g.values.iter().all(|v| nfc::ir::numel(&v.shape) <= 1 << 16)
+    {
+        let inputs: Vec<_> = g
+            .inputs
+            .iter()
+            .map(|&i| nfc::ir::Tensor::zeros(g.value(i).shape.clone()))
+            .collect();
+        let _ = nfc::interp::run(&g, &inputs);
+    }
+}

@@ -15,13 +15,15 @@ import importlib
 import os
 import sys
 
-import flatbuffers
 import numpy as np
 from ai_edge_litert.interpreter import Interpreter, OpResolverType
 import tflite
 from tflite.BuiltinOperator import BuiltinOperator as OP
 from tflite.BuiltinOptions import BuiltinOptions
 from tflite.TensorType import TensorType
+
+sys.path.insert(0, os.path.dirname(__file__))
+from cases import Net  # noqa: E402
 
 OPTION_MODULES = {v: k for k, v in BuiltinOptions.__dict__.items() if not k.startswith("_")}
 REFERENCE = OpResolverType.BUILTIN_WITHOUT_DEFAULT_DELEGATES
@@ -164,7 +166,6 @@ def main():
         bias_codes = np.clip(np.round(const[bias] / sb), -(2 ** 31), 2 ** 31 - 1)
         weights[bias] = (bias_codes.astype(np.int32), sb, 0)
 
-    b = flatbuffers.Builder(1 << 20)
     n_old = len(tensors)
     inputs, outputs = list(sg.InputsAsNumpy()), list(sg.OutputsAsNumpy())
     # new tensors: one int8 copy per input (after QUANTIZE), one float output (after DEQUANTIZE)
@@ -206,82 +207,16 @@ def main():
                              outputs=[int(v) for v in op.OutputsAsNumpy()], op=op))
     op_specs.append(dict(code=len(codes) + 1, inputs=[out_t], outputs=[f_out], op=None))
 
-    def vec(start, offs):
-        start(b, len(offs))
-        for o in reversed(offs):
-            b.PrependUOffsetTRelative(o)
-        return b.EndVector()
-
-    Buffer, Tensor, Q = module("Buffer"), module("Tensor"), module("QuantizationParameters")
-    Operator, SubGraph, OperatorCode, Model = (module(n) for n in
-                                               ("Operator", "SubGraph", "OperatorCode", "Model"))
-    buf_offs = []
-    for d in buffers:
-        v = b.CreateNumpyVector(np.frombuffer(d, np.uint8)) if d else None
-        Buffer.Start(b)
-        if v is not None:
-            Buffer.AddData(b, v)
-        buf_offs.append(Buffer.End(b))
-    t_offs = []
-    for t in tensor_specs:
-        name, shape = b.CreateString(t["name"]), b.CreateNumpyVector(np.asarray(t["shape"], np.int32))
-        q = None
-        if t["quant"] is not None:
-            s, z, dim = t["quant"]
-            sv = b.CreateNumpyVector(np.asarray(s, np.float32))
-            zv = b.CreateNumpyVector(np.asarray(z, np.int64))
-            Q.Start(b)
-            Q.AddScale(b, sv)
-            Q.AddZeroPoint(b, zv)
-            Q.AddQuantizedDimension(b, dim)
-            q = Q.End(b)
-        Tensor.Start(b)
-        Tensor.AddShape(b, shape)
-        Tensor.AddType(b, t["type"])
-        Tensor.AddBuffer(b, t["buffer"])
-        Tensor.AddName(b, name)
-        if q is not None:
-            Tensor.AddQuantization(b, q)
-        t_offs.append(Tensor.End(b))
-    o_offs = []
+    # the same builder the per-operator cases use, fed the copied tables
+    net = Net()
+    net.tensors, net.buffers, net.codes = tensor_specs, buffers, code_list
+    net.inputs, net.outputs = [int(t) for t in inputs], [f_out]
     for o in op_specs:
-        ty, opt = copy_options(b, o["op"]) if o["op"] is not None else (0, None)
-        iv = b.CreateNumpyVector(np.asarray(o["inputs"], np.int32))
-        ov = b.CreateNumpyVector(np.asarray(o["outputs"], np.int32))
-        Operator.Start(b)
-        Operator.AddOpcodeIndex(b, o["code"])
-        Operator.AddInputs(b, iv)
-        Operator.AddOutputs(b, ov)
-        if opt is not None:
-            Operator.AddBuiltinOptionsType(b, ty)
-            Operator.AddBuiltinOptions(b, opt)
-        o_offs.append(Operator.End(b))
-    tv, ov = vec(SubGraph.StartTensorsVector, t_offs), vec(SubGraph.StartOperatorsVector, o_offs)
-    iv = b.CreateNumpyVector(np.asarray(inputs, np.int32))
-    outv = b.CreateNumpyVector(np.asarray([f_out], np.int32))
-    SubGraph.Start(b)
-    SubGraph.AddTensors(b, tv)
-    SubGraph.AddInputs(b, iv)
-    SubGraph.AddOutputs(b, outv)
-    SubGraph.AddOperators(b, ov)
-    sgo = SubGraph.End(b)
-    c_offs = []
-    for c in code_list:
-        OperatorCode.Start(b)
-        OperatorCode.AddDeprecatedBuiltinCode(b, min(c, 127))
-        OperatorCode.AddBuiltinCode(b, c)
-        OperatorCode.AddVersion(b, 1)
-        c_offs.append(OperatorCode.End(b))
-    cv = vec(Model.StartOperatorCodesVector, c_offs)
-    sv = vec(Model.StartSubgraphsVector, [sgo])
-    bv = vec(Model.StartBuffersVector, buf_offs)
-    Model.Start(b)
-    Model.AddVersion(b, 3)
-    Model.AddOperatorCodes(b, cv)
-    Model.AddSubgraphs(b, sv)
-    Model.AddBuffers(b, bv)
-    b.Finish(Model.End(b), file_identifier=b"TFL3")
-    model = bytes(b.Output())
+        op = o["op"]
+        ty = op.BuiltinOptionsType() if op is not None else 0
+        net.ops.append(dict(code=o["code"], inputs=o["inputs"], outputs=o["outputs"], opt_type=ty,
+                            opt=(lambda b, op=op: copy_options(b, op)[1]) if ty else None))
+    model = net.build()
     with open(out, "wb") as f:
         f.write(model)
     sqnr = []

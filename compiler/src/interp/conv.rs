@@ -22,25 +22,9 @@ pub fn valid_range(out: usize, stride: usize, offset: isize, size: usize) -> (us
 }
 
 /// 2-D convolution, NCHW input, OIHW weights, optional bias; `out_hw` from shape inference.
-/// Groups with several output channels are a matrix product (`gemm_conv`); depthwise and other
-/// one-output-per-group convolutions run the direct loops (`direct_conv`).
+/// Groups with several output channels are a matrix product ([`gemm_conv_into`]); depthwise and
+/// other one-output-per-group convolutions run the direct loops (`direct_conv_into`).
 pub fn conv2d(
-    x: &Tensor,
-    w: &Tensor,
-    b: Option<&Tensor>,
-    window: &Window,
-    group: usize,
-    out_hw: [usize; 2],
-) -> Tensor {
-    if w.shape[0] / group.max(1) >= 2 {
-        gemm_conv(x, w, b, window, group, out_hw)
-    } else {
-        direct_conv(x, w, b, window, group, out_hw)
-    }
-}
-
-/// Convolution as one matrix product per image and group (see [`gemm_conv_into`]).
-fn gemm_conv(
     x: &Tensor,
     w: &Tensor,
     b: Option<&Tensor>,
@@ -61,14 +45,12 @@ fn gemm_conv(
         w: [ws[0], ws[1], ws[2], ws[3]],
         out_hw,
     };
-    gemm_conv_into(
-        &x.to_f32_vec(),
-        &w.to_f32_vec(),
-        &shapes,
-        window,
-        group,
-        &mut out,
-    );
+    let (xd, wd) = (x.to_f32_vec(), w.to_f32_vec());
+    if m / group.max(1) >= 2 {
+        gemm_conv_into(&xd, &wd, &shapes, window, group, &mut out);
+    } else {
+        direct_conv_into(&xd, &wd, &shapes, window, group, &mut out);
+    }
     Tensor::f32(vec![n, m, out_hw[0], out_hw[1]], out)
 }
 
@@ -170,24 +152,20 @@ pub fn gemm_conv_into(
     }
 }
 
-/// Convolution by direct loops over the window, the valid output range of each tap computed once.
-fn direct_conv(
-    x: &Tensor,
-    w: &Tensor,
-    b: Option<&Tensor>,
+/// Adds the convolution of `x` by `w` to `out` (preloaded with the bias) by direct loops over
+/// the window, the valid output range of each tap computed once.
+fn direct_conv_into(
+    xd: &[f32],
+    wdata: &[f32],
+    shapes: &ConvShapes,
     window: &Window,
     group: usize,
-    out_hw: [usize; 2],
-) -> Tensor {
-    let (xs, ws) = (&x.shape, &w.shape);
-    let (n, c, h, wd) = (xs[0], xs[1], xs[2], xs[3]);
-    let (m, cg, kh, kw) = (ws[0], ws[1], ws[2], ws[3]);
-    let [oh, ow] = out_hw;
+    out: &mut [f32],
+) {
+    let [n, c, h, wd] = shapes.x;
+    let [m, cg, kh, kw] = shapes.w;
+    let [oh, ow] = shapes.out_hw;
     let mg = m / group;
-    let xd = x.to_f32_vec();
-    let wdata = w.to_f32_vec();
-    let bias = b.map(|t| t.to_f32_vec());
-    let mut out = vec![0f32; n * m * oh * ow];
     let [sy, sx] = window.strides;
     let [dy, dx] = window.dilations;
     let (pt, pl) = (window.pads[0] as isize, window.pads[1] as isize);
@@ -195,7 +173,6 @@ fn direct_conv(
         for mi in 0..m {
             let g = mi / mg;
             let plane = &mut out[(ni * m + mi) * oh * ow..][..oh * ow];
-            plane.fill(bias.as_ref().map_or(0.0, |b| b[mi]));
             for ci in 0..cg {
                 let ch = g * cg + ci;
                 let xplane = &xd[(ni * c + ch) * h * wd..][..h * wd];
@@ -228,7 +205,6 @@ fn direct_conv(
             }
         }
     }
-    Tensor::f32(vec![n, m, oh, ow], out)
 }
 
 /// 2-D transposed convolution, NCHW input, weights `[C_in, C_out / group, kH, kW]`, optional

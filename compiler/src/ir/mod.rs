@@ -6,6 +6,7 @@
 
 mod op;
 pub mod shape;
+pub mod sign;
 mod tensor;
 
 pub use op::*;

@@ -13,55 +13,16 @@
 //! tensor itself (clamping at the range's ends is the saturation quantization does anyway).
 
 use crate::error::{Error, Result};
-use crate::ir::{Graph, Node, Op, PoolKind, Tensor, Unary};
-
-/// Whether a node's output is non-negative by construction, given which values are.
-fn non_negative(g: &Graph, n: &Node, nonneg: &[bool]) -> bool {
-    let data = || {
-        n.inputs
-            .iter()
-            .flatten()
-            .all(|v| nonneg[v.0] || g.value(*v).constant.is_some())
-    };
-    match &n.op {
-        Op::Unary(Unary::Relu | Unary::Sigmoid | Unary::HardSigmoid { .. }) => true,
-        Op::Clip => n
-            .input(1)
-            .and_then(|v| g.constant(v))
-            .is_some_and(|t| t.to_f32_vec().first().is_some_and(|&lo| lo >= 0.0)),
-        Op::Conv { activation, .. } | Op::ConvTranspose { activation, .. } => {
-            matches!(activation, Some(crate::ir::Activation::Relu))
-                || matches!(activation, Some(crate::ir::Activation::Clip { min, .. }) if *min >= 0.0)
-        }
-        Op::Pool {
-            kind: PoolKind::Max | PoolKind::Average { .. },
-            ..
-        }
-        | Op::GlobalAvgPool { .. }
-        | Op::GlobalMaxPool
-        | Op::ReduceMean { .. }
-        | Op::Resize { .. }
-        | Op::Concat { .. }
-        | Op::Reshape { .. }
-        | Op::Flatten { .. }
-        | Op::Squeeze
-        | Op::Unsqueeze
-        | Op::Identity
-        | Op::Transpose { .. }
-        | Op::GatherChannels { .. }
-        | Op::SplitPart { .. }
-        | Op::Slice
-        | Op::Binary(crate::ir::Binary::Mul | crate::ir::Binary::Add) => data(),
-        _ => false,
-    }
-}
+use crate::ir::sign::non_negative;
+use crate::ir::{Graph, Op, Tensor, Unary};
 
 /// Turns every runtime QuantizeLinear -> DequantizeLinear pair into a Relu (range from 0, a
 /// tensor that can be negative) or an Identity of the quantized tensor, recording its range;
 /// returns how many pairs it removed.
 pub fn fake_quant_pairs(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
-    let mut nonneg = vec![false; g.values.len()];
+    // graph inputs may be negative; constants count by their data
+    let mut nonneg = crate::ir::sign::non_negative_constants(g);
     for i in 0..g.nodes.len() {
         let nn = non_negative(g, &g.nodes[i], &nonneg);
         for &o in &g.nodes[i].outputs {

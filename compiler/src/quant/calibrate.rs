@@ -480,9 +480,8 @@ pub fn with_model_ranges(
     g: &Graph,
     sampled: Option<Vec<Option<Stats>>>,
 ) -> Result<(Vec<Option<Stats>>, RangeSources)> {
-    let mut stats = sampled
-        .clone()
-        .unwrap_or_else(|| vec![None; g.values.len()]);
+    let have_samples = sampled.is_some();
+    let mut stats = sampled.unwrap_or_else(|| vec![None; g.values.len()]);
     let mut sources = RangeSources::default();
     let produced: std::collections::BTreeSet<usize> = g
         .nodes
@@ -495,7 +494,7 @@ pub fn with_model_ranges(
         if let Some(r) = g.ranges.get(&value.name) {
             stats[v] = Some(stats_of_range(r.min, r.max));
             sources.from_model += 1;
-        } else if sampled.is_some() {
+        } else if have_samples {
             sources.from_samples += 1;
         }
     }

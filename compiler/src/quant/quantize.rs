@@ -13,7 +13,8 @@ use super::calibrate::{ConvInputStats, Method, Stats};
 use super::qgraph::{FORMAT, QGraph, QLayer, QOp, QTensor, QType, TensorId};
 use crate::error::{Error, Result};
 use crate::io::InputNorm;
-use crate::ir::{Activation, Binary, Graph, Node, Op, Tensor, Unary, ValueId};
+use crate::ir::sign::{data_inputs, non_negative};
+use crate::ir::{Binary, Graph, Node, Op, Tensor, Unary, ValueId};
 use crate::ops;
 
 /// What the quantizer needs besides the graph.
@@ -61,53 +62,6 @@ fn node_err(g: &Graph, n: &Node, msg: impl Into<String>) -> Error {
         node: n.name.clone(),
         op: n.op.name().into(),
         msg: msg.into(),
-    }
-}
-
-/// Inputs of `n` that carry activations (or constant operands of elementwise ops).
-fn data_inputs(n: &Node) -> Vec<ValueId> {
-    let take = match n.op {
-        Op::Binary(_) => 2,
-        Op::Concat { .. } => n.inputs.len(),
-        _ => 1,
-    };
-    n.inputs.iter().take(take).flatten().copied().collect()
-}
-
-/// True if the op's output is non-negative whatever its (non-negative-or-not) inputs are, or
-/// if it preserves non-negativity of its inputs.
-fn non_negative(g: &Graph, n: &Node, nonneg: &[bool]) -> bool {
-    let all_in = || data_inputs(n).iter().all(|v| nonneg[v.0]);
-    match &n.op {
-        Op::Conv {
-            activation: Some(Activation::Relu),
-            ..
-        }
-        | Op::ConvTranspose {
-            activation: Some(Activation::Relu),
-            ..
-        } => true,
-        Op::Conv {
-            activation: Some(Activation::Clip { min, .. }),
-            ..
-        }
-        | Op::ConvTranspose {
-            activation: Some(Activation::Clip { min, .. }),
-            ..
-        } => *min >= 0.0,
-        Op::Unary(Unary::Relu | Unary::Sigmoid | Unary::HardSigmoid { .. }) => true,
-        Op::Clip => n
-            .input(1)
-            .and_then(|v| g.constant(v))
-            .is_some_and(|t| t.to_f32_vec().first().is_some_and(|&m| m >= 0.0)),
-        Op::Binary(Binary::Mul | Binary::Add)
-        | Op::Pool { .. }
-        | Op::GlobalAvgPool { .. }
-        | Op::Concat { .. }
-        | Op::Reshape { .. }
-        | Op::GatherChannels { .. }
-        | Op::Resize { .. } => all_in(),
-        _ => false,
     }
 }
 
@@ -286,16 +240,11 @@ fn tensor_values(g: &Graph) -> Vec<bool> {
 /// Which values are non-negative by construction (so they can be uint8): inputs under a
 /// non-negative normalisation, non-negative constants, and what `non_negative` propagates.
 fn non_negativity(g: &Graph, opts: &QuantOptions) -> Vec<bool> {
-    let mut nonneg = vec![false; g.values.len()];
+    let mut nonneg = crate::ir::sign::non_negative_constants(g);
     for &i in &g.inputs {
         nonneg[i.0] = opts
             .input_norm
             .is_some_and(|n| n.mean == 0.0 && n.scale > 0.0);
-    }
-    for v in 0..g.values.len() {
-        if let Some(t) = g.values[v].constant.as_ref() {
-            nonneg[v] = t.to_f32_vec().iter().all(|&x| x >= 0.0);
-        }
     }
     for n in &g.nodes {
         let nn = non_negative(g, n, &nonneg);

@@ -16,7 +16,6 @@
 //! declares, so a layout or padding rule applied wrongly is an error at import, not a wrong result.
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::Path;
 
 use super::opcodes::BUILTIN_NAMES;
 use super::schema::{FusedActivation, Model, OpCode, Operator, SubGraph, TensorType};
@@ -62,12 +61,6 @@ pub const SUPPORTED_OPS: &[&str] = &[
 /// True if `bytes` is a TFLite flatbuffer (by its file identifier, not the file name).
 pub fn is_tflite(bytes: &[u8]) -> bool {
     bytes.get(4..8) == Some(super::schema::FILE_IDENTIFIER.as_slice())
-}
-
-/// Reads and imports a `.tflite` file.
-pub fn load(path: &Path, opts: &ImportOptions) -> Result<Graph> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    import_bytes(&bytes, &path.display().to_string(), opts)
 }
 
 /// Imports a TFLite model from its bytes; `file` names it in error messages.

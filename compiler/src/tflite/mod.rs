@@ -7,4 +7,4 @@ pub mod opcodes;
 mod operators;
 pub mod schema;
 
-pub use import::{NHWC_AXIS, SUPPORTED_OPS, import_bytes, is_tflite, load};
+pub use import::{NHWC_AXIS, SUPPORTED_OPS, import_bytes, is_tflite};
