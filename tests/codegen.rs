@@ -285,6 +285,71 @@ fn pools_and_channel_gate() {
     compile_and_verify(&dir, &["--l1", "1500", "--l2", "4000"]);
 }
 
+/// Elementwise chains (`plan::chain`): the squeeze-excitation gate then the residual Add that
+/// rereads the gated tensor (`x * gate + x`, NanoFlowNet's tail), an Add then a Mul by a constant
+/// per-channel vector, a table then a Mul by another tensor. Each head is computed on its tail's
+/// tiles (its output never leaves L1), at budgets that put the feature maps in L3; bit-exact,
+/// every layer, also in the adversarial DMA mode.
+#[test]
+fn elementwise_chains() {
+    let mut w = ModelWriter::new("chains", 13, "test");
+    w.input("x", &[1, 8, 20, 24]);
+    conv(&mut w, "c1", "x", "x1", [16, 8, 1, 1], &[]);
+    w.node("Relu", "r1", &["x1"], &["r"], &[]);
+    w.node("GlobalAveragePool", "gap", &["r"], &["g"], &[]);
+    conv(&mut w, "fc", "g", "gf", [16, 16, 1, 1], &[]);
+    w.node("Sigmoid", "sig", &["gf"], &["gs"], &[]);
+    w.node("Mul", "gate", &["r", "gs"], &["m"], &[]);
+    w.node("Add", "residual", &["m", "r"], &["a"], &[]);
+    conv(&mut w, "c2", "x", "x2", [16, 8, 1, 1], &[]);
+    w.node("Add", "sum", &["a", "x2"], &["s"], &[]);
+    w.init_f32("scale", &[1, 16, 1, 1], &values(16, 3));
+    w.node("Mul", "scaled", &["s", "scale"], &["y1"], &[]);
+    w.node("Tanh", "tanh", &["x2"], &["t"], &[]);
+    w.node("Mul", "masked", &["t", "r"], &["y2"], &[]);
+    w.output("y1", &[1, 16, 20, 24]);
+    w.output("y2", &[1, 16, 20, 24]);
+    let dir = write_case("chains", &w, &[("x", vec![1, 8, 20, 24])]);
+    let build = compile_and_verify(&dir, &["--l1", "6000", "--l2", "12000"]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(build.join("report.json")).unwrap()).unwrap();
+    let layers = report["layers"].as_array().unwrap();
+    let by_name = |n: &str| layers.iter().find(|l| l["name"] == n).unwrap();
+    let index = |n: &str| layers.iter().position(|l| l["name"] == n).unwrap();
+    for (head, tail) in [("gate", "residual"), ("tanh", "masked")] {
+        let (h, t) = (by_name(head), by_name(tail));
+        assert_eq!(h["fused_with"], index(tail), "{head} is computed in {tail}");
+        assert!(h["tile"].is_null(), "{head} has no tiles of its own");
+        assert_eq!(t["fused_with"], index(head));
+        assert!(!t["tile"].is_null(), "{tail} is tiled");
+    }
+    // the residual (a tail) is not also the head of a chain with its reader `sum`
+    assert!(by_name("sum")["fused_with"] != index("residual"));
+    // the gated tensor never leaves L1: no transfer moves `m`
+    let schedule: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(build.join("schedule.json")).unwrap())
+            .unwrap();
+    let model: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(build.join("model.nfc.json")).unwrap())
+            .unwrap();
+    let tensor = |n: &str| {
+        model["tensors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .position(|t| t["name"] == n)
+            .unwrap()
+    };
+    let m = tensor("m");
+    let touches_m = schedule["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["Dma"]["tensor"] == m)
+        .count();
+    assert_eq!(touches_m, 0, "the chain's intermediate is moved by DMA");
+}
+
 /// A Mul of two same-shape `[1, C, 1, 1]` vectors: SiLU on a squeeze-excitation vector,
 /// `v * sigmoid(v + 1)` after global pooling. Regression: the planner took the second operand
 /// for a per-channel one (H = W = 1) and the emitter for a same-shape one, so the C computed

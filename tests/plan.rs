@@ -39,6 +39,7 @@ fn geometry() -> impl Strategy<Value = tile::Geometry> {
                 weights_per_pair: k * k,
                 params_per_channel: 9,
                 work: (oc * oh * ow * if dw { 1 } else { ic } * k * k) as u64,
+                head: None,
             }
         })
 }

@@ -326,6 +326,6 @@ fn nanoflownet_schedules_overlap_as_estimated() {
         assert!(early > 10, "{early}");
         rows.push(t.cycles_sim / bound);
     }
-    assert!(rows[0] <= 1.28, "deployment budgets: {}x", rows[0]);
-    assert!(rows[3] <= 1.10, "L2 = 256 KB: {}x", rows[3]);
+    assert!(rows[0] <= 1.25, "deployment budgets: {}x", rows[0]);
+    assert!(rows[3] <= 1.08, "L2 = 256 KB: {}x", rows[3]);
 }

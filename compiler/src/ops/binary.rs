@@ -190,6 +190,7 @@ pub fn geometry(q: &QGraph, layer: &QLayer, form: BinaryForm) -> Geometry {
         weights_per_pair: 0,
         params_per_channel,
         work: (elements(&x.shape) + elements(&b.shape)).max(elements(&y.shape)),
+        head: None,
     }
 }
 

@@ -198,6 +198,7 @@ pub fn geometry(q: &QGraph, layer: &QLayer, form: ConvForm) -> Geometry {
         weights_per_pair: kh * kw,
         params_per_channel: CONSTS_PER_CHANNEL,
         work,
+        head: None,
     }
 }
 

@@ -39,6 +39,7 @@ pub fn geometry(q: &QGraph, layer: &QLayer) -> Geometry {
         weights_per_pair: 0,
         params_per_channel: INDEX_BYTES,
         work: elements(&y.shape),
+        head: None,
     }
 }
 

@@ -191,6 +191,7 @@ pub(crate) fn channelwise(
         weights_per_pair: 0,
         params_per_channel,
         work,
+        head: None,
     }
 }
 

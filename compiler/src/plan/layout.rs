@@ -51,7 +51,8 @@ pub struct L1Layout {
     pub dw_consts: Option<Slot>,
     /// int32 partial sums, when the input channels are split
     pub acc: Option<Slot>,
-    /// a fused pair's intermediate: the depthwise output rows of every channel
+    /// a fused pair's intermediate (the depthwise output rows of every channel), or an
+    /// elementwise chain's (its first kernel's output tile)
     pub mid: Option<Slot>,
 }
 
@@ -111,7 +112,7 @@ fn staging(fp: &Footprint, weights: usize) -> Staging {
 }
 
 /// The layout of layer-by-layer tile `t` of geometry `g`: two inputs, two outputs, one or two
-/// weight slots, then the accumulators.
+/// weight slots, then the accumulators, then an elementwise chain's intermediate.
 pub fn plain(g: &Geometry, t: &Tile) -> TileLayout {
     plain_of(&super::tile::footprint(g, t))
 }
@@ -119,7 +120,7 @@ pub fn plain(g: &Geometry, t: &Tile) -> TileLayout {
 /// The L1 bytes of [`plain`]'s layout, `plain_of(fp).l1.bytes()`, in closed form for the tiler's
 /// inner loop (which evaluates millions of tiles); `tests/plan.rs` holds the two equal.
 pub fn plain_l1_bytes(fp: &Footprint) -> usize {
-    2 * fp.input + 2 * fp.output + fp.weight_buffers * fp.weights + fp.acc
+    2 * fp.input + 2 * fp.output + fp.weight_buffers * fp.weights + fp.acc + fp.mid
 }
 
 /// [`plain`] from the tile's buffer sizes.
@@ -130,6 +131,11 @@ pub fn plain_of(fp: &Footprint) -> TileLayout {
         offset: w0 + fp.weight_buffers * w,
         bytes: fp.acc,
     });
+    // an elementwise chain's intermediate, after everything else (it never leaves L1)
+    let mid = (fp.mid > 0).then(|| Slot {
+        offset: w0 + fp.weight_buffers * w + fp.acc,
+        bytes: fp.mid,
+    });
     TileLayout {
         l1: L1Layout {
             input: [Slot::nth(0, i, 0), Slot::nth(0, i, 1)],
@@ -138,7 +144,7 @@ pub fn plain_of(fp: &Footprint) -> TileLayout {
             weight_slots: fp.weight_buffers,
             dw_consts: None,
             acc,
-            mid: None,
+            mid,
         },
         staging: staging(fp, w),
     }
@@ -166,6 +172,7 @@ pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
         weights: dw_consts.max(pw_tile),
         acc: 0,
         weight_buffers: 2,
+        mid: 0,
     };
     // the depthwise constants pass through the first weight slot once, before the first
     // pointwise tile; the pointwise tiles then alternate between both slots, so that one tile's

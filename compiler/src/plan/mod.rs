@@ -11,6 +11,7 @@
 
 pub mod access;
 pub mod arena;
+pub mod chain;
 pub mod fuse;
 pub mod layout;
 pub mod prefetch;
@@ -646,6 +647,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     // that beats planning the two apart, judged with the homes the layer-by-layer plan gives
     // (so a fused pair is credited with the L3 traffic of an intermediate that would spill)
     let mut fused_next: Vec<Option<usize>> = vec![None; q.layers.len()];
+    let mut chained: Vec<Option<Geometry>> = vec![None; q.layers.len()];
     let mut skip = vec![false; q.tensors.len()];
     let mut apart: Option<Plan> = None;
     if opts.fusion {
@@ -660,11 +662,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                 continue;
             };
             let Some(pw) = &geos[*j] else { continue };
-            if q.outputs.contains(&t)
-                || q.layers[*j].inputs.len() != 1
-                || !crate::ops::conv::fusable(&families[i], &families[*j])
-                || !fuse::fusable(dw, pw)
-            {
+            if q.outputs.contains(&t) {
                 continue;
             }
             let apart = apart_plan.layers[i].cycles_est + apart_plan.layers[*j].cycles_est;
@@ -672,16 +670,42 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                 input_l3: apart_plan.layers[i].homes.input_l3,
                 output_l3: apart_plan.layers[*j].homes.output_l3,
             };
-            if fuse::solve(
-                dw,
-                pw,
-                cm,
-                homes,
-                budgets.l1,
-                apart_plan.totals.l2_staging_bytes,
-            )
-            .is_some_and(|(_, c)| c.cycles < apart)
+            let gains = if q.layers[*j].inputs.len() == 1
+                && crate::ops::conv::fusable(&families[i], &families[*j])
+                && fuse::fusable(dw, pw)
             {
+                fuse::solve(
+                    dw,
+                    pw,
+                    cm,
+                    homes,
+                    budgets.l1,
+                    apart_plan.totals.l2_staging_bytes,
+                )
+                .is_some_and(|(_, c)| c.cycles < apart)
+            } else if let Some(g) = chain::geometry(q, &families, &geos, i, *j)
+                // (a chain's tail is not also the head of another: layers are in order, so a
+                // chain ending at i was decided already)
+                && !fused_next.contains(&Some(i))
+            {
+                // (the tail's other operand in L3 counts as the chain's input in L3)
+                let homes = Homes {
+                    input_l3: homes.input_l3 || apart_plan.layers[*j].homes.input_l3,
+                    ..homes
+                };
+                let gains = tile::solve(&g, cm, homes, budgets.l1).is_ok_and(|c| {
+                    c.cost.cycles < apart
+                        && layout::plain(&g, &c.tile).staging.bytes
+                            <= apart_plan.totals.l2_staging_bytes
+                });
+                if gains {
+                    chained[*j] = Some(g);
+                }
+                gains
+            } else {
+                false
+            };
+            if gains {
                 fused_next[i] = Some(*j);
                 skip[t] = true;
             }
@@ -725,6 +749,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
             fusion: Fusion {
                 next: &fused_next,
                 prev: &fused_prev,
+                chained: &chained,
                 skip: &skip,
             },
         };
@@ -746,13 +771,15 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     })
 }
 
-/// Which layers are fused: `next[i]` is the pointwise layer a depthwise layer i is computed in,
-/// `prev[j]` the depthwise layer computed on pointwise layer j's tiles, `skip[t]` the tensors that
-/// only ever live in L1 (fused intermediates).
+/// Which layers are fused: `next[i]` is the layer that layer i is computed in (a depthwise
+/// layer's pointwise layer, or an elementwise chain's tail), `prev[j]` the layer computed on layer
+/// j's tiles, `chained[j]` the geometry of the chain whose tail is j (None for a depthwise ->
+/// pointwise pair), `skip[t]` the tensors that only ever live in L1 (fused intermediates).
 #[derive(Clone, Copy)]
 struct Fusion<'a> {
     next: &'a [Option<usize>],
     prev: &'a [Option<usize>],
+    chained: &'a [Option<Geometry>],
     skip: &'a [bool],
 }
 
@@ -889,10 +916,50 @@ impl Planner<'_> {
         if let Some(j) = fused_next[step] {
             // computed on the tiles of layer j
             lp.fused_with = Some(j);
-            lp.macs = g.as_ref().map_or(0, |g| g.work);
+            lp.macs = g
+                .as_ref()
+                .map_or(0, |g| if g.class.counts_elements() { 0 } else { g.work });
             lp.compute_bound_cycles = g
                 .as_ref()
                 .map_or(0.0, |g| cm.compute_cycles(g.class, g.work));
+        } else if let (Some(i), Some(cg)) = (fused_prev[step], &self.fusion.chained[step]) {
+            // the tail of an elementwise chain: one tile for both kernels
+            let hl = &q.layers[i];
+            let ch = Homes {
+                input_l3: homes.input_l3 || hl.inputs.iter().any(|&t| home(t)),
+                output_l3: homes.output_l3,
+            };
+            let c = tile::solve(cg, cm, ch, budgets.l1).map_err(|needed| PlanError::L1 {
+                layer: l.name.clone(),
+                needed,
+            })?;
+            let apart = [(i, false), (step, true)]
+                .into_iter()
+                .map(|(n, tail)| {
+                    let g = geos[n].as_ref()?;
+                    let h = Homes {
+                        input_l3: if tail { homes.input_l3 } else { ch.input_l3 },
+                        output_l3: tail && ch.output_l3,
+                    };
+                    tile::solve(g, cm, h, budgets.l1)
+                        .ok()
+                        .map(|c| c.cost.cycles)
+                })
+                .sum::<Option<f64>>()
+                .unwrap_or(c.cost.cycles);
+            lp.homes = ch;
+            lp.input = cg.input;
+            lp.tile = Some(c.tile);
+            lp.fused_with = Some(i);
+            need = layout::plain(cg, &c.tile).staging.bytes;
+            lp.tiles = c.cost.tiles;
+            lp.l1_bytes = c.cost.l1_bytes;
+            lp.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
+            lp.l3_traffic_bytes = c.cost.l3_bytes;
+            lp.compute_bound_cycles = cm.compute_cycles(cg.class, cg.work);
+            lp.cycles_est = c.cost.cycles;
+            lp.binding = Some(c.binding);
+            lp.fusion_saved_cycles = apart - c.cost.cycles;
         } else if let (Some(i), Some(pw)) = (fused_prev[step], g) {
             let dw = geos[i]
                 .as_ref()

@@ -5,10 +5,12 @@
 //! The runtime issues steps in table order from one core: a transfer starts on its engine's queue
 //! and the walk goes on; a kernel is forked to the cluster and the walk resumes when it is done.
 //! So a transfer placed before kernel i runs while kernel i computes. Within each layer:
-//! - a transfer moves up past as many kernels as it can, at most [`DEPTH`], as long as it
-//!   conflicts with nothing it moves past: so tile i+1's input loads while tile i computes, and
-//!   an L3 tile's micro-DMA leg runs two tiles ahead and its cluster-DMA leg one (the double
-//!   buffers in L1 and in staging stop them going further);
+//! - a transfer moves up past as many kernels as it can, at most [`DEPTH`] (in a layer whose
+//!   tiles run two layers' kernels, a fused pair or an elementwise chain, also up to `DEPTH`
+//!   tiles' worth, where the simulation finds that faster), as long as it conflicts with
+//!   nothing it moves past: so tile i+1's input loads while tile i computes, and an L3 tile's
+//!   micro-DMA leg runs two tiles ahead and its cluster-DMA leg one (the double buffers in L1
+//!   and in staging stop them going further);
 //! - a transfer that stays where it is but would have to wait there for a transfer issued just
 //!   before it on the other engine (the L3 leg of a store) is issued after the next kernel
 //!   instead, when that is legal, so the walk does not stall before that kernel.
@@ -45,6 +47,8 @@ enum Policy {
 struct Gaps<'a> {
     access: &'a [Access],
     policy: Policy,
+    /// how many kernels a transfer may move ahead of
+    depth: usize,
     gaps: Vec<Vec<usize>>,
     kernels: Vec<usize>,
     /// transfers held back to be issued right after the next kernel
@@ -77,7 +81,7 @@ impl Gaps<'_> {
         // avoiding stalls, without landing next to a transfer it must wait for)
         let mut best = cur;
         let mut g = cur;
-        while g > 0 && cur - (g - 1) <= DEPTH {
+        while g > 0 && cur - (g - 1) <= self.depth {
             let passes_kernel = self.access[s].conflicts(&self.access[self.kernels[g - 1]]);
             if passes_kernel || self.clash(s, &self.gaps[g]) {
                 break;
@@ -127,15 +131,36 @@ impl Gaps<'_> {
 }
 
 /// Reorders the steps of every layer into prefetch order (see the module comment) and sets
-/// `s.waits`. Each layer takes whichever placement policy the simulation of its steps under `cm`
-/// finds faster (the first on a tie), so the choice is the emitted code's time, not a guess.
+/// `s.waits`. Each layer takes whichever placement policy (and, where a tile runs several
+/// kernels, depth) the simulation of its steps under `cm` finds faster (the first on a tie), so
+/// the choice is the emitted code's time, not a guess.
 pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
     let access: Vec<Access> = s.steps.iter().map(Access::of).collect();
     let mut order = Vec::with_capacity(s.steps.len());
     for (start, end) in layer_ranges(s) {
         let mut best: Option<(f64, Vec<usize>)> = None;
-        for policy in [Policy::AvoidStalls, Policy::Earliest] {
-            let candidate = layer_order(&access, (start, end), policy);
+        // a layer that runs several layers' kernels per tile (a fused pair, an elementwise
+        // chain) may also let its transfers move DEPTH tiles ahead rather than DEPTH kernels
+        let mut kernel_layers: Vec<usize> = (start..end)
+            .filter_map(|n| match &s.steps[n] {
+                Step::Kernel { layer, .. } => Some(*layer),
+                Step::Dma { .. } => None,
+            })
+            .collect();
+        kernel_layers.sort_unstable();
+        kernel_layers.dedup();
+        let depths = if kernel_layers.len() > 1 {
+            vec![DEPTH, DEPTH * kernel_layers.len()]
+        } else {
+            vec![DEPTH]
+        };
+        let tries = depths.iter().flat_map(|&d| {
+            [Policy::AvoidStalls, Policy::Earliest]
+                .into_iter()
+                .map(move |p| (p, d))
+        });
+        for (policy, depth) in tries {
+            let candidate = layer_order(&access, (start, end), policy, depth);
             let trial_access: Vec<Access> = candidate.iter().map(|&n| access[n].clone()).collect();
             let trial = Schedule {
                 steps: candidate.iter().map(|&n| s.steps[n].clone()).collect(),
@@ -228,11 +253,18 @@ fn earliest_slot(access: &[Access], lo: usize, n: usize) -> Option<usize> {
     best
 }
 
-/// The order of steps `start..end` (one layer) under `policy`.
-fn layer_order(access: &[Access], (start, end): (usize, usize), policy: Policy) -> Vec<usize> {
+/// The order of steps `start..end` (one layer) under `policy`, transfers moving ahead of at most
+/// `depth` kernels.
+fn layer_order(
+    access: &[Access],
+    (start, end): (usize, usize),
+    policy: Policy,
+    depth: usize,
+) -> Vec<usize> {
     let mut gaps = Gaps {
         access,
         policy,
+        depth,
         gaps: vec![Vec::new()],
         kernels: Vec::new(),
         deferred: Vec::new(),

@@ -287,6 +287,16 @@ fn input_rows(g: &Geometry, pad_top: usize, o0: usize, o1: usize) -> (usize, usi
     }
 }
 
+/// The head of an elementwise chain (see [`super::chain`]), computed on its tail's tiles.
+struct Head<'g> {
+    /// its layer
+    layer: usize,
+    /// where its second operand travels
+    side: SecondInput,
+    /// its own geometry
+    geometry: &'g Geometry,
+}
+
 /// A constant block's identity: layer, output channels, input channels.
 type BlockKey = (usize, (usize, usize), (usize, usize));
 
@@ -543,11 +553,26 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
                     b.fused_layer(dwi, li, dw, g, &t);
                 }
             }
-            // a depthwise layer computed on its pointwise layer's tiles
-            (None, Some(_), _) => {}
+            // the tail of an elementwise chain computes its head too
+            (None, Some(hi), Some(t)) => {
+                if let (Some(cg), Some(hg)) = (
+                    super::chain::geometry(q, &families, &geos, hi, li),
+                    &geos[hi],
+                ) {
+                    let side = crate::ops::second_input(&q.layers[li], &families[li]);
+                    let head = Head {
+                        layer: hi,
+                        side: crate::ops::second_input(&q.layers[hi], &families[hi]),
+                        geometry: hg,
+                    };
+                    b.plain_layer(li, &cg, &t, side, Some(head));
+                }
+            }
+            // a layer computed on another layer's tiles
+            (None, Some(_), None) => {}
             (_, _, Some(t)) => {
                 let side = crate::ops::second_input(&q.layers[li], &families[li]);
-                b.plain_layer(li, g, &t, side);
+                b.plain_layer(li, g, &t, side, None);
             }
             _ => {}
         }
@@ -590,12 +615,23 @@ fn tile_order(g: &Geometry, t: &Tile) -> Vec<(usize, usize, usize)> {
 }
 
 impl Builder<'_> {
-    /// The steps of layer `li` tiled on its own: for every tile, its weights (when they change),
-    /// its input (when it changes; a same-shape second operand right after it), the kernel, and
-    /// the store of a finished output tile; every address from `layout::plain`.
-    fn plain_layer(&mut self, li: usize, g: &Geometry, t: &Tile, side: SecondInput) {
+    /// The steps of layer `li` tiled on its own (or, with `head`, of the elementwise chain
+    /// `head` -> `li` on `li`'s tiles, `g` the chain's geometry): for every tile, its weights
+    /// (when they change; a chain's head's constants first), its input (when it changes; a
+    /// same-shape second operand right after it, a chain's head's then its tail's), the kernel
+    /// (a chain's head into the L1 intermediate, then the tail from it), and the store of a
+    /// finished output tile; every address from `layout::plain`.
+    fn plain_layer(
+        &mut self,
+        li: usize,
+        g: &Geometry,
+        t: &Tile,
+        side: SecondInput,
+        head: Option<Head>,
+    ) {
         let l = &self.q.layers[li];
-        let (x, output) = (l.inputs[0], l.output);
+        let first_layer = head.as_ref().map_or(li, |h| h.layer);
+        let (x, output) = (self.q.layers[first_layer].inputs[0], l.output);
         let top = pad_top(&l.op);
         let [oc, oh, ow] = g.output;
         let ic = g.input[0];
@@ -603,7 +639,10 @@ impl Builder<'_> {
         let (_, _, n_k) = super::tile::counts(g, t);
         let mut loaded_w: Option<(usize, usize)> = None;
         let mut loaded_in: Option<(usize, usize, usize)> = None;
-        let (mut in_bytes, mut x_bytes, mut w_bytes) = (0usize, 0usize, 0usize);
+        // bytes of the input slot's parts: the first operand, the head's second operand, the
+        // (tail's) second operand; and of the weight slot's: the head's constants, the layer's
+        let (mut x_bytes, mut head_side, mut side_bytes) = (0usize, 0usize, 0usize);
+        let (mut head_w, mut w_bytes) = (0usize, 0usize);
         let (mut in_slot, mut out_slot, mut w_slot) = (1usize, 1usize, 1usize);
         for (r, c, k) in tile_order(g, t) {
             let (o0, o1) = (r * t.rows, ((r + 1) * t.rows).min(oh));
@@ -621,13 +660,16 @@ impl Builder<'_> {
                 );
                 let pairs = if g.channelwise { 1 } else { k1 - k0 };
                 let wbytes = (c1 - c0) * (pairs * g.weights_per_pair + g.params_per_channel);
-                w_bytes = match side {
-                    SecondInput::InConstSlot(s) => self.load(s, (c0, c1), (0, 1), wl1, wst),
-                    _ => {
-                        self.constants((li, (c0, c1), (k0, k1)), wbytes, wl1, wst);
-                        wbytes
-                    }
-                };
+                head_w = 0;
+                if let Some(h) = &head {
+                    let own = (c1 - c0) * h.geometry.params_per_channel;
+                    let key = ((c0, c1), (k0, k1));
+                    head_w = self.consts_of((h.layer, h.side), key, own, (wl1, wst));
+                }
+                let head_params = head.as_ref().map_or(0, |h| h.geometry.params_per_channel);
+                let own = wbytes - (c1 - c0) * head_params;
+                let at = (wl1 + head_w, wst + head_w);
+                w_bytes = head_w + self.consts_of((li, side), ((c0, c1), (k0, k1)), own, at);
                 loaded_w = Some((c, k));
             }
             // rows-outer without an input split keeps the whole band of input channels
@@ -644,9 +686,24 @@ impl Builder<'_> {
                     lay.staging.input[in_slot].offset,
                 );
                 x_bytes = self.load(x, (k0, k1), (i0, i1), at, st);
-                in_bytes = x_bytes;
+                head_side = 0;
+                if let Some(Head {
+                    side: SecondInput::WithInput(s),
+                    ..
+                }) = head
+                {
+                    let (at, st) = (at + x_bytes, st + x_bytes);
+                    head_side = self.load(s, (k0, k1), (i0, i1), at, st);
+                }
+                side_bytes = 0;
                 if let SecondInput::WithInput(s) = side {
-                    in_bytes += self.load(s, (k0, k1), (i0, i1), at + x_bytes, st + x_bytes);
+                    let before = x_bytes + head_side;
+                    side_bytes = if head.is_some() && s == x {
+                        // the chain's tail reads the head's first operand again, in place
+                        x_bytes
+                    } else {
+                        self.load(s, (k0, k1), (i0, i1), at + before, st + before)
+                    };
                 }
                 loaded_in = Some(need_in);
             }
@@ -657,29 +714,80 @@ impl Builder<'_> {
             let out = lay.l1.output[out_slot].offset;
             let weights = lay.l1.weights[w_slot].offset;
             let out_bytes = (c1 - c0) * (o1 - o0) * ow * g.out_bytes;
+            let tile = KernelTile {
+                rows: (o0, o1),
+                channels: (c0, c1),
+                in_channels: (k0, k1),
+                in_rows: (i0, i1),
+                first: k == 0,
+                last: k + 1 == n_k,
+                input,
+                input2: None,
+                weights,
+                output: out,
+                acc: lay.l1.acc.map(|a| a.offset),
+            };
+            let side_at = match side {
+                SecondInput::WithInput(s) if head.is_some() && s == x => input,
+                _ => input + x_bytes + head_side,
+            };
+            let input2 = matches!(side, SecondInput::WithInput(_)).then_some(side_at);
             // the accumulators are scratch that only this layer's kernels touch
-            let reads = vec![l1(input, in_bytes), l1(weights, w_bytes)];
-            self.kernel(
-                li,
-                KernelTile {
-                    rows: (o0, o1),
-                    channels: (c0, c1),
-                    in_channels: (k0, k1),
-                    in_rows: (i0, i1),
-                    first: k == 0,
-                    last: k + 1 == n_k,
-                    input,
-                    input2: matches!(side, SecondInput::WithInput(_)).then_some(input + x_bytes),
-                    weights,
-                    output: out,
-                    acc: lay.l1.acc.map(|a| a.offset),
-                },
-                reads,
-                l1(out, out_bytes),
-            );
+            match (&head, lay.l1.mid) {
+                (Some(h), Some(mid)) => {
+                    let mid_bytes = (c1 - c0) * (o1 - o0) * ow * h.geometry.out_bytes;
+                    let head_tile = KernelTile {
+                        input2: matches!(h.side, SecondInput::WithInput(_))
+                            .then_some(input + x_bytes),
+                        output: mid.offset,
+                        ..tile
+                    };
+                    self.kernel(
+                        h.layer,
+                        head_tile,
+                        vec![l1(input, x_bytes + head_side), l1(weights, head_w)],
+                        l1(mid.offset, mid_bytes),
+                    );
+                    let reads = vec![
+                        l1(mid.offset, mid_bytes),
+                        l1(side_at, side_bytes),
+                        l1(weights + head_w, w_bytes - head_w),
+                    ];
+                    let tail = KernelTile {
+                        input: mid.offset,
+                        input2,
+                        weights: weights + head_w,
+                        ..tile
+                    };
+                    self.kernel(li, tail, reads, l1(out, out_bytes));
+                }
+                _ => {
+                    let reads = vec![l1(input, x_bytes + side_bytes), l1(weights, w_bytes)];
+                    self.kernel(li, KernelTile { input2, ..tile }, reads, l1(out, out_bytes));
+                }
+            }
             if k + 1 == n_k {
                 let st = lay.staging.output[out_slot].offset;
                 self.store(output, (c0, c1), (o0, o1), out, st);
+            }
+        }
+    }
+
+    /// Loads layer `layer`'s part of the constants slot for output channels `channels` (input
+    /// channels `in_ch`) at L1 offset `wl1` through staging `wst`: its per-channel second operand
+    /// (an activation), or its block of `bytes` from the weight image. Returns the bytes loaded.
+    fn consts_of(
+        &mut self,
+        (layer, side): (usize, SecondInput),
+        (channels, in_ch): ((usize, usize), (usize, usize)),
+        bytes: usize,
+        (wl1, wst): (usize, usize),
+    ) -> usize {
+        match side {
+            SecondInput::InConstSlot(s) => self.load(s, channels, (0, 1), wl1, wst),
+            _ => {
+                self.constants((layer, channels, in_ch), bytes, wl1, wst);
+                bytes
             }
         }
     }

@@ -68,6 +68,22 @@ pub struct Geometry {
     pub params_per_channel: usize,
     /// MACs, or elements for the elementwise class
     pub work: u64,
+    /// an elementwise chain: the kernel computed on the same tile just before this one, whose
+    /// output only this one reads (see [`super::chain`]); None for a layer on its own
+    #[serde(default)]
+    pub head: Option<ChainHead>,
+}
+
+/// The first kernel of an elementwise chain, run on every tile before the layer's own kernel
+/// into an L1 intermediate that never leaves L1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChainHead {
+    /// its cost class
+    pub class: KernelClass,
+    /// its work (elements)
+    pub work: u64,
+    /// bytes per element of the intermediate it writes
+    pub mid_bytes: usize,
 }
 
 impl Geometry {
@@ -155,6 +171,8 @@ pub struct Footprint {
     pub acc: usize,
     /// weight buffers: 2 when weights stream (double-buffered), else 1
     pub weight_buffers: usize,
+    /// an elementwise chain's intermediate tile (0 for a layer on its own)
+    pub mid: usize,
 }
 
 /// Tile counts along rows, channels and input channels.
@@ -199,6 +217,9 @@ pub fn footprint(g: &Geometry, t: &Tile) -> Footprint {
             0
         },
         weight_buffers: if streamed { 2 } else { 1 },
+        mid: g
+            .head
+            .map_or(0, |h| t.channels * t.rows * g.output[2] * h.mid_bytes),
     }
 }
 
@@ -280,11 +301,14 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
         l3_transfers += out_stores;
     }
     let l3 = cm.l3_cycles(l3_bytes, l3_transfers);
-    // the executor walks every kernel and transfer step on one core, between the kernels
+    // the executor walks every kernel and transfer step on one core, between the kernels (a
+    // chain runs two kernels per tile)
     let weight_loads = if w_tile > 0 { w_loads } else { 0 };
-    let steps = tiles as u64 + in_loads + weight_loads + out_stores + l3_transfers;
+    let kernels = tiles as u64 * (1 + g.head.is_some() as u64);
+    let steps = kernels + in_loads + weight_loads + out_stores + l3_transfers;
     let compute = cm.compute_cycles(g.class, g.work)
-        + tiles as f64 * cm.launch_cycles
+        + g.head.map_or(0.0, |h| cm.compute_cycles(h.class, h.work))
+        + kernels as f64 * cm.launch_cycles
         + steps as f64 * cm.step_cycles;
     let (first, last) = exposed(cm, homes, in_tile, w_tile, 1, out_tile);
     TileCost {

@@ -74,8 +74,9 @@ pub fn to_text(p: &Plan) -> String {
     s.push_str(&format!(
         "\nhomes: input/output in L2 (2) or L3 (3). tile: rows x channels x input channels (R: rows-outer loop);\n\
          cycles: the per-layer estimate the tiler minimises; simulated: the layer's emitted steps, overlapped as the runtime runs them;\n\
-         fused RxC: a depthwise -> pointwise pair on one L1 tile of R rows and C pointwise channels.\n\
-         Spilled to L3: {}\nFused pairs: {} (saving {} cycles against planning them apart)\n\n",
+         fused RxC: a depthwise -> pointwise pair on one L1 tile of R rows and C pointwise channels;\n\
+         in X: computed on layer X's tiles (a fused pair's depthwise layer, or an elementwise chain's head), its output never leaving L1.\n\
+         Spilled to L3: {}\nFused pairs and chains: {} (saving {} cycles against planning them apart)\n\n",
         if p.spilled.is_empty() { "nothing".to_string() } else { p.spilled.join(", ") },
         p.totals.fused_pairs,
         grouped(p.totals.fusion_saved_cycles.round() as u64)
