@@ -61,7 +61,7 @@ fn main() {
         t_stats + t_gram + t_quant
     );
     let repeats = 15;
-    let inputs = &samples[0].inputs;
+    let inputs = &samples[0].inputs().expect("sample");
     let float = common::median(
         (0..repeats)
             .map(|_| {

@@ -298,10 +298,7 @@ fn compile(op: &str) -> Result<Vec<&'static str>, String> {
         vec![1, CHANNELS, 8, 8],
         data(CHANNELS * 64, 9),
     )];
-    let samples = vec![nfc::quant::calibrate::Sample {
-        dir: "sample".into(),
-        inputs,
-    }];
+    let samples = vec![nfc::quant::calibrate::Sample::new("sample".into(), inputs)];
     let request = nfc::pipeline::QuantRequest {
         options: nfc::quant::QuantOptions {
             method: nfc::quant::Method::MinMax,

@@ -16,149 +16,12 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use common::net::{Act, Net, Rng};
 use nfc::onnx::write::{Attr, ModelWriter};
 
 const SANITIZE: &str = "-fsanitize=address,undefined -fno-sanitize-recover=all";
 const SAMPLES: usize = 8;
 const INPUT: [usize; 4] = [1, 3, 64, 64];
-
-/// A fixed generator (SplitMix64), so every run builds the same models and samples.
-struct Rng(u64);
-
-impl Rng {
-    fn uniform(&mut self) -> f32 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
-    }
-
-    fn values(&mut self, n: usize, scale: f32) -> Vec<f32> {
-        (0..n).map(|_| self.uniform() * scale).collect()
-    }
-}
-
-/// The activation after a convolution, as the exporter writes it.
-#[derive(Clone, Copy, PartialEq)]
-enum Act {
-    None,
-    Relu,
-    Relu6,
-    HardSwish,
-    Silu,
-}
-
-/// A model under construction: the writer, the generator and the last value's channels.
-struct Net {
-    w: ModelWriter,
-    rng: Rng,
-    n: usize,
-}
-
-impl Net {
-    fn new(name: &str, opset: i64, seed: u64) -> Net {
-        let mut w = ModelWriter::new(name, opset, "pytorch-style");
-        w.input("x", &INPUT);
-        Net {
-            w,
-            rng: Rng(seed),
-            n: 0,
-        }
-    }
-
-    fn fresh(&mut self, what: &str) -> String {
-        self.n += 1;
-        format!("{what}_{}", self.n)
-    }
-
-    /// Conv (bias from the folded BatchNorm) of `c_in` channels to `m`, kernel `k`, then `act`.
-    #[allow(clippy::too_many_arguments)]
-    fn conv(
-        &mut self,
-        x: &str,
-        c_in: usize,
-        m: usize,
-        k: usize,
-        stride: usize,
-        group: usize,
-        act: Act,
-    ) -> String {
-        let name = self.fresh("conv");
-        let fan_in = c_in / group * k * k;
-        let wv = self.rng.values(m * fan_in, (6.0 / fan_in as f32).sqrt());
-        let bv = self.rng.values(m, 0.1);
-        self.w
-            .init_f32(&format!("{name}.weight"), &[m, c_in / group, k, k], &wv);
-        self.w.init_f32(&format!("{name}.bias"), &[m], &bv);
-        let p = (k / 2) as i64;
-        let y = format!("{name}_out");
-        self.w.node(
-            "Conv",
-            &name,
-            &[x, &format!("{name}.weight"), &format!("{name}.bias")],
-            &[&y],
-            &[
-                ("kernel_shape", Attr::Ints(vec![k as i64, k as i64])),
-                ("strides", Attr::Ints(vec![stride as i64, stride as i64])),
-                ("pads", Attr::Ints(vec![p, p, p, p])),
-                ("group", Attr::Int(group as i64)),
-            ],
-        );
-        self.act(&y, act)
-    }
-
-    fn act(&mut self, x: &str, act: Act) -> String {
-        let y = self.fresh("act");
-        match act {
-            Act::None => return x.to_string(),
-            Act::Relu => self.w.node("Relu", &y, &[x], &[&y], &[]),
-            Act::Relu6 => {
-                self.w.init_f32(&format!("{y}_lo"), &[], &[0.0]);
-                self.w.init_f32(&format!("{y}_hi"), &[], &[6.0]);
-                self.w.node(
-                    "Clip",
-                    &y,
-                    &[x, &format!("{y}_lo"), &format!("{y}_hi")],
-                    &[&y],
-                    &[],
-                );
-            }
-            Act::HardSwish => self.w.node("HardSwish", &y, &[x], &[&y], &[]),
-            Act::Silu => {
-                let s = format!("{y}_sigmoid");
-                self.w.node("Sigmoid", &s, &[x], &[&s], &[]);
-                self.w.node("Mul", &y, &[x, &s], &[&y], &[]);
-            }
-        }
-        y
-    }
-
-    /// Squeeze-excitation of `x` (`c` channels, `r` in the bottleneck) with `gate` after the
-    /// expanding convolution: `x * gate(conv(act(conv(mean(x)))))`.
-    fn squeeze_excite(&mut self, x: &str, c: usize, r: usize, act: Act, hard_gate: bool) -> String {
-        let pooled = self.fresh("se_pool");
-        self.w
-            .node("GlobalAveragePool", &pooled, &[x], &[&pooled], &[]);
-        let squeezed = self.conv(&pooled, c, r, 1, 1, 1, act);
-        let expanded = self.conv(&squeezed, r, c, 1, 1, 1, Act::None);
-        let gate = self.fresh("se_gate");
-        let op = if hard_gate { "HardSigmoid" } else { "Sigmoid" };
-        let attrs = if hard_gate {
-            vec![
-                ("alpha", Attr::Float(1.0 / 6.0)),
-                ("beta", Attr::Float(0.5)),
-            ]
-        } else {
-            vec![]
-        };
-        self.w.node(op, &gate, &[&expanded], &[&gate], &attrs);
-        let y = self.fresh("se_scale");
-        self.w.node("Mul", &y, &[x, &gate], &[&y], &[]);
-        y
-    }
-}
 
 impl Net {
     /// ShuffleNet's channel shuffle of `x` (`[1, c, h, w]`, 2 groups) as torchvision writes it.
@@ -193,7 +56,7 @@ impl Net {
 /// shuffled) and a stride-1 unit (torch.chunk's Split, the branch on the second half, concat,
 /// shuffle).
 fn shufflenet_v2_units() -> ModelWriter {
-    let mut n = Net::new("shufflenet_v2_units", 13, 6);
+    let mut n = Net::new("shufflenet_v2_units", 13, 6, INPUT);
     let stem = n.conv("x", 3, 24, 3, 2, 1, Act::Relu);
     let b1 = n.conv(&stem, 24, 24, 3, 2, 24, Act::None);
     let b1 = n.conv(&b1, 24, 24, 1, 1, 1, Act::Relu);
@@ -234,7 +97,7 @@ fn shufflenet_v2_units() -> ModelWriter {
 /// MobileNetV2: stem, then an inverted residual (expand x6, ReLU6; depthwise 3x3, ReLU6;
 /// project) with its Add.
 fn mobilenet_v2_block() -> ModelWriter {
-    let mut n = Net::new("mobilenet_v2_block", 13, 1);
+    let mut n = Net::new("mobilenet_v2_block", 13, 1, INPUT);
     let stem = n.conv("x", 3, 16, 3, 2, 1, Act::Relu6);
     let e = n.conv(&stem, 16, 96, 1, 1, 1, Act::Relu6);
     let d = n.conv(&e, 96, 96, 3, 1, 96, Act::Relu6);
@@ -247,7 +110,7 @@ fn mobilenet_v2_block() -> ModelWriter {
 /// MobileNetV3: stem with HardSwish, expand, depthwise 5x5 with HardSwish, squeeze-excitation
 /// with a HardSigmoid gate, project.
 fn mobilenet_v3_block() -> ModelWriter {
-    let mut n = Net::new("mobilenet_v3_block", 17, 2);
+    let mut n = Net::new("mobilenet_v3_block", 17, 2, INPUT);
     let stem = n.conv("x", 3, 16, 3, 2, 1, Act::HardSwish);
     let e = n.conv(&stem, 16, 64, 1, 1, 1, Act::HardSwish);
     let d = n.conv(&e, 64, 64, 5, 2, 64, Act::HardSwish);
@@ -261,7 +124,7 @@ fn mobilenet_v3_block() -> ModelWriter {
 /// EfficientNet-B0's first MBConv: stem with SiLU, depthwise 3x3 with SiLU, squeeze-excitation
 /// (SiLU bottleneck, Sigmoid gate), project.
 fn efficientnet_mbconv() -> ModelWriter {
-    let mut n = Net::new("efficientnet_mbconv", 13, 3);
+    let mut n = Net::new("efficientnet_mbconv", 13, 3, INPUT);
     let stem = n.conv("x", 3, 32, 3, 2, 1, Act::Silu);
     let d = n.conv(&stem, 32, 32, 3, 1, 32, Act::Silu);
     let s = n.squeeze_excite(&d, 32, 8, Act::Silu, false);
@@ -274,7 +137,7 @@ fn efficientnet_mbconv() -> ModelWriter {
 /// A U-Net decoder step: encoder (two 3x3 convs, the second strided), the bottleneck upsampled by
 /// ConvTranspose (kernel 2, stride 2), concatenated with the skip connection, a 3x3 conv, ReLU.
 fn unet_decoder_step() -> ModelWriter {
-    let mut n = Net::new("unet_decoder_step", 13, 4);
+    let mut n = Net::new("unet_decoder_step", 13, 4, INPUT);
     let e1 = n.conv("x", 3, 16, 3, 1, 1, Act::Relu);
     let e2 = n.conv(&e1, 16, 32, 3, 2, 1, Act::Relu);
     let wv = n.rng.values(32 * 16 * 4, (6.0f32 / 128.0).sqrt());
@@ -306,7 +169,7 @@ fn unet_decoder_step() -> ModelWriter {
 
 /// A classifier head: two strided convs, GlobalAveragePool, Flatten, Gemm to 10 classes.
 fn classifier_head() -> ModelWriter {
-    let mut n = Net::new("classifier_head", 13, 5);
+    let mut n = Net::new("classifier_head", 13, 5, INPUT);
     let a = n.conv("x", 3, 16, 3, 2, 1, Act::Relu);
     let b = n.conv(&a, 16, 32, 3, 2, 1, Act::Relu);
     n.w.node("GlobalAveragePool", "pool", &[&b], &["p"], &[]);

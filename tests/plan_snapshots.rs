@@ -22,10 +22,7 @@ fn plan_text(bytes: &[u8], inputs: &[(&str, Vec<usize>)], l1: usize, l2: usize) 
             )
         })
         .collect();
-    let samples = vec![calibrate::Sample {
-        dir: "sample".into(),
-        inputs: tensors,
-    }];
+    let samples = vec![calibrate::Sample::new("sample".into(), tensors)];
     let stats = calibrate::collect(&g, &samples).unwrap();
     let opts = quant::QuantOptions {
         method: quant::Method::MinMax,

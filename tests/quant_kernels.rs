@@ -45,11 +45,13 @@ fn run_output(case: &Case, k: usize) -> (Vec<f32>, Vec<f32>, quant::QGraph) {
         int16: Default::default(),
     };
     let (q, _) = quant::quantize(&g, &stats, &Default::default(), &opts).unwrap();
-    let f = nfc::interp::run(&g, &samples[0].inputs)
+    let f = nfc::interp::run(&g, &samples[0].inputs().unwrap())
         .unwrap()
         .remove(k)
         .to_f32_vec();
-    let c = interp::run(&q, &samples[0].inputs).unwrap().remove(k);
+    let c = interp::run(&q, &samples[0].inputs().unwrap())
+        .unwrap()
+        .remove(k);
     let d = interp::dequantize(&q, q.outputs[k], &c).to_f32_vec();
     let _ = std::fs::remove_dir_all(&dir);
     (f, d, q)

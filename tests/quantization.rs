@@ -67,9 +67,15 @@ fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> Spl
     .unwrap();
     let (mut s8, mut sm, mut ef, mut eq) = (0.0, 0.0, 0.0, 0.0);
     for (s, dir) in ev.iter().zip(eval) {
-        let f = nfc::interp::run(&g, &s.inputs).unwrap().remove(0);
+        let f = nfc::interp::run(&g, &s.inputs().unwrap())
+            .unwrap()
+            .remove(0);
         let run = |q: &quant::QGraph| {
-            interp::dequantize(q, q.outputs[0], &interp::run(q, &s.inputs).unwrap()[0])
+            interp::dequantize(
+                q,
+                q.outputs[0],
+                &interp::run(q, &s.inputs().unwrap()).unwrap()[0],
+            )
         };
         let (d8, dm) = (run(&q8), run(&qm));
         s8 += sqnr(&f.to_f32_vec(), &d8.to_f32_vec());
@@ -185,7 +191,9 @@ fn compile_is_deterministic_and_run_build_matches_the_interpreter() {
     let q = quant::QGraph::load(&b1.join("model.nfc.json")).unwrap();
     let g = nfc::load_model(&model, &Default::default()).unwrap();
     let sample = calibrate::load_samples(&frames, &g, NORM).unwrap();
-    let codes = interp::run(&q, &sample[0].inputs).unwrap().remove(0);
+    let codes = interp::run(&q, &sample[0].inputs().unwrap())
+        .unwrap()
+        .remove(0);
     let raw_t = nfc::io::npy::read(&raw).unwrap();
     assert_eq!(
         raw_t.to_i64_vec(),
@@ -197,7 +205,9 @@ fn compile_is_deterministic_and_run_build_matches_the_interpreter() {
         interp::dequantize(&q, q.outputs[0], &codes).to_f32_vec()
     );
     // and it is close to the float model
-    let f = nfc::interp::run(&g, &sample[0].inputs).unwrap().remove(0);
+    let f = nfc::interp::run(&g, &sample[0].inputs().unwrap())
+        .unwrap()
+        .remove(0);
     let db = sqnr(&f.to_f32_vec(), &deq.to_f32_vec());
     assert!(
         db > 12.0,
@@ -345,9 +355,8 @@ fn calibration_is_the_same_on_any_number_of_threads() {
         )
     };
     let samples: Vec<calibrate::Sample> = (0..11)
-        .map(|k| calibrate::Sample {
-            dir: format!("s{k}").into(),
-            inputs: vec![frame(2 * k), frame(2 * k + 1)],
+        .map(|k| {
+            calibrate::Sample::new(format!("s{k}").into(), vec![frame(2 * k), frame(2 * k + 1)])
         })
         .collect();
     let run = |threads: usize| {

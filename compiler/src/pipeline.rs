@@ -62,10 +62,12 @@ pub struct Quantized {
 /// planner or the emitter. A pre-quantized model needs no samples.
 pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Quantized> {
     precheck(g)?;
-    let sampled = if samples.is_empty() {
-        None
+    // the patch moments of data-aware rounding come from the same runs as the ranges
+    let (sampled, conv_inputs) = if samples.is_empty() {
+        (None, BTreeMap::new())
     } else {
-        Some(calibrate::collect(g, samples)?)
+        let (stats, convs) = calibrate::collect_with_patches(g, samples, req.data_aware)?;
+        (Some(stats), convs)
     };
     let (stats, ranges) = match sampled {
         _ if req.model_ranges && !g.ranges.is_empty() => calibrate::with_model_ranges(g, sampled)?,
@@ -83,11 +85,6 @@ pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Qua
                 g.source
             )));
         }
-    };
-    let conv_inputs = if req.data_aware && !samples.is_empty() {
-        calibrate::conv_input_stats(g, samples)?
-    } else {
-        BTreeMap::new()
     };
     let mut options = req.options.clone();
     let mixed = match req.int16_auto {

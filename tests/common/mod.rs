@@ -2,6 +2,8 @@
 //! environment, and running the `nfc` binary.
 #![allow(dead_code)]
 
+pub mod net;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -45,9 +45,11 @@ pub fn conv2d(
         w: [ws[0], ws[1], ws[2], ws[3]],
         out_hw,
     };
-    let (xd, wd) = (x.to_f32_vec(), w.to_f32_vec());
+    let (xd, wd) = (x.f32_data(), w.f32_data());
     if m / group.max(1) >= 2 {
         gemm_conv_into(&xd, &wd, &shapes, window, group, &mut out);
+    } else if group == xs[1] && m == group {
+        depthwise_into(&xd, &wd, &shapes, window, &mut out);
     } else {
         direct_conv_into(&xd, &wd, &shapes, window, group, &mut out);
     }
@@ -154,6 +156,99 @@ pub fn gemm_conv_into(
 
 /// Adds the convolution of `x` by `w` to `out` (preloaded with the bias) by direct loops over
 /// the window, the valid output range of each tap computed once.
+/// A depthwise convolution (one input and one output channel per group) added into `out`.
+/// Each channel's plane is copied once into a zero-padded buffer split by row and column phase
+/// of the stride (`sy x sx` sub-planes of `P` columns; one plane without a stride), and the
+/// outputs are computed `P` to a row: then every tap of the kernel is one contiguous run over the
+/// whole output plane (long enough to vectorize), reading its sub-plane at a fixed offset; the
+/// columns past the output's width are scratch. Each output gets its taps in the direct loops'
+/// order (row by row of the kernel) and a padding tap adds an exact zero, so the sums are the
+/// direct loops'.
+fn depthwise_into(
+    xd: &[f32],
+    wdata: &[f32],
+    shapes: &ConvShapes,
+    window: &Window,
+    out: &mut [f32],
+) {
+    let [n, c, h, wd] = shapes.x;
+    let [_, _, kh, kw] = shapes.w;
+    let [oh, ow] = shapes.out_hw;
+    if oh == 0 || ow == 0 || kh == 0 || kw == 0 {
+        return;
+    }
+    let [sy, sx] = window.strides;
+    let [dy, dx] = window.dilations;
+    let (pt, pl) = (window.pads[0], window.pads[1]);
+    // the padded extent the outputs read, and its sub-planes: padded (y, x) is row y / sy,
+    // column x / sx of sub-plane (y % sy, x % sx)
+    let hp = (oh - 1) * sy + (kh - 1) * dy + 1;
+    let wp = (ow - 1) * sx + (kw - 1) * dx + 1;
+    let (rows, pitch) = (hp.div_ceil(sy), wp.div_ceil(sx));
+    // (one spare row: a tap's run over the scratch columns of the last row reads past it)
+    let sub = (rows + 1) * pitch;
+    let mut planes = vec![0f32; sy * sx * sub];
+    let mut full = vec![0f32; oh * pitch];
+    let at = |y: usize, x: usize| ((y % sy) * sx + x % sx) * sub + (y / sy) * pitch + x / sx;
+    // where the image's rows and columns go, worked out once: per padded row inside the image,
+    // (its offset in the sub-planes, the input row); per column phase, (its offset, the first
+    // input column, how many)
+    let row_at: Vec<(usize, usize)> = (0..hp)
+        .filter_map(|py| {
+            let iy = py.checked_sub(pt).filter(|&iy| iy < h)?;
+            Some((at(py, 0) - at(0, 0), iy))
+        })
+        .collect();
+    let end = (pl + wd).min(wp);
+    let col_runs: Vec<(usize, usize, usize)> = (0..sx)
+        .filter_map(|rx| {
+            let px0 = pl + (rx + sx - pl % sx) % sx;
+            (px0 < end).then(|| (at(0, px0), px0 - pl, (end - px0).div_ceil(sx)))
+        })
+        .collect();
+    let tap_at: Vec<usize> = (0..kh * kw)
+        .map(|t| at((t / kw) * dy, (t % kw) * dx))
+        .collect();
+    for ni in 0..n {
+        for ch in 0..c {
+            let xplane = &xd[(ni * c + ch) * h * wd..][..h * wd];
+            for &(row_offset, iy) in &row_at {
+                let row = &xplane[iy * wd..][..wd];
+                for &(col_offset, ix, count) in &col_runs {
+                    let dst = &mut planes[row_offset + col_offset..][..count];
+                    if sx == 1 {
+                        dst.copy_from_slice(&row[ix..ix + count]);
+                    } else {
+                        for (d, &v) in dst.iter_mut().zip(row[ix..].iter().step_by(sx)) {
+                            *d = v;
+                        }
+                    }
+                }
+            }
+            let plane = &mut out[(ni * c + ch) * oh * ow..][..oh * ow];
+            for (frow, orow) in full.chunks_exact_mut(pitch).zip(plane.chunks_exact(ow)) {
+                frow[..ow].copy_from_slice(orow);
+            }
+            let taps = &wdata[ch * kh * kw..][..kh * kw];
+            for (&wv, &start) in taps.iter().zip(&tap_at) {
+                add_scaled(&mut full, wv, &planes[start..start + oh * pitch]);
+            }
+            for (frow, orow) in full.chunks_exact(pitch).zip(plane.chunks_exact_mut(ow)) {
+                orow.copy_from_slice(&frow[..ow]);
+            }
+        }
+    }
+}
+
+/// `o[i] += w * v[i]`, a multiply then an add (never fused: the same rounding on every machine),
+/// compiled for the widest vector unit the machine has, picked at run time.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "x86_64+avx"))]
+fn add_scaled(o: &mut [f32], w: f32, v: &[f32]) {
+    for (o, &v) in o.iter_mut().zip(v) {
+        *o += w * v;
+    }
+}
+
 fn direct_conv_into(
     xd: &[f32],
     wdata: &[f32],
@@ -223,8 +318,8 @@ pub fn conv_transpose2d(
     let (mg, kh, kw) = (ws[1], ws[2], ws[3]);
     let (m, cg) = (mg * group, c / group);
     let [oh, ow] = out_hw;
-    let xd = x.to_f32_vec();
-    let wdata = w.to_f32_vec();
+    let xd = x.f32_data();
+    let wdata = w.f32_data();
     let bias = b.map(|t| t.to_f32_vec());
     let mut out = vec![0f32; n * m * oh * ow];
     let [sy, sx] = window.strides;
@@ -268,7 +363,7 @@ pub fn conv_transpose2d(
 pub fn global_max_pool(x: &Tensor) -> Tensor {
     let xs = &x.shape;
     let (n, c, plane) = (xs[0], xs[1], xs[2] * xs[3]);
-    let xd = x.to_f32_vec();
+    let xd = x.f32_data();
     let out = (0..n * c)
         .map(|i| {
             xd[i * plane..][..plane]
@@ -310,48 +405,76 @@ pub fn pool2d(x: &Tensor, kind: PoolKind, window: &Window, out_hw: [usize; 2]) -
     let xs = &x.shape;
     let (n, c, h, wd) = (xs[0], xs[1], xs[2], xs[3]);
     let [oh, ow] = out_hw;
-    let xd = x.to_f32_vec();
+    let xd = x.f32_data();
     let mut out = vec![0f32; n * c * oh * ow];
     let [kh, kw] = window.kernel;
     let [sy, sx] = window.strides;
     let [dy, dx] = window.dilations;
     let p = window.pads.map(|v| v as isize);
     let (h_i, w_i) = (h as isize, wd as isize);
+    // each output row's and column's taps inside the image (and inside the padded image), once
+    let rows: Vec<(isize, (usize, usize, usize))> = (0..oh)
+        .map(|oy| {
+            let start = (oy * sy) as isize - p[0];
+            (start, taps(start, h_i, p[2], kh, dy))
+        })
+        .collect();
+    let cols: Vec<(isize, (usize, usize, usize))> = (0..ow)
+        .map(|ox| {
+            let start = (ox * sx) as isize - p[1];
+            (start, taps(start, w_i, p[3], kw, dx))
+        })
+        .collect();
+    // for each kernel column that is inside the image for some output (not every column of a
+    // malformed, huge window), the output columns it is a tap of: a run
+    let kx_lo = cols.iter().map(|c| c.1.0).min().unwrap_or(0);
+    let kx_hi = cols.iter().map(|c| c.1.1).max().unwrap_or(0);
+    let runs: Vec<(usize, (usize, usize))> = (kx_lo..kx_hi.max(kx_lo))
+        .map(|kx| {
+            let inside = |ox: usize| cols[ox].1.0 <= kx && kx < cols[ox].1.1;
+            let lo = (0..ow).find(|&ox| inside(ox)).unwrap_or(ow);
+            let hi = (lo..ow).find(|&ox| !inside(ox)).unwrap_or(ow);
+            (kx, (lo, hi))
+        })
+        .collect();
+    let init = match kind {
+        PoolKind::Max => f32::NEG_INFINITY,
+        PoolKind::Average { .. } => 0.0,
+    };
     for nc in 0..n * c {
         let xplane = &xd[nc * h * wd..][..h * wd];
-        for oy in 0..oh {
-            let y_start = (oy * sy) as isize - p[0];
-            for ox in 0..ow {
-                let x_start = (ox * sx) as isize - p[1];
-                let mut acc = match kind {
-                    PoolKind::Max => f32::NEG_INFINITY,
-                    PoolKind::Average { .. } => 0.0,
-                };
-                // only the taps inside the image are visited (a malformed window may be huge);
-                // the taps inside the padded image are counted
-                let (ky0, ky1, pad_y) = taps(y_start, h_i, p[2], kh, dy);
-                let (kx0, kx1, pad_x) = taps(x_start, w_i, p[3], kw, dx);
-                let (valid, padded) = ((ky1 - ky0) * (kx1 - kx0), pad_y * pad_x);
-                for ky in ky0..ky1 {
-                    let iy = (y_start + (ky * dy) as isize) as usize;
-                    for kx in kx0..kx1 {
-                        let ix = (x_start + (kx * dx) as isize) as usize;
-                        let v = xplane[iy * wd + ix];
-                        acc = match kind {
-                            PoolKind::Max => acc.max(v),
-                            PoolKind::Average { .. } => acc + v,
-                        };
+        let oplane = &mut out[nc * oh * ow..][..oh * ow];
+        for (&(y_start, (ky0, ky1, pad_y)), orow) in rows.iter().zip(oplane.chunks_exact_mut(ow)) {
+            // a whole output row at once, its taps in the per-output order (kernel row by
+            // kernel row, column by column), only the taps inside the image (a malformed window
+            // may be huge)
+            orow.fill(init);
+            for ky in ky0..ky1 {
+                let iy = (y_start + (ky * dy) as isize) as usize;
+                let row = &xplane[iy * wd..][..wd];
+                for &(kx, (lo, hi)) in &runs {
+                    if lo >= hi {
+                        continue;
+                    }
+                    let first = (cols[lo].0 + (kx * dx) as isize) as usize;
+                    let taps = row[first..].iter().step_by(sx);
+                    let outs = orow[lo..hi].iter_mut();
+                    match kind {
+                        PoolKind::Max => outs.zip(taps).for_each(|(o, &v)| *o = o.max(v)),
+                        PoolKind::Average { .. } => outs.zip(taps).for_each(|(o, &v)| *o += v),
                     }
                 }
-                out[(nc * oh + oy) * ow + ox] = match kind {
-                    PoolKind::Max => acc,
-                    PoolKind::Average {
-                        count_include_pad: true,
-                    } => acc / padded.max(1) as f32,
-                    PoolKind::Average {
-                        count_include_pad: false,
-                    } => acc / valid.max(1) as f32,
-                };
+            }
+            if let PoolKind::Average { count_include_pad } = kind {
+                // the taps inside the padded image are counted
+                for (o, &(_, (kx0, kx1, pad_x))) in orow.iter_mut().zip(&cols) {
+                    let count = if count_include_pad {
+                        pad_y * pad_x
+                    } else {
+                        (ky1 - ky0) * (kx1 - kx0)
+                    };
+                    *o /= count.max(1) as f32;
+                }
             }
         }
     }
@@ -444,4 +567,53 @@ pub fn gemm(
         }
     }
     Tensor::f32(vec![m, n], out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ir::AutoPad;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(128))]
+        /// The padded, phase-split depthwise convolution gives the direct loops' sums exactly:
+        /// kernels 1 to 5 (not square), strides and dilations 1 to 3, asymmetric padding.
+        #[test]
+        fn the_depthwise_path_is_the_direct_loops(
+            (c, h, w) in (1usize..4, 1usize..10, 1usize..10),
+            (kh, kw) in (1usize..6, 1usize..6),
+            (sy, sx, dy, dx) in (1usize..4, 1usize..4, 1usize..3, 1usize..3),
+            pads in prop::array::uniform4(0usize..3),
+            seed in any::<u64>(),
+        ) {
+            let window = Window {
+                kernel: [kh, kw],
+                strides: [sy, sx],
+                dilations: [dy, dx],
+                pads,
+                auto_pad: AutoPad::NotSet,
+                ceil_mode: false,
+            };
+            let (Some(oh), Some(ow)) = (window.output_size(0, h), window.output_size(1, w)) else {
+                return Ok(());
+            };
+            let mut r = seed | 1;
+            let mut next = move || {
+                r ^= r << 13;
+                r ^= r >> 7;
+                r ^= r << 17;
+                (r % 2001) as f32 / 1000.0 - 1.0
+            };
+            let x: Vec<f32> = (0..c * h * w).map(|_| next()).collect();
+            let wd: Vec<f32> = (0..c * kh * kw).map(|_| next()).collect();
+            let shapes = ConvShapes { x: [1, c, h, w], w: [c, 1, kh, kw], out_hw: [oh, ow] };
+            let bias: Vec<f32> = (0..c).map(|_| next()).collect();
+            let start: Vec<f32> = (0..c * oh * ow).map(|i| bias[i / (oh * ow)]).collect();
+            let (mut fast, mut direct) = (start.clone(), start);
+            depthwise_into(&x, &wd, &shapes, &window, &mut fast);
+            direct_conv_into(&x, &wd, &shapes, &window, c, &mut direct);
+            prop_assert_eq!(fast, direct);
+        }
+    }
 }

@@ -47,7 +47,7 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             let w = input(1).ok_or("weights are missing")?;
             let mut y = conv::conv2d(x, w, input(2), window, *group, [out[2], out[3]]);
             if let Some(act) = activation {
-                y = tensor_ops::map_f32(&y, |v| act.apply(v));
+                tensor_ops::apply_in_place(&mut y, |v| act.apply(v));
             }
             y
         }
@@ -60,7 +60,7 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             let w = input(1).ok_or("weights are missing")?;
             let mut y = conv::conv_transpose2d(x, w, input(2), window, *group, [out[2], out[3]]);
             if let Some(act) = activation {
-                y = tensor_ops::map_f32(&y, |v| act.apply(v));
+                tensor_ops::apply_in_place(&mut y, |v| act.apply(v));
             }
             y
         }
@@ -214,7 +214,15 @@ pub fn run_observed(
             inputs.len()
         )));
     }
-    let mut env: Vec<Option<Tensor>> = graph.values.iter().map(|v| v.constant.clone()).collect();
+    // computed values only: constants are read from the graph where they are (not copied per run)
+    let mut env: Vec<Option<Tensor>> = vec![None; graph.values.len()];
+    let value_of = |env: &[Option<Tensor>], id: ValueId| -> Option<Tensor> {
+        graph
+            .value(id)
+            .constant
+            .clone()
+            .or_else(|| env[id.0].clone())
+    };
     for (&id, t) in graph.inputs.iter().zip(inputs) {
         let v = graph.value(id);
         if t.shape != v.shape {
@@ -236,7 +244,7 @@ pub fn run_observed(
         let args: Vec<Option<&Tensor>> = node
             .inputs
             .iter()
-            .map(|id| id.and_then(|id| env[id.0].as_ref()))
+            .map(|id| id.and_then(|id| graph.value(id).constant.as_ref().or(env[id.0].as_ref())))
             .collect();
         if node
             .inputs
@@ -265,7 +273,7 @@ pub fn run_observed(
         .outputs
         .iter()
         .map(|id| {
-            env[id.0].clone().ok_or_else(|| {
+            value_of(&env, *id).ok_or_else(|| {
                 Error::Usage(format!(
                     "output '{}' was not computed",
                     graph.value(*id).name

@@ -101,11 +101,14 @@ pub fn resize(
         let outer = numel(&shape[..axis]);
         let inner = numel(&shape[axis + 1..]);
         let mut next = vec![0f32; outer * len_out * inner];
+        // the taps of every output position along the axis, computed once
+        let taps: Vec<[(usize, f32); 2]> = (0..len_out)
+            .map(|p| tap(mode, coord, nearest, scales[axis], len_in, len_out, p))
+            .collect();
         for o in 0..outer {
             let src = &cur[o * len_in * inner..][..len_in * inner];
             let dst = &mut next[o * len_out * inner..][..len_out * inner];
-            for p in 0..len_out {
-                let t = tap(mode, coord, nearest, scales[axis], len_in, len_out, p);
+            for (p, t) in taps.iter().enumerate() {
                 let d = &mut dst[p * inner..][..inner];
                 let (a, b) = (
                     &src[t[0].0 * inner..][..inner],

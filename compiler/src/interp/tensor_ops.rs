@@ -44,8 +44,6 @@ pub fn broadcast_to(t: &Tensor, out: &[usize]) -> Tensor {
 
 /// Elementwise a (op) b with broadcasting; integer when both inputs are integers.
 pub fn binary(op: Binary, a: &Tensor, b: &Tensor, out: &[usize]) -> Tensor {
-    let ia = broadcast_index(&a.shape, out);
-    let ib = broadcast_index(&b.shape, out);
     if a.dtype() == DType::I64 && b.dtype() == DType::I64 {
         let (av, bv) = (a.to_i64_vec(), b.to_i64_vec());
         let f = |x: i64, y: i64| match op {
@@ -56,20 +54,113 @@ pub fn binary(op: Binary, a: &Tensor, b: &Tensor, out: &[usize]) -> Tensor {
         };
         return Tensor::i64(
             out.to_vec(),
-            ia.iter().zip(&ib).map(|(&i, &j)| f(av[i], bv[j])).collect(),
+            zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, f),
         );
     }
-    let (av, bv) = (a.to_f32_vec(), b.to_f32_vec());
-    let f = |x: f32, y: f32| match op {
-        Binary::Add => x + y,
-        Binary::Sub => x - y,
-        Binary::Mul => x * y,
-        Binary::Div => x / y,
+    let (av, bv) = (a.f32_data(), b.f32_data());
+    let v = match op {
+        Binary::Add => zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, |x, y| x + y),
+        Binary::Sub => zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, |x, y| x - y),
+        Binary::Mul => zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, |x, y| x * y),
+        Binary::Div => zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, |x, y| x / y),
     };
-    Tensor::f32(
-        out.to_vec(),
-        ia.iter().zip(&ib).map(|(&i, &j)| f(av[i], bv[j])).collect(),
-    )
+    Tensor::f32(out.to_vec(), v)
+}
+
+/// `f(a[i], b[j])` for every element of `out` (row-major), with numpy broadcasting of `a` and
+/// `b` (each given with its shape). Adjacent axes along which both operands step alike are
+/// merged first, so the inner loop runs over whole rows, planes or channels (a per-channel
+/// operand of an NCHW tensor: C runs of H*W with one value each).
+pub fn zip_broadcast<T: Copy, U>(
+    (a, a_shape): (&[T], &[usize]),
+    (b, b_shape): (&[T], &[usize]),
+    out: &[usize],
+    f: impl Fn(T, T) -> U,
+) -> Vec<U> {
+    let total = numel(out);
+    let mut v = Vec::with_capacity(total);
+    if total == 0 {
+        return v;
+    }
+    let (dims, sa, sb) = merged_axes(
+        out,
+        &broadcast_strides(a_shape, out),
+        &broadcast_strides(b_shape, out),
+    );
+    let rank = dims.len();
+    let (n, ia, ib) = (dims[rank - 1], sa[rank - 1], sb[rank - 1]);
+    let mut counter = vec![0usize; rank - 1];
+    let (mut oa, mut ob) = (0usize, 0usize);
+    loop {
+        match (ia, ib) {
+            (1, 1) => v.extend(
+                a[oa..oa + n]
+                    .iter()
+                    .zip(&b[ob..ob + n])
+                    .map(|(&x, &y)| f(x, y)),
+            ),
+            (1, 0) => v.extend(a[oa..oa + n].iter().map(|&x| f(x, b[ob]))),
+            (0, 1) => v.extend(b[ob..ob + n].iter().map(|&y| f(a[oa], y))),
+            _ => v.extend((0..n).map(|k| f(a[oa + k * ia], b[ob + k * ib]))),
+        }
+        // the next outer index (odometer over all but the last merged axis)
+        let mut ax = rank - 1;
+        loop {
+            if ax == 0 {
+                return v;
+            }
+            ax -= 1;
+            counter[ax] += 1;
+            oa += sa[ax];
+            ob += sb[ax];
+            if counter[ax] < dims[ax] {
+                break;
+            }
+            oa -= sa[ax] * counter[ax];
+            ob -= sb[ax] * counter[ax];
+            counter[ax] = 0;
+        }
+    }
+}
+
+/// The stride of each axis of `out` in a tensor of `shape` broadcast onto it (right-aligned; 0
+/// along broadcast axes).
+fn broadcast_strides(shape: &[usize], out: &[usize]) -> Vec<usize> {
+    let s = strides(shape);
+    let mut bs = vec![0usize; out.len()];
+    for i in 0..shape.len() {
+        bs[i + out.len() - shape.len()] = if shape[i] == 1 { 0 } else { s[i] };
+    }
+    bs
+}
+
+/// `out`'s axes with the size-1 axes dropped and each run of adjacent axes that both operands
+/// step through contiguously (or both not at all) merged into one, with the operands' strides;
+/// at least one axis.
+fn merged_axes(out: &[usize], sa: &[usize], sb: &[usize]) -> (Vec<usize>, Vec<usize>, Vec<usize>) {
+    let (mut dims, mut ma, mut mb): (Vec<usize>, Vec<usize>, Vec<usize>) = (vec![], vec![], vec![]);
+    for ((&d, &x), &y) in out.iter().zip(sa).zip(sb) {
+        if d == 1 {
+            continue;
+        }
+        if let (Some(pd), Some(px), Some(py)) = (dims.last_mut(), ma.last_mut(), mb.last_mut())
+            && *px == x * d
+            && *py == y * d
+        {
+            *pd *= d;
+            *px = x;
+            *py = y;
+            continue;
+        }
+        dims.push(d);
+        ma.push(x);
+        mb.push(y);
+    }
+    if dims.is_empty() {
+        (vec![1], vec![0], vec![0])
+    } else {
+        (dims, ma, mb)
+    }
 }
 
 /// The float value of an elementwise unary function.
@@ -93,9 +184,21 @@ pub fn unary_f32(u: &Unary, x: f32) -> f32 {
     }
 }
 
+/// Applies a float function to every element of a float tensor in place (an integer tensor is
+/// converted to float first).
+pub fn apply_in_place(x: &mut Tensor, f: impl Fn(f32) -> f32) {
+    match &mut x.data {
+        TensorData::F32(v) => v.iter_mut().for_each(|e| *e = f(*e)),
+        TensorData::I64(_) => *x = map_f32(x, f),
+    }
+}
+
 /// Applies a float function to every element (integers are converted to float first).
 pub fn map_f32(x: &Tensor, f: impl Fn(f32) -> f32) -> Tensor {
-    Tensor::f32(x.shape.clone(), x.to_f32_vec().into_iter().map(f).collect())
+    Tensor::f32(
+        x.shape.clone(),
+        x.f32_data().iter().map(|&v| f(v)).collect(),
+    )
 }
 
 /// Clip with optional bounds; integer tensors stay integer.
@@ -323,9 +426,26 @@ pub fn reduce_mean(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
     let ks = strides(&kept);
     let n = numel(&kept);
     let mut sum = vec![0f64; n];
-    let xv = x.to_f32_vec();
+    let xv = x.f32_data();
+    let count = (numel(&x.shape) / n.max(1)).max(1) as f64;
+    let mean = |sum: Vec<f64>| {
+        Tensor::f32(
+            out_shape.to_vec(),
+            sum.iter().map(|&s| (s / count) as f32).collect(),
+        )
+    };
+    // the trailing axes (a global pool): each mean is one contiguous run, summed in order (the
+    // same sums as the general walk below)
+    let first = rank - (0..rank).filter(|a| axes.contains(a)).count();
+    if (first..rank).all(|a| axes.contains(&a)) {
+        let run = numel(&x.shape[first..]).max(1);
+        for (s, chunk) in sum.iter_mut().zip(xv.chunks(run)) {
+            *s = chunk.iter().fold(0f64, |acc, &v| acc + v as f64);
+        }
+        return mean(sum);
+    }
     let mut k = vec![0usize; rank];
-    for &v in &xv {
+    for &v in xv.iter() {
         let mut flat = 0;
         for a in 0..rank {
             if !axes.contains(&a) {
@@ -341,11 +461,7 @@ pub fn reduce_mean(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
             k[a] = 0;
         }
     }
-    let count = (numel(&x.shape) / n.max(1)).max(1) as f64;
-    Tensor::f32(
-        out_shape.to_vec(),
-        sum.iter().map(|&s| (s / count) as f32).collect(),
-    )
+    mean(sum)
 }
 
 /// Softmax along `axis`; with `coerce_2d` (opset < 13) over all axes from `axis` on.
@@ -459,4 +575,34 @@ pub fn dequantize_linear(x: &Tensor, scale: &Tensor, zero: Option<&Tensor>, axis
         })
         .collect();
     Tensor::f32(x.shape.clone(), data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(128))]
+        /// The merged-axes broadcast pairs the same elements as the flat broadcast index, for any
+        /// pair of shapes that broadcast (ranks 0 to 4, each axis kept or 1).
+        #[test]
+        fn merged_axes_broadcast_pairs_the_same_elements(
+            out in prop::collection::vec(1usize..4, 0..5),
+            keep_a in prop::collection::vec(any::<bool>(), 5),
+            keep_b in prop::collection::vec(any::<bool>(), 5),
+            (drop_a, drop_b) in (0usize..3, 0usize..3),
+        ) {
+            let shape = |keep: &[bool], drop: usize| -> Vec<usize> {
+                out.iter().zip(keep).skip(drop.min(out.len())).map(|(&d, &k)| if k { d } else { 1 }).collect()
+            };
+            let (a, b) = (shape(&keep_a, drop_a), shape(&keep_b, drop_b));
+            let av: Vec<i64> = (0..numel(&a) as i64).collect();
+            let bv: Vec<i64> = (0..numel(&b) as i64).map(|v| v * 1000).collect();
+            let got = zip_broadcast((&av, &a), (&bv, &b), &out, |x, y| x + y);
+            let (ia, ib) = (broadcast_index(&a, &out), broadcast_index(&b, &out));
+            let want: Vec<i64> = ia.iter().zip(&ib).map(|(&i, &j)| av[i] + bv[j]).collect();
+            prop_assert_eq!(got, want);
+        }
+    }
 }

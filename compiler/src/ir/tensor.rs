@@ -123,6 +123,14 @@ impl Tensor {
         }
     }
 
+    /// The elements as f32: borrowed when they are floats, converted when integers.
+    pub fn f32_data(&self) -> std::borrow::Cow<'_, [f32]> {
+        match &self.data {
+            TensorData::F32(v) => std::borrow::Cow::Borrowed(v),
+            TensorData::I64(v) => std::borrow::Cow::Owned(v.iter().map(|&x| x as f32).collect()),
+        }
+    }
+
     /// Elements converted to i64 (floats truncate toward zero, as ONNX Cast does).
     pub fn to_i64_vec(&self) -> Vec<i64> {
         match &self.data {

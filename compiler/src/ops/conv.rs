@@ -357,23 +357,28 @@ fn quantize_oihw(
         let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
         let sw = if top > 0.0 { top / 127.0 } else { 1.0 };
         let scaled: Vec<f64> = row.iter().map(|&x| x as f64 / sw).collect();
+        let nearest = || -> Vec<i32> {
+            scaled
+                .iter()
+                .map(|&x| x.round().clamp(-127.0, 127.0) as i32)
+                .collect()
+        };
         let (codes, bias_shift) = match inputs {
             Some(st) => {
                 let gi = m / per_group;
-                let codes = round_weights(&scaled, &st.gram[gi]);
+                // (a patch too long for a Gram matrix keeps nearest rounding, still corrected)
+                let codes = if st.gram[gi].is_empty() {
+                    nearest()
+                } else {
+                    round_weights(&scaled, &st.gram[gi])
+                };
                 // bias correction: keep the expected output what the float weights give
                 let shift: f64 = (0..per)
                     .map(|i| (row[i] as f64 - sw * codes[i] as f64) * st.mean[gi][i])
                     .sum();
                 (codes, shift)
             }
-            None => (
-                scaled
-                    .iter()
-                    .map(|&x| x.round().clamp(-127.0, 127.0) as i32)
-                    .collect(),
-                0.0,
-            ),
+            None => (nearest(), 0.0),
         };
         weights.extend(codes.iter().map(|&c| c as i8));
         weight_scales.push(sw);

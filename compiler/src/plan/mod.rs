@@ -21,6 +21,7 @@ pub mod schedule;
 pub mod simulate;
 pub mod tile;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::quant::{QGraph, QOp};
@@ -639,6 +640,17 @@ fn check_aliasing(q: &QGraph) -> Result<(), PlanError> {
 
 /// Plans the quantized graph for the target.
 pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, PlanError> {
+    plan_with(q, target, opts, &tile::Memo::default())
+}
+
+/// [`plan`] with the layers' tiles remembered in `memo` (shared with the layer-by-layer plan that
+/// fusion is judged against).
+fn plan_with(
+    q: &QGraph,
+    target: &Target,
+    opts: PlanOptions,
+    memo: &tile::Memo,
+) -> Result<Plan, PlanError> {
     check_aliasing(q)?;
     let cm = &target.cost;
     let budgets = target.budgets;
@@ -651,7 +663,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     let mut skip = vec![false; q.tensors.len()];
     let mut apart: Option<Plan> = None;
     if opts.fusion {
-        let apart_plan = plan(q, target, PlanOptions { fusion: false })?;
+        let apart_plan = plan_with(q, target, PlanOptions { fusion: false }, memo)?;
         apart = Some(apart_plan.clone());
         for (i, l) in q.layers.iter().enumerate() {
             let t = l.output;
@@ -693,7 +705,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
                     input_l3: homes.input_l3 || apart_plan.layers[*j].homes.input_l3,
                     ..homes
                 };
-                let gains = tile::solve(&g, cm, homes, budgets.l1).is_ok_and(|c| {
+                let gains = memo.solve(&g, cm, homes, budgets.l1).is_ok_and(|c| {
                     c.cost.cycles < apart
                         && layout::plain(&g, &c.tile).staging.bytes
                             <= apart_plan.totals.l2_staging_bytes
@@ -719,19 +731,20 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
     let mut staging_layer = String::new();
     for (l, g) in q.layers.iter().zip(&geos) {
         if let Some(g) = g {
-            let c = tile::solve(
-                g,
-                cm,
-                Homes {
-                    input_l3: true,
-                    output_l3: true,
-                },
-                budgets.l1,
-            )
-            .map_err(|needed| PlanError::L1 {
-                layer: l.name.clone(),
-                needed,
-            })?;
+            let c = memo
+                .solve(
+                    g,
+                    cm,
+                    Homes {
+                        input_l3: true,
+                        output_l3: true,
+                    },
+                    budgets.l1,
+                )
+                .map_err(|needed| PlanError::L1 {
+                    layer: l.name.clone(),
+                    needed,
+                })?;
             let s = layout::plain(g, &c.tile).staging.bytes;
             if s > staging {
                 staging = s;
@@ -745,6 +758,7 @@ pub fn plan(q: &QGraph, target: &Target, opts: PlanOptions) -> Result<Plan, Plan
         let planner = Planner {
             q,
             target,
+            memo,
             geos: &geos,
             fusion: Fusion {
                 next: &fused_next,
@@ -788,6 +802,7 @@ struct Fusion<'a> {
 struct Planner<'a> {
     q: &'a QGraph,
     target: &'a Target,
+    memo: &'a tile::Memo,
     geos: &'a [Option<Geometry>],
     fusion: Fusion<'a>,
 }
@@ -814,9 +829,16 @@ impl Planner<'_> {
         let (mut need, mut need_layer) = (0, String::new());
         let mut layers = Vec::new();
         let bar = crate::progress::stage("planning: tiles", self.q.layers.len());
-        for step in 0..self.q.layers.len() {
-            bar.step();
-            let (lp, sb) = self.layer(step, &res, staging)?;
+        // every layer's tile is independent of the others' once the homes are known
+        let planned = (0..self.q.layers.len())
+            .into_par_iter()
+            .map(|step| {
+                let r = self.layer(step, &res, staging);
+                bar.step();
+                r
+            })
+            .collect::<Result<Vec<_>, PlanError>>()?;
+        for (lp, sb) in planned {
             if sb > need {
                 need = sb;
                 need_layer = lp.name.clone();
@@ -929,10 +951,13 @@ impl Planner<'_> {
                 input_l3: homes.input_l3 || hl.inputs.iter().any(|&t| home(t)),
                 output_l3: homes.output_l3,
             };
-            let c = tile::solve(cg, cm, ch, budgets.l1).map_err(|needed| PlanError::L1 {
-                layer: l.name.clone(),
-                needed,
-            })?;
+            let c = self
+                .memo
+                .solve(cg, cm, ch, budgets.l1)
+                .map_err(|needed| PlanError::L1 {
+                    layer: l.name.clone(),
+                    needed,
+                })?;
             let apart = [(i, false), (step, true)]
                 .into_iter()
                 .map(|(n, tail)| {
@@ -941,7 +966,8 @@ impl Planner<'_> {
                         input_l3: if tail { homes.input_l3 } else { ch.input_l3 },
                         output_l3: tail && ch.output_l3,
                     };
-                    tile::solve(g, cm, h, budgets.l1)
+                    self.memo
+                        .solve(g, cm, h, budgets.l1)
                         .ok()
                         .map(|c| c.cost.cycles)
                 })
@@ -974,28 +1000,31 @@ impl Planner<'_> {
                     layer: l.name.clone(),
                     needed: budgets.l1 + 1,
                 })?;
-            let apart = tile::solve(
-                dw,
-                cm,
-                Homes {
-                    input_l3: fh.input_l3,
-                    output_l3: false,
-                },
-                budgets.l1,
-            )
-            .and_then(|a| {
-                tile::solve(
-                    pw,
+            let apart = self
+                .memo
+                .solve(
+                    dw,
                     cm,
                     Homes {
-                        input_l3: false,
-                        output_l3: fh.output_l3,
+                        input_l3: fh.input_l3,
+                        output_l3: false,
                     },
                     budgets.l1,
                 )
-                .map(|b| a.cost.cycles + b.cost.cycles)
-            })
-            .unwrap_or(c.cycles);
+                .and_then(|a| {
+                    self.memo
+                        .solve(
+                            pw,
+                            cm,
+                            Homes {
+                                input_l3: false,
+                                output_l3: fh.output_l3,
+                            },
+                            budgets.l1,
+                        )
+                        .map(|b| a.cost.cycles + b.cost.cycles)
+                })
+                .unwrap_or(c.cycles);
             lp.homes = fh;
             lp.input = dw.input;
             lp.macs = pw.work;
@@ -1018,10 +1047,13 @@ impl Planner<'_> {
             need = sb;
             lp.fusion_saved_cycles = apart - c.cycles;
         } else if let Some(g) = g {
-            let c = tile::solve(g, cm, homes, budgets.l1).map_err(|needed| PlanError::L1 {
-                layer: l.name.clone(),
-                needed,
-            })?;
+            let c = self
+                .memo
+                .solve(g, cm, homes, budgets.l1)
+                .map_err(|needed| PlanError::L1 {
+                    layer: l.name.clone(),
+                    needed,
+                })?;
             lp.macs = if g.class.counts_elements() { 0 } else { g.work };
             lp.tile = Some(c.tile);
             let sb = layout::plain(g, &c.tile).staging.bytes;

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::target::{CostModel, KernelClass};
 
 /// How output rows map to the input rows a tile needs.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum RowMap {
     /// a sliding window: rows (t-1)*stride + extent
     Window {
@@ -46,7 +46,7 @@ impl RowMap {
 }
 
 /// What the tiler needs to know about one kernel.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct Geometry {
     /// cost class
     pub class: KernelClass,
@@ -76,7 +76,7 @@ pub struct Geometry {
 
 /// The first kernel of an elementwise chain, run on every tile before the layer's own kernel
 /// into an L1 intermediate that never leaves L1.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct ChainHead {
     /// its cost class
     pub class: KernelClass,
@@ -118,7 +118,7 @@ pub struct Tile {
 }
 
 /// Where a layer's operands live, which decides what the micro-DMA moves.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct Homes {
     /// the input is in L3
     pub input_l3: bool,
@@ -461,4 +461,40 @@ pub fn solve(g: &Geometry, cm: &CostModel, homes: Homes, l1: usize) -> Result<Ch
         cost,
         binding,
     })
+}
+
+/// What [`solve`]'s answer depends on besides the cost model: the geometry, the homes, the L1
+/// budget.
+type MemoKey = (Geometry, Homes, usize);
+
+/// [`solve`] remembered: planning asks for the same layer's tile many times (the layer-by-layer
+/// plan the fused one is judged against, every round of growing the staging, the fusion
+/// decisions), with the same geometry, homes and L1 budget; the answer is computed once. One
+/// memo serves one cost model (one planning run); it is shared between threads.
+#[derive(Debug, Default)]
+pub struct Memo {
+    solved: std::sync::Mutex<std::collections::HashMap<MemoKey, Result<Choice, usize>>>,
+}
+
+impl Memo {
+    /// [`solve`]`(g, cm, homes, l1)`, computed on the first call with these arguments.
+    pub fn solve(
+        &self,
+        g: &Geometry,
+        cm: &CostModel,
+        homes: Homes,
+        l1: usize,
+    ) -> Result<Choice, usize> {
+        let key = (g.clone(), homes, l1);
+        let known = self.solved.lock().ok().and_then(|m| m.get(&key).copied());
+        if let Some(answer) = known {
+            return answer;
+        }
+        // (solved outside the lock: two threads asking at once both compute the same answer)
+        let answer = solve(g, cm, homes, l1);
+        if let Ok(mut m) = self.solved.lock() {
+            m.insert(key, answer);
+        }
+        answer
+    }
 }

@@ -2,6 +2,7 @@
 //! choose each tensor's range (the value its largest code stands for).
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use rayon::prelude::*;
 
@@ -126,12 +127,55 @@ impl Stats {
     }
 }
 
-/// One calibration or evaluation sample: its folder and one tensor per graph input.
+/// One calibration or evaluation sample: its folder and one tensor per graph input, read from
+/// the folder each time a pass needs them (so memory does not grow with the number of samples)
+/// or held in memory.
 pub struct Sample {
     /// the sample folder
     pub dir: PathBuf,
-    /// tensors in graph-input order
-    pub inputs: Vec<Tensor>,
+    inputs: SampleInputs,
+}
+
+/// Where a sample's input tensors are.
+enum SampleInputs {
+    /// in memory, in graph-input order
+    Held(Vec<Tensor>),
+    /// in the folder: read with these (name, shape) per graph input and this normalisation
+    InFolder(Arc<InputSpec>),
+}
+
+/// How the input files of a sample folder are read: (name, shape) per graph input, in order, and
+/// the normalisation.
+struct InputSpec {
+    inputs: Vec<(String, Vec<usize>)>,
+    norm: InputNorm,
+}
+
+impl InputSpec {
+    fn read(&self, dir: &Path) -> Result<Vec<Tensor>> {
+        self.inputs
+            .iter()
+            .map(|(name, shape)| io::read_input(&io::sample_file(dir, name)?, shape, self.norm))
+            .collect()
+    }
+}
+
+impl Sample {
+    /// A sample held in memory: one tensor per graph input, in order.
+    pub fn new(dir: PathBuf, inputs: Vec<Tensor>) -> Sample {
+        Sample {
+            dir,
+            inputs: SampleInputs::Held(inputs),
+        }
+    }
+
+    /// The input tensors, in graph-input order (read from the folder unless held).
+    pub fn inputs(&self) -> Result<std::borrow::Cow<'_, [Tensor]>> {
+        Ok(match &self.inputs {
+            SampleInputs::Held(t) => std::borrow::Cow::Borrowed(t),
+            SampleInputs::InFolder(spec) => std::borrow::Cow::Owned(spec.read(&self.dir)?),
+        })
+    }
 }
 
 /// The sample folders of `dir`: every sub-folder (sorted by name), or `dir` itself when it holds
@@ -157,25 +201,31 @@ pub fn sample_dirs(dir: &Path, first: &str) -> Result<Vec<PathBuf>> {
     Ok(subdirs)
 }
 
-/// Loads the samples of `dir` (see [`sample_dirs`]).
+/// The samples of `dir` (see [`sample_dirs`]), each read from its folder when a pass needs it;
+/// every file is read once here, in order, so a missing or malformed one is reported now, by
+/// name.
 pub fn load_samples(dir: &Path, g: &Graph, norm: InputNorm) -> Result<Vec<Sample>> {
     let first = g
         .inputs
         .first()
         .map(|&i| g.value(i).name.clone())
         .unwrap_or_default();
+    let spec = Arc::new(InputSpec {
+        inputs: g
+            .inputs
+            .iter()
+            .map(|&i| (g.value(i).name.clone(), g.value(i).shape.clone()))
+            .collect(),
+        norm,
+    });
     sample_dirs(dir, &first)?
         .into_iter()
         .map(|d| {
-            let inputs = g
-                .inputs
-                .iter()
-                .map(|&i| {
-                    let v = g.value(i);
-                    io::read_input(&io::sample_file(&d, &v.name)?, &v.shape, norm)
-                })
-                .collect::<Result<Vec<_>>>()?;
-            Ok(Sample { dir: d, inputs })
+            spec.read(&d)?;
+            Ok(Sample {
+                dir: d,
+                inputs: SampleInputs::InFolder(spec.clone()),
+            })
         })
         .collect()
 }
@@ -183,19 +233,38 @@ pub fn load_samples(dir: &Path, g: &Graph, norm: InputNorm) -> Result<Vec<Sample
 /// Runs the float graph on every sample and returns the statistics of every value (indexed by
 /// value id; None for values no sample computed, such as constants).
 pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
+    Ok(collect_with_patches(g, samples, false)?.0)
+}
+
+/// [`collect`], and with `patches` also [`conv_input_stats`], in two passes over the samples
+/// (the patch moments are gathered in the first, beside the ranges, from the same runs).
+pub fn collect_with_patches(
+    g: &Graph,
+    samples: &[Sample],
+    patches: bool,
+) -> Result<(Vec<Option<Stats>>, ConvStats)> {
     let n = g.values.len();
-    // pass 1: ranges, one sample per task; min and max merge exactly in any order
+    // pass 1: ranges (min and max merge exactly in any order) and patch moments (added in
+    // sample order), a round of samples at a time, one sample per task
     let bar = crate::progress::stage("calibration: ranges", samples.len());
-    let minmax = samples
-        .par_iter()
-        .map(|s| {
-            let r = sample_minmax(g, s);
-            bar.step();
-            r
-        })
-        .try_reduce(|| vec![None; n], |a, b| Ok(merge_minmax(a, b)))?;
+    let mut moments = PatchMoments::new(g, patches);
+    let mut bounds: Vec<Option<(f32, f32)>> = vec![None; n];
+    for round in samples.chunks(SAMPLES_PER_ROUND) {
+        let partials = round
+            .par_iter()
+            .map(|s| {
+                let r = sample_minmax(g, s, &moments);
+                bar.step();
+                r
+            })
+            .collect::<Result<Vec<_>>>()?;
+        for (minmax, part) in partials {
+            bounds = merge_minmax(bounds, minmax);
+            moments.add(part);
+        }
+    }
     drop(bar);
-    let bounds: Vec<Option<(f32, f32)>> = minmax;
+    let conv_stats = moments.finish();
     // pass 2: histograms over those ranges; integer counts add exactly in any order
     let bar = crate::progress::stage("calibration: histograms", samples.len());
     let hists = samples
@@ -220,7 +289,7 @@ pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
                 Ok(a)
             },
         )?;
-    Ok(bounds
+    let stats = bounds
         .into_iter()
         .zip(hists)
         .map(|(m, h)| {
@@ -230,14 +299,18 @@ pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
                 hist: if h.is_empty() { vec![0; BINS] } else { h },
             })
         })
-        .collect())
+        .collect();
+    Ok((stats, conv_stats))
 }
 
-/// Every value's (min, max) over one sample (graph inputs included).
-fn sample_minmax(g: &Graph, s: &Sample) -> Result<Vec<Option<(f32, f32)>>> {
-    let mut minmax: Vec<Option<(f32, f32)>> = vec![None; g.values.len()];
+/// Every value's (min, max) over one sample (graph inputs included), and the sample's patch
+/// sums of `moments`' convolutions.
+fn sample_minmax(g: &Graph, s: &Sample, moments: &PatchMoments) -> Result<(Vec<Range>, ConvStats)> {
+    let mut minmax: Vec<Range> = vec![None; g.values.len()];
+    let mut part = moments.empty.clone();
     let mut record = |id: crate::ir::ValueId, t: &Tensor| {
-        let v = t.to_f32_vec();
+        moments.see(&mut part, id, t);
+        let v = t.f32_data();
         let (lo, hi) = v
             .iter()
             .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
@@ -246,14 +319,18 @@ fn sample_minmax(g: &Graph, s: &Sample) -> Result<Vec<Option<(f32, f32)>>> {
         let e = minmax[id.0].get_or_insert((lo, hi));
         *e = (e.0.min(lo), e.1.max(hi));
     };
-    for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+    let inputs = s.inputs()?;
+    for (&id, t) in g.inputs.iter().zip(inputs.iter()) {
         record(id, t);
     }
-    crate::interp::run_observed(g, &s.inputs, &mut record)?;
-    Ok(minmax)
+    crate::interp::run_observed(g, &inputs, &mut record)?;
+    Ok((minmax, part))
 }
 
-fn merge_minmax(a: Vec<Option<(f32, f32)>>, b: Vec<Option<(f32, f32)>>) -> Vec<Option<(f32, f32)>> {
+/// A value's (min, max) seen so far; None before any.
+type Range = Option<(f32, f32)>;
+
+fn merge_minmax(a: Vec<Range>, b: Vec<Range>) -> Vec<Range> {
     a.into_iter()
         .zip(b)
         .map(|(x, y)| match (x, y) {
@@ -284,10 +361,11 @@ fn sample_hist(g: &Graph, s: &Sample, bounds: &[Option<(f32, f32)>]) -> Result<V
             }
         }
     };
-    for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+    let inputs = s.inputs()?;
+    for (&id, t) in g.inputs.iter().zip(inputs.iter()) {
         record(id, t);
     }
-    crate::interp::run_observed(g, &s.inputs, &mut record)?;
+    crate::interp::run_observed(g, &inputs, &mut record)?;
     Ok(hist)
 }
 
@@ -299,7 +377,7 @@ fn sample_hist(g: &Graph, s: &Sample, bounds: &[Option<(f32, f32)>]) -> Result<V
 pub struct ConvInputStats {
     /// patch length P
     pub len: usize,
-    /// per group, P*P row-major
+    /// per group, P*P row-major; empty when P is over [`MAX_GRAM_LEN`]
     pub gram: Vec<Vec<f64>>,
     /// per group, P
     pub mean: Vec<Vec<f64>>,
@@ -310,6 +388,12 @@ pub struct ConvInputStats {
 /// Output positions sampled per image and group (a regular stride over the output), which bounds
 /// the cost of the Gram matrices of large layers.
 const MAX_POSITIONS: usize = 1024;
+
+/// The longest patch whose Gram matrix is gathered: its memory grows with the square of the
+/// patch (a ResNet's 512-channel 3x3 convolution would need 170 MB per matrix) and data-aware
+/// rounding's time with the square times the output channels. A longer patch keeps only its
+/// mean (bias correction with nearest rounding). 576 is a 3x3 over 64 channels, a 1x1 over 576.
+pub const MAX_GRAM_LEN: usize = 576;
 
 fn accumulate_patches(
     st: &mut ConvInputStats,
@@ -325,7 +409,7 @@ fn accumulate_patches(
     let cg = c / group;
     let [kh, kw] = window.kernel;
     let p = st.len;
-    let xv = x.to_f32_vec();
+    let xv = x.f32_data();
     let positions = out_hw[0] * out_hw[1];
     let step = positions.div_ceil(MAX_POSITIONS).max(1);
     let mut patch = vec![0f64; p];
@@ -351,12 +435,14 @@ fn accumulate_patches(
                     }
                 }
             }
+            // the upper triangle only (G is symmetric; `conv_input_stats` mirrors it at the
+            // end): each entry still gets the same products in the same order
             for i in 0..p {
-                mean[i] += patch[i];
-                if patch[i] != 0.0 {
-                    let row = &mut gram[i * p..][..p];
-                    for j in 0..p {
-                        row[j] += patch[i] * patch[j];
+                let a = patch[i];
+                mean[i] += a;
+                if a != 0.0 && !gram.is_empty() {
+                    for (g, &b) in gram[i * p + i..(i + 1) * p].iter_mut().zip(&patch[i..]) {
+                        *g += a * b;
                     }
                 }
             }
@@ -386,73 +472,121 @@ impl ConvInputStats {
     }
 }
 
-/// Gram matrices of the inputs of every Conv (by node index), over the samples.
-pub fn conv_input_stats(
-    g: &Graph,
-    samples: &[Sample],
-) -> Result<std::collections::BTreeMap<usize, ConvInputStats>> {
-    let mut stats = std::collections::BTreeMap::new();
-    let mut readers: std::collections::HashMap<usize, Vec<usize>> =
-        std::collections::HashMap::new();
-    for (i, n) in g.nodes.iter().enumerate() {
-        if let (crate::ir::Op::Conv { group, .. }, Some(x), Some(w)) =
-            (&n.op, n.input(0), n.input(1))
-        {
-            let ws = &g.value(w).shape;
-            let len = ws[1] * ws[2] * ws[3];
-            stats.insert(
-                i,
-                ConvInputStats {
-                    len,
-                    gram: vec![vec![0.0; len * len]; *group],
-                    mean: vec![vec![0.0; len]; *group],
-                    count: 0,
-                },
-            );
-            readers.entry(x.0).or_default().push(i);
+/// Patch statistics of every Conv, by node index.
+pub type ConvStats = std::collections::BTreeMap<usize, ConvInputStats>;
+
+/// The patch sums of a calibration run in progress: which values feed which convolutions, the
+/// zero sums a sample starts from, and the totals so far (added in sample order: f64 sums are
+/// not associative, and a fixed order gives the same matrices for any number of threads).
+struct PatchMoments<'g> {
+    g: &'g Graph,
+    readers: std::collections::HashMap<usize, Vec<usize>>,
+    empty: ConvStats,
+    total: ConvStats,
+}
+
+impl<'g> PatchMoments<'g> {
+    /// Sums for every Conv of `g` (none unless `wanted`).
+    fn new(g: &'g Graph, wanted: bool) -> PatchMoments<'g> {
+        let mut empty = ConvStats::new();
+        let mut readers: std::collections::HashMap<usize, Vec<usize>> =
+            std::collections::HashMap::new();
+        for (i, n) in g.nodes.iter().enumerate().filter(|_| wanted) {
+            if let (crate::ir::Op::Conv { group, .. }, Some(x), Some(w)) =
+                (&n.op, n.input(0), n.input(1))
+            {
+                let ws = &g.value(w).shape;
+                let len = ws[1] * ws[2] * ws[3];
+                let gram = if len <= MAX_GRAM_LEN {
+                    vec![0.0; len * len]
+                } else {
+                    Vec::new()
+                };
+                empty.insert(
+                    i,
+                    ConvInputStats {
+                        len,
+                        gram: vec![gram; *group],
+                        mean: vec![vec![0.0; len]; *group],
+                        count: 0,
+                    },
+                );
+                readers.entry(x.0).or_default().push(i);
+            }
+        }
+        PatchMoments {
+            g,
+            readers,
+            total: empty.clone(),
+            empty,
         }
     }
-    // one sample per task, its sums added to the total in sample order: f64 sums are not
-    // associative, and a fixed order gives the same matrices for any number of threads
-    let empty = stats.clone();
-    let bar = crate::progress::stage("calibration: patch moments", samples.len());
-    for chunk in samples.chunks(SAMPLES_PER_ROUND) {
-        let partials: Vec<_> = chunk
-            .par_iter()
-            .map(|s| -> Result<_> {
-                let mut part = empty.clone();
-                let mut see = |id: crate::ir::ValueId, t: &Tensor| {
-                    for &ni in readers.get(&id.0).into_iter().flatten() {
-                        let node = &g.nodes[ni];
-                        let out = &g.value(node.outputs[0]).shape;
-                        if let Some(st) = part.get_mut(&ni) {
-                            accumulate_patches(st, t, node, [out[2], out[3]]);
-                        }
-                    }
-                };
-                for (&id, t) in g.inputs.iter().zip(&s.inputs) {
-                    see(id, t);
-                }
-                crate::interp::run_observed(g, &s.inputs, &mut see)?;
-                bar.step();
-                Ok(part)
-            })
-            .collect::<Result<_>>()?;
-        for part in partials {
-            for (ni, p) in part {
-                if let Some(st) = stats.get_mut(&ni) {
-                    st.add(&p);
-                }
+
+    /// Adds value `id` (`t`, one sample's) to the sums `part` of the convolutions it feeds.
+    fn see(&self, part: &mut ConvStats, id: crate::ir::ValueId, t: &Tensor) {
+        for &ni in self.readers.get(&id.0).into_iter().flatten() {
+            let node = &self.g.nodes[ni];
+            let out = &self.g.value(node.outputs[0]).shape;
+            if let Some(st) = part.get_mut(&ni) {
+                accumulate_patches(st, t, node, [out[2], out[3]]);
             }
         }
     }
-    for st in stats.values_mut() {
-        let n = st.count.max(1) as f64;
-        for v in st.gram.iter_mut().chain(st.mean.iter_mut()).flatten() {
-            *v /= n;
+
+    /// Adds one sample's sums to the totals (call in sample order).
+    fn add(&mut self, part: ConvStats) {
+        for (ni, p) in part {
+            if let Some(st) = self.total.get_mut(&ni) {
+                st.add(&p);
+            }
         }
     }
-    Ok(stats)
+
+    /// The totals as means, with each Gram matrix's lower triangle filled from its upper.
+    fn finish(self) -> ConvStats {
+        let mut stats = self.total;
+        for st in stats.values_mut() {
+            let n = st.count.max(1) as f64;
+            let p = st.len;
+            for gram in st.gram.iter_mut().filter(|g| !g.is_empty()) {
+                for i in 0..p {
+                    for j in 0..i {
+                        gram[i * p + j] = gram[j * p + i];
+                    }
+                }
+            }
+            for v in st.gram.iter_mut().chain(st.mean.iter_mut()).flatten() {
+                *v /= n;
+            }
+        }
+        stats
+    }
+}
+
+/// Gram matrices of the inputs of every Conv (by node index), over the samples (one pass; a
+/// compile gathers them beside the ranges, [`collect_with_patches`]).
+pub fn conv_input_stats(g: &Graph, samples: &[Sample]) -> Result<ConvStats> {
+    let mut moments = PatchMoments::new(g, true);
+    let bar = crate::progress::stage("calibration: patch moments", samples.len());
+    for round in samples.chunks(SAMPLES_PER_ROUND) {
+        let partials = round
+            .par_iter()
+            .map(|s| -> Result<_> {
+                let mut part = moments.empty.clone();
+                let inputs = s.inputs()?;
+                for (&id, t) in g.inputs.iter().zip(inputs.iter()) {
+                    moments.see(&mut part, id, t);
+                }
+                crate::interp::run_observed(g, &inputs, |id, t| moments.see(&mut part, id, t))?;
+                bar.step();
+                Ok(part)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        for part in partials {
+            moments.add(part);
+        }
+    }
+    Ok(moments.finish())
 }
 
 /// Where the tensors' ranges came from, for the report.

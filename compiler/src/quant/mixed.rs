@@ -37,7 +37,7 @@ pub struct Selection {
 fn output_sqnr(q: &QGraph, samples: &[Sample], float: &[Tensor]) -> Result<f64> {
     let mut acc = super::report::ErrorAcc::default();
     for (s, f) in samples.iter().zip(float) {
-        let c = interp::run(q, &s.inputs)?;
+        let c = interp::run(q, &s.inputs()?)?;
         let d = interp::dequantize(q, q.outputs[0], &c[0]);
         acc.add(&f.to_f32_vec(), &d.to_f32_vec());
     }
@@ -56,7 +56,7 @@ pub fn select_int16(
 ) -> Result<Selection> {
     let float: Vec<Tensor> = samples
         .iter()
-        .map(|s| crate::interp::run(g, &s.inputs).map(|mut o| o.remove(0)))
+        .map(|s| crate::interp::run(g, &s.inputs()?).map(|mut o| o.remove(0)))
         .collect::<Result<_>>()?;
     let measure = |int16: &BTreeSet<String>| -> Result<f64> {
         let o = QuantOptions {

@@ -81,6 +81,10 @@ impl ErrorAcc {
     }
 }
 
+/// Samples whose per-tensor sums [`layer_errors`] holds at once (the sums are still added in
+/// sample order, so the figures do not depend on it or on the thread count).
+const SAMPLES_PER_ROUND: usize = 64;
+
 /// SQNR and cosine of every layer output (in layer order) over `samples`.
 pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<TensorError>> {
     let by_name: HashMap<&str, usize> = g
@@ -89,27 +93,30 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
         .enumerate()
         .map(|(i, v)| (v.name.as_str(), i))
         .collect();
-    // one sample per task; the per-sample sums are added in sample order
+    // one sample per task; the per-sample sums are added in sample order, a round of samples
+    // at a time (so memory does not grow with the number of samples)
     let bar = crate::progress::stage("error report", samples.len());
-    let partials = samples
-        .par_iter()
-        .map(|s| {
-            let e = sample_errors(g, q, &by_name, s);
-            bar.step();
-            e
-        })
-        .collect::<Result<Vec<_>>>()?;
-    drop(bar);
     let mut acc = vec![ErrorAcc::default(); q.tensors.len()];
     let mut isolated = vec![ErrorAcc::default(); q.tensors.len()];
-    for (a, i) in &partials {
-        for (x, y) in acc.iter_mut().zip(a) {
-            x.merge(y);
-        }
-        for (x, y) in isolated.iter_mut().zip(i) {
-            x.merge(y);
+    for round in samples.chunks(SAMPLES_PER_ROUND) {
+        let partials = round
+            .par_iter()
+            .map(|s| {
+                let e = sample_errors(g, q, &by_name, s);
+                bar.step();
+                e
+            })
+            .collect::<Result<Vec<_>>>()?;
+        for (a, i) in &partials {
+            for (x, y) in acc.iter_mut().zip(a) {
+                x.merge(y);
+            }
+            for (x, y) in isolated.iter_mut().zip(i) {
+                x.merge(y);
+            }
         }
     }
+    drop(bar);
     Ok(q.layers
         .iter()
         .map(|l| {
@@ -139,10 +146,11 @@ fn sample_errors(
     let mut acc = vec![ErrorAcc::default(); q.tensors.len()];
     let mut isolated = vec![ErrorAcc::default(); q.tensors.len()];
     let mut float: HashMap<usize, Vec<f32>> = HashMap::new();
-    for (&id, t) in g.inputs.iter().zip(&s.inputs) {
+    let inputs = s.inputs()?;
+    for (&id, t) in g.inputs.iter().zip(inputs.iter()) {
         float.insert(id.0, t.to_f32_vec());
     }
-    crate::interp::run_observed(g, &s.inputs, |id, t| {
+    crate::interp::run_observed(g, &inputs, |id, t| {
         float.insert(id.0, t.to_f32_vec());
     })?;
     let float_of = |tid: usize| {
@@ -172,8 +180,7 @@ fn sample_errors(
             isolated[l.output].add(f, &interp::dequantize(q, l.output, &y).to_f32_vec());
         }
     }
-    let codes = s
-        .inputs
+    let codes = inputs
         .iter()
         .enumerate()
         .map(|(k, t)| interp::quantize_input(q, k, t))
@@ -194,8 +201,9 @@ pub fn output_sqnr(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<f64> {
     let partials = samples
         .par_iter()
         .map(|s| -> Result<ErrorAcc> {
-            let f = crate::interp::run(g, &s.inputs)?;
-            let c = interp::run(q, &s.inputs)?;
+            let inputs = s.inputs()?;
+            let f = crate::interp::run(g, &inputs)?;
+            let c = interp::run(q, &inputs)?;
             let mut acc = ErrorAcc::default();
             acc.add(
                 &f[0].to_f32_vec(),

@@ -218,7 +218,7 @@ impl KernelClass {
 }
 
 /// A compute kernel's class in the cost model.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum KernelClass {
     /// 1x1 convolution or matrix product
     Pointwise,
