@@ -1284,11 +1284,21 @@ fn gap8_sources_compile_for_rv32() {
         mk.contains("READFS_FILES = model_L3_Flash_Const.dat"),
         "{mk}"
     );
+    // the application checks the chip against the embedded sample's checksum
+    assert!(
+        main.contains("#include \"model_selftest.h\"")
+            && main.contains("sum != MODEL_SELFTEST_CHECKSUM")
+            && main.contains("nfc_gap8_print_layer_cycles();"),
+        "{main}"
+    );
+    assert!(mk.contains("runtime/nfc_control.c"), "{mk}");
+    selftest_matches_the_host_build(&build, &dir);
     let stub = common::root().join("tests/gap8_stub");
     let sources = [
         "model.c",
         "gap8_main.c",
         "runtime/nfc_exec.c",
+        "runtime/nfc_control.c",
         "runtime/gap8/nfc_gap8.c",
     ];
     let compilers: Vec<(&str, Vec<&str>)> = vec![
@@ -1341,6 +1351,76 @@ fn gap8_sources_compile_for_rv32() {
             );
         }
     }
+}
+
+/// The self-test data of a build (`model_selftest.h`: the first calibration sample's codes and
+/// the checksum of the integer interpreter's output for them) is what the generated C computes:
+/// a host program runs the embedded sample through the host runtime and compares the checksum
+/// as the GAP8 application does.
+fn selftest_matches_the_host_build(build: &Path, dir: &Path) {
+    let header = std::fs::read_to_string(build.join("model.h")).unwrap();
+    let ctype = |what: &str| -> String {
+        let at = header
+            .find(what)
+            .unwrap_or_else(|| panic!("{what} in model.h"));
+        header[at + what.len()..]
+            .split('[')
+            .next()
+            .unwrap()
+            .trim()
+            .to_string()
+    };
+    let (x, y) = (ctype("/* input 'x':"), ctype("/* output 'y':"));
+    let harness = format!(
+        "#include <stdio.h>\n#include <string.h>\n#include \"model.h\"\n#include \"model_selftest.h\"\n\
+         static {x} x[MODEL_X_ELEMENTS];\nstatic {y} y[MODEL_Y_ELEMENTS];\n\
+         int main(int argc, char **argv)\n{{\n    uint32_t sum;\n    (void)argc;\n\
+             memcpy(x, model_selftest_input0, sizeof x);\n\
+             if (model_construct(argv[1]) != 0 || model_run(x, y) != 0)\n        return 3;\n\
+             sum = model_selftest_fnv(0x811c9dc5u, y, MODEL_Y_ELEMENTS, (uint32_t)sizeof y[0]);\n\
+             model_destruct();\n    printf(\"checksum 0x%08x\\n\", (unsigned)sum);\n\
+             return sum == MODEL_SELFTEST_CHECKSUM ? 0 : 4;\n}}\n"
+    );
+    let src = dir.join("selftest.c");
+    std::fs::write(&src, harness).unwrap();
+    let exe = dir.join("selftest");
+    let out = std::process::Command::new("gcc")
+        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"])
+        .args(SANITIZE.split(' '))
+        .arg("-I")
+        .arg(build)
+        .arg(&src)
+        .args(
+            [
+                "model.c",
+                "runtime/nfc_exec.c",
+                "runtime/host/nfc_host.c",
+                "runtime/host/nfc_files.c",
+                "runtime/host/nfc_io.c",
+            ]
+            .map(|f| build.join(f)),
+        )
+        .arg("-lm")
+        .arg("-o")
+        .arg(&exe)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = std::process::Command::new(&exe)
+        .arg(build.join("model_L3_Flash_Const.dat"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        run.status.code(),
+        Some(0),
+        "the host build's checksum is not the self-test's: {}{}",
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
 }
 
 /// NanoFlowNet-s from the builder at the deployment budgets: bit-exact, every layer, sanitizers.
@@ -1426,6 +1506,108 @@ fn nanoflownet_s_is_bit_exact() {
     let info = reader.next_frame(&mut pixels).unwrap();
     assert_eq!((info.width, info.height), (160, 112));
     assert!(pixels.iter().any(|&p| p != pixels[0]), "a uniform picture");
+    // over a sequence (a third frame: the second shifted 3 pixels right), the balance error of
+    // every pair and the yaw-rate command are the integer interpreter's flow's
+    let image = std::fs::read(frames.join("frame1.pgm")).unwrap();
+    let header = image.len() - 160 * 112;
+    let mut shifted = image.clone();
+    for y in 0..112 {
+        for x in 0..160 {
+            shifted[header + y * 160 + x] = image[header + y * 160 + x.saturating_sub(3)];
+        }
+    }
+    std::fs::write(demo.join("frame2.pgm"), shifted).unwrap();
+    let run = std::process::Command::new(demo.join("flow_demo"))
+        .arg(&build)
+        .arg(&demo)
+        .arg("0.25")
+        .output()
+        .unwrap();
+    let printed = String::from_utf8_lossy(&run.stdout).to_string();
+    assert!(
+        run.status.success(),
+        "{printed}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let norm = nfc::io::InputNorm {
+        mean: 128.0,
+        scale: 128.0,
+    };
+    let frame = |n: usize| {
+        nfc::io::read_input(&demo.join(format!("frame{n}.pgm")), &[1, 1, 112, 160], norm).unwrap()
+    };
+    let scale = q.tensors[q.outputs[0]].scale;
+    let balance = |a: usize, b: usize| {
+        let flow = nfc::quant::interp::run(&q, &[frame(a), frame(b)])
+            .unwrap()
+            .remove(0);
+        let (h, w) = (28, 40);
+        let mut e = 0.0;
+        for y in 0..h {
+            for x in 0..w {
+                let (u, v) = (flow[y * w + x] as f64, flow[h * w + y * w + x] as f64);
+                e += (u * u + v * v).sqrt() * if x < w / 2 { 1.0 } else { -1.0 };
+            }
+        }
+        e * scale
+    };
+    // the GAP8 application of a flow network prints the balance error too, and compiles
+    let main = std::fs::read_to_string(build.join("gap8_main.c")).unwrap();
+    assert!(main.contains("nfc_balance_error(flow"), "{main}");
+    let stub = root.join("tests/gap8_stub");
+    let out = std::process::Command::new("gcc")
+        .args([
+            "-std=gnu99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-O2",
+            "-c",
+            "-DNFC_GAP8",
+        ])
+        .arg("-include")
+        .arg(stub.join("pmsis.h"))
+        .arg("-I")
+        .arg(&stub)
+        .arg("-I")
+        .arg(&build)
+        .arg(build.join("gap8_main.c"))
+        .arg("-o")
+        .arg(demo.join("gap8_main.o"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (e0, e1) = (balance(0, 1), balance(1, 2));
+    let want = [
+        (e0, 0.0126 * e0),
+        (e1, 0.0126 * e1 + 0.0018 * (e1 - e0) / 0.25),
+    ];
+    let lines: Vec<&str> = printed.lines().filter(|l| l.starts_with("pair ")).collect();
+    assert_eq!(lines.len(), 2, "{printed}");
+    for (line, (e, rate)) in lines.iter().zip(want) {
+        let number = |after: &str| -> f64 {
+            let rest = &line[line.find(after).unwrap() + after.len()..];
+            rest.split([',', ' '])
+                .find(|t| !t.is_empty())
+                .unwrap()
+                .parse()
+                .unwrap()
+        };
+        let (got_e, got_rate) = (number("balance error "), number("yaw-rate command "));
+        assert!(
+            (got_e - e).abs() <= 1e-4 * e.abs().max(1.0),
+            "{line}: balance error {e}"
+        );
+        assert!(
+            (got_rate - rate).abs() <= 1e-4 * rate.abs().max(1e-2),
+            "{line}: yaw rate {rate}"
+        );
+    }
 
     let (a, b) = (files(&build), files(&again));
     assert_eq!(a.len(), b.len());

@@ -15,7 +15,7 @@ $(OUT): flow_demo.c $(BUILD)/$(NET).c
 	  -DFRAME_H=$(FRAME_H) -DFRAME_W=$(FRAME_W) -DFLOW_H=$(FLOW_H) -DFLOW_W=$(FLOW_W) \
 	  -o $@ flow_demo.c $(BUILD)/$(NET).c $(BUILD)/runtime/nfc_exec.c \
 	  $(BUILD)/runtime/host/nfc_host.c $(BUILD)/runtime/host/nfc_files.c \
-	  $(BUILD)/runtime/host/nfc_io.c -lm
+	  $(BUILD)/runtime/host/nfc_io.c $(BUILD)/runtime/nfc_control.c -lm
 
 .PHONY: clean
 clean:

@@ -1,12 +1,16 @@
 /*
  * flow_demo: runs a NanoFlowNet compiled by nfc on two frames and writes the optical flow as a
- * colour-wheel picture (hue = direction, saturation = speed) next to them, as FRAMES/flow.png.
+ * colour-wheel picture (hue = direction, saturation = speed) next to them, as FRAMES/flow.png;
+ * then, over the sequence frame0.pgm, frame1.pgm, frame2.pgm, ... in FRAMES, prints for every
+ * consecutive pair the balance error (flow magnitude left minus right) and the yaw-rate command
+ * the drone would fly (runtime/nfc_control.h, the NanoFlowNet paper's gains), DT seconds apart.
  *
  *   make -C examples/flow_demo BUILD=$PWD/build NET=nanoflownet_s
- *   examples/flow_demo/flow_demo build examples/frames        # writes examples/frames/flow.png
+ *   examples/flow_demo/flow_demo build examples/frames [DT]  # writes examples/frames/flow.png
  *
- * FRAMES holds the network's two inputs (frame0.pgm, frame1.pgm); the network has one output,
- * the flow [1, 2, h, w] in its training units, shown upsampled to the frames' size.
+ * FRAMES holds the network's two inputs (frame0.pgm, frame1.pgm) and optionally more frames;
+ * the network has one output, the flow [1, 2, h, w] in its training units, shown upsampled to
+ * the frames' size.
  */
 #include <math.h>
 #include <stdio.h>
@@ -15,6 +19,7 @@
 
 #include NET_HEADER
 #include "runtime/host/nfc_io.h"
+#include "runtime/nfc_control.h"
 
 #define CAT_(a, b) a##b
 #define CAT(a, b) CAT_(a, b)
@@ -143,31 +148,77 @@ static int16_t codes0[MACRO(_FRAME0_ELEMENTS)], codes1[MACRO(_FRAME1_ELEMENTS)];
 static int16_t flow_codes[MACRO(_FLOW_ELEMENTS)];
 static float flow[MACRO(_FLOW_ELEMENTS)];
 
-int main(int argc, char **argv)
+/* Runs the network on frames `a` and `b` of `dir` into flow_codes; 0 when it did. */
+static int flow_of(const char *dir, const char *a, const char *b)
 {
-    /* the frames' and the flow's geometry: frames [1, 1, H, W], flow [1, 2, h, w] */
-    const uint32_t fh = FRAME_H, fw = FRAME_W, oh = FLOW_H, ow = FLOW_W;
     const uint32_t shape[4] = {1, 1, FRAME_H, FRAME_W};
-    char path[1024];
-    unsigned char *rgb;
-    double most = 1e-6;
-    uint32_t x, y;
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s BUILD FRAMES_DIR  (writes FRAMES_DIR/flow.png)\n", argv[0]);
-        return 2;
-    }
-    if (nfc_read_sample(argv[2], "frame0", shape, 4, MACRO(_INPUT_NORM_MEAN), MACRO(_INPUT_NORM_SCALE), frame0) ||
-        nfc_read_sample(argv[2], "frame1", shape, 4, MACRO(_INPUT_NORM_MEAN), MACRO(_INPUT_NORM_SCALE), frame1))
+    if (nfc_read_sample(dir, a, shape, 4, MACRO(_INPUT_NORM_MEAN), MACRO(_INPUT_NORM_SCALE), frame0) ||
+        nfc_read_sample(dir, b, shape, 4, MACRO(_INPUT_NORM_MEAN), MACRO(_INPUT_NORM_SCALE), frame1))
         return 1;
     /* the code buffers are int16-sized; the API's own code type is narrower or equal */
     FN(_quantize_frame0)(frame0, (void *)codes0);
     FN(_quantize_frame1)(frame1, (void *)codes1);
+    return FN(_run)((void *)codes0, (void *)codes1, (void *)flow_codes);
+}
+
+/* Whether `dir` holds frame `k` (as .pgm or .npy). */
+static int has_frame(const char *dir, uint32_t k)
+{
+    char path[1024];
+    FILE *f;
+    snprintf(path, sizeof path, "%s/frame%u.pgm", dir, (unsigned)k);
+    f = fopen(path, "rb");
+    if (f == NULL) {
+        snprintf(path, sizeof path, "%s/frame%u.npy", dir, (unsigned)k);
+        f = fopen(path, "rb");
+    }
+    if (f != NULL)
+        fclose(f);
+    return f != NULL;
+}
+
+/* Prints the balance error and yaw-rate command of every consecutive pair of the sequence. */
+static int control(const char *dir, float dt)
+{
+    nfc_yaw_control yaw;
+    char a[32], b[32];
+    uint32_t k;
+    nfc_yaw_init(&yaw, NFC_YAW_KP, NFC_YAW_KD);
+    for (k = 1; has_frame(dir, k); k++) {
+        float e, rate;
+        snprintf(a, sizeof a, "frame%u", (unsigned)(k - 1));
+        snprintf(b, sizeof b, "frame%u", (unsigned)k);
+        if (flow_of(dir, a, b) != 0)
+            return 1;
+        e = nfc_balance_error(flow_codes, MACRO(_FLOW_CODE_BYTES), FLOW_H, FLOW_W, (float)MACRO(_FLOW_SCALE));
+        rate = nfc_yaw_rate(&yaw, e, dt);
+        printf("pair %u (%s, %s): balance error %.6f, yaw-rate command %.6f\n", (unsigned)(k - 1), a, b, e, rate);
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    /* the frames' and the flow's geometry: frames [1, 1, H, W], flow [1, 2, h, w] */
+    const uint32_t fh = FRAME_H, fw = FRAME_W, oh = FLOW_H, ow = FLOW_W;
+    char path[1024];
+    unsigned char *rgb;
+    double most = 1e-6;
+    float dt = 0.18f; /* 5.57 frames/s, the paper's rate on the drone */
+    uint32_t x, y;
+    if (argc != 3 && argc != 4) {
+        fprintf(stderr, "usage: %s BUILD FRAMES_DIR [DT]  (writes FRAMES_DIR/flow.png; DT: seconds between frames, default 0.18)\n", argv[0]);
+        return 2;
+    }
+    if (argc == 4 && (dt = (float)atof(argv[3])) <= 0.0f) {
+        fprintf(stderr, "%s: DT must be a positive number of seconds\n", argv[0]);
+        return 2;
+    }
     snprintf(path, sizeof path, "%s/%s_L3_Flash_Const.dat", argv[1], NET_NAME);
-    if (FN(_construct)(path) != 0 || FN(_run)((void *)codes0, (void *)codes1, (void *)flow_codes) != 0) {
+    if (FN(_construct)(path) != 0 || flow_of(argv[2], "frame0", "frame1") != 0) {
         fprintf(stderr, "%s: the network failed (weight image %s)\n", argv[0], path);
         return 1;
     }
-    FN(_destruct)();
     FN(_dequantize_flow)((void *)flow_codes, flow);
     rgb = (unsigned char *)malloc((size_t)fh * fw * 3);
     if (rgb == NULL)
@@ -190,5 +241,7 @@ int main(int argc, char **argv)
     }
     printf("wrote %s (largest flow %.2f, in the network's output units)\n", path, most);
     free(rgb);
-    return 0;
+    y = (uint32_t)control(argv[2], dt);
+    FN(_destruct)();
+    return (int)y;
 }

@@ -164,12 +164,33 @@ uint32_t nfc_cycles(void) { return (uint32_t)pi_perf_read(PI_PERF_CYCLES); }
 
 void nfc_fail(const char *what) { printf("nfc runtime: %s\n", what); }
 
+/* the performance counter at the end of each layer of the last inference (the first
+ * NFC_GAP8_PROFILED layers), for nfc_gap8_print_layer_cycles */
+#define NFC_GAP8_PROFILED 1024
+static uint32_t layer_end[NFC_GAP8_PROFILED], run_start;
+static const nfc_network *profiled;
+
 int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer)
 {
-    (void)net;
     (void)mem;
-    (void)layer;
+    profiled = net;
+    if (layer < NFC_GAP8_PROFILED)
+        layer_end[layer] = nfc_cycles();
     return 0;
+}
+
+/* Prints the cluster cycles each layer of the last inference took (from the cluster's start;
+ * a layer without steps of its own, an aliasing one, shows 0). */
+void nfc_gap8_print_layer_cycles(void)
+{
+    uint32_t l, previous = run_start;
+    if (profiled == NULL)
+        return;
+    for (l = 0; l < profiled->n_layers && l < NFC_GAP8_PROFILED; l++) {
+        printf("  layer %3u %-24s %10u cycles\n", (unsigned)l, profiled->layer_names[l],
+               (unsigned)(layer_end[l] - previous));
+        previous = layer_end[l];
+    }
 }
 
 typedef struct {
@@ -184,6 +205,7 @@ static void cluster_entry(void *arg)
     run_args *a = (run_args *)arg;
     pi_perf_conf(1 << PI_PERF_CYCLES);
     pi_perf_start();
+    run_start = nfc_cycles();
     a->rc = nfc_exec(a->net, a->mem, a->io);
 }
 

@@ -137,7 +137,7 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
             .unwrap_or("network")
     }));
     // generate everything before writing anything, so a failure leaves BUILD untouched
-    let built = pipeline::plan_and_emit(
+    let mut built = pipeline::plan_and_emit(
         q,
         &target,
         crate::plan::PlanOptions {
@@ -145,6 +145,20 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         },
         &name,
     )?;
+    // the GAP8 application's self-test runs the first calibration sample (else zero codes)
+    if let Some(first) = samples.first() {
+        let codes = first
+            .inputs()?
+            .iter()
+            .enumerate()
+            .map(|(k, t)| crate::quant::interp::quantize_input(q, k, t))
+            .collect::<crate::Result<Vec<_>>>()?;
+        let header = crate::emit::selftest::header(q, &name, codes)?;
+        let file = format!("{name}_selftest.h");
+        if let Some(entry) = built.files.iter_mut().find(|(path, _)| *path == file) {
+            entry.1 = header.into_bytes();
+        }
+    }
     let (plan, schedule) = (&built.plan, &built.schedule);
     write_build(a.out, &built.files)?;
     write_atomic(a.out, "model.nfc.json", q.to_json().as_bytes())?;

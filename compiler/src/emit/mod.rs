@@ -11,6 +11,7 @@
 
 pub mod image;
 pub mod kernel;
+pub mod selftest;
 
 use minijinja::{Environment, UndefinedBehavior};
 use serde::Serialize;
@@ -50,6 +51,14 @@ pub const RUNTIME: &[(&str, &str)] = &[
         include_str!("../../../runtime-c/nfc_kernels.h"),
     ),
     ("nfc_exec.c", include_str!("../../../runtime-c/nfc_exec.c")),
+    (
+        "nfc_control.h",
+        include_str!("../../../runtime-c/nfc_control.h"),
+    ),
+    (
+        "nfc_control.c",
+        include_str!("../../../runtime-c/nfc_control.c"),
+    ),
     (
         "host/nfc_host.c",
         include_str!("../../../runtime-c/host/nfc_host.c"),
@@ -514,6 +523,10 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
         ("main.c".to_string(), render("main.c")?),
         ("rv32_run.sh".to_string(), render("rv32_run.sh")?),
         ("gap8_main.c".to_string(), render("gap8_main.c")?),
+        (
+            format!("{name}_selftest.h"),
+            selftest::header(q, name, selftest::zero_inputs(q))?.into_bytes(),
+        ),
         ("Makefile".to_string(), render("Makefile")?),
         ("gap8.mk".to_string(), render("gap8.mk")?),
         ("README.md".to_string(), render("README.md")?),
