@@ -87,3 +87,103 @@ fn v2_replans_nanoflownet_at_the_measured_kernel_rates() {
         );
     }
 }
+
+/// Cost model v2 takes a kernel with 16-bit operands at twice its int8 cycles (the SIMD width
+/// halves); v1 (the design card's) has no int16 rate. On NanoFlowNet with a few int16 tensors:
+/// under v1 the compute bound is the int8 one, under v2 it grows by exactly the int8 cycles of
+/// the layers that touch a 16-bit tensor.
+#[test]
+fn int16_kernels_cost_their_own_rate_under_v2() {
+    use nfc::plan::tile::{Geometry, RowMap};
+    use nfc::target::KernelClass;
+    let narrow = Geometry {
+        class: KernelClass::Pointwise,
+        input: [16, 8, 8],
+        in_bytes: 1,
+        output: [16, 8, 8],
+        out_bytes: 1,
+        rows: RowMap::Window {
+            extent: 1,
+            stride: 1,
+        },
+        channelwise: false,
+        weights_per_pair: 1,
+        params_per_channel: 9,
+        work: 16 * 16 * 64,
+        head: None,
+        wide: false,
+    };
+    let wide = Geometry {
+        in_bytes: 2,
+        out_bytes: 2,
+        wide: true,
+        ..narrow.clone()
+    };
+    assert_eq!(
+        wide.compute_cycles(&COST_MODEL_V2),
+        2.0 * narrow.compute_cycles(&COST_MODEL_V2)
+    );
+    assert_eq!(
+        wide.compute_cycles(&COST_MODEL_V1),
+        narrow.compute_cycles(&COST_MODEL_V1)
+    );
+
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let g = nfc::load_model(&shared.join("models/nanoflownet.onnx"), &Default::default()).unwrap();
+    let norm = nfc::io::InputNorm {
+        mean: 128.0,
+        scale: 128.0,
+    };
+    let samples =
+        nfc::quant::calibrate::load_samples(&common::pairs(&shared)[0], &g, norm).unwrap();
+    let stats = nfc::quant::calibrate::collect(&g, &samples).unwrap();
+    let quantize = |int16: std::collections::BTreeSet<String>| {
+        let opts = nfc::quant::QuantOptions {
+            method: nfc::quant::Method::Percentile(99.99),
+            input_norm: Some(norm),
+            int16,
+        };
+        nfc::quant::quantize(&g, &stats, &Default::default(), &opts)
+            .unwrap()
+            .0
+    };
+    let int8 = quantize(Default::default());
+    let names: std::collections::BTreeSet<String> = int8.layers[20..24]
+        .iter()
+        .map(|l| int8.tensors[l.output].name.clone())
+        .collect();
+    let mixed = quantize(names);
+    assert!(mixed.tensors.iter().any(|t| t.qtype.bytes() == 2));
+    let bound = |q: &nfc::quant::QGraph, cm: &CostModel| -> Vec<f64> {
+        let (_, geos) = nfc::plan::geometries(q).unwrap();
+        geos.iter()
+            .map(|g| g.as_ref().map_or(0.0, |g| g.compute_cycles(cm)))
+            .collect()
+    };
+    assert_eq!(bound(&mixed, &COST_MODEL_V1), bound(&int8, &COST_MODEL_V1));
+    let (a, b) = (bound(&int8, &COST_MODEL_V2), bound(&mixed, &COST_MODEL_V2));
+    let (_, geos) = nfc::plan::geometries(&mixed).unwrap();
+    let mut wide_layers = 0;
+    for ((x, y), g) in a.iter().zip(&b).zip(&geos) {
+        let want = if g.as_ref().is_some_and(|g| g.wide) {
+            wide_layers += 1;
+            2.0 * x
+        } else {
+            *x
+        };
+        assert!(
+            (y - want).abs() <= 1e-9 * want.max(1.0),
+            "{y} against {want}"
+        );
+    }
+    assert!(wide_layers >= 4, "{wide_layers}");
+    let plan = build(&mixed, 30_000, &COST_MODEL_V2).plan;
+    let base = build(&int8, 30_000, &COST_MODEL_V2).plan;
+    eprintln!(
+        "v2 compute bound: int8 {:.0}, with {wide_layers} int16 layers {:.0}",
+        base.totals.compute_bound_cycles, plan.totals.compute_bound_cycles
+    );
+    assert!(plan.totals.compute_bound_cycles > base.totals.compute_bound_cycles);
+}

@@ -40,6 +40,7 @@ fn geometry() -> impl Strategy<Value = tile::Geometry> {
                 params_per_channel: 9,
                 work: (oc * oh * ow * if dw { 1 } else { ic } * k * k) as u64,
                 head: None,
+                wide: false,
             }
         })
 }

@@ -192,6 +192,7 @@ pub(crate) fn channelwise(
         params_per_channel,
         work,
         head: None,
+        wide: x.qtype.bytes() == 2 || y.qtype.bytes() == 2,
     }
 }
 

@@ -73,7 +73,9 @@ pub fn geometry(
             class: head.class,
             work: head.work,
             mid_bytes: head.out_bytes,
+            wide: head.wide,
         }),
+        wide: tail.wide,
     })
 }
 

@@ -66,8 +66,8 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     let tiles = n_r * (1 + n_c);
     // the executor walks every kernel and transfer step on one core, between the kernels
     let steps = tiles as u64 + transfers + l3_transfers;
-    let compute = cm.compute_cycles(dw.class, dw.work)
-        + cm.compute_cycles(pw.class, pw.work)
+    let compute = dw.compute_cycles(cm)
+        + pw.compute_cycles(cm)
         + tiles as f64 * cm.launch_cycles
         + steps as f64 * cm.step_cycles;
     let (first, last) = super::tile::exposed(cm, homes, in_tile, dw_consts + pw_tile, 2, out_tile);

@@ -941,9 +941,7 @@ impl Planner<'_> {
             lp.macs = g
                 .as_ref()
                 .map_or(0, |g| if g.class.counts_elements() { 0 } else { g.work });
-            lp.compute_bound_cycles = g
-                .as_ref()
-                .map_or(0.0, |g| cm.compute_cycles(g.class, g.work));
+            lp.compute_bound_cycles = g.as_ref().map_or(0.0, |g| g.compute_cycles(cm));
         } else if let (Some(i), Some(cg)) = (fused_prev[step], &self.fusion.chained[step]) {
             // the tail of an elementwise chain: one tile for both kernels
             let hl = &q.layers[i];
@@ -982,7 +980,7 @@ impl Planner<'_> {
             lp.l1_bytes = c.cost.l1_bytes;
             lp.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
             lp.l3_traffic_bytes = c.cost.l3_bytes;
-            lp.compute_bound_cycles = cm.compute_cycles(cg.class, cg.work);
+            lp.compute_bound_cycles = cm.kernel_cycles(cg.class, cg.work, cg.wide);
             lp.cycles_est = c.cost.cycles;
             lp.binding = Some(c.binding);
             lp.fusion_saved_cycles = apart - c.cost.cycles;
@@ -1032,7 +1030,7 @@ impl Planner<'_> {
             lp.l1_bytes = c.l1_bytes;
             lp.l2_l1_traffic_bytes = c.l2_l1_bytes;
             lp.l3_traffic_bytes = c.l3_bytes;
-            lp.compute_bound_cycles = cm.compute_cycles(pw.class, pw.work);
+            lp.compute_bound_cycles = pw.compute_cycles(cm);
             lp.cycles_est = c.cycles;
             lp.binding = Some(if c.compute >= c.dma && c.compute >= c.l3 {
                 Binding::Compute
@@ -1062,7 +1060,7 @@ impl Planner<'_> {
             lp.l1_bytes = c.cost.l1_bytes;
             lp.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
             lp.l3_traffic_bytes = c.cost.l3_bytes;
-            lp.compute_bound_cycles = cm.compute_cycles(g.class, g.work);
+            lp.compute_bound_cycles = g.compute_cycles(cm);
             lp.cycles_est = c.cost.cycles;
             lp.binding = Some(c.binding);
         }

@@ -76,7 +76,7 @@ fn duration(cm: &CostModel, geos: &[Option<Geometry>], step: &Step) -> f64 {
             if !g.channelwise {
                 share *= span(tile.in_channels) / g.input[0].max(1) as f64;
             }
-            cm.launch_cycles + cm.compute_cycles(g.class, g.work) * share
+            cm.launch_cycles + g.compute_cycles(cm) * share
         }
     }
 }

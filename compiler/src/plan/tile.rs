@@ -72,6 +72,16 @@ pub struct Geometry {
     /// output only this one reads (see [`super::chain`]); None for a layer on its own
     #[serde(default)]
     pub head: Option<ChainHead>,
+    /// an operand or the output has 16-bit codes (the kernel runs at the cost model's int16 rate)
+    #[serde(default)]
+    pub wide: bool,
+}
+
+impl Geometry {
+    /// The kernel's compute cycles (its own, without a chain's head) under `cm`.
+    pub fn compute_cycles(&self, cm: &CostModel) -> f64 {
+        cm.kernel_cycles(self.class, self.work, self.wide)
+    }
 }
 
 /// The first kernel of an elementwise chain, run on every tile before the layer's own kernel
@@ -84,6 +94,8 @@ pub struct ChainHead {
     pub work: u64,
     /// bytes per element of the intermediate it writes
     pub mid_bytes: usize,
+    /// it has 16-bit operands or output
+    pub wide: bool,
 }
 
 impl Geometry {
@@ -306,8 +318,9 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     let weight_loads = if w_tile > 0 { w_loads } else { 0 };
     let kernels = tiles as u64 * (1 + g.head.is_some() as u64);
     let steps = kernels + in_loads + weight_loads + out_stores + l3_transfers;
-    let compute = cm.compute_cycles(g.class, g.work)
-        + g.head.map_or(0.0, |h| cm.compute_cycles(h.class, h.work))
+    let compute = g.compute_cycles(cm)
+        + g.head
+            .map_or(0.0, |h| cm.kernel_cycles(h.class, h.work, h.wide))
         + kernels as f64 * cm.launch_cycles
         + steps as f64 * cm.step_cycles;
     let (first, last) = exposed(cm, homes, in_tile, w_tile, 1, out_tile);

@@ -51,6 +51,14 @@ pub struct CostModel {
     pub l3_bytes_per_cycle: f64,
     /// micro-DMA set-up per transfer, cycles
     pub l3_setup_cycles: f64,
+    /// how many times the cycles of its int8 form a kernel with 16-bit operands or output takes
+    #[serde(default = "one")]
+    pub int16_cycle_factor: f64,
+}
+
+/// The int16 factor of a cost model written before it had one.
+fn one() -> f64 {
+    1.0
 }
 
 /// GAP8 cost model v1, exactly as `../shared/DESIGN.md` gives it.
@@ -75,6 +83,8 @@ pub const COST_MODEL_V1: CostModel = CostModel {
     dma_setup_cycles: 50.0,
     l3_bytes_per_cycle: 0.87,
     l3_setup_cycles: 300.0,
+    // the design card's v1 has no int16 rates: 16-bit kernels are costed as 8-bit ones
+    int16_cycle_factor: 1.0,
 };
 
 /// GAP8 cost model v2: the rates of nfc's own kernels (their GAP8 form) and runtime measured on a
@@ -119,6 +129,11 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     // at 230 MHz) and 5 us per transfer (1,150 cycles); `--l3-rate` sets another rate
     l3_bytes_per_cycle: 0.17,
     l3_setup_cycles: 1150.0,
+    // not measured: a 16-bit operand halves the SIMD width nfc's GAP8 kernels work at (2-way
+    // 16-bit dot products, pv.sdotsp.h, where int8 uses 4-way pv.sdotsp.b; elementwise kernels
+    // move half as many codes per 32-bit word), so a 16-bit kernel is taken at twice the
+    // cycles of its int8 form; the 2-byte transfers are already counted by their bytes
+    int16_cycle_factor: 2.0,
 };
 
 /// The L3 rates the report gives frames/s at: the measured blocking HyperRAM copies (0.17
@@ -245,6 +260,12 @@ pub enum KernelClass {
 }
 
 impl CostModel {
+    /// [`CostModel::compute_cycles`] for a kernel with 16-bit operands or output (`wide`) at the
+    /// int16 rate.
+    pub fn kernel_cycles(&self, class: KernelClass, work: u64, wide: bool) -> f64 {
+        self.compute_cycles(class, work) * if wide { self.int16_cycle_factor } else { 1.0 }
+    }
+
     /// Compute cycles of `work` (MACs, or elements for elementwise) of a class, with no memory
     /// cost and no launch overhead.
     pub fn compute_cycles(&self, class: KernelClass, work: u64) -> f64 {
