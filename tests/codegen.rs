@@ -1293,7 +1293,6 @@ fn gap8_sources_compile_for_rv32() {
     );
     assert!(mk.contains("runtime/nfc_control.c"), "{mk}");
     selftest_matches_the_host_build(&build, &dir);
-    let stub = common::root().join("tests/gap8_stub");
     let sources = [
         "model.c",
         "gap8_main.c",
@@ -1322,35 +1321,47 @@ fn gap8_sources_compile_for_rv32() {
             continue;
         }
         for src in sources {
-            let out = std::process::Command::new(cc)
-                .args(&arch)
-                .args([
-                    "-std=gnu99",
-                    "-Wall",
-                    "-Wextra",
-                    "-Werror",
-                    "-O2",
-                    "-c",
-                    "-DNFC_GAP8",
-                ])
-                .arg("-include")
-                .arg(stub.join("pmsis.h"))
-                .arg("-I")
-                .arg(&stub)
-                .arg("-I")
-                .arg(&build)
-                .arg(build.join(src))
-                .arg("-o")
-                .arg(dir.join("out.o"))
-                .output()
-                .unwrap();
-            assert!(
-                out.status.success(),
-                "{cc} {src}:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            compile_against_the_pmsis_stub((cc, &arch), &build, src, &dir.join("out.o"));
         }
     }
+}
+
+/// Compiles `src` of `build` (`-c`, warnings as errors, `NFC_GAP8`) against the stub pmsis.h
+/// with compiler `cc` and its architecture flags; fails the test with the compiler's message.
+fn compile_against_the_pmsis_stub(
+    (cc, arch): (&str, &[&str]),
+    build: &Path,
+    src: &str,
+    out: &Path,
+) {
+    let stub = common::root().join("tests/gap8_stub");
+    let result = std::process::Command::new(cc)
+        .args(arch)
+        .args([
+            "-std=gnu99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-O2",
+            "-c",
+            "-DNFC_GAP8",
+        ])
+        .arg("-include")
+        .arg(stub.join("pmsis.h"))
+        .arg("-I")
+        .arg(&stub)
+        .arg("-I")
+        .arg(build)
+        .arg(build.join(src))
+        .arg("-o")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        result.status.success(),
+        "{cc} {src}:\n{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
 }
 
 /// The self-test data of a build (`model_selftest.h`: the first calibration sample's codes and
@@ -1555,32 +1566,11 @@ fn nanoflownet_s_is_bit_exact() {
     // the GAP8 application of a flow network prints the balance error too, and compiles
     let main = std::fs::read_to_string(build.join("gap8_main.c")).unwrap();
     assert!(main.contains("nfc_balance_error(flow"), "{main}");
-    let stub = root.join("tests/gap8_stub");
-    let out = std::process::Command::new("gcc")
-        .args([
-            "-std=gnu99",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-O2",
-            "-c",
-            "-DNFC_GAP8",
-        ])
-        .arg("-include")
-        .arg(stub.join("pmsis.h"))
-        .arg("-I")
-        .arg(&stub)
-        .arg("-I")
-        .arg(&build)
-        .arg(build.join("gap8_main.c"))
-        .arg("-o")
-        .arg(demo.join("gap8_main.o"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    compile_against_the_pmsis_stub(
+        ("gcc", &[]),
+        &build,
+        "gap8_main.c",
+        &demo.join("gap8_main.o"),
     );
     let (e0, e1) = (balance(0, 1), balance(1, 2));
     let want = [

@@ -143,6 +143,27 @@ pub struct LayerPlan {
     pub fusion_saved_cycles: f64,
 }
 
+impl LayerPlan {
+    /// Takes the layer-by-layer tile `c` of geometry `g` (a plain layer's, or an elementwise
+    /// chain's): its tile, counts, traffic and cycles; returns the L2 staging its tiles need.
+    fn take_tile(
+        &mut self,
+        g: &Geometry,
+        c: &tile::Choice,
+        cm: &crate::target::CostModel,
+    ) -> usize {
+        self.tile = Some(c.tile);
+        self.tiles = c.cost.tiles;
+        self.l1_bytes = c.cost.l1_bytes;
+        self.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
+        self.l3_traffic_bytes = c.cost.l3_bytes;
+        self.compute_bound_cycles = g.compute_cycles(cm);
+        self.cycles_est = c.cost.cycles;
+        self.binding = Some(c.binding);
+        layout::plain(g, &c.tile).staging.bytes
+    }
+}
+
 /// A caller-owned buffer (graph input or output).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct IoBuffer {
@@ -973,16 +994,8 @@ impl Planner<'_> {
                 .unwrap_or(c.cost.cycles);
             lp.homes = ch;
             lp.input = cg.input;
-            lp.tile = Some(c.tile);
             lp.fused_with = Some(i);
-            need = layout::plain(cg, &c.tile).staging.bytes;
-            lp.tiles = c.cost.tiles;
-            lp.l1_bytes = c.cost.l1_bytes;
-            lp.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
-            lp.l3_traffic_bytes = c.cost.l3_bytes;
-            lp.compute_bound_cycles = cm.kernel_cycles(cg.class, cg.work, cg.wide);
-            lp.cycles_est = c.cost.cycles;
-            lp.binding = Some(c.binding);
+            need = lp.take_tile(cg, &c, cm);
             lp.fusion_saved_cycles = apart - c.cost.cycles;
         } else if let (Some(i), Some(pw)) = (fused_prev[step], g) {
             let dw = geos[i]
@@ -1053,16 +1066,7 @@ impl Planner<'_> {
                     needed,
                 })?;
             lp.macs = if g.class.counts_elements() { 0 } else { g.work };
-            lp.tile = Some(c.tile);
-            let sb = layout::plain(g, &c.tile).staging.bytes;
-            need = sb;
-            lp.tiles = c.cost.tiles;
-            lp.l1_bytes = c.cost.l1_bytes;
-            lp.l2_l1_traffic_bytes = c.cost.l2_l1_bytes;
-            lp.l3_traffic_bytes = c.cost.l3_bytes;
-            lp.compute_bound_cycles = g.compute_cycles(cm);
-            lp.cycles_est = c.cost.cycles;
-            lp.binding = Some(c.binding);
+            need = lp.take_tile(g, &c, cm);
         }
         Ok((lp, need))
     }

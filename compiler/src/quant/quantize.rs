@@ -451,8 +451,8 @@ fn quantize_node(c: &NodeCtx) -> Result<(QOp, bool)> {
     Ok((op, false))
 }
 
-/// Whether the quantizer has a form for `op` (what [`quantize_node`] dispatches on), or what to
-/// say about it; checked on every node before calibration starts.
+/// Whether the quantizer has a form for `op` (what its per-node dispatch, `quantize_node`,
+/// matches on), or what to say about it; checked on every node before calibration starts.
 pub fn quantizable(op: &Op) -> Result<(), String> {
     match op {
         Op::Conv { .. }
