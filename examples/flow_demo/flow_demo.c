@@ -241,7 +241,9 @@ int main(int argc, char **argv)
     }
     printf("wrote %s (largest flow %.2f, in the network's output units)\n", path, most);
     free(rgb);
-    y = (uint32_t)control(argv[2], dt);
-    FN(_destruct)();
-    return (int)y;
+    {
+        const int rc = control(argv[2], dt);
+        FN(_destruct)();
+        return rc;
+    }
 }
