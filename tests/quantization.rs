@@ -40,6 +40,17 @@ struct Split {
     float_epe: f64,
     quant_epe: f64,
     int16_tensors: usize,
+    /// cost model v2's compute bound of the int8 and of the mixed graph
+    bounds: (f64, f64),
+}
+
+/// Cost model v2's compute bound of `q`: every kernel at its rate (int16 ones at theirs).
+fn compute_bound(q: &quant::QGraph) -> f64 {
+    let (_, geos) = nfc::plan::geometries(q).unwrap();
+    geos.iter()
+        .flatten()
+        .map(|g| g.compute_cycles(&nfc::target::COST_MODEL_V2))
+        .sum()
 }
 
 fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> Split {
@@ -91,6 +102,7 @@ fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> Spl
         float_epe: ef / n,
         quant_epe: eq / n,
         int16_tensors: sel.int16.len(),
+        bounds: (compute_bound(&q8), compute_bound(&qm)),
     }
 }
 
@@ -107,7 +119,7 @@ fn held_out_sqnr_and_epe() {
     for (tag, cal, ev) in [("a", a, b), ("b", b, a)] {
         let s = held_out(&model, cal, ev, tag);
         eprintln!(
-            "calibrate on {} pairs from {}, evaluate on {} from {}: output SQNR int8 {:.2} dB, mixed ({} tensors int16) {:.2} dB; EPE float {:.3} px, quantized {:.3} px",
+            "calibrate on {} pairs from {}, evaluate on {} from {}: output SQNR int8 {:.2} dB, mixed ({} tensors int16) {:.2} dB; EPE float {:.3} px, quantized {:.3} px; v2 compute bound int8 {:.0}, mixed {:.0} ({:.2}x)",
             cal.len(),
             cal[0].file_name().unwrap().to_string_lossy(),
             ev.len(),
@@ -116,7 +128,10 @@ fn held_out_sqnr_and_epe() {
             s.int16_tensors,
             s.mixed_db,
             s.float_epe,
-            s.quant_epe
+            s.quant_epe,
+            s.bounds.0,
+            s.bounds.1,
+            s.bounds.1 / s.bounds.0
         );
         assert!(
             s.mixed_db >= 25.0,
