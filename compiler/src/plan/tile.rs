@@ -414,7 +414,7 @@ pub fn balanced(n: usize) -> Vec<usize> {
 
 /// Finds the cheapest tile that fits `l1`: for every loop order and balanced channel and
 /// input-channel tile, every balanced row count that fits (bounded by bisection) and the full
-/// height are evaluated.
+/// height are evaluated, except those whose compute lower bound already exceeds the best.
 /// Returns Err with the smallest L1 budget any tile needs when none fits.
 pub fn solve(g: &Geometry, cm: &CostModel, homes: Homes, l1: usize) -> Result<Choice, usize> {
     let [ic, _, _] = g.input;
@@ -422,7 +422,21 @@ pub fn solve(g: &Geometry, cm: &CostModel, homes: Homes, l1: usize) -> Result<Ch
     let mut best: Option<(Tile, TileCost)> = None;
     let mut unconstrained: Option<(Tile, TileCost)> = None;
     let mut smallest = usize::MAX;
+    // a lower bound of any tile's cycles, the first terms of `cost`'s compute sum in its order
+    // (so never above it in floating point): a tile whose bound exceeds the best so far cannot
+    // win, even on a tie-break, and is not costed
+    let fixed = g.compute_cycles(cm)
+        + g.head
+            .map_or(0.0, |h| cm.kernel_cycles(h.class, h.work, h.wide));
+    let kernels_per_tile = 1 + g.head.is_some() as u64;
     let consider = |tile: Tile, best: &mut Option<(Tile, TileCost)>| {
+        if let Some((_, b)) = best {
+            let (n_r, n_c, n_k) = counts(g, &tile);
+            let kernels = (n_r * n_c * n_k) as u64 * kernels_per_tile;
+            if fixed + kernels as f64 * cm.launch_cycles > b.cycles {
+                return;
+            }
+        }
         let c = cost(g, &tile, cm, homes);
         if c.l1_bytes <= l1 && best.as_ref().is_none_or(|b| better(&(tile, c), b)) {
             *best = Some((tile, c));
