@@ -28,21 +28,17 @@ fn main() {
             .expect("pool");
         pool.install(|| {
             let t = Instant::now();
-            let stats = calibrate::collect(&g, &samples).expect("stats");
-            let t_stats = t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let convs = calibrate::conv_input_stats(&g, &samples).expect("gram");
-            (stats, convs, t_stats, t.elapsed().as_secs_f64())
+            let (stats, convs) =
+                calibrate::collect_with_patches(&g, &samples, true).expect("statistics");
+            (stats, convs, t.elapsed().as_secs_f64())
         })
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let (_, _, one_stats, one_gram) = calibrate_on(1);
-    let (stats, convs, t_stats, t_gram) = calibrate_on(cores);
+    let (_, _, one) = calibrate_on(1);
+    let (stats, convs, all) = calibrate_on(cores);
     println!(
-        "calibration statistics + Gram matrices: {:.2} s on 1 thread, {:.2} s on {cores} ({:.2}x)",
-        one_stats + one_gram,
-        t_stats + t_gram,
-        (one_stats + one_gram) / (t_stats + t_gram)
+        "calibration statistics + Gram matrices: {one:.2} s on 1 thread, {all:.2} s on {cores} ({:.2}x)",
+        one / all
     );
     let opts = quant::QuantOptions {
         method: quant::Method::Percentile(99.99),
@@ -53,12 +49,11 @@ fn main() {
     let (q, _) = quant::quantize(&g, &stats, &convs, &opts).expect("quantize");
     let t_quant = t.elapsed().as_secs_f64();
     println!(
-        "calibration over {} pairs: statistics {:.2} s, input Gram matrices {:.2} s, quantization {:.2} s, total {:.2} s",
+        "calibration over {} pairs: statistics with the input Gram matrices {:.2} s (one pass for both), quantization {:.2} s, total {:.2} s",
         samples.len(),
-        t_stats,
-        t_gram,
+        all,
         t_quant,
-        t_stats + t_gram + t_quant
+        all + t_quant
     );
     let repeats = 15;
     let inputs = &samples[0].inputs().expect("sample");

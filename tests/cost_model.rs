@@ -15,7 +15,7 @@ fn build(q: &nfc::quant::QGraph, l2: usize, cm: &CostModel) -> nfc::pipeline::Ba
         },
         cm.clone(),
     );
-    nfc::pipeline::plan_and_emit(q, &target, Default::default(), "nanoflownet").unwrap()
+    nfc::pipeline::plan_and_emit(q, &target, Default::default(), "nanoflownet", None).unwrap()
 }
 
 #[test]

@@ -318,7 +318,7 @@ fn compile(op: &str) -> Result<Vec<&'static str>, String> {
         l2: 200_000,
         l3: 8_000_000,
     });
-    let built = nfc::pipeline::plan_and_emit(&q, &target, Default::default(), "table")
+    let built = nfc::pipeline::plan_and_emit(&q, &target, Default::default(), "table", None)
         .map_err(|e| e.to_string())?;
     Ok(built.families.iter().map(|f| f.module()).collect())
 }

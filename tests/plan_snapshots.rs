@@ -36,7 +36,8 @@ fn plan_text(bytes: &[u8], inputs: &[(&str, Vec<usize>)], l1: usize, l2: usize) 
         l3: 8_000_000,
     });
     // the pipeline's path: plan, schedule, replay and race check, simulated timing
-    let built = nfc::pipeline::plan_and_emit(&q, &target, Default::default(), "snap").unwrap();
+    let built =
+        nfc::pipeline::plan_and_emit(&q, &target, Default::default(), "snap", None).unwrap();
     nfc::report::plan::to_text(&built.plan)
 }
 

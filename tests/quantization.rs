@@ -57,8 +57,7 @@ fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> Spl
     let g = nfc::load_model(model, &Default::default()).unwrap();
     let cal = calibrate::load_samples(&subset(calib, &format!("{tag}-cal")), &g, NORM).unwrap();
     let ev = calibrate::load_samples(&subset(eval, &format!("{tag}-eval")), &g, NORM).unwrap();
-    let stats = calibrate::collect(&g, &cal).unwrap();
-    let convs = calibrate::conv_input_stats(&g, &cal).unwrap();
+    let (stats, convs) = calibrate::collect_with_patches(&g, &cal, true).unwrap();
     let opts = quant::QuantOptions {
         method: quant::Method::Percentile(99.99),
         input_norm: Some(NORM),
@@ -380,8 +379,7 @@ fn calibration_is_the_same_on_any_number_of_threads() {
             .build()
             .unwrap();
         pool.install(|| {
-            let stats = calibrate::collect(&g, &samples).unwrap();
-            let convs = calibrate::conv_input_stats(&g, &samples).unwrap();
+            let (stats, convs) = calibrate::collect_with_patches(&g, &samples, true).unwrap();
             let ranges: Vec<Option<(u32, u32, Vec<u64>)>> = stats
                 .into_iter()
                 .map(|s| s.map(|s| (s.min.to_bits(), s.max.to_bits(), s.hist)))

@@ -159,13 +159,15 @@ pub struct Backend {
 }
 
 /// Plans `q` for `target`, builds and replays the schedule, and emits the C sources of a
-/// network called `name`. Budgets that do not fit are the `Error::L1Budget` family of errors;
-/// a schedule that fails its replay is `Error::Verify`.
+/// network called `name`, with `selftest` (one code vector per graph input; None: zero codes) as
+/// the GAP8 application's embedded sample. Budgets that do not fit are the `Error::L1Budget`
+/// family of errors; a schedule that fails its replay is `Error::Verify`.
 pub fn plan_and_emit(
     q: &QGraph,
     target: &Target,
     opts: PlanOptions,
     name: &str,
+    selftest: Option<Vec<Vec<i32>>>,
 ) -> Result<Backend> {
     verify_qgraph(q)?;
     let families = crate::ops::classify_all(q)?;
@@ -194,7 +196,7 @@ pub fn plan_and_emit(
             )
         })
         .collect();
-    let files = crate::emit::emit(q, &plan, &schedule, name)?;
+    let files = crate::emit::emit(q, &plan, &schedule, name, selftest)?;
     Ok(Backend {
         families,
         plan,

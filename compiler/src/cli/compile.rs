@@ -137,28 +137,27 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
             .unwrap_or("network")
     }));
     // generate everything before writing anything, so a failure leaves BUILD untouched
-    let mut built = pipeline::plan_and_emit(
+    // the GAP8 application's self-test runs the first calibration sample (else zero codes)
+    let selftest = samples
+        .first()
+        .map(|first| -> crate::Result<Vec<Vec<i32>>> {
+            first
+                .inputs()?
+                .iter()
+                .enumerate()
+                .map(|(k, t)| crate::quant::interp::quantize_input(q, k, t))
+                .collect()
+        })
+        .transpose()?;
+    let built = pipeline::plan_and_emit(
         q,
         &target,
         crate::plan::PlanOptions {
             fusion: !a.no_fusion,
         },
         &name,
+        selftest,
     )?;
-    // the GAP8 application's self-test runs the first calibration sample (else zero codes)
-    if let Some(first) = samples.first() {
-        let codes = first
-            .inputs()?
-            .iter()
-            .enumerate()
-            .map(|(k, t)| crate::quant::interp::quantize_input(q, k, t))
-            .collect::<crate::Result<Vec<_>>>()?;
-        let header = crate::emit::selftest::header(q, &name, codes)?;
-        let file = format!("{name}_selftest.h");
-        if let Some(entry) = built.files.iter_mut().find(|(path, _)| *path == file) {
-            entry.1 = header.into_bytes();
-        }
-    }
     let (plan, schedule) = (&built.plan, &built.schedule);
     write_build(a.out, &built.files)?;
     write_atomic(a.out, "model.nfc.json", q.to_json().as_bytes())?;

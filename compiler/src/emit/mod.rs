@@ -389,8 +389,15 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
     Ok(())
 }
 
-/// The files of a build directory, as (relative path, contents), in a fixed order.
-pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(String, Vec<u8>)>> {
+/// The files of a build directory, as (relative path, contents), in a fixed order; `selftest`
+/// is the input codes the GAP8 application's self-test runs (None: zero codes).
+pub fn emit(
+    q: &QGraph,
+    plan: &Plan,
+    s: &Schedule,
+    name: &str,
+    selftest: Option<Vec<Vec<i32>>>,
+) -> Result<Vec<(String, Vec<u8>)>> {
     let file = q.source.clone();
     let families = crate::ops::classify_all(q)?;
     let mut kernels: Vec<kernel::KernelCtx> = (0..q.layers.len())
@@ -525,7 +532,12 @@ pub fn emit(q: &QGraph, plan: &Plan, s: &Schedule, name: &str) -> Result<Vec<(St
         ("gap8_main.c".to_string(), render("gap8_main.c")?),
         (
             format!("{name}_selftest.h"),
-            selftest::header(q, name, selftest::zero_inputs(q))?.into_bytes(),
+            selftest::header(
+                q,
+                name,
+                selftest.unwrap_or_else(|| selftest::zero_inputs(q)),
+            )?
+            .into_bytes(),
         ),
         ("Makefile".to_string(), render("Makefile")?),
         ("gap8.mk".to_string(), render("gap8.mk")?),

@@ -199,7 +199,7 @@ pub fn geometry(q: &QGraph, layer: &QLayer, form: ConvForm) -> Geometry {
         params_per_channel: CONSTS_PER_CHANNEL,
         work,
         head: None,
-        wide: x.qtype.bytes() == 2 || y.qtype.bytes() == 2,
+        wide: super::wide(&[x, y]),
     }
 }
 

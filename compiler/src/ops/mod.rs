@@ -165,6 +165,12 @@ pub(crate) fn dims(shape: &[usize]) -> [usize; 3] {
     kernel_chw(shape).unwrap_or([0, 0, 0])
 }
 
+/// Whether a kernel over these operands and output runs at the cost model's int16 rate: any of
+/// them has 16-bit codes (`Geometry::wide`).
+pub(crate) fn wide(tensors: &[&crate::quant::qgraph::QTensor]) -> bool {
+    tensors.iter().any(|t| t.qtype.bytes() == 2)
+}
+
 /// Elements of a shape, as the cost model counts work.
 pub(crate) fn elements(shape: &[usize]) -> u64 {
     shape.iter().product::<usize>() as u64
@@ -192,7 +198,7 @@ pub(crate) fn channelwise(
         params_per_channel,
         work,
         head: None,
-        wide: x.qtype.bytes() == 2 || y.qtype.bytes() == 2,
+        wide: wide(&[x, y]),
     }
 }
 

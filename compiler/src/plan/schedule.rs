@@ -295,6 +295,8 @@ struct Head<'g> {
     side: SecondInput,
     /// its own geometry
     geometry: &'g Geometry,
+    /// the tail's second operand is the head's first, read in place (`chain::rereads_input`)
+    rereads: bool,
 }
 
 /// A constant block's identity: layer, output channels, input channels.
@@ -564,6 +566,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
                         layer: hi,
                         side: crate::ops::second_input(&q.layers[hi], &families[hi]),
                         geometry: hg,
+                        rereads: super::chain::rereads_input(q, hi, li),
                     };
                     b.plain_layer(li, &cg, &t, side, Some(head));
                 }
@@ -631,6 +634,7 @@ impl Builder<'_> {
     ) {
         let l = &self.q.layers[li];
         let first_layer = head.as_ref().map_or(li, |h| h.layer);
+        let rereads = head.as_ref().is_some_and(|h| h.rereads);
         let (x, output) = (self.q.layers[first_layer].inputs[0], l.output);
         let top = pad_top(&l.op);
         let [oc, oh, ow] = g.output;
@@ -698,7 +702,7 @@ impl Builder<'_> {
                 side_bytes = 0;
                 if let SecondInput::WithInput(s) = side {
                     let before = x_bytes + head_side;
-                    side_bytes = if head.is_some() && s == x {
+                    side_bytes = if rereads {
                         // the chain's tail reads the head's first operand again, in place
                         x_bytes
                     } else {
@@ -728,7 +732,7 @@ impl Builder<'_> {
                 acc: lay.l1.acc.map(|a| a.offset),
             };
             let side_at = match side {
-                SecondInput::WithInput(s) if head.is_some() && s == x => input,
+                SecondInput::WithInput(_) if rereads => input,
                 _ => input + x_bytes + head_side,
             };
             let input2 = matches!(side, SecondInput::WithInput(_)).then_some(side_at);

@@ -236,8 +236,9 @@ pub fn collect(g: &Graph, samples: &[Sample]) -> Result<Vec<Option<Stats>>> {
     Ok(collect_with_patches(g, samples, false)?.0)
 }
 
-/// [`collect`], and with `patches` also [`conv_input_stats`], in two passes over the samples
-/// (the patch moments are gathered in the first, beside the ranges, from the same runs).
+/// [`collect`], and with `patches` also the patch statistics of every Conv (by node index: the
+/// Gram matrix and mean of its input patches, for data-aware rounding), in two passes over the
+/// samples (the patch moments are gathered in the first, beside the ranges, from the same runs).
 pub fn collect_with_patches(
     g: &Graph,
     samples: &[Sample],
@@ -435,7 +436,7 @@ fn accumulate_patches(
                     }
                 }
             }
-            // the upper triangle only (G is symmetric; `conv_input_stats` mirrors it at the
+            // the upper triangle only (G is symmetric; `PatchMoments::finish` mirrors it at the
             // end): each entry still gets the same products in the same order
             for i in 0..p {
                 let a = patch[i];
@@ -451,7 +452,7 @@ fn accumulate_patches(
     st.count += positions.div_ceil(step) as u64;
 }
 
-/// Samples whose patch sums are held at once by [`conv_input_stats`] (a fixed number, so the
+/// Samples whose patch sums are held at once by [`collect_with_patches`] (a fixed number, so the
 /// order the sums are added in, and the result, do not depend on the thread count).
 const SAMPLES_PER_ROUND: usize = 8;
 
@@ -561,32 +562,6 @@ impl<'g> PatchMoments<'g> {
         }
         stats
     }
-}
-
-/// Gram matrices of the inputs of every Conv (by node index), over the samples (one pass; a
-/// compile gathers them beside the ranges, [`collect_with_patches`]).
-pub fn conv_input_stats(g: &Graph, samples: &[Sample]) -> Result<ConvStats> {
-    let mut moments = PatchMoments::new(g, true);
-    let bar = crate::progress::stage("calibration: patch moments", samples.len());
-    for round in samples.chunks(SAMPLES_PER_ROUND) {
-        let partials = round
-            .par_iter()
-            .map(|s| -> Result<_> {
-                let mut part = moments.empty.clone();
-                let inputs = s.inputs()?;
-                for (&id, t) in g.inputs.iter().zip(inputs.iter()) {
-                    moments.see(&mut part, id, t);
-                }
-                crate::interp::run_observed(g, &inputs, |id, t| moments.see(&mut part, id, t))?;
-                bar.step();
-                Ok(part)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        for part in partials {
-            moments.add(part);
-        }
-    }
-    Ok(moments.finish())
 }
 
 /// Where the tensors' ranges came from, for the report.
