@@ -309,6 +309,7 @@ fn compile(op: &str) -> Result<Vec<&'static str>, String> {
         target_sqnr: 30.0,
         data_aware: true,
         model_ranges: true,
+        equalize: true,
     };
     let q = nfc::pipeline::quantize(&g, &samples, &request)
         .map_err(|e| e.to_string())?

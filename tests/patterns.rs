@@ -331,17 +331,9 @@ fn float_matches_onnxruntime(name: &str, model: &Path, samples: &Path) {
     }
 }
 
-#[test]
-fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
-    let Some(py) = common::python() else { return };
-    // (pattern, model, dB below onnxruntime's int8 it may be). The bound is 1 dB. The
-    // HardSwish and SiLU patterns miss it: their outputs are one-sided ([-0.375, max] and
-    // [-0.28, max]), which onnxruntime's asymmetric uint8 codes cover with twice the
-    // resolution of nfc's zero-point-0 int8 (about 6 dB on each such tensor; measured 2.55 and
-    // 1.05 dB at the output). Closing that needs a zero point (or an offset folded into the
-    // consumers' biases, with the padded borders corrected), which nfc's scheme does not have
-    // yet; the bound below holds the figure where it is so that it cannot get worse.
-    let patterns: [Pattern; 6] = [
+/// Every pattern, with how many dB below onnxruntime's int8 it may be.
+fn patterns() -> [Pattern; 6] {
+    [
         ("MobileNetV2 inverted residual", mobilenet_v2_block, 1.0),
         ("MobileNetV3 block (HardSwish, SE)", mobilenet_v3_block, 3.0),
         ("EfficientNet MBConv (SiLU, SE)", efficientnet_mbconv, 1.5),
@@ -356,7 +348,53 @@ fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
             1.0,
         ),
         ("classifier head (GAP, Flatten, Gemm)", classifier_head, 1.0),
-    ];
+    ]
+}
+
+/// Range equalization on every pattern: the float outputs stay (up to f32 rounding) and the
+/// mean output SQNR over the samples never drops by more than 0.2 dB.
+#[test]
+fn equalization_keeps_each_patterns_float_output_and_sqnr() {
+    for (name, build, _) in patterns() {
+        let slug: String = name
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+            .collect();
+        let dir = write_case(&format!("eq-{slug}"), &build());
+        let g = nfc::load_model(&dir.join("model.onnx"), &Default::default()).unwrap();
+        let samples =
+            nfc::quant::calibrate::load_samples(&dir.join("samples"), &g, Default::default())
+                .unwrap();
+        let c = common::check_equalization(&g, &samples, None);
+        eprintln!(
+            "{name}: mean output SQNR {:.2} dB plain, {:.2} dB equalized (alpha {}); float outputs moved {:.1e}",
+            c.plain_db, c.equalized_db, c.alpha, c.float_change
+        );
+        assert!(
+            c.float_change <= 1e-4,
+            "{name}: float output changed by {}",
+            c.float_change
+        );
+        assert!(
+            c.equalized_db >= c.plain_db - 0.2,
+            "{name}: {:.2} dB equalized, {:.2} dB plain",
+            c.equalized_db,
+            c.plain_db
+        );
+    }
+}
+
+#[test]
+fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
+    let Some(py) = common::python() else { return };
+    // (pattern, model, dB below onnxruntime's int8 it may be). The bound is 1 dB. The
+    // HardSwish and SiLU patterns miss it: their outputs are one-sided ([-0.375, max] and
+    // [-0.28, max]), which onnxruntime's asymmetric uint8 codes cover with twice the
+    // resolution of nfc's zero-point-0 int8 (about 6 dB on each such tensor; measured 2.55 and
+    // 1.05 dB at the output). Closing that needs a zero point (or an offset folded into the
+    // consumers' biases, with the padded borders corrected), which nfc's scheme does not have
+    // yet; the bound below holds the figure where it is so that it cannot get worse.
+    let patterns = patterns();
     let rows: Vec<(Row, f64)> = patterns
         .into_iter()
         .map(|(name, build, allowed)| (check(name, build(), &py), allowed))

@@ -6,7 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use nfc::io::InputNorm;
-use nfc::quant::{self, calibrate, interp, mixed};
+use nfc::quant::{self, calibrate, interp};
 use nfc::report::flow;
 
 const NORM: InputNorm = InputNorm {
@@ -34,14 +34,19 @@ fn sqnr(f: &[f32], q: &[f32]) -> f64 {
     10.0 * (s / n).log10()
 }
 
-struct Split {
-    int8_db: f64,
-    mixed_db: f64,
-    float_epe: f64,
-    quant_epe: f64,
-    int16_tensors: usize,
-    /// cost model v2's compute bound of the int8 and of the mixed graph
-    bounds: (f64, f64),
+/// One way of quantizing, measured on one split.
+struct Measured {
+    /// mean output SQNR against the float model over the evaluation pairs
+    db: f64,
+    /// mean EPE of the quantized output
+    epe: f64,
+    /// tensors kept in int16
+    int16: usize,
+    /// the plan's estimate at the deployment budgets (cost model v2, int16 kernels at their
+    /// rate)
+    cycles: f64,
+    /// the quantized graph's compute bound (cost model v2)
+    bound: f64,
 }
 
 /// Cost model v2's compute bound of `q`: every kernel at its rate (int16 ones at theirs).
@@ -53,60 +58,90 @@ fn compute_bound(q: &quant::QGraph) -> f64 {
         .sum()
 }
 
-fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> Split {
+/// The methods compared: plain int8, equalized int8, automatic int16 (which the pipeline does
+/// not equalize).
+const METHODS: [(&str, bool, bool); 3] = [
+    ("int8", false, false),
+    ("equalized int8", true, false),
+    ("mixed", true, true),
+];
+
+/// Calibrates on `calib`, evaluates on `eval`: per method, and the float model's mean EPE.
+fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> (Vec<Measured>, f64) {
     let g = nfc::load_model(model, &Default::default()).unwrap();
     let cal = calibrate::load_samples(&subset(calib, &format!("{tag}-cal")), &g, NORM).unwrap();
     let ev = calibrate::load_samples(&subset(eval, &format!("{tag}-eval")), &g, NORM).unwrap();
-    let (stats, convs) = calibrate::collect_with_patches(&g, &cal, true).unwrap();
-    let opts = quant::QuantOptions {
-        method: quant::Method::Percentile(99.99),
-        input_norm: Some(NORM),
-        int16: Default::default(),
+    let floats: Vec<_> = ev
+        .iter()
+        .map(|s| {
+            nfc::interp::run(&g, &s.inputs().unwrap())
+                .unwrap()
+                .remove(0)
+        })
+        .collect();
+    let truths: Vec<_> = eval
+        .iter()
+        .map(|d| flow::read_flo(&d.join("flow_gt.flo")).unwrap())
+        .collect();
+    let epe = |t: &nfc::ir::Tensor, truth| {
+        flow::epe(&flow::to_pixels(t, 160, 112).unwrap(), truth).unwrap()
     };
-    let (q8, _) = quant::quantize(&g, &stats, &convs, &opts).unwrap();
-    let sel = mixed::select_int16(&g, &stats, &convs, &opts, &cal, None, 31.0).unwrap();
-    let (qm, _) = quant::quantize(
-        &g,
-        &stats,
-        &convs,
-        &quant::QuantOptions {
-            int16: sel.int16.clone(),
-            ..opts
-        },
-    )
-    .unwrap();
-    let (mut s8, mut sm, mut ef, mut eq) = (0.0, 0.0, 0.0, 0.0);
-    for (s, dir) in ev.iter().zip(eval) {
-        let f = nfc::interp::run(&g, &s.inputs().unwrap())
-            .unwrap()
-            .remove(0);
-        let run = |q: &quant::QGraph| {
-            interp::dequantize(
-                q,
-                q.outputs[0],
-                &interp::run(q, &s.inputs().unwrap()).unwrap()[0],
-            )
-        };
-        let (d8, dm) = (run(&q8), run(&qm));
-        s8 += sqnr(&f.to_f32_vec(), &d8.to_f32_vec());
-        sm += sqnr(&f.to_f32_vec(), &dm.to_f32_vec());
-        let truth = flow::read_flo(&dir.join("flow_gt.flo")).unwrap();
-        ef += flow::epe(&flow::to_pixels(&f, 160, 112).unwrap(), &truth).unwrap();
-        eq += flow::epe(&flow::to_pixels(&dm, 160, 112).unwrap(), &truth).unwrap();
-    }
     let n = ev.len() as f64;
-    Split {
-        int8_db: s8 / n,
-        mixed_db: sm / n,
-        float_epe: ef / n,
-        quant_epe: eq / n,
-        int16_tensors: sel.int16.len(),
-        bounds: (compute_bound(&q8), compute_bound(&qm)),
-    }
+    let float_epe = floats
+        .iter()
+        .zip(&truths)
+        .map(|(f, t)| epe(f, t))
+        .sum::<f64>()
+        / n;
+    let target = nfc::target::Target::gap8_with(
+        nfc::target::Budgets::DEPLOYMENT,
+        nfc::target::COST_MODEL_V2.clone(),
+    );
+    let measured = METHODS
+        .iter()
+        .map(|&(_, equalize, mixed)| {
+            let req = nfc::pipeline::QuantRequest {
+                options: quant::QuantOptions {
+                    method: quant::Method::Percentile(99.99),
+                    input_norm: Some(NORM),
+                    int16: Default::default(),
+                },
+                int16_auto: mixed.then_some(None),
+                target_sqnr: 31.0,
+                data_aware: true,
+                model_ranges: false,
+                equalize,
+            };
+            let quantized = nfc::pipeline::quantize(&g, &cal, &req).unwrap();
+            let q = quantized.qgraph;
+            let (mut db, mut e) = (0.0, 0.0);
+            for ((s, f), truth) in ev.iter().zip(&floats).zip(&truths) {
+                let codes = interp::run(&q, &s.inputs().unwrap()).unwrap();
+                let d = interp::dequantize(&q, q.outputs[0], &codes[0]);
+                db += sqnr(&f.to_f32_vec(), &d.to_f32_vec());
+                e += epe(&d, truth);
+            }
+            let plan = nfc::plan::plan(&q, &target, Default::default()).unwrap();
+            Measured {
+                db: db / n,
+                epe: e / n,
+                int16: q
+                    .tensors
+                    .iter()
+                    .filter(|t| t.qtype == quant::QType::I16)
+                    .count(),
+                cycles: plan.totals.cycles_est,
+                bound: compute_bound(&q),
+            }
+        })
+        .collect::<Vec<_>>();
+    (measured, float_epe)
 }
 
-/// Calibrate on pairs 00-07 and evaluate on 08-15, and the other way round: mean output SQNR
-/// against the float model at least 25 dB, flow EPE no more than 0.05 px above the float model's.
+/// Calibrate on pairs 00-07 and evaluate on 08-15, and the other way round, with plain int8,
+/// equalized int8 and automatic int16: mean output SQNR against the float model, flow EPE against
+/// the float model's, and the plan's cycles at the deployment budgets. Equalization must gain at
+/// least 1 dB on held-out pairs (it gains 1.9 and 1.5).
 #[test]
 fn held_out_sqnr_and_epe() {
     let Some(shared) = common::shared() else {
@@ -116,32 +151,40 @@ fn held_out_sqnr_and_epe() {
     let pairs = common::pairs(&shared);
     let (a, b) = pairs.split_at(8);
     for (tag, cal, ev) in [("a", a, b), ("b", b, a)] {
-        let s = held_out(&model, cal, ev, tag);
+        let (m, float_epe) = held_out(&model, cal, ev, tag);
         eprintln!(
-            "calibrate on {} pairs from {}, evaluate on {} from {}: output SQNR int8 {:.2} dB, mixed ({} tensors int16) {:.2} dB; EPE float {:.3} px, quantized {:.3} px; v2 compute bound int8 {:.0}, mixed {:.0} ({:.2}x)",
+            "calibrate on {} pairs from {}, evaluate on {} from {} (float EPE {float_epe:.3} px):",
             cal.len(),
             cal[0].file_name().unwrap().to_string_lossy(),
             ev.len(),
             ev[0].file_name().unwrap().to_string_lossy(),
-            s.int8_db,
-            s.int16_tensors,
-            s.mixed_db,
-            s.float_epe,
-            s.quant_epe,
-            s.bounds.0,
-            s.bounds.1,
-            s.bounds.1 / s.bounds.0
+        );
+        for ((name, ..), r) in METHODS.iter().zip(&m) {
+            eprintln!(
+                "  {name:18} SQNR {:.2} dB, EPE {:.3} px, {} int16 tensors, {:.0} cycles ({:.2}x the int8 graph's compute bound, {:.2}x its plan)",
+                r.db,
+                r.epe,
+                r.int16,
+                r.cycles,
+                r.cycles / m[0].bound,
+                r.cycles / m[0].cycles
+            );
+        }
+        assert!(
+            m[1].db >= m[0].db + 1.0,
+            "split {tag}: equalized {:.2} dB, plain {:.2} dB",
+            m[1].db,
+            m[0].db
         );
         assert!(
-            s.mixed_db >= 25.0,
+            m[2].db >= 25.0,
             "split {tag}: mean output SQNR {:.2} dB < 25 dB",
-            s.mixed_db
+            m[2].db
         );
         assert!(
-            s.quant_epe <= s.float_epe + 0.05,
-            "split {tag}: EPE {:.3} vs float {:.3}",
-            s.quant_epe,
-            s.float_epe
+            m[2].epe <= float_epe + 0.05,
+            "split {tag}: EPE {:.3} vs float {float_epe:.3}",
+            m[2].epe,
         );
     }
 }
@@ -152,6 +195,43 @@ fn example() -> (PathBuf, PathBuf) {
         common::root().join("examples/nanoflownet-s.onnx"),
         common::root().join("examples/frames"),
     )
+}
+
+/// Range equalization leaves the float graph's outputs as they were (up to f32 rounding) and
+/// never lowers the output SQNR by more than 0.2 dB: on NanoFlowNet-s (random weights, its one
+/// shipped sample) and on the trained NanoFlowNet (16 shared pairs), where it must gain.
+#[test]
+fn equalization_keeps_the_float_outputs_and_gains() {
+    let (model, frames) = example();
+    let mut cases = vec![("NanoFlowNet-s", model, frames, 0.0)];
+    if let Some(shared) = common::shared() {
+        cases.push((
+            "NanoFlowNet",
+            shared.join("models/nanoflownet.onnx"),
+            shared.join("data/pairs"),
+            1.5,
+        ));
+    }
+    for (name, model, frames, min_gain) in cases {
+        let g = nfc::load_model(&model, &Default::default()).unwrap();
+        let samples = calibrate::load_samples(&frames, &g, NORM).unwrap();
+        let c = common::check_equalization(&g, &samples, Some(NORM));
+        eprintln!(
+            "{name}: mean output SQNR {:.2} dB plain, {:.2} dB equalized (alpha {}); float outputs moved {:.1e} of their largest",
+            c.plain_db, c.equalized_db, c.alpha, c.float_change
+        );
+        assert!(
+            c.float_change <= 1e-4,
+            "{name}: float output changed by {}",
+            c.float_change
+        );
+        assert!(
+            c.equalized_db >= c.plain_db - 0.2 + min_gain,
+            "{name}: {:.2} dB equalized, {:.2} dB plain",
+            c.equalized_db,
+            c.plain_db
+        );
+    }
 }
 
 #[test]

@@ -8,7 +8,9 @@
 //!                               ▼
 //!                        canonical Graph ──interp::run──▶ f32 outputs (the quantizer's reference)
 //!                               │
-//!                               │ quant (calibrate, or the model's own ranges; int8/u8/int16)
+//!                               │ quant::equalize (per-channel scales moved into the weights;
+//!                               │   same outputs) then quant (calibrate, or the model's own
+//!                               │   ranges; int8/u8/int16)
 //!                               ▼
 //!                           QGraph ──(integer interpreter: the golden model)
 //!                               │ ops::classify (one Family per layer) ─ verify: QGraph::validate

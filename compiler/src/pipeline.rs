@@ -20,6 +20,7 @@ use crate::ops::Family;
 use crate::plan::schedule::{self, Schedule};
 use crate::plan::{Plan, PlanOptions};
 use crate::quant::calibrate::{self, Sample};
+use crate::quant::equalize::Equalization;
 use crate::quant::mixed::Selection;
 use crate::quant::quantize::Warnings;
 use crate::quant::{QGraph, QuantOptions};
@@ -39,6 +40,10 @@ pub struct QuantRequest {
     /// take a pre-quantized model's own activation ranges (else calibrate everything from the
     /// samples)
     pub model_ranges: bool,
+    /// equalize channel ranges before calibrating (`quant::equalize`); needs samples, and is
+    /// skipped for a model whose own ranges are taken (they are the unscaled tensors') and
+    /// where tensors are int16
+    pub equalize: bool,
 }
 
 /// The quantized graph and what the quantizer has to say about it.
@@ -46,6 +51,11 @@ pub struct QuantRequest {
 pub struct Quantized {
     /// the quantized graph, validated
     pub qgraph: QGraph,
+    /// the float graph it was quantized from: the input graph, or its equalized form (same
+    /// outputs, scaled intermediate tensors), which per-layer comparisons must use
+    pub graph: Graph,
+    /// what equalization did, when it ran
+    pub equalization: Option<Equalization>,
     /// warnings (the build went on with a sane fallback)
     pub warnings: Warnings,
     /// the automatic int16 selection, when asked for
@@ -62,7 +72,70 @@ pub struct Quantized {
 /// planner or the emitter. A pre-quantized model needs no samples.
 pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Quantized> {
     precheck(g)?;
-    // the patch moments of data-aware rounding come from the same runs as the ranges
+    let plain = calibration(g, samples, req)?;
+    let mut options = req.options.clone();
+    let mixed = match req.int16_auto {
+        Some(_) if samples.is_empty() => {
+            return Err(Error::Usage(
+                "--int16 auto measures the SQNR on calibration samples: give --calib DIR".into(),
+            ));
+        }
+        Some(budget) => {
+            let sel = crate::quant::mixed::select_int16(
+                g,
+                &plain.0,
+                &plain.1,
+                &options,
+                samples,
+                budget,
+                req.target_sqnr,
+            )?;
+            options.int16 = sel.int16.clone();
+            Some(sel)
+        }
+        None => None,
+    };
+    // equalization is for all-int8 graphs: with int16 tensors chosen it raised NanoFlowNet's
+    // calibration SQNR but lowered its held-out SQNR (26.5 against 29.6 dB on one split)
+    let own_ranges = req.model_ranges && !g.ranges.is_empty();
+    let int8_only = options.int16.is_empty();
+    let (equalized, equalization) =
+        if req.equalize && int8_only && !own_ranges && !samples.is_empty() {
+            let (e, report) =
+                crate::quant::equalize::equalize(g, samples, &options, req.data_aware)?;
+            (Some(e), Some(report))
+        } else {
+            (None, None)
+        };
+    let (g, (stats, conv_inputs, ranges)) = match (&equalized, &equalization) {
+        (Some(e), Some(report)) if report.alpha > 0.0 => (e, calibration(e, samples, req)?),
+        _ => (g, plain),
+    };
+    let (qgraph, warnings) = crate::quant::quantize(g, &stats, &conv_inputs, &options)?;
+    verify_qgraph(&qgraph)?;
+    crate::ops::classify_all(&qgraph)?;
+    Ok(Quantized {
+        qgraph,
+        graph: g.clone(),
+        equalization,
+        warnings,
+        mixed,
+        options,
+        ranges,
+    })
+}
+
+/// The statistics `g` is quantized with: from the samples (ranges, and the patch moments of
+/// data-aware rounding from the same runs), or a pre-quantized model's own ranges.
+fn calibration(
+    g: &Graph,
+    samples: &[Sample],
+    req: &QuantRequest,
+) -> Result<(
+    Vec<Option<calibrate::Stats>>,
+    calibrate::ConvStats,
+    calibrate::RangeSources,
+)> {
     let (sampled, conv_inputs) = if samples.is_empty() {
         (None, BTreeMap::new())
     } else {
@@ -86,38 +159,7 @@ pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Qua
             )));
         }
     };
-    let mut options = req.options.clone();
-    let mixed = match req.int16_auto {
-        Some(_) if samples.is_empty() => {
-            return Err(Error::Usage(
-                "--int16 auto measures the SQNR on calibration samples: give --calib DIR".into(),
-            ));
-        }
-        Some(budget) => {
-            let sel = crate::quant::mixed::select_int16(
-                g,
-                &stats,
-                &conv_inputs,
-                &options,
-                samples,
-                budget,
-                req.target_sqnr,
-            )?;
-            options.int16 = sel.int16.clone();
-            Some(sel)
-        }
-        None => None,
-    };
-    let (qgraph, warnings) = crate::quant::quantize(g, &stats, &conv_inputs, &options)?;
-    verify_qgraph(&qgraph)?;
-    crate::ops::classify_all(&qgraph)?;
-    Ok(Quantized {
-        qgraph,
-        warnings,
-        mixed,
-        options,
-        ranges,
-    })
+    Ok((stats, conv_inputs, ranges))
 }
 
 /// Every node the back end cannot compile, at once, before any calibration: `ops::precheck` as

@@ -153,3 +153,80 @@ pub fn canonicalize_and_run_small(mut g: nfc::ir::Graph) {
         let _ = nfc::interp::run(&g, &inputs);
     }
 }
+
+/// What range equalization did to one model on its samples.
+#[allow(dead_code)]
+pub struct EqualizationCheck {
+    /// mean output SQNR per sample without and with equalization
+    pub plain_db: f64,
+    /// see `plain_db`
+    pub equalized_db: f64,
+    /// the largest difference between the original and the equalized float graph's outputs,
+    /// relative to the largest output magnitude, over the samples
+    pub float_change: f32,
+    /// the exponent equalization chose
+    pub alpha: f64,
+}
+
+/// Quantizes `g` on `samples` with and without range equalization (the pipeline's defaults
+/// otherwise) and compares the two float graphs' outputs and the two output SQNRs.
+#[allow(dead_code)]
+pub fn check_equalization(
+    g: &nfc::ir::Graph,
+    samples: &[nfc::quant::calibrate::Sample],
+    input_norm: Option<nfc::io::InputNorm>,
+) -> EqualizationCheck {
+    let quantize = |equalize: bool| {
+        let req = nfc::pipeline::QuantRequest {
+            options: nfc::quant::QuantOptions {
+                method: nfc::quant::Method::Percentile(99.99),
+                input_norm,
+                int16: Default::default(),
+            },
+            int16_auto: None,
+            target_sqnr: 35.0,
+            data_aware: true,
+            model_ranges: false,
+            equalize,
+        };
+        nfc::pipeline::quantize(g, samples, &req).unwrap()
+    };
+    let (plain, eq) = (quantize(false), quantize(true));
+    let mut float_change = 0f32;
+    for s in samples {
+        let x = s.inputs().unwrap();
+        let a = nfc::interp::run(g, &x).unwrap().remove(0).to_f32_vec();
+        let b = nfc::interp::run(&eq.graph, &x)
+            .unwrap()
+            .remove(0)
+            .to_f32_vec();
+        let top = a
+            .iter()
+            .fold(0f32, |m, v| m.max(v.abs()))
+            .max(f32::MIN_POSITIVE);
+        let d = a
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max);
+        float_change = float_change.max(d / top);
+    }
+    // the mean over samples of each sample's output SQNR, the figure equalization maximises
+    let db = |q: &nfc::pipeline::Quantized| {
+        samples
+            .iter()
+            .map(|s| {
+                nfc::quant::report::output_sqnr(&q.graph, &q.qgraph, std::slice::from_ref(s))
+                    .unwrap()
+                    .min(100.0)
+            })
+            .sum::<f64>()
+            / samples.len() as f64
+    };
+    EqualizationCheck {
+        plain_db: db(&plain),
+        equalized_db: db(&eq),
+        float_change,
+        alpha: eq.equalization.as_ref().map_or(0.0, |e| e.alpha),
+    }
+}

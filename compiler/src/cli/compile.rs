@@ -32,6 +32,8 @@ pub struct CompileArgs<'a> {
     pub target_sqnr: f64,
     /// round weights to nearest instead of data-aware rounding with bias correction
     pub plain_rounding: bool,
+    /// equalize channel ranges before calibrating
+    pub equalize: bool,
     /// memory budgets
     pub budgets: crate::target::Budgets,
     /// plan layer by layer, without depthwise -> pointwise fusion
@@ -122,6 +124,7 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         target_sqnr: a.target_sqnr,
         data_aware: !a.plain_rounding,
         model_ranges: a.model_ranges,
+        equalize: a.equalize,
     };
     let quantized = pipeline::quantize(&g, &samples, &request)?;
     let q = &quantized.qgraph;
@@ -286,7 +289,15 @@ fn quant_report(
     if r.from_model > 0 {
         text.push_str(&widened_ranges(g, q));
     }
-    let calib_rows = report::layer_errors(g, q, samples)?;
+    // per-layer errors compare with the graph that was quantized (the equalized one, whose
+    // intermediate tensors are scaled)
+    let quantized_from = &quantized.graph;
+    let calib_rows = report::layer_errors(quantized_from, q, samples)?;
+    if let Some(eq) = &quantized.equalization {
+        text.push_str(&equalization_text(g, eq, &calib_rows, samples)?);
+    } else if a.equalize && !quantized.options.int16.is_empty() {
+        text.push_str("range equalization: not applied, as there are int16 tensors (measured on NanoFlowNet, it raised the calibration set's SQNR of a mixed build and lowered a held-out set's)\n\n");
+    }
     let output_name = &q.tensors[q.outputs[0]].name;
     let output_row = |rows: &[report::TensorError]| {
         rows.iter()
@@ -309,7 +320,7 @@ fn quant_report(
         ));
     }
     if let (Some(eval), Some(dir)) = (eval, a.eval) {
-        let rows = report::layer_errors(g, q, eval)?;
+        let rows = report::layer_errors(quantized_from, q, eval)?;
         text.push('\n');
         text.push_str(&report::to_text(
             &format!(
@@ -338,6 +349,74 @@ fn quant_report(
         text.push_str(&format!("warning: {w}\n"));
     }
     Ok((text, summary))
+}
+
+/// The equalization section of quant.txt: the exponents measured, the convolutions whose
+/// channels were scaled, and per layer the error before and after (the limiting layers after it
+/// are the table's marked rows).
+fn equalization_text(
+    g: &crate::ir::Graph,
+    eq: &crate::quant::equalize::Equalization,
+    after: &[report::TensorError],
+    samples: &[calibrate::Sample],
+) -> anyhow::Result<String> {
+    let tried = eq
+        .tried
+        .iter()
+        .map(|(a, db)| format!("alpha {a} {db:.2} dB"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let mut s = format!(
+        "range equalization (--no-equalize turns it off): {} of {} output channels of convolutions can carry a scale ({} are pinned to 1: a reader does not commute with a scale, or the tensor is int16); ",
+        eq.free_channels - eq.pinned_channels,
+        eq.free_channels,
+        eq.pinned_channels
+    );
+    if eq.tried.is_empty() {
+        s.push_str(
+            "no channel gains from a scale
+
+",
+        );
+        return Ok(s);
+    }
+    s.push_str(&format!(
+        "mean output SQNR per sample over {} calibration samples: {tried}; chosen alpha {}
+",
+        eq.search_samples, eq.alpha
+    ));
+    for (conv, scales) in &eq.scaled {
+        let mut v = scales.clone();
+        v.sort_by(f32::total_cmp);
+        let moved = v.iter().filter(|&&x| x != 1.0).count();
+        s.push_str(&format!(
+            "  {conv:<24} {moved:>3} of {:>3} channels scaled, x{:.2} to x{:.2} (median x{:.2})
+",
+            v.len(),
+            v[0],
+            v[v.len() - 1],
+            v[v.len() / 2]
+        ));
+    }
+    if let (Some(before), true) = (&eq.before, eq.alpha > 0.0) {
+        let rows = report::layer_errors(g, before, samples)?;
+        let w = rows.iter().map(|r| r.layer.len()).max().unwrap_or(5).max(5);
+        s.push_str(&format!(
+            "per-layer error before -> after equalization, over the calibration set
+{:>3}  {:<w$}  {:>17} {:>17}
+",
+            "#", "layer", "SQNR dB", "alone dB"
+        ));
+        for (i, (b, a)) in rows.iter().zip(after).enumerate() {
+            s.push_str(&format!(
+                "{i:>3}  {:<w$}  {:>7.2} -> {:>6.2} {:>7.2} -> {:>6.2}
+",
+                a.layer, b.sqnr_db, a.sqnr_db, b.isolated_sqnr_db, a.isolated_sqnr_db
+            ));
+        }
+    }
+    s.push('\n');
+    Ok(s)
 }
 
 /// Where nfc's quantization is coarser than a pre-quantized model's own: per tensor, the step

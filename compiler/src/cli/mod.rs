@@ -204,6 +204,12 @@ enum Command {
         /// Round weights to nearest, without data-aware rounding and bias correction.
         #[arg(long)]
         plain_rounding: bool,
+        /// Quantize the graph as it is: no range equalization (by default, per-channel scales
+        /// are moved between convolutions so that narrow channels of a tensor, and narrow
+        /// branches of a concat, use the range their per-tensor scale gives them; quant.txt
+        /// reports the SQNR with and without).
+        #[arg(long)]
+        no_equalize: bool,
         /// L1 budget in bytes (default: the NanoFlowNet deployment's 24,544).
         #[arg(long, value_name = "BYTES", default_value_t = crate::target::Budgets::DEPLOYMENT.l1)]
         l1: usize,
@@ -366,6 +372,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             int16,
             target_sqnr,
             plain_rounding,
+            no_equalize,
             l1,
             l2,
             l3,
@@ -384,6 +391,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             int16: int16.unwrap_or_default(),
             target_sqnr,
             plain_rounding,
+            equalize: !no_equalize,
             budgets: crate::target::Budgets { l1, l2, l3 },
             no_fusion,
             cost: cost.model(),

@@ -3,6 +3,7 @@
 
 pub mod arith;
 pub mod calibrate;
+pub mod equalize;
 pub mod interp;
 pub mod mixed;
 pub mod qgraph;

@@ -89,6 +89,12 @@ fn tie_union_find(g: &Graph) -> UnionFind {
     uf
 }
 
+/// The tie group of every value, by value id: one id per group (the smallest member's).
+pub fn tie_group_of(g: &Graph) -> Vec<usize> {
+    let mut uf = tie_union_find(g);
+    (0..g.values.len()).map(|v| uf.find(v)).collect()
+}
+
 /// The tie groups of the computed (non-constant) values, each as its value names, in value order.
 pub fn tie_groups(g: &Graph) -> Vec<Vec<String>> {
     let mut uf = tie_union_find(g);
