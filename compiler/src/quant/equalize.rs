@@ -89,9 +89,7 @@ fn is_producer(g: &Graph, n: &crate::ir::Node) -> bool {
         Op::Conv { activation, .. } | Op::ConvTranspose { activation, .. } => act_ok(activation),
         _ => false,
     };
-    ok && n.input(1).is_some_and(|w| g.constant(w).is_some())
-        && n.input(2).is_none_or(|b| g.constant(b).is_some())
-        && g.value(n.outputs[0]).shape.len() >= 2
+    ok && has_constant_weights(g, n) && g.value(n.outputs[0]).shape.len() >= 2
 }
 
 /// The channel count of a value (axis 1), if it has one.
@@ -111,7 +109,7 @@ fn channel_maps(g: &Graph) -> Channels {
         let out: Option<ChannelMap> = match &n.op {
             Op::Conv { .. } | Op::ConvTranspose { .. } => {
                 // the data input is absorbed by the weights (if they can be edited)
-                if !is_producer(g, n) && n.input(1).is_none_or(|w| g.constant(w).is_none()) {
+                if !has_constant_weights(g, n) {
                     pin(&mut pinned, &map_of(0));
                 }
                 for i in 1..n.inputs.len() {
@@ -378,7 +376,7 @@ fn apply(
     let mut scaled = Vec::new();
     for (index, n) in g.nodes.iter().enumerate() {
         if !matches!(n.op, Op::Conv { .. } | Op::ConvTranspose { .. })
-            || !is_producer_or_reader(g, n)
+            || !has_constant_weights(g, n)
         {
             continue;
         }
@@ -447,7 +445,9 @@ fn apply(
     (out, scaled)
 }
 
-fn is_producer_or_reader(g: &Graph, n: &crate::ir::Node) -> bool {
+/// True if node `n`'s weights and bias are constants, so that they can take a scale (on the
+/// output channels or on the input channels).
+fn has_constant_weights(g: &Graph, n: &crate::ir::Node) -> bool {
     n.input(1).is_some_and(|w| g.constant(w).is_some())
         && n.input(2).is_none_or(|b| g.constant(b).is_some())
 }
