@@ -190,6 +190,13 @@ fn classifier_head() -> ModelWriter {
 }
 
 /// Writes the model and `SAMPLES` samples of uniform [-1, 1) inputs.
+/// `name` as a folder name: every character but letters and digits becomes `_`.
+fn slug(name: &str) -> String {
+    name.chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect()
+}
+
 fn write_case(name: &str, w: &ModelWriter) -> PathBuf {
     let dir = common::temp_dir(&format!("patterns-{name}"));
     std::fs::write(dir.join("model.onnx"), w.to_bytes()).unwrap();
@@ -230,11 +237,7 @@ struct Row {
 }
 
 fn check(name: &'static str, w: ModelWriter, py: &Path) -> Row {
-    let slug: String = name
-        .chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-        .collect();
-    let dir = write_case(&slug, &w);
+    let dir = write_case(&slug(name), &w);
     let (model, samples, build) = (
         dir.join("model.onnx"),
         dir.join("samples"),
@@ -356,31 +359,12 @@ fn patterns() -> [Pattern; 6] {
 #[test]
 fn equalization_keeps_each_patterns_float_output_and_sqnr() {
     for (name, build, _) in patterns() {
-        let slug: String = name
-            .chars()
-            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-            .collect();
-        let dir = write_case(&format!("eq-{slug}"), &build());
+        let dir = write_case(&format!("eq-{}", slug(name)), &build());
         let g = nfc::load_model(&dir.join("model.onnx"), &Default::default()).unwrap();
         let samples =
             nfc::quant::calibrate::load_samples(&dir.join("samples"), &g, Default::default())
                 .unwrap();
-        let c = common::check_equalization(&g, &samples, None);
-        eprintln!(
-            "{name}: mean output SQNR {:.2} dB plain, {:.2} dB equalized (alpha {}); float outputs moved {:.1e}",
-            c.plain_db, c.equalized_db, c.alpha, c.float_change
-        );
-        assert!(
-            c.float_change <= 1e-4,
-            "{name}: float output changed by {}",
-            c.float_change
-        );
-        assert!(
-            c.equalized_db >= c.plain_db - 0.2,
-            "{name}: {:.2} dB equalized, {:.2} dB plain",
-            c.equalized_db,
-            c.plain_db
-        );
+        common::assert_equalization(name, &g, &samples, None, 0.0);
     }
 }
 

@@ -216,22 +216,7 @@ fn equalization_keeps_the_float_outputs_and_gains() {
     for (name, model, frames, min_gain) in cases {
         let g = nfc::load_model(&model, &Default::default()).unwrap();
         let samples = calibrate::load_samples(&frames, &g, NORM).unwrap();
-        let c = common::check_equalization(&g, &samples, Some(NORM));
-        eprintln!(
-            "{name}: mean output SQNR {:.2} dB plain, {:.2} dB equalized (alpha {}); float outputs moved {:.1e} of their largest",
-            c.plain_db, c.equalized_db, c.alpha, c.float_change
-        );
-        assert!(
-            c.float_change <= 1e-4,
-            "{name}: float output changed by {}",
-            c.float_change
-        );
-        assert!(
-            c.equalized_db >= c.plain_db - 0.2 + min_gain,
-            "{name}: {:.2} dB equalized, {:.2} dB plain",
-            c.equalized_db,
-            c.plain_db
-        );
+        common::assert_equalization(name, &g, &samples, Some(NORM), min_gain);
     }
 }
 

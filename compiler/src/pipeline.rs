@@ -72,19 +72,21 @@ pub struct Quantized {
 /// planner or the emitter. A pre-quantized model needs no samples.
 pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Quantized> {
     precheck(g)?;
-    let plain = calibration(g, samples, req)?;
     let mut options = req.options.clone();
     let mixed = match req.int16_auto {
         Some(_) if samples.is_empty() => {
+            // a float model is told first that it needs samples at all (no runs without them)
+            calibration(g, samples, req)?;
             return Err(Error::Usage(
                 "--int16 auto measures the SQNR on calibration samples: give --calib DIR".into(),
             ));
         }
         Some(budget) => {
+            let (stats, conv_inputs, _) = calibration(g, samples, req)?;
             let sel = crate::quant::mixed::select_int16(
                 g,
-                &plain.0,
-                &plain.1,
+                &stats,
+                &conv_inputs,
                 &options,
                 samples,
                 budget,
@@ -107,10 +109,11 @@ pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Qua
         } else {
             (None, None)
         };
-    let (g, (stats, conv_inputs, ranges)) = match (&equalized, &equalization) {
-        (Some(e), Some(report)) if report.alpha > 0.0 => (e, calibration(e, samples, req)?),
-        _ => (g, plain),
+    let g = match (&equalized, &equalization) {
+        (Some(e), Some(report)) if report.alpha > 0.0 => e,
+        _ => g,
     };
+    let (stats, conv_inputs, ranges) = calibration(g, samples, req)?;
     let (qgraph, warnings) = crate::quant::quantize(g, &stats, &conv_inputs, &options)?;
     verify_qgraph(&qgraph)?;
     crate::ops::classify_all(&qgraph)?;

@@ -154,28 +154,18 @@ pub fn canonicalize_and_run_small(mut g: nfc::ir::Graph) {
     }
 }
 
-/// What range equalization did to one model on its samples.
-#[allow(dead_code)]
-pub struct EqualizationCheck {
-    /// mean output SQNR per sample without and with equalization
-    pub plain_db: f64,
-    /// see `plain_db`
-    pub equalized_db: f64,
-    /// the largest difference between the original and the equalized float graph's outputs,
-    /// relative to the largest output magnitude, over the samples
-    pub float_change: f32,
-    /// the exponent equalization chose
-    pub alpha: f64,
-}
-
 /// Quantizes `g` on `samples` with and without range equalization (the pipeline's defaults
-/// otherwise) and compares the two float graphs' outputs and the two output SQNRs.
+/// otherwise), prints what it did, and asserts that the equalized float graph's outputs are the
+/// original's (1e-4 of their largest value) and that the mean output SQNR per sample is at least
+/// `min_gain` dB above the plain one's minus 0.2 dB.
 #[allow(dead_code)]
-pub fn check_equalization(
+pub fn assert_equalization(
+    name: &str,
     g: &nfc::ir::Graph,
     samples: &[nfc::quant::calibrate::Sample],
     input_norm: Option<nfc::io::InputNorm>,
-) -> EqualizationCheck {
+    min_gain: f64,
+) {
     let quantize = |equalize: bool| {
         let req = nfc::pipeline::QuantRequest {
             options: nfc::quant::QuantOptions {
@@ -223,10 +213,17 @@ pub fn check_equalization(
             .sum::<f64>()
             / samples.len() as f64
     };
-    EqualizationCheck {
-        plain_db: db(&plain),
-        equalized_db: db(&eq),
-        float_change,
-        alpha: eq.equalization.as_ref().map_or(0.0, |e| e.alpha),
-    }
+    let (plain_db, equalized_db) = (db(&plain), db(&eq));
+    let alpha = eq.equalization.as_ref().map_or(0.0, |e| e.alpha);
+    eprintln!(
+        "{name}: mean output SQNR {plain_db:.2} dB plain, {equalized_db:.2} dB equalized (alpha {alpha}); float outputs moved {float_change:.1e} of their largest"
+    );
+    assert!(
+        float_change <= 1e-4,
+        "{name}: float output changed by {float_change}"
+    );
+    assert!(
+        equalized_db >= plain_db - 0.2 + min_gain,
+        "{name}: {equalized_db:.2} dB equalized, {plain_db:.2} dB plain"
+    );
 }
