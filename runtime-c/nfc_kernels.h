@@ -2,8 +2,15 @@
  * Arithmetic helpers of the generated kernels. Each is the C form of one formula of nfc's
  * integer interpreter (compiler/src/quant/arith.rs) and must compute exactly the same result.
  *
- * On GAP8 (NFC_GAP8) the SIMD builtins of the cluster cores are used (4-way int8 dot products,
- * clip); everywhere else a portable fallback computes the identical value.
+ * On GAP8 (NFC_GAP8) the SIMD instructions of the cluster cores are used (4-way int8 dot
+ * products, pack, clip); everywhere else a portable fallback computes the identical value. The
+ * GAP8 instructions come in three spellings, chosen at compile time:
+ *
+ *   NFC_GAP8                      the GAP SDK compiler's __builtin_pulp_* (make gap8)
+ *   NFC_GAP8 + NFC_GAP8_INSN      `.insn` encodings of the Xpulpv2 instructions, for a plain
+ *                                 RISC-V gcc without the builtins (make gap8-bare)
+ *   NFC_GAP8 + NFC_GAP8_PORTABLE  C with the instructions' semantics, so the GAP8 form of the
+ *                                 kernels runs and is checked on the host (make gap8-bare-twin)
  */
 #ifndef NFC_KERNELS_H
 #define NFC_KERNELS_H
@@ -60,12 +67,118 @@ static inline int32_t nfc_round_shift32(int32_t x, uint32_t shift)
     return (x + (int32_t)(1u << (shift - 1))) >> shift;
 }
 
+#ifdef NFC_GAP8
+/* The four GAP8 instructions the kernels use, on 32-bit words holding 4 bytes (byte 0 lowest):
+ *   clip8(x)            p.clip x, 8: x saturated to [-128, 127]
+ *   pack4(a, b, c, d)   pv.packhi.b then pv.packlo.b: the low bytes of a, b, c, d as bytes 0..3
+ *   sdotsp4(acc, x, w)  pv.sdotsp.b: acc + sum of x[i] * w[i], signed bytes, wrapping
+ *   sdotusp4(acc, x, w) pv.sdotusp.b: the same with unsigned bytes x[i]
+ * The .insn encodings (funct7, funct3 and opcode of each) are those of the GAP8 ISS's
+ * isa_pulpv2.py: sdotsp.b 1011100/001/1010111, sdotusp.b 1010100/001/1010111, packhi.b
+ * 1101100/001/1010111, packlo.b 1110000/001/1010111, clip (immediate bound 8 in the rs2 field)
+ * 0001010/001/0110011. The three accumulating ones read their destination. */
+#if defined(NFC_GAP8_INSN)
+/* Four weight bytes as one word. The cluster cores load misaligned words in hardware, but a
+ * plain RISC-V gcc assumes they are slow and would expand memcpy into byte loads through the
+ * stack: the load is spelled out. */
+static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
+{
+    uint32_t v;
+    __asm__("lw %0, 0(%1)" : "=r"(v) : "r"(p), "m"(*(const uint8_t(*)[4])p));
+    return v;
+}
+static inline int32_t nfc_pulp_clip8(int32_t x)
+{
+    int32_t r;
+    __asm__(".insn r 0x33, 1, 0x0A, %0, %1, x8" : "=r"(r) : "r"(x));
+    return r;
+}
+static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
+{
+    uint32_t v = 0;
+    __asm__(".insn r 0x57, 1, 0x6C, %0, %1, %2" : "+r"(v) : "r"(d), "r"(c));
+    __asm__(".insn r 0x57, 1, 0x70, %0, %1, %2" : "+r"(v) : "r"(b), "r"(a));
+    return v;
+}
+static inline uint32_t nfc_pulp_sdotsp4(uint32_t acc, uint32_t x, uint32_t w)
+{
+    __asm__(".insn r 0x57, 1, 0x5C, %0, %1, %2" : "+r"(acc) : "r"(x), "r"(w));
+    return acc;
+}
+static inline uint32_t nfc_pulp_sdotusp4(uint32_t acc, uint32_t x, uint32_t w)
+{
+    __asm__(".insn r 0x57, 1, 0x54, %0, %1, %2" : "+r"(acc) : "r"(x), "r"(w));
+    return acc;
+}
+#elif defined(NFC_GAP8_PORTABLE)
+static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
+{
+    uint32_t v;
+    memcpy(&v, p, 4);
+    return v;
+}
+static inline int32_t nfc_pulp_clip8(int32_t x) { return x < -128 ? -128 : (x > 127 ? 127 : x); }
+static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
+{
+    return ((uint32_t)a & 0xffu) | ((uint32_t)b & 0xffu) << 8 | ((uint32_t)c & 0xffu) << 16 |
+           ((uint32_t)d & 0xffu) << 24;
+}
+static inline uint32_t nfc_pulp_sdotsp4(uint32_t acc, uint32_t x, uint32_t w)
+{
+    int i;
+    for (i = 0; i < 4; i++)
+        acc += (uint32_t)((int32_t)(int8_t)(x >> (8 * i)) * (int32_t)(int8_t)(w >> (8 * i)));
+    return acc;
+}
+static inline uint32_t nfc_pulp_sdotusp4(uint32_t acc, uint32_t x, uint32_t w)
+{
+    int i;
+    for (i = 0; i < 4; i++)
+        acc += (uint32_t)((int32_t)(uint8_t)(x >> (8 * i)) * (int32_t)(int8_t)(w >> (8 * i)));
+    return acc;
+}
+#else
+typedef signed char nfc_v4s __attribute__((vector_size(4)));
+/* the GAP SDK's gcc knows the cores load misaligned words */
+static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
+{
+    uint32_t v;
+    memcpy(&v, p, 4);
+    return v;
+}
+typedef unsigned char nfc_v4u __attribute__((vector_size(4)));
+static inline int32_t nfc_pulp_clip8(int32_t x) { return __builtin_pulp_clip(x, -128, 127); }
+static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
+{
+    nfc_v4s v = __builtin_pulp_pack4((signed char)a, (signed char)b, (signed char)c, (signed char)d);
+    uint32_t r;
+    memcpy(&r, &v, 4);
+    return r;
+}
+static inline uint32_t nfc_pulp_sdotsp4(uint32_t acc, uint32_t x, uint32_t w)
+{
+    nfc_v4s xv, wv;
+    memcpy(&xv, &x, 4);
+    memcpy(&wv, &w, 4);
+    return (uint32_t)__builtin_pulp_sdotsp4(xv, wv, (int32_t)acc);
+}
+static inline uint32_t nfc_pulp_sdotusp4(uint32_t acc, uint32_t x, uint32_t w)
+{
+    nfc_v4u xv;
+    nfc_v4s wv;
+    memcpy(&xv, &x, 4);
+    memcpy(&wv, &w, 4);
+    return (uint32_t)__builtin_pulp_sdotusp4(xv, wv, (int32_t)acc);
+}
+#endif
+#endif
+
 /* Saturation of a 32-bit value to [lo, hi]; the int8 range uses GAP8's clip instruction. */
 static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
 {
 #ifdef NFC_GAP8
     if (lo == -128 && hi == 127)
-        return __builtin_pulp_clip(x, -128, 127);
+        return nfc_pulp_clip8(x);
 #endif
     return x < lo ? lo : (x > hi ? hi : x);
 }
@@ -113,12 +226,7 @@ static inline uint32_t nfc_dot4_i8(uint32_t acc, int32_t x0, int32_t x1, int32_t
                                    const uint8_t *w)
 {
 #ifdef NFC_GAP8
-    typedef signed char v4s __attribute__((vector_size(4)));
-    v4s wv;
-    memcpy(&wv, w, 4);
-    return (uint32_t)__builtin_pulp_sdotsp4(
-        __builtin_pulp_pack4((signed char)x0, (signed char)x1, (signed char)x2, (signed char)x3),
-        wv, (int32_t)acc);
+    return nfc_pulp_sdotsp4(acc, nfc_pulp_pack4(x0, x1, x2, x3), nfc_pulp_ld4(w));
 #else
     return nfc_dot4_plain(acc, x0, x1, x2, x3, w);
 #endif
@@ -129,16 +237,7 @@ static inline uint32_t nfc_dot4_u8(uint32_t acc, int32_t x0, int32_t x1, int32_t
                                    const uint8_t *w)
 {
 #ifdef NFC_GAP8
-    typedef signed char v4s __attribute__((vector_size(4)));
-    typedef unsigned char v4u __attribute__((vector_size(4)));
-    v4s wv;
-    v4u xv;
-    xv[0] = (unsigned char)x0;
-    xv[1] = (unsigned char)x1;
-    xv[2] = (unsigned char)x2;
-    xv[3] = (unsigned char)x3;
-    memcpy(&wv, w, 4);
-    return (uint32_t)__builtin_pulp_sdotusp4(xv, wv, (int32_t)acc);
+    return nfc_pulp_sdotusp4(acc, nfc_pulp_pack4(x0, x1, x2, x3), nfc_pulp_ld4(w));
 #else
     return nfc_dot4_i8(acc, x0, x1, x2, x3, w);
 #endif

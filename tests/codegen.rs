@@ -1292,7 +1292,7 @@ fn gap8_sources_compile_for_rv32() {
         "{main}"
     );
     assert!(mk.contains("runtime/nfc_control.c"), "{mk}");
-    selftest_matches_the_host_build(&build, &dir);
+    selftest_matches_the_host_build(&build, "model");
     let sources = [
         "model.c",
         "gap8_main.c",
@@ -1364,74 +1364,54 @@ fn compile_against_the_pmsis_stub(
     );
 }
 
-/// The self-test data of a build (`model_selftest.h`: the first calibration sample's codes and
-/// the checksum of the integer interpreter's output for them) is what the generated C computes:
-/// a host program runs the embedded sample through the host runtime and compares the checksum
-/// as the GAP8 application does.
-fn selftest_matches_the_host_build(build: &Path, dir: &Path) {
-    let header = std::fs::read_to_string(build.join("model.h")).unwrap();
-    let ctype = |what: &str| -> String {
-        let at = header
-            .find(what)
-            .unwrap_or_else(|| panic!("{what} in model.h"));
-        header[at + what.len()..]
-            .split('[')
-            .next()
-            .unwrap()
-            .trim()
-            .to_string()
-    };
-    let (x, y) = (ctype("/* input 'x':"), ctype("/* output 'y':"));
-    let harness = format!(
-        "#include <stdio.h>\n#include <string.h>\n#include \"model.h\"\n#include \"model_selftest.h\"\n\
-         static {x} x[MODEL_X_ELEMENTS];\nstatic {y} y[MODEL_Y_ELEMENTS];\n\
-         int main(int argc, char **argv)\n{{\n    uint32_t sum;\n    (void)argc;\n\
-             memcpy(x, model_selftest_input0, sizeof x);\n\
-             if (model_construct(argv[1]) != 0 || model_run(x, y) != 0)\n        return 3;\n\
-             sum = model_selftest_fnv(0x811c9dc5u, y, MODEL_Y_ELEMENTS, (uint32_t)sizeof y[0]);\n\
-             model_destruct();\n    printf(\"checksum 0x%08x\\n\", (unsigned)sum);\n\
-             return sum == MODEL_SELFTEST_CHECKSUM ? 0 : 4;\n}}\n"
-    );
-    let src = dir.join("selftest.c");
-    std::fs::write(&src, harness).unwrap();
-    let exe = dir.join("selftest");
-    let out = std::process::Command::new("gcc")
-        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"])
-        .args(SANITIZE.split(' '))
-        .arg("-I")
-        .arg(build)
-        .arg(&src)
-        .args(
-            [
-                "model.c",
-                "runtime/nfc_exec.c",
-                "runtime/host/nfc_host.c",
-                "runtime/host/nfc_files.c",
-                "runtime/host/nfc_io.c",
-            ]
-            .map(|f| build.join(f)),
-        )
-        .arg("-lm")
-        .arg("-o")
-        .arg(&exe)
-        .output()
-        .unwrap();
+/// The self-test's host twin (`make gap8-bare-twin`: the self-test application and the kernels'
+/// GAP8 form with the instructions in portable C, on the host backend, under the sanitizers)
+/// prints PASS with the checksum the self-test header holds, and the GAP8 bare-metal ELF of the
+/// same sources links for the GAP8 memory map with the Xpulp instructions in its kernels.
+fn selftest_matches_the_host_build(build: &Path, name: &str) {
+    let header = std::fs::read_to_string(build.join(format!("{name}_selftest.h"))).unwrap();
+    let define = format!("#define {}_SELFTEST_CHECKSUM ", name.to_ascii_uppercase());
+    let checksum = header
+        .lines()
+        .find_map(|l| l.strip_prefix(define.as_str()))
+        .expect("the checksum in the self-test header")
+        .trim_end_matches('u')
+        .to_string();
+    let (code, out) = common::gap8_bare_twin(build, SANITIZE);
+    assert_eq!(code, 0, "the twin's checksum is not the self-test's: {out}");
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        out.contains(&format!("PASS: output checksum {checksum} is nfc's")),
+        "{out}"
     );
-    let run = std::process::Command::new(&exe)
-        .arg(build.join("model_L3_Flash_Const.dat"))
-        .output()
-        .unwrap();
-    assert_eq!(
-        run.status.code(),
-        Some(0),
-        "the host build's checksum is not the self-test's: {}{}",
-        String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&run.stderr)
+    common::assert_gap8_bare_elf(build);
+}
+
+/// `make gap8-bare` links the GAP8 bare-metal self-test for NanoFlowNet-s and the shared
+/// NanoFlowNet at the deployment budgets, and its host twin prints the self-test's checksum
+/// (under the sanitizers for NanoFlowNet-s).
+#[test]
+fn gap8_bare_builds_for_both_nanoflownets() {
+    let root = common::root();
+    let norm = ["--input-norm", "128,128"];
+    let build = common::temp_dir("nfs-bare");
+    compile(
+        &root.join("examples/nanoflownet-s.onnx"),
+        &build,
+        &root.join("examples/frames"),
+        &norm,
     );
+    selftest_matches_the_host_build(&build, "nanoflownet_s");
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let build = common::temp_dir("nfn-bare");
+    compile(
+        &shared.join("models/nanoflownet.onnx"),
+        &build,
+        &shared.join("data/pairs"),
+        &norm,
+    );
+    selftest_matches_the_host_build(&build, "nanoflownet");
 }
 
 /// NanoFlowNet-s from the builder at the deployment budgets: bit-exact, every layer, sanitizers.

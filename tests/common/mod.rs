@@ -227,3 +227,116 @@ pub fn assert_equalization(
         "{name}: {equalized_db:.2} dB equalized, {plain_db:.2} dB plain"
     );
 }
+
+/// Builds and runs a build's GAP8 bare-metal host twin (`make gap8-bare-twin`, with `cflags`
+/// added) in the build folder; returns its exit code and what it printed.
+pub fn gap8_bare_twin(build: &Path, cflags: &str) -> (i32, String) {
+    let make = Command::new("make")
+        .arg("-C")
+        .arg(build)
+        .arg("gap8-bare-twin")
+        .arg(format!("EXTRA_CFLAGS={cflags}"))
+        .output()
+        .expect("make");
+    assert!(
+        make.status.success(),
+        "make gap8-bare-twin: {}{}",
+        String::from_utf8_lossy(&make.stdout),
+        String::from_utf8_lossy(&make.stderr)
+    );
+    let run = Command::new(build.join("gap8-bare/twin"))
+        .current_dir(build)
+        .output()
+        .expect("gap8-bare/twin");
+    (
+        run.status.code().unwrap_or(-1),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&run.stdout),
+            String::from_utf8_lossy(&run.stderr)
+        ),
+    )
+}
+
+/// `make gap8-bare` links `BUILD/gap8-bare/nfc.elf` for GAP8's memory map: a 32-bit RISC-V ELF
+/// entered at L2's start, every allocated section inside L1 (0x10000000, 64 KB), L2
+/// (0x1C000000, 512 KB) or the region past L2 that holds L3 and the weight image, and the
+/// kernels' Xpulp instructions (4-way dot products, packs, clip) in its code. Skipped (failed in
+/// CI) without the RISC-V tools.
+pub fn assert_gap8_bare_elf(build: &Path) {
+    if !rv32_tools() {
+        return;
+    }
+    let make = Command::new("make")
+        .arg("-C")
+        .arg(build)
+        .arg("gap8-bare")
+        .output()
+        .expect("make");
+    assert!(
+        make.status.success(),
+        "make gap8-bare: {}{}",
+        String::from_utf8_lossy(&make.stdout),
+        String::from_utf8_lossy(&make.stderr)
+    );
+    let elf = build.join("gap8-bare/nfc.elf");
+    let tool = |name: &str, args: &[&str]| -> String {
+        let o = Command::new(name)
+            .args(args)
+            .arg(&elf)
+            .output()
+            .expect(name);
+        assert!(
+            o.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let header = tool("riscv64-unknown-elf-readelf", &["-h"]);
+    assert!(
+        header.contains("ELF32") && header.contains("RISC-V"),
+        "{header}"
+    );
+    assert!(
+        header.contains("Entry point address:               0x1c000000"),
+        "{header}"
+    );
+    // every allocated section in one of the three regions
+    let sections = tool("riscv64-unknown-elf-objdump", &["-h", "-w"]);
+    for line in sections.lines().filter(|l| l.contains("ALLOC")) {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let (name, size, addr) = (
+            f[1],
+            u64::from_str_radix(f[2], 16).unwrap(),
+            u64::from_str_radix(f[3], 16).unwrap(),
+        );
+        let inside = |base: u64, len: u64| addr >= base && addr + size <= base + len;
+        assert!(
+            inside(0x1000_0000, 64 << 10)
+                || inside(0x1C00_0000, 512 << 10)
+                || (name.starts_with(".ext") && addr >= 0x1C08_0000),
+            "section {name} at {addr:#x} + {size} is outside GAP8's L1, L2 and the L3/image region"
+        );
+    }
+    // the GAP8 instructions, which objdump does not know, by their encodings
+    let code = tool("riscv64-unknown-elf-objdump", &["-d", "--section=.text"]);
+    let count = |funct7: u32, opcode: u32| {
+        code.lines()
+            .filter_map(|l| l.split('\t').nth(1))
+            .filter_map(|w| u32::from_str_radix(w.trim(), 16).ok())
+            .filter(|w| w & 0x7f == opcode && w >> 25 == funct7 && (w >> 12) & 7 == 1)
+            .count()
+    };
+    let (sdot, sdotu, packhi, packlo, clip) = (
+        count(0x5C, 0x57),
+        count(0x54, 0x57),
+        count(0x6C, 0x57),
+        count(0x70, 0x57),
+        count(0x0A, 0x33),
+    );
+    assert!(
+        sdot + sdotu > 0 && packhi > 0 && packlo > 0 && clip > 0,
+        "Xpulp instructions in nfc.elf: sdotsp.b {sdot}, sdotusp.b {sdotu}, packhi.b {packhi}, packlo.b {packlo}, clip {clip}"
+    );
+}

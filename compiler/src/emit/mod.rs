@@ -6,7 +6,7 @@
 //!
 //! Files: `<name>.h` (API and every memory size), `<name>.c` (kernels, schedule table, entry
 //! points), `<name>_L3_Flash_Const.dat` (the weight image), `main.c` (the host and rv32 program),
-//! `rv32_run.sh` (its qemu wrapper), `gap8_main.c`, `Makefile`, `gap8.mk`, `README.md` and the
+//! `rv32_run.sh` (its qemu wrapper), `gap8_main.c`, `gap8_bare_main.c`, `Makefile`, `gap8.mk`, `README.md` and the
 //! runtime sources under `runtime/`.
 
 pub mod image;
@@ -34,6 +34,10 @@ const TEMPLATES: &[(&str, &str)] = &[
     (
         "gap8_main.c",
         include_str!("../../../templates/gap8_main.c.j2"),
+    ),
+    (
+        "gap8_bare_main.c",
+        include_str!("../../../templates/gap8_bare_main.c.j2"),
     ),
     ("Makefile", include_str!("../../../templates/Makefile.j2")),
     ("gap8.mk", include_str!("../../../templates/gap8.mk.j2")),
@@ -82,6 +86,26 @@ pub const RUNTIME: &[(&str, &str)] = &[
     (
         "rv32/nfc_rv32.c",
         include_str!("../../../runtime-c/rv32/nfc_rv32.c"),
+    ),
+    (
+        "gap8-bare/nfc_gap8_bare.c",
+        include_str!("../../../runtime-c/gap8-bare/nfc_gap8_bare.c"),
+    ),
+    (
+        "gap8-bare/nfc_bare_twin.c",
+        include_str!("../../../runtime-c/gap8-bare/nfc_bare_twin.c"),
+    ),
+    (
+        "gap8-bare/gap8_bare_crt0.S",
+        include_str!("../../../runtime-c/gap8-bare/gap8_bare_crt0.S"),
+    ),
+    (
+        "gap8-bare/gap8_bare_image.S",
+        include_str!("../../../runtime-c/gap8-bare/gap8_bare_image.S"),
+    ),
+    (
+        "gap8-bare/gap8_bare.ld",
+        include_str!("../../../runtime-c/gap8-bare/gap8_bare.ld"),
     ),
 ];
 
@@ -210,6 +234,9 @@ struct Context {
     norm_scale: String,
     cycles_est: String,
     macs: u64,
+    /// one `[1, 2, h, w]` output: a flow field, for which the self-test applications also print
+    /// the balance error and yaw-rate command
+    flow: bool,
 }
 
 /// A C identifier from a name: letters, digits and `_`, not starting with a digit.
@@ -509,6 +536,10 @@ pub fn emit(
         norm_scale: c_float(norm.scale),
         cycles_est: format!("{:.0}", t.cycles_est),
         macs: t.macs,
+        flow: q.outputs.len() == 1 && {
+            let shape = &q.tensors[q.outputs[0]].shape;
+            shape.len() == 4 && shape[1] == 2
+        },
     };
     let mut env = Environment::new();
     env.set_undefined_behavior(UndefinedBehavior::Strict);
@@ -530,6 +561,7 @@ pub fn emit(
         ("main.c".to_string(), render("main.c")?),
         ("rv32_run.sh".to_string(), render("rv32_run.sh")?),
         ("gap8_main.c".to_string(), render("gap8_main.c")?),
+        ("gap8_bare_main.c".to_string(), render("gap8_bare_main.c")?),
         (
             format!("{name}_selftest.h"),
             selftest::header(

@@ -1,0 +1,168 @@
+//! Static inner-loop instructions per MAC (per store for kernels without MACs) of the GAP8
+//! kernel form, per kernel class, for the shared NanoFlowNet at the deployment budgets and at
+//! L2 = 256 KB: `make gap8-bare` (Debian's riscv64-unknown-elf-gcc, the GAP8 instructions as
+//! `.insn` encodings), `objdump -d`, and per kernel function its hottest innermost loop
+//! (`nfc::report::inner_loops`). Weighted by each layer's MACs (by its output elements for the
+//! others). This is the proxy for the cluster's MAC/cycle where no cycle-level simulator is at
+//! hand: RI5CY issues about one instruction per cycle, so 8 cores at I instructions per MAC
+//! reach at most 8 / I MAC/cycle.
+//!
+//! Static counts are the same on every machine for the same compiler, so "before" is a file:
+//! `benches/gap8_form_baseline.json` (NFC_BENCH_WRITE_BASELINE=1 rewrites it with this run's
+//! counts). `cargo bench --bench gap8_form` (needs ../shared or NFC_SHARED and the RISC-V gcc).
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+use serde_json::{Value, json};
+
+/// Per kernel class: (weighted instructions, weight, layers, weight unit).
+type Classes = BTreeMap<String, (f64, f64, usize, &'static str)>;
+
+fn nfc(args: &[&str]) {
+    let o = Command::new(env!("CARGO_BIN_EXE_nfc"))
+        .args(args)
+        .output()
+        .expect("nfc");
+    assert!(
+        o.status.success(),
+        "nfc {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// The kernel classes of one build, from its GAP8 bare-metal ELF.
+fn measure(build: &Path) -> Classes {
+    let make = Command::new("make")
+        .arg("-C")
+        .arg(build)
+        .arg("gap8-bare")
+        .output()
+        .expect("make");
+    assert!(
+        make.status.success(),
+        "make gap8-bare: {}",
+        String::from_utf8_lossy(&make.stderr)
+    );
+    let dis = Command::new("riscv64-unknown-elf-objdump")
+        .args(["-d", "--section=.text"])
+        .arg(build.join("gap8-bare/nfc.elf"))
+        .output()
+        .expect("objdump");
+    let loops = nfc::report::inner_loops::inner_loops(&String::from_utf8_lossy(&dis.stdout), |n| {
+        n.starts_with("nfc_layer_")
+    });
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).expect("model.nfc.json");
+    let families = nfc::ops::classify_all(&q).expect("families");
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(build.join("report.json")).unwrap()).unwrap();
+    let mut classes = Classes::new();
+    for (i, layer) in report["layers"].as_array().unwrap().iter().enumerate() {
+        let Some(l) = loops.get(&format!("nfc_layer_{i}")) else {
+            continue;
+        };
+        let macs = layer["macs"].as_u64().unwrap();
+        let Some((per, unit)) = l.per_unit(macs > 0) else {
+            continue;
+        };
+        let class = nfc::emit::kernel::kernel(&q, i, &families[i]).class();
+        let weight = if unit == "MAC" {
+            macs as f64
+        } else {
+            layer["output"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|d| d.as_u64().unwrap())
+                .product::<u64>() as f64
+        };
+        let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));
+        e.0 += per * weight;
+        e.1 += weight;
+        e.2 += 1;
+    }
+    classes
+}
+
+fn main() {
+    let shared = common::shared();
+    let root = common::root();
+    let model = shared.join("models/nanoflownet.onnx");
+    let pairs = shared.join("data/pairs");
+    let work = std::env::temp_dir().join(format!("nfc-bench-gap8-{}", std::process::id()));
+    let mut current = serde_json::Map::new();
+    for (label, extra) in [("30 KB", vec![]), ("256 KB", vec!["--l2", "262144"])] {
+        let build = work.join(label.replace(' ', ""));
+        let mut args = vec![
+            "compile",
+            model.to_str().unwrap(),
+            "-o",
+            build.to_str().unwrap(),
+            "--calib",
+            pairs.to_str().unwrap(),
+            "--input-norm",
+            "128,128",
+            "-q",
+        ];
+        args.extend(extra);
+        nfc(&args);
+        let classes = measure(&build);
+        current.insert(
+            label.to_string(),
+            classes
+                .iter()
+                .map(|(k, &(w, n, layers, unit))| {
+                    (
+                        k.clone(),
+                        json!({"per_unit": w / n, "unit": unit, "layers": layers}),
+                    )
+                })
+                .collect::<serde_json::Map<_, _>>()
+                .into(),
+        );
+    }
+    let current = Value::Object(current);
+    let baseline_path = root.join("benches/gap8_form_baseline.json");
+    if std::env::var_os("NFC_BENCH_WRITE_BASELINE").is_some() {
+        std::fs::write(
+            &baseline_path,
+            serde_json::to_string_pretty(&current).unwrap() + "\n",
+        )
+        .unwrap();
+        println!("wrote {}", baseline_path.display());
+    }
+    let base: Value =
+        serde_json::from_str(&std::fs::read_to_string(&baseline_path).expect("baseline file"))
+            .expect("baseline JSON");
+    println!(
+        "GAP8 kernel form (make gap8-bare, .insn Xpulp), shared NanoFlowNet: static instructions of\n\
+         the hottest inner loop per MAC (per store without MACs), weighted by the layers' MACs\n\
+         (output elements); 8 cores at I per MAC reach at most 8 / I MAC/cycle\n"
+    );
+    for (budget, classes) in current.as_object().unwrap() {
+        println!("L2 = {budget}");
+        println!(
+            "  {:<16} {:>6} {:>9} {:>9} {:>8}  per   bound after",
+            "class", "layers", "before", "after", "ratio"
+        );
+        for (class, c) in classes.as_object().unwrap() {
+            let after = c["per_unit"].as_f64().unwrap();
+            let unit = c["unit"].as_str().unwrap();
+            let before = base[budget][class]["per_unit"].as_f64();
+            println!(
+                "  {:<16} {:>6} {:>9} {:>9.2} {:>8}  {unit:<5} {:.2} {unit}/cycle",
+                class,
+                c["layers"],
+                before.map_or("-".into(), |b| format!("{b:.2}")),
+                after,
+                before.map_or("-".into(), |b| format!("{:.3}", after / b)),
+                8.0 / after,
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&work);
+}

@@ -1,0 +1,195 @@
+//! Static inner-loop counts of the GAP8 kernel form, read from `objdump -d` of
+//! `BUILD/gap8-bare/nfc.elf`: per kernel function, its innermost loops (a backward branch and
+//! its target, containing no other), and for the hottest one the instructions it executes per
+//! iteration and the MACs (4 per `pv.sdotsp.b` / `pv.sdotusp.b`, 1 per `mul`) or output stores
+//! it does. Instructions per MAC of the inner loop is the figure a cycle-level simulator turns
+//! into MAC/cycle (RI5CY issues about one instruction per cycle), without needing one.
+
+use std::collections::BTreeMap;
+
+/// One decoded line of a disassembly.
+#[derive(Clone, Debug, PartialEq)]
+struct Insn {
+    addr: u64,
+    word: u32,
+    mnemonic: String,
+    operands: String,
+}
+
+/// The hottest innermost loop of one function.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct InnerLoop {
+    /// instructions from the loop's first to its backward branch
+    pub instructions: usize,
+    /// multiply-accumulates one iteration does
+    pub macs: usize,
+    /// stores one iteration does, other than to the stack
+    pub stores: usize,
+    /// GAP8 instructions (dot products, packs, clip) in the loop
+    pub xpulp: usize,
+}
+
+impl InnerLoop {
+    /// Instructions per MAC for a kernel that does MACs (`macs_kernel`), else per store; None
+    /// when the loop has none of the unit.
+    pub fn per_unit(&self, macs_kernel: bool) -> Option<(f64, &'static str)> {
+        if macs_kernel {
+            (self.macs > 0).then(|| (self.instructions as f64 / self.macs as f64, "MAC"))
+        } else {
+            (self.stores > 0).then(|| (self.instructions as f64 / self.stores as f64, "store"))
+        }
+    }
+}
+
+/// `.insn r` words objdump prints as `.4byte`: (opcode, funct3, funct7, MACs).
+const XPULP: [(u32, u32, u32, usize); 5] = [
+    (0x57, 1, 0x5C, 4), // pv.sdotsp.b
+    (0x57, 1, 0x54, 4), // pv.sdotusp.b
+    (0x57, 1, 0x6C, 0), // pv.packhi.b
+    (0x57, 1, 0x70, 0), // pv.packlo.b
+    (0x33, 1, 0x0A, 0), // p.clip (immediate bound)
+];
+
+fn xpulp(word: u32) -> Option<usize> {
+    XPULP
+        .iter()
+        .find(|&&(op, f3, f7, _)| word & 0x7f == op && (word >> 12) & 7 == f3 && word >> 25 == f7)
+        .map(|x| x.3)
+}
+
+/// Parses `objdump -d` output into functions (name -> instructions in address order).
+fn functions(disassembly: &str) -> BTreeMap<String, Vec<Insn>> {
+    let mut out: BTreeMap<String, Vec<Insn>> = BTreeMap::new();
+    let mut current: Option<String> = None;
+    for line in disassembly.lines() {
+        // "1c0015d2 <nfc_layer_3>:"
+        if let Some(name) = line
+            .strip_suffix(">:")
+            .and_then(|l| l.split_once(" <"))
+            .map(|(_, n)| n.to_string())
+        {
+            current = Some(name);
+            continue;
+        }
+        let Some(name) = &current else { continue };
+        // "1c0020a6:\t009683b3          \tadd\tt2,a3,s1"
+        let mut parts = line.split('\t');
+        let (Some(addr), Some(word), Some(mnemonic)) = (parts.next(), parts.next(), parts.next())
+        else {
+            continue;
+        };
+        let (Ok(addr), Ok(word)) = (
+            u64::from_str_radix(addr.trim().trim_end_matches(':'), 16),
+            u32::from_str_radix(word.trim(), 16),
+        ) else {
+            continue;
+        };
+        out.entry(name.clone()).or_default().push(Insn {
+            addr,
+            word,
+            mnemonic: mnemonic.trim().to_string(),
+            operands: parts.next().unwrap_or("").trim().to_string(),
+        });
+    }
+    out
+}
+
+/// The target of a branch or jump (`... 1c0020a6 <nfc_layer_41+0x316>`), if it is one.
+fn branch_target(i: &Insn) -> Option<u64> {
+    let is_branch = i.mnemonic.starts_with('b') || i.mnemonic == "j";
+    if !is_branch {
+        return None;
+    }
+    let last = i.operands.split(',').next_back()?;
+    let hex = last.split_whitespace().next()?;
+    u64::from_str_radix(hex, 16).ok()
+}
+
+/// The hottest innermost loop of a function's instructions: the one with the most MACs, else
+/// the most stores; None for a function without loops.
+fn hottest(code: &[Insn]) -> Option<InnerLoop> {
+    let loops: Vec<(u64, u64)> = code
+        .iter()
+        .filter_map(|i| {
+            branch_target(i)
+                .filter(|&t| t <= i.addr)
+                .map(|t| (t, i.addr))
+        })
+        .collect();
+    let innermost = loops.iter().filter(|&&(s, e)| {
+        !loops
+            .iter()
+            .any(|&(s2, e2)| (s2, e2) != (s, e) && s <= s2 && e2 <= e)
+    });
+    innermost
+        .map(|&(s, e)| {
+            let body = code.iter().filter(|i| i.addr >= s && i.addr <= e);
+            let mut l = InnerLoop::default();
+            for i in body {
+                l.instructions += 1;
+                if let Some(macs) = xpulp(i.word) {
+                    l.xpulp += 1;
+                    l.macs += macs;
+                } else if i.mnemonic == "mul" {
+                    l.macs += 1;
+                } else if ["sb", "sh", "sw"].contains(&i.mnemonic.as_str())
+                    && !i.operands.ends_with("(sp)")
+                {
+                    l.stores += 1;
+                }
+            }
+            l
+        })
+        .max_by_key(|l| (l.macs, l.stores, std::cmp::Reverse(l.instructions)))
+}
+
+/// Per function whose name `keep` accepts, its hottest innermost loop.
+pub fn inner_loops(disassembly: &str, keep: impl Fn(&str) -> bool) -> BTreeMap<String, InnerLoop> {
+    functions(disassembly)
+        .into_iter()
+        .filter(|(name, _)| keep(name))
+        .filter_map(|(name, code)| hottest(&code).map(|l| (name, l)))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An outer loop around an inner one with two 4-way dot products (one signed, one unsigned),
+    /// a pack and a store: the inner loop is found and counted, the outer one is not.
+    #[test]
+    fn the_innermost_loop_is_counted() {
+        let dis = "\
+1c000000 <nfc_layer_1>:
+1c000000:\t00000513          \tli\ta0,0
+1c000004:\t0006c283          \tlbu\tt0,0(a3)
+1c000008:\td88397d7          \t.4byte\t0xd88397d7
+1c00000c:\ta9079ed7          \t.4byte\t0xa9079ed7
+1c000010:\tb8a79e57          \t.4byte\t0xb8a79e57
+1c000014:\t00a50023          \tsb\ta0,0(a0)
+1c000018:\tfeaaf6e3          \tbgeu\ts5,a0,1c000004 <nfc_layer_1+0x4>
+1c00001c:\tc2a2              \tsw\ts0,68(sp)
+1c00001e:\tfeaaf1e3          \tbgeu\ts5,a0,1c000000 <nfc_layer_1>
+1c000022:\t8082              \tret
+
+1c000024 <other>:
+1c000024:\t8082              \tret
+";
+        let loops = inner_loops(dis, |n| n.starts_with("nfc_layer_"));
+        assert_eq!(loops.len(), 1);
+        let l = &loops["nfc_layer_1"];
+        // lbu, packhi, sdotusp, sdotsp, sb, bgeu
+        assert_eq!(
+            *l,
+            InnerLoop {
+                instructions: 6,
+                macs: 8,
+                stores: 1,
+                xpulp: 3
+            }
+        );
+        assert_eq!(l.per_unit(true), Some((0.75, "MAC")));
+        assert_eq!(l.per_unit(false), Some((6.0, "store")));
+    }
+}
