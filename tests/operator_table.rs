@@ -310,6 +310,7 @@ fn compile(op: &str) -> Result<Vec<&'static str>, String> {
         data_aware: true,
         model_ranges: true,
         equalize: true,
+        max_cycles: None,
     };
     let q = nfc::pipeline::quantize(&g, &samples, &request)
         .map_err(|e| e.to_string())?

@@ -59,12 +59,17 @@ fn compute_bound(q: &quant::QGraph) -> f64 {
 }
 
 /// The methods compared: plain int8, equalized int8, automatic int16 (which the pipeline does
-/// not equalize).
-const METHODS: [(&str, bool, bool); 3] = [
-    ("int8", false, false),
-    ("equalized int8", true, false),
-    ("mixed", true, true),
+/// not equalize), and automatic int16 within a cycle budget of 1.35x the int8 plan's compute
+/// bound: (name, equalize, automatic int16, cycle budget).
+const METHODS: [(&str, bool, bool, Option<f64>); 4] = [
+    ("int8", false, false, None),
+    ("equalized int8", true, false, None),
+    ("mixed", true, true, None),
+    ("mixed <= 1.35x", true, true, Some(MAX_RATIO)),
 ];
+
+/// The cycle budget of the last method, times the int8 plan's compute bound.
+const MAX_RATIO: f64 = 1.35;
 
 /// Calibrates on `calib`, evaluates on `eval`: per method, and the float model's mean EPE.
 fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> (Vec<Measured>, f64) {
@@ -99,7 +104,7 @@ fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> (Ve
     );
     let measured = METHODS
         .iter()
-        .map(|&(_, equalize, mixed)| {
+        .map(|&(_, equalize, mixed, max_ratio)| {
             let req = nfc::pipeline::QuantRequest {
                 options: quant::QuantOptions {
                     method: quant::Method::Percentile(99.99),
@@ -111,8 +116,19 @@ fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> (Ve
                 data_aware: true,
                 model_ranges: false,
                 equalize,
+                max_cycles: max_ratio.map(|r| nfc::pipeline::CycleLimit {
+                    target: target.clone(),
+                    plan: Default::default(),
+                    max: nfc::pipeline::MaxCycles::TimesComputeBound(r),
+                }),
             };
             let quantized = nfc::pipeline::quantize(&g, &cal, &req).unwrap();
+            if let Some(c) = quantized.mixed.as_ref().and_then(|m| m.cycles.as_ref()) {
+                eprintln!(
+                    "  cycle budget {:.0} ({:.2}x the bound {:.0}): int8 {:.0}, all int16 {:.0}, chosen estimated {:.0}, planned {:.0}",
+                    c.max, c.max / c.int8_compute_bound, c.int8_compute_bound, c.int8, c.all_int16, c.estimated, c.planned
+                );
+            }
             let q = quantized.qgraph;
             let (mut db, mut e) = (0.0, 0.0);
             for ((s, f), truth) in ev.iter().zip(&floats).zip(&truths) {
@@ -139,9 +155,11 @@ fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> (Ve
 }
 
 /// Calibrate on pairs 00-07 and evaluate on 08-15, and the other way round, with plain int8,
-/// equalized int8 and automatic int16: mean output SQNR against the float model, flow EPE against
-/// the float model's, and the plan's cycles at the deployment budgets. Equalization must gain at
-/// least 1 dB on held-out pairs (it gains 1.9 and 1.5).
+/// equalized int8, automatic int16, and automatic int16 within 1.35x the compute bound: mean
+/// output SQNR against the float model, flow EPE against the float model's, and the plan's cycles
+/// at the deployment budgets. Equalization must gain at least 1 dB on held-out pairs (it gains 1.9
+/// and 1.5); the budgeted choice's plan must hold the budget and beat plain int8 (22.70 / 24.51
+/// against 20.08 / 23.01 dB).
 #[test]
 fn held_out_sqnr_and_epe() {
     let Some(shared) = common::shared() else {
@@ -185,6 +203,20 @@ fn held_out_sqnr_and_epe() {
             m[2].epe <= float_epe + 0.05,
             "split {tag}: EPE {:.3} vs float {float_epe:.3}",
             m[2].epe,
+        );
+        // the cycle budget holds for the plan, and the int16 it buys is worth its cycles: at
+        // least the plain int8 SQNR
+        assert!(
+            m[3].cycles <= MAX_RATIO * m[0].bound * (1.0 + 1e-9),
+            "split {tag}: {:.0} cycles over {MAX_RATIO}x the bound {:.0}",
+            m[3].cycles,
+            m[0].bound
+        );
+        assert!(
+            m[3].db >= m[0].db,
+            "split {tag}: within the budget {:.2} dB, plain int8 {:.2} dB",
+            m[3].db,
+            m[0].db
         );
     }
 }
@@ -465,4 +497,72 @@ fn calibration_is_the_same_on_any_number_of_threads() {
     for threads in [2, 3] {
         assert!(run(threads) == one, "{threads} threads differ from one");
     }
+}
+
+/// `--max-cycles` on NanoFlowNet-s: the plan stays within the budget and the int16 it buys
+/// raises the output SQNR over int8 alone; a budget below the int8 plan warns and keeps every
+/// tensor 8-bit; without `--int16 auto`, or as `0x`, it is an error that says what to give.
+#[test]
+fn max_cycles_holds_the_plan_within_the_budget() {
+    let (model, frames) = example();
+    let dir = common::temp_dir("max-cycles");
+    let compile = |out: &str, extra: &[&str]| {
+        let b = dir.join(out);
+        let mut args = vec![
+            "compile",
+            model.to_str().unwrap(),
+            "-o",
+            b.to_str().unwrap(),
+            "--calib",
+            frames.to_str().unwrap(),
+            "--input-norm",
+            "128,128",
+        ];
+        args.extend(extra);
+        (common::nfc(&args), b)
+    };
+    let sqnr = |out: &str| -> f64 {
+        let at = out.find("output SQNR ").expect("output SQNR in the summary") + 12;
+        out[at..].split(' ').next().unwrap().parse().unwrap()
+    };
+    let ((code, int8_out, err), _) = compile("int8", &[]);
+    assert_eq!(code, 0, "{err}");
+    let ((code, out, err), b) = compile("budget", &["--int16", "auto", "--max-cycles", "1.6x"]);
+    assert_eq!(code, 0, "{err}");
+    let quant = std::fs::read_to_string(b.join("quant.txt")).unwrap();
+    let line = quant
+        .lines()
+        .find(|l| l.starts_with("cycle budget (--max-cycles) "))
+        .unwrap_or_else(|| panic!("{quant}"));
+    let max: f64 = line["cycle budget (--max-cycles) ".len()..]
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("report.json")).unwrap()).unwrap();
+    let cycles = report["totals"]["cycles_est"].as_f64().unwrap();
+    assert!(cycles <= max, "planned {cycles} over the budget {max}");
+    let q = quant::QGraph::load(&b.join("model.nfc.json")).unwrap();
+    assert!(
+        q.tensors.iter().any(|t| t.qtype == quant::QType::I16),
+        "1.6x buys some int16: {quant}"
+    );
+    assert!(
+        sqnr(&out) > sqnr(&int8_out),
+        "within the budget {out}; int8 {int8_out}"
+    );
+    // below what the int8 plan needs: a warning, and int8
+    let ((code, _, err), b) = compile("tight", &["--int16", "auto", "--max-cycles", "1.0x"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("is below what the plan needs"), "{err}");
+    let q = quant::QGraph::load(&b.join("model.nfc.json")).unwrap();
+    assert!(q.tensors.iter().all(|t| t.qtype != quant::QType::I16));
+    let ((code, _, err), _) = compile("no-auto", &["--max-cycles", "1.6x"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("give --int16 auto too"), "{err}");
+    let ((code, _, err), _) = compile("zero", &["--int16", "auto", "--max-cycles", "0x"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("not a positive ratio"), "{err}");
 }

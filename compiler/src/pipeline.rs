@@ -21,7 +21,7 @@ use crate::plan::schedule::{self, Schedule};
 use crate::plan::{Plan, PlanOptions};
 use crate::quant::calibrate::{self, Sample};
 use crate::quant::equalize::Equalization;
-use crate::quant::mixed::Selection;
+use crate::quant::mixed::{CyclePrices, Selection};
 use crate::quant::quantize::Warnings;
 use crate::quant::{QGraph, QuantOptions};
 use crate::target::Target;
@@ -44,6 +44,29 @@ pub struct QuantRequest {
     /// skipped for a model whose own ranges are taken (they are the unscaled tensors') and
     /// where tensors are int16
     pub equalize: bool,
+    /// a cycle budget for the automatic int16 choice (`--max-cycles`)
+    pub max_cycles: Option<CycleLimit>,
+}
+
+/// A cycle budget for `--int16 auto`, with the target and plan options cycles are estimated for.
+#[derive(Clone, Debug)]
+pub struct CycleLimit {
+    /// the target the build is planned for
+    pub target: Target,
+    /// the plan options it is planned with
+    pub plan: PlanOptions,
+    /// the budget
+    pub max: MaxCycles,
+}
+
+/// `--max-cycles`: cycles per inference (the plan's estimate), or a multiple of the compute bound
+/// of the plan with the tensors as given (all int8 unless `--int16` also names some).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MaxCycles {
+    /// cycles per inference
+    Cycles(f64),
+    /// times the compute bound of the plan as given
+    TimesComputeBound(f64),
 }
 
 /// The quantized graph and what the quantizer has to say about it.
@@ -73,7 +96,24 @@ pub struct Quantized {
 pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Quantized> {
     precheck(g)?;
     let mut options = req.options.clone();
-    let mixed = match req.int16_auto {
+    let own_ranges = req.model_ranges && !g.ranges.is_empty();
+    let can_equalize = |int16: &std::collections::BTreeSet<String>| {
+        req.equalize && int16.is_empty() && !own_ranges && !samples.is_empty()
+    };
+    // With a cycle budget the int16 choice is made on the equalized graph: the budget keeps the
+    // int16 set small, so most tensors stay 8-bit and keep equalization's gain (on NanoFlowNet's
+    // held-out pairs at 1.35x: 22.44 / 25.97 dB, against 21.20 / 23.69 choosing first). Without
+    // one the choice goes first and equalization only follows an all-int8 result: equalizing
+    // before a large int16 set measured worse (29.44 / 28.81 against 29.57 / 30.43 dB).
+    let budgeted = req.int16_auto.is_some() && req.max_cycles.is_some();
+    let (early, early_report) = if budgeted && can_equalize(&options.int16) {
+        let (e, report) = crate::quant::equalize::equalize(g, samples, &options, req.data_aware)?;
+        (Some(e), Some(report))
+    } else {
+        (None, None)
+    };
+    let g = equalized_graph(g, &early, &early_report);
+    let mut mixed = match req.int16_auto {
         Some(_) if samples.is_empty() => {
             // a float model is told first that it needs samples at all (no runs without them)
             calibration(g, samples, req)?;
@@ -83,6 +123,11 @@ pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Qua
         }
         Some(budget) => {
             let (stats, conv_inputs, _) = calibration(g, samples, req)?;
+            let prices = req
+                .max_cycles
+                .as_ref()
+                .map(|limit| cycle_prices(g, &stats, &conv_inputs, &options, limit))
+                .transpose()?;
             let sel = crate::quant::mixed::select_int16(
                 g,
                 &stats,
@@ -91,30 +136,50 @@ pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Qua
                 samples,
                 budget,
                 req.target_sqnr,
+                prices.as_ref(),
             )?;
             options.int16 = sel.int16.clone();
             Some(sel)
         }
         None => None,
     };
-    // equalization is for all-int8 graphs: with int16 tensors chosen it raised NanoFlowNet's
-    // calibration SQNR but lowered its held-out SQNR (26.5 against 29.6 dB on one split)
-    let own_ranges = req.model_ranges && !g.ranges.is_empty();
-    let int8_only = options.int16.is_empty();
-    let (equalized, equalization) =
-        if req.equalize && int8_only && !own_ranges && !samples.is_empty() {
-            let (e, report) =
-                crate::quant::equalize::equalize(g, samples, &options, req.data_aware)?;
-            (Some(e), Some(report))
-        } else {
-            (None, None)
-        };
-    let g = match (&equalized, &equalization) {
-        (Some(e), Some(report)) if report.alpha > 0.0 => e,
-        _ => g,
+    // otherwise equalization is for all-int8 graphs: with int16 tensors chosen it raised
+    // NanoFlowNet's calibration SQNR but lowered its held-out SQNR (26.5 against 29.6 dB on one
+    // split)
+    let (late, late_report) = if early_report.is_none() && can_equalize(&options.int16) {
+        let (e, report) = crate::quant::equalize::equalize(g, samples, &options, req.data_aware)?;
+        (Some(e), Some(report))
+    } else {
+        (None, None)
     };
+    let g = equalized_graph(g, &late, &late_report);
+    let equalization = early_report.clone().or_else(|| late_report.clone());
     let (stats, conv_inputs, ranges) = calibration(g, samples, req)?;
-    let (qgraph, warnings) = crate::quant::quantize(g, &stats, &conv_inputs, &options)?;
+    let (mut qgraph, mut warnings) = crate::quant::quantize(g, &stats, &conv_inputs, &options)?;
+    // the cycle budget holds for the plan itself, not only for the estimate the choice was made
+    // with: while the plan is over it, the next kept group is demoted
+    if let (Some(limit), Some(sel)) = (&req.max_cycles, mixed.as_mut()) {
+        loop {
+            let planned = planned_cycles(&qgraph, limit)?;
+            let Some(c) = sel.cycles.as_mut() else { break };
+            c.planned = planned;
+            if planned <= c.max || sel.steps.is_empty() {
+                break;
+            }
+            let next = sel.steps.remove(0);
+            options.int16.retain(|n| !next.tensors.contains(n));
+            sel.int16 = options.int16.clone();
+            sel.extra_bytes -= next.bytes;
+            (qgraph, warnings) = crate::quant::quantize(g, &stats, &conv_inputs, &options)?;
+            sel.final_db = crate::quant::mixed::output_sqnr_vs(g, &qgraph, samples)?;
+        }
+        if let Some(c) = sel.cycles.as_ref().filter(|c| c.planned > c.max) {
+            warnings.push(format!(
+                "--max-cycles {:.0} is below what the plan needs with every tensor in int8 ({:.0} cycles): no tensor was kept in int16; raise the budget or the memory budgets",
+                c.max, c.planned
+            ));
+        }
+    }
     verify_qgraph(&qgraph)?;
     crate::ops::classify_all(&qgraph)?;
     Ok(Quantized {
@@ -125,6 +190,86 @@ pub fn quantize(g: &Graph, samples: &[Sample], req: &QuantRequest) -> Result<Qua
         mixed,
         options,
         ranges,
+    })
+}
+
+/// The graph to quantize after an equalization: its result where it chose scales (alpha > 0),
+/// else the graph as it was.
+fn equalized_graph<'a>(
+    g: &'a Graph,
+    equalized: &'a Option<Graph>,
+    report: &Option<Equalization>,
+) -> &'a Graph {
+    match (equalized, report) {
+        (Some(e), Some(r)) if r.alpha > 0.0 => e,
+        _ => g,
+    }
+}
+
+/// The plan's cycle estimate of `q` for the limit's target.
+fn planned_cycles(q: &QGraph, limit: &CycleLimit) -> Result<f64> {
+    crate::plan::plan(q, &limit.target, limit.plan)
+        .map(|p| p.totals.cycles_est)
+        .map_err(|e| e.into_error(&q.source, &limit.target.budgets))
+}
+
+/// Prices int16 selections for `--int16 auto` within a cycle budget: `g` quantized as `options`
+/// give it and with every eligible tensor in int16, each planned for the limit's target.
+fn cycle_prices(
+    g: &Graph,
+    stats: &[Option<calibrate::Stats>],
+    conv_inputs: &calibrate::ConvStats,
+    options: &QuantOptions,
+    limit: &CycleLimit,
+) -> Result<CyclePrices> {
+    let plan_of = |int16: &std::collections::BTreeSet<String>| -> Result<(QGraph, Plan)> {
+        let o = QuantOptions {
+            int16: int16.clone(),
+            ..options.clone()
+        };
+        let (q, _) = crate::quant::quantize(g, stats, conv_inputs, &o)?;
+        let p = crate::plan::plan(&q, &limit.target, limit.plan)
+            .map_err(|e| e.into_error(&q.source, &limit.target.budgets))?;
+        Ok((q, p))
+    };
+    let base = options.int16.clone();
+    let mut full = base.clone();
+    full.extend(
+        crate::quant::mixed::eligible_groups(g, &base)
+            .into_iter()
+            .flatten(),
+    );
+    let (q, narrow) = plan_of(&base)?;
+    let (_, wide) = plan_of(&full)?;
+    if narrow.layers.len() != q.layers.len() || wide.layers.len() != q.layers.len() {
+        return Err(Error::Verify {
+            file: q.source.clone(),
+            stage: "mixed precision",
+            problems: vec!["the int8 and int16 plans have different layers".into()],
+        });
+    }
+    let layers = q
+        .layers
+        .iter()
+        .zip(narrow.layers.iter().zip(&wide.layers))
+        .map(|(l, (n, w))| {
+            let names = l
+                .inputs
+                .iter()
+                .chain(std::iter::once(&l.output))
+                .map(|&t| q.tensors[t].name.clone())
+                .collect();
+            (names, n.cycles_est, w.cycles_est)
+        })
+        .collect();
+    let bound = narrow.totals.compute_bound_cycles;
+    Ok(CyclePrices {
+        layers,
+        max: match limit.max {
+            MaxCycles::Cycles(c) => c,
+            MaxCycles::TimesComputeBound(r) => r * bound,
+        },
+        base_compute_bound: bound,
     })
 }
 

@@ -178,6 +178,7 @@ pub fn assert_equalization(
             data_aware: true,
             model_ranges: false,
             equalize,
+            max_cycles: None,
         };
         nfc::pipeline::quantize(g, samples, &req).unwrap()
     };

@@ -30,6 +30,8 @@ pub struct CompileArgs<'a> {
     pub int16: Int16,
     /// output SQNR (dB, calibration set) the automatic int16 choice aims at
     pub target_sqnr: f64,
+    /// a cycle budget for the automatic int16 choice
+    pub max_cycles: Option<crate::pipeline::MaxCycles>,
     /// round weights to nearest instead of data-aware rounding with bias correction
     pub plain_rounding: bool,
     /// equalize channel ranges before calibrating
@@ -111,6 +113,15 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
             folded_into(a, &g, name)
         );
     }
+    if a.max_cycles.is_some() && !matches!(a.int16, Int16::Auto(_)) {
+        anyhow::bail!(
+            "--max-cycles is the cycle budget of the automatic int16 choice: give --int16 auto too"
+        );
+    }
+    let target = crate::target::Target::gap8_with(a.budgets, a.cost.clone());
+    let plan_options = crate::plan::PlanOptions {
+        fusion: !a.no_fusion,
+    };
     let request = QuantRequest {
         options: quant::QuantOptions {
             method: a.method,
@@ -125,6 +136,11 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         data_aware: !a.plain_rounding,
         model_ranges: a.model_ranges,
         equalize: a.equalize,
+        max_cycles: a.max_cycles.map(|max| pipeline::CycleLimit {
+            target: target.clone(),
+            plan: plan_options,
+            max,
+        }),
     };
     let quantized = pipeline::quantize(&g, &samples, &request)?;
     let q = &quantized.qgraph;
@@ -132,7 +148,6 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
         eprintln!("warning: {w}");
     }
     let (text, summary) = quant_report(a, &g, &quantized, &samples, eval.as_deref())?;
-    let target = crate::target::Target::gap8_with(a.budgets, a.cost.clone());
     let name = crate::emit::c_ident(a.name.as_deref().unwrap_or_else(|| {
         a.model
             .file_stem()
@@ -152,15 +167,7 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
                 .collect()
         })
         .transpose()?;
-    let built = pipeline::plan_and_emit(
-        q,
-        &target,
-        crate::plan::PlanOptions {
-            fusion: !a.no_fusion,
-        },
-        &name,
-        selftest,
-    )?;
+    let built = pipeline::plan_and_emit(q, &target, plan_options, &name, selftest)?;
     let (plan, schedule) = (&built.plan, &built.schedule);
     write_build(a.out, &built.files)?;
     write_atomic(a.out, "model.nfc.json", q.to_json().as_bytes())?;
@@ -278,10 +285,22 @@ fn quant_report(
             sel.extra_bytes,
             a.target_sqnr
         ));
-        for (group, gain, bytes) in &sel.steps {
+        if let Some(c) = &sel.cycles {
+            let x = |v: f64| v / c.int8_compute_bound;
             text.push_str(&format!(
-                "  int16 {:<40} 8-bit would cost {gain:.2} dB, int16 costs {bytes} bytes\n",
-                group.join(",")
+                "cycle budget (--max-cycles) {:.0} cycles ({:.2}x the int8 plan's compute bound {:.0}): int8 plan {:.0} ({:.2}x), every eligible tensor in int16 {:.0} ({:.2}x), the choice estimated {:.0} ({:.2}x) and planned {:.0} ({:.2}x); groups ranked by SQNR per cycle\n",
+                c.max, x(c.max), c.int8_compute_bound, c.int8, x(c.int8), c.all_int16, x(c.all_int16), c.estimated, x(c.estimated), c.planned, x(c.planned)
+            ));
+        }
+        for k in &sel.steps {
+            let cycles = k
+                .cycles
+                .map_or(String::new(), |c| format!(", {c:.0} cycles"));
+            text.push_str(&format!(
+                "  int16 {:<40} worth {:.2} dB, costs {} bytes{cycles}\n",
+                k.tensors.join(","),
+                k.worth_db,
+                k.bytes
             ));
         }
         text.push('\n');
@@ -474,6 +493,26 @@ pub enum Int16 {
     Names(BTreeSet<String>),
     /// chosen by measured gain, within an optional budget of extra bytes
     Auto(Option<usize>),
+}
+
+/// Parses `--max-cycles N` (cycles) or `--max-cycles Rx` (times the int8 plan's compute bound).
+pub fn parse_max_cycles(s: &str) -> Result<crate::pipeline::MaxCycles, String> {
+    use crate::pipeline::MaxCycles;
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    if let Some(r) = s.strip_suffix('x') {
+        return r
+            .parse::<f64>()
+            .ok()
+            .filter(|&r| positive(r))
+            .map(MaxCycles::TimesComputeBound)
+            .ok_or_else(|| format!("'{r}' is not a positive ratio (e.g. 1.35x)"));
+    }
+    s.replace('_', "")
+        .parse::<f64>()
+        .ok()
+        .filter(|&c| positive(c))
+        .map(MaxCycles::Cycles)
+        .ok_or_else(|| format!("'{s}' is not a cycle count or a ratio like 1.35x"))
 }
 
 /// Parses `--int16 a,b,c`, `--int16 auto` or `--int16 auto:BYTES`.

@@ -201,6 +201,12 @@ enum Command {
         /// Output SQNR (dB over the calibration set) that `--int16 auto` stops at.
         #[arg(long = "target-sqnr", value_name = "DB", default_value_t = 35.0)]
         target_sqnr: f64,
+        /// With `--int16 auto`: a cycle budget per inference, N cycles or Rx (R times the compute
+        /// bound of the all-int8 plan, the figure the plan line reports as "1.30x the compute
+        /// bound"). int16 tensors are then chosen by output SQNR per estimated cycle, and the
+        /// plan is held within the budget; quant.txt gives the cycles of the choice.
+        #[arg(long = "max-cycles", value_name = "N|Rx", value_parser = compile::parse_max_cycles)]
+        max_cycles: Option<crate::pipeline::MaxCycles>,
         /// Round weights to nearest, without data-aware rounding and bias correction.
         #[arg(long)]
         plain_rounding: bool,
@@ -371,6 +377,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             input_norm,
             int16,
             target_sqnr,
+            max_cycles,
             plain_rounding,
             no_equalize,
             l1,
@@ -390,6 +397,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             input_norm,
             int16: int16.unwrap_or_default(),
             target_sqnr,
+            max_cycles,
             plain_rounding,
             equalize: !no_equalize,
             budgets: crate::target::Budgets { l1, l2, l3 },
