@@ -157,8 +157,15 @@ int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io);
 
 /* ---- provided by nfc_exec.c ---- */
 
+/** Checks the whole step table against the memories the runtime has (every transfer inside its
+ *  spaces, every layer, kernel and wait token one the network has), once, before the first
+ *  inference: nfc_exec relies on it. Reports the first problem through nfc_fail and returns
+ *  nonzero. */
+int nfc_exec_check(const nfc_network *net, const nfc_memory *mem);
+
 /** Runs one inference: every step of `net` with the caller's input and output buffers
- *  (in network order: inputs, then outputs). Returns 0, or the failing layer + 1. */
+ *  (in network order: inputs, then outputs), which must be at least io_bytes long. The table
+ *  must have passed nfc_exec_check. Returns 0, or the failing layer + 1. */
 int nfc_exec(const nfc_network *net, nfc_memory *mem, uint8_t *const *io);
 
 /** The name of a memory space, for messages ("L1", "L2", "L3", "flash", "a caller buffer"). */

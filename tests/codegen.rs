@@ -1237,6 +1237,77 @@ fn a_wrong_kernel_is_caught() {
     }
 }
 
+/// The step table is checked once, when the network is constructed: a corrupted step (a kernel
+/// naming a layer the network does not have, a wait for a later transfer, a transfer past its
+/// space) stops the program before the first inference with a message naming the step.
+#[test]
+fn a_corrupted_step_table_is_caught_at_construct() {
+    let (w, inputs) = small_block();
+    let dir = write_case("corrupt", &w, &inputs);
+    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    let c = build.join("model.c");
+    let src = std::fs::read_to_string(&c).unwrap();
+    let kernel = src
+        .lines()
+        .find(|l| l.contains(".kind = NFC_STEP_KERNEL"))
+        .unwrap()
+        .to_string();
+    let layer = kernel
+        .split(".layer = ")
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap();
+    let dma = src
+        .lines()
+        .find(|l| l.contains(".kind = NFC_STEP_DMA") && l.contains(".dst_space = 0"))
+        .unwrap()
+        .to_string();
+    let chunks = dma
+        .split(".chunks = ")
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap();
+    for (what, from, to, message) in [
+        (
+            "layer",
+            kernel.clone(),
+            kernel.replacen(&format!(".layer = {layer},"), ".layer = 60000,", 1),
+            "a step names a layer the network does not have",
+        ),
+        (
+            "wait",
+            kernel.clone(),
+            kernel.replacen(".wait = {", ".wait = {100000 + ", 1),
+            "a step waits for a transfer that is not before it",
+        ),
+        (
+            "range",
+            dma.clone(),
+            dma.replacen(&format!(".chunks = {chunks},"), ".chunks = 4000000000u,", 1),
+            "the plan and the runtime disagree",
+        ),
+    ] {
+        assert_ne!(from, to, "{what}");
+        std::fs::write(&c, src.replacen(&from, &to, 1)).unwrap();
+        nfc::cli::verify_make(&build, "host", "cc", SANITIZE).unwrap();
+        let out = std::process::Command::new(build.join("host/run"))
+            .arg(dir.join("samples/s0"))
+            .arg(dir.join("out.npy"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(3), "{what}: {err}");
+        assert!(
+            err.contains(message) && err.contains("step "),
+            "{what}: {err}"
+        );
+    }
+}
+
 /// One wait dropped from the generated step table (the first kernel's wait for its input) goes
 /// unnoticed by the synchronous host program, and is caught by `verify --async-check`.
 #[test]

@@ -522,7 +522,10 @@ fn max_cycles_holds_the_plan_within_the_budget() {
         (common::nfc(&args), b)
     };
     let sqnr = |out: &str| -> f64 {
-        let at = out.find("output SQNR ").expect("output SQNR in the summary") + 12;
+        let at = out
+            .find("output SQNR ")
+            .expect("output SQNR in the summary")
+            + 12;
         out[at..].split(' ').next().unwrap().parse().unwrap()
     };
     let ((code, int8_out, err), _) = compile("int8", &[]);
