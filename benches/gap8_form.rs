@@ -66,19 +66,31 @@ fn measure(build: &Path) -> Classes {
             continue;
         };
         let macs = layer["macs"].as_u64().unwrap();
-        let Some((per, unit)) = l.per_unit(macs > 0) else {
+        let class = nfc::emit::kernel::kernel(&q, i, &families[i]).class();
+        let outputs: u64 = layer["output"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| d.as_u64().unwrap())
+            .product();
+        // a depthwise window row is a 4-way product with a zero weight: its loop is counted by
+        // the outputs it stores times the real MACs of one output
+        let per_unit = if class.ends_with("depthwise") && l.stores > 0 {
+            let per_output = macs as f64 / outputs as f64;
+            Some((
+                l.instructions as f64 / (l.stores as f64 * per_output),
+                "MAC",
+            ))
+        } else {
+            l.per_unit(macs > 0)
+        };
+        let Some((per, unit)) = per_unit else {
             continue;
         };
-        let class = nfc::emit::kernel::kernel(&q, i, &families[i]).class();
         let weight = if unit == "MAC" {
             macs as f64
         } else {
-            layer["output"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|d| d.as_u64().unwrap())
-                .product::<u64>() as f64
+            outputs as f64
         };
         let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));
         e.0 += per * weight;
@@ -86,6 +98,61 @@ fn measure(build: &Path) -> Classes {
         e.2 += 1;
     }
     classes
+}
+
+/// `nfc_column_split` of `runtime/nfc_kernels.h`: the column segments the GAP8 1x1 form splits
+/// each row of `items` into.
+fn column_split(items: u64, width: u64) -> u64 {
+    let (mut best, mut best_cost) = (1, items.div_ceil(8) * width);
+    let mut cs = 2;
+    while cs <= 8 && width / cs >= 2 {
+        let cost = (items * cs).div_ceil(8) * width.div_ceil(cs);
+        if cost < best_cost {
+            (best, best_cost) = (cs, cost);
+        }
+        cs *= 2;
+    }
+    best
+}
+
+/// The static core balance of the GAP8 1x1 form over a build's pointwise kernel steps: per tile,
+/// the busiest core's columns of 4 channels over the mean of its real channels, weighted by MACs
+/// (1.0: every core has the same work); with `split`, the column segments the kernel chooses,
+/// else whole rows.
+fn pointwise_balance(build: &Path, split: bool) -> f64 {
+    let read = |f: &str| -> Value {
+        serde_json::from_str(&std::fs::read_to_string(build.join(f)).unwrap()).unwrap()
+    };
+    let (schedule, report) = (read("schedule.json"), read("report.json"));
+    let layers = report["layers"].as_array().unwrap();
+    let (mut weighted, mut total) = (0.0, 0.0);
+    for step in schedule["steps"].as_array().unwrap() {
+        let Some(k) = step.get("Kernel") else {
+            continue;
+        };
+        let l = &layers[k["layer"].as_u64().unwrap() as usize];
+        if l["class"] != "Pointwise" {
+            continue;
+        }
+        let t = &k["tile"];
+        let span = |f: &str| t[f][1].as_u64().unwrap() - t[f][0].as_u64().unwrap();
+        let (nc, nr, nk) = (span("channels"), span("rows"), span("in_channels"));
+        let ow = l["output"]
+            .as_array()
+            .unwrap()
+            .last()
+            .unwrap()
+            .as_u64()
+            .unwrap();
+        let items = nc.div_ceil(4) * nr;
+        let cs = if split { column_split(items, ow) } else { 1 };
+        let busiest = (items * cs).div_ceil(8) * ow.div_ceil(cs) * 4;
+        let mean = (nc * nr * ow) as f64 / 8.0;
+        let work = (nc * nr * ow * nk) as f64;
+        weighted += busiest as f64 / mean * work;
+        total += work;
+    }
+    weighted / total
 }
 
 fn main() {
@@ -111,6 +178,11 @@ fn main() {
         args.extend(extra);
         nfc(&args);
         let classes = measure(&build);
+        println!(
+            "L2 = {label}: static core balance of the 1x1 form (busiest core / mean, MAC-weighted): whole rows {:.3}, with the column split {:.3}",
+            pointwise_balance(&build, false),
+            pointwise_balance(&build, true)
+        );
         current.insert(
             label.to_string(),
             classes

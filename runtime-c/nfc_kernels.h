@@ -95,8 +95,10 @@ static inline int32_t nfc_pulp_clip8(int32_t x)
 }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
 {
-    uint32_t v = 0;
-    __asm__(".insn r 0x57, 1, 0x6C, %0, %1, %2" : "+r"(v) : "r"(d), "r"(c));
+    uint32_t v;
+    /* packhi keeps the low half of its destination, which packlo then writes: whatever the
+     * register held before does not reach the result, so it is an output only */
+    __asm__(".insn r 0x57, 1, 0x6C, %0, %1, %2" : "=r"(v) : "r"(d), "r"(c));
     __asm__(".insn r 0x57, 1, 0x70, %0, %1, %2" : "+r"(v) : "r"(b), "r"(a));
     return v;
 }
@@ -208,25 +210,41 @@ static inline int32_t nfc_requant(int32_t acc, int32_t multiplier, uint32_t shif
     return nfc_clamp64(nfc_round_shift((int64_t)acc * multiplier, shift), lo, hi);
 }
 
-/* acc + x0*w[0] + x1*w[1] + x2*w[2] + x3*w[3] as four multiply-adds, wrapping like the
- * interpreter: the portable form of every 4-way product below. */
-static inline uint32_t nfc_dot4_plain(uint32_t acc, int32_t x0, int32_t x1, int32_t x2,
-                                      int32_t x3, const uint8_t *w)
+/* Four bytes as one word (byte i is w[i]), for the 4-way products: one load on GAP8, which
+ * loads misaligned words. Kernels load each weight word once for every pixel it serves, and a
+ * 3x3 window row as the four input bytes at its start. */
+static inline uint32_t nfc_w4(const uint8_t *w)
 {
-    acc += (uint32_t)(x0 * (int8_t)w[0]);
-    acc += (uint32_t)(x1 * (int8_t)w[1]);
-    acc += (uint32_t)(x2 * (int8_t)w[2]);
-    acc += (uint32_t)(x3 * (int8_t)w[3]);
+#ifdef NFC_GAP8
+    return nfc_pulp_ld4(w);
+#else
+    uint32_t v;
+    memcpy(&v, w, 4);
+    return v;
+#endif
+}
+
+/* Signed weight i (0..3) of a word of four. */
+static inline int32_t nfc_w4_at(uint32_t w, int i) { return (int8_t)(uint8_t)(w >> (8 * i)); }
+
+/* acc + x0*w0 + x1*w1 + x2*w2 + x3*w3 for the four weights of the word w, as four
+ * multiply-adds wrapping like the interpreter: the portable form of every 4-way product below. */
+static inline uint32_t nfc_dot4_plain(uint32_t acc, int32_t x0, int32_t x1, int32_t x2,
+                                      int32_t x3, uint32_t w)
+{
+    acc += (uint32_t)(x0 * nfc_w4_at(w, 0));
+    acc += (uint32_t)(x1 * nfc_w4_at(w, 1));
+    acc += (uint32_t)(x2 * nfc_w4_at(w, 2));
+    acc += (uint32_t)(x3 * nfc_w4_at(w, 3));
     return acc;
 }
 
-/* acc + x0*w[0] + x1*w[1] + x2*w[2] + x3*w[3] for int8 weights w (wrapping like the
- * interpreter): one sdotsp4 on GAP8. x* are int8 codes. */
+/* The 4-way product for int8 codes x* (wrapping like the interpreter): one sdotsp4 on GAP8. */
 static inline uint32_t nfc_dot4_i8(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
-                                   const uint8_t *w)
+                                   uint32_t w)
 {
 #ifdef NFC_GAP8
-    return nfc_pulp_sdotsp4(acc, nfc_pulp_pack4(x0, x1, x2, x3), nfc_pulp_ld4(w));
+    return nfc_pulp_sdotsp4(acc, nfc_pulp_pack4(x0, x1, x2, x3), w);
 #else
     return nfc_dot4_plain(acc, x0, x1, x2, x3, w);
 #endif
@@ -234,18 +252,40 @@ static inline uint32_t nfc_dot4_i8(uint32_t acc, int32_t x0, int32_t x1, int32_t
 
 /* The same for uint8 codes x* (0..255): one sdotusp4 (unsigned x signed) on GAP8. */
 static inline uint32_t nfc_dot4_u8(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
-                                   const uint8_t *w)
+                                   uint32_t w)
 {
 #ifdef NFC_GAP8
-    return nfc_pulp_sdotusp4(acc, nfc_pulp_pack4(x0, x1, x2, x3), nfc_pulp_ld4(w));
+    return nfc_pulp_sdotusp4(acc, nfc_pulp_pack4(x0, x1, x2, x3), w);
 #else
-    return nfc_dot4_i8(acc, x0, x1, x2, x3, w);
+    return nfc_dot4_plain(acc, x0, x1, x2, x3, w);
+#endif
+}
+
+/* acc + the 4-way product of the int8 codes in the bytes of x with the weights of w: one
+ * sdotsp4 on GAP8 (a row of a 3x3 window: the fourth weight is zero). */
+static inline uint32_t nfc_sdot4_i8(uint32_t acc, uint32_t x, uint32_t w)
+{
+#ifdef NFC_GAP8
+    return nfc_pulp_sdotsp4(acc, x, w);
+#else
+    return nfc_dot4_plain(acc, nfc_w4_at(x, 0), nfc_w4_at(x, 1), nfc_w4_at(x, 2), nfc_w4_at(x, 3), w);
+#endif
+}
+
+/* The same for uint8 codes in the bytes of x: one sdotusp4 on GAP8. */
+static inline uint32_t nfc_sdot4_u8(uint32_t acc, uint32_t x, uint32_t w)
+{
+#ifdef NFC_GAP8
+    return nfc_pulp_sdotusp4(acc, x, w);
+#else
+    return nfc_dot4_plain(acc, (int32_t)(x & 0xffu), (int32_t)(x >> 8 & 0xffu),
+                          (int32_t)(x >> 16 & 0xffu), (int32_t)(x >> 24), w);
 #endif
 }
 
 /* int16 codes have no 4-way product: four plain multiply-adds. */
 static inline uint32_t nfc_dot4_i16(uint32_t acc, int32_t x0, int32_t x1, int32_t x2, int32_t x3,
-                                    const uint8_t *w)
+                                    uint32_t w)
 {
     return nfc_dot4_plain(acc, x0, x1, x2, x3, w);
 }
@@ -266,6 +306,22 @@ static inline nfc_channel nfc_channel_at(const uint8_t *consts, uint32_t nc, uin
     c.q = nfc_ld_i32(consts + 4 * nc, m);
     c.s = consts[8 * nc + m];
     return c;
+}
+
+/* How many column segments (1, 2, 4 or 8, each at least 2 columns wide) to split each of
+ * `items` rows of `width` columns into, so that the 8 cores' largest share of columns is
+ * smallest; the fewest segments among equals. */
+static inline uint32_t nfc_column_split(uint32_t items, uint32_t width)
+{
+    uint32_t cs, best = 1, best_cost = (items + NFC_CORES - 1) / NFC_CORES * width;
+    for (cs = 2; cs <= 8 && width / cs >= 2; cs *= 2) {
+        const uint32_t cost = (items * cs + NFC_CORES - 1) / NFC_CORES * ((width + cs - 1) / cs);
+        if (cost < best_cost) {
+            best = cs;
+            best_cost = cost;
+        }
+    }
+    return best;
 }
 
 /* This core's share [*start, *end) of n work items, in contiguous blocks. */

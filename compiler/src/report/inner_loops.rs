@@ -1,7 +1,8 @@
 //! Static inner-loop counts of the GAP8 kernel form, read from `objdump -d` of
 //! `BUILD/gap8-bare/nfc.elf`: per kernel function, its innermost loops (a backward branch and
 //! its target, containing no other), and for the hottest one the instructions it executes per
-//! iteration and the MACs (4 per `pv.sdotsp.b` / `pv.sdotusp.b`, 1 per `mul`) or output stores
+//! iteration and the MACs (4 per `pv.sdotsp.b` / `pv.sdotusp.b`; 1 per `mul` in a function
+//! without dot products, where multiplies are the MACs) or output stores
 //! it does. Instructions per MAC of the inner loop is the figure a cycle-level simulator turns
 //! into MAC/cycle (RI5CY issues about one instruction per cycle), without needing one.
 
@@ -108,6 +109,9 @@ fn branch_target(i: &Insn) -> Option<u64> {
 /// The hottest innermost loop of a function's instructions: the one with the most MACs, else
 /// the most stores; None for a function without loops.
 fn hottest(code: &[Insn]) -> Option<InnerLoop> {
+    // in a function with 4-way dot products the multiplies are index and requantization
+    // arithmetic; elsewhere they are the MACs
+    let dots = code.iter().any(|i| xpulp(i.word).is_some_and(|m| m > 0));
     let loops: Vec<(u64, u64)> = code
         .iter()
         .filter_map(|i| {
@@ -130,7 +134,7 @@ fn hottest(code: &[Insn]) -> Option<InnerLoop> {
                 if let Some(macs) = xpulp(i.word) {
                     l.xpulp += 1;
                     l.macs += macs;
-                } else if i.mnemonic == "mul" {
+                } else if i.mnemonic == "mul" && !dots {
                     l.macs += 1;
                 } else if ["sb", "sh", "sw"].contains(&i.mnemonic.as_str())
                     && !i.operands.ends_with("(sp)")
