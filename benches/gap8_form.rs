@@ -1,10 +1,9 @@
-//! Static inner-loop instructions per MAC (per store for kernels without MACs) of the GAP8
-//! kernel form, per kernel class, for the shared NanoFlowNet at the deployment budgets and at
-//! L2 = 256 KB: `make gap8-bare` (Debian's riscv64-unknown-elf-gcc, the GAP8 instructions as
+//! Static inner-loop instructions per MAC of the GAP8 kernel form, per kernel class with MACs,
+//! for the shared NanoFlowNet at the deployment budgets and at L2 = 256 KB: `make gap8-bare` (Debian's riscv64-unknown-elf-gcc, the GAP8 instructions as
 //! `.insn` encodings), `objdump -d`, and per kernel function its hottest innermost loop
-//! (`nfc::report::inner_loops`). Weighted by each layer's MACs (by its output elements for the
-//! others). This is the proxy for the cluster's MAC/cycle where no cycle-level simulator is at
-//! hand: RI5CY issues about one instruction per cycle, so 8 cores at I instructions per MAC
+//! (`nfc::report::inner_loops`), weighted by each layer's MACs; and the static core balance of
+//! the 1x1 form's split. This is the proxy for the cluster's MAC/cycle where no cycle-level
+//! simulator is at hand: RI5CY issues about one instruction per cycle, so 8 cores at I instructions per MAC
 //! reach at most 8 / I MAC/cycle.
 //!
 //! Static counts are the same on every machine for the same compiler, so "before" is a file:
@@ -73,6 +72,12 @@ fn measure(build: &Path) -> Classes {
             .iter()
             .map(|d| d.as_u64().unwrap())
             .product();
+        // only kernels with MACs: elsewhere the loop with the most work is not told apart from
+        // the edge paths by a static count (an average pool's checked edge loop, with the edge
+        // function inlined, outweighs its 24-instruction inside loop); rv32 counts measure them
+        if macs == 0 {
+            continue;
+        }
         // a depthwise window row is a 4-way product with a zero weight: its loop is counted by
         // the outputs it stores times the real MACs of one output
         let per_unit = if class.ends_with("depthwise") && l.stores > 0 {
@@ -82,16 +87,12 @@ fn measure(build: &Path) -> Classes {
                 "MAC",
             ))
         } else {
-            l.per_unit(macs > 0)
+            l.per_unit(true)
         };
         let Some((per, unit)) = per_unit else {
             continue;
         };
-        let weight = if unit == "MAC" {
-            macs as f64
-        } else {
-            outputs as f64
-        };
+        let weight = macs as f64;
         let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));
         e.0 += per * weight;
         e.1 += weight;
@@ -212,8 +213,8 @@ fn main() {
             .expect("baseline JSON");
     println!(
         "GAP8 kernel form (make gap8-bare, .insn Xpulp), shared NanoFlowNet: static instructions of\n\
-         the hottest inner loop per MAC (per store without MACs), weighted by the layers' MACs\n\
-         (output elements); 8 cores at I per MAC reach at most 8 / I MAC/cycle\n"
+         the hottest inner loop per MAC, weighted by the layers' MACs; 8 cores at I per MAC reach\n\
+         at most 8 / I MAC/cycle\n"
     );
     for (budget, classes) in current.as_object().unwrap() {
         println!("L2 = {budget}");
