@@ -81,6 +81,12 @@ int nfc_exec_check(const nfc_network *net, const nfc_memory *mem)
             const uint32_t dst_size = space_size(net, mem, d->dst_space);
             if (d->engine > NFC_MICRO_DMA)
                 return bad_step(net, n, "a transfer on an engine the runtime does not have");
+            /* the cluster DMA moves between L1 and the rest, the micro-DMA never touches L1: the
+             * backends map each engine's transfers onto its hardware so */
+            if (d->engine == NFC_CLUSTER_DMA && (d->src_space == NFC_L1) == (d->dst_space == NFC_L1))
+                return bad_step(net, n, "a cluster-DMA transfer without L1 on exactly one side");
+            if (d->engine == NFC_MICRO_DMA && (d->src_space == NFC_L1 || d->dst_space == NFC_L1))
+                return bad_step(net, n, "a micro-DMA transfer that touches L1");
             if (check_range(net, n, d->src_space, d->src, span(d, d->src_stride), src_size) ||
                 check_range(net, n, d->dst_space, d->dst, span(d, d->dst_stride), dst_size))
                 return 1;

@@ -158,8 +158,8 @@ int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io);
 /* ---- provided by nfc_exec.c ---- */
 
 /** Checks the whole step table against the memories the runtime has (every transfer inside its
- *  spaces, every layer, kernel and wait token one the network has), once, before the first
- *  inference: nfc_exec relies on it. Reports the first problem through nfc_fail and returns
+ *  spaces and on an engine that connects them, every layer, kernel and wait token one the
+ *  network has), once, before the first inference: nfc_exec and the backends rely on it. Reports the first problem through nfc_fail and returns
  *  nonzero. */
 int nfc_exec_check(const nfc_network *net, const nfc_memory *mem);
 

@@ -1238,8 +1238,9 @@ fn a_wrong_kernel_is_caught() {
 }
 
 /// The step table is checked once, when the network is constructed: a corrupted step (a kernel
-/// naming a layer the network does not have, a wait for a later transfer, a transfer past its
-/// space) stops the program before the first inference with a message naming the step.
+/// naming a layer the network does not have, a wait for a later transfer, a cluster-DMA transfer
+/// from L2 to L2, a transfer past its space) stops the program before the first inference with a
+/// message naming the step.
 #[test]
 fn a_corrupted_step_table_is_caught_at_construct() {
     let (w, inputs) = small_block();
@@ -1283,6 +1284,12 @@ fn a_corrupted_step_table_is_caught_at_construct() {
             kernel.clone(),
             kernel.replacen(".wait = {", ".wait = {100000 + ", 1),
             "a step waits for a transfer that is not before it",
+        ),
+        (
+            "engine",
+            dma.clone(),
+            dma.replacen(".dst_space = 0,", ".dst_space = 1,", 1),
+            "a cluster-DMA transfer without L1 on exactly one side",
         ),
         (
             "range",
