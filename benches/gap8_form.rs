@@ -158,7 +158,6 @@ fn pointwise_balance(build: &Path, split: bool) -> f64 {
 
 fn main() {
     let shared = common::shared();
-    let root = common::root();
     let model = shared.join("models/nanoflownet.onnx");
     let pairs = shared.join("data/pairs");
     let work = std::env::temp_dir().join(format!("nfc-bench-gap8-{}", std::process::id()));
@@ -199,18 +198,7 @@ fn main() {
         );
     }
     let current = Value::Object(current);
-    let baseline_path = root.join("benches/gap8_form_baseline.json");
-    if std::env::var_os("NFC_BENCH_WRITE_BASELINE").is_some() {
-        std::fs::write(
-            &baseline_path,
-            serde_json::to_string_pretty(&current).unwrap() + "\n",
-        )
-        .unwrap();
-        println!("wrote {}", baseline_path.display());
-    }
-    let base: Value =
-        serde_json::from_str(&std::fs::read_to_string(&baseline_path).expect("baseline file"))
-            .expect("baseline JSON");
+    let base = common::baseline("gap8_form_baseline.json", &current);
     println!(
         "GAP8 kernel form (make gap8-bare, .insn Xpulp), shared NanoFlowNet: static instructions of\n\
          the hottest inner loop per MAC, weighted by the layers' MACs; 8 cores at I per MAC reach\n\

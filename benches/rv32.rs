@@ -115,26 +115,16 @@ fn main() {
         "dma": m["dma"],
         "classes": now.iter().map(|(k, v)| (k.clone(), json!({"instructions": v.0, "macs": v.1, "elements": v.2, "layers": v.3}))).collect::<serde_json::Map<_, _>>(),
     });
-    let baseline_path = root.join("benches/rv32_baseline.json");
-    if std::env::var_os("NFC_BENCH_WRITE_BASELINE").is_some() {
-        let commit = Command::new("git")
-            .args(["rev-parse", "--short", "HEAD"])
-            .current_dir(&root)
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-            .unwrap_or_default();
-        let mut b = current.clone();
-        b["kernels_of_commit"] = json!(commit);
-        std::fs::write(
-            &baseline_path,
-            serde_json::to_string_pretty(&b).unwrap() + "\n",
-        )
-        .unwrap();
-        println!("wrote {}", baseline_path.display());
-    }
-    let base: Value =
-        serde_json::from_str(&std::fs::read_to_string(&baseline_path).expect("baseline file"))
-            .expect("baseline JSON");
+    // the baseline records the commit whose kernels it measured
+    let commit = Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .current_dir(&root)
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    let mut recorded = current.clone();
+    recorded["kernels_of_commit"] = json!(commit);
+    let base = common::baseline("rv32_baseline.json", &recorded);
     assert_eq!(
         base["macs"], current["macs"],
         "the baseline is of another network or plan; regenerate it at the baseline commit"
