@@ -29,7 +29,8 @@ fn fuzz(stream: u8, cases: u32) {
         config,
         TestRng::from_seed(RngAlgorithm::ChaCha, &[stream; 32]),
     );
-    let counts = std::cell::RefCell::new([0usize; 2]);
+    // [bit-exact, rejected, bit-exact with a zero-point tensor]
+    let counts = std::cell::RefCell::new([0usize; 3]);
     let bugs = std::cell::RefCell::new(Vec::<String>::new());
     let start = std::time::Instant::now();
     let result = runner.run(&proptest::num::u64::ANY, |seed| {
@@ -38,6 +39,10 @@ fn fuzz(stream: u8, cases: u32) {
         match fuzzgen::check(nfc, &case, &dir, seed) {
             fuzzgen::Outcome::Exact => {
                 counts.borrow_mut()[0] += 1;
+                let json = std::fs::read_to_string(dir.join("build/model.nfc.json"));
+                if json.is_ok_and(|j| j.contains("\"zero_point\"")) {
+                    counts.borrow_mut()[2] += 1;
+                }
                 let _ = std::fs::remove_dir_all(&dir);
             }
             fuzzgen::Outcome::Rejected(why) => {
@@ -56,9 +61,9 @@ fn fuzz(stream: u8, cases: u32) {
         // keep going: report every bug of the run at once, not the first one shrunk
         Ok(())
     });
-    let [exact, rejected] = *counts.borrow();
+    let [exact, rejected, with_zero_point] = *counts.borrow();
     eprintln!(
-        "backend fuzz stream {stream}: {cases} graphs in {:.1} s: {exact} bit-exact, {rejected} rejected with a user-facing error, {} bugs",
+        "backend fuzz stream {stream}: {cases} graphs in {:.1} s: {exact} bit-exact ({with_zero_point} with a zero-point tensor), {rejected} rejected with a user-facing error, {} bugs",
         start.elapsed().as_secs_f64(),
         bugs.borrow().len()
     );
@@ -69,6 +74,12 @@ fn fuzz(stream: u8, cases: u32) {
         "{} bugs:\n{}",
         bugs.len(),
         bugs.join("\n\n")
+    );
+    // the zero points' readers (padded convolutions, pools, Mul) stay covered: LeakyRelu outputs
+    // are one-sided
+    assert!(
+        with_zero_point * 10 >= exact,
+        "only {with_zero_point} of {exact} bit-exact cases had a zero point"
     );
     // the generator stays useful: most cases must get all the way through verify
     assert!(

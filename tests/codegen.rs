@@ -439,7 +439,20 @@ fn hardswish_block() {
     w.node("HardSwish", "hs2", &["p"], &["y"], &[]);
     w.output("y", &[1, 6, 10, 12]);
     let dir = write_case("hardswish", &w, &[("x", vec![1, 3, 10, 12])]);
-    compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000"]);
+    let build = compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000"]);
+    // the HardSwish read by the pool and the gate, and the gate's product, are one-sided: uint8
+    // with a zero point (the last HardSwish is the graph output, zero point 0)
+    assert_eq!(zero_points(&build), ["ah", "e"]);
+}
+
+/// The tensors of a build that have a zero point.
+fn zero_points(build: &Path) -> Vec<String> {
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    q.tensors
+        .iter()
+        .filter(|t| t.zero_point != 0)
+        .map(|t| t.name.clone())
+        .collect()
 }
 
 /// HardSwish and HardSigmoid as exporters before opset 14 write them: `x * relu6(x + 3) / 6`,
@@ -535,6 +548,21 @@ fn silu_mbconv_block() {
         .filter(|l| l.split_whitespace().nth(2) == Some("SiLU"))
         .count();
     assert_eq!(silu, 3, "{report}");
+    // the SiLU outputs and the gated product have zero points (the padded depthwise reads the
+    // first: its border taps read the zero point, bit-exact above)
+    let zp = zero_points(&build);
+    assert!(zp.len() >= 3 && zp.contains(&"ex".to_string()), "{zp:?}");
+    // a build where a layer that cannot read a zero point (the residual Add) would get one is
+    // refused when it is loaded
+    let path = build.join("model.nfc.json");
+    let mut q = nfc::quant::QGraph::load(&path).unwrap();
+    let p = q.tensors.iter().position(|t| t.name == "p").unwrap();
+    q.tensors[p].zero_point = 3;
+    let err = q.validate().unwrap_err();
+    assert!(
+        err.contains("cannot read tensor 'p' with a zero point"),
+        "{err}"
+    );
 }
 
 /// A ConvTranspose node with weights `[C_in, C_out / group, kH, kW]` and a bias, as

@@ -223,7 +223,7 @@ fn figure(text: &str, before: &str) -> f64 {
 }
 
 /// A pattern: its name, its model, and how many dB below onnxruntime's int8 it may be.
-type Pattern = (&'static str, fn() -> ModelWriter, f64);
+type Pattern = (&'static str, fn() -> ModelWriter);
 
 /// What one pattern measured.
 struct Row {
@@ -334,23 +334,18 @@ fn float_matches_onnxruntime(name: &str, model: &Path, samples: &Path) {
     }
 }
 
-/// Every pattern, with how many dB below onnxruntime's int8 it may be.
+/// Every pattern: its name and the model as torchvision exports it.
 fn patterns() -> [Pattern; 6] {
     [
-        ("MobileNetV2 inverted residual", mobilenet_v2_block, 1.0),
-        ("MobileNetV3 block (HardSwish, SE)", mobilenet_v3_block, 3.0),
-        ("EfficientNet MBConv (SiLU, SE)", efficientnet_mbconv, 1.5),
+        ("MobileNetV2 inverted residual", mobilenet_v2_block),
+        ("MobileNetV3 block (HardSwish, SE)", mobilenet_v3_block),
+        ("EfficientNet MBConv (SiLU, SE)", efficientnet_mbconv),
         (
             "ShuffleNetV2 units (Split, channel shuffle)",
             shufflenet_v2_units,
-            1.0,
         ),
-        (
-            "U-Net decoder (ConvTranspose, skip)",
-            unet_decoder_step,
-            1.0,
-        ),
-        ("classifier head (GAP, Flatten, Gemm)", classifier_head, 1.0),
+        ("U-Net decoder (ConvTranspose, skip)", unet_decoder_step),
+        ("classifier head (GAP, Flatten, Gemm)", classifier_head),
     ]
 }
 
@@ -358,7 +353,7 @@ fn patterns() -> [Pattern; 6] {
 /// mean output SQNR over the samples never drops by more than 0.2 dB.
 #[test]
 fn equalization_keeps_each_patterns_float_output_and_sqnr() {
-    for (name, build, _) in patterns() {
+    for (name, build) in patterns() {
         let dir = write_case(&format!("eq-{}", slug(name)), &build());
         let g = nfc::load_model(&dir.join("model.onnx"), &Default::default()).unwrap();
         let samples =
@@ -371,23 +366,19 @@ fn equalization_keeps_each_patterns_float_output_and_sqnr() {
 #[test]
 fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
     let Some(py) = common::python() else { return };
-    // (pattern, model, dB below onnxruntime's int8 it may be). The bound is 1 dB. The
-    // HardSwish and SiLU patterns miss it: their outputs are one-sided ([-0.375, max] and
-    // [-0.28, max]), which onnxruntime's asymmetric uint8 codes cover with twice the
-    // resolution of nfc's zero-point-0 int8 (about 6 dB on each such tensor; measured 2.55 and
-    // 1.05 dB at the output). Closing that needs a zero point (or an offset folded into the
-    // consumers' biases, with the padded borders corrected), which nfc's scheme does not have
-    // yet; the bound below holds the figure where it is so that it cannot get worse.
-    let patterns = patterns();
-    let rows: Vec<(Row, f64)> = patterns
+    // The bound: at most 1 dB below onnxruntime's int8, for every pattern. The HardSwish
+    // and SiLU patterns need the zero points on their one-sided tensors for it (without them:
+    // 2.55 and 1.05 dB below).
+    const ALLOWED_DB: f64 = 1.0;
+    let rows: Vec<Row> = patterns()
         .into_iter()
-        .map(|(name, build, allowed)| (check(name, build(), &py), allowed))
+        .map(|(name, build)| check(name, build(), &py))
         .collect();
     eprintln!(
         "| pattern | MACs | compile (s) | SQNR nfc (dB) | SQNR onnxruntime int8 (dB) | cycles (cost model v2) | x compute bound (v2) |"
     );
     eprintln!("| --- | --- | --- | --- | --- | --- | --- |");
-    for (r, _) in &rows {
+    for r in &rows {
         eprintln!(
             "| {} | {:.0} | {:.2} | {:.2} | {:.2} | {:.0} | {:.2} |",
             r.name, r.macs, r.compile_s, r.nfc_db, r.ort_db, r.cycles, r.bound_ratio
@@ -395,10 +386,10 @@ fn pytorch_patterns_compile_verify_and_match_onnxruntime_int8() {
     }
     let short: Vec<String> = rows
         .iter()
-        .filter(|(r, allowed)| r.nfc_db < r.ort_db - allowed)
-        .map(|(r, allowed)| {
+        .filter(|r| r.nfc_db < r.ort_db - ALLOWED_DB)
+        .map(|r| {
             format!(
-                "{}: nfc {:.2} dB, onnxruntime {:.2} dB (at most {allowed} dB below)",
+                "{}: nfc {:.2} dB, onnxruntime {:.2} dB (at most {ALLOWED_DB} dB below)",
                 r.name, r.nfc_db, r.ort_db
             )
         })

@@ -173,6 +173,58 @@ proptest! {
         prop_assert!(max_err(&f, &d) <= bound, "error {} > bound {bound}", max_err(&f, &d));
     }
 
+    /// The readers of a one-sided tensor with a zero point: HardSwish's output (`[-0.375, 4]`,
+    /// uint8 with a zero point) read by a padded convolution (dense or depthwise; its padded taps
+    /// must read the zero point, its bias holds the folded sums), the global average pool and a
+    /// Mul by a per-channel operand. Each stays within the error the HardSwish's codes (at most
+    /// 1.5 x half an input step plus half its own step) explain.
+    #[test]
+    fn zero_point_readers(c in 1usize..5, depthwise in any::<bool>(), k in prop::sample::select(vec![1usize, 3]), stride in 1usize..3,
+                          pads in prop::array::uniform4(0usize..2), h in 3usize..9, w in 3usize..9, seed in any::<u64>()) {
+        let (group, m) = if depthwise { (c, c) } else { (1, 3) };
+        let cg = c / group;
+        let mut wr = ModelWriter::new("zp", 14, "test");
+        wr.input("x", &[1, c, h, w]);
+        wr.input("b", &[1, c, 1, 1]);
+        wr.node("HardSwish", "hs", &["x"], &["hs"], &[]);
+        wr.init_f32("w", &[m, cg, k, k], &data(m * cg * k * k, seed, -1.0, 1.0));
+        wr.init_f32("bias", &[m], &data(m, seed ^ 1, -0.5, 0.5));
+        wr.node("Conv", "conv", &["hs", "w", "bias"], &["conv"], &[
+            ("kernel_shape", Attr::Ints(vec![k as i64; 2])),
+            ("strides", Attr::Ints(vec![stride as i64; 2])),
+            ("pads", Attr::Ints(pads.iter().map(|&p| p.min(k - 1) as i64).collect())),
+            ("group", Attr::Int(group as i64)),
+        ]);
+        wr.node("GlobalAveragePool", "gap", &["hs"], &["gap"], &[]);
+        wr.node("Mul", "mul", &["hs", "b"], &["mul"], &[]);
+        for o in ["conv", "gap", "mul"] {
+            wr.output(o, &[]);
+        }
+        let b = data(c, seed ^ 5, -1.5, 1.5);
+        let bmax = b.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
+        let case = Case {
+            bytes: wr.to_bytes(),
+            inputs: vec![("x".into(), vec![1, c, h, w], data(c * h * w, seed ^ 2, -4.0, 4.0)), ("b".into(), vec![1, c, 1, 1], b)],
+        };
+        let (f, d, q) = run_output(&case, 0);
+        let t = q.tensors.iter().find(|t| t.name == "hs").unwrap();
+        prop_assert!(t.zero_point > 0 && t.qtype == quant::QType::U8, "hs: {t:?}");
+        let (si, sh, hmax) = (scale_of(&q, "x"), t.scale, 4.0);
+        let eh = 1.5 * si / 2.0 + sh / 2.0;
+        let QOp::Conv { weight_scales, .. } = &q.layers[1].op else { panic!("not a conv") };
+        let sw = weight_scales.iter().cloned().fold(0.0, f64::max);
+        let taps = (cg * k * k) as f64;
+        let bound = scale_of(&q, "conv") / 2.0 + taps * (eh + hmax * sw / 2.0 + eh * sw / 2.0) + sh * sw + 1e-6;
+        prop_assert!(max_err(&f, &d) <= bound, "conv: error {} > bound {bound}", max_err(&f, &d));
+        let (f, d, q) = run_output(&case, 1);
+        let bound = eh + scale_of(&q, "gap") / 2.0 + 1e-6;
+        prop_assert!(max_err(&f, &d) <= bound, "gap: error {} > bound {bound}", max_err(&f, &d));
+        let (f, d, q) = run_output(&case, 2);
+        let sb = scale_of(&q, "b");
+        let bound = hmax * sb / 2.0 + bmax * eh + eh * sb / 2.0 + scale_of(&q, "mul") / 2.0 + 1e-6;
+        prop_assert!(max_err(&f, &d) <= bound, "mul: error {} > bound {bound}", max_err(&f, &d));
+    }
+
     /// GlobalAveragePool then Sigmoid (a 256-entry table).
     #[test]
     fn mean_and_sigmoid(c in 1usize..6, h in 1usize..7, w in 1usize..7, seed in any::<u64>()) {

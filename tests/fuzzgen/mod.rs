@@ -110,7 +110,8 @@ struct Builder {
     /// outputs of convolutions (candidates for --int16)
     conv_outputs: Vec<String>,
     /// which later families are drawn: 0 none (the cases seeds gave before they were added),
-    /// 1 transposed convolutions, 2 also channel gathers (split, slice, shuffle)
+    /// 1 transposed convolutions, 2 also channel gathers (split, slice, shuffle), 3 also
+    /// one-sided activations read by the layers that take a zero point
     families: usize,
 }
 
@@ -273,6 +274,53 @@ impl Builder {
             _ => self.w.node(op, &name, &[&x.name], &[&out], &[]),
         }
         self.push(out, x.chw, op.to_string())
+    }
+
+    /// A one-sided activation (LeakyRelu: `[-0.1 max, max]`, which quantizes to uint8 with a
+    /// zero point) read at once by a layer that takes the zero point: a padded depthwise or
+    /// dense convolution, a 1x1, or a Mul/Add/Sub (a squeeze-excitation gate among them; an Add
+    /// reader leaves the tensor at zero point 0).
+    fn one_sided(&mut self, x: &Value) {
+        let a = self.unary(x, "LeakyRelu");
+        let [c, _, _] = a.chw;
+        match self.rng.range(0, 3) {
+            0 => {
+                let k = self.rng.pick(&[3, 5]);
+                let (stride, pads) = (self.rng.range(1, 2), self.pads(k));
+                self.conv(
+                    &a,
+                    Conv {
+                        m: c,
+                        k,
+                        group: c,
+                        stride,
+                        dil: 1,
+                        pads,
+                    },
+                );
+            }
+            1 => {
+                let (m, pads) = (self.rng.range(1, 8), self.pads(3));
+                self.conv(
+                    &a,
+                    Conv {
+                        m,
+                        k: 3,
+                        group: 1,
+                        stride: 1,
+                        dil: 1,
+                        pads,
+                    },
+                );
+            }
+            2 => {
+                let m = self.rng.range(1, 8);
+                self.conv(&a, Conv::pointwise(m));
+            }
+            _ => {
+                self.binary(&a);
+            }
+        }
     }
 
     fn gap(&mut self, x: &Value) -> Value {
@@ -576,6 +624,9 @@ impl Builder {
             10 if self.families >= 2 => {
                 self.channel_gather(&x);
             }
+            11 if self.families >= 3 => {
+                self.one_sided(&x);
+            }
             _ => {
                 if h * w * c < 2000 {
                     self.concat(&x);
@@ -587,7 +638,7 @@ impl Builder {
 
 /// The case of `seed`.
 pub fn generate(seed: u64) -> Case {
-    generate_with(seed, 2)
+    generate_with(seed, 3)
 }
 
 /// The case `seed` gave before transposed convolutions and channel gathers were drawn (the

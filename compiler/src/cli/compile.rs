@@ -452,6 +452,7 @@ fn widened_ranges(g: &crate::ir::Graph, q: &crate::quant::QGraph) -> String {
         };
         let (lo, hi) = (r.min as f64, r.max as f64);
         let own = match t.qtype {
+            QType::U8 if t.zero_point != 0 => (hi - lo.min(0.0)) / 255.0,
             QType::U8 => hi.max(0.0) / 255.0,
             QType::I8 => lo.abs().max(hi.abs()) / 127.0,
             QType::I16 => lo.abs().max(hi.abs()) / 32767.0,

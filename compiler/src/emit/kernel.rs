@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use crate::ir::Window;
 use crate::ops::Family;
-use crate::quant::qgraph::{QGraph, QLayer, QType};
+use crate::quant::qgraph::{QGraph, QLayer, QTensor, QType};
 
 /// A tensor element type as the kernel helpers name it (`nfc_ld_i8`, ...).
 #[derive(Clone, Debug, Serialize)]
@@ -17,6 +17,8 @@ pub struct ElemType {
     pub min: i32,
     /// largest code
     pub max: i32,
+    /// the code of real 0 (0 but on one-sided uint8 tensors)
+    pub zp: i32,
 }
 
 impl From<QType> for ElemType {
@@ -29,6 +31,16 @@ impl From<QType> for ElemType {
             },
             min: q.min(),
             max: q.max(),
+            zp: 0,
+        }
+    }
+}
+
+impl From<&QTensor> for ElemType {
+    fn from(t: &QTensor) -> ElemType {
+        ElemType {
+            zp: t.zero_point,
+            ..t.qtype.into()
         }
     }
 }
@@ -271,8 +283,8 @@ pub fn kernel(q: &QGraph, index: usize, family: &Family) -> KernelCtx {
         name: comment_safe(&l.name),
         op: l.op.name().to_string(),
         kind: "none",
-        x: x.qtype.into(),
-        y: y.qtype.into(),
+        x: x.into(),
+        y: y.into(),
         w,
         h,
         ow,

@@ -210,7 +210,7 @@ pub fn image_block(side: &QTensor, (c0, c1): (usize, usize), out: &mut Vec<u8>) 
 
 /// The kernel's constants: the second operand's type and form, the clamp, the factors.
 pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer, form: BinaryForm) {
-    k.binary.b = q.tensors[second(layer)].qtype.into();
+    k.binary.b = (&q.tensors[second(layer)]).into();
     k.binary.side = match form.second {
         SecondOperand::Same => "full",
         SecondOperand::PerChannel { .. } => "channel",

@@ -331,7 +331,12 @@ fn quantize_oihw(
     activation: Option<&Activation>,
     transposed: bool,
 ) -> Result<QOp> {
-    let si = c.scale[c.input(0)?.0];
+    let (si, zi) = (c.scale[c.input(0)?.0], c.zp(c.input(0)?));
+    if transposed && zi != 0 {
+        return Err(c.err(
+            "internal error: a transposed convolution's input has a zero point (please report)",
+        ));
+    }
     let (so, full) = (c.out_scale(), c.full());
     let ws: [usize; 4] = w
         .shape
@@ -384,8 +389,11 @@ fn quantize_oihw(
         weights.extend(codes.iter().map(|&c| c as i8));
         weight_scales.push(sw);
         let b_real = b[m] as f64 + bias_shift;
+        // the input's zero point: acc = sum w * (x - z) = sum w * x - z * sum w, the padded taps
+        // reading z (a transposed convolution's input never has one)
+        let folded = -(zi as f64) * codes.iter().map(|&c| c as f64).sum::<f64>();
         bias.push(
-            (b_real / (si * sw))
+            (b_real / (si * sw) + folded)
                 .round()
                 .clamp(i32::MIN as f64, i32::MAX as f64) as i32,
         );

@@ -51,7 +51,7 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
 
 /// Quantizes a one-input elementwise node: a standalone Relu or Clip as a clamp of the codes (its
 /// input and output share the scale), any other activation as a table from every input code to
-/// its output code (8-bit inputs only).
+/// its output code (8-bit inputs only; either side may have a zero point).
 pub fn quantize(c: &NodeCtx) -> Result<QOp> {
     let x = c.input(0)?;
     let (si, so, full) = (c.scale[x.0], c.out_scale(), c.full());
@@ -78,10 +78,11 @@ pub fn quantize(c: &NodeCtx) -> Result<QOp> {
                     "a table-driven activation needs an 8-bit input; remove its input from --int16",
                 ));
             }
+            let (zi, zo) = (c.zp(x) as f64, c.zp(c.out()) as f64);
             let table = (qi.min()..=qi.max())
                 .map(|code| {
-                    let y = crate::interp::unary_f32(u, (code as f64 * si) as f32) as f64;
-                    (y / so).round().clamp(full[0] as f64, full[1] as f64) as i32
+                    let y = crate::interp::unary_f32(u, ((code as f64 - zi) * si) as f32) as f64;
+                    ((y / so).round() + zo).clamp(full[0] as f64, full[1] as f64) as i32
                 })
                 .collect();
             QOp::Lut {

@@ -33,17 +33,39 @@ pub fn resize_taps(
 
 /// A quantized convolution: the matrix product where its sums are exact in f32, else the direct
 /// loops (transposed convolutions, depthwise, int16 codes with wide sums).
-fn conv(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
+fn conv(x: &[i32], xt: &QTensor, out_shape: &[usize], op: &QOp) -> Vec<i32> {
     let QOp::Conv {
         group,
         weights,
         weight_shape: [m, cg, kh, kw],
         transposed,
+        bias,
         ..
     } = op
     else {
         return vec![];
     };
+    let xs = &xt.shape;
+    let z = xt.zero_point;
+    if z != 0 {
+        // The same sums (they wrap, so any order of the same terms gives the same i32): the
+        // codes less the zero point with zero padding, and the bias without its folded
+        // -z * sum w; the kernels keep the codes and read z at the padded taps instead.
+        let shifted: Vec<i32> = x.iter().map(|&v| v - z).collect();
+        let per = cg * kh * kw;
+        let mut op = op.clone();
+        if let QOp::Conv { bias: b, .. } = &mut op {
+            for (mi, b) in b.iter_mut().enumerate() {
+                let sum: i32 = weights[mi * per..][..per].iter().map(|&w| w as i32).sum();
+                *b = bias[mi].wrapping_add(z.wrapping_mul(sum));
+            }
+        }
+        let xt0 = QTensor {
+            zero_point: 0,
+            ..xt.clone()
+        };
+        return conv(&shifted, &xt0, out_shape, &op);
+    }
     let mg = m / group;
     if !*transposed && mg >= 2 && exact_in_f32(x, weights, cg * kh * kw) {
         return conv_gemm(x, xs, out_shape, op);
@@ -258,7 +280,7 @@ fn eval(op: &QOp, ins: &[(&[i32], &QTensor)], out: &QTensor) -> Result<Vec<i32>,
     let n_out = numel(&out.shape);
     let (lo_t, hi_t) = (out.qtype.min(), out.qtype.max());
     Ok(match op {
-        QOp::Conv { .. } => conv(x, &xt.shape, &out.shape, op),
+        QOp::Conv { .. } => conv(x, xt, &out.shape, op),
         QOp::AvgPool {
             window,
             count_include_pad,
@@ -288,8 +310,12 @@ fn eval(op: &QOp, ins: &[(&[i32], &QTensor)], out: &QTensor) -> Result<Vec<i32>,
             clamp: [lo, hi],
         } => {
             let hw = xt.shape[2] * xt.shape[3];
+            let offset = (hw as i32).wrapping_mul(xt.zero_point);
             x.chunks(hw)
-                .map(|plane| clamp(requant.apply(plane.iter().sum()), *lo, *hi))
+                .map(|plane| {
+                    let sum = plane.iter().sum::<i32>().wrapping_sub(offset);
+                    clamp(requant.apply(sum), *lo, *hi)
+                })
                 .collect()
         }
         QOp::Lut { table, .. } => x
@@ -307,7 +333,12 @@ fn eval(op: &QOp, ins: &[(&[i32], &QTensor)], out: &QTensor) -> Result<Vec<i32>,
         QOp::Mul {
             requant,
             clamp: [lo, hi],
-        } => broadcast2(ins, out, |a, b| clamp(requant.apply(a * b), *lo, *hi)),
+        } => {
+            let (za, zb, zo) = (ins[0].1.zero_point, ins[1].1.zero_point, out.zero_point);
+            broadcast2(ins, out, |a, b| {
+                clamp(requant.apply((a - za) * (b - zb)) + zo as i64, *lo, *hi)
+            })
+        }
         QOp::Add {
             rescale,
             clamp: [lo, hi],
@@ -445,7 +476,7 @@ pub fn dequantize(q: &QGraph, id: TensorId, codes: &[i32]) -> Tensor {
     let t = &q.tensors[id];
     Tensor::f32(
         t.shape.clone(),
-        codes.iter().map(|&c| (c as f64 * t.scale) as f32).collect(),
+        codes.iter().map(|&c| t.real(c) as f32).collect(),
     )
 }
 

@@ -8,7 +8,8 @@ use super::arith::{AddRescale, Requant};
 use crate::io::InputNorm;
 use crate::ir::{CoordMode, NearestMode, ResizeMode, Window};
 
-/// Integer type of a tensor's codes. Zero point is always 0: real value = code * scale.
+/// Integer type of a tensor's codes (real value = (code - zero point) * scale; the zero point is
+/// 0 except on the one-sided uint8 tensors [`QTensor::zero_point`] describes).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum QType {
     /// signed 8-bit, codes -128..=127
@@ -75,14 +76,47 @@ pub struct QTensor {
     pub qtype: QType,
     /// real value of one code step
     pub scale: f64,
+    /// the code of real 0: 0, except on a uint8 activation whose range is one-sided with a small
+    /// negative part (a HardSwish or SiLU output, `[-0.375, max]`), whose 256 codes then cover
+    /// `[min, max]` instead of a symmetric range twice as wide. Only the layers that can read
+    /// such a tensor get one (see `QOp::reads_zero_point`); the quantizer chooses them.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub zero_point: i32,
     /// codes of a constant operand (for example the constant of a Mul); None for activations
     pub data: Option<Vec<i32>>,
+}
+
+fn is_zero(v: &i32) -> bool {
+    *v == 0
+}
+
+impl QTensor {
+    /// The real value of `code`.
+    pub fn real(&self, code: i32) -> f64 {
+        (code - self.zero_point) as f64 * self.scale
+    }
+
+    /// Codes of float values: clamp(round(x / scale) + zero point) to the type's range.
+    pub fn codes(&self, x: &[f32]) -> Vec<i32> {
+        codes(x, self.scale, self.zero_point, self.qtype)
+    }
+}
+
+/// Codes of float values at `scale` and zero point `zp`: clamp(round(x / scale) + zp) to the
+/// range of `q`.
+pub fn codes(x: &[f32], scale: f64, zp: i32, q: QType) -> Vec<i32> {
+    let (lo, hi) = (q.min() as f64, q.max() as f64);
+    x.iter()
+        .map(|&v| ((v as f64 / scale).round() + zp as f64).clamp(lo, hi) as i32)
+        .collect()
 }
 
 /// A quantized operator with all its constants.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum QOp {
     /// 2-D convolution: acc = bias\[m\] + sum x * w (i32), out = clamp(requant\[m\](acc), lo, hi).
+    /// An input with a zero point z reads z at the padded taps, and the bias holds -z * sum w\[m\]
+    /// (so acc is the sum of w * (x - z) plus the real bias).
     Conv {
         /// geometry (pads explicit)
         window: Window,
@@ -120,7 +154,7 @@ pub enum QOp {
         /// geometry
         window: Window,
     },
-    /// mean over H, W: requant(sum) with s_in / (H*W*s_out).
+    /// mean over H, W: requant(sum - H*W*z_in) with s_in / (H*W*s_out).
     GlobalAvgPool {
         /// the factor
         requant: Requant,
@@ -139,7 +173,7 @@ pub enum QOp {
         /// bounds
         clamp: [i32; 2],
     },
-    /// out = clamp(requant(a * b)) with numpy broadcasting
+    /// out = clamp(requant((a - z_a) * (b - z_b)) + z_out) with numpy broadcasting
     Mul {
         /// s_a * s_b / s_out
         requant: Requant,
@@ -186,6 +220,18 @@ pub enum QOp {
 }
 
 impl QOp {
+    /// Whether this operator's arithmetic (and kernel) takes its inputs' zero points into
+    /// account: a convolution (not transposed), the global average pool, a table and Mul. Every
+    /// other reader needs its inputs at zero point 0; [`QGraph::validate`] holds the quantizer to
+    /// that.
+    pub fn reads_zero_point(&self) -> bool {
+        match self {
+            QOp::Conv { transposed, .. } => !transposed,
+            QOp::GlobalAvgPool { .. } | QOp::Lut { .. } | QOp::Mul { .. } => true,
+            _ => false,
+        }
+    }
+
     /// A short name for reports.
     pub fn name(&self) -> &str {
         match self {
@@ -297,6 +343,8 @@ impl QGraph {
             let count = count.ok_or(format!("tensor '{}' is too large", t.name))?;
             if t.data.as_ref().is_some_and(|d| d.len() != count)
                 || !(t.scale.is_finite() && t.scale >= 0.0)
+                || !(t.qtype.min()..=t.qtype.max()).contains(&t.zero_point)
+                || (t.zero_point != 0 && t.data.is_some())
             {
                 return Err(format!("tensor '{}' is inconsistent", t.name));
             }
@@ -305,6 +353,18 @@ impl QGraph {
             .iter()
             .chain(&self.outputs)
             .try_for_each(|&i| id_ok(i))?;
+        // the runtime's interface gives a graph input or output one scale and no zero point
+        if let Some(&i) = self
+            .inputs
+            .iter()
+            .chain(&self.outputs)
+            .find(|&&i| self.tensors[i].zero_point != 0)
+        {
+            return Err(format!(
+                "graph input or output '{}' has a zero point",
+                self.tensors[i].name
+            ));
+        }
         let mut defined: Vec<bool> = self.tensors.iter().map(|t| t.data.is_some()).collect();
         for &i in &self.inputs {
             defined[i] = true;
@@ -319,6 +379,16 @@ impl QGraph {
                 ));
             }
             defined[l.output] = true;
+            if !l.op.reads_zero_point()
+                && let Some(&i) = l.inputs.iter().find(|&&i| self.tensors[i].zero_point != 0)
+            {
+                return Err(format!(
+                    "layer '{}' ({}) cannot read tensor '{}' with a zero point",
+                    l.name,
+                    l.op.name(),
+                    self.tensors[i].name
+                ));
+            }
             let x = &self.tensors[l.inputs[0]];
             let y = &self.tensors[l.output];
             let bad = |what: &str| Err(format!("layer '{}': {what}", l.name));

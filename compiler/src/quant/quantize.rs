@@ -126,8 +126,10 @@ pub fn quantize(
     let is_tensor = tensor_values(g);
     let nonneg = non_negativity(g, opts);
     let fixed = fixed_scales(g, opts, &mut warnings);
-    let (scale, qtype) = group_scales(g, stats, opts, &is_tensor, &nonneg, &fixed, &mut warnings)?;
-    let (tensors, tid) = quantized_tensors(g, &is_tensor, &scale, &qtype);
+    let (mut scale, mut qtype) =
+        group_scales(g, stats, opts, &is_tensor, &nonneg, &fixed, &mut warnings)?;
+    let zero_point = zero_points(g, stats, opts, &is_tensor, &fixed, &mut scale, &mut qtype);
+    let (tensors, tid) = quantized_tensors(g, &is_tensor, &scale, &qtype, &zero_point);
     let t = |v: ValueId| tid[v.0].expect("every data input is a tensor");
     // --- layers: each family quantizes its own operator ------------------------------------------
     let mut layers = Vec::new();
@@ -138,6 +140,7 @@ pub fn quantize(
             index,
             scale: &scale,
             qtype: &qtype,
+            zero_point: &zero_point,
             conv_inputs,
         };
         let (op, swapped) = quantize_node(&c)?;
@@ -179,6 +182,8 @@ pub struct NodeCtx<'a> {
     pub scale: &'a [f64],
     /// every value's code type
     pub qtype: &'a [QType],
+    /// every value's zero point (0 but on the one-sided tensors [`zero_points`] picks)
+    pub zero_point: &'a [i32],
     /// patch statistics of convolution inputs, by node index
     pub conv_inputs: &'a BTreeMap<usize, ConvInputStats>,
 }
@@ -209,6 +214,11 @@ impl NodeCtx<'_> {
     /// The output's scale.
     pub fn out_scale(&self) -> f64 {
         self.scale[self.out().0]
+    }
+
+    /// The zero point of value `v`.
+    pub fn zp(&self, v: ValueId) -> i32 {
+        self.zero_point[v.0]
     }
 
     /// The output type's full code range.
@@ -382,12 +392,76 @@ fn group_scales(
     Ok((scale, qtype))
 }
 
+/// The one-sided tensors that get a zero point, with their scales and types changed to match
+/// (every other value keeps zero point 0): an activation's output whose calibrated range is
+/// `[min, max]` with `-min <= max / 2` (HardSwish `[-0.375, max]`, SiLU `[-0.28, max]`, a
+/// LeakyRelu), where uint8 codes over `[min, max]` have a step `2 max / (max - min)` times finer
+/// than symmetric int8's, at least 1.33x. Only where nothing else depends on the codes' meaning:
+/// a table's or a Mul's output (the table gives any codes, the Mul adds it) in a tie group of its own (no Concat or alias
+/// shares its scale), not a graph output, not int16, every reader one whose arithmetic takes the
+/// zero point (`QOp::reads_zero_point`: a convolution, the global average pool, a table, Mul).
+fn zero_points(
+    g: &Graph,
+    stats: &[Option<Stats>],
+    opts: &QuantOptions,
+    is_tensor: &[bool],
+    fixed: &Fixed,
+    scale: &mut [f64],
+    qtype: &mut [QType],
+) -> Vec<i32> {
+    let mut zero_point = vec![0; g.values.len()];
+    let group = tie_group_of(g);
+    let mut members = vec![0usize; g.values.len()];
+    for v in (0..g.values.len()).filter(|&v| is_tensor[v]) {
+        members[group[v]] += 1;
+    }
+    let mut readers: Vec<Vec<&Node>> = vec![Vec::new(); g.values.len()];
+    for n in &g.nodes {
+        for v in data_inputs(n) {
+            readers[v.0].push(n);
+        }
+    }
+    let reads_zero_point = |n: &Node| match &n.op {
+        Op::Conv { .. } | Op::GlobalAvgPool { .. } | Op::Binary(Binary::Mul) => true,
+        Op::Unary(u) => *u != Unary::Relu,
+        _ => false,
+    };
+    for n in &g.nodes {
+        let v = n.outputs[0];
+        // the layers that can write any code: a table, a Mul (its kernel adds the zero point)
+        let writes_zero_point =
+            matches!(&n.op, Op::Unary(u) if *u != Unary::Relu) || n.op == Op::Binary(Binary::Mul);
+        let eligible = writes_zero_point
+            && qtype[v.0] == QType::I8
+            && members[group[v.0]] == 1
+            && !fixed.contains_key(&v.0)
+            && !g.outputs.contains(&v)
+            && !readers[v.0].is_empty()
+            && readers[v.0].iter().all(|r| reads_zero_point(r));
+        let Some(st) = stats[v.0].as_ref().filter(|_| eligible) else {
+            continue;
+        };
+        let (lo, top) = (st.min as f64, st.max as f64);
+        if !(lo < 0.0 && top > 0.0 && -lo * 2.0 <= top) {
+            continue;
+        }
+        // the method clips the top as it would a range with this many steps above zero
+        let hi = (st.range(opts.method, 255.0 * top / (top - lo)) as f64).max(-lo);
+        let s = (hi - lo) / 255.0;
+        scale[v.0] = s;
+        qtype[v.0] = QType::U8;
+        zero_point[v.0] = ((-lo / s).round() as i32).clamp(0, 255);
+    }
+    zero_point
+}
+
 /// The quantized tensors (constants' codes at their scale), and each value's tensor id.
 fn quantized_tensors(
     g: &Graph,
     is_tensor: &[bool],
     scale: &[f64],
     qtype: &[QType],
+    zero_point: &[i32],
 ) -> (Vec<QTensor>, Vec<Option<TensorId>>) {
     let mut tid: Vec<Option<TensorId>> = vec![None; g.values.len()];
     let mut tensors = Vec::new();
@@ -406,6 +480,7 @@ fn quantized_tensors(
             shape: val.shape.clone(),
             qtype: qtype[v],
             scale: scale[v],
+            zero_point: zero_point[v],
             data,
         });
     }
@@ -488,14 +563,7 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
 
 /// Codes of a float tensor: clamp(round(x / scale)) to the type's range.
 pub fn quantize_values(t: &Tensor, scale: f64, q: QType) -> Vec<i32> {
-    t.to_f32_vec()
-        .iter()
-        .map(|&x| {
-            (x as f64 / scale)
-                .round()
-                .clamp(q.min() as f64, q.max() as f64) as i32
-        })
-        .collect()
+    super::qgraph::codes(&t.to_f32_vec(), scale, 0, q)
 }
 
 /// Data-aware rounding of one output channel's weights (in units of its scale, `w / s_w`):

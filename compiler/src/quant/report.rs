@@ -164,15 +164,7 @@ fn sample_errors(
             .iter()
             .map(|&i| {
                 let t = &q.tensors[i];
-                t.data.clone().or_else(|| {
-                    float_of(i).map(|f| {
-                        super::quantize::quantize_values(
-                            &crate::ir::Tensor::f32(t.shape.clone(), f.clone()),
-                            t.scale,
-                            t.qtype,
-                        )
-                    })
-                })
+                t.data.clone().or_else(|| float_of(i).map(|f| t.codes(f)))
             })
             .collect();
         if let (Some(ins), Some(f)) = (ins, float_of(l.output)) {
