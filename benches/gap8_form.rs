@@ -1,8 +1,11 @@
-//! Static inner-loop instructions per MAC of the GAP8 kernel form, per kernel class with MACs,
+//! Static inner-loop instructions per MAC of the GAP8 kernel form, per kernel class with MACs
+//! (and per output element for the elementwise Mul, Add and tables),
 //! for the shared NanoFlowNet at the deployment budgets and at L2 = 256 KB: `make gap8-bare` (Debian's riscv64-unknown-elf-gcc, the GAP8 instructions as
 //! `.insn` encodings), `objdump -d`, and per kernel function its hottest innermost loop
 //! (`nfc::report::inner_loops`), weighted by each layer's MACs; and the static core balance of
-//! the 1x1 form's split. This is the proxy for the cluster's MAC/cycle where no cycle-level
+//! the 1x1 form's split. A 1x1 layer with a copy of its loop for its usual tile shape counts
+//! that copy (it does about 97% of the layer's MACs; the remainder tiles' compact loop is left
+//! out). This is the proxy for the cluster's MAC/cycle where no cycle-level
 //! simulator is at hand: RI5CY issues about one instruction per cycle, so 8 cores at I instructions per MAC
 //! reach at most 8 / I MAC/cycle.
 //!
@@ -72,10 +75,19 @@ fn measure(build: &Path) -> Classes {
             .iter()
             .map(|d| d.as_u64().unwrap())
             .product();
-        // only kernels with MACs: elsewhere the loop with the most work is not told apart from
-        // the edge paths by a static count (an average pool's checked edge loop, with the edge
-        // function inlined, outweighs its 24-instruction inside loop); rv32 counts measure them
+        // kernels with MACs, and the elementwise ones (one loop, counted per output element);
+        // in pools the loop with the most work is not told apart from the edge paths by a static
+        // count (an average pool's checked edge loop, with the edge function inlined, outweighs
+        // its 24-instruction inside loop); rv32 counts measure them
         if macs == 0 {
+            if let ("mul" | "add" | "table", Some((per, unit))) =
+                (class.as_str(), l.per_unit(false))
+            {
+                let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));
+                e.0 += per * outputs as f64;
+                e.1 += outputs as f64;
+                e.2 += 1;
+            }
             continue;
         }
         // a depthwise window row is a 4-way product with a zero weight: its loop is counted by
@@ -201,8 +213,9 @@ fn main() {
     let base = common::baseline("gap8_form_baseline.json", &current);
     println!(
         "GAP8 kernel form (make gap8-bare, .insn Xpulp), shared NanoFlowNet: static instructions of\n\
-         the hottest inner loop per MAC, weighted by the layers' MACs; 8 cores at I per MAC reach\n\
-         at most 8 / I MAC/cycle\n"
+         the hottest inner loop per MAC, weighted by the layers' MACs (elementwise kernels: per\n\
+         output element, weighted by outputs); 8 cores at I per unit reach at most 8 / I units\n\
+         per cycle\n"
     );
     for (budget, classes) in current.as_object().unwrap() {
         println!("L2 = {budget}");

@@ -68,15 +68,17 @@ static inline int32_t nfc_round_shift32(int32_t x, uint32_t shift)
 }
 
 #ifdef NFC_GAP8
-/* The four GAP8 instructions the kernels use, on 32-bit words holding 4 bytes (byte 0 lowest):
+/* The GAP8 instructions the kernels use, on 32-bit words holding 4 bytes (byte 0 lowest):
  *   clip8(x)            p.clip x, 8: x saturated to [-128, 127]
+ *   clipu8(x)           p.clipu x, 9: x saturated to [0, 255]
  *   pack4(a, b, c, d)   pv.packhi.b then pv.packlo.b: the low bytes of a, b, c, d as bytes 0..3
  *   sdotsp4(acc, x, w)  pv.sdotsp.b: acc + sum of x[i] * w[i], signed bytes, wrapping
  *   sdotusp4(acc, x, w) pv.sdotusp.b: the same with unsigned bytes x[i]
  * The .insn encodings (funct7, funct3 and opcode of each) are those of the GAP8 ISS's
  * isa_pulpv2.py: sdotsp.b 1011100/001/1010111, sdotusp.b 1010100/001/1010111, packhi.b
  * 1101100/001/1010111, packlo.b 1110000/001/1010111, clip (immediate bound 8 in the rs2 field)
- * 0001010/001/0110011. The three accumulating ones read their destination. */
+ * 0001010/001/0110011, clipu (immediate bound 9: [0, 2^8 - 1]) 0001010/010/0110011. The three
+ * accumulating ones read their destination. */
 #if defined(NFC_GAP8_INSN)
 /* Four weight bytes as one word. The cluster cores load misaligned words in hardware, but a
  * plain RISC-V gcc assumes they are slow and would expand memcpy into byte loads through the
@@ -84,13 +86,20 @@ static inline int32_t nfc_round_shift32(int32_t x, uint32_t shift)
 static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
 {
     uint32_t v;
-    __asm__("lw %0, 0(%1)" : "=r"(v) : "r"(p), "m"(*(const uint8_t(*)[4])p));
+    /* a memory operand, so the compiler folds a constant offset into the load */
+    __asm__("lw %0, %1" : "=r"(v) : "m"(*(const uint8_t(*)[4])p));
     return v;
 }
 static inline int32_t nfc_pulp_clip8(int32_t x)
 {
     int32_t r;
     __asm__(".insn r 0x33, 1, 0x0A, %0, %1, x8" : "=r"(r) : "r"(x));
+    return r;
+}
+static inline int32_t nfc_pulp_clipu8(int32_t x)
+{
+    int32_t r;
+    __asm__(".insn r 0x33, 2, 0x0A, %0, %1, x9" : "=r"(r) : "r"(x));
     return r;
 }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
@@ -120,6 +129,7 @@ static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
     return v;
 }
 static inline int32_t nfc_pulp_clip8(int32_t x) { return x < -128 ? -128 : (x > 127 ? 127 : x); }
+static inline int32_t nfc_pulp_clipu8(int32_t x) { return x < 0 ? 0 : (x > 255 ? 255 : x); }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
 {
     return ((uint32_t)a & 0xffu) | ((uint32_t)b & 0xffu) << 8 | ((uint32_t)c & 0xffu) << 16 |
@@ -150,6 +160,7 @@ static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
 }
 typedef unsigned char nfc_v4u __attribute__((vector_size(4)));
 static inline int32_t nfc_pulp_clip8(int32_t x) { return __builtin_pulp_clip(x, -128, 127); }
+static inline int32_t nfc_pulp_clipu8(int32_t x) { return __builtin_pulp_clipu(x, 0, 255); }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
 {
     nfc_v4s v = __builtin_pulp_pack4((signed char)a, (signed char)b, (signed char)c, (signed char)d);
@@ -175,12 +186,15 @@ static inline uint32_t nfc_pulp_sdotusp4(uint32_t acc, uint32_t x, uint32_t w)
 #endif
 #endif
 
-/* Saturation of a 32-bit value to [lo, hi]; the int8 range uses GAP8's clip instruction. */
+/* Saturation of a 32-bit value to [lo, hi]; the int8 and uint8 ranges use GAP8's clip
+ * instructions. */
 static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
 {
 #ifdef NFC_GAP8
     if (lo == -128 && hi == 127)
         return nfc_pulp_clip8(x);
+    if (lo == 0 && hi == 255)
+        return nfc_pulp_clipu8(x);
 #endif
     return x < lo ? lo : (x > hi ? hi : x);
 }
@@ -209,6 +223,14 @@ static inline int32_t nfc_requant(int32_t acc, int32_t multiplier, uint32_t shif
         return nfc_requant_high(acc, multiplier, shift, lo, hi);
     return nfc_clamp64(nfc_round_shift((int64_t)acc * multiplier, shift), lo, hi);
 }
+
+/* Keeps a loop rolled where a constant trip count would let the compiler copy its body: the
+ * GAP8 1x1 loop of a layer's usual tile, whose code lives in L2 next to the data. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define NFC_NO_UNROLL _Pragma("GCC unroll 1")
+#else
+#define NFC_NO_UNROLL
+#endif
 
 /* Four bytes as one word (byte i is w[i]), for the 4-way products: one load on GAP8, which
  * loads misaligned words. Kernels load each weight word once for every pixel it serves, and a

@@ -65,6 +65,7 @@ int pmsis_kickoff(void *arg);
 /* GAP8 builtins, in portable C with the instructions' semantics */
 typedef signed char v4s __attribute__((vector_size(4)));
 static inline int __builtin_pulp_clip(int x, int lo, int hi) { return x < lo ? lo : (x > hi ? hi : x); }
+static inline int __builtin_pulp_clipu(int x, int lo, int hi) { return x < lo ? lo : (x > hi ? hi : x); }
 static inline v4s __builtin_pulp_pack4(signed char a, signed char b, signed char c, signed char d)
 {
     v4s v = {a, b, c, d};

@@ -168,6 +168,11 @@ pub struct ConvCtx {
     /// no tile of the schedule splits the input channels, so no partial sums are kept (set by
     /// the emitter from the schedule)
     pub single_pass: bool,
+    /// a pointwise layer's most common tile shape in the schedule, as (input channels, elements
+    /// per input-channel plane), where the GAP8 form has a copy of its loop with these as
+    /// constants, so that every input and weight load is at a fixed offset from one pointer
+    /// (set by the emitter from the schedule, for the layers with the most MACs)
+    pub main_tile: Option<[usize; 2]>,
 }
 
 /// A pool's kind.

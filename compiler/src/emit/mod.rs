@@ -453,6 +453,9 @@ pub fn emit(
     for (k, split) in kernels.iter_mut().zip(split) {
         k.conv.single_pass = !split;
     }
+    for (layer, shape) in main_pointwise_tiles(s, &kernels) {
+        kernels[layer].conv.main_tile = Some(shape);
+    }
     let image = image::image(q, s, &families, &file)?;
     let mut layer_start = s.layer_start.clone();
     layer_start.push(s.steps.len());
@@ -585,4 +588,52 @@ fn template_error(e: minijinja::Error) -> Error {
     Error::Usage(format!(
         "internal error in the C templates (please report): {e:#}"
     ))
+}
+
+/// The pointwise convolutions that get a copy of the GAP8 loop for their most common tile shape,
+/// as (layer, (input channels, elements per input-channel plane)): the layers whose main-shape
+/// tiles do the most MACs, largest first, until they cover two thirds of all pointwise MACs. Each
+/// copy costs about 3 KB of code in L2 (and layers that compiled to the same code no longer
+/// share it), so the copies go where the MACs are. Ties go to the larger shape and the lower
+/// layer, so the choice depends on the schedule alone.
+fn main_pointwise_tiles(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Vec<(usize, [usize; 2])> {
+    use std::collections::BTreeMap;
+    // MACs per (layer, shape), and per layer in all
+    let mut by_shape: BTreeMap<(usize, [usize; 2]), usize> = BTreeMap::new();
+    let mut all = 0usize;
+    for st in &s.steps {
+        if let Step::Kernel { layer, tile, .. } = st {
+            let k = &kernels[*layer];
+            if k.kind == "conv" && k.conv.pointwise {
+                let nk = tile.in_channels.1 - tile.in_channels.0;
+                let plane = (tile.in_rows.1 - tile.in_rows.0) * k.w;
+                let macs =
+                    (tile.channels.1 - tile.channels.0) * nk * (tile.rows.1 - tile.rows.0) * k.ow;
+                *by_shape.entry((*layer, [nk, plane])).or_default() += macs;
+                all += macs;
+            }
+        }
+    }
+    let mut main: BTreeMap<usize, ([usize; 2], usize)> = BTreeMap::new();
+    for ((layer, shape), macs) in by_shape {
+        let e = main.entry(layer).or_insert((shape, 0));
+        if macs >= e.1 {
+            *e = (shape, macs);
+        }
+    }
+    let mut ranked: Vec<(usize, [usize; 2], usize)> = main
+        .into_iter()
+        .map(|(l, (shape, macs))| (l, shape, macs))
+        .collect();
+    ranked.sort_by_key(|&(l, _, macs)| (std::cmp::Reverse(macs), l));
+    let mut covered = 0;
+    ranked
+        .into_iter()
+        .take_while(|&(_, _, macs)| {
+            let take = 3 * covered < 2 * all;
+            covered += macs;
+            take
+        })
+        .map(|(l, shape, _)| (l, shape))
+        .collect()
 }

@@ -43,12 +43,13 @@ impl InnerLoop {
 }
 
 /// `.insn r` words objdump prints as `.4byte`: (opcode, funct3, funct7, MACs).
-const XPULP: [(u32, u32, u32, usize); 5] = [
+const XPULP: [(u32, u32, u32, usize); 6] = [
     (0x57, 1, 0x5C, 4), // pv.sdotsp.b
     (0x57, 1, 0x54, 4), // pv.sdotusp.b
     (0x57, 1, 0x6C, 0), // pv.packhi.b
     (0x57, 1, 0x70, 0), // pv.packlo.b
     (0x33, 1, 0x0A, 0), // p.clip (immediate bound)
+    (0x33, 2, 0x0A, 0), // p.clipu (immediate bound)
 ];
 
 fn xpulp(word: u32) -> Option<usize> {
