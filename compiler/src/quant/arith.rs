@@ -101,14 +101,17 @@ pub struct AddRescale {
 
 impl AddRescale {
     /// Factors for `ra * a + rb * b` (ra, rb real, may be negative), with the largest shift that
-    /// keeps both factors below 2^30 in magnitude.
+    /// keeps both factors below 2^21 in magnitude: 21 bits of each factor (a relative error
+    /// below 2^-21, far under an 8-bit output's step), and for 8-bit codes the whole sum
+    /// `|a| a_mul + |b| b_mul + 2^(shift - 1)` stays below 2^31, so the kernels add in 32 bits
+    /// (on a 32-bit core a 64-bit sum and shift cost twice the instructions).
     pub fn from_reals(ra: f64, rb: f64) -> Result<AddRescale, String> {
         let big = ra.abs().max(rb.abs());
         if !(big.is_finite() && big > 0.0) {
             return Err(format!("add rescale factors {ra}, {rb} are not usable"));
         }
         let e = big.log2().floor() as i32 + 1; // big < 2^e
-        let shift = (30 - e).clamp(1, 40);
+        let shift = (21 - e).clamp(1, 40);
         let scale = 2f64.powi(shift);
         let (a, b) = ((ra * scale).round(), (rb * scale).round());
         if a.abs() >= 2f64.powi(31) || b.abs() >= 2f64.powi(31) {
@@ -232,7 +235,13 @@ mod tests {
         fn add_rescale_is_within_a_step(a in -255i32..=255, b in -255i32..=255, ra in -4f64..4.0, rb in 0.01f64..4.0) {
             let ar = AddRescale::from_reals(ra, rb).unwrap();
             let exact = a as f64 * ra + b as f64 * rb;
-            prop_assert!((ar.apply(a, b) as f64 - exact).abs() <= 0.5 + 1e-6 * (1.0 + exact.abs()));
+            // rounding (<= 0.5) plus each factor's rounding to a multiple of 2^-shift
+            let factors = (a.abs() + b.abs()) as f64 * 0.5 / 2f64.powi(ar.shift as i32);
+            prop_assert!((ar.apply(a, b) as f64 - exact).abs() <= 0.5 + factors + 1e-9);
+            // 8-bit codes add in 32 bits
+            let sum = 255 * (ar.a_mul.unsigned_abs() as u64 + ar.b_mul.unsigned_abs() as u64)
+                + (1u64 << (ar.shift - 1));
+            prop_assert!(sum < 1 << 31);
         }
     }
 }
