@@ -322,23 +322,23 @@ pub fn assert_gap8_bare_elf(build: &Path) {
     }
     // the GAP8 instructions, which objdump does not know, by their encodings
     let code = tool("riscv64-unknown-elf-objdump", &["-d", "--section=.text"]);
-    let count = |funct7: u32, funct3: u32, opcode: u32| {
+    let count = |name: &str| {
         code.lines()
             .filter_map(|l| l.split('\t').nth(1))
             .filter_map(|w| u32::from_str_radix(w.trim(), 16).ok())
-            .filter(|w| w & 0x7f == opcode && w >> 25 == funct7 && (w >> 12) & 7 == funct3)
+            .filter(|&w| nfc::report::inner_loops::xpulp_insn(w).is_some_and(|x| x.0 == name))
             .count()
     };
-    let (sdot, sdotu, packhi, packlo, clip, clipu) = (
-        count(0x5C, 1, 0x57),
-        count(0x54, 1, 0x57),
-        count(0x6C, 1, 0x57),
-        count(0x70, 1, 0x57),
-        count(0x0A, 1, 0x33),
-        count(0x0A, 2, 0x33),
-    );
+    let counts: Vec<(&str, usize)> = nfc::report::inner_loops::XPULP
+        .iter()
+        .map(|x| (x.0, count(x.0)))
+        .collect();
+    let n = |name: &str| counts.iter().find(|c| c.0 == name).map_or(0, |c| c.1);
     assert!(
-        sdot + sdotu > 0 && packhi > 0 && packlo > 0 && clip > 0 && clipu > 0,
-        "Xpulp instructions in nfc.elf: sdotsp.b {sdot}, sdotusp.b {sdotu}, packhi.b {packhi}, packlo.b {packlo}, clip {clip}, clipu {clipu}"
+        n("pv.sdotsp.b") + n("pv.sdotusp.b") > 0
+            && ["pv.packhi.b", "pv.packlo.b", "p.clip", "p.clipu"]
+                .iter()
+                .all(|&i| n(i) > 0),
+        "Xpulp instructions in nfc.elf: {counts:?}"
     );
 }

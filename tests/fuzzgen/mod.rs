@@ -276,28 +276,33 @@ impl Builder {
         self.push(out, x.chw, op.to_string())
     }
 
+    /// A depthwise `k` x `k` convolution with random pads (drawn after `k` and `stride`).
+    fn depthwise(&mut self, x: &Value, k: usize, stride: usize) -> Option<Value> {
+        let pads = self.pads(k);
+        self.conv(
+            x,
+            Conv {
+                m: x.chw[0],
+                k,
+                group: x.chw[0],
+                stride,
+                dil: 1,
+                pads,
+            },
+        )
+    }
+
     /// A one-sided activation (LeakyRelu: `[-0.1 max, max]`, which quantizes to uint8 with a
     /// zero point) read at once by a layer that takes the zero point: a padded depthwise or
     /// dense convolution, a 1x1, or a Mul/Add/Sub (a squeeze-excitation gate among them; an Add
     /// reader leaves the tensor at zero point 0).
     fn one_sided(&mut self, x: &Value) {
         let a = self.unary(x, "LeakyRelu");
-        let [c, _, _] = a.chw;
         match self.rng.range(0, 3) {
             0 => {
                 let k = self.rng.pick(&[3, 5]);
-                let (stride, pads) = (self.rng.range(1, 2), self.pads(k));
-                self.conv(
-                    &a,
-                    Conv {
-                        m: c,
-                        k,
-                        group: c,
-                        stride,
-                        dil: 1,
-                        pads,
-                    },
-                );
+                let stride = self.rng.range(1, 2);
+                self.depthwise(&a, k, stride);
             }
             1 => {
                 let (m, pads) = (self.rng.range(1, 8), self.pads(3));
@@ -572,18 +577,7 @@ impl Builder {
             2 => {
                 let k = self.rng.pick(&[3, 3, 5]);
                 let stride = self.rng.pick(&[1, 2]);
-                let pads = self.pads(k);
-                self.conv(
-                    &x,
-                    Conv {
-                        m: c,
-                        k,
-                        group: c,
-                        stride,
-                        dil: 1,
-                        pads,
-                    },
-                );
+                self.depthwise(&x, k, stride);
             }
             3 => {
                 let k = self.rng.pick(&[1, 3]);

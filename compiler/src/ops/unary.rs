@@ -49,6 +49,12 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
     }
 }
 
+/// Whether the float operator `op` becomes a table (`QOp::Lut`) here: every activation but a
+/// standalone Relu (and Clip, a clamp of the codes).
+pub fn is_table(op: &Op) -> bool {
+    matches!(op, Op::Unary(u) if *u != Unary::Relu)
+}
+
 /// Quantizes a one-input elementwise node: a standalone Relu or Clip as a clamp of the codes (its
 /// input and output share the scale), any other activation as a table from every input code to
 /// its output code (8-bit inputs only; either side may have a zero point).

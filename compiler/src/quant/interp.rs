@@ -31,14 +31,11 @@ pub fn resize_taps(
         .collect()
 }
 
-/// A quantized convolution: the matrix product where its sums are exact in f32, else the direct
-/// loops (transposed convolutions, depthwise, int16 codes with wide sums).
+/// A quantized convolution of input `x` (tensor `xt`, whose zero point the padded taps read).
 fn conv(x: &[i32], xt: &QTensor, out_shape: &[usize], op: &QOp) -> Vec<i32> {
     let QOp::Conv {
-        group,
         weights,
-        weight_shape: [m, cg, kh, kw],
-        transposed,
+        weight_shape: [_, cg, kh, kw],
         bias,
         ..
     } = op
@@ -53,24 +50,35 @@ fn conv(x: &[i32], xt: &QTensor, out_shape: &[usize], op: &QOp) -> Vec<i32> {
         // -z * sum w; the kernels keep the codes and read z at the padded taps instead.
         let shifted: Vec<i32> = x.iter().map(|&v| v - z).collect();
         let per = cg * kh * kw;
-        let mut op = op.clone();
-        if let QOp::Conv { bias: b, .. } = &mut op {
-            for (mi, b) in b.iter_mut().enumerate() {
-                let sum: i32 = weights[mi * per..][..per].iter().map(|&w| w as i32).sum();
-                *b = bias[mi].wrapping_add(z.wrapping_mul(sum));
-            }
-        }
-        let xt0 = QTensor {
-            zero_point: 0,
-            ..xt.clone()
-        };
-        return conv(&shifted, &xt0, out_shape, &op);
+        let unfolded: Vec<i32> = bias
+            .iter()
+            .zip(weights.chunks(per))
+            .map(|(&b, w)| b.wrapping_add(z.wrapping_mul(w.iter().map(|&v| v as i32).sum())))
+            .collect();
+        return conv_sums(&shifted, xs, out_shape, op, &unfolded);
     }
+    conv_sums(x, xs, out_shape, op, bias)
+}
+
+/// The convolution of zero-point-0 codes `x` with the bias `bias`: the matrix product where its
+/// sums are exact in f32, else the direct loops (transposed convolutions, depthwise, int16 codes
+/// with wide sums).
+fn conv_sums(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp, bias: &[i32]) -> Vec<i32> {
+    let QOp::Conv {
+        group,
+        weights,
+        weight_shape: [m, cg, kh, kw],
+        transposed,
+        ..
+    } = op
+    else {
+        return vec![];
+    };
     let mg = m / group;
     if !*transposed && mg >= 2 && exact_in_f32(x, weights, cg * kh * kw) {
-        return conv_gemm(x, xs, out_shape, op);
+        return conv_gemm(x, xs, out_shape, op, bias);
     }
-    conv_direct(x, xs, out_shape, op)
+    conv_direct(x, xs, out_shape, op, bias)
 }
 
 /// Whether every partial sum of a convolution over `k` taps of these codes and weights stays
@@ -83,13 +91,12 @@ fn exact_in_f32(x: &[i32], weights: &[i8], k: usize) -> bool {
 }
 
 /// The convolution as the float interpreter's matrix product (`exact_in_f32` must hold).
-fn conv_gemm(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
+fn conv_gemm(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp, bias: &[i32]) -> Vec<i32> {
     let QOp::Conv {
         window,
         group,
         weights,
         weight_shape,
-        bias,
         requant,
         clamp: [lo, hi],
         ..
@@ -119,13 +126,12 @@ fn conv_gemm(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32>
 }
 
 /// The convolution by direct loops over the window, the sums wrapping as the C's do.
-fn conv_direct(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp) -> Vec<i32> {
+fn conv_direct(x: &[i32], xs: &[usize], out_shape: &[usize], op: &QOp, bias: &[i32]) -> Vec<i32> {
     let QOp::Conv {
         window,
         group,
         weights,
         weight_shape,
-        bias,
         requant,
         clamp: [lo, hi],
         transposed,
@@ -415,7 +421,8 @@ pub fn eval_layer(
         .map_err(|m| Error::Usage(format!("layer '{}': {m}", layer.name)))
 }
 
-/// Quantizes a float input for graph input `k`: clamp(round(x / scale)).
+/// Quantizes a float input for graph input `k`: clamp(round(x / scale)) (a graph input has zero
+/// point 0).
 pub fn quantize_input(q: &QGraph, k: usize, t: &Tensor) -> Result<Vec<i32>> {
     let qt = &q.tensors[q.inputs[k]];
     if t.shape != qt.shape {
@@ -424,7 +431,7 @@ pub fn quantize_input(q: &QGraph, k: usize, t: &Tensor) -> Result<Vec<i32>> {
             qt.name, t.shape, qt.shape
         )));
     }
-    Ok(super::quantize::quantize_values(t, qt.scale, qt.qtype))
+    Ok(qt.codes(&t.to_f32_vec()))
 }
 
 /// Runs the quantized graph on input codes; `observe` sees every layer's output codes.
@@ -538,7 +545,8 @@ mod tests {
                 transposed: false,
             };
             let (xs, out) = ([1, c, h, w], [1, m, oh, ow]);
-            prop_assert_eq!(conv_gemm(&x, &xs, &out, &op), conv_direct(&x, &xs, &out, &op));
+            let QOp::Conv { bias, .. } = &op else { unreachable!() };
+            prop_assert_eq!(conv_gemm(&x, &xs, &out, &op, bias), conv_direct(&x, &xs, &out, &op, bias));
         }
     }
 }

@@ -421,16 +421,17 @@ fn zero_points(
             readers[v.0].push(n);
         }
     }
-    let reads_zero_point = |n: &Node| match &n.op {
-        Op::Conv { .. } | Op::GlobalAvgPool { .. } | Op::Binary(Binary::Mul) => true,
-        Op::Unary(u) => *u != Unary::Relu,
-        _ => false,
+    // the float operators of the layers `QOp::reads_zero_point` names
+    let reads_zero_point = |n: &Node| {
+        matches!(
+            n.op,
+            Op::Conv { .. } | Op::GlobalAvgPool { .. } | Op::Binary(Binary::Mul)
+        ) || ops::unary::is_table(&n.op)
     };
     for n in &g.nodes {
         let v = n.outputs[0];
         // the layers that can write any code: a table, a Mul (its kernel adds the zero point)
-        let writes_zero_point =
-            matches!(&n.op, Op::Unary(u) if *u != Unary::Relu) || n.op == Op::Binary(Binary::Mul);
+        let writes_zero_point = ops::unary::is_table(&n.op) || n.op == Op::Binary(Binary::Mul);
         let eligible = writes_zero_point
             && qtype[v.0] == QType::I8
             && members[group[v.0]] == 1
@@ -473,7 +474,7 @@ fn quantized_tensors(
         let data = val
             .constant
             .as_ref()
-            .map(|t| quantize_values(t, scale[v], qtype[v]));
+            .map(|t| super::qgraph::codes(&t.to_f32_vec(), scale[v], 0, qtype[v]));
         tid[v] = Some(tensors.len());
         tensors.push(QTensor {
             name: val.name.clone(),
@@ -559,11 +560,6 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
             other.name()
         )),
     }
-}
-
-/// Codes of a float tensor: clamp(round(x / scale)) to the type's range.
-pub fn quantize_values(t: &Tensor, scale: f64, q: QType) -> Vec<i32> {
-    super::qgraph::codes(&t.to_f32_vec(), scale, 0, q)
 }
 
 /// Data-aware rounding of one output channel's weights (in units of its scale, `w / s_w`):

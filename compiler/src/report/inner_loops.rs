@@ -42,21 +42,29 @@ impl InnerLoop {
     }
 }
 
-/// `.insn r` words objdump prints as `.4byte`: (opcode, funct3, funct7, MACs).
-const XPULP: [(u32, u32, u32, usize); 6] = [
-    (0x57, 1, 0x5C, 4), // pv.sdotsp.b
-    (0x57, 1, 0x54, 4), // pv.sdotusp.b
-    (0x57, 1, 0x6C, 0), // pv.packhi.b
-    (0x57, 1, 0x70, 0), // pv.packlo.b
-    (0x33, 1, 0x0A, 0), // p.clip (immediate bound)
-    (0x33, 2, 0x0A, 0), // p.clipu (immediate bound)
+/// The GAP8 instructions the kernels use, which objdump prints as `.4byte`: (name, opcode,
+/// funct3, funct7, MACs), the encodings of `runtime/nfc_kernels.h`.
+pub const XPULP: [(&str, u32, u32, u32, usize); 6] = [
+    ("pv.sdotsp.b", 0x57, 1, 0x5C, 4),
+    ("pv.sdotusp.b", 0x57, 1, 0x54, 4),
+    ("pv.packhi.b", 0x57, 1, 0x6C, 0),
+    ("pv.packlo.b", 0x57, 1, 0x70, 0),
+    ("p.clip", 0x33, 1, 0x0A, 0),  // immediate bound
+    ("p.clipu", 0x33, 2, 0x0A, 0), // immediate bound
 ];
 
-fn xpulp(word: u32) -> Option<usize> {
+/// The entry of [`XPULP`] an instruction word is, if any.
+pub fn xpulp_insn(word: u32) -> Option<(&'static str, usize)> {
     XPULP
         .iter()
-        .find(|&&(op, f3, f7, _)| word & 0x7f == op && (word >> 12) & 7 == f3 && word >> 25 == f7)
-        .map(|x| x.3)
+        .find(|&&(_, op, f3, f7, _)| {
+            word & 0x7f == op && (word >> 12) & 7 == f3 && word >> 25 == f7
+        })
+        .map(|x| (x.0, x.4))
+}
+
+fn xpulp(word: u32) -> Option<usize> {
+    xpulp_insn(word).map(|x| x.1)
 }
 
 /// Parses `objdump -d` output into functions (name -> instructions in address order).
