@@ -1,6 +1,7 @@
-/* The schedule executor: walks a network's step table in order, waiting before each step for
- * the transfers the step's tokens name, so that transfers run while kernels compute. It is the
- * same for every backend; only the memory, DMA and fork primitives differ. The table is checked
+/* The schedule executor: walks a network's step table, waiting before each step for the
+ * transfers the step's tokens name, so that transfers run while kernels compute. It is the same
+ * for every backend; only the memory, DMA, fork and barrier primitives differ, and whether the
+ * cores run at once (NFC_TEAM: one fork per layer, a barrier per kernel) or one after another. The table is checked
  * once, when the network is constructed (nfc_exec_check), so the walk itself only decodes a step
  * and issues it. */
 #include "nfc_runtime.h"
@@ -58,6 +59,30 @@ static int check_range(const nfc_network *net, uint32_t n, uint32_t space, uint3
     return 0;
 }
 
+/* The transfers kernel step k issues after the release must be ones of its own run (after the
+ * previous kernel of its layer), not awaited by the kernel, and their waits covered by the
+ * kernel's: otherwise the cores would start before their inputs are in L1. */
+static int check_deferred(const nfc_network *net, uint32_t k)
+{
+    const nfc_step *s = &net->steps[k];
+    uint32_t layer = 0, n;
+    while (net->layer_start[layer + 1] <= k)
+        layer++;
+    if (s->u.tile.deferred > k - net->layer_start[layer])
+        return bad_step(net, k, "a kernel defers transfers of another layer");
+    for (n = k - s->u.tile.deferred; n < k; n++) {
+        const nfc_step *d = &net->steps[n];
+        if (d->kind != NFC_STEP_DMA)
+            return bad_step(net, k, "a kernel defers a step that is not a transfer");
+        if (d->u.dma.engine > NFC_MICRO_DMA || n + 1 <= s->wait[d->u.dma.engine])
+            return bad_step(net, k, "a kernel defers a transfer it waits for");
+        if (d->wait[NFC_CLUSTER_DMA] > s->wait[NFC_CLUSTER_DMA] ||
+            d->wait[NFC_MICRO_DMA] > s->wait[NFC_MICRO_DMA])
+            return bad_step(net, k, "a kernel defers a transfer whose waits it does not make");
+    }
+    return 0;
+}
+
 int nfc_exec_check(const nfc_network *net, const nfc_memory *mem)
 {
     uint32_t layer, n;
@@ -75,6 +100,8 @@ int nfc_exec_check(const nfc_network *net, const nfc_memory *mem)
         if (s->kind == NFC_STEP_KERNEL) {
             if (net->kernels[s->layer] == NULL)
                 return bad_step(net, n, "a kernel step of a layer without a kernel");
+            if (check_deferred(net, n))
+                return 1;
         } else if (s->kind == NFC_STEP_DMA) {
             const nfc_dma *d = &s->u.dma;
             const uint32_t src_size = space_size(net, mem, d->src_space);
@@ -103,29 +130,147 @@ static uint8_t *space_base(nfc_memory *mem, uint8_t *const *io, uint32_t space)
     return space < NFC_CALLER ? mem->base[space] : io[space - NFC_CALLER];
 }
 
+/* One layer's steps as the executor walks them: runs of transfers, each but the last followed by
+ * a kernel. For each kernel, core 0 issues the head of the run before it, waits for the kernel's
+ * tokens and releases the cores; the rest of the run, the kernel's `deferred` transfers (for
+ * later tiles: the race checker already lets them run while this kernel computes; the kernel's
+ * tokens cover their waits), it issues after the release, while the others compute. The
+ * compiler decides which (compiler/src/plan/release.rs); nfc_exec_check checks it. */
+typedef struct {
+    const nfc_network *net;
+    nfc_memory *mem;
+    uint8_t *const *io;
+    /* the layer's steps [start, end) */
+    uint32_t start, end;
+    /* team walk: the first kernel, and where its run's transfers issued after the release begin */
+    uint32_t kernel, release;
+} walk;
+
+/* The first kernel step in [p, w->end), or w->end. */
+static uint32_t next_kernel(const walk *w, uint32_t p)
+{
+    const nfc_step *steps = w->net->steps;
+    const uint32_t end = w->end;
+    while (p < end && steps[p].kind != NFC_STEP_KERNEL)
+        p++;
+    return p;
+}
+
+/* Where the transfers kernel k issues after the release begin (nfc_tile.deferred, checked). */
+static uint32_t release_point(const walk *w, uint32_t k)
+{
+    return k - w->net->steps[k].u.tile.deferred;
+}
+
+/* Waits for step s's tokens. */
+static void wait_tokens(const nfc_step *s)
+{
+    if (s->wait[NFC_CLUSTER_DMA] != 0)
+        nfc_dma_wait(NFC_CLUSTER_DMA, s->wait[NFC_CLUSTER_DMA]);
+    if (s->wait[NFC_MICRO_DMA] != 0)
+        nfc_dma_wait(NFC_MICRO_DMA, s->wait[NFC_MICRO_DMA]);
+}
+
+/* Issues the transfers [a, b), each after its own tokens (core 0 only). */
+static void issue(const walk *w, uint32_t a, uint32_t b)
+{
+    /* in locals: the backend's calls could change what w points to, as far as C knows */
+    const nfc_step *steps = w->net->steps;
+    nfc_memory *mem = w->mem;
+    uint8_t *const *io = w->io;
+    for (; a < b; a++) {
+        const nfc_step *s = &steps[a];
+        const nfc_dma *d = &s->u.dma;
+        wait_tokens(s);
+        nfc_dma_start(d, space_base(mem, io, d->dst_space) + d->dst,
+                      space_base(mem, io, d->src_space) + d->src, a + 1);
+    }
+}
+
+#ifdef NFC_TEAM
+/* The cores run at once (the GAP8 backends, and the host's threads): one fork per layer, in
+ * which every core walks the layer's steps and each kernel ends at a barrier; a kernel whose
+ * run core 0 must issue or wait for first begins at another. Every core finds the runs itself
+ * (the table is read-only), so nothing but the barriers is shared. */
+static void team_walk(void *arg)
+{
+    const walk *w = (const walk *)arg;
+    const nfc_step *steps = w->net->steps;
+    const int master = nfc_core_id() == 0;
+    uint32_t k = w->kernel, release = w->release;
+    for (;;) {
+        nfc_call call;
+        uint32_t p;
+        if (master)
+            issue(w, release, k);
+        call.tile = &steps[k].u.tile;
+        call.l1 = w->mem->base[NFC_L1];
+        call.layer = steps[k].layer;
+        w->net->kernels[steps[k].layer](&call);
+        nfc_barrier();
+        p = k + 1;
+        k = next_kernel(w, p);
+        if (k == w->end)
+            return;
+        release = release_point(w, k);
+        if (release > p || steps[k].wait[NFC_CLUSTER_DMA] != 0 || steps[k].wait[NFC_MICRO_DMA] != 0) {
+            if (master) {
+                issue(w, p, release);
+                wait_tokens(&steps[k]);
+            }
+            nfc_barrier();
+        }
+    }
+}
+
+static void walk_layer(walk *w)
+{
+    uint32_t last;
+    w->kernel = next_kernel(w, w->start);
+    if (w->kernel != w->end) {
+        w->release = release_point(w, w->kernel);
+        issue(w, w->start, w->release);
+        wait_tokens(&w->net->steps[w->kernel]);
+        nfc_fork(team_walk, w);
+    }
+    /* the stores after the layer's last kernel */
+    for (last = w->end; last > w->start && w->net->steps[last - 1].kind != NFC_STEP_KERNEL; last--) {
+    }
+    issue(w, last, w->end);
+}
+#else
+/* The cores run one after another (host, rv32): the same order of issues and waits, with one
+ * fork per kernel. */
+static void walk_layer(walk *w)
+{
+    uint32_t p = w->start, k;
+    nfc_call call;
+    call.l1 = w->mem->base[NFC_L1];
+    while ((k = next_kernel(w, p)) != w->end) {
+        const uint32_t release = release_point(w, k);
+        issue(w, p, release);
+        wait_tokens(&w->net->steps[k]);
+        issue(w, release, k);
+        call.tile = &w->net->steps[k].u.tile;
+        call.layer = w->net->steps[k].layer;
+        nfc_fork(w->net->kernels[call.layer], &call);
+        p = k + 1;
+    }
+    issue(w, p, w->end);
+}
+#endif
+
 int nfc_exec(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
 {
-    uint32_t layer, n;
-    nfc_call call;
-    call.l1 = mem->base[NFC_L1];
+    uint32_t layer;
+    walk w;
+    w.net = net;
+    w.mem = mem;
+    w.io = io;
     for (layer = 0; layer < net->n_layers; layer++) {
-        for (n = net->layer_start[layer]; n < net->layer_start[layer + 1]; n++) {
-            const nfc_step *s = &net->steps[n];
-            /* the transfers this step depends on (the schedule's tokens, checked race-free) */
-            if (s->wait[NFC_CLUSTER_DMA] != 0)
-                nfc_dma_wait(NFC_CLUSTER_DMA, s->wait[NFC_CLUSTER_DMA]);
-            if (s->wait[NFC_MICRO_DMA] != 0)
-                nfc_dma_wait(NFC_MICRO_DMA, s->wait[NFC_MICRO_DMA]);
-            if (s->kind == NFC_STEP_DMA) {
-                const nfc_dma *d = &s->u.dma;
-                nfc_dma_start(d, space_base(mem, io, d->dst_space) + d->dst,
-                              space_base(mem, io, d->src_space) + d->src, n + 1);
-            } else {
-                call.tile = &s->u.tile;
-                call.layer = s->layer;
-                nfc_fork(net->kernels[s->layer], &call);
-            }
-        }
+        w.start = net->layer_start[layer];
+        w.end = net->layer_start[layer + 1];
+        walk_layer(&w);
         /* no wait here: the next layer's steps wait for what they need, so this layer's last
          * stores overlap the next layer's start; a dump reads the layer's outputs, so it waits */
         if (nfc_dump_dir != NULL)

@@ -346,11 +346,13 @@ static inline uint32_t nfc_column_split(uint32_t items, uint32_t width)
     return best;
 }
 
-/* This core's share [*start, *end) of n work items, in contiguous blocks. */
+/* This core's share [*start, *end) of n work items, in contiguous blocks. Core 0 takes the last
+ * block, the smallest (or none) when n is not a multiple of the cores: it is the core that
+ * issues a kernel's deferred transfers while the others compute (nfc_exec.c). */
 static inline void nfc_share(uint32_t n, uint32_t *start, uint32_t *end)
 {
     uint32_t per = (n + NFC_CORES - 1) / NFC_CORES;
-    uint32_t core = (uint32_t)nfc_core_id();
+    uint32_t core = ((uint32_t)nfc_core_id() + NFC_CORES - 1) % NFC_CORES;
     *start = core * per < n ? core * per : n;
     *end = *start + per < n ? *start + per : n;
 }

@@ -7,7 +7,13 @@
  *
  *   runtime-c/host/  memcpy DMA, the 8 cluster cores run one after another, L1 and L2 allocated at
  *                    exactly the planned budgets with guard bytes checked after every layer
- *   runtime-c/gap8/  PMSIS: pi_cl_dma_cmd_2d, pi_cl_ram_copy_2d, pi_cl_team_fork, performance counters
+ *   runtime-c/gap8/  PMSIS: pi_cl_dma_cmd_2d, pi_cl_ram_copy_2d, pi_cl_team_fork and
+ *                    pi_cl_team_barrier, performance counters
+ *   runtime-c/gap8-bare/  the same without the SDK: mchan and event-unit registers
+ *
+ * Where the cores run at once (NFC_TEAM: the GAP8 backends, and the host built with
+ * NFC_HOST_THREADS) the executor forks once per layer and separates the layer's kernels by
+ * barriers; elsewhere it forks once per kernel and the cores run one after another.
  *   runtime-c/rv32/  one emulated RV32IMAC core (qemu-system-riscv32 -machine virt): L1/L2/L3 as
  *                    static regions of the budgets' sizes, copy DMA, the 8 cores one after
  *                    another, and the instructions each core's kernel share and each copy retire
@@ -43,10 +49,13 @@ typedef struct {
 } nfc_dma;
 
 /** A kernel call on one tile: output rows [o0, o1) and channels [c0, c1), input channels
- *  [k0, k1) and rows [i0, i1) as loaded, and the L1 offsets of its buffers. */
+ *  [k0, k1) and rows [i0, i1) as loaded, and the L1 offsets of its buffers. `deferred` is how
+ *  many of the transfers directly before this kernel core 0 issues after releasing the cores
+ *  into it (ones the kernel does not wait for; the kernel's tokens cover their waits). */
 typedef struct {
     uint16_t o0, o1, c0, c1, k0, k1, i0, i1;
     uint8_t first, last;
+    uint16_t deferred;
     uint32_t in, in2, w, out, acc;
 } nfc_tile;
 
@@ -74,7 +83,9 @@ _Static_assert(sizeof(nfc_step) == 52, "nfc_step layout: update STEP_BYTES in em
 _Static_assert(offsetof(nfc_step, layer) == 2 && offsetof(nfc_step, wait) == 4 &&
                    offsetof(nfc_step, u) == 12,
                "nfc_step field offsets");
-_Static_assert(offsetof(nfc_tile, first) == 16 && offsetof(nfc_tile, in) == 20, "nfc_tile field offsets");
+_Static_assert(offsetof(nfc_tile, first) == 16 && offsetof(nfc_tile, deferred) == 18 &&
+                   offsetof(nfc_tile, in) == 20,
+               "nfc_tile field offsets");
 
 /** What a kernel function receives (the same for every core); nfc_fork's argument is always one. */
 typedef struct {
@@ -139,6 +150,11 @@ void nfc_dma_wait(uint32_t engine, uint32_t token);
 void nfc_dma_wait_all(void);
 /** Runs fn(arg) on every cluster core and returns when all are done. */
 void nfc_fork(void (*fn)(void *), void *arg);
+#ifdef NFC_TEAM
+/** Inside a fork, waits until every core has reached it (the backends whose cores run at once,
+ *  which build with NFC_TEAM: GAP8's hardware barrier, the host's threads). */
+void nfc_barrier(void);
+#endif
 /** The calling core's index, 0 .. NFC_CORES - 1. */
 int nfc_core_id(void);
 /** A free-running cycle (or time) counter for profiling. */

@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 use nfc::onnx::write::{Attr, ModelWriter};
 
 const SANITIZE: &str = "-fsanitize=address,undefined -fno-sanitize-recover=all";
+/// ThreadSanitizer, for the host program with its cores as threads (`verify --threads`).
+const TSAN: &str = "-fsanitize=thread";
 
 /// Deterministic pseudo-random values in about [-2, 2].
 fn values(n: usize, seed: usize) -> Vec<f32> {
@@ -89,6 +91,12 @@ fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
         &["--async-check", "--extra-cflags", SANITIZE],
     );
     assert_eq!(code, 0, "verify --async-check {}: {out}", dir.display());
+    assert!(out.contains("all 3 samples bit-exact"), "{out}");
+    // the executor's GAP8 walk with the 8 cores as threads at once (one fork per layer, core 0
+    // issuing transfers while the others compute) and the adversarial DMA, under
+    // ThreadSanitizer: a kernel and a transfer touching the same bytes at once fails the run
+    let (code, out) = verify(&build, &samples, &["--threads", "--extra-cflags", TSAN]);
+    assert_eq!(code, 0, "verify --threads {}: {out}", dir.display());
     assert!(out.contains("all 3 samples bit-exact"), "{out}");
     // the GAP8 forms of the kernels (4-way dot products, clip), with the builtins of the stub
     // pmsis.h, compute the same as the portable forms
@@ -1370,6 +1378,57 @@ fn a_missing_wait_is_caught_by_the_async_check() {
     assert!(out.contains("DIFFERS"), "{out}");
 }
 
+/// A team walk that releases the cores into a kernel before core 0 has waited for the transfers
+/// the kernel reads goes unnoticed by the host program whose cores run one after another, and
+/// is caught by `verify --threads`: ThreadSanitizer's report of a copy and a kernel touching the
+/// same bytes at once. A step table that defers a transfer its kernel waits for is refused
+/// when the network is constructed.
+#[test]
+fn a_kernel_released_too_early_is_caught() {
+    let (w, inputs) = small_block();
+    let dir = write_case("early", &w, &inputs);
+    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    let samples = dir.join("samples");
+    let exec = build.join("runtime/nfc_exec.c");
+    let good = std::fs::read_to_string(&exec).unwrap();
+    let rule = "            if (master) {\n                issue(w, p, release);\n                wait_tokens(&steps[k]);\n            }\n            nfc_barrier();\n";
+    assert!(
+        good.contains(rule),
+        "the team walk's release moved: update this test"
+    );
+    let early = "            if (master)\n                issue(w, p, release);\n            nfc_barrier();\n            if (master)\n                wait_tokens(&steps[k]);\n";
+    std::fs::write(&exec, good.replace(rule, early)).unwrap();
+    let (code, out) = verify(&build, &samples, &["--async-check"]);
+    assert_eq!(
+        code, 0,
+        "the cores one after another never run the team walk: {out}"
+    );
+    let (code, out) = verify(&build, &samples, &["--threads", "--extra-cflags", TSAN]);
+    assert_ne!(code, 0, "{out}");
+    assert!(out.contains("ThreadSanitizer: data race"), "{out}");
+    std::fs::write(&exec, good).unwrap();
+
+    // a kernel that waits for the transfer just before it (so defers none), made to defer it
+    let c = build.join("model.c");
+    let src = std::fs::read_to_string(&c).unwrap();
+    let lines: Vec<&str> = src.lines().collect();
+    let k = (1..lines.len())
+        .find(|&i| {
+            lines[i].contains("NFC_STEP_KERNEL")
+                && lines[i].contains(".deferred = 0,")
+                && lines[i - 1].contains("NFC_STEP_DMA")
+        })
+        .expect("a kernel after a transfer it waits for");
+    let corrupt = lines[k].replace(".deferred = 0,", ".deferred = 1,");
+    std::fs::write(&c, src.replacen(lines[k], &corrupt, 1)).unwrap();
+    let (code, out) = verify(&build, &samples, &[]);
+    assert_ne!(code, 0, "{out}");
+    assert!(
+        out.contains("a kernel defers a transfer it waits for"),
+        "{out}"
+    );
+}
+
 /// The GAP8 backend and the generated sources compile against a stub pmsis.h with the host gcc,
 /// and cross-compile for a 32-bit RISC-V core (GAP8's integer widths and alignment).
 #[test]
@@ -1694,8 +1753,9 @@ fn nanoflownet_s_is_bit_exact() {
 }
 
 /// The shared NanoFlowNet at the deployment budgets and at L2 = 256 KB, int8 and with int16
-/// tensors: all 16 pairs bit-exact, with synchronous and with adversarial asynchronous copies
-/// (the deployment build also under the sanitizers).
+/// tensors: all 16 pairs bit-exact, with synchronous and with adversarial asynchronous copies,
+/// and with the cores as threads under ThreadSanitizer (the deployment build also under the
+/// address and undefined-behaviour sanitizers).
 #[test]
 fn shared_nanoflownet_is_bit_exact_on_all_pairs() {
     let Some(shared) = common::shared() else {
@@ -1720,6 +1780,10 @@ fn shared_nanoflownet_is_bit_exact_on_all_pairs() {
         // and with the adversarial asynchronous DMA, which needs every wait of the schedule
         let (code, out) = verify(&build, &pairs, &["--async-check", "--extra-cflags", flags]);
         assert_eq!(code, 0, "{label} --async-check: {out}");
+        assert!(out.contains("all 16 samples bit-exact"), "{out}");
+        // and with the cores as threads at once (the GAP8 walk) under ThreadSanitizer
+        let (code, out) = verify(&build, &pairs, &["--threads", "--extra-cflags", TSAN]);
+        assert_eq!(code, 0, "{label} --threads: {out}");
         assert!(out.contains("all 16 samples bit-exact"), "{out}");
     }
 }

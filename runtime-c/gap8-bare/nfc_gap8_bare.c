@@ -17,8 +17,9 @@
  *
  * crt0 (gap8_bare_crt0.S) starts every cluster core in nfc_bare_core_main. Core 0 runs the
  * application (nfc_bare_main, the generated gap8_bare_main.c) and the schedule; the other 7 wait
- * at the hardware barrier for work: a fork is a barrier that releases them, the kernel on all
- * 8 cores, and a barrier that ends it. */
+ * at the hardware barrier for work: a fork is a barrier that releases them, the function on all
+ * 8 cores (the executor's walk of one layer, NFC_TEAM, with nfc_barrier between its kernels), and
+ * a barrier that ends it. */
 #include "../nfc_runtime.h"
 
 #include <stdio.h>
@@ -159,6 +160,8 @@ void nfc_bare_core_main(void)
     }
 }
 
+void nfc_barrier(void) { barrier(); }
+
 void nfc_fork(void (*fn)(void *), void *arg)
 {
     fork_fn = fn;
@@ -279,6 +282,12 @@ void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t 
          * and fields past 16 bits, go as several commands on the same counter */
         const int l1_packed = d->chunks <= 1 || loc_stride == d->chunk;
         uint32_t per = 1;
+        if (l1_packed && d->chunks > 0 && (uint64_t)d->chunks * d->chunk <= MCHAN_MAX &&
+            ext_stride <= MCHAN_MAX) {
+            /* the usual transfer: one command, no division */
+            mchan_push(ext2loc, loc, ext, d->chunks, d->chunk, ext_stride);
+            return;
+        }
         if (l1_packed && d->chunk <= MCHAN_MAX && ext_stride <= MCHAN_MAX && d->chunk > 0)
             per = MCHAN_MAX / d->chunk;
         while (row < d->chunks) {

@@ -1,7 +1,8 @@
-/* GAP8 backend (PMSIS): the schedule runs on the cluster's master core, kernels are forked to the
- * 8 cores, the cluster DMA moves L2 <-> L1 and the micro-DMA moves HyperRAM <-> L2. The weight
- * image is copied from the read-only filesystem into HyperRAM once, at construct time; flash
- * offsets of the schedule are offsets into that copy.
+/* GAP8 backend (PMSIS): the schedule runs on the cluster's master core, each layer's walk is
+ * forked to the 8 cores once (NFC_TEAM: its kernels separated by team barriers), the cluster
+ * DMA moves L2 <-> L1 and the micro-DMA moves HyperRAM <-> L2. The weight image is copied from
+ * the read-only filesystem into HyperRAM once, at construct time; flash offsets of the schedule
+ * are offsets into that copy.
  *
  * The application opens the HyperRAM and filesystem devices and hands them over with
  * nfc_gap8_set_devices() before constructing the network. */
@@ -157,6 +158,8 @@ void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t 
 }
 
 void nfc_fork(void (*fn)(void *), void *arg) { pi_cl_team_fork(NFC_CORES, fn, arg); }
+
+void nfc_barrier(void) { pi_cl_team_barrier(); }
 
 int nfc_core_id(void) { return (int)pi_core_id(); }
 

@@ -4,19 +4,24 @@
  * override them, to test that a mismatch is caught), each between two runs of guard bytes that are
  * checked after every layer. DMA is memcpy (or, built with -DNFC_ASYNC_CHECK, an adversarial
  * asynchronous DMA that turns every missing wait into wrong output); the 8 cluster cores run one
- * after another. */
-#define _POSIX_C_SOURCE 200112L /* clock_gettime */
+ * after another, or, built with -DNFC_HOST_THREADS -DNFC_TEAM, as 8 threads at once. */
+#define _POSIX_C_SOURCE 200112L /* clock_gettime, pthread barriers */
 #include "../nfc_runtime.h"
 
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#ifdef NFC_HOST_THREADS
+#include <pthread.h>
+#endif
 
 #define GUARD_BYTES 64
 #define GUARD_VALUE 0xA5
 
+#ifndef NFC_HOST_THREADS
 static int current_core;
+#endif
 
 static uint8_t *guarded_alloc(uint32_t bytes)
 {
@@ -169,6 +174,58 @@ void nfc_dma_wait_all(void)
 
 #endif
 
+#ifdef NFC_HOST_THREADS
+
+/* The 8 cores as threads (make host-threads, which builds with NFC_TEAM): a fork runs fn on the
+ * caller as core 0 and on 7 threads beside it, and joins them; nfc_barrier is a pthread barrier.
+ * So the executor's team walk runs here as on GAP8, and ThreadSanitizer (EXTRA_CFLAGS=
+ * -fsanitize=thread) sees a kernel and a copy that touch the same bytes without a barrier or
+ * wait between them. */
+static pthread_barrier_t team_barrier;
+static pthread_key_t core_key;
+static int team_ready;
+static const int core_index[NFC_CORES] = {0, 1, 2, 3, 4, 5, 6, 7};
+static void (*team_fn)(void *);
+static void *team_arg;
+
+static void *core_main(void *core)
+{
+    pthread_setspecific(core_key, core);
+    team_fn(team_arg);
+    return NULL;
+}
+
+void nfc_fork(void (*fn)(void *), void *arg)
+{
+    pthread_t threads[NFC_CORES];
+    int c;
+    if (!team_ready) {
+        if (pthread_key_create(&core_key, NULL) != 0 ||
+            pthread_barrier_init(&team_barrier, NULL, NFC_CORES) != 0)
+            nfc_fail("cannot set up the cluster's threads");
+        team_ready = 1;
+    }
+    team_fn = fn;
+    team_arg = arg;
+    for (c = 1; c < NFC_CORES; c++)
+        if (pthread_create(&threads[c], NULL, core_main, (void *)&core_index[c]) != 0)
+            nfc_fail("cannot start a cluster core's thread");
+    pthread_setspecific(core_key, &core_index[0]);
+    fn(arg);
+    for (c = 1; c < NFC_CORES; c++)
+        pthread_join(threads[c], NULL);
+}
+
+int nfc_core_id(void)
+{
+    const int *core = (const int *)pthread_getspecific(core_key);
+    return core != NULL ? *core : 0;
+}
+
+void nfc_barrier(void) { pthread_barrier_wait(&team_barrier); }
+
+#else
+
 void nfc_fork(void (*fn)(void *), void *arg)
 {
     for (current_core = 0; current_core < NFC_CORES; current_core++)
@@ -177,6 +234,8 @@ void nfc_fork(void (*fn)(void *), void *arg)
 }
 
 int nfc_core_id(void) { return current_core; }
+
+#endif
 
 uint32_t nfc_cycles(void)
 {

@@ -273,6 +273,13 @@ enum Command {
         /// for it, so a wait missing from the schedule shows up as a wrong output (host only).
         #[arg(long = "async-check")]
         async_check: bool,
+        /// Run the host program's 8 cluster cores as threads at once, with the adversarial DMA
+        /// of --async-check: the executor's GAP8 walk (one fork per layer, a barrier between its
+        /// kernels, transfers issued by core 0 while the others compute). With
+        /// --extra-cflags=-fsanitize=thread, ThreadSanitizer names any kernel and transfer that
+        /// touch the same bytes at once (host only).
+        #[arg(long)]
+        threads: bool,
     },
 }
 
@@ -414,6 +421,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             extra_cflags,
             backend,
             async_check,
+            threads,
         } => verify::verify(&verify::VerifyArgs {
             build: &build,
             inputs: &inputs,
@@ -424,6 +432,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             extra_cflags: &extra_cflags,
             backend,
             async_check,
+            threads,
         }),
         Command::Sweep {
             model,

@@ -37,6 +37,9 @@ pub struct VerifyArgs<'a> {
     pub backend: Backend,
     /// run the host program with the adversarial asynchronous DMA (`make host-async`)
     pub async_check: bool,
+    /// run the host program's cores as threads at once, with the adversarial DMA
+    /// (`make host-threads`)
+    pub threads: bool,
 }
 
 /// The network name of a build: the prefix of its `<name>_L3_Flash_Const.dat`.
@@ -174,7 +177,9 @@ impl Programs<'_> {
     fn build<'a>(a: &VerifyArgs<'a>) -> anyhow::Result<Programs<'a>> {
         let (folder, program, debug_program) = match a.backend {
             Backend::Host => {
-                let (target, program) = if a.async_check {
+                let (target, program) = if a.threads {
+                    ("host-threads", "run-threads")
+                } else if a.async_check {
                     ("host-async", "run-async")
                 } else {
                     ("host", "run")
@@ -185,9 +190,10 @@ impl Programs<'_> {
                 }
                 ("host", program, "run-debug")
             }
-            Backend::Rv32 if a.async_check => bail!(
-                "--async-check runs the host program with an adversarial DMA; the rv32 backend's \
-                 copies are synchronous: use --backend host with it"
+            Backend::Rv32 if a.async_check || a.threads => bail!(
+                "--async-check and --threads run the host program (an adversarial DMA, the cores \
+                 as threads); the rv32 backend's copies are synchronous and its cores run one \
+                 after another: use --backend host with them"
             ),
             Backend::Rv32 => {
                 check_rv32_tools()?;
@@ -387,7 +393,9 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             a.build.display(),
             a.cc,
             a.extra_cflags,
-            if a.async_check {
+            if a.threads {
+                " -DNFC_ASYNC_CHECK -DNFC_HOST_THREADS -DNFC_TEAM (adversarial asynchronous DMA, the 8 cores as threads)"
+            } else if a.async_check {
                 " -DNFC_ASYNC_CHECK (adversarial asynchronous DMA)"
             } else {
                 ""

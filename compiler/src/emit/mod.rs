@@ -279,8 +279,8 @@ fn space_index(s: Space) -> usize {
 }
 
 /// One step as a C99 designated initializer, every field named (so a reordered `nfc_step` cannot
-/// silently shift values between fields).
-fn step_init(s: &Step, w: &Waits) -> String {
+/// silently shift values between fields); a kernel's `deferred` is [`crate::plan::release`]'s.
+fn step_init(s: &Step, w: &Waits, deferred: usize) -> String {
     // a token is the transfer's step index + 1; 0 waits for nothing
     let token = |t: Option<usize>| t.map_or(0, |n| n + 1);
     let wait = format!(".wait = {{{}, {}}}", token(w.cluster), token(w.micro));
@@ -309,7 +309,7 @@ fn step_init(s: &Step, w: &Waits) -> String {
             )
         }
         Step::Kernel { layer, tile: t, .. } => format!(
-            "{{.kind = NFC_STEP_KERNEL, .layer = {layer}, {wait}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
+            "{{.kind = NFC_STEP_KERNEL, .layer = {layer}, {wait}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .deferred = {deferred}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
             t.rows.0,
             t.rows.1,
             t.channels.0,
@@ -530,8 +530,9 @@ pub fn emit(
             .steps
             .iter()
             .zip(&s.waits)
-            .map(|(st, w)| StepCtx {
-                init: step_init(st, w),
+            .zip(crate::plan::release::deferred(s))
+            .map(|((st, w), deferred)| StepCtx {
+                init: step_init(st, w, deferred),
             })
             .collect(),
         dumps,

@@ -68,7 +68,8 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     let steps = tiles as u64 + transfers + l3_transfers;
     let compute = dw.compute_cycles(cm)
         + pw.compute_cycles(cm)
-        + tiles as f64 * cm.launch_cycles
+        + cm.fork_cycles
+        + tiles as f64 * (cm.launch_cycles + cm.release_cycles)
         + steps as f64 * cm.step_cycles;
     let (first, last) = super::tile::exposed(cm, homes, in_tile, dw_consts + pw_tile, 2, out_tile);
     TileCost {

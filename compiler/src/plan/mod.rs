@@ -16,6 +16,7 @@ pub mod fuse;
 pub mod layout;
 pub mod prefetch;
 pub mod races;
+pub mod release;
 pub mod replay;
 pub mod schedule;
 pub mod simulate;

@@ -162,12 +162,13 @@ pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
         for (policy, depth) in tries {
             let candidate = layer_order(&access, (start, end), policy, depth);
             let trial_access: Vec<Access> = candidate.iter().map(|&n| access[n].clone()).collect();
-            let trial = Schedule {
+            let mut trial = Schedule {
                 steps: candidate.iter().map(|&n| s.steps[n].clone()).collect(),
                 waits: waits_of(&trial_access),
                 layer_start: vec![0],
                 ..Schedule::default()
             };
+            super::release::hoist_waits(&mut trial);
             let cycles = super::simulate::run(cm, geos, &trial).cycles_sim;
             if best.as_ref().is_none_or(|(c, _)| cycles < *c) {
                 best = Some((cycles, candidate));
@@ -188,6 +189,7 @@ pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
     s.steps = steps;
     across_layers(s, &mut access);
     s.waits = waits_of(&access);
+    super::release::hoist_waits(s);
 }
 
 /// Moves the micro-DMA legs that open a layer (its first weights and input tile, flash or L3 to

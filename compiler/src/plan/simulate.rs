@@ -1,12 +1,15 @@
 //! Timing by simulation of the step table: the time the emitted schedule takes on GAP8's three
 //! resources under the plan's cost model, walked the way the runtime walks it.
 //!
-//! One core issues the steps in order. A transfer waits for its tokens, then queues on its engine
-//! (the cluster DMA or the micro-DMA), which completes its transfers one after another, each
-//! taking `bytes / rate + set-up`; an engine holds at most [`DMA_QUEUE`] transfers, as the GAP8
-//! runtime does, so issuing one more first waits for its oldest. A kernel waits for its tokens, then holds the cluster for the
-//! fork and its share of the layer's compute (its output and input-channel fraction of the
-//! layer's work at the class's rate); the walk resumes when it ends. Layers are not barriers: a
+//! Core 0 issues the steps in order, `step_cycles` each. A transfer waits for its tokens, then
+//! queues on its engine (the cluster DMA or the micro-DMA), which completes its transfers one
+//! after another, each taking `bytes / rate + set-up`; an engine holds at most [`DMA_QUEUE`]
+//! transfers, as the GAP8 runtime does, so issuing one more first waits for its oldest. A kernel
+//! waits for its tokens, then releases the cores (the layer's fork for its first kernel, a
+//! barrier for a later one when core 0 issued or waited for anything first), core 0 issues the
+//! kernel's deferred transfers ([`super::release`]), and the kernel holds the cluster for its
+//! end barrier and its share of the layer's compute (its output and input-channel fraction of
+//! the layer's work at the class's rate); the walk resumes when it ends. Layers are not barriers: a
 //! layer's time runs from the walk reaching its first step to the walk reaching the next layer's;
 //! the inference ends when every transfer is complete. The makespan is what nfc reports as `cycles_sim`; `cycles_serial` is
 //! the same steps with nothing overlapped. The per-layer formula (`cycles_est`) stays the tiler's
@@ -14,7 +17,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::schedule::{Engine, Schedule, Step};
+use super::schedule::{Engine, Schedule, Step, Waits};
 use super::tile::Geometry;
 use super::{Plan, PlanError};
 use crate::quant::QGraph;
@@ -87,66 +90,136 @@ pub fn simulate(q: &QGraph, plan: &Plan, s: &Schedule) -> Result<Timing, PlanErr
     Ok(run(&plan.target.cost, &geos, s))
 }
 
+/// The state of the simulated walk: the issuing core's clock and the DMA engines.
+struct Walk {
+    clock: f64,
+    /// when each engine is free
+    free: [f64; 2],
+    /// completion time of every step issued so far
+    done: Vec<f64>,
+    /// completion times of each engine's transfers still in flight, oldest first
+    queued: [std::collections::VecDeque<f64>; 2],
+}
+
+impl Walk {
+    /// Waits for the tokens `w`.
+    fn wait(&mut self, w: Waits) {
+        for m in [w.cluster, w.micro].into_iter().flatten() {
+            self.clock = self.clock.max(self.done[m]);
+        }
+    }
+
+    /// Issues transfer `n` on `engine`, taking `d` cycles on it; returns when it starts.
+    fn transfer(&mut self, n: usize, engine: Engine, d: f64) -> (Resource, f64) {
+        let e = usize::from(engine == Engine::Micro);
+        // a full queue: the walk first waits for the engine's oldest transfer
+        let clock = self.clock;
+        self.queued[e].retain(|&end| end > clock);
+        if self.queued[e].len() >= DMA_QUEUE {
+            self.clock = self.clock.max(self.queued[e].pop_front().unwrap_or(0.0));
+        }
+        let from = self.clock.max(self.free[e]);
+        self.free[e] = from + d;
+        self.done[n] = from + d;
+        self.queued[e].push_back(from + d);
+        ([Resource::ClusterDma, Resource::MicroDma][e], from)
+    }
+}
+
 /// Simulates schedule `s` under `cm`, with the kernels' geometries by layer.
 pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
     let mut t = Timing::default();
-    let mut clock = 0.0f64;
-    let mut free = [0.0f64; 2];
-    let mut done = vec![0.0f64; s.steps.len()];
-    // completion times of each engine's transfers still in flight, oldest first
-    let mut queued: [std::collections::VecDeque<f64>; 2] = Default::default();
+    let mut walk = Walk {
+        clock: 0.0,
+        free: [0.0; 2],
+        done: vec![0.0; s.steps.len()],
+        queued: Default::default(),
+    };
+    let deferred = super::release::deferred(s);
+    // the transfers a kernel issues after its release, skipped where the table has them
+    let mut later = vec![false; s.steps.len()];
+    for (k, &m) in deferred.iter().enumerate() {
+        later[k - m..k].iter_mut().for_each(|l| *l = true);
+    }
     let ranges = super::prefetch::layer_ranges(s);
     let mut began = 0.0;
     for (l, &(start, end)) in ranges.iter().enumerate() {
         let mut serial = 0.0;
+        let mut forked = false;
+        let mut run = start;
         for n in start..end {
-            let w = s.waits.get(n).copied().unwrap_or_default();
-            for m in [w.cluster, w.micro].into_iter().flatten() {
-                clock = clock.max(done[m]);
+            if later[n] {
+                continue;
             }
-            // the executor decodes and issues the step on one core
-            clock += cm.step_cycles;
+            walk.wait(s.waits.get(n).copied().unwrap_or_default());
             let d = duration(cm, geos, &s.steps[n]);
-            serial += d + cm.step_cycles;
-            let (resource, from) = match &s.steps[n] {
+            match &s.steps[n] {
                 Step::Dma { engine, .. } => {
-                    let e = usize::from(*engine == Engine::Micro);
-                    // a full queue: the walk first waits for the engine's oldest transfer
-                    queued[e].retain(|&end| end > clock);
-                    if queued[e].len() >= DMA_QUEUE {
-                        clock = clock.max(queued[e].pop_front().unwrap_or(0.0));
-                    }
-                    let from = clock.max(free[e]);
-                    free[e] = from + d;
-                    done[n] = from + d;
-                    queued[e].push_back(from + d);
-                    let r = [Resource::ClusterDma, Resource::MicroDma][e];
-                    (r, from)
+                    // core 0 decodes and issues it, the other cores waiting
+                    walk.clock += cm.step_cycles;
+                    serial += d + cm.step_cycles;
+                    let (resource, from) = walk.transfer(n, *engine, d);
+                    t.busy.push(Busy {
+                        resource,
+                        step: n,
+                        start: from,
+                        end: from + d,
+                    });
                 }
                 Step::Kernel { .. } => {
-                    let from = clock;
-                    clock += d;
-                    done[n] = clock;
-                    (Resource::Cores, from)
+                    // the release: the layer's fork for its first kernel, else a barrier
+                    // when core 0 issued or waited for anything first
+                    let waits = s.waits.get(n).copied().unwrap_or_default();
+                    let sync = if !forked {
+                        forked = true;
+                        cm.fork_cycles
+                    } else if run < n - deferred[n] || waits != Waits::default() {
+                        cm.release_cycles
+                    } else {
+                        0.0
+                    };
+                    walk.clock += sync + cm.step_cycles;
+                    serial += sync + cm.step_cycles + d;
+                    // core 0 issues the deferred transfers while the others compute: the
+                    // kernel ends that much later (its work is split evenly)
+                    for m in n - deferred[n]..n {
+                        let Step::Dma { engine, .. } = &s.steps[m] else {
+                            continue;
+                        };
+                        let dm = duration(cm, geos, &s.steps[m]);
+                        walk.clock += cm.step_cycles;
+                        serial += dm + cm.step_cycles;
+                        let (resource, from) = walk.transfer(m, *engine, dm);
+                        t.busy.push(Busy {
+                            resource,
+                            step: m,
+                            start: from,
+                            end: from + dm,
+                        });
+                    }
+                    let from = walk.clock;
+                    walk.clock += d;
+                    walk.done[n] = walk.clock;
+                    t.busy.push(Busy {
+                        resource: Resource::Cores,
+                        step: n,
+                        start: from,
+                        end: from + d,
+                    });
+                    run = n + 1;
                 }
-            };
-            t.busy.push(Busy {
-                resource,
-                step: n,
-                start: from,
-                end: from + d,
-            });
+            }
         }
         // a layer's time runs until the walk reaches the next layer (the last one's until every
         // transfer is done: the inference ends with a wait for all)
         if l + 1 == ranges.len() {
-            clock = clock.max(free[0]).max(free[1]);
+            walk.clock = walk.clock.max(walk.free[0]).max(walk.free[1]);
         }
-        t.layer_sim.push(clock - began);
+        t.layer_sim.push(walk.clock - began);
         t.layer_serial.push(serial);
-        began = clock;
+        began = walk.clock;
     }
-    t.cycles_sim = clock;
+    t.cycles_sim = walk.clock;
     t.cycles_serial = t.layer_serial.iter().sum();
     t
 }

@@ -321,7 +321,8 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     let compute = g.compute_cycles(cm)
         + g.head
             .map_or(0.0, |h| cm.kernel_cycles(h.class, h.work, h.wide))
-        + kernels as f64 * cm.launch_cycles
+        + cm.fork_cycles
+        + kernels as f64 * (cm.launch_cycles + cm.release_cycles)
         + steps as f64 * cm.step_cycles;
     let (first, last) = exposed(cm, homes, in_tile, w_tile, 1, out_tile);
     TileCost {

@@ -38,10 +38,18 @@ pub struct CostModel {
     pub resize_elements_per_cycle: f64,
     /// channel gathers (code copies): elements per cycle
     pub copy_elements_per_cycle: f64,
-    /// cluster fork + barrier per tile, cycles
+    /// per kernel (tile): starting and ending it on the cluster, cycles (v1: a fork and its
+    /// barrier; v2: the barrier that ends it, the executor forking once per layer)
     pub launch_cycles: f64,
-    /// the executor walking one schedule step (decoding it, issuing its transfer or fork, its
-    /// waits) on one core while the others idle, cycles
+    /// per layer with kernels: the one fork its walk runs in, cycles
+    #[serde(default)]
+    pub fork_cycles: f64,
+    /// per kernel that core 0 must issue or wait for something before: the barrier that
+    /// releases the cores into it, cycles
+    #[serde(default)]
+    pub release_cycles: f64,
+    /// the executor walking one schedule step (decoding it, issuing its transfer, its waits)
+    /// on core 0, cycles
     pub step_cycles: f64,
     /// cluster DMA L2 <-> L1, bytes per cycle (DORY's GAP8 description)
     pub dma_bytes_per_cycle: f64,
@@ -78,6 +86,9 @@ pub const COST_MODEL_V1: CostModel = CostModel {
     resize_elements_per_cycle: 4.0,
     copy_elements_per_cycle: 4.0,
     launch_cycles: 200.0,
+    // v1 costs a tile's launch only (its fork and barrier)
+    fork_cycles: 0.0,
+    release_cycles: 0.0,
     step_cycles: 0.0,
     dma_bytes_per_cycle: 8.0,
     dma_setup_cycles: 50.0,
@@ -118,9 +129,16 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     resize_elements_per_cycle: 0.105,
     // not measured: a gather copies one code per element with no arithmetic; assumed the Mul rate
     copy_elements_per_cycle: 0.28,
+    // not measured: the executor forks once per layer and ends every kernel at the event
+    // unit's hardware barrier; a fork of one empty kernel (measured below) is a release
+    // barrier, a call and an end barrier, so a barrier is taken at half of it
+    launch_cycles: 35.0,
     // measured: fork of one empty kernel on 8 cores, 67-71 cycles
-    launch_cycles: 70.0,
-    // measured: walking one schedule step on core 0, about 300 cycles
+    fork_cycles: 70.0,
+    // not measured: a barrier, as launch_cycles
+    release_cycles: 35.0,
+    // measured: walking one schedule step on core 0, about 300 cycles (the walk that forked
+    // per kernel; the walk per layer decodes a step the same way and was not re-measured)
     step_cycles: 300.0,
     // measured: cluster DMA, large 2-D transfers, about 7.6 B/cycle; set-up not measured (v1's)
     dma_bytes_per_cycle: 7.6,
