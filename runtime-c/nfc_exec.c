@@ -59,27 +59,34 @@ static int check_range(const nfc_network *net, uint32_t n, uint32_t space, uint3
     return 0;
 }
 
-/* The transfers kernel step k issues after the release must be ones of its own run (after the
- * previous kernel of its layer), not awaited by the kernel, and their waits covered by the
- * kernel's: otherwise the cores would start before their inputs are in L1. */
-static int check_deferred(const nfc_network *net, uint32_t k)
+/* A deferred transfer is one of a tail of transfers directly before a kernel of its layer,
+ * which does not wait for it and whose tokens cover its waits: otherwise the cores would start
+ * before their inputs are in L1, or a wait would be lost. */
+static int check_deferred(const nfc_network *net, uint32_t layer)
 {
-    const nfc_step *s = &net->steps[k];
-    uint32_t layer = 0, n;
-    while (net->layer_start[layer + 1] <= k)
-        layer++;
-    if (s->u.tile.deferred > k - net->layer_start[layer])
-        return bad_step(net, k, "a kernel defers transfers of another layer");
-    for (n = k - s->u.tile.deferred; n < k; n++) {
-        const nfc_step *d = &net->steps[n];
-        if (d->kind != NFC_STEP_DMA)
-            return bad_step(net, k, "a kernel defers a step that is not a transfer");
-        if (d->u.dma.engine > NFC_MICRO_DMA || n + 1 <= s->wait[d->u.dma.engine])
-            return bad_step(net, k, "a kernel defers a transfer it waits for");
-        if (d->wait[NFC_CLUSTER_DMA] > s->wait[NFC_CLUSTER_DMA] ||
-            d->wait[NFC_MICRO_DMA] > s->wait[NFC_MICRO_DMA])
-            return bad_step(net, k, "a kernel defers a transfer whose waits it does not make");
+    uint32_t n, later = UINT32_MAX;
+    for (n = net->layer_start[layer]; n < net->layer_start[layer + 1]; n++) {
+        const nfc_step *s = &net->steps[n];
+        uint32_t m;
+        if (s->kind == NFC_STEP_DMA) {
+            if (s->deferred && later == UINT32_MAX)
+                later = n;
+            else if (!s->deferred && later != UINT32_MAX)
+                return bad_step(net, n, "a transfer after a deferred one is not deferred");
+            continue;
+        }
+        for (m = later; later != UINT32_MAX && m < n; m++) {
+            const nfc_step *d = &net->steps[m];
+            if (m + 1 <= s->wait[d->u.dma.engine])
+                return bad_step(net, n, "a kernel defers a transfer it waits for");
+            if (d->wait[NFC_CLUSTER_DMA] > s->wait[NFC_CLUSTER_DMA] ||
+                d->wait[NFC_MICRO_DMA] > s->wait[NFC_MICRO_DMA])
+                return bad_step(net, n, "a kernel defers a transfer whose waits it does not make");
+        }
+        later = UINT32_MAX;
     }
+    if (later != UINT32_MAX)
+        return bad_step(net, later, "a deferred transfer with no kernel after it in its layer");
     return 0;
 }
 
@@ -100,8 +107,6 @@ int nfc_exec_check(const nfc_network *net, const nfc_memory *mem)
         if (s->kind == NFC_STEP_KERNEL) {
             if (net->kernels[s->layer] == NULL)
                 return bad_step(net, n, "a kernel step of a layer without a kernel");
-            if (check_deferred(net, n))
-                return 1;
         } else if (s->kind == NFC_STEP_DMA) {
             const nfc_dma *d = &s->u.dma;
             const uint32_t src_size = space_size(net, mem, d->src_space);
@@ -120,7 +125,13 @@ int nfc_exec_check(const nfc_network *net, const nfc_memory *mem)
         } else {
             return bad_step(net, n, "a step of an unknown kind");
         }
+        if (s->deferred > 1 || (s->deferred && s->kind != NFC_STEP_DMA))
+            return bad_step(net, n, "a deferred flag that is not 0 or 1 on a transfer");
     }
+    /* after the per-step checks: engines are in range */
+    for (layer = 0; layer < net->n_layers; layer++)
+        if (check_deferred(net, layer))
+            return 1;
     return 0;
 }
 
@@ -131,36 +142,23 @@ static uint8_t *space_base(nfc_memory *mem, uint8_t *const *io, uint32_t space)
 }
 
 /* One layer's steps as the executor walks them: runs of transfers, each but the last followed by
- * a kernel. For each kernel, core 0 issues the head of the run before it, waits for the kernel's
- * tokens and releases the cores; the rest of the run, the kernel's `deferred` transfers (for
- * later tiles: the race checker already lets them run while this kernel computes; the kernel's
- * tokens cover their waits), it issues after the release, while the others compute. The
- * compiler decides which (compiler/src/plan/release.rs); nfc_exec_check checks it. */
+ * a kernel. Core 0 issues a run's transfers as it reaches them, except the kernel's deferred ones
+ * (a tail of the run, for later tiles: the race checker already lets them run while this kernel
+ * computes, and the kernel's tokens cover their waits), waits for the kernel's tokens, releases
+ * the cores, and then issues the deferred ones while the others compute. The compiler decides
+ * which are deferred (compiler/src/plan/release.rs); nfc_exec_check checks it. */
 typedef struct {
     const nfc_network *net;
     nfc_memory *mem;
     uint8_t *const *io;
     /* the layer's steps [start, end) */
     uint32_t start, end;
-    /* team walk: the first kernel, and where its run's transfers issued after the release begin */
-    uint32_t kernel, release;
+    /* team walk: the layer's first kernel, and the first of its deferred transfers (or NONE) */
+    uint32_t kernel, later;
 } walk;
 
-/* The first kernel step in [p, w->end), or w->end. */
-static uint32_t next_kernel(const walk *w, uint32_t p)
-{
-    const nfc_step *steps = w->net->steps;
-    const uint32_t end = w->end;
-    while (p < end && steps[p].kind != NFC_STEP_KERNEL)
-        p++;
-    return p;
-}
-
-/* Where the transfers kernel k issues after the release begin (nfc_tile.deferred, checked). */
-static uint32_t release_point(const walk *w, uint32_t k)
-{
-    return k - w->net->steps[k].u.tile.deferred;
-}
+/* No deferred transfer pending. */
+#define NONE UINT32_MAX
 
 /* Waits for step s's tokens. */
 static void wait_tokens(const nfc_step *s)
@@ -171,92 +169,117 @@ static void wait_tokens(const nfc_step *s)
         nfc_dma_wait(NFC_MICRO_DMA, s->wait[NFC_MICRO_DMA]);
 }
 
-/* Issues the transfers [a, b), each after its own tokens (core 0 only). */
-static void issue(const walk *w, uint32_t a, uint32_t b)
+/* Issues transfer n after its tokens (core 0 only); inline, as the walk's one hot path. */
+static inline void issue(const walk *w, uint32_t n)
 {
-    /* in locals: the backend's calls could change what w points to, as far as C knows */
-    const nfc_step *steps = w->net->steps;
-    nfc_memory *mem = w->mem;
-    uint8_t *const *io = w->io;
-    for (; a < b; a++) {
-        const nfc_step *s = &steps[a];
-        const nfc_dma *d = &s->u.dma;
-        wait_tokens(s);
-        nfc_dma_start(d, space_base(mem, io, d->dst_space) + d->dst,
-                      space_base(mem, io, d->src_space) + d->src, a + 1);
-    }
+    const nfc_step *s = &w->net->steps[n];
+    const nfc_dma *d = &s->u.dma;
+    wait_tokens(s);
+    nfc_dma_start(d, space_base(w->mem, w->io, d->dst_space) + d->dst,
+                  space_base(w->mem, w->io, d->src_space) + d->src, n + 1);
+}
+
+/* Issues the deferred transfers [a, b) (their waits are the kernel's, already made). */
+static void issue_deferred(const walk *w, uint32_t a, uint32_t b)
+{
+    for (; a < b; a++)
+        issue(w, a);
 }
 
 #ifdef NFC_TEAM
+/* Runs kernel step k's share of the calling core. */
+static void run_kernel(const walk *w, const nfc_step *k)
+{
+    nfc_call call;
+    call.tile = &k->u.tile;
+    call.l1 = w->mem->base[NFC_L1];
+    call.layer = k->layer;
+    w->net->kernels[k->layer](&call);
+}
+
 /* The cores run at once (the GAP8 backends, and the host's threads): one fork per layer, in
- * which every core walks the layer's steps and each kernel ends at a barrier; a kernel whose
- * run core 0 must issue or wait for first begins at another. Every core finds the runs itself
- * (the table is read-only), so nothing but the barriers is shared. */
+ * which every core walks the layer's steps from its first kernel, each kernel ending at a
+ * barrier, and a kernel before which core 0 issued or waits for anything beginning at another.
+ * Every core reads the same table, so nothing but the barriers is shared. */
 static void team_walk(void *arg)
 {
     const walk *w = (const walk *)arg;
     const nfc_step *steps = w->net->steps;
     const int master = nfc_core_id() == 0;
-    uint32_t k = w->kernel, release = w->release;
-    for (;;) {
-        nfc_call call;
-        uint32_t p;
-        if (master)
-            issue(w, release, k);
-        call.tile = &steps[k].u.tile;
-        call.l1 = w->mem->base[NFC_L1];
-        call.layer = steps[k].layer;
-        w->net->kernels[steps[k].layer](&call);
-        nfc_barrier();
-        p = k + 1;
-        k = next_kernel(w, p);
-        if (k == w->end)
-            return;
-        release = release_point(w, k);
-        if (release > p || steps[k].wait[NFC_CLUSTER_DMA] != 0 || steps[k].wait[NFC_MICRO_DMA] != 0) {
-            if (master) {
-                issue(w, p, release);
-                wait_tokens(&steps[k]);
+    uint32_t n, later = w->later;
+    int issued = 0;
+    for (n = w->kernel; n < w->end; n++) {
+        const nfc_step *s = &steps[n];
+        if (s->kind == NFC_STEP_DMA) {
+            if (s->deferred) {
+                if (later == NONE)
+                    later = n;
+            } else {
+                issued = 1;
+                if (master)
+                    issue(w, n);
             }
+            continue;
+        }
+        /* the first kernel was released by the fork */
+        if (n != w->kernel && (issued || s->wait[NFC_CLUSTER_DMA] != 0 || s->wait[NFC_MICRO_DMA] != 0)) {
+            if (master)
+                wait_tokens(s);
             nfc_barrier();
         }
+        if (master && later != NONE)
+            issue_deferred(w, later, n);
+        later = NONE;
+        issued = 0;
+        run_kernel(w, s);
+        nfc_barrier();
     }
 }
 
 static void walk_layer(walk *w)
 {
-    uint32_t last;
-    w->kernel = next_kernel(w, w->start);
-    if (w->kernel != w->end) {
-        w->release = release_point(w, w->kernel);
-        issue(w, w->start, w->release);
-        wait_tokens(&w->net->steps[w->kernel]);
-        nfc_fork(team_walk, w);
+    const nfc_step *steps = w->net->steps;
+    uint32_t n;
+    w->later = NONE;
+    for (n = w->start; n < w->end; n++) {
+        if (steps[n].kind == NFC_STEP_KERNEL) {
+            w->kernel = n;
+            wait_tokens(&steps[n]);
+            nfc_fork(team_walk, w);
+            return;
+        }
+        if (!steps[n].deferred)
+            issue(w, n);
+        else if (w->later == NONE)
+            w->later = n;
     }
-    /* the stores after the layer's last kernel */
-    for (last = w->end; last > w->start && w->net->steps[last - 1].kind != NFC_STEP_KERNEL; last--) {
-    }
-    issue(w, last, w->end);
 }
 #else
 /* The cores run one after another (host, rv32): the same order of issues and waits, with one
  * fork per kernel. */
 static void walk_layer(walk *w)
 {
-    uint32_t p = w->start, k;
+    const nfc_step *steps = w->net->steps;
+    uint32_t n, later = NONE;
     nfc_call call;
     call.l1 = w->mem->base[NFC_L1];
-    while ((k = next_kernel(w, p)) != w->end) {
-        const uint32_t release = release_point(w, k);
-        issue(w, p, release);
-        wait_tokens(&w->net->steps[k]);
-        issue(w, release, k);
-        call.tile = &w->net->steps[k].u.tile;
-        call.layer = w->net->steps[k].layer;
-        nfc_fork(w->net->kernels[call.layer], &call);
-        p = k + 1;
+    for (n = w->start; n < w->end; n++) {
+        const nfc_step *s = &steps[n];
+        if (s->kind == NFC_STEP_DMA) {
+            if (!s->deferred)
+                issue(w, n);
+            else if (later == NONE)
+                later = n;
+            continue;
+        }
+        wait_tokens(s);
+        if (later != NONE)
+            issue_deferred(w, later, n);
+        later = NONE;
+        call.tile = &s->u.tile;
+        call.layer = s->layer;
+        nfc_fork(w->net->kernels[s->layer], &call);
     }
-    issue(w, p, w->end);
 }
 #endif
 

@@ -49,13 +49,10 @@ typedef struct {
 } nfc_dma;
 
 /** A kernel call on one tile: output rows [o0, o1) and channels [c0, c1), input channels
- *  [k0, k1) and rows [i0, i1) as loaded, and the L1 offsets of its buffers. `deferred` is how
- *  many of the transfers directly before this kernel core 0 issues after releasing the cores
- *  into it (ones the kernel does not wait for; the kernel's tokens cover their waits). */
+ *  [k0, k1) and rows [i0, i1) as loaded, and the L1 offsets of its buffers. */
 typedef struct {
     uint16_t o0, o1, c0, c1, k0, k1, i0, i1;
     uint8_t first, last;
-    uint16_t deferred;
     uint32_t in, in2, w, out, acc;
 } nfc_tile;
 
@@ -63,9 +60,12 @@ typedef struct {
  *  the token of the last transfer on that engine the step depends on (0: none). A transfer's
  *  token is its step index + 1; each engine completes its transfers in order, so waiting for one
  *  token also waits for every earlier transfer on that engine. A kernel has no token: the
- *  executor continues only when it is done. */
+ *  executor continues only when it is done. A transfer with `deferred` set is one of a tail of
+ *  transfers directly before a kernel that core 0 issues after releasing the cores into that
+ *  kernel, while they compute (the kernel does not wait for it and its tokens cover its waits). */
 typedef struct {
     uint8_t kind;
+    uint8_t deferred;
     uint16_t layer;
     uint32_t wait[2];
     union {
@@ -75,17 +75,17 @@ typedef struct {
 } nfc_step;
 
 /* The step table's layout, checked at compile time on every target (STEP_BYTES in
- * compiler/src/emit/mod.rs sizes the rv32 code region by it): a 1-byte kind, a 2-byte layer, the
+ * compiler/src/emit/mod.rs sizes the rv32 code region by it): a 1-byte kind, a 1-byte deferred
+ * flag, a 2-byte layer, the
  * two wait tokens, then the union at 4-byte alignment. */
 _Static_assert(sizeof(nfc_dma) == 28, "nfc_dma layout");
 _Static_assert(sizeof(nfc_tile) == 40, "nfc_tile layout");
 _Static_assert(sizeof(nfc_step) == 52, "nfc_step layout: update STEP_BYTES in emit/mod.rs");
-_Static_assert(offsetof(nfc_step, layer) == 2 && offsetof(nfc_step, wait) == 4 &&
+_Static_assert(offsetof(nfc_step, deferred) == 1 && offsetof(nfc_step, layer) == 2 &&
+                   offsetof(nfc_step, wait) == 4 &&
                    offsetof(nfc_step, u) == 12,
                "nfc_step field offsets");
-_Static_assert(offsetof(nfc_tile, first) == 16 && offsetof(nfc_tile, deferred) == 18 &&
-                   offsetof(nfc_tile, in) == 20,
-               "nfc_tile field offsets");
+_Static_assert(offsetof(nfc_tile, first) == 16 && offsetof(nfc_tile, in) == 20, "nfc_tile field offsets");
 
 /** What a kernel function receives (the same for every core); nfc_fork's argument is always one. */
 typedef struct {

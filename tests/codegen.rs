@@ -1391,12 +1391,14 @@ fn a_kernel_released_too_early_is_caught() {
     let samples = dir.join("samples");
     let exec = build.join("runtime/nfc_exec.c");
     let good = std::fs::read_to_string(&exec).unwrap();
-    let rule = "            if (master) {\n                issue(w, p, release);\n                wait_tokens(&steps[k]);\n            }\n            nfc_barrier();\n";
+    let rule =
+        "            if (master)\n                wait_tokens(s);\n            nfc_barrier();\n";
     assert!(
         good.contains(rule),
         "the team walk's release moved: update this test"
     );
-    let early = "            if (master)\n                issue(w, p, release);\n            nfc_barrier();\n            if (master)\n                wait_tokens(&steps[k]);\n";
+    let early =
+        "            nfc_barrier();\n            if (master)\n                wait_tokens(s);\n";
     std::fs::write(&exec, good.replace(rule, early)).unwrap();
     let (code, out) = verify(&build, &samples, &["--async-check"]);
     assert_eq!(
@@ -1408,19 +1410,18 @@ fn a_kernel_released_too_early_is_caught() {
     assert!(out.contains("ThreadSanitizer: data race"), "{out}");
     std::fs::write(&exec, good).unwrap();
 
-    // a kernel that waits for the transfer just before it (so defers none), made to defer it
+    // a kernel's input load, which it waits for, marked deferred
     let c = build.join("model.c");
     let src = std::fs::read_to_string(&c).unwrap();
     let lines: Vec<&str> = src.lines().collect();
     let k = (1..lines.len())
         .find(|&i| {
             lines[i].contains("NFC_STEP_KERNEL")
-                && lines[i].contains(".deferred = 0,")
-                && lines[i - 1].contains("NFC_STEP_DMA")
+                && lines[i - 1].contains("NFC_STEP_DMA, .deferred = 0,")
         })
         .expect("a kernel after a transfer it waits for");
-    let corrupt = lines[k].replace(".deferred = 0,", ".deferred = 1,");
-    std::fs::write(&c, src.replacen(lines[k], &corrupt, 1)).unwrap();
+    let corrupt = lines[k - 1].replace(".deferred = 0,", ".deferred = 1,");
+    std::fs::write(&c, src.replacen(lines[k - 1], &corrupt, 1)).unwrap();
     let (code, out) = verify(&build, &samples, &[]);
     assert_ne!(code, 0, "{out}");
     assert!(
@@ -1510,6 +1511,7 @@ fn compile_against_the_pmsis_stub(
             "-O2",
             "-c",
             "-DNFC_GAP8",
+            "-DNFC_TEAM",
         ])
         .arg("-include")
         .arg(stub.join("pmsis.h"))

@@ -14,7 +14,7 @@
 //!                               ▼
 //!                           QGraph ──(integer interpreter: the golden model)
 //!                               │ ops::classify (one Family per layer) ─ verify: QGraph::validate
-//!                               │ plan (L1/L2/L3 tiling, fusion, cost model v1)
+//!                               │ plan (L1/L2/L3 tiling, fusion, cost model v2)
 //!                               │ schedule (steps in prefetch order, a wait token per engine)
 //!                               │   ─ verify: schedule replay, race check; simulate: cycles_sim
 //!                               ▼
@@ -22,6 +22,7 @@
 //!                               │                      runtime-c, Makefiles, reports)
 //!                               │                         ├─host cc─▶ host/run ══bit-exact══ integer interpreter
 //!                               │                         ├─host cc─▶ host/run-async (adversarial DMA) ══bit-exact══ (same)
+//!                               │                         ├─host cc─▶ host/run-threads (8 cores at once, TSan) ══bit-exact══ (same)
 //!                               │                         └─rv32 gcc─▶ rv32/run on qemu ══bit-exact══ (same)
 //!                               │                                         └─ instructions per layer ─▶ report
 //!                               └─(nfc verify compares them on every sample)

@@ -25,6 +25,10 @@
 #include <stdio.h>
 #include <string.h>
 
+#ifndef NFC_TEAM
+#error "the GAP8 cluster's cores run at once: build with -DNFC_TEAM (make gap8-bare does)"
+#endif
+
 #if !defined(NFC_BARE_L1_BYTES) || !defined(NFC_BARE_L2_BYTES) || !defined(NFC_BARE_L3_BYTES)
 #error "build with the generated Makefile (make gap8-bare), which sets NFC_BARE_L1/L2/L3_BYTES"
 #endif

@@ -10,6 +10,10 @@
 
 #include "../nfc_runtime.h"
 
+#ifndef NFC_TEAM
+#error "the GAP8 backend's cores run at once: build with -DNFC_TEAM (gap8.mk does)"
+#endif
+
 /* Requests in flight per engine (NFC_DMA_QUEUE). The cluster DMA (mchan) gives each command one
  * of its hardware transfer counters, and pushing a command when none is free stalls the issuing
  * core until one is; the micro-DMA queues HyperRAM requests in software. nfc keeps at most this

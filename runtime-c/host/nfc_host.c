@@ -224,6 +224,13 @@ int nfc_core_id(void)
 
 void nfc_barrier(void) { pthread_barrier_wait(&team_barrier); }
 
+#ifdef __SANITIZE_THREAD__
+/* Under ThreadSanitizer (-fsanitize=thread), the first race ends the program with a failing
+ * status (its default only prints the report and exits 0). */
+const char *__tsan_default_options(void);
+const char *__tsan_default_options(void) { return "halt_on_error=1"; }
+#endif
+
 #else
 
 void nfc_fork(void (*fn)(void *), void *arg)

@@ -33,6 +33,7 @@ void pi_cl_ram_copy_2d(struct pi_device *device, uint32_t pi_ram_addr, void *add
                        uint32_t stride, uint32_t length, int ext2loc, pi_cl_ram_req_t *req);
 void pi_cl_ram_copy_wait(pi_cl_ram_req_t *req);
 void pi_cl_team_fork(int nb_cores, void (*entry)(void *), void *arg);
+void pi_cl_team_barrier(void);
 uint32_t pi_core_id(void);
 void *pi_cl_l1_malloc(struct pi_device *device, uint32_t size);
 void pi_cl_l1_free(struct pi_device *device, void *chunk, uint32_t size);

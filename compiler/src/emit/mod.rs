@@ -279,8 +279,8 @@ fn space_index(s: Space) -> usize {
 }
 
 /// One step as a C99 designated initializer, every field named (so a reordered `nfc_step` cannot
-/// silently shift values between fields); a kernel's `deferred` is [`crate::plan::release`]'s.
-fn step_init(s: &Step, w: &Waits, deferred: usize) -> String {
+/// silently shift values between fields); a transfer's `deferred` is [`crate::plan::release`]'s.
+fn step_init(s: &Step, w: &Waits, deferred: bool) -> String {
     // a token is the transfer's step index + 1; 0 waits for nothing
     let token = |t: Option<usize>| t.map_or(0, |n| n + 1);
     let wait = format!(".wait = {{{}, {}}}", token(w.cluster), token(w.micro));
@@ -297,7 +297,8 @@ fn step_init(s: &Step, w: &Waits, deferred: usize) -> String {
                 Engine::Micro => "NFC_MICRO_DMA",
             };
             format!(
-                "{{.kind = NFC_STEP_DMA, .layer = 0, {wait}, .u.dma = {{.engine = {e}, .src_space = {}, .dst_space = {}, .src = {}, .dst = {}, .chunks = {}, .chunk = {}, .src_stride = {}, .dst_stride = {}}}}}",
+                "{{.kind = NFC_STEP_DMA, .deferred = {}, .layer = 0, {wait}, .u.dma = {{.engine = {e}, .src_space = {}, .dst_space = {}, .src = {}, .dst = {}, .chunks = {}, .chunk = {}, .src_stride = {}, .dst_stride = {}}}}}",
+                u8::from(deferred),
                 space_index(from.space),
                 space_index(to.space),
                 from.offset,
@@ -309,7 +310,7 @@ fn step_init(s: &Step, w: &Waits, deferred: usize) -> String {
             )
         }
         Step::Kernel { layer, tile: t, .. } => format!(
-            "{{.kind = NFC_STEP_KERNEL, .layer = {layer}, {wait}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .deferred = {deferred}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
+            "{{.kind = NFC_STEP_KERNEL, .deferred = 0, .layer = {layer}, {wait}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
             t.rows.0,
             t.rows.1,
             t.channels.0,
@@ -530,7 +531,7 @@ pub fn emit(
             .steps
             .iter()
             .zip(&s.waits)
-            .zip(crate::plan::release::deferred(s))
+            .zip(crate::plan::release::deferred_flags(s))
             .map(|((st, w), deferred)| StepCtx {
                 init: step_init(st, w, deferred),
             })

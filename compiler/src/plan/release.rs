@@ -3,20 +3,24 @@
 //!
 //! The runtime walks a layer as runs of transfers, each followed by a kernel. Before a kernel,
 //! core 0 issues the head of its run, waits for the kernel's tokens and releases the cores (a
-//! barrier, or the layer's fork); the rest of the run, the transfers the kernel does not wait
-//! for (prefetches of later tiles), it issues after the release. Issuing a transfer later than
+//! barrier, or the layer's fork); the rest of the run, the cluster-DMA transfers the kernel does
+//! not wait for (prefetches of later tiles), it issues after the release, before its own block
+//! of the kernel (the last and smallest, `nfc_share`). Micro-DMA transfers are never deferred:
+//! where a layer streams from L3 its time is the micro-DMA's, and a late start there costs
+//! the layer (the simulation at the deployment budgets says so). Issuing a transfer later than
 //! the table's order is always legal (it was already allowed to run while the kernel computes),
 //! but the waits it carries are not: the schedule leaves out of a kernel's tokens what an
 //! earlier step already waited for. So the kernel takes over the waits of the transfers issued
 //! after its release ([`hoist_waits`]), and a transfer the kernel then waits for is not one of
-//! them. The rule lives here, once: the step table carries its answer (`nfc_tile.deferred`),
+//! them. The rule lives here, once: the step table carries its answer (`nfc_step.deferred`),
 //! the runtime checks it, and the timing simulation walks by it.
 
 use super::prefetch::layer_ranges;
 use super::schedule::{Engine, Schedule, Step, Waits};
 
-/// The most transfers one kernel issues after its release (`nfc_tile.deferred` is 16 bits).
-pub const MAX_DEFERRED: usize = u16::MAX as usize;
+/// The most transfers one kernel issues after its release (a bound on the table's runs, so that
+/// no kernel's release waits on an unbounded list).
+pub const MAX_DEFERRED: usize = 64;
 
 /// Per step: for a kernel, how many of the transfers directly before it (after the previous
 /// kernel of its layer) are issued after the release; 0 for a transfer. Reads `s.waits` as
@@ -38,6 +42,16 @@ pub fn deferred(s: &Schedule) -> Vec<usize> {
         }
     }
     out
+}
+
+/// Per step: whether it is a transfer its kernel issues after the release (the step table's
+/// `deferred` flags, from [`deferred`]).
+pub fn deferred_flags(s: &Schedule) -> Vec<bool> {
+    let mut flags = vec![false; s.steps.len()];
+    for (k, m) in deferred(s).into_iter().enumerate() {
+        flags[k - m..k].iter_mut().for_each(|f| *f = true);
+    }
+    flags
 }
 
 /// Makes every kernel's tokens cover the waits of the transfers it issues after its release
@@ -63,9 +77,15 @@ pub fn hoist_waits(s: &mut Schedule) {
     }
 }
 
-/// Whether waits `w` cover transfer `n` (a transfer's engine completes in order).
+/// Whether transfer `n` stays before the release: waits `w` cover it (a transfer's engine
+/// completes in order), or it is on the micro-DMA, whose L3 streams are what a layer that
+/// streams waits on, so they start as early as the table allows.
 fn awaited(step: &Step, n: usize, w: &Waits) -> bool {
     match step {
+        Step::Dma {
+            engine: Engine::Micro,
+            ..
+        } => true,
         Step::Dma { engine, .. } => {
             let token = match engine {
                 Engine::Cluster => w.cluster,

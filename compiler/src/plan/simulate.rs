@@ -84,6 +84,20 @@ fn duration(cm: &CostModel, geos: &[Option<Geometry>], step: &Step) -> f64 {
     }
 }
 
+/// Core 0's block of a kernel, as a fraction of the busiest core's. The kernels split a tile's
+/// rows x channels (or groups of them) into blocks of ceil(n / 8), core 0 taking the last
+/// (`nfc_share`); the measured rates are the cluster's over whole layers, the busiest core's
+/// pace, so a kernel takes the time of a full block and core 0 has the rest of it to issue the
+/// deferred transfers in. Counted on rows x channels, the split most kernels use.
+fn core0_block(step: &Step) -> f64 {
+    let Step::Kernel { tile, .. } = step else {
+        return 1.0;
+    };
+    let n = (tile.rows.1 - tile.rows.0) * (tile.channels.1 - tile.channels.0);
+    let per = n.div_ceil(8).max(1);
+    n.saturating_sub(7 * per) as f64 / per as f64
+}
+
 /// Simulates schedule `s` of plan `plan` under the plan's cost model.
 pub fn simulate(q: &QGraph, plan: &Plan, s: &Schedule) -> Result<Timing, PlanError> {
     let (_, geos) = super::geometries(q)?;
@@ -137,10 +151,7 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
     };
     let deferred = super::release::deferred(s);
     // the transfers a kernel issues after its release, skipped where the table has them
-    let mut later = vec![false; s.steps.len()];
-    for (k, &m) in deferred.iter().enumerate() {
-        later[k - m..k].iter_mut().for_each(|l| *l = true);
-    }
+    let later = super::release::deferred_flags(s);
     let ranges = super::prefetch::layer_ranges(s);
     let mut began = 0.0;
     for (l, &(start, end)) in ranges.iter().enumerate() {
@@ -180,8 +191,9 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
                     };
                     walk.clock += sync + cm.step_cycles;
                     serial += sync + cm.step_cycles + d;
-                    // core 0 issues the deferred transfers while the others compute: the
-                    // kernel ends that much later (its work is split evenly)
+                    let release = walk.clock;
+                    // core 0 issues the deferred transfers while the others compute, then its
+                    // own block of the kernel, the last and smallest
                     for m in n - deferred[n]..n {
                         let Step::Dma { engine, .. } = &s.steps[m] else {
                             continue;
@@ -197,14 +209,18 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
                             end: from + dm,
                         });
                     }
-                    let from = walk.clock;
-                    walk.clock += d;
+                    let issuing = walk.clock - release;
+                    let work = d - cm.launch_cycles;
+                    let from = release;
+                    walk.clock = release
+                        + (issuing + work * core0_block(&s.steps[n])).max(work)
+                        + cm.launch_cycles;
                     walk.done[n] = walk.clock;
                     t.busy.push(Busy {
                         resource: Resource::Cores,
                         step: n,
                         start: from,
-                        end: from + d,
+                        end: walk.clock,
                     });
                     run = n + 1;
                 }
