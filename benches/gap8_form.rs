@@ -75,15 +75,14 @@ fn measure(build: &Path) -> Classes {
             .iter()
             .map(|d| d.as_u64().unwrap())
             .product();
-        // kernels with MACs, and the elementwise ones (one loop, counted per output element);
+        // kernels with MACs, and the elementwise ones (one loop, counted per output element:
+        // per byte stored, the 8-bit codes of these builds);
         // in pools the loop with the most work is not told apart from the edge paths by a static
         // count (an average pool's checked edge loop, with the edge function inlined, outweighs
         // its 24-instruction inside loop); rv32 counts measure them
         if macs == 0 {
-            if let ("mul" | "add" | "table", Some((per, unit))) =
-                (class.as_str(), l.per_unit(false))
-            {
-                let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));
+            if let ("mul" | "add" | "table", Some((per, _))) = (class.as_str(), l.per_unit(false)) {
+                let e = classes.entry(class).or_insert((0.0, 0.0, 0, "element"));
                 e.0 += per * outputs as f64;
                 e.1 += outputs as f64;
                 e.2 += 1;

@@ -60,8 +60,8 @@ static int check_range(const nfc_network *net, uint32_t n, uint32_t space, uint3
 }
 
 /* A deferred transfer is one of a tail of transfers directly before a kernel of its layer,
- * which does not wait for it and whose tokens cover its waits: otherwise the cores would start
- * before their inputs are in L1, or a wait would be lost. */
+ * which does not wait for it: otherwise the cores would start before their inputs are in L1.
+ * (Its own tokens are those of the issue order, after the kernel's.) */
 static int check_deferred(const nfc_network *net, uint32_t layer)
 {
     uint32_t n, later = UINT32_MAX;
@@ -79,9 +79,6 @@ static int check_deferred(const nfc_network *net, uint32_t layer)
             const nfc_step *d = &net->steps[m];
             if (m + 1 <= s->wait[d->u.dma.engine])
                 return bad_step(net, n, "a kernel defers a transfer it waits for");
-            if (d->wait[NFC_CLUSTER_DMA] > s->wait[NFC_CLUSTER_DMA] ||
-                d->wait[NFC_MICRO_DMA] > s->wait[NFC_MICRO_DMA])
-                return bad_step(net, n, "a kernel defers a transfer whose waits it does not make");
         }
         later = UINT32_MAX;
     }
@@ -143,10 +140,11 @@ static uint8_t *space_base(nfc_memory *mem, uint8_t *const *io, uint32_t space)
 
 /* One layer's steps as the executor walks them: runs of transfers, each but the last followed by
  * a kernel. Core 0 issues a run's transfers as it reaches them, except the kernel's deferred ones
- * (a tail of the run, for later tiles: the race checker already lets them run while this kernel
- * computes, and the kernel's tokens cover their waits), waits for the kernel's tokens, releases
- * the cores, and then issues the deferred ones while the others compute. The compiler decides
- * which are deferred (compiler/src/plan/release.rs); nfc_exec_check checks it. */
+ * (a tail of the run, for later tiles, which touch nothing the kernel does), waits for the
+ * kernel's tokens, releases the cores, and then issues the deferred ones, each after its own
+ * tokens, while the others compute. The compiler decides which are deferred and computes every
+ * token for this order (compiler/src/plan/release.rs, checked by its race checker);
+ * nfc_exec_check checks the flags. */
 typedef struct {
     const nfc_network *net;
     nfc_memory *mem;
@@ -179,7 +177,7 @@ static inline void issue(const walk *w, uint32_t n)
                   space_base(w->mem, w->io, d->src_space) + d->src, n + 1);
 }
 
-/* Issues the deferred transfers [a, b) (their waits are the kernel's, already made). */
+/* Issues the deferred transfers [a, b), each after its own tokens. */
 static void issue_deferred(const walk *w, uint32_t a, uint32_t b)
 {
     for (; a < b; a++)

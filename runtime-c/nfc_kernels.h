@@ -90,6 +90,12 @@ static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
     __asm__("lw %0, %1" : "=r"(v) : "m"(*(const uint8_t(*)[4])p));
     return v;
 }
+/* A word store (the elementwise kernels store 4 codes at a word boundary), spelled out for the
+ * same reason. */
+static inline void nfc_pulp_st4(uint8_t *p, uint32_t v)
+{
+    __asm__("sw %1, %0" : "=m"(*(uint8_t(*)[4])p) : "r"(v));
+}
 static inline int32_t nfc_pulp_clip8(int32_t x)
 {
     int32_t r;
@@ -128,6 +134,7 @@ static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
     memcpy(&v, p, 4);
     return v;
 }
+static inline void nfc_pulp_st4(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); }
 static inline int32_t nfc_pulp_clip8(int32_t x) { return x < -128 ? -128 : (x > 127 ? 127 : x); }
 static inline int32_t nfc_pulp_clipu8(int32_t x) { return x < 0 ? 0 : (x > 255 ? 255 : x); }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
@@ -158,6 +165,7 @@ static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
     memcpy(&v, p, 4);
     return v;
 }
+static inline void nfc_pulp_st4(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); }
 typedef unsigned char nfc_v4u __attribute__((vector_size(4)));
 static inline int32_t nfc_pulp_clip8(int32_t x) { return __builtin_pulp_clip(x, -128, 127); }
 static inline int32_t nfc_pulp_clipu8(int32_t x) { return __builtin_pulp_clipu(x, 0, 255); }
@@ -184,6 +192,58 @@ static inline uint32_t nfc_pulp_sdotusp4(uint32_t acc, uint32_t x, uint32_t w)
     return (uint32_t)__builtin_pulp_sdotusp4(xv, wv, (int32_t)acc);
 }
 #endif
+/* Byte k (a constant, 0 lowest) of a word of 4 codes, as an int8 or a uint8 code: with .insn,
+ * pv.extract.b / pv.extractu.b (isa_pulpv2.py: 011110-/111/1010111 and 100100-/111/1010111,
+ * the byte index in bit 25 and the rs2 field; the ISS's lib_VEC_EXT_8 sign-extends the byte),
+ * elsewhere shifts. */
+#if defined(NFC_GAP8_INSN)
+static inline int32_t nfc_byte_i8(uint32_t w, uint32_t k)
+{
+    int32_t r;
+    if (k == 0)
+        __asm__(".insn r 0x57, 7, 0x3C, %0, %1, x0" : "=r"(r) : "r"(w));
+    else if (k == 1)
+        __asm__(".insn r 0x57, 7, 0x3D, %0, %1, x0" : "=r"(r) : "r"(w));
+    else if (k == 2)
+        __asm__(".insn r 0x57, 7, 0x3C, %0, %1, x1" : "=r"(r) : "r"(w));
+    else
+        __asm__(".insn r 0x57, 7, 0x3D, %0, %1, x1" : "=r"(r) : "r"(w));
+    return r;
+}
+static inline int32_t nfc_byte_u8(uint32_t w, uint32_t k)
+{
+    int32_t r;
+    if (k == 0)
+        __asm__(".insn r 0x57, 7, 0x48, %0, %1, x0" : "=r"(r) : "r"(w));
+    else if (k == 1)
+        __asm__(".insn r 0x57, 7, 0x49, %0, %1, x0" : "=r"(r) : "r"(w));
+    else if (k == 2)
+        __asm__(".insn r 0x57, 7, 0x48, %0, %1, x1" : "=r"(r) : "r"(w));
+    else
+        __asm__(".insn r 0x57, 7, 0x49, %0, %1, x1" : "=r"(r) : "r"(w));
+    return r;
+}
+#else
+static inline int32_t nfc_byte_i8(uint32_t w, uint32_t k) { return (int8_t)(uint8_t)(w >> (8 * k)); }
+static inline int32_t nfc_byte_u8(uint32_t w, uint32_t k) { return (uint8_t)(w >> (8 * k)); }
+#endif
+#endif
+
+/* (x + y + 2^(s - 1)) >> s for a constant s in 1..31, where x + y + 2^(s - 1) fits 32 bits:
+ * with .insn GAP8's p.addRNi (isa_pulpv2.py 00-----/110/1011011, s in bits 25..29; the ISS's
+ * lib_ADD_NR_R: the 32-bit sum and rounding constant, shifted arithmetically), else the same
+ * in C. A macro, so that s reaches the instruction as an immediate. */
+#if defined(NFC_GAP8) && defined(NFC_GAP8_INSN)
+#define nfc_add_rn(x, y, s)                                                                       \
+    __extension__({                                                                               \
+        int32_t nfc_r_;                                                                           \
+        __asm__(".insn r 0x5B, 6, %3, %0, %1, %2"                                                \
+                : "=r"(nfc_r_)                                                                    \
+                : "r"((int32_t)(x)), "r"((int32_t)(y)), "i"(s));                                  \
+        nfc_r_;                                                                                   \
+    })
+#else
+#define nfc_add_rn(x, y, s) nfc_round_shift32((int32_t)(x) + (int32_t)(y), (s))
 #endif
 
 /* Saturation of a 32-bit value to [lo, hi]; the int8 and uint8 ranges use GAP8's clip
@@ -206,6 +266,11 @@ static inline int32_t nfc_requant_high(int32_t acc, int32_t multiplier, uint32_t
     const int32_t high = (int32_t)(((int64_t)acc * multiplier) >> 32);
     return nfc_clamp((high + (int32_t)(1u << (shift - 33))) >> (shift - 32), lo, hi);
 }
+
+/* nfc_requant_high for a constant shift (33..62) the elementwise kernels have: the rounding
+ * add and the shift as one nfc_add_rn. */
+#define nfc_requant_high_c(acc, multiplier, shift, lo, hi)                                        \
+    nfc_clamp(nfc_add_rn((int32_t)(((int64_t)(acc) * (multiplier)) >> 32), 0, (shift) - 32), lo, hi)
 
 /* The larger of two codes (max pool). */
 static inline int32_t nfc_max(int32_t a, int32_t b) { return a > b ? a : b; }

@@ -44,9 +44,11 @@ fn v2_replans_nanoflownet_at_the_measured_kernel_rates() {
             t2.compute_bound_cycles
         );
         assert!((t1.compute_bound_cycles - 5_743_512.0).abs() < 1.0);
-        // every step costs the executor 300 cycles: the simulation can beat the estimate only
-        // by overlap it finds, never by dropping that cost
-        let steps = v2.schedule.steps.len() as f64;
+        // every step costs the executor 300 cycles on core 0 while the other cores wait (a
+        // deferred transfer's may fit in core 0's spare block of its kernel): the simulation
+        // can beat the estimate only by overlap it finds, never by dropping that cost
+        let deferred = nfc::plan::release::deferred_flags(&v2.schedule);
+        let steps = deferred.iter().filter(|&&d| !d).count() as f64;
         assert!(
             t2.cycles_sim >= t2.compute_bound_cycles + 300.0 * steps * 0.99,
             "simulated {:.0} < compute bound {:.0} + 300 x {steps} steps",

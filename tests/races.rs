@@ -141,8 +141,9 @@ fn deployment(l2: usize) -> Target {
     })
 }
 
-/// Dropping any one wait of the NanoFlowNet schedule, or moving a transfer before the kernel
-/// that reads the buffer it overwrites, is a race the checker reports.
+/// Dropping any one wait of the NanoFlowNet schedule, deferring a transfer past the kernel that
+/// waits for it, or moving a transfer before the kernel that reads the buffer it overwrites, is
+/// a race the checker reports.
 #[test]
 fn mutated_nanoflownet_schedules_are_rejected() {
     let Some(q) = common::nanoflownet_q() else {
@@ -172,6 +173,28 @@ fn mutated_nanoflownet_schedules_are_rejected() {
             );
         }
     }
+    // defer the transfers from the last one a kernel waits for up to the kernel (when no
+    // other kernel is between): the cores would start on its bytes
+    let mut deferred = 0;
+    for k in 0..s.steps.len() {
+        let w = s.waits[k];
+        let Some(t) = w.cluster.max(w.micro) else {
+            continue;
+        };
+        if !matches!(s.steps[k], Step::Kernel { .. })
+            || (t..k).any(|n| matches!(s.steps[n], Step::Kernel { .. }))
+        {
+            continue;
+        }
+        let mut m = s.clone();
+        m.deferred[t..k].iter_mut().for_each(|d| *d = true);
+        deferred += 1;
+        assert!(
+            !races_named(&names, &m, 1).is_empty(),
+            "deferring steps {t}..{k} past the kernel that waits for step {t} went unnoticed"
+        );
+    }
+    assert!(deferred > 100, "{deferred}");
     // move each transfer that follows a kernel it conflicts with to just before that kernel
     let access: Vec<_> = s.steps.iter().map(plan::access::Access::of).collect();
     let mut moved = 0;
@@ -204,6 +227,8 @@ fn mutated_nanoflownet_schedules_are_rejected() {
                     micro: remap(s.waits[o].micro),
                 })
                 .collect(),
+            // the moved transfer is issued where it now stands, before the kernel
+            deferred: order.iter().map(|&o| o != n && s.deferred[o]).collect(),
             ..s.clone()
         };
         moved += 1;

@@ -164,11 +164,10 @@ pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
             let trial_access: Vec<Access> = candidate.iter().map(|&n| access[n].clone()).collect();
             let mut trial = Schedule {
                 steps: candidate.iter().map(|&n| s.steps[n].clone()).collect(),
-                waits: waits_of(&trial_access),
                 layer_start: vec![0],
                 ..Schedule::default()
             };
-            super::release::hoist_waits(&mut trial);
+            settle(&mut trial, &trial_access);
             let cycles = super::simulate::run(cm, geos, &trial).cycles_sim;
             if best.as_ref().is_none_or(|(c, _)| cycles < *c) {
                 best = Some((cycles, candidate));
@@ -188,8 +187,30 @@ pub fn reorder(s: &mut Schedule, cm: &CostModel, geos: &[Option<Geometry>]) {
         .unzip();
     s.steps = steps;
     across_layers(s, &mut access);
-    s.waits = waits_of(&access);
-    super::release::hoist_waits(s);
+    settle(s, &access);
+}
+
+/// Sets `s.waits` and `s.deferred` for steps with accesses `access`: the tokens of the table's
+/// order decide which transfers are deferred ([`super::release::decide`]), and the tokens are
+/// then those of the order the executor issues in, where a kernel's deferred transfers follow
+/// it. (Transfers keep their order among themselves, so a token still means its engine's queue
+/// up to it.)
+fn settle(s: &mut Schedule, access: &[Access]) {
+    s.waits = waits_of(access);
+    s.deferred = super::release::decide(s);
+    let order: Vec<usize> = super::release::issue_order(s)
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect();
+    let issued: Vec<Access> = order.iter().map(|&n| access[n].clone()).collect();
+    let at_issue = waits_of(&issued);
+    let table = |t: Option<usize>| t.map(|p| order[p]);
+    for (p, &n) in order.iter().enumerate() {
+        s.waits[n] = Waits {
+            cluster: table(at_issue[p].cluster),
+            micro: table(at_issue[p].micro),
+        };
+    }
 }
 
 /// Moves the micro-DMA legs that open a layer (its first weights and input tile, flash or L3 to

@@ -2,7 +2,10 @@
 //! carry, and reports every pair of steps that may be in flight at the same time and touch a
 //! common byte that one of them writes. A transfer is in flight from its issue until a step
 //! waits for it (or for a later transfer on its engine, whose queue completes in order) or its
-//! layer ends; a kernel is in flight only while it runs, since the walk waits for it.
+//! layer ends; a kernel is in flight only while it runs, since the walk waits for it. The walk
+//! is the executor's ([`super::release::issue_order`]): a kernel's deferred transfers are issued
+//! after its waits, while it runs, so their waits do not protect it and they must not touch
+//! what it uses.
 //!
 //! It checks the tokens [`super::prefetch::waits`] computed, independently of how: a missing or
 //! wrong token, a step moved past one it conflicts with, or a runtime that waits less than the
@@ -35,7 +38,7 @@ pub fn races_named(names: &[&str], s: &Schedule, limit: usize) -> Vec<String> {
     }
     let access: Vec<Access> = s.steps.iter().map(Access::of).collect();
     let mut flight = InFlight::default();
-    for n in 0..s.steps.len() {
+    for (n, beside) in super::release::issue_order(s) {
         let w = &s.waits[n];
         for (token, engine) in [(w.cluster, Engine::Cluster), (w.micro, Engine::Micro)] {
             if let Some(m) = token
@@ -65,6 +68,16 @@ pub fn races_named(names: &[&str], s: &Schedule, limit: usize) -> Vec<String> {
                     if writes { "writes" } else { "reads" }
                 ));
             }
+        }
+        // a deferred transfer is issued while its kernel runs
+        if let Some(k) = beside
+            && access[n].conflicts(&access[k])
+        {
+            out.push(format!(
+                "{} is issued while {} runs and touches bytes it uses: it must not be deferred",
+                describe(names, s, n),
+                describe(names, s, k)
+            ));
         }
         if let Some(e) = access[n].engine {
             flight.start(e, n);

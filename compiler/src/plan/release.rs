@@ -7,101 +7,110 @@
 //! not wait for (prefetches of later tiles), it issues after the release, before its own block
 //! of the kernel (the last and smallest, `nfc_share`). Micro-DMA transfers are never deferred:
 //! where a layer streams from L3 its time is the micro-DMA's, and a late start there costs
-//! the layer (the simulation at the deployment budgets says so). Issuing a transfer later than
-//! the table's order is always legal (it was already allowed to run while the kernel computes),
-//! but the waits it carries are not: the schedule leaves out of a kernel's tokens what an
-//! earlier step already waited for. So the kernel takes over the waits of the transfers issued
-//! after its release ([`hoist_waits`]), and a transfer the kernel then waits for is not one of
-//! them. The rule lives here, once: the step table carries its answer (`nfc_step.deferred`),
-//! the runtime checks it, and the timing simulation walks by it.
+//! the layer (the simulation at the deployment budgets says so).
+//!
+//! Issuing a transfer later than the table's order is legal when the kernel does not touch what
+//! it touches (which is why the kernel did not wait for it), but its waits then come after the
+//! kernel has started, and the schedule leaves out of a kernel's tokens what an earlier step
+//! already waited for. So the decision ([`decide`]) is made on the tokens of the table's order,
+//! stored in the schedule (`Schedule::deferred`, the step table's `nfc_step.deferred`), and the
+//! tokens are then computed again for the order the executor issues in ([`issue_order`]), which
+//! the race checker walks, the runtime checks and the timing simulation follows.
 
 use super::prefetch::layer_ranges;
 use super::schedule::{Engine, Schedule, Step, Waits};
 
-/// The most transfers one kernel issues after its release (a bound on the table's runs, so that
-/// no kernel's release waits on an unbounded list).
+/// The most transfers one kernel issues after its release (a bound on what core 0 does beside
+/// one kernel).
 pub const MAX_DEFERRED: usize = 64;
 
-/// Per step: for a kernel, how many of the transfers directly before it (after the previous
-/// kernel of its layer) are issued after the release; 0 for a transfer. Reads `s.waits` as
-/// [`hoist_waits`] left them.
-pub fn deferred(s: &Schedule) -> Vec<usize> {
-    let mut out = vec![0; s.steps.len()];
+/// Decides, from tokens computed for the table's order, which transfers are deferred: per
+/// kernel, the longest tail of cluster-DMA transfers of its run (after the previous kernel of its
+/// layer) that it does not wait for, at most [`MAX_DEFERRED`]. Such a transfer touches nothing
+/// the kernel touches (else the kernel would wait for it).
+pub fn decide(s: &Schedule) -> Vec<bool> {
+    let mut flags = vec![false; s.steps.len()];
     for (start, end) in layer_ranges(s) {
         let mut run = start;
         for k in start..end {
             if matches!(s.steps[k], Step::Kernel { .. }) {
                 let w = s.waits.get(k).copied().unwrap_or_default();
-                out[k] = (run..k)
+                for n in (run..k)
                     .rev()
-                    .take_while(|&n| !awaited(&s.steps[n], n, &w))
-                    .count()
-                    .min(MAX_DEFERRED);
+                    .take_while(|&n| !stays(&s.steps[n], n, &w))
+                    .take(MAX_DEFERRED)
+                {
+                    flags[n] = true;
+                }
                 run = k + 1;
             }
+        }
+    }
+    flags
+}
+
+/// Per step: whether it is a deferred transfer (the schedule's decision; none where the
+/// schedule has none).
+pub fn deferred_flags(s: &Schedule) -> Vec<bool> {
+    if s.deferred.len() == s.steps.len() {
+        s.deferred.clone()
+    } else {
+        vec![false; s.steps.len()]
+    }
+}
+
+/// Per step: for a kernel, how many transfers directly before it are deferred; 0 for a
+/// transfer.
+pub fn deferred(s: &Schedule) -> Vec<usize> {
+    let flags = deferred_flags(s);
+    let mut out = vec![0; s.steps.len()];
+    let mut pending = 0;
+    for (n, step) in s.steps.iter().enumerate() {
+        if flags[n] {
+            pending += 1;
+        } else {
+            if matches!(step, Step::Kernel { .. }) {
+                out[n] = pending;
+            }
+            pending = 0;
         }
     }
     out
 }
 
-/// Per step: whether it is a transfer its kernel issues after the release (the step table's
-/// `deferred` flags, from [`deferred`]).
-pub fn deferred_flags(s: &Schedule) -> Vec<bool> {
-    let mut flags = vec![false; s.steps.len()];
-    for (k, m) in deferred(s).into_iter().enumerate() {
-        flags[k - m..k].iter_mut().for_each(|f| *f = true);
-    }
-    flags
-}
-
-/// Makes every kernel's tokens cover the waits of the transfers it issues after its release
-/// (the longest run's tail it does not wait for, growing it from the end while that holds).
-pub fn hoist_waits(s: &mut Schedule) {
-    for (start, end) in layer_ranges(s) {
-        let mut run = start;
-        for k in start..end {
-            if !matches!(s.steps[k], Step::Kernel { .. }) {
-                continue;
-            }
-            let mut w = s.waits[k];
-            let mut n = k;
-            while n > run && k - n < MAX_DEFERRED && !awaited(&s.steps[n - 1], n - 1, &w) {
-                n -= 1;
-                // the waits of a transfer name earlier steps only, so those already deferred
-                // stay unawaited
-                w = later(w, s.waits[n]);
-            }
-            s.waits[k] = w;
-            run = k + 1;
+/// The steps in the order the executor issues them: the table's, but each kernel's deferred
+/// transfers right after the kernel (they are issued while it runs), each with the kernel it
+/// runs beside. Transfers keep their order among themselves, so each engine's queue is the
+/// table's.
+pub fn issue_order(s: &Schedule) -> Vec<(usize, Option<usize>)> {
+    let flags = deferred_flags(s);
+    let mut order = Vec::with_capacity(s.steps.len());
+    let mut pending = Vec::new();
+    for (n, step) in s.steps.iter().enumerate() {
+        if flags[n] {
+            pending.push(n);
+            continue;
+        }
+        order.push((n, None));
+        if matches!(step, Step::Kernel { .. }) {
+            order.extend(pending.drain(..).map(|m| (m, Some(n))));
         }
     }
+    // a deferred transfer always has a kernel after it; none is left, unless a hand-made
+    // schedule says otherwise
+    order.extend(pending.into_iter().map(|m| (m, None)));
+    order
 }
 
 /// Whether transfer `n` stays before the release: waits `w` cover it (a transfer's engine
 /// completes in order), or it is on the micro-DMA, whose L3 streams are what a layer that
 /// streams waits on, so they start as early as the table allows.
-fn awaited(step: &Step, n: usize, w: &Waits) -> bool {
+fn stays(step: &Step, n: usize, w: &Waits) -> bool {
     match step {
         Step::Dma {
-            engine: Engine::Micro,
+            engine: Engine::Cluster,
             ..
-        } => true,
-        Step::Dma { engine, .. } => {
-            let token = match engine {
-                Engine::Cluster => w.cluster,
-                Engine::Micro => w.micro,
-            };
-            token.is_some_and(|t| t >= n)
-        }
-        Step::Kernel { .. } => true,
-    }
-}
-
-/// Per engine, the later of two waits.
-fn later(a: Waits, b: Waits) -> Waits {
-    let max = |x: Option<usize>, y: Option<usize>| x.max(y);
-    Waits {
-        cluster: max(a.cluster, b.cluster),
-        micro: max(a.micro, b.micro),
+        } => w.cluster.is_some_and(|t| t >= n),
+        Step::Dma { .. } | Step::Kernel { .. } => true,
     }
 }

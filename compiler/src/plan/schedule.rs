@@ -172,6 +172,10 @@ pub struct Schedule {
     /// each step's tokens, in step order
     #[serde(default)]
     pub waits: Vec<Waits>,
+    /// per step: a transfer core 0 issues only after releasing the cores into the next kernel,
+    /// while they compute ([`super::release`]); the tokens are those of that issue order
+    #[serde(default)]
+    pub deferred: Vec<bool>,
     /// index of the first step of each layer
     pub layer_start: Vec<usize>,
     /// bytes of the weight image
@@ -583,6 +587,7 @@ pub fn build(q: &QGraph, plan: &Plan) -> Result<Schedule, super::PlanError> {
     let mut s = Schedule {
         steps: b.steps,
         waits: Vec::new(),
+        deferred: Vec::new(),
         layer_start,
         flash_bytes: b.flash,
         blocks: b.blocks,

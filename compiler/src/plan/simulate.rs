@@ -7,7 +7,7 @@
 //! transfers, as the GAP8 runtime does, so issuing one more first waits for its oldest. A kernel
 //! waits for its tokens, then releases the cores (the layer's fork for its first kernel, a
 //! barrier for a later one when core 0 issued or waited for anything first), core 0 issues the
-//! kernel's deferred transfers ([`super::release`]), and the kernel holds the cluster for its
+//! kernel's deferred transfers after their tokens ([`super::release`]), and the kernel holds the cluster for its
 //! end barrier and its share of the layer's compute (its output and input-channel fraction of
 //! the layer's work at the class's rate); the walk resumes when it ends. Layers are not barriers: a
 //! layer's time runs from the walk reaching its first step to the walk reaching the next layer's;
@@ -123,7 +123,21 @@ impl Walk {
         }
     }
 
-    /// Issues transfer `n` on `engine`, taking `d` cycles on it; returns when it starts.
+    /// Core 0 decodes and issues transfer `n` (`d` cycles on its engine) and `t` records it;
+    /// returns the cycles it adds to the serial time.
+    fn issue(&mut self, t: &mut Timing, cm: &CostModel, n: usize, engine: Engine, d: f64) -> f64 {
+        self.clock += cm.step_cycles;
+        let (resource, start) = self.transfer(n, engine, d);
+        t.busy.push(Busy {
+            resource,
+            step: n,
+            start,
+            end: start + d,
+        });
+        d + cm.step_cycles
+    }
+
+    /// Queues transfer `n` on `engine`, taking `d` cycles on it; returns when it starts.
     fn transfer(&mut self, n: usize, engine: Engine, d: f64) -> (Resource, f64) {
         let e = usize::from(engine == Engine::Micro);
         // a full queue: the walk first waits for the engine's oldest transfer
@@ -165,18 +179,8 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
             walk.wait(s.waits.get(n).copied().unwrap_or_default());
             let d = duration(cm, geos, &s.steps[n]);
             match &s.steps[n] {
-                Step::Dma { engine, .. } => {
-                    // core 0 decodes and issues it, the other cores waiting
-                    walk.clock += cm.step_cycles;
-                    serial += d + cm.step_cycles;
-                    let (resource, from) = walk.transfer(n, *engine, d);
-                    t.busy.push(Busy {
-                        resource,
-                        step: n,
-                        start: from,
-                        end: from + d,
-                    });
-                }
+                // core 0 decodes and issues it, the other cores waiting
+                Step::Dma { engine, .. } => serial += walk.issue(&mut t, cm, n, *engine, d),
                 Step::Kernel { .. } => {
                     // the release: the layer's fork for its first kernel, else a barrier
                     // when core 0 issued or waited for anything first
@@ -199,15 +203,8 @@ pub fn run(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Timing {
                             continue;
                         };
                         let dm = duration(cm, geos, &s.steps[m]);
-                        walk.clock += cm.step_cycles;
-                        serial += dm + cm.step_cycles;
-                        let (resource, from) = walk.transfer(m, *engine, dm);
-                        t.busy.push(Busy {
-                            resource,
-                            step: m,
-                            start: from,
-                            end: from + dm,
-                        });
+                        walk.wait(s.waits.get(m).copied().unwrap_or_default());
+                        serial += walk.issue(&mut t, cm, m, *engine, dm);
                     }
                     let issuing = walk.clock - release;
                     let work = d - cm.launch_cycles;

@@ -26,31 +26,41 @@ pub struct InnerLoop {
     pub macs: usize,
     /// stores one iteration does, other than to the stack
     pub stores: usize,
+    /// bytes those stores write (an elementwise kernel's GAP8 form stores 4 codes a word)
+    pub stored_bytes: usize,
     /// GAP8 instructions (dot products, packs, clip) in the loop
     pub xpulp: usize,
 }
 
 impl InnerLoop {
-    /// Instructions per MAC for a kernel that does MACs (`macs_kernel`), else per store; None
-    /// when the loop has none of the unit.
+    /// Instructions per MAC for a kernel that does MACs (`macs_kernel`), else per byte stored
+    /// (an output element of 8-bit codes); None when the loop has none of the unit.
     pub fn per_unit(&self, macs_kernel: bool) -> Option<(f64, &'static str)> {
         if macs_kernel {
             (self.macs > 0).then(|| (self.instructions as f64 / self.macs as f64, "MAC"))
         } else {
-            (self.stores > 0).then(|| (self.instructions as f64 / self.stores as f64, "store"))
+            (self.stored_bytes > 0)
+                .then(|| (self.instructions as f64 / self.stored_bytes as f64, "byte"))
         }
     }
 }
 
 /// The GAP8 instructions the kernels use, which objdump prints as `.4byte`: (name, opcode,
 /// funct3, funct7, MACs), the encodings of `runtime/nfc_kernels.h`.
-pub const XPULP: [(&str, u32, u32, u32, usize); 6] = [
+pub const XPULP: [(&str, u32, u32, u32, usize); 11] = [
     ("pv.sdotsp.b", 0x57, 1, 0x5C, 4),
     ("pv.sdotusp.b", 0x57, 1, 0x54, 4),
     ("pv.packhi.b", 0x57, 1, 0x6C, 0),
     ("pv.packlo.b", 0x57, 1, 0x70, 0),
     ("p.clip", 0x33, 1, 0x0A, 0),  // immediate bound
     ("p.clipu", 0x33, 2, 0x0A, 0), // immediate bound
+    // the byte index's low bit is funct7's
+    ("pv.extract.b", 0x57, 7, 0x3C, 0),
+    ("pv.extract.b", 0x57, 7, 0x3D, 0),
+    ("pv.extractu.b", 0x57, 7, 0x48, 0),
+    ("pv.extractu.b", 0x57, 7, 0x49, 0),
+    // funct7 is the shift (bits 25..29), matched on its top bits
+    ("p.addRNi", 0x5B, 6, 0, 0),
 ];
 
 /// The entry of [`XPULP`] an instruction word is, if any.
@@ -58,7 +68,8 @@ pub fn xpulp_insn(word: u32) -> Option<(&'static str, usize)> {
     XPULP
         .iter()
         .find(|&&(_, op, f3, f7, _)| {
-            word & 0x7f == op && (word >> 12) & 7 == f3 && word >> 25 == f7
+            let f7_word = if op == 0x5B { word >> 30 } else { word >> 25 };
+            word & 0x7f == op && (word >> 12) & 7 == f3 && f7_word == f7
         })
         .map(|x| (x.0, x.4))
 }
@@ -115,8 +126,21 @@ fn branch_target(i: &Insn) -> Option<u64> {
     u64::from_str_radix(hex, 16).ok()
 }
 
+/// The bytes a store other than to the stack writes; None for any other instruction.
+fn stored_bytes(i: &Insn) -> Option<usize> {
+    if i.operands.ends_with("(sp)") {
+        return None;
+    }
+    match i.mnemonic.as_str() {
+        "sb" => Some(1),
+        "sh" => Some(2),
+        "sw" => Some(4),
+        _ => None,
+    }
+}
+
 /// The hottest innermost loop of a function's instructions: the one with the most MACs, else
-/// the most stores; None for a function without loops.
+/// the most bytes stored; None for a function without loops.
 fn hottest(code: &[Insn]) -> Option<InnerLoop> {
     // in a function with 4-way dot products the multiplies are index and requantization
     // arithmetic; elsewhere they are the MACs
@@ -145,15 +169,14 @@ fn hottest(code: &[Insn]) -> Option<InnerLoop> {
                     l.macs += macs;
                 } else if i.mnemonic == "mul" && !dots {
                     l.macs += 1;
-                } else if ["sb", "sh", "sw"].contains(&i.mnemonic.as_str())
-                    && !i.operands.ends_with("(sp)")
-                {
+                } else if let Some(bytes) = stored_bytes(i) {
                     l.stores += 1;
+                    l.stored_bytes += bytes;
                 }
             }
             l
         })
-        .max_by_key(|l| (l.macs, l.stores, std::cmp::Reverse(l.instructions)))
+        .max_by_key(|l| (l.macs, l.stored_bytes, std::cmp::Reverse(l.instructions)))
 }
 
 /// Per function whose name `keep` accepts, its hottest innermost loop.
@@ -199,10 +222,11 @@ mod tests {
                 instructions: 6,
                 macs: 8,
                 stores: 1,
+                stored_bytes: 1,
                 xpulp: 3
             }
         );
         assert_eq!(l.per_unit(true), Some((0.75, "MAC")));
-        assert_eq!(l.per_unit(false), Some((6.0, "store")));
+        assert_eq!(l.per_unit(false), Some((6.0, "byte")));
     }
 }
