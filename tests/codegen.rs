@@ -1458,7 +1458,7 @@ fn gap8_sources_compile_for_rv32() {
         "{main}"
     );
     assert!(mk.contains("runtime/nfc_control.c"), "{mk}");
-    selftest_matches_the_host_build(&build, "model");
+    selftest_matches_the_host_build(&build, "model", false);
     let sources = [
         "model.c",
         "gap8_main.c",
@@ -1535,7 +1535,7 @@ fn compile_against_the_pmsis_stub(
 /// GAP8 form with the instructions in portable C, on the host backend, under the sanitizers)
 /// prints PASS with the checksum the self-test header holds, and the GAP8 bare-metal ELF of the
 /// same sources links for the GAP8 memory map with the Xpulp instructions in its kernels.
-fn selftest_matches_the_host_build(build: &Path, name: &str) {
+fn selftest_matches_the_host_build(build: &Path, name: &str, elementwise: bool) {
     let header = std::fs::read_to_string(build.join(format!("{name}_selftest.h"))).unwrap();
     let define = format!("#define {}_SELFTEST_CHECKSUM ", name.to_ascii_uppercase());
     let checksum = header
@@ -1550,7 +1550,7 @@ fn selftest_matches_the_host_build(build: &Path, name: &str) {
         out.contains(&format!("PASS: output checksum {checksum} is nfc's")),
         "{out}"
     );
-    common::assert_gap8_bare_elf(build);
+    common::assert_gap8_bare_elf(build, elementwise);
 }
 
 /// `make gap8-bare` links the GAP8 bare-metal self-test for NanoFlowNet-s and the shared
@@ -1567,7 +1567,7 @@ fn gap8_bare_builds_for_both_nanoflownets() {
         &root.join("examples/frames"),
         &norm,
     );
-    selftest_matches_the_host_build(&build, "nanoflownet_s");
+    selftest_matches_the_host_build(&build, "nanoflownet_s", true);
     let Some(shared) = common::shared() else {
         return;
     };
@@ -1578,7 +1578,7 @@ fn gap8_bare_builds_for_both_nanoflownets() {
         &shared.join("data/pairs"),
         &norm,
     );
-    selftest_matches_the_host_build(&build, "nanoflownet");
+    selftest_matches_the_host_build(&build, "nanoflownet", true);
 }
 
 /// NanoFlowNet-s from the builder at the deployment budgets: bit-exact, every layer, sanitizers.

@@ -262,9 +262,10 @@ pub fn gap8_bare_twin(build: &Path, cflags: &str) -> (i32, String) {
 /// `make gap8-bare` links `BUILD/gap8-bare/nfc.elf` for GAP8's memory map: a 32-bit RISC-V ELF
 /// entered at L2's start, every allocated section inside L1 (0x10000000, 64 KB), L2
 /// (0x1C000000, 512 KB) or the region past L2 that holds L3 and the weight image, and the
-/// kernels' Xpulp instructions (4-way dot products, packs, clip) in its code. Skipped (failed in
-/// CI) without the RISC-V tools.
-pub fn assert_gap8_bare_elf(build: &Path) {
+/// kernels' Xpulp instructions (4-way dot products, packs, clip; with `elementwise`, a network
+/// with 8-bit Add or Mul layers, the byte extracts and the rounding add) in its code. Skipped
+/// (failed in CI) without the RISC-V tools.
+pub fn assert_gap8_bare_elf(build: &Path, elementwise: bool) {
     if !rv32_tools() {
         return;
     }
@@ -336,7 +337,7 @@ pub fn assert_gap8_bare_elf(build: &Path) {
     let n = |name: &str| counts.iter().find(|c| c.0 == name).map_or(0, |c| c.1);
     assert!(
         n("pv.sdotsp.b") + n("pv.sdotusp.b") > 0
-            && n("pv.extract.b") + n("pv.extractu.b") > 0
+            && (!elementwise || (n("pv.extract.b") + n("pv.extractu.b") > 0 && n("p.addRNi") > 0))
             && ["pv.packhi.b", "pv.packlo.b", "p.clip", "p.clipu"]
                 .iter()
                 .all(|&i| n(i) > 0),
