@@ -1378,10 +1378,10 @@ fn a_missing_wait_is_caught_by_the_async_check() {
     assert!(out.contains("DIFFERS"), "{out}");
 }
 
-/// A team walk that releases the cores into a kernel before core 0 has waited for the transfers
+/// A team walk that releases the cores into a kernel without core 0 waiting for the transfers
 /// the kernel reads goes unnoticed by the host program whose cores run one after another, and
-/// is caught by `verify --threads`: ThreadSanitizer's report of a copy and a kernel touching the
-/// same bytes at once. A step table that defers a transfer its kernel waits for is refused
+/// is caught by `verify --threads`: the adversarial DMA's poison in the output (and, when its
+/// history holds both, ThreadSanitizer's report of the copy and the kernel's reads). A step table that defers a transfer its kernel waits for is refused
 /// when the network is constructed.
 #[test]
 fn a_kernel_released_too_early_is_caught() {
@@ -1397,17 +1397,22 @@ fn a_kernel_released_too_early_is_caught() {
         good.contains(rule),
         "the team walk's release moved: update this test"
     );
-    let early =
-        "            nfc_barrier();\n            if (master)\n                wait_tokens(s);\n";
+    let early = "            nfc_barrier();\n";
     std::fs::write(&exec, good.replace(rule, early)).unwrap();
     let (code, out) = verify(&build, &samples, &["--async-check"]);
     assert_eq!(
         code, 0,
         "the cores one after another never run the team walk: {out}"
     );
+    // the kernel reads its input before core 0 waits for it: the adversarial DMA has poisoned
+    // it (a wrong output whatever the threads' timing), and ThreadSanitizer reports the copy
+    // and the reads unordered when its history still holds both
     let (code, out) = verify(&build, &samples, &["--threads", "--extra-cflags", TSAN]);
     assert_ne!(code, 0, "{out}");
-    assert!(out.contains("ThreadSanitizer: data race"), "{out}");
+    assert!(
+        out.contains("ThreadSanitizer: data race") || out.contains("DIFFERS"),
+        "{out}"
+    );
     std::fs::write(&exec, good).unwrap();
 
     // a kernel's input load, which it waits for, marked deferred
