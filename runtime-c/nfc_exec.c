@@ -10,6 +10,9 @@
 
 const char *nfc_dump_dir = NULL;
 
+/* No deferred transfer pending. */
+#define NONE UINT32_MAX
+
 /* Bytes a transfer spans on one side (64-bit: a corrupted table must not wrap). */
 static uint64_t span(const nfc_dma *d, uint32_t stride)
 {
@@ -64,25 +67,25 @@ static int check_range(const nfc_network *net, uint32_t n, uint32_t space, uint3
  * (Its own tokens are those of the issue order, after the kernel's.) */
 static int check_deferred(const nfc_network *net, uint32_t layer)
 {
-    uint32_t n, later = UINT32_MAX;
+    uint32_t n, later = NONE;
     for (n = net->layer_start[layer]; n < net->layer_start[layer + 1]; n++) {
         const nfc_step *s = &net->steps[n];
         uint32_t m;
         if (s->kind == NFC_STEP_DMA) {
-            if (s->deferred && later == UINT32_MAX)
+            if (s->deferred && later == NONE)
                 later = n;
-            else if (!s->deferred && later != UINT32_MAX)
+            else if (!s->deferred && later != NONE)
                 return bad_step(net, n, "a transfer after a deferred one is not deferred");
             continue;
         }
-        for (m = later; later != UINT32_MAX && m < n; m++) {
+        for (m = later; later != NONE && m < n; m++) {
             const nfc_step *d = &net->steps[m];
             if (m + 1 <= s->wait[d->u.dma.engine])
                 return bad_step(net, n, "a kernel defers a transfer it waits for");
         }
-        later = UINT32_MAX;
+        later = NONE;
     }
-    if (later != UINT32_MAX)
+    if (later != NONE)
         return bad_step(net, later, "a deferred transfer with no kernel after it in its layer");
     return 0;
 }
@@ -154,9 +157,6 @@ typedef struct {
     /* team walk: the layer's first kernel, and the first of its deferred transfers (or NONE) */
     uint32_t kernel, later;
 } walk;
-
-/* No deferred transfer pending. */
-#define NONE UINT32_MAX
 
 /* Waits for step s's tokens. */
 static void wait_tokens(const nfc_step *s)
