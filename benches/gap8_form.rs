@@ -1,17 +1,21 @@
 //! Static inner-loop instructions per MAC of the GAP8 kernel form, per kernel class with MACs
-//! (and per output element for the elementwise Mul, Add and tables),
-//! for the shared NanoFlowNet at the deployment budgets and at L2 = 256 KB: `make gap8-bare` (Debian's riscv64-unknown-elf-gcc, the GAP8 instructions as
+//! (per output element for the elementwise Mul, Add, tables and Resize, per input element for
+//! the global average pool), for the shared NanoFlowNet at the deployment budgets and at
+//! L2 = 256 KB: `make gap8-bare` (Debian's riscv64-unknown-elf-gcc, the GAP8 instructions as
 //! `.insn` encodings), `objdump -d`, and per kernel function its hottest innermost loop
-//! (`nfc::report::inner_loops`), weighted by each layer's MACs; and the static core balance of
-//! the 1x1 form's split. A 1x1 layer with a copy of its loop for its usual tile shape counts
-//! that copy (it does about 97% of the layer's MACs; the remainder tiles' compact loop is left
-//! out). This is the proxy for the cluster's MAC/cycle where no cycle-level
-//! simulator is at hand: RI5CY issues about one instruction per cycle, so 8 cores at I instructions per MAC
-//! reach at most 8 / I MAC/cycle.
+//! (`nfc::report::inner_loops`), weighted by each layer's MACs (or elements); and the static
+//! core balance of the 1x1 form's split. A 1x1 layer with a step function for its usual tile
+//! shape (`nfc_layer_K_dot8x2`) counts that function's loop (it does about 97% of the layer's
+//! MACs; the remainder tiles' compact loop is left out). This is the proxy for the cluster's
+//! MAC/cycle where no cycle-level simulator is at hand: RI5CY issues about one instruction per
+//! cycle, so 8 cores at I instructions per MAC reach at most 8 / I MAC/cycle.
 //!
 //! Static counts are the same on every machine for the same compiler, so "before" is a file:
 //! `benches/gap8_form_baseline.json` (NFC_BENCH_WRITE_BASELINE=1 rewrites it with this run's
-//! counts). `cargo bench --bench gap8_form` (needs ../shared or NFC_SHARED and the RISC-V gcc).
+//! counts). Its 1x1 and depthwise rows are the GAP8 form before issue 17's kernels (commit
+//! 981f6a5); its elementwise, Resize and global-pool rows the form of commit e99b997, the first
+//! that counted them. `cargo bench --bench gap8_form` (needs ../shared or NFC_SHARED and the
+//! RISC-V gcc).
 
 mod common;
 
@@ -55,16 +59,21 @@ fn measure(build: &Path) -> Classes {
         .arg(build.join("gap8-bare/nfc.elf"))
         .output()
         .expect("objdump");
-    let loops = nfc::report::inner_loops::inner_loops(&String::from_utf8_lossy(&dis.stdout), |n| {
-        n.starts_with("nfc_layer_")
-    });
+    let dis = String::from_utf8_lossy(&dis.stdout).into_owned();
+    let loops = nfc::report::inner_loops::inner_loops(&dis, |n| n.starts_with("nfc_layer_"));
     let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).expect("model.nfc.json");
     let families = nfc::ops::classify_all(&q).expect("families");
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(build.join("report.json")).unwrap()).unwrap();
     let mut classes = Classes::new();
     for (i, layer) in report["layers"].as_array().unwrap().iter().enumerate() {
-        let Some(l) = loops.get(&format!("nfc_layer_{i}")) else {
+        // a step function of the layer's own (`nfc_layer_{i}_dot8x2`: the 1x1 loop of the
+        // usual tile, where its MACs are) where it has one, else the layer's function
+        // (gcc folds identical step functions of layers with the same shapes into one: the one
+        // the layer's function calls)
+        let own = format!("nfc_layer_{i}");
+        let helper = step_function_called(&dis, &own).and_then(|f| loops.get(&f));
+        let Some(l) = helper.or_else(|| loops.get(&own)) else {
             continue;
         };
         let macs = layer["macs"].as_u64().unwrap();
@@ -81,10 +90,25 @@ fn measure(build: &Path) -> Classes {
         // count (an average pool's checked edge loop, with the edge function inlined, outweighs
         // its 24-instruction inside loop); rv32 counts measure them
         if macs == 0 {
-            if let ("mul" | "add" | "table", Some((per, _))) = (class.as_str(), l.per_unit(false)) {
-                let e = classes.entry(class).or_insert((0.0, 0.0, 0, "element"));
-                e.0 += per * outputs as f64;
-                e.1 += outputs as f64;
+            // the elementwise kernels and Resize per output element; a global pool per input
+            // element (its 4-way sums count as 4 MACs, a scalar loop adds one element a turn)
+            let counted = match class.as_str() {
+                "mul" | "add" | "table" | "resize" => {
+                    l.per_unit(false).map(|(per, _)| (per, outputs, "element"))
+                }
+                "global avg pool" => {
+                    let inputs: u64 = layer["input"]
+                        .as_array()
+                        .map_or(0, |d| d.iter().map(|d| d.as_u64().unwrap()).product());
+                    let sums = l.macs.max(1) as f64;
+                    Some((l.instructions as f64 / sums, inputs, "input"))
+                }
+                _ => None,
+            };
+            if let Some((per, work, unit)) = counted {
+                let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));
+                e.0 += per * work as f64;
+                e.1 += work as f64;
                 e.2 += 1;
             }
             continue;
@@ -112,6 +136,17 @@ fn measure(build: &Path) -> Classes {
     classes
 }
 
+/// The step function (`nfc_layer_*_dot8x2`) the disassembled function `own` calls, if any.
+fn step_function_called(dis: &str, own: &str) -> Option<String> {
+    let header = format!("<{own}>:");
+    let body = &dis[dis.find(&header)? + header.len()..];
+    let body = &body[..body.find(">:\n").unwrap_or(body.len())];
+    body.lines().find_map(|line| {
+        let name = line.rsplit_once('<')?.1.split(['>', '+']).next()?;
+        name.ends_with("_dot8x2").then(|| name.to_string())
+    })
+}
+
 /// `nfc_column_split` of `runtime/nfc_kernels.h`: the column segments the GAP8 1x1 form splits
 /// each row of `items` into.
 fn column_split(items: u64, width: u64) -> u64 {
@@ -128,15 +163,23 @@ fn column_split(items: u64, width: u64) -> u64 {
 }
 
 /// The static core balance of the GAP8 1x1 form over a build's pointwise kernel steps: per tile,
-/// the busiest core's columns of 4 channels over the mean of its real channels, weighted by MACs
-/// (1.0: every core has the same work); with `split`, the column segments the kernel chooses,
-/// else whole rows.
+/// the busiest core's columns of 4 channels (8 in a layer's usual tile, `main_pointwise_tiles`)
+/// over the mean of its real channels, weighted by MACs (1.0: every core has the same work);
+/// with `split`, the column segments the kernel chooses, else whole rows.
 fn pointwise_balance(build: &Path, split: bool) -> f64 {
-    let read = |f: &str| -> Value {
-        serde_json::from_str(&std::fs::read_to_string(build.join(f)).unwrap()).unwrap()
-    };
+    let text = |f: &str| std::fs::read_to_string(build.join(f)).unwrap();
+    let read = |f: &str| -> Value { serde_json::from_str(&text(f)).unwrap() };
     let (schedule, report) = (read("schedule.json"), read("report.json"));
     let layers = report["layers"].as_array().unwrap();
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).expect("model.nfc.json");
+    let families = nfc::ops::classify_all(&q).expect("families");
+    let kernels: Vec<_> = (0..q.layers.len())
+        .map(|i| nfc::emit::kernel::kernel(&q, i, &families[i]))
+        .collect();
+    let s: nfc::plan::schedule::Schedule = serde_json::from_str(&text("schedule.json")).unwrap();
+    let main: BTreeMap<usize, [usize; 2]> = nfc::emit::main_pointwise_tiles(&s, &kernels)
+        .into_iter()
+        .collect();
     let (mut weighted, mut total) = (0.0, 0.0);
     for step in schedule["steps"].as_array().unwrap() {
         let Some(k) = step.get("Kernel") else {
@@ -156,9 +199,20 @@ fn pointwise_balance(build: &Path, split: bool) -> f64 {
             .unwrap()
             .as_u64()
             .unwrap();
-        let items = nc.div_ceil(4) * nr;
+        let layer = k["layer"].as_u64().unwrap() as usize;
+        let w = l["input"]
+            .as_array()
+            .unwrap()
+            .last()
+            .unwrap()
+            .as_u64()
+            .unwrap();
+        let usual = main.get(&layer) == Some(&[nk as usize, (span("in_rows") * w) as usize])
+            && kernels[layer].x.t != "i16";
+        let group = if usual { 8 } else { 4 };
+        let items = nc.div_ceil(group) * nr;
         let cs = if split { column_split(items, ow) } else { 1 };
-        let busiest = (items * cs).div_ceil(8) * ow.div_ceil(cs) * 4;
+        let busiest = (items * cs).div_ceil(8) * ow.div_ceil(cs) * group;
         let mean = (nc * nr * ow) as f64 / 8.0;
         let work = (nc * nr * ow * nk) as f64;
         weighted += busiest as f64 / mean * work;

@@ -24,6 +24,34 @@
  * packed at byte offsets the plan chose; compilers turn it into plain loads where aligned. */
 static inline int32_t nfc_ld_i8(const uint8_t *p, uint32_t i) { return (int8_t)p[i]; }
 static inline int32_t nfc_ld_u8(const uint8_t *p, uint32_t i) { return p[i]; }
+static inline void nfc_st_i8(uint8_t *p, uint32_t i, int32_t v) { p[i] = (uint8_t)(int8_t)v; }
+static inline void nfc_st_u8(uint8_t *p, uint32_t i, int32_t v) { p[i] = (uint8_t)v; }
+#if defined(NFC_GAP8) && defined(NFC_GAP8_INSN)
+/* The cluster cores load and store misaligned halves and words in hardware, but a plain RISC-V
+ * gcc assumes they are slow and expands memcpy into byte loads and stores through the stack
+ * (every per-channel constant, partial sum and int16 code): the accesses are spelled out, with
+ * memory operands of the element's size so that the compiler knows what they touch. */
+static inline int32_t nfc_ld_i16(const uint8_t *p, uint32_t i)
+{
+    int32_t v;
+    __asm__("lh %0, %1" : "=r"(v) : "m"(*(const uint8_t(*)[2])(p + 2 * (size_t)i)));
+    return v;
+}
+static inline int32_t nfc_ld_i32(const uint8_t *p, uint32_t i)
+{
+    int32_t v;
+    __asm__("lw %0, %1" : "=r"(v) : "m"(*(const uint8_t(*)[4])(p + 4 * (size_t)i)));
+    return v;
+}
+static inline void nfc_st_i16(uint8_t *p, uint32_t i, int32_t v)
+{
+    __asm__("sh %1, %0" : "=m"(*(uint8_t(*)[2])(p + 2 * (size_t)i)) : "r"(v));
+}
+static inline void nfc_st_i32(uint8_t *p, uint32_t i, int32_t v)
+{
+    __asm__("sw %1, %0" : "=m"(*(uint8_t(*)[4])(p + 4 * (size_t)i)) : "r"(v));
+}
+#else
 static inline int32_t nfc_ld_i16(const uint8_t *p, uint32_t i)
 {
     int16_t v;
@@ -36,14 +64,13 @@ static inline int32_t nfc_ld_i32(const uint8_t *p, uint32_t i)
     memcpy(&v, p + 4 * (size_t)i, 4);
     return v;
 }
-static inline void nfc_st_i8(uint8_t *p, uint32_t i, int32_t v) { p[i] = (uint8_t)(int8_t)v; }
-static inline void nfc_st_u8(uint8_t *p, uint32_t i, int32_t v) { p[i] = (uint8_t)v; }
 static inline void nfc_st_i16(uint8_t *p, uint32_t i, int32_t v)
 {
     int16_t s = (int16_t)v;
     memcpy(p + 2 * (size_t)i, &s, 2);
 }
 static inline void nfc_st_i32(uint8_t *p, uint32_t i, int32_t v) { memcpy(p + 4 * (size_t)i, &v, 4); }
+#endif
 
 /* Two's-complement wrap of a 32-bit sum (the interpreter's wrapping_add), without signed overflow. */
 static inline int32_t nfc_wrap(uint32_t v) { return (int32_t)v; }
@@ -96,6 +123,18 @@ static inline void nfc_pulp_st4(uint8_t *p, uint32_t v)
 {
     __asm__("sw %1, %0" : "=m"(*(uint8_t(*)[4])p) : "r"(v));
 }
+/* The word at p + off with off in a register: GAP8's register-offset load p.lw rd, rs2(rs1)
+ * (isa_pulpv2.py LW_RR 0010000/111/0000011, the address rs1 + rs2), so that a loop over
+ * several operands steps one pointer. `region` is where the operands lie (the tile's L1): the
+ * asm reads memory of unknown size from there, so no store to it moves across the load. */
+#define nfc_pulp_ld4_rr(p, off, region)                                                           \
+    __extension__({                                                                               \
+        uint32_t nfc_v_;                                                                          \
+        __asm__(".insn r 0x03, 7, 0x10, %0, %1, %2"                                              \
+                : "=r"(nfc_v_)                                                                    \
+                : "r"(p), "r"(off), "m"(*(const uint8_t(*)[])(region)));                          \
+        nfc_v_;                                                                                   \
+    })
 static inline int32_t nfc_pulp_clip8(int32_t x)
 {
     int32_t r;
@@ -135,6 +174,7 @@ static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
     return v;
 }
 static inline void nfc_pulp_st4(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); }
+#define nfc_pulp_ld4_rr(p, off, region) ((void)(region), nfc_pulp_ld4((p) + (off)))
 static inline int32_t nfc_pulp_clip8(int32_t x) { return x < -128 ? -128 : (x > 127 ? 127 : x); }
 static inline int32_t nfc_pulp_clipu8(int32_t x) { return x < 0 ? 0 : (x > 255 ? 255 : x); }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
@@ -166,6 +206,8 @@ static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
     return v;
 }
 static inline void nfc_pulp_st4(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); }
+/* the GAP SDK's gcc chooses register-offset loads itself */
+#define nfc_pulp_ld4_rr(p, off, region) ((void)(region), nfc_pulp_ld4((p) + (off)))
 typedef unsigned char nfc_v4u __attribute__((vector_size(4)));
 static inline int32_t nfc_pulp_clip8(int32_t x) { return __builtin_pulp_clip(x, -128, 127); }
 static inline int32_t nfc_pulp_clipu8(int32_t x) { return __builtin_pulp_clipu(x, 0, 255); }
@@ -297,6 +339,18 @@ static inline int32_t nfc_requant(int32_t acc, int32_t multiplier, uint32_t shif
 #define NFC_NO_UNROLL
 #endif
 
+/* Keeps a kernel's innermost loop in a function of its own, whose registers then hold only that
+ * loop's values (the GAP8 1x1 form's 16 sums would otherwise spill beside the outer loops'); with
+ * gcc also without the scheduling before register allocation, which would hoist all 8 weight
+ * loads of a step to its top and spill the sums for them (the code orders the loads itself). */
+#if defined(__GNUC__) && !defined(__clang__)
+#define NFC_STEP_FUNCTION __attribute__((noinline, optimize("no-schedule-insns")))
+#elif defined(__GNUC__)
+#define NFC_STEP_FUNCTION __attribute__((noinline))
+#else
+#define NFC_STEP_FUNCTION
+#endif
+
 /* Four bytes as one word (byte i is w[i]), for the 4-way products: one load on GAP8, which
  * loads misaligned words. Kernels load each weight word once for every pixel it serves, and a
  * 3x3 window row as the four input bytes at its start. */
@@ -346,6 +400,22 @@ static inline uint32_t nfc_dot4_u8(uint32_t acc, int32_t x0, int32_t x1, int32_t
 #else
     return nfc_dot4_plain(acc, x0, x1, x2, x3, w);
 #endif
+}
+
+/* Four 8-bit codes as the bytes of one word (x0 lowest), an operand of the 4-way products
+ * below: one pack (pv.packhi.b, pv.packlo.b) on GAP8. */
+static inline uint32_t nfc_pack4_i8(int32_t x0, int32_t x1, int32_t x2, int32_t x3)
+{
+#ifdef NFC_GAP8
+    return nfc_pulp_pack4(x0, x1, x2, x3);
+#else
+    return ((uint32_t)x0 & 0xffu) | ((uint32_t)x1 & 0xffu) << 8 | ((uint32_t)x2 & 0xffu) << 16 |
+           ((uint32_t)x3 & 0xffu) << 24;
+#endif
+}
+static inline uint32_t nfc_pack4_u8(int32_t x0, int32_t x1, int32_t x2, int32_t x3)
+{
+    return nfc_pack4_i8(x0, x1, x2, x3);
 }
 
 /* acc + the 4-way product of the int8 codes in the bytes of x with the weights of w: one

@@ -1087,6 +1087,50 @@ fn resize_add_concat_and_tables() {
     compile_and_verify(&dir, &["--l1", "2500", "--l2", "5000"]);
 }
 
+/// Integer upscales in the other coordinate modes, whose columns the kernels blend from a
+/// periodic pattern (asymmetric bilinear x2: from column 0; nearest x3) and whose edges take
+/// the taps: chained, tiled small, bit-exact with the interpreter.
+#[test]
+fn periodic_resizes_of_other_modes() {
+    let mut w = ModelWriter::new("upscales", 13, "test");
+    w.input("x", &[1, 2, 5, 7]);
+    w.init_f32("roi", &[0], &[]);
+    w.init_f32("sc2", &[4], &[1.0, 1.0, 2.0, 2.0]);
+    w.init_f32("sc3", &[4], &[1.0, 1.0, 3.0, 3.0]);
+    let asymmetric = Attr::Str("asymmetric".into());
+    w.node(
+        "Resize",
+        "up2",
+        &["x", "roi", "sc2"],
+        &["a"],
+        &[
+            ("mode", Attr::Str("linear".into())),
+            ("coordinate_transformation_mode", asymmetric.clone()),
+        ],
+    );
+    w.node(
+        "Resize",
+        "up3",
+        &["a", "roi", "sc3"],
+        &["y"],
+        &[
+            ("mode", Attr::Str("nearest".into())),
+            ("coordinate_transformation_mode", asymmetric),
+            ("nearest_mode", Attr::Str("floor".into())),
+        ],
+    );
+    w.output("y", &[1, 2, 30, 42]);
+    let dir = write_case("upscales", &w, &[("x", vec![1, 2, 5, 7])]);
+    let build = compile_and_verify(&dir, &["--l1", "3000", "--l2", "12000"]);
+    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+    assert_eq!(
+        c.matches("each input column j's two rows blended once")
+            .count(),
+        2,
+        "both resizes take the periodic form"
+    );
+}
+
 /// A convolution whose weights nearly cancel: its output range is a hundredth of its input's,
 /// so the requantization factor is about 100 and the shift far below 32, which takes the 64-bit
 /// form of the requantization rather than the high-word one every NanoFlowNet layer uses.

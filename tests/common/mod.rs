@@ -337,7 +337,10 @@ pub fn assert_gap8_bare_elf(build: &Path, elementwise: bool) {
     let n = |name: &str| counts.iter().find(|c| c.0 == name).map_or(0, |c| c.1);
     assert!(
         n("pv.sdotsp.b") + n("pv.sdotusp.b") > 0
-            && (!elementwise || (n("pv.extract.b") + n("pv.extractu.b") > 0 && n("p.addRNi") > 0))
+            && (!elementwise
+                || (n("pv.extract.b") + n("pv.extractu.b") > 0
+                    && n("p.addRNi") > 0
+                    && n("p.lw (register offset)") > 0))
             && ["pv.packhi.b", "pv.packlo.b", "p.clip", "p.clipu"]
                 .iter()
                 .all(|&i| n(i) > 0),

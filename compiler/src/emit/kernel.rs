@@ -225,6 +225,8 @@ pub struct ResizeCtx {
     pub taps_y: Vec<[i64; 3]>,
     /// per output column likewise
     pub taps_x: Vec<[i64; 3]>,
+    /// the columns where `taps_x` repeats with an integer scale's period, if it does
+    pub periodic: Option<crate::ops::resize::Periodic>,
 }
 
 impl KernelCtx {

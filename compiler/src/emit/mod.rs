@@ -598,7 +598,10 @@ fn template_error(e: minijinja::Error) -> Error {
 /// copy costs about 3 KB of code in L2 (and layers that compiled to the same code no longer
 /// share it), so the copies go where the MACs are. Ties go to the larger shape and the lower
 /// layer, so the choice depends on the schedule alone.
-fn main_pointwise_tiles(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Vec<(usize, [usize; 2])> {
+pub fn main_pointwise_tiles(
+    s: &Schedule,
+    kernels: &[kernel::KernelCtx],
+) -> Vec<(usize, [usize; 2])> {
     use std::collections::BTreeMap;
     // MACs per (layer, shape), and per layer in all
     let mut by_shape: BTreeMap<(usize, [usize; 2]), usize> = BTreeMap::new();

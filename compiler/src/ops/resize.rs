@@ -10,6 +10,7 @@ use crate::quant::interp::resize_taps;
 use crate::quant::qgraph::{QGraph, QLayer, QOp};
 use crate::quant::quantize::NodeCtx;
 use crate::target::KernelClass;
+use serde::Serialize;
 
 /// Whether the kernels can resize this layer: H and W only, of a 4-D tensor.
 pub fn check(q: &QGraph, layer: &QLayer) -> Result<(), String> {
@@ -62,6 +63,84 @@ pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer) {
     k.kind = "resize";
     k.resize.taps_y = taps(scales[2], h, oh);
     k.resize.taps_x = taps(scales[3], w, ow);
+    k.resize.periodic = periodic(&k.resize.taps_x);
+}
+
+/// A run of output columns whose taps repeat with the period of an integer upscale: output
+/// `lo + g * period + p` (for `g` in `0..groups`) reads input columns `first + g + phases[p][0]`
+/// and `first + g + phases[p][1]` (each offset 0 or 1) with the weight `phases[p][2]` on the
+/// second. The kernel then blends each input column's two rows once and uses the phases'
+/// weights as constants, instead of loading three taps per output.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Periodic {
+    /// the first output column of the run
+    pub lo: usize,
+    /// one past its last (`lo + groups * period`)
+    pub hi: usize,
+    /// outputs per input column
+    pub period: usize,
+    /// the input column of the run's first group
+    pub first: i64,
+    /// per phase: the offsets of its two taps from the group's column, and the weight
+    pub phases: Vec<[i64; 3]>,
+    /// per phase, the kernel's arithmetic: the two weights and the rounding shift, reduced by
+    /// their common power of two (weights 192 and 64 of 256 on both axes' 2^16 are 3 and 1
+    /// with shift 10: the same rounded quotient, smaller constants)
+    pub reduced: Vec<[i64; 3]>,
+}
+
+/// The weights `256 - w` and `w` of a blend whose sum is shifted right by 16 (the two axes'
+/// 8 bits each), divided by their largest common power of two, and the shift less its log.
+fn reduced(w: i64) -> [i64; 3] {
+    let (a, b) = (256 - w, w);
+    let zeros = (a | b).trailing_zeros().min(15) as i64;
+    [a >> zeros, b >> zeros, 16 - zeros]
+}
+
+/// The longest periodic run of `taps` (at least two groups), if the axis is an integer
+/// upscale whose taps have one.
+pub fn periodic(taps: &[[i64; 3]]) -> Option<Periodic> {
+    let n = taps.len();
+    // the input length is the largest tap plus one; an integer upscale has n a multiple of it
+    let w = taps.iter().map(|t| t[0].max(t[1])).max()? as usize + 1;
+    if w < 2 || !n.is_multiple_of(w) || n / w < 2 {
+        return None;
+    }
+    let period = n / w;
+    (0..period.min(n))
+        .filter_map(|lo| {
+            let first = taps[lo][0];
+            let phases: Vec<[i64; 3]> = taps[lo..(lo + period).min(n)]
+                .iter()
+                .map(|t| [t[0] - first, t[1] - first, t[2]])
+                .collect();
+            if phases.len() < period
+                || phases
+                    .iter()
+                    .any(|p| !(0..=1).contains(&p[0]) || !(0..=1).contains(&p[1]))
+            {
+                return None;
+            }
+            let groups = (0..)
+                .take_while(|&g: &usize| {
+                    let start = lo + g * period;
+                    start + period <= n
+                        && (0..period).all(|p| {
+                            let [a, b, wt] = phases[p];
+                            taps[start + p] == [first + g as i64 + a, first + g as i64 + b, wt]
+                        })
+                })
+                .count();
+            (groups >= 2).then(|| Periodic {
+                lo,
+                hi: lo + groups * period,
+                period,
+                first,
+                reduced: phases.iter().map(|p| reduced(p[2])).collect(),
+                phases,
+            })
+        })
+        .max_by_key(|p| (p.hi - p.lo, std::cmp::Reverse(p.lo)))
 }
 
 /// Quantizes a Resize of H and W (same scale in and out): its per-axis scale factors.
@@ -88,4 +167,84 @@ pub fn quantize(
         nearest,
         scales: given,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn taps(mode: ResizeMode, coord: CoordMode, n_in: usize, n_out: usize) -> Vec<[i64; 3]> {
+        let s = n_out as f32 / n_in as f32;
+        resize_taps(mode, coord, NearestMode::Floor, s, n_in, n_out)
+            .into_iter()
+            .map(|(a, b, w)| [a as i64, b as i64, w as i64])
+            .collect()
+    }
+
+    /// Every column of a run is the taps' own: the run reproduces the table it replaces.
+    fn reproduces(t: &[[i64; 3]], p: &Periodic) {
+        for ox in p.lo..p.hi {
+            let (g, ph) = ((ox - p.lo) / p.period, (ox - p.lo) % p.period);
+            let [a, b, w] = p.phases[ph];
+            let col = p.first + g as i64;
+            assert_eq!(t[ox], [col + a, col + b, w], "column {ox}");
+        }
+    }
+
+    /// x2 half-pixel bilinear (NanoFlowNet's): all columns but the two edges, weights 1/4, 3/4.
+    #[test]
+    fn half_pixel_x2_is_periodic_inside_its_edges() {
+        let t = taps(ResizeMode::Linear, CoordMode::HalfPixel, 20, 40);
+        let p = periodic(&t).expect("periodic");
+        assert_eq!((p.lo, p.hi, p.period, p.first), (1, 39, 2, 0));
+        assert_eq!(p.phases, vec![[0, 1, 64], [0, 1, 192]]);
+        assert_eq!(p.reduced, vec![[3, 1, 10], [1, 3, 10]]);
+        reproduces(&t, &p);
+    }
+
+    /// The reduced blend rounds every sum the kernel can see exactly as the full one does.
+    #[test]
+    fn reduced_weights_round_alike() {
+        for w in [0, 1, 64, 96, 128, 192, 255] {
+            let [a, b, s] = reduced(w);
+            for (va, vb) in [
+                (0, 0),
+                (255 * 256, 0),
+                (-128 * 256, 127 * 256),
+                (37, -1000),
+                (-65280, -1),
+            ] {
+                let full = ((256 - w) * va + w * vb + (1 << 15)) >> 16;
+                assert_eq!(
+                    (a * va + b * vb + (1 << (s - 1))) >> s,
+                    full,
+                    "w {w}, {va}, {vb}"
+                );
+            }
+        }
+        assert_eq!(reduced(0), [1, 0, 8]);
+        assert_eq!(reduced(128), [1, 1, 9]);
+    }
+
+    /// Asymmetric x2 and nearest (floor) x3 are periodic from column 0; align_corners (a non-integer
+    /// source step) and a downscale are not.
+    #[test]
+    fn other_modes() {
+        let t = taps(ResizeMode::Linear, CoordMode::Asymmetric, 7, 14);
+        let p = periodic(&t).expect("asymmetric x2");
+        assert_eq!(p.lo, 0);
+        reproduces(&t, &p);
+        let t = taps(ResizeMode::Nearest, CoordMode::Asymmetric, 5, 15);
+        let p = periodic(&t).expect("nearest x3");
+        assert_eq!((p.period, p.hi - p.lo), (3, 15));
+        reproduces(&t, &p);
+        assert_eq!(
+            periodic(&taps(ResizeMode::Linear, CoordMode::AlignCorners, 7, 14)),
+            None
+        );
+        assert_eq!(
+            periodic(&taps(ResizeMode::Linear, CoordMode::HalfPixel, 14, 7)),
+            None
+        );
+    }
 }

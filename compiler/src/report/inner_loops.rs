@@ -47,7 +47,7 @@ impl InnerLoop {
 
 /// The GAP8 instructions the kernels use, which objdump prints as `.4byte`: (name, opcode,
 /// funct3, funct7, MACs), the encodings of `runtime/nfc_kernels.h`.
-pub const XPULP: [(&str, u32, u32, u32, usize); 11] = [
+pub const XPULP: [(&str, u32, u32, u32, usize); 12] = [
     ("pv.sdotsp.b", 0x57, 1, 0x5C, 4),
     ("pv.sdotusp.b", 0x57, 1, 0x54, 4),
     ("pv.packhi.b", 0x57, 1, 0x6C, 0),
@@ -61,6 +61,7 @@ pub const XPULP: [(&str, u32, u32, u32, usize); 11] = [
     ("pv.extractu.b", 0x57, 7, 0x49, 0),
     // funct7 is the shift (bits 25..29), matched on its top bits
     ("p.addRNi", 0x5B, 6, 0, 0),
+    ("p.lw (register offset)", 0x03, 7, 0x10, 0),
 ];
 
 /// The entry of [`XPULP`] an instruction word is, if any.
@@ -153,6 +154,15 @@ fn hottest(code: &[Insn]) -> Option<InnerLoop> {
                 .map(|t| (t, i.addr))
         })
         .collect();
+    // a backward jump over a function's return (a shared tail reached by a `j`) is no loop
+    let returns = |s: u64, e: u64| {
+        code.iter().any(|i| {
+            i.addr >= s
+                && i.addr <= e
+                && (i.mnemonic == "ret" || i.operands == "ra" && i.mnemonic == "jr")
+        })
+    };
+    let loops: Vec<(u64, u64)> = loops.into_iter().filter(|&(s, e)| !returns(s, e)).collect();
     let innermost = loops.iter().filter(|&&(s, e)| {
         !loops
             .iter()
@@ -193,7 +203,8 @@ mod tests {
     use super::*;
 
     /// An outer loop around an inner one with two 4-way dot products (one signed, one unsigned),
-    /// a pack and a store: the inner loop is found and counted, the outer one is not.
+    /// a pack and a store: the inner loop is found and counted, the outer one is not, nor a
+    /// tail that jumps back over the return.
     #[test]
     fn the_innermost_loop_is_counted() {
         let dis = "\
@@ -208,9 +219,13 @@ mod tests {
 1c00001c:\tc2a2              \tsw\ts0,68(sp)
 1c00001e:\tfeaaf1e3          \tbgeu\ts5,a0,1c000000 <nfc_layer_1>
 1c000022:\t8082              \tret
+1c000024:\ta9079ed7          \t.4byte\t0xa9079ed7
+1c000028:\ta9079ed7          \t.4byte\t0xa9079ed7
+1c00002c:\ta9079ed7          \t.4byte\t0xa9079ed7
+1c000030:\tbfe5              \tj\t1c00001c <nfc_layer_1+0x1c>
 
-1c000024 <other>:
-1c000024:\t8082              \tret
+1c000032 <other>:
+1c000032:\t8082              \tret
 ";
         let loops = inner_loops(dis, |n| n.starts_with("nfc_layer_"));
         assert_eq!(loops.len(), 1);
