@@ -6,7 +6,7 @@
 //! (`nfc::report::inner_loops`), weighted by each layer's MACs (or elements); and the static
 //! core balance of the 1x1 form's split. A 1x1 layer with a step function for its usual tile
 //! shape (`nfc_layer_K_dot8x2`) counts that function's loop (it does about 97% of the layer's
-//! MACs; the remainder tiles' compact loop is left out). This is the proxy for the cluster's
+//! MACs; the remainder tiles' general 4x2 step is left out). This is the proxy for the cluster's
 //! MAC/cycle where no cycle-level simulator is at hand: RI5CY issues about one instruction per
 //! cycle, so 8 cores at I instructions per MAC reach at most 8 / I MAC/cycle.
 //!

@@ -1131,6 +1131,54 @@ fn periodic_resizes_of_other_modes() {
     );
 }
 
+/// Pointwise convolutions whose usual tile takes the GAP8 8x2 step function, with everything
+/// around it, bit-exact in the GAP8 form (`compile_and_verify`): at L1 = 2000 B tiles of 10 and
+/// 13 output channels (8 in the step, the rest in the 4-channel and single-channel steps) over
+/// an odd width (7: each segment's last pixel in the 4-channel step); at 600 B the input
+/// channels split into partial sums, and tiles of other shapes (remainders).
+#[test]
+fn pointwise_eight_by_two_with_remainders() {
+    let mut w = ModelWriter::new("pw8x2", 13, "test");
+    w.input("x", &[1, 48, 3, 7]);
+    conv(&mut w, "pw1", "x", "t", [20, 48, 1, 1], &[]);
+    w.node("Relu", "relu", &["t"], &["u"], &[]);
+    conv(&mut w, "pw2", "u", "y", [13, 20, 1, 1], &[]);
+    w.output("y", &[1, 13, 3, 7]);
+    let dir = write_case("pw8x2", &w, &[("x", vec![1, 48, 3, 7])]);
+    for l1 in ["600", "2000"] {
+        let build = compile_and_verify(&dir, &["--l1", l1, "--l2", "20000"]);
+        let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+        assert!(
+            c.contains("_dot8x2(const uint8_t *x"),
+            "a layer has the 8x2 step function (L1 {l1})"
+        );
+        let schedule = std::fs::read_to_string(build.join("schedule.json")).unwrap();
+        let s: serde_json::Value = serde_json::from_str(&schedule).unwrap();
+        let tiles: Vec<&serde_json::Value> = s["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|st| st.get("Kernel").map(|k| &k["tile"]))
+            .collect();
+        let span =
+            |t: &serde_json::Value, f: &str| t[f][1].as_u64().unwrap() - t[f][0].as_u64().unwrap();
+        if l1 == "600" {
+            assert!(
+                tiles
+                    .iter()
+                    .any(|t| !(t["first"] == true && t["last"] == true)),
+                "L1 600 splits the input channels into partial sums"
+            );
+        } else {
+            assert!(
+                tiles.iter().any(|t| span(t, "channels") > 8)
+                    && tiles.iter().all(|t| span(t, "channels") < 16),
+                "L1 2000 gives tiles of 8 channels and a remainder"
+            );
+        }
+    }
+}
+
 /// A convolution whose weights nearly cancel: its output range is a hundredth of its input's,
 /// so the requantization factor is about 100 and the shift far below 32, which takes the 64-bit
 /// form of the requantization rather than the high-word one every NanoFlowNet layer uses.

@@ -169,9 +169,10 @@ pub struct ConvCtx {
     /// the emitter from the schedule)
     pub single_pass: bool,
     /// a pointwise layer's most common tile shape in the schedule, as (input channels, elements
-    /// per input-channel plane), where the GAP8 form has a copy of its loop with these as
-    /// constants, so that every input and weight load is at a fixed offset from one pointer
-    /// (set by the emitter from the schedule, for the layers with the most MACs)
+    /// per input-channel plane), for which the GAP8 form (of 8-bit inputs) has an 8x2 step
+    /// function with these as constants, so that every input and weight load is at a fixed
+    /// offset from one pointer (set by the emitter from the schedule, for the layers with the
+    /// most MACs)
     pub main_tile: Option<[usize; 2]>,
 }
 
