@@ -3,8 +3,9 @@
 //! the global average pool), for the shared NanoFlowNet at the deployment budgets and at
 //! L2 = 256 KB: `make gap8-bare` (Debian's riscv64-unknown-elf-gcc, the GAP8 instructions as
 //! `.insn` encodings), `objdump -d`, and per kernel function its hottest innermost loop
-//! (`nfc::report::inner_loops`), weighted by each layer's MACs (or elements); and the static
-//! core balance of the 1x1 form's split. A 1x1 layer with a step function for its usual tile
+//! (`nfc::report::inner_loops`), weighted by each layer's MACs (or elements); the static
+//! core balance of the 1x1 form's split; and from both an inner-loop bound on the cluster
+//! cycles of the counted classes (`inner_loop_bound`). A 1x1 layer with a step function for its usual tile
 //! shape (`nfc_layer_K_dot8x2`) counts that function's loop (it does about 97% of the layer's
 //! MACs; the remainder tiles' general 4x2 step is left out). This is the proxy for the cluster's
 //! MAC/cycle where no cycle-level simulator is at hand: RI5CY issues about one instruction per
@@ -192,21 +193,10 @@ fn pointwise_balance(build: &Path, split: bool) -> f64 {
         let t = &k["tile"];
         let span = |f: &str| t[f][1].as_u64().unwrap() - t[f][0].as_u64().unwrap();
         let (nc, nr, nk) = (span("channels"), span("rows"), span("in_channels"));
-        let ow = l["output"]
-            .as_array()
-            .unwrap()
-            .last()
-            .unwrap()
-            .as_u64()
-            .unwrap();
+        // the width: the last dimension of a layer's shape
+        let width = |f: &str| l[f].as_array().unwrap().last().unwrap().as_u64().unwrap();
+        let (ow, w) = (width("output"), width("input"));
         let layer = k["layer"].as_u64().unwrap() as usize;
-        let w = l["input"]
-            .as_array()
-            .unwrap()
-            .last()
-            .unwrap()
-            .as_u64()
-            .unwrap();
         let usual = main.get(&layer) == Some(&[nk as usize, (span("in_rows") * w) as usize])
             && kernels[layer].x.t != "i16";
         let group = if usual { 8 } else { 4 };
@@ -219,6 +209,48 @@ fn pointwise_balance(build: &Path, split: bool) -> f64 {
         total += work;
     }
     weighted / total
+}
+
+/// A lower bound on the cluster cycles of the counted kernel classes: every layer of a class
+/// (fused depthwise layers too, at their class's count) does its work at the class's
+/// instructions per unit, 8 cores at 1 instruction per cycle, the 1x1 layers times their static
+/// core balance. It leaves out what the inner loops do not count (requantization epilogues,
+/// edges, forks, DMA waits) and the classes without a count (average pools, copies): the
+/// figure the issue's whole-network target (10 M cycles) is to be read against, not a
+/// measurement. Returns the bound and its parts per class.
+fn inner_loop_bound(build: &Path, classes: &Classes, balance: f64) -> (f64, String) {
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).expect("model.nfc.json");
+    let families = nfc::ops::classify_all(&q).expect("families");
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(build.join("report.json")).unwrap()).unwrap();
+    let product = |d: &Value| -> u64 {
+        d.as_array()
+            .map_or(0, |d| d.iter().map(|d| d.as_u64().unwrap()).product())
+    };
+    let mut work: BTreeMap<String, f64> = BTreeMap::new();
+    for (i, layer) in report["layers"].as_array().unwrap().iter().enumerate() {
+        let class = nfc::emit::kernel::kernel(&q, i, &families[i]).class();
+        let Some(&(_, _, _, unit)) = classes.get(&class) else {
+            continue;
+        };
+        let w = match unit {
+            "MAC" => layer["macs"].as_u64().unwrap(),
+            "input" => product(&layer["input"]),
+            _ => product(&layer["output"]),
+        };
+        *work.entry(class).or_default() += w as f64;
+    }
+    let mut total = 0.0;
+    let mut parts = Vec::new();
+    for (class, w) in work {
+        let (sum, weight, _, _) = classes[&class];
+        let per_unit = sum / weight;
+        let factor = if class == "1x1 conv" { balance } else { 1.0 };
+        let cycles = w * per_unit / 8.0 * factor;
+        total += cycles;
+        parts.push(format!("{class} {:.2} M", cycles / 1e6));
+    }
+    (total, parts.join(", "))
 }
 
 fn main() {
@@ -243,10 +275,15 @@ fn main() {
         args.extend(extra);
         nfc(&args);
         let classes = measure(&build);
+        let balance = pointwise_balance(&build, true);
         println!(
-            "L2 = {label}: static core balance of the 1x1 form (busiest core / mean, MAC-weighted): whole rows {:.3}, with the column split {:.3}",
+            "L2 = {label}: static core balance of the 1x1 form (busiest core / mean, MAC-weighted): whole rows {:.3}, with the column split {balance:.3}",
             pointwise_balance(&build, false),
-            pointwise_balance(&build, true)
+        );
+        let (bound, parts) = inner_loop_bound(&build, &classes, balance);
+        println!(
+            "L2 = {label}: inner-loop bound of the counted classes on 8 cores at 1 instruction/cycle: {:.2} M cycles ({parts})",
+            bound / 1e6
         );
         current.insert(
             label.to_string(),
