@@ -29,6 +29,43 @@ use serde_json::{Value, json};
 /// Per kernel class: (weighted instructions, weight, layers, weight unit).
 type Classes = BTreeMap<String, (f64, f64, usize, &'static str)>;
 
+/// What the measures read of one build directory, loaded once.
+struct Build<'a> {
+    dir: &'a Path,
+    /// per layer, the emitter's kernel context (its class, its input type)
+    kernels: Vec<nfc::emit::kernel::KernelCtx>,
+    report: Value,
+    schedule: nfc::plan::schedule::Schedule,
+}
+
+impl<'a> Build<'a> {
+    fn load(dir: &'a Path) -> Self {
+        let text = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
+        let q = nfc::quant::QGraph::load(&dir.join("model.nfc.json")).expect("model.nfc.json");
+        let families = nfc::ops::classify_all(&q).expect("families");
+        let kernels = (0..q.layers.len())
+            .map(|i| nfc::emit::kernel::kernel(&q, i, &families[i]))
+            .collect();
+        Build {
+            dir,
+            kernels,
+            report: serde_json::from_str(&text("report.json")).unwrap(),
+            schedule: serde_json::from_str(&text("schedule.json")).unwrap(),
+        }
+    }
+
+    fn layers(&self) -> &[Value] {
+        self.report["layers"].as_array().unwrap()
+    }
+}
+
+/// The number of elements of a report shape (an array of dimensions).
+fn elements(shape: &Value) -> u64 {
+    shape
+        .as_array()
+        .map_or(0, |d| d.iter().map(|d| d.as_u64().unwrap()).product())
+}
+
 fn nfc(args: &[&str]) {
     let o = Command::new(env!("CARGO_BIN_EXE_nfc"))
         .args(args)
@@ -43,10 +80,10 @@ fn nfc(args: &[&str]) {
 }
 
 /// The kernel classes of one build, from its GAP8 bare-metal ELF.
-fn measure(build: &Path) -> Classes {
+fn measure(build: &Build) -> Classes {
     let make = Command::new("make")
         .arg("-C")
-        .arg(build)
+        .arg(build.dir)
         .arg("gap8-bare")
         .output()
         .expect("make");
@@ -57,17 +94,13 @@ fn measure(build: &Path) -> Classes {
     );
     let dis = Command::new("riscv64-unknown-elf-objdump")
         .args(["-d", "--section=.text"])
-        .arg(build.join("gap8-bare/nfc.elf"))
+        .arg(build.dir.join("gap8-bare/nfc.elf"))
         .output()
         .expect("objdump");
     let dis = String::from_utf8_lossy(&dis.stdout).into_owned();
     let loops = nfc::report::inner_loops::inner_loops(&dis, |n| n.starts_with("nfc_layer_"));
-    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).expect("model.nfc.json");
-    let families = nfc::ops::classify_all(&q).expect("families");
-    let report: Value =
-        serde_json::from_str(&std::fs::read_to_string(build.join("report.json")).unwrap()).unwrap();
     let mut classes = Classes::new();
-    for (i, layer) in report["layers"].as_array().unwrap().iter().enumerate() {
+    for (i, layer) in build.layers().iter().enumerate() {
         // a step function of the layer's own (`nfc_layer_{i}_dot8x2`: the 1x1 loop of the
         // usual tile, where its MACs are) where it has one, else the layer's function
         // (gcc folds identical step functions of layers with the same shapes into one: the one
@@ -78,13 +111,8 @@ fn measure(build: &Path) -> Classes {
             continue;
         };
         let macs = layer["macs"].as_u64().unwrap();
-        let class = nfc::emit::kernel::kernel(&q, i, &families[i]).class();
-        let outputs: u64 = layer["output"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|d| d.as_u64().unwrap())
-            .product();
+        let class = build.kernels[i].class();
+        let outputs = elements(&layer["output"]);
         // kernels with MACs, and the elementwise ones (one loop, counted per output element:
         // per byte stored, the 8-bit codes of these builds);
         // in pools the loop with the most work is not told apart from the edge paths by a static
@@ -98,11 +126,12 @@ fn measure(build: &Path) -> Classes {
                     l.per_unit(false).map(|(per, _)| (per, outputs, "element"))
                 }
                 "global avg pool" => {
-                    let inputs: u64 = layer["input"]
-                        .as_array()
-                        .map_or(0, |d| d.iter().map(|d| d.as_u64().unwrap()).product());
                     let sums = l.macs.max(1) as f64;
-                    Some((l.instructions as f64 / sums, inputs, "input"))
+                    Some((
+                        l.instructions as f64 / sums,
+                        elements(&layer["input"]),
+                        "input",
+                    ))
                 }
                 _ => None,
             };
@@ -167,38 +196,27 @@ fn column_split(items: u64, width: u64) -> u64 {
 /// the busiest core's columns of 4 channels (8 in a layer's usual tile, `main_pointwise_tiles`)
 /// over the mean of its real channels, weighted by MACs (1.0: every core has the same work);
 /// with `split`, the column segments the kernel chooses, else whole rows.
-fn pointwise_balance(build: &Path, split: bool) -> f64 {
-    let text = |f: &str| std::fs::read_to_string(build.join(f)).unwrap();
-    let read = |f: &str| -> Value { serde_json::from_str(&text(f)).unwrap() };
-    let (schedule, report) = (read("schedule.json"), read("report.json"));
-    let layers = report["layers"].as_array().unwrap();
-    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).expect("model.nfc.json");
-    let families = nfc::ops::classify_all(&q).expect("families");
-    let kernels: Vec<_> = (0..q.layers.len())
-        .map(|i| nfc::emit::kernel::kernel(&q, i, &families[i]))
-        .collect();
-    let s: nfc::plan::schedule::Schedule = serde_json::from_str(&text("schedule.json")).unwrap();
-    let main: BTreeMap<usize, [usize; 2]> = nfc::emit::main_pointwise_tiles(&s, &kernels)
-        .into_iter()
-        .collect();
+fn pointwise_balance(build: &Build, split: bool) -> f64 {
+    let main: BTreeMap<usize, [usize; 2]> =
+        nfc::emit::main_pointwise_tiles(&build.schedule, &build.kernels)
+            .into_iter()
+            .collect();
+    let span = |r: (usize, usize)| (r.1 - r.0) as u64;
     let (mut weighted, mut total) = (0.0, 0.0);
-    for step in schedule["steps"].as_array().unwrap() {
-        let Some(k) = step.get("Kernel") else {
+    for step in &build.schedule.steps {
+        let nfc::plan::schedule::Step::Kernel { layer, tile: t, .. } = step else {
             continue;
         };
-        let l = &layers[k["layer"].as_u64().unwrap() as usize];
+        let l = &build.layers()[*layer];
         if l["class"] != "Pointwise" {
             continue;
         }
-        let t = &k["tile"];
-        let span = |f: &str| t[f][1].as_u64().unwrap() - t[f][0].as_u64().unwrap();
-        let (nc, nr, nk) = (span("channels"), span("rows"), span("in_channels"));
+        let (nc, nr, nk) = (span(t.channels), span(t.rows), span(t.in_channels));
         // the width: the last dimension of a layer's shape
         let width = |f: &str| l[f].as_array().unwrap().last().unwrap().as_u64().unwrap();
         let (ow, w) = (width("output"), width("input"));
-        let layer = k["layer"].as_u64().unwrap() as usize;
-        let usual = main.get(&layer) == Some(&[nk as usize, (span("in_rows") * w) as usize])
-            && kernels[layer].x.t != "i16";
+        let usual = main.get(layer) == Some(&[nk as usize, (span(t.in_rows) * w) as usize])
+            && build.kernels[*layer].x.t != "i16";
         let group = if usual { 8 } else { 4 };
         let items = nc.div_ceil(group) * nr;
         let cs = if split { column_split(items, ow) } else { 1 };
@@ -218,25 +236,17 @@ fn pointwise_balance(build: &Path, split: bool) -> f64 {
 /// edges, forks, DMA waits) and the classes without a count (average pools, copies): the
 /// figure the whole-network target (10 M cycles) is to be read against, not a
 /// measurement. Returns the bound and its parts per class.
-fn inner_loop_bound(build: &Path, classes: &Classes, balance: f64) -> (f64, String) {
-    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).expect("model.nfc.json");
-    let families = nfc::ops::classify_all(&q).expect("families");
-    let report: Value =
-        serde_json::from_str(&std::fs::read_to_string(build.join("report.json")).unwrap()).unwrap();
-    let product = |d: &Value| -> u64 {
-        d.as_array()
-            .map_or(0, |d| d.iter().map(|d| d.as_u64().unwrap()).product())
-    };
+fn inner_loop_bound(build: &Build, classes: &Classes, balance: f64) -> (f64, String) {
     let mut work: BTreeMap<String, f64> = BTreeMap::new();
-    for (i, layer) in report["layers"].as_array().unwrap().iter().enumerate() {
-        let class = nfc::emit::kernel::kernel(&q, i, &families[i]).class();
+    for (i, layer) in build.layers().iter().enumerate() {
+        let class = build.kernels[i].class();
         let Some(&(_, _, _, unit)) = classes.get(&class) else {
             continue;
         };
         let w = match unit {
             "MAC" => layer["macs"].as_u64().unwrap(),
-            "input" => product(&layer["input"]),
-            _ => product(&layer["output"]),
+            "input" => elements(&layer["input"]),
+            _ => elements(&layer["output"]),
         };
         *work.entry(class).or_default() += w as f64;
     }
@@ -274,13 +284,14 @@ fn main() {
         ];
         args.extend(extra);
         nfc(&args);
-        let classes = measure(&build);
-        let balance = pointwise_balance(&build, true);
+        let loaded = Build::load(&build);
+        let classes = measure(&loaded);
+        let balance = pointwise_balance(&loaded, true);
         println!(
             "L2 = {label}: static core balance of the 1x1 form (busiest core / mean, MAC-weighted): whole rows {:.3}, with the column split {balance:.3}",
-            pointwise_balance(&build, false),
+            pointwise_balance(&loaded, false),
         );
-        let (bound, parts) = inner_loop_bound(&build, &classes, balance);
+        let (bound, parts) = inner_loop_bound(&loaded, &classes, balance);
         println!(
             "L2 = {label}: inner-loop bound of the counted classes on 8 cores at 1 instruction/cycle: {:.2} M cycles ({parts})",
             bound / 1e6

@@ -1152,27 +1152,25 @@ fn pointwise_eight_by_two_with_remainders() {
             c.contains("_dot8x2(const uint8_t *x"),
             "a layer has the 8x2 step function (L1 {l1})"
         );
-        let schedule = std::fs::read_to_string(build.join("schedule.json")).unwrap();
-        let s: serde_json::Value = serde_json::from_str(&schedule).unwrap();
-        let tiles: Vec<&serde_json::Value> = s["steps"]
-            .as_array()
-            .unwrap()
+        let schedule: nfc::plan::schedule::Schedule =
+            serde_json::from_slice(&std::fs::read(build.join("schedule.json")).unwrap()).unwrap();
+        let tiles: Vec<_> = schedule
+            .steps
             .iter()
-            .filter_map(|st| st.get("Kernel").map(|k| &k["tile"]))
+            .filter_map(|st| match st {
+                nfc::plan::schedule::Step::Kernel { tile, .. } => Some(tile),
+                _ => None,
+            })
             .collect();
-        let span =
-            |t: &serde_json::Value, f: &str| t[f][1].as_u64().unwrap() - t[f][0].as_u64().unwrap();
+        let channels = |t: &nfc::plan::schedule::KernelTile| t.channels.1 - t.channels.0;
         if l1 == "600" {
             assert!(
-                tiles
-                    .iter()
-                    .any(|t| !(t["first"] == true && t["last"] == true)),
+                tiles.iter().any(|t| !(t.first && t.last)),
                 "L1 600 splits the input channels into partial sums"
             );
         } else {
             assert!(
-                tiles.iter().any(|t| span(t, "channels") > 8)
-                    && tiles.iter().all(|t| span(t, "channels") < 16),
+                tiles.iter().any(|t| channels(t) > 8) && tiles.iter().all(|t| channels(t) < 16),
                 "L1 2000 gives tiles of 8 channels and a remainder"
             );
         }

@@ -597,8 +597,8 @@ fn template_error(e: minijinja::Error) -> Error {
 /// main-shape tiles do the most MACs, largest first, until they cover two thirds of all
 /// pointwise MACs. Each costs about 0.7 KB of code in L2, and layers that compiled to the same
 /// code no longer share it (3 KB then): on NanoFlowNet, four fifths took 16 KB more `.text` for
-/// 0.72 -> 0.68 instructions per 1x1 MAC, so the step functions go where the MACs are. Ties go to the larger shape and the lower
-/// layer, so the choice depends on the schedule alone.
+/// 0.72 -> 0.68 instructions per 1x1 MAC, so the step functions go where the MACs are. Ties go
+/// to the larger shape and the lower layer, so the choice depends on the schedule alone.
 pub fn main_pointwise_tiles(
     s: &Schedule,
     kernels: &[kernel::KernelCtx],

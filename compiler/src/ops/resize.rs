@@ -63,7 +63,7 @@ pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer) {
     k.kind = "resize";
     k.resize.taps_y = taps(scales[2], h, oh);
     k.resize.taps_x = taps(scales[3], w, ow);
-    k.resize.periodic = periodic(&k.resize.taps_x);
+    k.resize.periodic = periodic(&k.resize.taps_x, w);
 }
 
 /// A run of output columns whose taps repeat with the period of an integer upscale: output
@@ -97,27 +97,25 @@ fn reduced(w: i64) -> [i64; 3] {
     [a >> zeros, b >> zeros, 16 - zeros]
 }
 
-/// The longest periodic run of `taps` (at least two groups), if the axis is an integer
-/// upscale whose taps have one.
-pub fn periodic(taps: &[[i64; 3]]) -> Option<Periodic> {
+/// The longest periodic run of `taps` (at least two groups), if the axis, `n_in` input columns
+/// to `taps.len()` outputs, is an integer upscale whose taps have one.
+pub fn periodic(taps: &[[i64; 3]], n_in: usize) -> Option<Periodic> {
     let n = taps.len();
-    // the input length is the largest tap plus one; an integer upscale has n a multiple of it
-    let w = taps.iter().map(|t| t[0].max(t[1])).max()? as usize + 1;
-    if w < 2 || !n.is_multiple_of(w) || n / w < 2 {
+    if n_in < 2 || !n.is_multiple_of(n_in) || n / n_in < 2 {
         return None;
     }
-    let period = n / w;
-    (0..period.min(n))
+    let period = n / n_in;
+    // a run starts within the first period (n >= 2 * period, so its first group is whole)
+    (0..period)
         .filter_map(|lo| {
             let first = taps[lo][0];
-            let phases: Vec<[i64; 3]> = taps[lo..(lo + period).min(n)]
+            let phases: Vec<[i64; 3]> = taps[lo..lo + period]
                 .iter()
                 .map(|t| [t[0] - first, t[1] - first, t[2]])
                 .collect();
-            if phases.len() < period
-                || phases
-                    .iter()
-                    .any(|p| !(0..=1).contains(&p[0]) || !(0..=1).contains(&p[1]))
+            if phases
+                .iter()
+                .any(|p| !(0..=1).contains(&p[0]) || !(0..=1).contains(&p[1]))
             {
                 return None;
             }
@@ -195,7 +193,7 @@ mod tests {
     #[test]
     fn half_pixel_x2_is_periodic_inside_its_edges() {
         let t = taps(ResizeMode::Linear, CoordMode::HalfPixel, 20, 40);
-        let p = periodic(&t).expect("periodic");
+        let p = periodic(&t, 20).expect("periodic");
         assert_eq!((p.lo, p.hi, p.period, p.first), (1, 39, 2, 0));
         assert_eq!(p.phases, vec![[0, 1, 64], [0, 1, 192]]);
         assert_eq!(p.reduced, vec![[3, 1, 10], [1, 3, 10]]);
@@ -231,19 +229,19 @@ mod tests {
     #[test]
     fn other_modes() {
         let t = taps(ResizeMode::Linear, CoordMode::Asymmetric, 7, 14);
-        let p = periodic(&t).expect("asymmetric x2");
+        let p = periodic(&t, 7).expect("asymmetric x2");
         assert_eq!(p.lo, 0);
         reproduces(&t, &p);
         let t = taps(ResizeMode::Nearest, CoordMode::Asymmetric, 5, 15);
-        let p = periodic(&t).expect("nearest x3");
+        let p = periodic(&t, 5).expect("nearest x3");
         assert_eq!((p.period, p.hi - p.lo), (3, 15));
         reproduces(&t, &p);
         assert_eq!(
-            periodic(&taps(ResizeMode::Linear, CoordMode::AlignCorners, 7, 14)),
+            periodic(&taps(ResizeMode::Linear, CoordMode::AlignCorners, 7, 14), 7),
             None
         );
         assert_eq!(
-            periodic(&taps(ResizeMode::Linear, CoordMode::HalfPixel, 14, 7)),
+            periodic(&taps(ResizeMode::Linear, CoordMode::HalfPixel, 14, 7), 14),
             None
         );
     }
