@@ -5,9 +5,13 @@
 //! `.insn` encodings), `objdump -d`, and per kernel function its hottest innermost loop
 //! (`nfc::report::inner_loops`), weighted by each layer's MACs (or elements); the static
 //! core balance of the 1x1 form's split; and from both an inner-loop bound on the cluster
-//! cycles of the counted classes (`inner_loop_bound`). A 1x1 layer with a step function for its usual tile
-//! shape (`nfc_layer_K_dot8x2`) counts that function's loop (it does about 97% of the layer's
-//! MACs; the remainder tiles' general 4x2 step is left out). This is the proxy for the cluster's
+//! cycles of the counted classes (`inner_loop_bound`). A layer whose function gcc folded into an
+//! identical one (a jump to it) counts the loop of that one. A 1x1 layer's tiles of a shape with
+//! a step function (`nfc_dot8x2_T_NKxPLANE`, `nfc::emit::pointwise_steps`) count that function's
+//! loop, its other tiles its own loop (the general 4x2 step), by MACs. Outside the MAC loops,
+//! the 1x1 step path's static instructions per output (`step_epilogues`: the call, the step
+//! function's straight-line code, the caller's requantization loop for the sums form), per form
+//! of the step function, and the bound with them. This is the proxy for the cluster's
 //! MAC/cycle where no cycle-level simulator is at hand: RI5CY issues about one instruction per
 //! cycle, so 8 cores at I instructions per MAC reach at most 8 / I MAC/cycle.
 //!
@@ -15,7 +19,8 @@
 //! `benches/gap8_form_baseline.json` (NFC_BENCH_WRITE_BASELINE=1 rewrites it with this run's
 //! counts). Its 1x1 and depthwise rows are the GAP8 form before issue 17's kernels (commit
 //! 981f6a5); its elementwise, Resize and global-pool rows the form of commit e99b997, the first
-//! that counted them. `cargo bench --bench gap8_form` (needs ../shared or NFC_SHARED and the
+//! that counted them. Those were counted before the bench followed folded functions (over the
+//! layers gcc had not folded: 20 of the 37 1x1 layers, 7 of the 24 depthwise ones). `cargo bench --bench gap8_form` (needs ../shared or NFC_SHARED and the
 //! RISC-V gcc).
 
 mod common;
@@ -30,32 +35,73 @@ use serde_json::{Value, json};
 type Classes = BTreeMap<String, (f64, f64, usize, &'static str)>;
 
 /// What the measures read of one build directory, loaded once.
-struct Build<'a> {
-    dir: &'a Path,
+struct Build {
     /// per layer, the emitter's kernel context (its class, its input type)
     kernels: Vec<nfc::emit::kernel::KernelCtx>,
     report: Value,
     schedule: nfc::plan::schedule::Schedule,
+    /// `objdump -d` of the ELF's code
+    dis: String,
 }
 
-impl<'a> Build<'a> {
-    fn load(dir: &'a Path) -> Self {
+impl Build {
+    fn load(dir: &Path) -> Self {
         let text = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
         let q = nfc::quant::QGraph::load(&dir.join("model.nfc.json")).expect("model.nfc.json");
         let families = nfc::ops::classify_all(&q).expect("families");
-        let kernels = (0..q.layers.len())
-            .map(|i| nfc::emit::kernel::kernel(&q, i, &families[i]))
-            .collect();
+        let schedule: nfc::plan::schedule::Schedule =
+            serde_json::from_str(&text("schedule.json")).unwrap();
+        let make = Command::new("make")
+            .arg("-C")
+            .arg(dir)
+            .arg("gap8-bare")
+            .output()
+            .expect("make");
+        assert!(
+            make.status.success(),
+            "make gap8-bare: {}",
+            String::from_utf8_lossy(&make.stderr)
+        );
+        let dis = Command::new("riscv64-unknown-elf-objdump")
+            .args(["-d", "--section=.text"])
+            .arg(dir.join("gap8-bare/nfc.elf"))
+            .output()
+            .expect("objdump");
         Build {
-            dir,
-            kernels,
+            kernels: nfc::emit::kernel_contexts(&q, &schedule, &families),
             report: serde_json::from_str(&text("report.json")).unwrap(),
-            schedule: serde_json::from_str(&text("schedule.json")).unwrap(),
+            schedule,
+            dis: String::from_utf8_lossy(&dis.stdout).into_owned(),
         }
     }
 
     fn layers(&self) -> &[Value] {
         self.report["layers"].as_array().unwrap()
+    }
+
+    /// The GAP8 1x1 step functions the emitter gave this build.
+    fn pointwise_steps(&self) -> Vec<nfc::emit::PointwiseStep> {
+        nfc::emit::pointwise_steps(&self.schedule, &self.kernels)
+    }
+
+    /// The step function that runs tile `t` of `layer`, if any.
+    fn step_of(&self, layer: usize, t: &nfc::plan::schedule::KernelTile) -> Option<String> {
+        let k = &self.kernels[layer];
+        let (nk, plane) = (
+            t.in_channels.1 - t.in_channels.0,
+            (t.in_rows.1 - t.in_rows.0) * k.w,
+        );
+        k.conv
+            .steps
+            .iter()
+            .find(|s| s.nk == nk && s.plane == plane)
+            .map(|s| s.name.clone())
+    }
+
+    /// The MACs of tile `t` of convolution `layer`.
+    fn tile_macs(&self, layer: usize, t: &nfc::plan::schedule::KernelTile) -> u64 {
+        let span = |r: (usize, usize)| (r.1 - r.0) as u64;
+        span(t.channels) * span(t.in_channels) * span(t.rows) * self.kernels[layer].ow as u64
     }
 }
 
@@ -81,33 +127,18 @@ fn nfc(args: &[&str]) {
 
 /// The kernel classes of one build, from its GAP8 bare-metal ELF.
 fn measure(build: &Build) -> Classes {
-    let make = Command::new("make")
-        .arg("-C")
-        .arg(build.dir)
-        .arg("gap8-bare")
-        .output()
-        .expect("make");
-    assert!(
-        make.status.success(),
-        "make gap8-bare: {}",
-        String::from_utf8_lossy(&make.stderr)
-    );
-    let dis = Command::new("riscv64-unknown-elf-objdump")
-        .args(["-d", "--section=.text"])
-        .arg(build.dir.join("gap8-bare/nfc.elf"))
-        .output()
-        .expect("objdump");
-    let dis = String::from_utf8_lossy(&dis.stdout).into_owned();
-    let loops = nfc::report::inner_loops::inner_loops(&dis, |n| n.starts_with("nfc_layer_"));
+    let dis = &build.dis;
+    let loops = nfc::report::inner_loops::inner_loops(dis, |n| {
+        n.starts_with("nfc_layer_") || n.starts_with("nfc_dot8x2_")
+    });
+    let step_macs = pointwise_step_macs(build);
     let mut classes = Classes::new();
     for (i, layer) in build.layers().iter().enumerate() {
-        // a step function of the layer's own (`nfc_layer_{i}_dot8x2`: the 1x1 loop of the
-        // usual tile, where its MACs are) where it has one, else the layer's function
-        // (gcc folds identical step functions of layers with the same shapes into one: the one
-        // the layer's function calls)
+        // gcc folds a layer's function into an identical one (the same constants) and leaves
+        // a jump to it
         let own = format!("nfc_layer_{i}");
-        let helper = step_function_called(&dis, &own).and_then(|f| loops.get(&f));
-        let Some(l) = helper.or_else(|| loops.get(&own)) else {
+        let code = folded_into(dis, &own).unwrap_or(own);
+        let Some(l) = loops.get(&code) else {
             continue;
         };
         let macs = layer["macs"].as_u64().unwrap();
@@ -157,24 +188,110 @@ fn measure(build: &Build) -> Classes {
         let Some((per, unit)) = per_unit else {
             continue;
         };
-        let weight = macs as f64;
+        // a 1x1 layer's tiles of a shape with a step function (`nfc_dot8x2_*`) count that
+        // function's loop, the others the layer's own (its general 4-channel step)
+        let mut sum = per * macs as f64;
+        for (f, &m) in step_macs.get(&i).into_iter().flatten() {
+            let (step_per, _) = loops[f]
+                .per_unit(true)
+                .expect("a step function's loop has MACs");
+            sum += (step_per - per) * m as f64;
+        }
         let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));
-        e.0 += per * weight;
-        e.1 += weight;
+        e.0 += sum;
+        e.1 += macs as f64;
         e.2 += 1;
     }
     classes
 }
 
-/// The step function (`nfc_layer_*_dot8x2`) the disassembled function `own` calls, if any.
-fn step_function_called(dis: &str, own: &str) -> Option<String> {
-    let header = format!("<{own}>:");
+/// The 1x1 step path's static instructions per output outside the MAC loop, per form of the
+/// step function ("finishing": it requantizes and stores its 16 outputs; "sums": it returns the
+/// sums and the caller's loop requantizes them, once per channel): per call, the caller's loop
+/// around the call and the step function's straight-line code (saving registers, the sums or
+/// the requantization, returning), plus for the sums form 8 turns of the caller's
+/// requantization loop, over the 16 outputs of a call; weighted by the outputs of the tiles
+/// each form runs. Returns form -> (instructions per output, outputs).
+fn step_epilogues(build: &Build) -> BTreeMap<&'static str, (f64, u64)> {
+    use nfc::report::inner_loops::{call_sites, straight_line};
+    let dis = &build.dis;
+    let calls = call_sites(dis, |n| n.starts_with("nfc_layer_"));
+    let straight = straight_line(dis, |n| n.starts_with("nfc_dot8x2_"));
+    let span = |r: (usize, usize)| (r.1 - r.0) as u64;
+    let mut out: BTreeMap<&'static str, (f64, u64)> = BTreeMap::new();
+    for step in &build.schedule.steps {
+        let nfc::plan::schedule::Step::Kernel { layer, tile: t, .. } = step else {
+            continue;
+        };
+        let Some(f) = build.step_of(*layer, t) else {
+            continue;
+        };
+        let own = format!("nfc_layer_{layer}");
+        let caller = folded_into(dis, &own).unwrap_or(own);
+        let site = &calls[&caller];
+        let finishing = f.contains("_to_");
+        let per_call =
+            straight[&f] + site.instructions + if finishing { 0 } else { 8 * site.nested };
+        let outputs = span(t.channels) * span(t.rows) * build.kernels[*layer].ow as u64;
+        let e = out
+            .entry(if finishing { "finishing" } else { "sums" })
+            .or_default();
+        e.0 += per_call as f64 / 16.0 * outputs as f64;
+        e.1 += outputs;
+    }
+    for e in out.values_mut() {
+        e.0 /= e.1 as f64;
+    }
+    out
+}
+
+/// The step functions of a build, and the MACs they run of all its 1x1 MACs.
+fn step_coverage(build: &Build) -> (usize, u64, u64) {
+    let steps = build.pointwise_steps();
+    let covered = pointwise_step_macs(build)
+        .values()
+        .flat_map(|m| m.values())
+        .sum();
+    let all = build
+        .layers()
+        .iter()
+        .filter(|l| l["class"] == "Pointwise")
+        .map(|l| l["macs"].as_u64().unwrap())
+        .sum();
+    (steps.len(), covered, all)
+}
+
+/// The function that `own` was folded into: the target of the one jump its body is, if so.
+fn folded_into(dis: &str, own: &str) -> Option<String> {
+    let header = format!("<{own}>:\n");
     let body = &dis[dis.find(&header)? + header.len()..];
-    let body = &body[..body.find(">:\n").unwrap_or(body.len())];
-    body.lines().find_map(|line| {
-        let name = line.rsplit_once('<')?.1.split(['>', '+']).next()?;
-        name.ends_with("_dot8x2").then(|| name.to_string())
-    })
+    let body = &body[..body.find("\n\n").unwrap_or(body.len())];
+    let lines: Vec<&str> = body.lines().collect();
+    let last = lines.last()?;
+    (lines.len() <= 2 && last.contains("\tjr\t") || last.contains("\tj\t"))
+        .then(|| {
+            last.rsplit_once('<')?
+                .1
+                .split(['>', '+'])
+                .next()
+                .map(String::from)
+        })
+        .flatten()
+        .filter(|target| target != own && target.starts_with("nfc_layer_"))
+}
+
+/// Per 1x1 layer, the MACs of its tiles per step function (by name) that runs them.
+fn pointwise_step_macs(build: &Build) -> BTreeMap<usize, BTreeMap<String, u64>> {
+    let mut out: BTreeMap<usize, BTreeMap<String, u64>> = BTreeMap::new();
+    for step in &build.schedule.steps {
+        let nfc::plan::schedule::Step::Kernel { layer, tile: t, .. } = step else {
+            continue;
+        };
+        if let Some(f) = build.step_of(*layer, t) {
+            *out.entry(*layer).or_default().entry(f).or_default() += build.tile_macs(*layer, t);
+        }
+    }
+    out
 }
 
 /// `nfc_column_split` of `runtime/nfc_kernels.h`: the column segments the GAP8 1x1 form splits
@@ -197,10 +314,6 @@ fn column_split(items: u64, width: u64) -> u64 {
 /// over the mean of its real channels, weighted by MACs (1.0: every core has the same work);
 /// with `split`, the column segments the kernel chooses, else whole rows.
 fn pointwise_balance(build: &Build, split: bool) -> f64 {
-    let main: BTreeMap<usize, [usize; 2]> =
-        nfc::emit::main_pointwise_tiles(&build.schedule, &build.kernels)
-            .into_iter()
-            .collect();
     let span = |r: (usize, usize)| (r.1 - r.0) as u64;
     let (mut weighted, mut total) = (0.0, 0.0);
     for step in &build.schedule.steps {
@@ -212,11 +325,8 @@ fn pointwise_balance(build: &Build, split: bool) -> f64 {
             continue;
         }
         let (nc, nr, nk) = (span(t.channels), span(t.rows), span(t.in_channels));
-        // the width: the last dimension of a layer's shape
-        let width = |f: &str| l[f].as_array().unwrap().last().unwrap().as_u64().unwrap();
-        let (ow, w) = (width("output"), width("input"));
-        let usual = main.get(layer) == Some(&[nk as usize, (span(t.in_rows) * w) as usize])
-            && build.kernels[*layer].x.t != "i16";
+        let ow = build.kernels[*layer].ow as u64;
+        let usual = build.step_of(*layer, t).is_some();
         let group = if usual { 8 } else { 4 };
         let items = nc.div_ceil(group) * nr;
         let cs = if split { column_split(items, ow) } else { 1 };
@@ -287,6 +397,11 @@ fn main() {
         let loaded = Build::load(&build);
         let classes = measure(&loaded);
         let balance = pointwise_balance(&loaded, true);
+        let (steps, covered, all) = step_coverage(&loaded);
+        println!(
+            "L2 = {label}: {steps} 1x1 step functions run {:.1}% of the 1x1 MACs ({covered} of {all})",
+            100.0 * covered as f64 / all as f64
+        );
         println!(
             "L2 = {label}: static core balance of the 1x1 form (busiest core / mean, MAC-weighted): whole rows {:.3}, with the column split {balance:.3}",
             pointwise_balance(&loaded, false),
@@ -295,6 +410,18 @@ fn main() {
         println!(
             "L2 = {label}: inner-loop bound of the counted classes on 8 cores at 1 instruction/cycle: {:.2} M cycles ({parts})",
             bound / 1e6
+        );
+        let epilogues = step_epilogues(&loaded);
+        let mut extra = 0.0;
+        for (form, &(per, outputs)) in &epilogues {
+            println!(
+                "L2 = {label}: 1x1 step path outside the MAC loop, {form} form: {per:.2} instructions per output ({outputs} outputs)"
+            );
+            extra += per * outputs as f64 / 8.0 * balance;
+        }
+        println!(
+            "L2 = {label}: the bound with the step path's per-output instructions: {:.2} M cycles",
+            (bound + extra) / 1e6
         );
         current.insert(
             label.to_string(),

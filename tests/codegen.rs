@@ -1131,11 +1131,13 @@ fn periodic_resizes_of_other_modes() {
     );
 }
 
-/// Pointwise convolutions whose usual tile takes the GAP8 8x2 step function, with everything
-/// around it, bit-exact in the GAP8 form (`compile_and_verify`): at L1 = 2000 B tiles of 10 and
-/// 13 output channels (8 in the step, the rest in the 4-channel and single-channel steps) over
-/// an odd width (7: each segment's last pixel in the 4-channel step); at 600 B the input
-/// channels split into partial sums, and tiles of other shapes (remainders).
+/// Pointwise convolutions whose tile shapes take the shared GAP8 8x2 step functions, with
+/// everything around them, bit-exact in the GAP8 form (`compile_and_verify`): at L1 = 2000 B
+/// tiles of 10 and 13 output channels (8 in the step, the rest in the 4-channel and
+/// single-channel steps) over an odd width (7: each segment's last pixel in the 4-channel
+/// step); at 600 B the input channels split into partial sums, and tiles of several shapes
+/// (remainders). The step functions run at least 95% of the MACs, each called by its shape:
+/// the finishing form (requantizing in the step) without partial sums, the sums form with.
 #[test]
 fn pointwise_eight_by_two_with_remainders() {
     let mut w = ModelWriter::new("pw8x2", 13, "test");
@@ -1149,7 +1151,7 @@ fn pointwise_eight_by_two_with_remainders() {
         let build = compile_and_verify(&dir, &["--l1", l1, "--l2", "20000"]);
         let c = std::fs::read_to_string(build.join("model.c")).unwrap();
         assert!(
-            c.contains("_dot8x2(const uint8_t *x"),
+            c.contains("static NFC_STEP_FUNCTION void nfc_dot8x2_"),
             "a layer has the 8x2 step function (L1 {l1})"
         );
         let schedule: nfc::plan::schedule::Schedule =
@@ -1163,6 +1165,50 @@ fn pointwise_eight_by_two_with_remainders() {
             })
             .collect();
         let channels = |t: &nfc::plan::schedule::KernelTile| t.channels.1 - t.channels.0;
+        // the tiles whose shape (input channels, plane) has a step function in the C, by MACs
+        let (mut stepped, mut all) = (0, 0);
+        for t in &tiles {
+            let (nk, rows) = (t.in_channels.1 - t.in_channels.0, t.in_rows.1 - t.in_rows.0);
+            let macs = channels(t) * nk * (t.rows.1 - t.rows.0) * 7;
+            all += macs;
+            let name = format!("_{nk}x{}", rows * 7);
+            let defined = c.lines().any(|l| {
+                l.starts_with("static NFC_STEP_FUNCTION void nfc_dot8x2_")
+                    && (l.contains(&format!("{name}(")) || l.contains(&format!("{name}_to_")))
+            });
+            if defined {
+                stepped += macs;
+                assert!(
+                    c.contains(&format!(
+                        "nk == {nk}u && plane == {}u ? nfc_dot8x2_",
+                        rows * 7
+                    )),
+                    "the kernels look up the step function {name} (L1 {l1})"
+                );
+            }
+        }
+        assert!(
+            100 * stepped >= 95 * all,
+            "step functions run {stepped} of {all} MACs (L1 {l1})"
+        );
+        // with partial sums the step returns the sums (L1 600); without, it finishes the
+        // outputs
+        let steps: Vec<&str> = c
+            .lines()
+            .filter(|l| l.starts_with("static NFC_STEP_FUNCTION void nfc_dot8x2_"))
+            .collect();
+        let (sums, finishing) = (
+            steps.iter().any(|l| l.ends_with("uint32_t *sums)")),
+            steps.iter().any(|l| l.contains("_to_")),
+        );
+        assert!(
+            if l1 == "600" {
+                sums
+            } else {
+                finishing && !sums
+            },
+            "L1 {l1}: the step functions' forms: {steps:?}"
+        );
         if l1 == "600" {
             assert!(
                 tiles.iter().any(|t| !(t.first && t.last)),

@@ -168,12 +168,13 @@ pub struct ConvCtx {
     /// no tile of the schedule splits the input channels, so no partial sums are kept (set by
     /// the emitter from the schedule)
     pub single_pass: bool,
-    /// a pointwise layer's most common tile shape in the schedule, as (input channels, elements
-    /// per input-channel plane), for which the GAP8 form (of 8-bit inputs) has an 8x2 step
-    /// function with these as constants, so that every input and weight load is at a fixed
-    /// offset from one pointer (set by the emitter from the schedule, for the layers with the
-    /// most MACs)
-    pub main_tile: Option<[usize; 2]>,
+    /// the shared GAP8 8x2 step functions the GAP8 form of a pointwise layer with 8-bit inputs
+    /// can call, by tile shape (`emit::pointwise_steps`: those of its input type and output, the
+    /// same list for every such layer; set by the emitter from the schedule)
+    pub steps: Vec<super::StepRef>,
+    /// those step functions finish the outputs (requantize and store them); else they return
+    /// the sums
+    pub finishing_steps: bool,
 }
 
 /// A pool's kind.

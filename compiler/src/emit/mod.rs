@@ -226,6 +226,8 @@ struct Context {
     inputs: Vec<IoCtx>,
     outputs: Vec<IoCtx>,
     kernels: Vec<kernel::KernelCtx>,
+    /// the GAP8 1x1 step functions, one per tile shape (`pointwise_steps`)
+    pointwise_steps: Vec<PointwiseStep>,
     layer_names: Vec<String>,
     layer_start: Vec<usize>,
     steps: Vec<StepCtx>,
@@ -428,9 +430,7 @@ pub fn emit(
 ) -> Result<Vec<(String, Vec<u8>)>> {
     let file = q.source.clone();
     let families = crate::ops::classify_all(q)?;
-    let mut kernels: Vec<kernel::KernelCtx> = (0..q.layers.len())
-        .map(|i| kernel::kernel(q, i, &families[i]))
-        .collect();
+    let kernels = kernel_contexts(q, s, &families);
     check_tiles(q, s, &kernels, &file)?;
     if s.waits.len() != s.steps.len() {
         return Err(crate::Error::Verify {
@@ -443,20 +443,7 @@ pub fn emit(
             )],
         });
     }
-    // a layer whose every tile is both the first and the last over its input channels needs no
-    // partial sums: its kernel skips the accumulator buffer
-    let mut split = vec![false; kernels.len()];
-    for st in &s.steps {
-        if let Step::Kernel { layer, tile, .. } = st {
-            split[*layer] |= !(tile.first && tile.last);
-        }
-    }
-    for (k, split) in kernels.iter_mut().zip(split) {
-        k.conv.single_pass = !split;
-    }
-    for (layer, shape) in main_pointwise_tiles(s, &kernels) {
-        kernels[layer].conv.main_tile = Some(shape);
-    }
+    let pointwise_steps = pointwise_steps(s, &kernels);
     let image = image::image(q, s, &families, &file)?;
     let mut layer_start = s.layer_start.clone();
     layer_start.push(s.steps.len());
@@ -520,6 +507,7 @@ pub fn emit(
         sizes,
         inputs: q.inputs.iter().map(|&i| io_ctx(q, i)).collect(),
         outputs: q.outputs.iter().map(|&i| io_ctx(q, i)).collect(),
+        pointwise_steps,
         layer_names: q
             .layers
             .iter()
@@ -592,54 +580,173 @@ fn template_error(e: minijinja::Error) -> Error {
     ))
 }
 
-/// The pointwise convolutions that get a GAP8 8x2 step function for their most common tile
-/// shape, as (layer, (input channels, elements per input-channel plane)): the layers whose
-/// main-shape tiles do the most MACs, largest first, until they cover two thirds of all
-/// pointwise MACs. Each costs about 0.7 KB of code in L2, and layers that compiled to the same
-/// code no longer share it (3 KB then): on NanoFlowNet, four fifths took 16 KB more `.text` for
-/// 0.72 -> 0.68 instructions per 1x1 MAC, so the step functions go where the MACs are. Ties go
-/// to the larger shape and the lower layer, so the choice depends on the schedule alone.
-pub fn main_pointwise_tiles(
+/// Every layer's kernel context as the templates get it: `kernel::kernel`'s, and what the
+/// emitter derives from the schedule (which layers skip partial sums, which tile shapes of the
+/// 1x1 layers have a step function). The benches read the same.
+pub fn kernel_contexts(
+    q: &QGraph,
     s: &Schedule,
-    kernels: &[kernel::KernelCtx],
-) -> Vec<(usize, [usize; 2])> {
+    families: &[crate::ops::Family],
+) -> Vec<kernel::KernelCtx> {
+    let mut kernels: Vec<kernel::KernelCtx> = (0..q.layers.len())
+        .map(|i| kernel::kernel(q, i, &families[i]))
+        .collect();
+    // a layer whose every tile is both the first and the last over its input channels needs no
+    // partial sums: its kernel skips the accumulator buffer
+    let mut split = vec![false; kernels.len()];
+    for st in &s.steps {
+        if let Step::Kernel { layer, tile, .. } = st {
+            split[*layer] |= !(tile.first && tile.last);
+        }
+    }
+    for (k, split) in kernels.iter_mut().zip(split) {
+        k.conv.single_pass = !split;
+    }
+    let steps = pointwise_steps(s, &kernels);
+    for k in &mut kernels {
+        let key = step_key(k);
+        k.conv.finishing_steps = key.is_some_and(|(_, out)| out.is_some());
+        k.conv.steps = steps
+            .iter()
+            .filter(|p| key.is_some_and(|(t, out)| p.t == t && p.out == out))
+            .map(|p| StepRef {
+                nk: p.nk,
+                plane: p.plane,
+                name: p.name.clone(),
+            })
+            .collect();
+    }
+    kernels
+}
+
+/// A GAP8 1x1 step function: 8 output channels x 2 pixels over `nk` input channels of `plane`
+/// elements, both constants (every input and weight load at a fixed offset from one pointer),
+/// for 8-bit inputs of element type `t`; with `out`, it also requantizes and stores its 16
+/// outputs (for layers that keep no partial sums), else it returns the sums. Shared by every
+/// layer with tiles of that shape (and that output).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct PointwiseStep {
+    /// the input element type ("u8" or "i8")
+    pub t: &'static str,
+    /// input channels of the tile
+    pub nk: usize,
+    /// elements per input-channel plane of the tile (input rows x width)
+    pub plane: usize,
+    /// the requantization it ends with, None for the sums
+    pub out: Option<StepOutput>,
+    /// the C function's name (`nfc_dot8x2_u8_64x40`, `nfc_dot8x2_u8_64x40_to_u8_0_255`)
+    pub name: String,
+}
+
+/// How a step function that finishes its outputs requantizes them (the layer's
+/// `nfc_layer_K_out` without partial sums, every shift above 32): the output type and clamp.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+pub struct StepOutput {
+    /// the output element type
+    pub t: &'static str,
+    /// output clamp
+    pub lo: i32,
+    /// output clamp upper bound
+    pub hi: i32,
+}
+
+/// A layer's view of a step function it may call: the tile shape it is for and its name.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct StepRef {
+    /// input channels of the tile
+    pub nk: usize,
+    /// elements per input-channel plane
+    pub plane: usize,
+    /// the C function
+    pub name: String,
+}
+
+/// The step functions a 1x1 layer can call are those of its input type and its output: None
+/// for a layer that cannot take one (not a pointwise convolution of 8-bit inputs). A layer
+/// without partial sums whose every shift is above 32 (the one-multiply requantization, every
+/// NanoFlowNet layer but one) takes the finishing form; the others the sums form, whose caller
+/// requantizes in a loop (the 64-bit requantization written out 16 times is 3 KB of code).
+fn step_key(k: &kernel::KernelCtx) -> Option<(&'static str, Option<StepOutput>)> {
+    let t = pointwise_step_type(k)?;
+    let out = (k.conv.single_pass && k.conv.high_shift).then_some(StepOutput {
+        t: k.y.t,
+        lo: k.lo,
+        hi: k.hi,
+    });
+    Some((t, out))
+}
+
+/// The C name of a step function.
+fn step_name(t: &str, nk: usize, plane: usize, out: Option<StepOutput>) -> String {
+    let code = |v: i32| {
+        if v < 0 {
+            format!("m{}", -(v as i64))
+        } else {
+            v.to_string()
+        }
+    };
+    let mut name = format!("nfc_dot8x2_{t}_{nk}x{plane}");
+    if let Some(o) = out {
+        name += &format!("_to_{}_{}_{}", o.t, code(o.lo), code(o.hi));
+    }
+    name
+}
+
+/// Share of the 8-bit pointwise MACs, in percent, that the step functions cover at least.
+const STEP_COVERAGE_PERCENT: usize = 95;
+
+/// At most this many step functions (0.3 KB of L2 code each).
+const MAX_STEPS: usize = 32;
+
+/// The tile shapes of 8-bit-input pointwise convolutions that get a GAP8 8x2 step function:
+/// over the whole network, the (input type, output, shape) keys whose tiles do the most MACs,
+/// largest first, until they cover 95% of those MACs (at most 32). `kernels` need
+/// `single_pass` set (a layer with partial sums takes the sums form). A function is shared by
+/// every layer with tiles of its key, and every layer's kernel looks its tile up among all of
+/// its input type and output, so layers with the same constants still compile to the same code
+/// (which gcc folds). Ties go to the smaller key, so the choice depends on the schedule alone.
+pub fn pointwise_steps(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Vec<PointwiseStep> {
     use std::collections::BTreeMap;
-    // MACs per (layer, shape), and per layer in all
-    let mut by_shape: BTreeMap<(usize, [usize; 2]), usize> = BTreeMap::new();
+    type Key = (&'static str, Option<StepOutput>, usize, usize);
+    let mut by_shape: BTreeMap<Key, usize> = BTreeMap::new();
     let mut all = 0usize;
     for st in &s.steps {
         if let Step::Kernel { layer, tile, .. } = st {
             let k = &kernels[*layer];
-            if k.kind == "conv" && k.conv.pointwise {
+            if let Some((t, out)) = step_key(k) {
                 let nk = tile.in_channels.1 - tile.in_channels.0;
                 let plane = (tile.in_rows.1 - tile.in_rows.0) * k.w;
                 let macs =
                     (tile.channels.1 - tile.channels.0) * nk * (tile.rows.1 - tile.rows.0) * k.ow;
-                *by_shape.entry((*layer, [nk, plane])).or_default() += macs;
+                *by_shape.entry((t, out, nk, plane)).or_default() += macs;
                 all += macs;
             }
         }
     }
-    let mut main: BTreeMap<usize, ([usize; 2], usize)> = BTreeMap::new();
-    for ((layer, shape), macs) in by_shape {
-        let e = main.entry(layer).or_insert((shape, 0));
-        if macs >= e.1 {
-            *e = (shape, macs);
-        }
-    }
-    let mut ranked: Vec<(usize, [usize; 2], usize)> = main
-        .into_iter()
-        .map(|(l, (shape, macs))| (l, shape, macs))
-        .collect();
-    ranked.sort_by_key(|&(l, _, macs)| (std::cmp::Reverse(macs), l));
+    let mut ranked: Vec<_> = by_shape.into_iter().collect();
+    ranked.sort_by_key(|&(key, macs)| (std::cmp::Reverse(macs), key));
     let mut covered = 0;
     ranked
         .into_iter()
-        .take_while(|&(_, _, macs)| {
-            let take = 3 * covered < 2 * all;
+        .take(MAX_STEPS)
+        .take_while(|&(_, macs)| {
+            let take = 100 * covered < STEP_COVERAGE_PERCENT * all;
             covered += macs;
             take
         })
-        .map(|(l, shape, _)| (l, shape))
+        .map(|((t, out, nk, plane), _)| PointwiseStep {
+            t,
+            nk,
+            plane,
+            out,
+            name: step_name(t, nk, plane, out),
+        })
         .collect()
+}
+
+/// The input type of a pointwise convolution that can take the 8x2 step (8-bit inputs).
+fn pointwise_step_type(k: &kernel::KernelCtx) -> Option<&'static str> {
+    (k.kind == "conv" && k.conv.pointwise)
+        .then_some(k.x.t)
+        .filter(|t| matches!(*t, "u8" | "i8"))
 }

@@ -140,21 +140,9 @@ fn stored_bytes(i: &Insn) -> Option<usize> {
     }
 }
 
-/// The hottest innermost loop of a function's instructions: the one with the most MACs, else
-/// the most bytes stored; None for a function without loops.
-fn hottest(code: &[Insn]) -> Option<InnerLoop> {
-    // in a function with 4-way dot products the multiplies are index and requantization
-    // arithmetic; elsewhere they are the MACs
-    let dots = code.iter().any(|i| xpulp(i.word).is_some_and(|m| m > 0));
-    let loops: Vec<(u64, u64)> = code
-        .iter()
-        .filter_map(|i| {
-            branch_target(i)
-                .filter(|&t| t <= i.addr)
-                .map(|t| (t, i.addr))
-        })
-        .collect();
-    // a backward jump over a function's return (a shared tail reached by a `j`) is no loop
+/// A function's loops, as (first, backward branch) addresses: every backward branch or jump and
+/// its target, but a backward jump over a return (a shared tail reached by a `j`).
+fn loops(code: &[Insn]) -> Vec<(u64, u64)> {
     let returns = |s: u64, e: u64| {
         code.iter().any(|i| {
             i.addr >= s
@@ -162,15 +150,39 @@ fn hottest(code: &[Insn]) -> Option<InnerLoop> {
                 && (i.mnemonic == "ret" || i.operands == "ra" && i.mnemonic == "jr")
         })
     };
-    let loops: Vec<(u64, u64)> = loops.into_iter().filter(|&(s, e)| !returns(s, e)).collect();
-    let innermost = loops.iter().filter(|&&(s, e)| {
-        !loops
-            .iter()
+    code.iter()
+        .filter_map(|i| {
+            branch_target(i)
+                .filter(|&t| t <= i.addr)
+                .map(|t| (t, i.addr))
+        })
+        .filter(|&(s, e)| !returns(s, e))
+        .collect()
+}
+
+/// The loops of `all` with no other loop inside.
+fn innermost(all: &[(u64, u64)]) -> impl Iterator<Item = (u64, u64)> + '_ {
+    all.iter().copied().filter(move |&(s, e)| {
+        !all.iter()
             .any(|&(s2, e2)| (s2, e2) != (s, e) && s <= s2 && e2 <= e)
-    });
-    innermost
-        .map(|&(s, e)| {
-            let body = code.iter().filter(|i| i.addr >= s && i.addr <= e);
+    })
+}
+
+/// The instructions of `code` from `s` to `e`.
+fn span(code: &[Insn], (s, e): (u64, u64)) -> impl Iterator<Item = &Insn> {
+    code.iter().filter(move |i| i.addr >= s && i.addr <= e)
+}
+
+/// The hottest innermost loop of a function's instructions: the one with the most MACs, else
+/// the most bytes stored; None for a function without loops.
+fn hottest(code: &[Insn]) -> Option<InnerLoop> {
+    // in a function with 4-way dot products the multiplies are index and requantization
+    // arithmetic; elsewhere they are the MACs
+    let dots = code.iter().any(|i| xpulp(i.word).is_some_and(|m| m > 0));
+    let loops = loops(code);
+    innermost(&loops)
+        .map(|l| {
+            let body = span(code, l);
             let mut l = InnerLoop::default();
             for i in body {
                 l.instructions += 1;
@@ -189,13 +201,80 @@ fn hottest(code: &[Insn]) -> Option<InnerLoop> {
         .max_by_key(|l| (l.macs, l.stored_bytes, std::cmp::Reverse(l.instructions)))
 }
 
-/// Per function whose name `keep` accepts, its hottest innermost loop.
-pub fn inner_loops(disassembly: &str, keep: impl Fn(&str) -> bool) -> BTreeMap<String, InnerLoop> {
+/// Per function whose name `keep` accepts, what `measure` finds in its code (if anything).
+fn per_function<T>(
+    disassembly: &str,
+    keep: impl Fn(&str) -> bool,
+    measure: impl Fn(&[Insn]) -> Option<T>,
+) -> BTreeMap<String, T> {
     functions(disassembly)
         .into_iter()
         .filter(|(name, _)| keep(name))
-        .filter_map(|(name, code)| hottest(&code).map(|l| (name, l)))
+        .filter_map(|(name, code)| measure(&code).map(|m| (name, m)))
         .collect()
+}
+
+/// Per function whose name `keep` accepts, its hottest innermost loop.
+pub fn inner_loops(disassembly: &str, keep: impl Fn(&str) -> bool) -> BTreeMap<String, InnerLoop> {
+    per_function(disassembly, keep, hottest)
+}
+
+/// What one call of a step function through a pointer costs outside the step's own loops,
+/// statically: the calling loop (the smallest loop of the caller with an indirect call,
+/// `jalr`, in it, but for any loop nested in it) and that nested loop's body, which the caller
+/// runs a number of times per call that the code does not say (the sums form's requantization
+/// loop: once per channel of the step).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct CallSite {
+    /// instructions of the calling loop, outside the loop nested in it
+    pub instructions: usize,
+    /// instructions of one iteration of the loop nested in it (0: none)
+    pub nested: usize,
+}
+
+/// Per function whose name `keep` accepts, the loop that makes an indirect call (a step
+/// function's caller), if it has one.
+pub fn call_sites(disassembly: &str, keep: impl Fn(&str) -> bool) -> BTreeMap<String, CallSite> {
+    per_function(disassembly, keep, call_site)
+}
+
+fn call_site(code: &[Insn]) -> Option<CallSite> {
+    let all = loops(code);
+    // `jalr a5`; a direct call too far for `jal` is `jalr 904(ra)` after an `auipc`
+    let calls =
+        |l: (u64, u64)| span(code, l).any(|i| i.mnemonic == "jalr" && !i.operands.contains('('));
+    // the smallest loop with the call
+    let (s, e) = all
+        .iter()
+        .copied()
+        .filter(|&l| calls(l))
+        .min_by_key(|&(s, e)| e - s)?;
+    let nested: Vec<(u64, u64)> = all
+        .iter()
+        .copied()
+        .filter(|&(s2, e2)| (s2, e2) != (s, e) && s <= s2 && e2 <= e)
+        .collect();
+    let inside = |i: &Insn| nested.iter().any(|&(s2, e2)| i.addr >= s2 && i.addr <= e2);
+    Some(CallSite {
+        instructions: span(code, (s, e)).filter(|i| !inside(i)).count(),
+        nested: innermost(&nested)
+            .map(|l| span(code, l).count())
+            .max()
+            .unwrap_or(0),
+    })
+}
+
+/// Per function whose name `keep` accepts, its instructions outside any loop (what a call of a
+/// step function runs once: saving registers, the epilogue, returning).
+pub fn straight_line(disassembly: &str, keep: impl Fn(&str) -> bool) -> BTreeMap<String, usize> {
+    per_function(disassembly, keep, |code| {
+        let all = loops(code);
+        Some(
+            code.iter()
+                .filter(|i| !all.iter().any(|&(s, e)| i.addr >= s && i.addr <= e))
+                .count(),
+        )
+    })
 }
 
 #[cfg(test)]
@@ -243,5 +322,41 @@ mod tests {
         );
         assert_eq!(l.per_unit(true), Some((0.75, "MAC")));
         assert_eq!(l.per_unit(false), Some((6.0, "byte")));
+    }
+
+    /// A caller whose loop calls through a register and then runs a nested loop (the sums
+    /// form's requantization), and a step function with one loop: the calling loop's own
+    /// instructions, the nested loop's body, and the step's straight-line code.
+    #[test]
+    fn a_step_call_is_counted_outside_its_loops() {
+        let dis = "\
+1c000000 <nfc_layer_2>:
+1c000000:\t00000513          \tli\ta0,0
+1c000004:\t000780e7          \tjalr\ta5
+1c000008:\t00a50023          \tlw\ta1,0(sp)
+1c00000c:\t00a50023          \tsb\ta0,0(a0)
+1c000010:\t00a50023          \tadd\ta0,a0,1
+1c000014:\tfeaaf6e3          \tbne\ta0,a1,1c00000c <nfc_layer_2+0xc>
+1c000018:\tfeaaf6e3          \tbgeu\ts5,a0,1c000004 <nfc_layer_2+0x4>
+1c00001c:\t8082              \tret
+
+1c00001e <nfc_dot8x2_u8_4x4>:
+1c00001e:\tc2a2              \tsw\ts0,68(sp)
+1c000020:\td88397d7          \t.4byte\t0xd88397d7
+1c000024:\tfeaaf6e3          \tbne\ta0,a1,1c000020 <nfc_dot8x2_u8_4x4+0x2>
+1c000028:\tc2a2              \tlw\ts0,68(sp)
+1c00002a:\t8082              \tret
+";
+        let sites = call_sites(dis, |n| n.starts_with("nfc_layer_"));
+        // jalr, lw and bgeu around the nested sb, add, bne
+        assert_eq!(
+            sites["nfc_layer_2"],
+            CallSite {
+                instructions: 3,
+                nested: 3
+            }
+        );
+        let straight = straight_line(dis, |n| n.starts_with("nfc_dot8x2_"));
+        assert_eq!(straight["nfc_dot8x2_u8_4x4"], 3);
     }
 }
