@@ -310,9 +310,9 @@ fn column_split(items: u64, width: u64) -> u64 {
 }
 
 /// The static core balance of the GAP8 1x1 form over a build's pointwise kernel steps: per tile,
-/// the busiest core's columns of 4 channels (8 in a layer's usual tile, `main_pointwise_tiles`)
-/// over the mean of its real channels, weighted by MACs (1.0: every core has the same work);
-/// with `split`, the column segments the kernel chooses, else whole rows.
+/// the busiest core's columns of 4 channels (8 where the tile has a step function) over the
+/// mean of its real channels, weighted by MACs (1.0: every core has the same work); with
+/// `split`, the column segments the kernel chooses, else whole rows.
 fn pointwise_balance(build: &Build, split: bool) -> f64 {
     let span = |r: (usize, usize)| (r.1 - r.0) as u64;
     let (mut weighted, mut total) = (0.0, 0.0);

@@ -1250,7 +1250,8 @@ fn requantization_with_a_small_shift() {
     );
 }
 
-/// int16 tensors (mixed precision) through convolutions, a pool, a resize and an add.
+/// int16 tensors (mixed precision) through convolutions, a pool, a resize and an add; and a 1x1
+/// convolution from int8 to int16 codes.
 #[test]
 fn int16_tensors() {
     let mut w = ModelWriter::new("wide", 13, "test");
@@ -1288,6 +1289,14 @@ fn int16_tensors() {
     compile_and_verify(
         &dir,
         &["--l1", "3000", "--l2", "8000", "--int16", "a,b,c,p,u"],
+    );
+    // 8-bit codes into the 1x1 convolution, 16-bit out of it: it takes a GAP8 step function
+    // (here the sums form: this 16-bit output's requantization has shifts below 33)
+    let build = compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000", "--int16", "c,p,u"]);
+    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+    assert!(
+        c.contains("static NFC_STEP_FUNCTION void nfc_dot8x2_i8_"),
+        "the 1x1 convolution from int8 to int16 has a step function"
     );
 }
 
