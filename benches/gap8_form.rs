@@ -97,12 +97,6 @@ impl Build {
             .find(|s| s.nk == nk && s.plane == plane)
             .map(|s| s.name.clone())
     }
-
-    /// The MACs of tile `t` of convolution `layer`.
-    fn tile_macs(&self, layer: usize, t: &nfc::plan::schedule::KernelTile) -> u64 {
-        let span = |r: (usize, usize)| (r.1 - r.0) as u64;
-        span(t.channels) * span(t.in_channels) * span(t.rows) * self.kernels[layer].ow as u64
-    }
 }
 
 /// The number of elements of a report shape (an array of dimensions).
@@ -229,13 +223,21 @@ fn step_epilogues(build: &Build) -> BTreeMap<&'static str, (f64, u64)> {
         let own = format!("nfc_layer_{layer}");
         let caller = folded_into(dis, &own).unwrap_or(own);
         let site = &calls[&caller];
-        let finishing = f.contains("_to_");
-        let per_call =
-            straight[&f] + site.instructions + if finishing { 0 } else { 8 * site.nested };
-        let outputs = span(t.channels) * span(t.rows) * build.kernels[*layer].ow as u64;
-        let e = out
-            .entry(if finishing { "finishing" } else { "sums" })
-            .or_default();
+        // the forms by name (`emit::steps::step_name`); the keeping form's first tile skips
+        // the partial sums' loads the count includes
+        let (form, sums) = if f.ends_with("_sums") {
+            ("sums", true)
+        } else if f.ends_with("_keep") {
+            ("keeping the partial sums", false)
+        } else if f.ends_with("_after_partial") {
+            ("finishing after partial sums", false)
+        } else {
+            ("finishing", false)
+        };
+        let per_call = straight[&f] + site.instructions + if sums { 8 * site.nested } else { 0 };
+        // the outputs of the tile's groups of 8 channels, the step's
+        let outputs = span(t.channels) / 8 * 8 * span(t.rows) * build.kernels[*layer].ow as u64;
+        let e = out.entry(form).or_default();
         e.0 += per_call as f64 / 16.0 * outputs as f64;
         e.1 += outputs;
     }
@@ -288,7 +290,8 @@ fn pointwise_step_macs(build: &Build) -> BTreeMap<usize, BTreeMap<String, u64>> 
             continue;
         };
         if let Some(f) = build.step_of(*layer, t) {
-            *out.entry(*layer).or_default().entry(f).or_default() += build.tile_macs(*layer, t);
+            let macs = nfc::emit::step_macs(t, build.kernels[*layer].ow) as u64;
+            *out.entry(*layer).or_default().entry(f).or_default() += macs;
         }
     }
     out

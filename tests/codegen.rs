@@ -1136,8 +1136,10 @@ fn periodic_resizes_of_other_modes() {
 /// tiles of 10 and 13 output channels (8 in the step, the rest in the 4-channel and
 /// single-channel steps) over an odd width (7: each segment's last pixel in the 4-channel
 /// step); at 600 B the input channels split into partial sums, and tiles of several shapes
-/// (remainders). The step functions run at least 95% of the MACs, each called by its shape:
-/// the finishing form (requantizing in the step) without partial sums, the sums form with.
+/// (remainders; of 4 channels, which no step function runs). The step functions run at least
+/// 95% of the MACs in groups of 8 channels, each called by its shape, in the finishing form
+/// (requantizing in the step) at 2000 B; `pointwise_steps_carry_partial_sums_through_many_tiles`
+/// has the forms for partial sums.
 #[test]
 fn pointwise_eight_by_two_with_remainders() {
     let mut w = ModelWriter::new("pw8x2", 13, "test");
@@ -1150,8 +1152,10 @@ fn pointwise_eight_by_two_with_remainders() {
     for l1 in ["600", "2000"] {
         let build = compile_and_verify(&dir, &["--l1", l1, "--l2", "20000"]);
         let c = std::fs::read_to_string(build.join("model.c")).unwrap();
-        assert!(
+        // at 600 B every tile has 4 channels: no step function
+        assert_eq!(
             c.contains("static NFC_STEP_FUNCTION void nfc_dot8x2_"),
+            l1 == "2000",
             "a layer has the 8x2 step function (L1 {l1})"
         );
         let schedule: nfc::plan::schedule::Schedule =
@@ -1169,44 +1173,49 @@ fn pointwise_eight_by_two_with_remainders() {
         let (mut stepped, mut all) = (0, 0);
         for t in &tiles {
             let (nk, rows) = (t.in_channels.1 - t.in_channels.0, t.in_rows.1 - t.in_rows.0);
-            let macs = channels(t) * nk * (t.rows.1 - t.rows.0) * 7;
+            // the MACs a step function can run: the tile's groups of 8 channels
+            let macs = channels(t) / 8 * 8 * nk * (t.rows.1 - t.rows.0) * 7;
             all += macs;
-            let name = format!("_{nk}x{}", rows * 7);
-            let defined = c.lines().any(|l| {
-                l.starts_with("static NFC_STEP_FUNCTION void nfc_dot8x2_")
-                    && (l.contains(&format!("{name}(")) || l.contains(&format!("{name}_to_")))
+            // the step function of the tile's form (`emit::steps::step_name`) and the lookup
+            // that picks it: a single-pass tile finishes its outputs, a split's tiles but the
+            // last keep their partial sums, its last finishes after them
+            let shape = format!("_{nk}x{}", rows * 7);
+            let (form, when) = match (t.first, t.last) {
+                (true, true) => ("_to_", ""),
+                (_, false) => ("_keep", " && !last"),
+                (false, true) => ("_after_partial", " && last"),
+            };
+            let function = c.lines().find_map(|l| {
+                let name = l
+                    .strip_prefix("static NFC_STEP_FUNCTION void ")?
+                    .split('(')
+                    .next()?;
+                (name.contains(&format!("{shape}_")) && name.contains(form)).then_some(name)
             });
-            if defined {
+            if let Some(function) = function {
                 stepped += macs;
                 assert!(
                     c.contains(&format!(
-                        "nk == {nk}u && plane == {}u ? nfc_dot8x2_",
+                        "nk == {nk}u && plane == {}u{when} ? {function} :",
                         rows * 7
                     )),
-                    "the kernels look up the step function {name} (L1 {l1})"
+                    "the kernels look up the step function {function} (L1 {l1})"
                 );
             }
         }
         assert!(
-            100 * stepped >= 95 * all,
+            100 * stepped >= 95 * all && (l1 == "600" || all > 0),
             "step functions run {stepped} of {all} MACs (L1 {l1})"
         );
-        // with partial sums the step returns the sums (L1 600); without, it finishes the
-        // outputs
+        // with partial sums (L1 600) the split's tiles keep them and its last tiles finish
+        // after them; without, every tile finishes its outputs
         let steps: Vec<&str> = c
             .lines()
             .filter(|l| l.starts_with("static NFC_STEP_FUNCTION void nfc_dot8x2_"))
             .collect();
-        let (sums, finishing) = (
-            steps.iter().any(|l| l.ends_with("uint32_t *sums)")),
-            steps.iter().any(|l| l.contains("_to_")),
-        );
+        let has = |form: &str| steps.iter().any(|l| l.contains(form));
         assert!(
-            if l1 == "600" {
-                sums
-            } else {
-                finishing && !sums
-            },
+            l1 == "600" || has("_to_") && !has("_keep(") && !has("_sums("),
             "L1 {l1}: the step functions' forms: {steps:?}"
         );
         if l1 == "600" {
@@ -1221,6 +1230,33 @@ fn pointwise_eight_by_two_with_remainders() {
             );
         }
     }
+}
+
+/// A 1x1 convolution over 96 input channels at L1 = 1500 B: tiles of 8 output channels whose
+/// input channels split 8 ways, so the GAP8 step functions keep partial sums on the first
+/// tile, add to them on the middle ones and finish after them on the last, bit-exact.
+#[test]
+fn pointwise_steps_carry_partial_sums_through_many_tiles() {
+    let mut w = ModelWriter::new("pwsplit", 13, "test");
+    w.input("x", &[1, 96, 4, 16]);
+    conv(&mut w, "pw", "x", "t", [16, 96, 1, 1], &[]);
+    w.node("Relu", "relu", &["t"], &["y"], &[]);
+    w.output("y", &[1, 16, 4, 16]);
+    let dir = write_case("pwsplit", &w, &[("x", vec![1, 96, 4, 16])]);
+    let build = compile_and_verify(&dir, &["--l1", "1500", "--l2", "40000"]);
+    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+    assert!(
+        c.contains("_keep(const uint8_t *x") && c.contains("_after_partial(const uint8_t *x"),
+        "the keeping and the finishing-after-partial-sums step functions"
+    );
+    let schedule: nfc::plan::schedule::Schedule =
+        serde_json::from_slice(&std::fs::read(build.join("schedule.json")).unwrap()).unwrap();
+    assert!(
+        schedule.steps.iter().any(|st| matches!(st,
+            nfc::plan::schedule::Step::Kernel { tile, .. }
+                if !tile.first && !tile.last && tile.channels.1 - tile.channels.0 >= 8)),
+        "a middle tile of 8 channels or more"
+    );
 }
 
 /// A convolution whose weights nearly cancel: its output range is a hundredth of its input's,

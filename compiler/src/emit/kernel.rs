@@ -172,8 +172,8 @@ pub struct ConvCtx {
     /// can call, by tile shape (`emit::pointwise_steps`: those of its input type and output, the
     /// same list for every such layer; set by the emitter from the schedule)
     pub steps: Vec<super::StepRef>,
-    /// those step functions finish the outputs (requantize and store them); else they return
-    /// the sums
+    /// those step functions take the outputs' place (requantize and store them, or keep the
+    /// partial sums: `nfc_dot8x2_out_fn`); else they return the sums
     pub finishing_steps: bool,
 }
 

@@ -21,7 +21,7 @@ use crate::error::{Error, Result};
 use crate::plan::schedule::{Engine, Schedule, Space, Step, Waits};
 use crate::plan::{Plan, TensorHome};
 use crate::quant::qgraph::QGraph;
-pub use steps::{PointwiseStep, StepOutput, StepRef, pointwise_steps};
+pub use steps::{PointwiseStep, StepForm, StepRef, pointwise_steps, step_macs};
 
 /// The templates, compiled into nfc so a build never depends on files next to the binary.
 const TEMPLATES: &[(&str, &str)] = &[
@@ -606,17 +606,8 @@ pub fn kernel_contexts(
     }
     let steps = pointwise_steps(s, &kernels);
     for k in &mut kernels {
-        let key = steps::step_key(k);
-        k.conv.finishing_steps = key.is_some_and(|(_, out)| out.is_some());
-        k.conv.steps = steps
-            .iter()
-            .filter(|p| key.is_some_and(|(t, out)| p.t == t && p.out == out))
-            .map(|p| StepRef {
-                nk: p.nk,
-                plane: p.plane,
-                name: p.name.clone(),
-            })
-            .collect();
+        k.conv.finishing_steps = steps::step_key(k, true).is_some_and(|(_, f)| f.finishes());
+        k.conv.steps = steps::layer_steps(k, &steps);
     }
     kernels
 }

@@ -10,9 +10,8 @@ use crate::plan::schedule::{Schedule, Step};
 
 /// A GAP8 1x1 step function: 8 output channels x 2 pixels over `nk` input channels of `plane`
 /// elements, both constants (every input and weight load at a fixed offset from one pointer),
-/// for 8-bit inputs of element type `t`; with `out`, it also requantizes and stores its 16
-/// outputs (for layers that keep no partial sums), else it returns the sums. Shared by every
-/// layer with tiles of that shape (and that output).
+/// for 8-bit inputs of element type `t`, ending as `form` says. Shared by every layer with
+/// tiles of that shape (and that form).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct PointwiseStep {
     /// the input element type ("u8" or "i8")
@@ -21,52 +20,82 @@ pub struct PointwiseStep {
     pub nk: usize,
     /// elements per input-channel plane of the tile (input rows x width)
     pub plane: usize,
-    /// the requantization it ends with, None for the sums
-    pub out: Option<StepOutput>,
-    /// the C function's name (`nfc_dot8x2_u8_64x40`, `nfc_dot8x2_u8_64x40_to_u8_0_255`)
+    /// what it does with its 16 sums
+    pub form: StepForm,
+    /// the C function's name (`nfc_dot8x2_u8_64x40_to_u8_0_255`, `..._keep`, `..._sums`)
     pub name: String,
 }
 
-/// How a step function that finishes its outputs requantizes them (the layer's
-/// `nfc_layer_K_out` without partial sums, every shift above 32): the output type and clamp.
+/// What a step function does with its 16 sums: the layer's `nfc_layer_K_out` for its tile, in
+/// registers (but the sums form).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
-pub struct StepOutput {
-    /// the output element type
-    pub t: &'static str,
-    /// output clamp
-    pub lo: i32,
-    /// output clamp upper bound
-    pub hi: i32,
+#[serde(tag = "kind")]
+pub enum StepForm {
+    /// requantize (every shift above 32) and store as `t` clamped to [lo, hi]; with `partial`,
+    /// after adding the partial sums of the earlier input-channel tiles (the split's last tile)
+    Finish {
+        /// the output element type
+        t: &'static str,
+        /// output clamp
+        lo: i32,
+        /// output clamp upper bound
+        hi: i32,
+        /// the tile is the last of an input-channel split
+        partial: bool,
+    },
+    /// add the earlier tiles' partial sums unless the tile is the first, and keep them for the
+    /// next (a tile of an input-channel split but its last)
+    Keep,
+    /// return the sums; the caller requantizes them in a loop (a shift of 32 or less: the
+    /// 64-bit requantization written out 16 times is 3 KB of code)
+    Sums,
 }
 
-/// A layer's view of a step function it may call: the tile shape it is for and its name.
+impl StepForm {
+    /// Whether the function takes the outputs' place (`nfc_dot8x2_out_fn`) rather than
+    /// returning the sums.
+    pub fn finishes(&self) -> bool {
+        *self != StepForm::Sums
+    }
+}
+
+/// A layer's view of a step function it may call: the tiles it is for and its name.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct StepRef {
     /// input channels of the tile
     pub nk: usize,
     /// elements per input-channel plane
     pub plane: usize,
+    /// for the split's last tile only (Some(true)), for the others (Some(false)), or any
+    pub last: Option<bool>,
     /// the C function
     pub name: String,
 }
 
-/// The step functions a 1x1 layer can call are those of its input type and its output: None
-/// for a layer that cannot take one (not a pointwise convolution of 8-bit inputs). A layer
-/// without partial sums whose every shift is above 32 (the one-multiply requantization, every
-/// NanoFlowNet layer but one) takes the finishing form; the others the sums form, whose caller
-/// requantizes in a loop (the 64-bit requantization written out 16 times is 3 KB of code).
-pub(super) fn step_key(k: &kernel::KernelCtx) -> Option<(&'static str, Option<StepOutput>)> {
+/// The step form of a 1x1 layer's tile (`last`: the last of its input-channel split): None for
+/// a layer that cannot take one (not a pointwise convolution of 8-bit inputs), else its input
+/// type and form. Every shift above 32 (the one-multiply requantization, every NanoFlowNet layer
+/// but one): the tile finishes its outputs, or keeps partial sums where it is not the last of a
+/// split; otherwise the sums form.
+pub(super) fn step_key(k: &kernel::KernelCtx, last: bool) -> Option<(&'static str, StepForm)> {
     let t = pointwise_step_type(k)?;
-    let out = (k.conv.single_pass && k.conv.high_shift).then_some(StepOutput {
-        t: k.y.t,
-        lo: k.lo,
-        hi: k.hi,
-    });
-    Some((t, out))
+    let form = if !k.conv.high_shift {
+        StepForm::Sums
+    } else if !last {
+        StepForm::Keep
+    } else {
+        StepForm::Finish {
+            t: k.y.t,
+            lo: k.lo,
+            hi: k.hi,
+            partial: !k.conv.single_pass,
+        }
+    };
+    Some((t, form))
 }
 
 /// The C name of a step function.
-fn step_name(t: &str, nk: usize, plane: usize, out: Option<StepOutput>) -> String {
+fn step_name(t: &str, nk: usize, plane: usize, form: StepForm) -> String {
     let code = |v: i32| {
         if v < 0 {
             format!("m{}", -(v as i64))
@@ -74,11 +103,17 @@ fn step_name(t: &str, nk: usize, plane: usize, out: Option<StepOutput>) -> Strin
             v.to_string()
         }
     };
-    let mut name = format!("nfc_dot8x2_{t}_{nk}x{plane}");
-    if let Some(o) = out {
-        name += &format!("_to_{}_{}_{}", o.t, code(o.lo), code(o.hi));
+    let base = format!("nfc_dot8x2_{t}_{nk}x{plane}");
+    match form {
+        StepForm::Finish { t, lo, hi, partial } => format!(
+            "{base}_to_{t}_{}_{}{}",
+            code(lo),
+            code(hi),
+            if partial { "_after_partial" } else { "" }
+        ),
+        StepForm::Keep => format!("{base}_keep"),
+        StepForm::Sums => format!("{base}_sums"),
     }
-    name
 }
 
 /// Share of the 8-bit pointwise MACs, in percent, that the step functions cover at least.
@@ -88,27 +123,29 @@ const STEP_COVERAGE_PERCENT: usize = 95;
 const MAX_STEPS: usize = 32;
 
 /// The tile shapes of 8-bit-input pointwise convolutions that get a GAP8 8x2 step function:
-/// over the whole network, the (input type, output, shape) keys whose tiles do the most MACs,
-/// largest first, until they cover 95% of those MACs (at most 32). `kernels` need
-/// `single_pass` set (a layer with partial sums takes the sums form). A function is shared by
-/// every layer with tiles of its key, and every layer's kernel looks its tile up among all of
-/// its input type and output, so layers with the same constants still compile to the same code
-/// (which gcc folds). Ties go to the smaller key, so the choice depends on the schedule alone.
+/// over the whole network, the (input type, form, shape) keys whose tiles do the most MACs in
+/// groups of 8 channels ([`step_macs`]), largest first, until they cover 95% of those MACs (at
+/// most 32). `kernels` need
+/// `single_pass` set. A function is shared by every layer with tiles of its key, and every
+/// layer's kernel looks its tile up among all of its input type and forms, so layers with the
+/// same constants still compile to the same code (which gcc folds). Ties go to the smaller key,
+/// so the choice depends on the schedule alone.
 pub fn pointwise_steps(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Vec<PointwiseStep> {
     use std::collections::BTreeMap;
-    type Key = (&'static str, Option<StepOutput>, usize, usize);
+    type Key = (&'static str, StepForm, usize, usize);
     let mut by_shape: BTreeMap<Key, usize> = BTreeMap::new();
     let mut all = 0usize;
     for st in &s.steps {
         if let Step::Kernel { layer, tile, .. } = st {
             let k = &kernels[*layer];
-            if let Some((t, out)) = step_key(k) {
+            if let Some((t, form)) = step_key(k, tile.last) {
                 let nk = tile.in_channels.1 - tile.in_channels.0;
                 let plane = (tile.in_rows.1 - tile.in_rows.0) * k.w;
-                let macs =
-                    (tile.channels.1 - tile.channels.0) * nk * (tile.rows.1 - tile.rows.0) * k.ow;
-                *by_shape.entry((t, out, nk, plane)).or_default() += macs;
-                all += macs;
+                let macs = step_macs(tile, k.ow);
+                if macs > 0 {
+                    *by_shape.entry((t, form, nk, plane)).or_default() += macs;
+                    all += macs;
+                }
             }
         }
     }
@@ -123,14 +160,55 @@ pub fn pointwise_steps(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Vec<Point
             covered += macs;
             take
         })
-        .map(|((t, out, nk, plane), _)| PointwiseStep {
+        .map(|((t, form, nk, plane), _)| PointwiseStep {
             t,
             nk,
             plane,
-            out,
-            name: step_name(t, nk, plane, out),
+            form,
+            name: step_name(t, nk, plane, form),
         })
         .collect()
+}
+
+/// The MACs of a 1x1 tile that a step function can run: those of its groups of 8 output
+/// channels (a tile's other channels take the general 4-channel step).
+pub fn step_macs(tile: &crate::plan::schedule::KernelTile, ow: usize) -> usize {
+    let span = |r: (usize, usize)| r.1 - r.0;
+    span(tile.channels) / 8 * 8 * span(tile.in_channels) * span(tile.rows) * ow
+}
+
+/// The step functions a layer's kernel may call: those of its input type and of the forms its
+/// tiles take (both of a split: `Keep` for all but the last tile, `Finish` for it), with the
+/// tiles each is for.
+pub(super) fn layer_steps(k: &kernel::KernelCtx, steps: &[PointwiseStep]) -> Vec<StepRef> {
+    let forms: Vec<(Option<bool>, (&'static str, StepForm))> = if k.conv.single_pass {
+        step_key(k, true)
+            .map(|key| (None, key))
+            .into_iter()
+            .collect()
+    } else {
+        [false, true]
+            .into_iter()
+            .filter_map(|last| step_key(k, last).map(|key| (Some(last), key)))
+            .collect()
+    };
+    let mut refs = Vec::new();
+    for p in steps {
+        for &(last, (t, form)) in &forms {
+            if p.t == t && p.form == form {
+                // a sums-form split takes the same function for every tile
+                let last = if form == StepForm::Sums { None } else { last };
+                refs.push(StepRef {
+                    nk: p.nk,
+                    plane: p.plane,
+                    last,
+                    name: p.name.clone(),
+                });
+            }
+        }
+    }
+    refs.dedup();
+    refs
 }
 
 /// The input type of a pointwise convolution that can take the 8x2 step (8-bit inputs).
@@ -147,15 +225,19 @@ mod tests {
     /// The names are C identifiers: a negative clamp bound is spelled with an `m`.
     #[test]
     fn step_names_are_identifiers() {
-        let out = StepOutput {
+        let finish = StepForm::Finish {
             t: "i8",
             lo: -128,
             hi: 127,
+            partial: true,
         };
         assert_eq!(
-            step_name("i8", 64, 40, Some(out)),
-            "nfc_dot8x2_i8_64x40_to_i8_m128_127"
+            step_name("i8", 64, 40, finish),
+            "nfc_dot8x2_i8_64x40_to_i8_m128_127_after_partial"
         );
-        assert_eq!(step_name("u8", 3, 16, None), "nfc_dot8x2_u8_3x16");
+        assert_eq!(
+            step_name("u8", 3, 16, StepForm::Sums),
+            "nfc_dot8x2_u8_3x16_sums"
+        );
     }
 }
