@@ -7,7 +7,7 @@
 //! core balance of the 1x1 form's split; and from both an inner-loop bound on the cluster
 //! cycles of the counted classes (`inner_loop_bound`). A layer whose function gcc folded into an
 //! identical one (a jump to it) counts the loop of that one. A 1x1 layer's tiles of a shape with
-//! a step function (`nfc_dot8x2_T_NKxPLANE`, `nfc::emit::pointwise_steps`) count that function's
+//! a step function (`nfc_dot8x2_T_NKxPLANE`, `nfc::emit::kernel_contexts`) count that function's
 //! loop, its other tiles its own loop (the general 4x2 step), by MACs. Outside the MAC loops,
 //! the 1x1 step path's static instructions per output (`step_epilogues`: the call, the step
 //! function's straight-line code, the caller's requantization loop for the sums form), per form
@@ -36,8 +36,10 @@ type Classes = BTreeMap<String, (f64, f64, usize, &'static str)>;
 
 /// What the measures read of one build directory, loaded once.
 struct Build {
-    /// per layer, the emitter's kernel context (its class, its input type)
+    /// per layer, the emitter's kernel context (its class, its input type, its step functions)
     kernels: Vec<nfc::emit::kernel::KernelCtx>,
+    /// the GAP8 1x1 step functions the emitter gave this build
+    steps: Vec<nfc::emit::PointwiseStep>,
     report: Value,
     schedule: nfc::plan::schedule::Schedule,
     /// `objdump -d` of the ELF's code
@@ -67,8 +69,10 @@ impl Build {
             .arg(dir.join("gap8-bare/nfc.elf"))
             .output()
             .expect("objdump");
+        let (kernels, steps) = nfc::emit::kernel_contexts(&q, &schedule, &families);
         Build {
-            kernels: nfc::emit::kernel_contexts(&q, &schedule, &families),
+            kernels,
+            steps,
             report: serde_json::from_str(&text("report.json")).unwrap(),
             schedule,
             dis: String::from_utf8_lossy(&dis.stdout).into_owned(),
@@ -79,13 +83,13 @@ impl Build {
         self.report["layers"].as_array().unwrap()
     }
 
-    /// The GAP8 1x1 step functions the emitter gave this build.
-    fn pointwise_steps(&self) -> Vec<nfc::emit::PointwiseStep> {
-        nfc::emit::pointwise_steps(&self.schedule, &self.kernels)
-    }
-
-    /// The step function that runs tile `t` of `layer`, if any.
-    fn step_of(&self, layer: usize, t: &nfc::plan::schedule::KernelTile) -> Option<String> {
+    /// The step function that runs tile `t` of `layer`, if any: the kernel's lookup (its
+    /// shape, and its place in an input-channel split).
+    fn step_of(
+        &self,
+        layer: usize,
+        t: &nfc::plan::schedule::KernelTile,
+    ) -> Option<&nfc::emit::StepRef> {
         let k = &self.kernels[layer];
         let (nk, plane) = (
             t.in_channels.1 - t.in_channels.0,
@@ -94,8 +98,7 @@ impl Build {
         k.conv
             .steps
             .iter()
-            .find(|s| s.nk == nk && s.plane == plane)
-            .map(|s| s.name.clone())
+            .find(|s| s.nk == nk && s.plane == plane && s.last.is_none_or(|l| l == t.last))
     }
 }
 
@@ -223,18 +226,20 @@ fn step_epilogues(build: &Build) -> BTreeMap<&'static str, (f64, u64)> {
         let own = format!("nfc_layer_{layer}");
         let caller = folded_into(dis, &own).unwrap_or(own);
         let site = &calls[&caller];
-        // the forms by name (`emit::steps::step_name`); the keeping form's first tile skips
-        // the partial sums' loads the count includes
-        let (form, sums) = if f.ends_with("_sums") {
-            ("sums", true)
-        } else if f.ends_with("_keep") {
-            ("keeping the partial sums", false)
-        } else if f.ends_with("_after_partial") {
-            ("finishing after partial sums", false)
-        } else {
-            ("finishing", false)
+        // the keeping form's first tile skips the partial sums' loads the count includes
+        use nfc::emit::StepForm;
+        let form = match f.form {
+            StepForm::Sums => "sums",
+            StepForm::Keep => "keeping the partial sums",
+            StepForm::Finish { partial: true, .. } => "finishing after partial sums",
+            StepForm::Finish { .. } => "finishing",
         };
-        let per_call = straight[&f] + site.instructions + if sums { 8 * site.nested } else { 0 };
+        let caller_requantizes = if f.form.finishes() {
+            0
+        } else {
+            8 * site.nested
+        };
+        let per_call = straight[&f.name] + site.instructions + caller_requantizes;
         // the outputs of the tile's groups of 8 channels, the step's
         let outputs = span(t.channels) / 8 * 8 * span(t.rows) * build.kernels[*layer].ow as u64;
         let e = out.entry(form).or_default();
@@ -249,7 +254,6 @@ fn step_epilogues(build: &Build) -> BTreeMap<&'static str, (f64, u64)> {
 
 /// The step functions of a build, and the MACs they run of all its 1x1 MACs.
 fn step_coverage(build: &Build) -> (usize, u64, u64) {
-    let steps = build.pointwise_steps();
     let covered = pointwise_step_macs(build)
         .values()
         .flat_map(|m| m.values())
@@ -260,7 +264,7 @@ fn step_coverage(build: &Build) -> (usize, u64, u64) {
         .filter(|l| l["class"] == "Pointwise")
         .map(|l| l["macs"].as_u64().unwrap())
         .sum();
-    (steps.len(), covered, all)
+    (build.steps.len(), covered, all)
 }
 
 /// The function that `own` was folded into: the target of the one jump its body is, if so.
@@ -270,7 +274,7 @@ fn folded_into(dis: &str, own: &str) -> Option<String> {
     let body = &body[..body.find("\n\n").unwrap_or(body.len())];
     let lines: Vec<&str> = body.lines().collect();
     let last = lines.last()?;
-    (lines.len() <= 2 && last.contains("\tjr\t") || last.contains("\tj\t"))
+    (lines.len() <= 2 && (last.contains("\tjr\t") || last.contains("\tj\t")))
         .then(|| {
             last.rsplit_once('<')?
                 .1
@@ -291,7 +295,10 @@ fn pointwise_step_macs(build: &Build) -> BTreeMap<usize, BTreeMap<String, u64>> 
         };
         if let Some(f) = build.step_of(*layer, t) {
             let macs = nfc::emit::step_macs(t, build.kernels[*layer].ow) as u64;
-            *out.entry(*layer).or_default().entry(f).or_default() += macs;
+            *out.entry(*layer)
+                .or_default()
+                .entry(f.name.clone())
+                .or_default() += macs;
         }
     }
     out

@@ -1158,16 +1158,7 @@ fn pointwise_eight_by_two_with_remainders() {
             l1 == "2000",
             "a layer has the 8x2 step function (L1 {l1})"
         );
-        let schedule: nfc::plan::schedule::Schedule =
-            serde_json::from_slice(&std::fs::read(build.join("schedule.json")).unwrap()).unwrap();
-        let tiles: Vec<_> = schedule
-            .steps
-            .iter()
-            .filter_map(|st| match st {
-                nfc::plan::schedule::Step::Kernel { tile, .. } => Some(tile),
-                _ => None,
-            })
-            .collect();
+        let tiles = kernel_tiles(&build);
         let channels = |t: &nfc::plan::schedule::KernelTile| t.channels.1 - t.channels.0;
         // the tiles whose shape (input channels, plane) has a step function in the C, by MACs
         let (mut stepped, mut all) = (0, 0);
@@ -1249,14 +1240,26 @@ fn pointwise_steps_carry_partial_sums_through_many_tiles() {
         c.contains("_keep(const uint8_t *x") && c.contains("_after_partial(const uint8_t *x"),
         "the keeping and the finishing-after-partial-sums step functions"
     );
-    let schedule: nfc::plan::schedule::Schedule =
-        serde_json::from_slice(&std::fs::read(build.join("schedule.json")).unwrap()).unwrap();
     assert!(
-        schedule.steps.iter().any(|st| matches!(st,
-            nfc::plan::schedule::Step::Kernel { tile, .. }
-                if !tile.first && !tile.last && tile.channels.1 - tile.channels.0 >= 8)),
+        kernel_tiles(&build)
+            .iter()
+            .any(|t| !t.first && !t.last && t.channels.1 - t.channels.0 >= 8),
         "a middle tile of 8 channels or more"
     );
+}
+
+/// The tiles of a build's kernel steps, in schedule order.
+fn kernel_tiles(build: &Path) -> Vec<nfc::plan::schedule::KernelTile> {
+    let schedule: nfc::plan::schedule::Schedule =
+        serde_json::from_slice(&std::fs::read(build.join("schedule.json")).unwrap()).unwrap();
+    schedule
+        .steps
+        .into_iter()
+        .filter_map(|st| match st {
+            nfc::plan::schedule::Step::Kernel { tile, .. } => Some(tile),
+            _ => None,
+        })
+        .collect()
 }
 
 /// A convolution whose weights nearly cancel: its output range is a hundredth of its input's,

@@ -169,11 +169,11 @@ pub struct ConvCtx {
     /// the emitter from the schedule)
     pub single_pass: bool,
     /// the shared GAP8 8x2 step functions the GAP8 form of a pointwise layer with 8-bit inputs
-    /// can call, by tile shape (`emit::pointwise_steps`: those of its input type and output, the
-    /// same list for every such layer; set by the emitter from the schedule)
+    /// can call, by tile shape (`emit::steps::pointwise_steps`: those of its input type and
+    /// forms, the same list for every such layer; set by the emitter from the schedule)
     pub steps: Vec<super::StepRef>,
     /// those step functions take the outputs' place (requantize and store them, or keep the
-    /// partial sums: `nfc_dot8x2_out_fn`); else they return the sums
+    /// partial sums: `nfc_dot8x2_out_fn`); else they return the sums (from `steps`' forms)
     pub finishing_steps: bool,
 }
 

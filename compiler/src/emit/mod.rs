@@ -21,7 +21,7 @@ use crate::error::{Error, Result};
 use crate::plan::schedule::{Engine, Schedule, Space, Step, Waits};
 use crate::plan::{Plan, TensorHome};
 use crate::quant::qgraph::QGraph;
-pub use steps::{PointwiseStep, StepForm, StepRef, pointwise_steps, step_macs};
+pub use steps::{PointwiseStep, StepForm, StepRef, step_macs};
 
 /// The templates, compiled into nfc so a build never depends on files next to the binary.
 const TEMPLATES: &[(&str, &str)] = &[
@@ -228,7 +228,7 @@ struct Context {
     inputs: Vec<IoCtx>,
     outputs: Vec<IoCtx>,
     kernels: Vec<kernel::KernelCtx>,
-    /// the GAP8 1x1 step functions, one per tile shape (`pointwise_steps`)
+    /// the GAP8 1x1 step functions, one per tile shape (`steps::pointwise_steps`)
     pointwise_steps: Vec<PointwiseStep>,
     layer_names: Vec<String>,
     layer_start: Vec<usize>,
@@ -432,7 +432,7 @@ pub fn emit(
 ) -> Result<Vec<(String, Vec<u8>)>> {
     let file = q.source.clone();
     let families = crate::ops::classify_all(q)?;
-    let kernels = kernel_contexts(q, s, &families);
+    let (kernels, pointwise_steps) = kernel_contexts(q, s, &families);
     check_tiles(q, s, &kernels, &file)?;
     if s.waits.len() != s.steps.len() {
         return Err(crate::Error::Verify {
@@ -445,7 +445,6 @@ pub fn emit(
             )],
         });
     }
-    let pointwise_steps = pointwise_steps(s, &kernels);
     let image = image::image(q, s, &families, &file)?;
     let mut layer_start = s.layer_start.clone();
     layer_start.push(s.steps.len());
@@ -584,12 +583,13 @@ fn template_error(e: minijinja::Error) -> Error {
 
 /// Every layer's kernel context as the templates get it: `kernel::kernel`'s, and what the
 /// emitter derives from the schedule (which layers skip partial sums, which tile shapes of the
-/// 1x1 layers have a step function). The benches read the same.
+/// 1x1 layers have a step function); and the step functions themselves. The benches read the
+/// same.
 pub fn kernel_contexts(
     q: &QGraph,
     s: &Schedule,
     families: &[crate::ops::Family],
-) -> Vec<kernel::KernelCtx> {
+) -> (Vec<kernel::KernelCtx>, Vec<PointwiseStep>) {
     let mut kernels: Vec<kernel::KernelCtx> = (0..q.layers.len())
         .map(|i| kernel::kernel(q, i, &families[i]))
         .collect();
@@ -604,10 +604,10 @@ pub fn kernel_contexts(
     for (k, split) in kernels.iter_mut().zip(split) {
         k.conv.single_pass = !split;
     }
-    let steps = pointwise_steps(s, &kernels);
+    let steps = steps::pointwise_steps(s, &kernels);
     for k in &mut kernels {
-        k.conv.finishing_steps = steps::step_key(k, true).is_some_and(|(_, f)| f.finishes());
         k.conv.steps = steps::layer_steps(k, &steps);
+        k.conv.finishing_steps = k.conv.steps.iter().any(|s| s.form.finishes());
     }
-    kernels
+    (kernels, steps)
 }

@@ -68,6 +68,8 @@ pub struct StepRef {
     pub plane: usize,
     /// for the split's last tile only (Some(true)), for the others (Some(false)), or any
     pub last: Option<bool>,
+    /// what it does with the sums
+    pub form: StepForm,
     /// the C function
     pub name: String,
 }
@@ -130,7 +132,7 @@ const MAX_STEPS: usize = 32;
 /// layer's kernel looks its tile up among all of its input type and forms, so layers with the
 /// same constants still compile to the same code (which gcc folds). Ties go to the smaller key,
 /// so the choice depends on the schedule alone.
-pub fn pointwise_steps(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Vec<PointwiseStep> {
+pub(super) fn pointwise_steps(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Vec<PointwiseStep> {
     use std::collections::BTreeMap;
     type Key = (&'static str, StepForm, usize, usize);
     let mut by_shape: BTreeMap<Key, usize> = BTreeMap::new();
@@ -202,6 +204,7 @@ pub(super) fn layer_steps(k: &kernel::KernelCtx, steps: &[PointwiseStep]) -> Vec
                     nk: p.nk,
                     plane: p.plane,
                     last,
+                    form,
                     name: p.name.clone(),
                 });
             }
