@@ -101,8 +101,11 @@ static inline int32_t nfc_round_shift32(int32_t x, uint32_t shift)
  *   pack4(a, b, c, d)   pv.packhi.b then pv.packlo.b: the low bytes of a, b, c, d as bytes 0..3
  *   sdotsp4(acc, x, w)  pv.sdotsp.b: acc + sum of x[i] * w[i], signed bytes, wrapping
  *   sdotusp4(acc, x, w) pv.sdotusp.b: the same with unsigned bytes x[i]
+ *   dotsp4(x, w)        pv.dotsp.b: sum of x[i] * w[i], signed bytes (no accumulator)
+ *   dotusp4(x, w)       pv.dotusp.b: the same with unsigned bytes x[i]
  * The .insn encodings (funct7, funct3 and opcode of each) are those of the GAP8 ISS's
- * isa_pulpv2.py: sdotsp.b 1011100/001/1010111, sdotusp.b 1010100/001/1010111, packhi.b
+ * isa_pulpv2.py: sdotsp.b 1011100/001/1010111, sdotusp.b 1010100/001/1010111, dotsp.b
+ * 1001100/001/1010111, dotusp.b 1000100/001/1010111, packhi.b
  * 1101100/001/1010111, packlo.b 1110000/001/1010111, clip (immediate bound 8 in the rs2 field)
  * 0001010/001/0110011, clipu (immediate bound 9: [0, 2^8 - 1]) 0001010/010/0110011. The three
  * accumulating ones read their destination. */
@@ -166,6 +169,18 @@ static inline uint32_t nfc_pulp_sdotusp4(uint32_t acc, uint32_t x, uint32_t w)
     __asm__(".insn r 0x57, 1, 0x54, %0, %1, %2" : "+r"(acc) : "r"(x), "r"(w));
     return acc;
 }
+static inline uint32_t nfc_pulp_dotsp4(uint32_t x, uint32_t w)
+{
+    uint32_t r;
+    __asm__(".insn r 0x57, 1, 0x4C, %0, %1, %2" : "=r"(r) : "r"(x), "r"(w));
+    return r;
+}
+static inline uint32_t nfc_pulp_dotusp4(uint32_t x, uint32_t w)
+{
+    uint32_t r;
+    __asm__(".insn r 0x57, 1, 0x44, %0, %1, %2" : "=r"(r) : "r"(x), "r"(w));
+    return r;
+}
 #elif defined(NFC_GAP8_PORTABLE)
 static inline uint32_t nfc_pulp_ld4(const uint8_t *p)
 {
@@ -196,6 +211,8 @@ static inline uint32_t nfc_pulp_sdotusp4(uint32_t acc, uint32_t x, uint32_t w)
         acc += (uint32_t)((int32_t)(uint8_t)(x >> (8 * i)) * (int32_t)(int8_t)(w >> (8 * i)));
     return acc;
 }
+static inline uint32_t nfc_pulp_dotsp4(uint32_t x, uint32_t w) { return nfc_pulp_sdotsp4(0, x, w); }
+static inline uint32_t nfc_pulp_dotusp4(uint32_t x, uint32_t w) { return nfc_pulp_sdotusp4(0, x, w); }
 #else
 typedef signed char nfc_v4s __attribute__((vector_size(4)));
 /* the GAP SDK's gcc knows the cores load misaligned words */
@@ -232,6 +249,21 @@ static inline uint32_t nfc_pulp_sdotusp4(uint32_t acc, uint32_t x, uint32_t w)
     memcpy(&xv, &x, 4);
     memcpy(&wv, &w, 4);
     return (uint32_t)__builtin_pulp_sdotusp4(xv, wv, (int32_t)acc);
+}
+static inline uint32_t nfc_pulp_dotsp4(uint32_t x, uint32_t w)
+{
+    nfc_v4s xv, wv;
+    memcpy(&xv, &x, 4);
+    memcpy(&wv, &w, 4);
+    return (uint32_t)__builtin_pulp_dotsp4(xv, wv);
+}
+static inline uint32_t nfc_pulp_dotusp4(uint32_t x, uint32_t w)
+{
+    nfc_v4u xv;
+    nfc_v4s wv;
+    memcpy(&xv, &x, 4);
+    memcpy(&wv, &w, 4);
+    return (uint32_t)__builtin_pulp_dotusp4(xv, wv);
 }
 #endif
 /* Byte k (a constant, 0 lowest) of a word of 4 codes, as an int8 or a uint8 code: with .insn,
@@ -437,6 +469,27 @@ static inline uint32_t nfc_sdot4_u8(uint32_t acc, uint32_t x, uint32_t w)
 #else
     return nfc_dot4_plain(acc, (int32_t)(x & 0xffu), (int32_t)(x >> 8 & 0xffu),
                           (int32_t)(x >> 16 & 0xffu), (int32_t)(x >> 24), w);
+#endif
+}
+
+/* The 4-way product of the int8 codes in the bytes of x with the weights of w, without an
+ * accumulator: one dotsp4 on GAP8. */
+static inline uint32_t nfc_dotp4_i8(uint32_t x, uint32_t w)
+{
+#ifdef NFC_GAP8
+    return nfc_pulp_dotsp4(x, w);
+#else
+    return nfc_sdot4_i8(0, x, w);
+#endif
+}
+
+/* The same for uint8 codes: one dotusp4 on GAP8. */
+static inline uint32_t nfc_dotp4_u8(uint32_t x, uint32_t w)
+{
+#ifdef NFC_GAP8
+    return nfc_pulp_dotusp4(x, w);
+#else
+    return nfc_sdot4_u8(0, x, w);
 #endif
 }
 

@@ -1041,8 +1041,11 @@ fn weights_larger_than_l3_name_l3_and_the_bytes() {
     assert_eq!(code, 0, "the figure the error gives is enough: {out}{err}");
 }
 
-/// Bilinear (half-pixel) and nearest x2 resizes, a same-shape Add of two branches, a Sub, a
-/// standalone Relu, a Tanh table, and a Concat of the two graph inputs (as NanoFlowNet does).
+/// Bilinear (half-pixel) and nearest x2 resizes (of int8 codes, and bilinear of uint8 ones
+/// after a Relu), a same-shape Add of two branches, a Sub, a standalone Relu, a Tanh table,
+/// and a Concat of the two graph inputs (as NanoFlowNet does). The three resizes take the GAP8
+/// turns (rows of 22 outputs: 5 turns and two columns of taps where a row starts at a word
+/// boundary, every other row; the rest all taps).
 #[test]
 fn resize_add_concat_and_tables() {
     let mut w = ModelWriter::new("mixed", 13, "test");
@@ -1067,6 +1070,17 @@ fn resize_add_concat_and_tables() {
     );
     resize_x2(&mut w, "up", "a", "u", "linear");
     resize_x2(&mut w, "upn", "a", "un", "nearest");
+    // a convolution with its Relu fused: uint8 codes
+    conv(
+        &mut w,
+        "c2",
+        "x",
+        "ac",
+        [5, 2, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "ra", &["ac"], &["ar"], &[]);
+    resize_x2(&mut w, "upr", "ar", "ur", "linear");
     w.node("Add", "add", &["u", "un"], &["s"], &[]);
     w.node("Sub", "sub", &["s", "u"], &["d"], &[]);
     w.node("Relu", "relu", &["d"], &["dc"], &[]);
@@ -1079,12 +1093,17 @@ fn resize_add_concat_and_tables() {
         &[("axis", Attr::Int(1))],
     );
     w.output("y", &[1, 10, 18, 22]);
+    // an output of its own (in the Concat it would share the signed branches' int8 codes)
+    w.output("ur", &[1, 5, 18, 22]);
     let dir = write_case(
         "mixed",
         &w,
         &[("f0", vec![1, 1, 9, 11]), ("f1", vec![1, 1, 9, 11])],
     );
-    compile_and_verify(&dir, &["--l1", "2500", "--l2", "5000"]);
+    let build = compile_and_verify(&dir, &["--l1", "2500", "--l2", "5000"]);
+    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+    assert_eq!(c.matches("turns of four outputs").count(), 3, "{c}");
+    assert!(c.contains("nfc_dotp4_i8(r0") && c.contains("nfc_dotp4_u8(r0"));
 }
 
 /// Integer upscales in the other coordinate modes, whose columns the kernels blend from a
@@ -1129,6 +1148,8 @@ fn periodic_resizes_of_other_modes() {
         2,
         "both resizes take the periodic form"
     );
+    // asymmetric x2 has GAP8 turns (three: a row of 14); nearest x3 not
+    assert_eq!(c.matches("turns of four outputs").count(), 1);
 }
 
 /// Pointwise convolutions whose tile shapes take the shared GAP8 8x2 step functions, with

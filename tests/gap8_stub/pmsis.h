@@ -83,5 +83,7 @@ static inline int __builtin_pulp_sdotsp4(v4s a, v4s b, int acc)
     return (int)((unsigned)acc + (unsigned)(a[0] * b[0]) + (unsigned)(a[1] * b[1]) +
                  (unsigned)(a[2] * b[2]) + (unsigned)(a[3] * b[3]));
 }
+static inline int __builtin_pulp_dotusp4(v4u a, v4s b) { return __builtin_pulp_sdotusp4(a, b, 0); }
+static inline int __builtin_pulp_dotsp4(v4s a, v4s b) { return __builtin_pulp_sdotsp4(a, b, 0); }
 
 #endif

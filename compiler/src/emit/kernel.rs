@@ -229,6 +229,8 @@ pub struct ResizeCtx {
     pub taps_x: Vec<[i64; 3]>,
     /// the columns where `taps_x` repeats with an integer scale's period, if it does
     pub periodic: Option<crate::ops::resize::Periodic>,
+    /// the GAP8 form's turns of four outputs, where the resize has them
+    pub dots: Option<crate::ops::resize::Dots>,
 }
 
 impl KernelCtx {

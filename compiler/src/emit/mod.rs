@@ -576,8 +576,15 @@ pub fn emit(
 }
 
 fn template_error(e: minijinja::Error) -> Error {
+    // an include's error is the cause of the outer one: give the whole chain (template, line)
+    let mut msg = format!("{e:#}");
+    let mut cause = std::error::Error::source(&e);
+    while let Some(c) = cause {
+        msg.push_str(&format!(": {c:#}"));
+        cause = c.source();
+    }
     Error::Usage(format!(
-        "internal error in the C templates (please report): {e:#}"
+        "internal error in the C templates (please report): {msg}"
     ))
 }
 

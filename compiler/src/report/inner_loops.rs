@@ -1,7 +1,8 @@
 //! Static inner-loop counts of the GAP8 kernel form, read from `objdump -d` of
 //! `BUILD/gap8-bare/nfc.elf`: per kernel function, its innermost loops (a backward branch and
 //! its target, containing no other), and for the hottest one the instructions it executes per
-//! iteration and the MACs (4 per `pv.sdotsp.b` / `pv.sdotusp.b`; 1 per `mul` in a function
+//! iteration and the MACs (4 per `pv.sdotsp.b`, `pv.sdotusp.b` and their non-accumulating
+//! `pv.dotsp.b`, `pv.dotusp.b`; 1 per `mul` in a function
 //! without dot products, where multiplies are the MACs) or output stores
 //! it does. Instructions per MAC of the inner loop is the figure a cycle-level simulator turns
 //! into MAC/cycle (RI5CY issues about one instruction per cycle), without needing one.
@@ -47,9 +48,11 @@ impl InnerLoop {
 
 /// The GAP8 instructions the kernels use, which objdump prints as `.4byte`: (name, opcode,
 /// funct3, funct7, MACs), the encodings of `runtime/nfc_kernels.h`.
-pub const XPULP: [(&str, u32, u32, u32, usize); 12] = [
+pub const XPULP: [(&str, u32, u32, u32, usize); 14] = [
     ("pv.sdotsp.b", 0x57, 1, 0x5C, 4),
     ("pv.sdotusp.b", 0x57, 1, 0x54, 4),
+    ("pv.dotsp.b", 0x57, 1, 0x4C, 4),
+    ("pv.dotusp.b", 0x57, 1, 0x44, 4),
     ("pv.packhi.b", 0x57, 1, 0x6C, 0),
     ("pv.packlo.b", 0x57, 1, 0x70, 0),
     ("p.clip", 0x33, 1, 0x0A, 0),  // immediate bound
