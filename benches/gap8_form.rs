@@ -304,21 +304,6 @@ fn pointwise_step_macs(build: &Build) -> BTreeMap<usize, BTreeMap<String, u64>> 
     out
 }
 
-/// `nfc_column_split` of `runtime/nfc_kernels.h`: the column segments the GAP8 1x1 form splits
-/// each row of `items` into.
-fn column_split(items: u64, width: u64) -> u64 {
-    let (mut best, mut best_cost) = (1, items.div_ceil(8) * width);
-    let mut cs = 2;
-    while cs <= 8 && width / cs >= 2 {
-        let cost = (items * cs).div_ceil(8) * width.div_ceil(cs);
-        if cost < best_cost {
-            (best, best_cost) = (cs, cost);
-        }
-        cs *= 2;
-    }
-    best
-}
-
 /// The static core balance of the GAP8 1x1 form over a build's pointwise kernel steps: per tile,
 /// the busiest core's columns of 4 channels (8 where the tile has a step function) over the
 /// mean of its real channels, weighted by MACs (1.0: every core has the same work); with
@@ -339,7 +324,11 @@ fn pointwise_balance(build: &Build, split: bool) -> f64 {
         let usual = build.step_of(*layer, t).is_some();
         let group = if usual { 8 } else { 4 };
         let items = nc.div_ceil(group) * nr;
-        let cs = if split { column_split(items, ow) } else { 1 };
+        let cs = if split {
+            nfc::plan::core_split::column_split(items, ow)
+        } else {
+            1
+        };
         let busiest = (items * cs).div_ceil(8) * ow.div_ceil(cs) * group;
         let mean = (nc * nr * ow) as f64 / 8.0;
         let work = (nc * nr * ow * nk) as f64;

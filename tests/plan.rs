@@ -117,6 +117,45 @@ proptest! {
     }
 }
 
+/// Cost model v2 prices a 1x1 tile by its busiest core (`plan::core_split`): a layer of 24
+/// output channels over 4 x 16 outputs costs its even share in tiles of 8 (whole groups, 4 rows
+/// of one item each in 2 column segments: every core busy alike) and 1.4 times it in tiles of
+/// 12 (a group of 8 and a partial one of 4 at 2.1 times per channel, whole rows); v1 prices
+/// both alike. The solver, free to choose, takes whole groups under v2.
+#[test]
+fn v2_prices_the_pointwise_split_between_the_cores() {
+    let g = tile::Geometry {
+        class: KernelClass::Pointwise,
+        input: [32, 4, 16],
+        in_bytes: 1,
+        output: [24, 4, 16],
+        out_bytes: 1,
+        rows: tile::RowMap::Window {
+            extent: 1,
+            stride: 1,
+        },
+        channelwise: false,
+        weights_per_pair: 1,
+        params_per_channel: 9,
+        work: 24 * 4 * 16 * 32,
+        head: None,
+        wide: false,
+    };
+    let base = g.compute_cycles(&COST_MODEL_V2);
+    let by = |channels, rows| g.tiled_compute_cycles(&COST_MODEL_V2, channels, rows) / base;
+    assert_eq!(by(8, 4), 1.0);
+    assert!((by(12, 4) - 1.4).abs() < 1e-9, "{}", by(12, 4));
+    assert!(by(24, 4) >= 1.0);
+    for channels in [8, 12, 24] {
+        assert_eq!(
+            g.tiled_compute_cycles(&COST_MODEL_V1, channels, 4),
+            g.compute_cycles(&COST_MODEL_V1)
+        );
+    }
+    let choice = tile::solve(&g, &COST_MODEL_V2, tile::Homes::default(), 4000).unwrap();
+    assert_eq!(choice.tile.channels % 8, 0, "{:?}", choice.tile);
+}
+
 #[test]
 fn arena_is_close_to_the_live_set_bound_on_random_lifetimes() {
     let mut state = 0x9E37_79B9u64;
@@ -355,7 +394,7 @@ fn compile_report_and_sweep_on_the_command_line() {
     assert_eq!(code, 0, "{err}");
     // cost model v2 by default, with frames/s at both L3 rates; v1 on request
     assert!(
-        out.contains("gap8-cost-model-v2 estimate")
+        out.contains("gap8-cost-model-v2.1 estimate")
             && out.contains("frames/s at L3 0.17 B/cycle")
             && out.contains("frames/s at L3 0.87 B/cycle"),
         "{out}"

@@ -78,9 +78,50 @@ pub struct Geometry {
 }
 
 impl Geometry {
-    /// The kernel's compute cycles (its own, without a chain's head) under `cm`.
+    /// The kernel's compute cycles (its own, without a chain's head) under `cm`, at its rate
+    /// whatever the tiles: the compute bound, and a lower bound of [`Self::tiled_compute_cycles`].
     pub fn compute_cycles(&self, cm: &CostModel) -> f64 {
         cm.kernel_cycles(self.class, self.work, self.wide)
+    }
+
+    /// The cycles one tile of `channels` x `rows` outputs costs beyond its share of
+    /// [`Self::compute_cycles`], as a factor: under a cost model that prices the GAP8 1x1 form's
+    /// split between the cores (`CostModel::pointwise_partial_group_cost`), its busiest core
+    /// over the even share ([`super::core_split::pointwise_factor`]); 1.0 for other kernels and
+    /// models.
+    pub fn tile_factor(&self, cm: &CostModel, channels: usize, rows: usize) -> f64 {
+        match cm.pointwise_partial_group_cost {
+            Some(partial) if self.class == KernelClass::Pointwise && !self.wide => {
+                super::core_split::pointwise_factor(channels, rows, self.output[2], partial)
+            }
+            _ => 1.0,
+        }
+    }
+
+    /// The kernel's compute cycles when tiled by `channels` x `rows`: every tile (the whole
+    /// ones and the remainders) at its share of [`Self::compute_cycles`] times its
+    /// [`Self::tile_factor`].
+    pub fn tiled_compute_cycles(&self, cm: &CostModel, channels: usize, rows: usize) -> f64 {
+        let base = self.compute_cycles(cm);
+        if cm.pointwise_partial_group_cost.is_none() || self.class != KernelClass::Pointwise {
+            return base;
+        }
+        let [oc, oh, _] = self.output;
+        let (channels, rows) = (channels.clamp(1, oc.max(1)), rows.clamp(1, oh.max(1)));
+        // (size, tiles of that size) along an axis: the whole tiles and the remainder
+        let sizes = |n: usize, t: usize| {
+            let whole = n / t;
+            [(t, whole), (n - whole * t, 1)]
+        };
+        let mut weighted = 0.0;
+        for (c, nc) in sizes(oc, channels) {
+            for (r, nr) in sizes(oh, rows) {
+                if c > 0 && r > 0 {
+                    weighted += self.tile_factor(cm, c, r) * (c * r * nc * nr) as f64;
+                }
+            }
+        }
+        base * weighted / (oc * oh).max(1) as f64
     }
 }
 
@@ -318,7 +359,7 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     let weight_loads = if w_tile > 0 { w_loads } else { 0 };
     let kernels = tiles as u64 * (1 + g.head.is_some() as u64);
     let steps = kernels + in_loads + weight_loads + out_stores + l3_transfers;
-    let compute = g.compute_cycles(cm)
+    let compute = g.tiled_compute_cycles(cm, t.channels, t.rows)
         + g.head
             .map_or(0.0, |h| cm.kernel_cycles(h.class, h.work, h.wide))
         + cm.fork_cycles

@@ -62,6 +62,11 @@ pub struct CostModel {
     /// how many times the cycles of its int8 form a kernel with 16-bit operands or output takes
     #[serde(default = "one")]
     pub int16_cycle_factor: f64,
+    /// the GAP8 1x1 form's split of a tile between the cores, where the model prices it: the
+    /// cycles of an output channel outside whole groups of 8 relative to one inside (None: a
+    /// 1x1 layer costs its MACs at the rate whatever its tiles, as v1 has it)
+    #[serde(default)]
+    pub pointwise_partial_group_cost: Option<f64>,
 }
 
 /// The int16 factor of a cost model written before it had one.
@@ -96,6 +101,7 @@ pub const COST_MODEL_V1: CostModel = CostModel {
     l3_setup_cycles: 300.0,
     // the design card's v1 has no int16 rates: 16-bit kernels are costed as 8-bit ones
     int16_cycle_factor: 1.0,
+    pointwise_partial_group_cost: None,
 };
 
 /// GAP8 cost model v2: the rates of nfc's own kernels (their GAP8 form) and runtime measured on a
@@ -103,12 +109,15 @@ pub const COST_MODEL_V1: CostModel = CostModel {
 /// reports them for the generated NanoFlowNet; where a range was measured, its middle. What was
 /// not measured says so and keeps a stated assumption.
 pub const COST_MODEL_V2: CostModel = CostModel {
-    version: Cow::Borrowed("gap8-cost-model-v2"),
+    version: Cow::Borrowed("gap8-cost-model-v2.1"),
     cluster_hz: 230e6,
     fc_hz: 250e6,
     cores: 8,
-    // measured: 1x1 conv, 2.5 MAC/cycle (CHW tiles, 4 channels gathered per 4-way dot product)
-    macs_per_cycle_pointwise: 2.5,
+    // measured: 1x1 conv, 2.5 MAC/cycle (CHW tiles, 4 channels gathered per 4-way dot product),
+    // over tiles whose busiest core had 1.127 times the even share (the static balance of that
+    // form's split, whole rows of 4 channels, `benches/gap8_form.rs` at commit 981f6a5): 2.82
+    // at an even share, the rate `pointwise_partial_group_cost`'s tile factor multiplies
+    macs_per_cycle_pointwise: 2.82,
     // measured: 3x3 depthwise, 0.8-0.96 MAC/cycle
     macs_per_cycle_depthwise: 0.88,
     // not measured: the dense k x k path is the portable loop; assumed no faster than the 1x1
@@ -152,6 +161,11 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     // move half as many codes per 32-bit word), so a 16-bit kernel is taken at twice the
     // cycles of its int8 form; the 2-byte transfers are already counted by their bytes
     int16_cycle_factor: 2.0,
+    // static counts of the GAP8 form (`cargo bench --bench gap8_form`, commit 89cf6fb): the
+    // 8x2 step functions' loop runs 39 instructions per 64 MACs, the general 4x2 step 41 per
+    // 32, so a channel outside whole groups of 8 costs 2.1 times one inside; with it the
+    // planner prices a 1x1 tile by its busiest core (`plan::core_split`)
+    pointwise_partial_group_cost: Some(2.1),
 };
 
 /// The L3 rates the report gives frames/s at: the measured blocking HyperRAM copies (0.17
