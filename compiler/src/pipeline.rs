@@ -253,10 +253,14 @@ fn cycle_prices(
         .iter()
         .zip(narrow.layers.iter().zip(&wide.layers))
         .map(|(l, (n, w))| {
+            // the tensors whose 16-bit codes put the layer's kernel at its int16 rate
+            // (`ops::wide`): a convolution's inputs (its MAC loop does not depend on the
+            // output's type), any operand or the output of the other kernels
+            let conv = matches!(l.op, crate::quant::QOp::Conv { .. });
             let names = l
                 .inputs
                 .iter()
-                .chain(std::iter::once(&l.output))
+                .chain((!conv).then_some(&l.output))
                 .map(|&t| q.tensors[t].name.clone())
                 .collect();
             (names, n.cycles_est, w.cycles_est)

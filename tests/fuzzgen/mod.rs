@@ -6,7 +6,8 @@
 //! random shapes, random int16 tensors and random L1/L2 budgets that force splits, remainder
 //! tiles and L3 spills. Each case is run through the whole `nfc compile` and
 //! `nfc verify --layers --async-check` (the host C against the integer interpreter, every layer
-//! bit for bit, the outputs with the adversarial asynchronous DMA).
+//! bit for bit, the outputs with the adversarial asynchronous DMA), then `nfc verify --layers`
+//! with the GAP8 kernel forms (the GAP8 builtins in portable C).
 //!
 //! Shared by `tests/backend_fuzz.rs` (a fixed, deterministic set of seeds that CI runs) and the
 //! cargo-fuzz target `fuzz/fuzz_targets/backend.rs` (seeds from the fuzzer's bytes).
@@ -720,7 +721,8 @@ fn run(nfc: &Path, args: &[&str]) -> (i32, String) {
 /// Writes the case into `dir` (model, two calibration samples) and runs `nfc compile` and
 /// `nfc verify --layers --async-check` (host C at -O0: the check is the arithmetic and the
 /// schedule's waits, not the optimiser): the outputs from the program with the adversarial
-/// asynchronous DMA, every layer from the debug build.
+/// asynchronous DMA, every layer from the debug build; then the same build's GAP8 kernel
+/// forms, every layer.
 pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
     std::fs::create_dir_all(dir).expect("case dir");
     let model = dir.join("model.onnx");
@@ -776,10 +778,36 @@ pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
             "-O0",
         ],
     );
+    if code != 0 || !out.contains("all 2 samples bit-exact") {
+        return Outcome::Bug(format!("verify exited {code}: {out}"));
+    }
+    // the GAP8 forms of the kernels (4-way dot products, the 1x1 step functions, resize turns,
+    // word-wise elementwise loops), with the GAP8 builtins in portable C from the stub
+    // pmsis.h: the same outputs, every layer
+    let stub = dir.join("pmsis_stub.h");
+    std::fs::write(&stub, include_str!("../gap8_stub/pmsis.h")).expect("write the stub");
+    let gap8 = format!(
+        "-O0 -D_POSIX_C_SOURCE=200112L -DNFC_GAP8 -include {}",
+        stub.display()
+    );
+    let (code, out) = run(
+        nfc,
+        &[
+            "verify",
+            build.to_str().unwrap(),
+            "--inputs",
+            samples.to_str().unwrap(),
+            "--layers",
+            "--extra-cflags",
+            &gap8,
+        ],
+    );
     if code == 0 && out.contains("all 2 samples bit-exact") {
         Outcome::Exact
     } else {
-        Outcome::Bug(format!("verify exited {code}: {out}"))
+        Outcome::Bug(format!(
+            "verify with the GAP8 kernel forms exited {code}: {out}"
+        ))
     }
 }
 

@@ -72,7 +72,8 @@ pub struct Geometry {
     /// output only this one reads (see [`super::chain`]); None for a layer on its own
     #[serde(default)]
     pub head: Option<ChainHead>,
-    /// an operand or the output has 16-bit codes (the kernel runs at the cost model's int16 rate)
+    /// the kernel runs at the cost model's int16 rate: an operand has 16-bit codes, or the output
+    /// of a kernel without MACs (a convolution's MAC loop does not depend on its output's type)
     #[serde(default)]
     pub wide: bool,
 }

@@ -77,11 +77,13 @@ pub struct SelectionCycles {
 
 /// Per-layer cycle estimates that price an int16 selection without planning it: each layer's
 /// estimate in the plan of the graph quantized as given and in the plan with every eligible
-/// tensor in int16. A selection pays the second wherever a layer has an int16 operand or output
-/// (`ops::wide`), the first elsewhere.
+/// tensor in int16. A selection pays the second wherever a layer's kernel runs at its int16 rate
+/// (`ops::wide`: an int16 operand, or the int16 output of a kernel without MACs), the first
+/// elsewhere.
 #[derive(Clone, Debug, Default)]
 pub struct CyclePrices {
-    /// per layer: the names of its inputs and output, its cycles as given, its cycles wide
+    /// per layer: the names of the tensors whose int16 codes make it wide, its cycles as given,
+    /// its cycles wide
     pub layers: Vec<(Vec<String>, f64, f64)>,
     /// the budget, cycles per inference
     pub max: f64,

@@ -159,7 +159,8 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     // not measured: a 16-bit operand halves the SIMD width nfc's GAP8 kernels work at (2-way
     // 16-bit dot products, pv.sdotsp.h, where int8 uses 4-way pv.sdotsp.b; elementwise kernels
     // move half as many codes per 32-bit word), so a 16-bit kernel is taken at twice the
-    // cycles of its int8 form; the 2-byte transfers are already counted by their bytes
+    // cycles of its int8 form (a convolution only for a 16-bit input: its MAC loop does not
+    // depend on the output's type); the 2-byte transfers are already counted by their bytes
     int16_cycle_factor: 2.0,
     // static counts of the GAP8 form (`cargo bench --bench gap8_form`, commit 89cf6fb): the
     // 8x2 step functions' loop runs 39 instructions per 64 MACs, the general 4x2 step 41 per
