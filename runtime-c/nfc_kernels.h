@@ -341,6 +341,24 @@ static inline int32_t nfc_requant_high(int32_t acc, int32_t multiplier, uint32_t
     return nfc_clamp((high + (int32_t)(1u << (shift - 33))) >> (shift - 32), lo, hi);
 }
 
+/* The same, for the 1x1 step functions' outputs (one channel's shift for two of them): with
+ * .insn the rounding add and the shift by a register are GAP8's p.addRN rd, rs1, rs2
+ * (isa_pulpv2.py 0100000/110/1011011, Format_RRRR2: the ISS's lib_ADD_NR_R(rd, rs1, rs2),
+ * (rd + rs1 + 2^(rs2 - 1)) >> rs2 arithmetic for a shift of 1..31), so no rounding constant is
+ * built from the shift. (In the other kernels, whose shift is hoisted out of their loops with
+ * its rounding constant, the register form only moves registers around.) */
+static inline int32_t nfc_requant_high_step(int32_t acc, int32_t multiplier, uint32_t shift,
+                                            int32_t lo, int32_t hi)
+{
+#if defined(NFC_GAP8) && defined(NFC_GAP8_INSN)
+    int32_t r = (int32_t)(((int64_t)acc * multiplier) >> 32);
+    __asm__(".insn r 0x5B, 6, 0x20, %0, %z1, %2" : "+r"(r) : "rJ"(0), "r"(shift - 32));
+    return nfc_clamp(r, lo, hi);
+#else
+    return nfc_requant_high(acc, multiplier, shift, lo, hi);
+#endif
+}
+
 /* nfc_requant_high for a constant shift (33..62) the elementwise kernels have: the rounding
  * add and the shift as one nfc_add_rn. */
 #define nfc_requant_high_c(acc, multiplier, shift, lo, hi)                                        \

@@ -48,7 +48,7 @@ impl InnerLoop {
 
 /// The GAP8 instructions the kernels use, which objdump prints as `.4byte`: (name, opcode,
 /// funct3, funct7, MACs), the encodings of `runtime/nfc_kernels.h`.
-pub const XPULP: [(&str, u32, u32, u32, usize); 14] = [
+pub const XPULP: [(&str, u32, u32, u32, usize); 15] = [
     ("pv.sdotsp.b", 0x57, 1, 0x5C, 4),
     ("pv.sdotusp.b", 0x57, 1, 0x54, 4),
     ("pv.dotsp.b", 0x57, 1, 0x4C, 4),
@@ -62,8 +62,10 @@ pub const XPULP: [(&str, u32, u32, u32, usize); 14] = [
     ("pv.extract.b", 0x57, 7, 0x3D, 0),
     ("pv.extractu.b", 0x57, 7, 0x48, 0),
     ("pv.extractu.b", 0x57, 7, 0x49, 0),
-    // funct7 is the shift (bits 25..29), matched on its top bits
+    // funct7 is the shift (bits 25..29), matched on its top bits (00)
     ("p.addRNi", 0x5B, 6, 0, 0),
+    // the shift in rs2: funct7 0100000, top bits 01
+    ("p.addRN", 0x5B, 6, 1, 0),
     ("p.lw (register offset)", 0x03, 7, 0x10, 0),
 ];
 
