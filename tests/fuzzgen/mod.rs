@@ -765,20 +765,26 @@ pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
             Outcome::Bug(format!("compile exited {code}: {out}"))
         };
     }
-    let (code, out) = run(
-        nfc,
-        &[
+    // `nfc verify --layers` of the build with `extra` arguments and C flags `cflags`
+    let verify = |extra: &[&str], cflags: &str| {
+        let mut args = vec![
             "verify",
             build.to_str().unwrap(),
             "--inputs",
             samples.to_str().unwrap(),
             "--layers",
-            "--async-check",
-            "--extra-cflags",
-            "-O0",
-        ],
-    );
-    if code != 0 || !out.contains("all 2 samples bit-exact") {
+        ];
+        args.extend_from_slice(extra);
+        args.extend(["--extra-cflags", cflags]);
+        let (code, out) = run(nfc, &args);
+        (
+            code == 0 && out.contains("all 2 samples bit-exact"),
+            code,
+            out,
+        )
+    };
+    let (exact, code, out) = verify(&["--async-check"], "-O0");
+    if !exact {
         return Outcome::Bug(format!("verify exited {code}: {out}"));
     }
     // the GAP8 forms of the kernels (4-way dot products, the 1x1 step functions, resize turns,
@@ -790,19 +796,8 @@ pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
         "-O0 -D_POSIX_C_SOURCE=200112L -DNFC_GAP8 -include {}",
         stub.display()
     );
-    let (code, out) = run(
-        nfc,
-        &[
-            "verify",
-            build.to_str().unwrap(),
-            "--inputs",
-            samples.to_str().unwrap(),
-            "--layers",
-            "--extra-cflags",
-            &gap8,
-        ],
-    );
-    if code == 0 && out.contains("all 2 samples bit-exact") {
+    let (exact, code, out) = verify(&[], &gap8);
+    if exact {
         Outcome::Exact
     } else {
         Outcome::Bug(format!(
