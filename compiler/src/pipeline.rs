@@ -254,14 +254,9 @@ fn cycle_prices(
         .zip(narrow.layers.iter().zip(&wide.layers))
         .map(|(l, (n, w))| {
             // the tensors whose 16-bit codes put the layer's kernel at its int16 rate
-            // (`ops::wide`): a convolution's inputs (its MAC loop does not depend on the
-            // output's type), any operand or the output of the other kernels
-            let conv = matches!(l.op, crate::quant::QOp::Conv { .. });
-            let names = l
-                .inputs
-                .iter()
-                .chain((!conv).then_some(&l.output))
-                .map(|&t| q.tensors[t].name.clone())
+            let names = crate::ops::widening_tensors(l)
+                .into_iter()
+                .map(|t| q.tensors[t].name.clone())
                 .collect();
             (names, n.cycles_est, w.cycles_est)
         })

@@ -191,7 +191,7 @@ pub fn geometry(q: &QGraph, layer: &QLayer, form: BinaryForm) -> Geometry {
         params_per_channel,
         work: (elements(&x.shape) + elements(&b.shape)).max(elements(&y.shape)),
         head: None,
-        wide: super::wide(&[x, b, y]),
+        wide: super::wide(q, layer),
     }
 }
 

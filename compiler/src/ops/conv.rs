@@ -199,10 +199,8 @@ pub fn geometry(q: &QGraph, layer: &QLayer, form: ConvForm) -> Geometry {
         params_per_channel: CONSTS_PER_CHANNEL,
         work,
         head: None,
-        // the MAC loops read the input's codes (16-bit ones halve their SIMD width); a 16-bit
-        // output changes only the requantization's clamp and the store (its 2-byte transfers
-        // are counted by their bytes), so the kernel runs at its int8 rate
-        wide: super::wide(&[x]),
+        // a 16-bit input, not output: `ops::widening_tensors`
+        wide: super::wide(q, layer),
     }
 }
 

@@ -40,7 +40,7 @@ pub fn geometry(q: &QGraph, layer: &QLayer) -> Geometry {
         params_per_channel: INDEX_BYTES,
         work: elements(&y.shape),
         head: None,
-        wide: super::wide(&[x, y]),
+        wide: super::wide(q, layer),
     }
 }
 

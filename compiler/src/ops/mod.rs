@@ -165,10 +165,25 @@ pub(crate) fn dims(shape: &[usize]) -> [usize; 3] {
     kernel_chw(shape).unwrap_or([0, 0, 0])
 }
 
-/// Whether a kernel over these operands and output runs at the cost model's int16 rate: any of
-/// them has 16-bit codes (`Geometry::wide`).
-pub(crate) fn wide(tensors: &[&crate::quant::qgraph::QTensor]) -> bool {
-    tensors.iter().any(|t| t.qtype.bytes() == 2)
+/// The tensors whose 16-bit codes put a layer's kernel at the cost model's int16 rate: its
+/// operands, and its output unless it is a convolution (whose MAC loop reads only its input's
+/// codes; the output's type changes the clamp and the store). The geometry
+/// (`Geometry::wide`) and the mixed-precision prices both read this one rule.
+pub fn widening_tensors(layer: &QLayer) -> Vec<crate::quant::qgraph::TensorId> {
+    let conv = matches!(layer.op, QOp::Conv { .. });
+    let mut t = layer.inputs.clone();
+    if !conv {
+        t.push(layer.output);
+    }
+    t
+}
+
+/// Whether `layer`'s kernel runs at the cost model's int16 rate (`Geometry::wide`): one of its
+/// [`widening_tensors`] has 16-bit codes.
+pub(crate) fn wide(q: &QGraph, layer: &QLayer) -> bool {
+    widening_tensors(layer)
+        .iter()
+        .any(|&t| q.tensors[t].qtype.bytes() == 2)
 }
 
 /// Elements of a shape, as the cost model counts work.
@@ -198,7 +213,7 @@ pub(crate) fn channelwise(
         params_per_channel,
         work,
         head: None,
-        wide: wide(&[x, y]),
+        wide: wide(q, layer),
     }
 }
 

@@ -91,12 +91,16 @@ impl Geometry {
     /// over the even share ([`super::core_split::pointwise_factor`]); 1.0 for other kernels and
     /// models.
     pub fn tile_factor(&self, cm: &CostModel, channels: usize, rows: usize) -> f64 {
-        match cm.pointwise_partial_group_cost {
-            Some(partial) if self.class == KernelClass::Pointwise && !self.wide => {
-                super::core_split::pointwise_factor(channels, rows, self.output[2], partial)
-            }
-            _ => 1.0,
-        }
+        self.partial_group_cost(cm).map_or(1.0, |partial| {
+            super::core_split::pointwise_factor(channels, rows, self.output[2], partial)
+        })
+    }
+
+    /// The cost model's price of a channel outside whole 8-channel groups, where it prices this
+    /// kernel's split between the cores: an 8-bit 1x1 kernel (the step functions' form).
+    fn partial_group_cost(&self, cm: &CostModel) -> Option<f64> {
+        cm.pointwise_partial_group_cost
+            .filter(|_| self.class == KernelClass::Pointwise && !self.wide)
     }
 
     /// The kernel's compute cycles when tiled by `channels` x `rows`: every tile (the whole
@@ -104,7 +108,7 @@ impl Geometry {
     /// [`Self::tile_factor`].
     pub fn tiled_compute_cycles(&self, cm: &CostModel, channels: usize, rows: usize) -> f64 {
         let base = self.compute_cycles(cm);
-        if cm.pointwise_partial_group_cost.is_none() || self.class != KernelClass::Pointwise {
+        if self.partial_group_cost(cm).is_none() {
             return base;
         }
         let [oc, oh, _] = self.output;

@@ -78,7 +78,7 @@ pub struct SelectionCycles {
 /// Per-layer cycle estimates that price an int16 selection without planning it: each layer's
 /// estimate in the plan of the graph quantized as given and in the plan with every eligible
 /// tensor in int16. A selection pays the second wherever a layer's kernel runs at its int16 rate
-/// (`ops::wide`: an int16 operand, or the int16 output of a kernel without MACs), the first
+/// (`ops::widening_tensors`: an int16 operand, or the int16 output of a kernel without MACs), the first
 /// elsewhere.
 #[derive(Clone, Debug, Default)]
 pub struct CyclePrices {
