@@ -70,7 +70,9 @@ pub fn import_model(path: &std::path::Path, opts: &onnx::ImportOptions) -> Resul
     let mut g = if tflite::is_tflite(&bytes) {
         tflite::import_bytes(&bytes, &file, opts)?
     } else {
-        onnx::import_bytes(&bytes, &file, opts)?
+        // external data files are named relative to the model's folder
+        let dir = path.parent().unwrap_or(std::path::Path::new(""));
+        onnx::import_bytes_in(&bytes, &file, opts, Some(dir))?
     };
     opts.rename_inputs(&mut g)?;
     Ok(g)

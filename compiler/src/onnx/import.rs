@@ -115,11 +115,23 @@ pub const OPSET_RANGE: (i64, i64) = (6, 21);
 /// Reads and imports a model file.
 pub fn load(path: &Path, opts: &ImportOptions) -> Result<Graph> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    import_bytes(&bytes, &path.display().to_string(), opts)
+    import_bytes_in(&bytes, &path.display().to_string(), opts, path.parent())
 }
 
-/// Imports a model from its serialized bytes; `file` names it in error messages.
+/// Imports a model from its serialized bytes; `file` names it in error messages. A model with
+/// external data needs [`import_bytes_in`].
 pub fn import_bytes(bytes: &[u8], file: &str, opts: &ImportOptions) -> Result<Graph> {
+    import_bytes_in(bytes, file, opts, None)
+}
+
+/// [`import_bytes`] for a model read from the folder `dir`, where its external data files are
+/// (the folder of the model file; `Path::new("")` for one in the working directory).
+pub fn import_bytes_in(
+    bytes: &[u8],
+    file: &str,
+    opts: &ImportOptions,
+    dir: Option<&Path>,
+) -> Result<Graph> {
     let malformed = |msg: String| Error::Malformed {
         file: file.to_string(),
         msg,
@@ -166,6 +178,14 @@ pub fn import_bytes(bytes: &[u8], file: &str, opts: &ImportOptions) -> Result<Gr
     };
 
     for init in &graph.initializer {
+        let inlined;
+        let init = if super::external::is_external(init) {
+            inlined = super::external::inline(init, dir)
+                .map_err(|m| malformed(format!("initializer: {m}")))?;
+            &inlined
+        } else {
+            init
+        };
         let t = super::tensor::decode(init).map_err(|m| malformed(format!("initializer: {m}")))?;
         b.define(
             &init.name,

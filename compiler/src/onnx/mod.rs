@@ -2,12 +2,13 @@
 //! decoding of tensors, and import of a model into nfc's IR.
 
 mod attrs;
+mod external;
 mod import;
 mod qdq;
 pub mod tensor;
 pub mod write;
 
-pub use import::{ImportOptions, SUPPORTED_OPS, import_bytes, load};
+pub use import::{ImportOptions, SUPPORTED_OPS, import_bytes, import_bytes_in, load};
 
 /// The ONNX protobuf messages (generated).
 #[allow(missing_docs, clippy::all, clippy::pedantic)]

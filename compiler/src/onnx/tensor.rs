@@ -6,9 +6,10 @@ use crate::onnx::proto::{TensorProto, tensor_proto::DataType};
 /// Decodes an initializer or attribute tensor into an IR tensor. Errors are plain messages.
 pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
     let name = &t.name;
-    if t.data_location == 1 || !t.external_data.is_empty() {
+    // initializers are read in by `onnx::external` first; a Constant node's tensor cannot be
+    if super::external::is_external(t) {
         return Err(format!(
-            "tensor '{name}' stores its data in an external file, which nfc does not read yet; \
+            "tensor '{name}' is a Constant with its data in an external file, which nfc does not read; \
              re-save the model with the data inside (onnx.save(model, path, save_as_external_data=False))"
         ));
     }
