@@ -1041,6 +1041,116 @@ fn weights_larger_than_l3_name_l3_and_the_bytes() {
     assert_eq!(code, 0, "the figure the error gives is enough: {out}{err}");
 }
 
+/// Tensors that more than one concat reads: DenseNet's pattern (the first features in every
+/// later concat, also at L2 = 20,000 B, where the concats' pieces come from L3), a concat of one tensor
+/// twice, and a reshape's output in two concats in both orders. Regression: the planner put a
+/// tensor in the buffer of the first concat that reads it while the schedule replay judged it
+/// by the first aliasing layer, so `nfc compile` stopped with an internal error on DenseNet;
+/// such a concat is now read piece by piece (`ops::alias::split_concats`), one decision the
+/// buffers, offsets, homes and the replay all follow (`ops::alias::groups`).
+#[test]
+fn tensors_shared_between_concats() {
+    let mut w = ModelWriter::new("shared_concats", 13, "test");
+    w.input("x", &[1, 3, 16, 16]);
+    let same = [
+        ("kernel_shape", ints(&[3, 3])),
+        ("pads", ints(&[1, 1, 1, 1])),
+    ];
+    let one = [("kernel_shape", ints(&[1, 1]))];
+    conv(&mut w, "c0", "x", "x0", [8, 3, 3, 3], &same);
+    conv(&mut w, "c1", "x0", "f1", [8, 8, 3, 3], &same);
+    w.node(
+        "Concat",
+        "cat1",
+        &["x0", "f1"],
+        &["k1"],
+        &[("axis", Attr::Int(1))],
+    );
+    conv(&mut w, "c2", "k1", "f2", [8, 16, 3, 3], &same);
+    w.node(
+        "Concat",
+        "cat2",
+        &["x0", "f1", "f2"],
+        &["k2"],
+        &[("axis", Attr::Int(1))],
+    );
+    conv(&mut w, "c3", "k2", "f3", [8, 24, 1, 1], &one);
+    w.node(
+        "Concat",
+        "twice",
+        &["f3", "f3"],
+        &["k3"],
+        &[("axis", Attr::Int(1))],
+    );
+    conv(&mut w, "c4", "k3", "y1", [4, 16, 1, 1], &one);
+    w.node("GlobalAveragePool", "gap", &["x"], &["g"], &[]);
+    conv(&mut w, "cb", "g", "b", [8, 3, 1, 1], &one);
+    conv(
+        &mut w,
+        "ca",
+        "x",
+        "a",
+        [4, 3, 3, 3],
+        &[
+            ("kernel_shape", ints(&[3, 3])),
+            ("strides", ints(&[4, 4])),
+            ("pads", ints(&[1, 1, 1, 1])),
+        ],
+    );
+    w.init_i64("flat", &[4], &[1, 64, 1, 1]);
+    w.node("Reshape", "ra", &["a", "flat"], &["r"], &[]);
+    w.node(
+        "Concat",
+        "br",
+        &["b", "r"],
+        &["k4"],
+        &[("axis", Attr::Int(1))],
+    );
+    w.node(
+        "Concat",
+        "rb",
+        &["r", "b"],
+        &["k5"],
+        &[("axis", Attr::Int(1))],
+    );
+    w.node("Add", "both", &["k4", "k5"], &["s"], &[]);
+    conv(&mut w, "c5", "s", "y2", [5, 72, 1, 1], &one);
+    w.output("y1", &[1, 4, 16, 16]);
+    w.output("y2", &[1, 5, 1, 1]);
+    let dir = write_case("shared-concats", &w, &[("x", vec![1, 3, 16, 16])]);
+    compile_and_verify(&dir, &[]);
+    let small = dir.join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    std::fs::copy(dir.join("model.onnx"), small.join("model.onnx")).unwrap();
+    copy_dir(&dir.join("samples"), &small.join("samples"));
+    let build = compile_and_verify(&small, &["--l2", "20000"]);
+    // the homes column (input, output; 3 = L3) of the layer that reads the first concat
+    let report = std::fs::read_to_string(build.join("report.txt")).unwrap();
+    let row = report
+        .lines()
+        .find(|l| l.split_whitespace().nth(1) == Some("c2"))
+        .unwrap_or_else(|| panic!("no row for c2:\n{report}"));
+    let fields: Vec<&str> = row.split_whitespace().collect();
+    assert!(
+        fields[fields.len() - 2].contains('3'),
+        "c2 does not touch L3: {row}"
+    );
+}
+
+/// Copies the sample folders of a case.
+fn copy_dir(from: &Path, to: &Path) {
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dest = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            std::fs::create_dir_all(&dest).unwrap();
+            copy_dir(&e.path(), &dest);
+        } else {
+            std::fs::copy(e.path(), dest).unwrap();
+        }
+    }
+}
+
 /// Bilinear (half-pixel) and nearest x2 resizes (of int8 codes, and bilinear of uint8 ones
 /// after a Relu), a same-shape Add of two branches, a Sub, a standalone Relu, a Tanh table,
 /// and a Concat of the two graph inputs (as NanoFlowNet does). The three resizes take the GAP8

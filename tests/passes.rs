@@ -11,7 +11,8 @@ use nfc::ir::{Graph, Op, Tensor};
 use nfc::onnx::write::{Attr, ModelWriter};
 
 /// A graph with something for every pass: Pad -> Conv -> BN -> Clip(0,6) -> Identity ->
-/// ReduceMean(H,W) -> Flatten -> Gemm, a written-out hard-swish, and a dead branch.
+/// ReduceMean(H,W) -> Flatten -> Gemm, a written-out hard-swish, a BatchNormalization with no
+/// Conv before it, a grouped Conv, and a dead branch.
 fn exporter_style() -> Vec<u8> {
     let mut w = ModelWriter::new("exporter", 13, "test");
     w.input("x", &[1, 3, 9, 8]);
@@ -97,11 +98,40 @@ fn exporter_style() -> Vec<u8> {
         &[("axis", Attr::Int(1))],
     );
     w.node("Add", "halves", &["ch0", "ch1"], &["hh"], &[]);
+    // DenseNet's pre-activation: a BatchNormalization with no Conv before it, then Relu
+    w.init_f32("pre_scale", &[2], &[0.75, -1.25]);
+    w.init_f32("pre_bias", &[2], &[0.5, 0.125]);
+    w.init_f32("pre_mean", &[2], &[0.25, -0.5]);
+    w.init_f32("pre_var", &[2], &[0.5, 3.0]);
+    w.node(
+        "BatchNormalization",
+        "pre_bn",
+        &["hh", "pre_scale", "pre_bias", "pre_mean", "pre_var"],
+        &["pre_n"],
+        &[],
+    );
+    w.node("Relu", "pre_relu", &["pre_n"], &["pre"], &[]);
+    // RegNet's grouped 3x3 convolution: 4 channels in 2 groups
+    w.init_f32("gw", &[4, 2, 3, 3], &data(72, 0.1));
+    w.init_f32("gb", &[4], &data(4, 0.2));
+    w.node(
+        "Conv",
+        "grouped",
+        &["i", "gw", "gb"],
+        &["gc"],
+        &[
+            ("kernel_shape", Attr::Ints(vec![3, 3])),
+            ("pads", Attr::Ints(vec![1, 1, 1, 1])),
+            ("group", Attr::Int(2)),
+        ],
+    );
     w.output("y", &[1, 4]);
     w.output("z", &[1, 3]);
     w.output("hh", &[1, 2, 4, 4]);
     w.output("hsn", &[1, 4, 4, 4]);
     w.output("i", &[1, 4, 4, 4]);
+    w.output("pre", &[1, 2, 4, 4]);
+    w.output("gc", &[1, 4, 4, 4]);
     w.to_bytes()
 }
 
@@ -144,6 +174,7 @@ fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
             // the passes that refold weights change the float sums' order
             let refolds = [
                 "fold-batchnorm",
+                "batchnorm-to-depthwise",
                 "dense-to-conv",
                 "written-out-activations",
                 "div-by-constant",
@@ -189,7 +220,13 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
             "GatherChannels",
             "Add",
             "HardSwish",
-            "Mul"
+            "Mul",
+            "Conv",
+            "GatherChannels",
+            "Conv",
+            "GatherChannels",
+            "Conv",
+            "Concat"
         ],
         "canonical graph (in canonical order: the gate's operand first)"
     );
@@ -202,7 +239,16 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
             _ => None,
         })
         .collect();
-    assert_eq!(gathers, [&vec![0, 2], &vec![1, 3]]);
+    assert_eq!(
+        gathers,
+        [&vec![0, 2], &vec![1, 3], &vec![0, 1], &vec![2, 3]],
+        "the shuffle's halves, then the grouped Conv's two groups"
+    );
+    // the BatchNormalization with no Conv before it is a depthwise 1x1 Conv with the Relu
+    assert!(matches!(
+        &g.nodes[10].op,
+        Op::Conv { group: 2, activation: Some(nfc::ir::Activation::Relu), window, .. } if window.kernel == [1, 1]
+    ));
     assert!(
         matches!(&g.nodes[0].op, Op::Conv { activation: Some(nfc::ir::Activation::Clip { .. }), window, .. } if window.pads == [0, 0, 1, 1])
     );

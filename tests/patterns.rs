@@ -4,7 +4,8 @@
 //! with He-scaled random weights and 1x3x64x64 inputs: a MobileNetV2 inverted residual, a
 //! MobileNetV3 block with squeeze-excitation, an EfficientNet MBConv with SiLU, two ShuffleNetV2
 //! units (Split, channel shuffle), a U-Net decoder step with ConvTranspose and skip concat, a
-//! classifier head. Each is compiled at the
+//! DenseNet dense block (inputs shared by several concats, BatchNormalization after a concat), a
+//! RegNet bottleneck with a grouped convolution, a classifier head. Each is compiled at the
 //! deployment budgets, verified bit-exact every layer (host under the sanitizers, and rv32), its
 //! float interpreter output held to onnxruntime's (1e-4 of the largest value), and its int8 SQNR
 //! against the float model to onnxruntime's own per-channel static int8 of the same model on
@@ -131,6 +132,69 @@ fn efficientnet_mbconv() -> ModelWriter {
     let p = n.conv(&s, 32, 16, 1, 1, 1, Act::None);
     n.w.node("Identity", "out", &[&p], &["y"], &[]);
     n.w.output("y", &[1, 16, 32, 32]);
+    n.w
+}
+
+/// A DenseNet dense block as torchvision writes it: every layer reads the concat of all the
+/// features before it (so the stem's and each layer's output are inputs of several concats),
+/// through a pre-activation BatchNormalization and ReLU that no convolution precedes, then a
+/// 1x1 bottleneck (its BatchNormalization folded) and a 3x3 conv of 8 new channels; then the
+/// transition: BatchNormalization, ReLU, 1x1 conv, 2x2 average pool.
+fn densenet_block() -> ModelWriter {
+    let mut n = Net::new("densenet_block", 13, 6, INPUT);
+    let stem = n.conv("x", 3, 16, 3, 2, 1, Act::None);
+    let (mut features, mut c) = (vec![stem], 16);
+    for layer in 0..3 {
+        let x = if layer == 0 {
+            features[0].clone()
+        } else {
+            let cat = n.fresh("cat");
+            let inputs: Vec<&str> = features.iter().map(String::as_str).collect();
+            n.w.node("Concat", &cat, &inputs, &[&cat], &[("axis", Attr::Int(1))]);
+            cat
+        };
+        let pre = n.batch_norm(&x, c);
+        let pre = n.act(&pre, Act::Relu);
+        let b = n.conv(&pre, c, 32, 1, 1, 1, Act::Relu);
+        features.push(n.conv(&b, 32, 8, 3, 1, 1, Act::None));
+        c += 8;
+    }
+    let inputs: Vec<&str> = features.iter().map(String::as_str).collect();
+    n.w.node(
+        "Concat",
+        "block",
+        &inputs,
+        &["block"],
+        &[("axis", Attr::Int(1))],
+    );
+    let t = n.batch_norm("block", c);
+    let t = n.act(&t, Act::Relu);
+    let t = n.conv(&t, c, 20, 1, 1, 1, Act::None);
+    n.w.node(
+        "AveragePool",
+        "transition",
+        &[&t],
+        &["y"],
+        &[
+            ("kernel_shape", Attr::Ints(vec![2, 2])),
+            ("strides", Attr::Ints(vec![2, 2])),
+        ],
+    );
+    n.w.output("y", &[1, 20, 16, 16]);
+    n.w
+}
+
+/// A RegNetX / ResNeXt bottleneck: 1x1, a grouped 3x3 (two groups of 16 channels), 1x1, the
+/// residual Add and ReLU.
+fn regnet_block() -> ModelWriter {
+    let mut n = Net::new("regnet_block", 13, 7, INPUT);
+    let stem = n.conv("x", 3, 32, 3, 2, 1, Act::Relu);
+    let a = n.conv(&stem, 32, 32, 1, 1, 1, Act::Relu);
+    let b = n.conv(&a, 32, 32, 3, 1, 2, Act::Relu);
+    let c = n.conv(&b, 32, 32, 1, 1, 1, Act::None);
+    n.w.node("Add", "residual", &[&c, &stem], &["sum"], &[]);
+    n.w.node("Relu", "out", &["sum"], &["y"], &[]);
+    n.w.output("y", &[1, 32, 32, 32]);
     n.w
 }
 
@@ -335,7 +399,7 @@ fn float_matches_onnxruntime(name: &str, model: &Path, samples: &Path) {
 }
 
 /// Every pattern: its name and the model as torchvision exports it.
-fn patterns() -> [Pattern; 6] {
+fn patterns() -> [Pattern; 8] {
     [
         ("MobileNetV2 inverted residual", mobilenet_v2_block),
         ("MobileNetV3 block (HardSwish, SE)", mobilenet_v3_block),
@@ -345,6 +409,8 @@ fn patterns() -> [Pattern; 6] {
             shufflenet_v2_units,
         ),
         ("U-Net decoder (ConvTranspose, skip)", unet_decoder_step),
+        ("DenseNet block (shared concat inputs, BN)", densenet_block),
+        ("RegNet block (grouped 3x3)", regnet_block),
         ("classifier head (GAP, Flatten, Gemm)", classifier_head),
     ]
 }

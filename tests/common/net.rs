@@ -95,6 +95,38 @@ impl Net {
         self.act(&y, act)
     }
 
+    /// An inference BatchNormalization of `x` (`c` channels) that is not folded into a
+    /// convolution (DenseNet's pre-activation), with random positive scales and variances.
+    pub fn batch_norm(&mut self, x: &str, c: usize) -> String {
+        let name = self.fresh("bn");
+        let scale: Vec<f32> = self.rng.values(c, 0.5).iter().map(|v| 1.0 + v).collect();
+        let bias = self.rng.values(c, 0.2);
+        let mean = self.rng.values(c, 0.3);
+        let var: Vec<f32> = self.rng.values(c, 0.5).iter().map(|v| 1.0 + v).collect();
+        let params = [
+            ("weight", scale),
+            ("bias", bias),
+            ("mean", mean),
+            ("var", var),
+        ];
+        for (what, v) in &params {
+            self.w.init_f32(&format!("{name}.{what}"), &[c], v);
+        }
+        let inputs: Vec<String> = params
+            .iter()
+            .map(|(what, _)| format!("{name}.{what}"))
+            .collect();
+        let y = format!("{name}_out");
+        self.w.node(
+            "BatchNormalization",
+            &name,
+            &[x, &inputs[0], &inputs[1], &inputs[2], &inputs[3]],
+            &[&y],
+            &[],
+        );
+        y
+    }
+
     pub fn act(&mut self, x: &str, act: Act) -> String {
         let y = self.fresh("act");
         match act {

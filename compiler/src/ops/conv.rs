@@ -114,14 +114,18 @@ pub fn form(
     let [m, cg, kh, kw] = weight_shape;
     let depthwise = is_depthwise(group, m, cg, ic);
     if group != 1 && !depthwise {
-        return Err(format!(
-            "supports dense and depthwise {}, not other groupings",
-            if transposed {
-                "transposed convolutions"
-            } else {
-                "convolutions"
-            }
-        ));
+        // `passes::groups` splits the other groupings of a Conv into dense ones, all but a
+        // channel multiplier (one input channel per group, several outputs)
+        return Err(if transposed {
+            "supports dense and depthwise transposed convolutions, not other groupings".into()
+        } else if cg == 1 {
+            format!(
+                "a depthwise convolution with a channel multiplier ({} outputs per input channel) is not supported: only one output per channel, or several input channels per group",
+                m / group.max(1)
+            )
+        } else {
+            "a grouped convolution is split into one dense convolution per group, which needs constant weights".into()
+        });
     }
     if transposed {
         if window.dilations != [1, 1] {

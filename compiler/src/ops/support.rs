@@ -58,7 +58,9 @@ pub const TABLE: &[OpSupport] = &[
     row(
         "BatchNormalization",
         "inference mode",
-        Gap8::Rewritten("folded into the Conv or ConvTranspose before it"),
+        Gap8::Rewritten(
+            "folded into the Conv or ConvTranspose before it; otherwise a depthwise 1x1 Conv",
+        ),
         "",
     ),
     row(
@@ -90,7 +92,7 @@ pub const TABLE: &[OpSupport] = &[
         "Conv",
         "groups, strides, dilations, pads, auto_pad",
         Gap8::Kernel("conv"),
-        "dense and depthwise, not other groupings",
+        "dense and depthwise; other groupings as one dense Conv per group (a channel gather each, then a Concat); no channel multiplier",
     ),
     row(
         "ConvTranspose",

@@ -1,10 +1,10 @@
 //! Rewrites that merge a node into its neighbour: Pad into the window of the next Conv or
-//! AveragePool, BatchNormalization into the Conv before it, and Relu/Clip into the Conv as its
-//! activation.
+//! AveragePool, BatchNormalization into the Conv before it (one that has none becomes a
+//! depthwise 1x1 Conv), and Relu/Clip into the Conv as its activation.
 
 use super::sole_consumer;
 use crate::error::Result;
-use crate::ir::{Activation, Graph, Op, PadMode, PoolKind, Tensor};
+use crate::ir::{Activation, AutoPad, Graph, Op, PadMode, PoolKind, Tensor, Window};
 
 /// Zero padding of only H and W (non-negative), as [top, left, bottom, right].
 fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
@@ -180,6 +180,58 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
         cn.inputs = vec![cn.input(0), Some(wid), Some(bid)];
         cn.outputs = vec![bn_out];
         g.nodes.remove(i);
+        count += 1;
+    }
+    Ok(count)
+}
+
+/// Turns an inference BatchNormalization that `fold_batch_norm` left (its input is not a Conv's
+/// alone: a Concat's, as in DenseNet, a graph input, a tensor with other readers) into the
+/// per-channel affine map it is, a depthwise 1x1 Conv: weight s / sqrt(var + eps) and bias
+/// beta - mean * s / sqrt(var + eps) per channel. Only for NCHW inputs with constant parameters.
+pub fn batch_norm_to_depthwise(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        let Op::BatchNorm { epsilon } = g.nodes[i].op else {
+            continue;
+        };
+        let n = &g.nodes[i];
+        let params: Option<Vec<Vec<f32>>> = (1..5)
+            .map(|k| {
+                n.input(k)
+                    .and_then(|v| g.constant(v))
+                    .map(Tensor::to_f32_vec)
+            })
+            .collect();
+        let (Some(p), Some(x), 1) = (params, n.input(0), n.outputs.len()) else {
+            continue;
+        };
+        let shape = &g.value(x).shape;
+        let c = match shape.as_slice() {
+            [_, c, _, _] if p.iter().all(|v| v.len() == *c) => *c,
+            _ => continue,
+        };
+        let k: Vec<f32> = (0..c)
+            .map(|o| p[0][o] / (p[3][o] + epsilon).sqrt())
+            .collect();
+        let b: Vec<f32> = (0..c).map(|o| p[1][o] - p[2][o] * k[o]).collect();
+        let name = n.name.clone();
+        let w = g.add_constant(&format!("{name}_scale"), Tensor::f32(vec![c, 1, 1, 1], k));
+        let b = g.add_constant(&format!("{name}_shift"), Tensor::f32(vec![c], b));
+        let n = &mut g.nodes[i];
+        n.op = Op::Conv {
+            window: Window {
+                kernel: [1, 1],
+                strides: [1, 1],
+                dilations: [1, 1],
+                pads: [0; 4],
+                auto_pad: AutoPad::NotSet,
+                ceil_mode: false,
+            },
+            group: c,
+            activation: None,
+        };
+        n.inputs = vec![Some(x), Some(w), Some(b)];
         count += 1;
     }
     Ok(count)

@@ -8,6 +8,7 @@ mod activations;
 mod channels;
 mod dense;
 mod fuse;
+mod groups;
 pub mod infer;
 mod order;
 mod simplify;
@@ -82,9 +83,19 @@ pub const PASSES: &[Pass] = &[
         run: fuse::fold_batch_norm,
     },
     Pass {
+        name: "batchnorm-to-depthwise",
+        about: "a BatchNormalization with no Conv to fold into becomes a depthwise 1x1 Conv (its per-channel scale and shift)",
+        run: fuse::batch_norm_to_depthwise,
+    },
+    Pass {
         name: "fuse-activation",
         about: "Relu and Clip become the producing Conv's activation",
         run: fuse::fuse_activation,
+    },
+    Pass {
+        name: "grouped-conv",
+        about: "a grouped Conv (RegNet, ResNeXt) becomes per group a channel gather and a dense Conv, then a Concat",
+        run: groups::split_grouped_convs,
     },
     Pass {
         name: "dead-code",

@@ -348,26 +348,8 @@ struct Buffers {
 /// `fused_next\[i\]`: the layer a fused depthwise layer i runs in, so its inputs live until then.
 fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
     let n = q.tensors.len();
-    let mut parent: Vec<usize> = (0..n).collect();
-    fn find(p: &mut [usize], x: usize) -> usize {
-        let mut r = x;
-        while p[r] != r {
-            r = p[r];
-        }
-        p[x] = r;
-        r
-    }
     let split = crate::ops::alias::split_concats(q);
-    for l in &q.layers {
-        if crate::ops::alias::is_alias(&l.op) && !split[l.output] {
-            for &i in &l.inputs {
-                let (a, b) = (find(&mut parent, i), find(&mut parent, l.output));
-                if a != b {
-                    parent[a.max(b)] = a.min(b);
-                }
-            }
-        }
-    }
+    let group = crate::ops::alias::groups(q, &split);
     // caller-owned buffers, constants and fused intermediates (which never leave L1) are not in L2
     let caller: Vec<bool> = (0..n)
         .map(|t| {
@@ -381,8 +363,7 @@ fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
     let mut group_caller = vec![false; n];
     for t in 0..n {
         if caller[t] {
-            let r = find(&mut parent, t);
-            group_caller[r] = true;
+            group_caller[group[t]] = true;
         }
     }
     let mut index: Vec<Option<usize>> = vec![None; n];
@@ -407,7 +388,7 @@ fn buffers(q: &QGraph, skip: &[bool], fused_next: &[Option<usize>]) -> Buffers {
             .chain(std::iter::once(l.output))
             .collect();
         for t in touched {
-            let r = find(&mut parent, t);
+            let r = group[t];
             if group_caller[r] {
                 continue;
             }
@@ -489,18 +470,12 @@ fn tensor_homes(
     }
     let io: Vec<usize> = q.inputs.iter().chain(&q.outputs).copied().collect();
     // the caller output (and offset in it) a tensor is a slice of, through concats and reshapes
+    let split = crate::ops::alias::split_concats(q);
+    let group = crate::ops::alias::groups(q, &split);
     let in_output = |t: usize| -> Option<(usize, usize)> {
-        let mut cur = t;
-        loop {
-            if let Some(index) = q.outputs.iter().position(|&o| o == cur) {
-                return Some((q.inputs.len() + index, slices[t] - slices[cur]));
-            }
-            let up = q
-                .layers
-                .iter()
-                .find(|l| crate::ops::alias::is_alias(&l.op) && l.inputs.contains(&cur))?;
-            cur = up.output;
-        }
+        let o = crate::ops::alias::in_graph_output(q, &group, t)?;
+        let index = q.outputs.iter().position(|&x| x == o)?;
+        Some((q.inputs.len() + index, slices[t] - slices[o]))
     };
     (0..q.tensors.len())
         .map(|t| {
@@ -625,13 +600,13 @@ fn choose_spills(bufs: &Buffers, steps: usize, budget: usize, order: Spill) -> V
 /// (see [`crate::ops::alias::split_concats`]).
 fn check_aliasing(q: &QGraph) -> Result<(), PlanError> {
     let split = crate::ops::alias::split_concats(q);
+    let group = crate::ops::alias::groups(q, &split);
     for l in &q.layers {
         match l.op {
             QOp::Concat { .. } => {
-                let top = crate::ops::alias::outermost(q, l.output);
-                if !q.outputs.contains(&top) {
+                let Some(top) = crate::ops::alias::in_graph_output(q, &group, l.output) else {
                     continue;
-                }
+                };
                 let apart = l.inputs.iter().find(|&&i| {
                     q.inputs.contains(&i) || (q.outputs.contains(&i) && i != top) || split[i]
                 });

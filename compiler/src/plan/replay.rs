@@ -31,7 +31,8 @@ struct Replay<'a> {
     /// per home space (L2, L3, then each caller buffer): the tensor that stored each byte, so
     /// that a load reads only bytes its own tensor (or one aliased with it) stored before
     owners: Vec<Vec<u32>>,
-    /// the outermost tensor of each tensor through concats and reshapes
+    /// the buffer group of each tensor (`ops::alias::groups`): bytes stored by one member may
+    /// be read as any other's
     root: Vec<TensorId>,
     /// the layer the current step belongs to
     layer: usize,
@@ -101,9 +102,7 @@ impl<'a> Replay<'a> {
                 bytes.fill(i as u32);
             }
         }
-        let root = (0..q.tensors.len())
-            .map(|t| crate::ops::alias::outermost(q, t))
-            .collect();
+        let root = crate::ops::alias::groups(q, &crate::ops::alias::split_concats(q));
         Replay {
             q,
             plan,

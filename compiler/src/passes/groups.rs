@@ -1,0 +1,122 @@
+//! Grouped convolutions (RegNet, ResNeXt: `1 < group < C_in`) as the layers the kernels have: per
+//! group, a channel gather of its input channels and a dense convolution with its slice of the
+//! weights and bias (and the activation), then one Concat of the groups' outputs. The float
+//! output is the same: each output channel sums the same products in the same order.
+
+use crate::error::Result;
+use crate::ir::{Graph, Node, Op, Tensor, Value, ValueId};
+
+/// Splits every grouped Conv with constant weights into its groups; returns how many.
+/// Depthwise convolutions (one input channel per group and per output) stay: the kernels have
+/// them. A channel multiplier (one input channel per group, several outputs) is left to the
+/// precheck's error, since it would become one layer per channel.
+pub fn split_grouped_convs(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    let mut i = 0;
+    while i < g.nodes.len() {
+        let Some(parts) = grouped(g, i) else {
+            i += 1;
+            continue;
+        };
+        let added = parts.len();
+        let node = g.nodes.remove(i);
+        for (k, n) in parts.into_iter().enumerate() {
+            g.nodes.insert(i + k, n);
+        }
+        // the concat takes the original node's place as the output's producer
+        let outs: Vec<Option<ValueId>> = g.nodes[i..i + added]
+            .iter()
+            .filter(|n| matches!(n.op, Op::Conv { .. }))
+            .map(|n| Some(n.outputs[0]))
+            .collect();
+        g.nodes.insert(
+            i + added,
+            Node {
+                name: format!("{}_groups", node.name),
+                op: Op::Concat { axis: 1 },
+                inputs: outs,
+                outputs: node.outputs,
+            },
+        );
+        i += added + 1;
+        count += 1;
+    }
+    Ok(count)
+}
+
+fn value(g: &mut Graph, hint: &str, shape: Vec<usize>) -> ValueId {
+    let name = g.fresh_name(hint);
+    g.add_value(Value {
+        name,
+        shape,
+        dtype: crate::ir::DType::F32,
+        constant: None,
+    })
+}
+
+/// For a grouped Conv at `i`: per group, its gather and its dense Conv (in that order).
+fn grouped(g: &mut Graph, i: usize) -> Option<Vec<Node>> {
+    let n = &g.nodes[i];
+    let Op::Conv {
+        window,
+        group,
+        activation,
+    } = &n.op
+    else {
+        return None;
+    };
+    let (window, group, activation) = (window.clone(), *group, activation.clone());
+    let x = n.input(0)?;
+    let w = g.constant(n.input(1)?)?.clone();
+    let bias = match n.input(2) {
+        Some(b) => Some(g.constant(b)?.to_f32_vec()),
+        None => None,
+    };
+    let [m, cg, kh, kw] = <[usize; 4]>::try_from(w.shape.clone()).ok()?;
+    let xs = g.value(x).shape.clone();
+    let ys = g.value(n.outputs[0]).shape.clone();
+    if group <= 1 || cg <= 1 || xs.len() != 4 || xs[1] != group * cg || m % group != 0 {
+        return None;
+    }
+    let (name, mg, per_out) = (n.name.clone(), m / group, cg * kh * kw);
+    let wv = w.to_f32_vec();
+    let mut nodes = Vec::with_capacity(2 * group);
+    for j in 0..group {
+        let part = format!("{name}_group{j}");
+        let xj = value(g, &format!("{part}_in"), vec![xs[0], cg, xs[2], xs[3]]);
+        nodes.push(Node {
+            name: format!("{part}_channels"),
+            op: Op::GatherChannels {
+                indices: (j * cg..(j + 1) * cg).collect(),
+            },
+            inputs: vec![Some(x)],
+            outputs: vec![xj],
+        });
+        let outs = j * mg..(j + 1) * mg;
+        let wj = g.add_constant(
+            &format!("{part}_w"),
+            Tensor::f32(
+                vec![mg, cg, kh, kw],
+                wv[outs.start * per_out..outs.end * per_out].to_vec(),
+            ),
+        );
+        let bj = bias.as_ref().map(|b| {
+            g.add_constant(
+                &format!("{part}_b"),
+                Tensor::f32(vec![mg], b[outs].to_vec()),
+            )
+        });
+        let yj = value(g, &format!("{part}_out"), vec![ys[0], mg, ys[2], ys[3]]);
+        nodes.push(Node {
+            name: part,
+            op: Op::Conv {
+                window: window.clone(),
+                group: 1,
+                activation: activation.clone(),
+            },
+            inputs: vec![Some(xj), Some(wj), bj],
+            outputs: vec![yj],
+        });
+    }
+    Some(nodes)
+}
