@@ -448,6 +448,58 @@ fn a_tensor_that_is_constant_zero_warns_and_falls_back() {
     );
 }
 
+/// A convolution whose input all but vanishes on the calibration set (an untrained network's
+/// activations can: torchvision's GoogLeNet and LR-ASPP with random weights reach 1e-11): its
+/// output is its bias, the rescale factor falls below what the requantization can hold, and
+/// the error names the layer, the vanishing input and what to check.
+#[test]
+fn a_vanishing_input_is_named() {
+    use nfc::onnx::write::{Attr, ModelWriter};
+    let mut w = ModelWriter::new("vanishing", 13, "test");
+    w.input("x", &[1, 1, 4, 4]);
+    w.init_f32("tiny", &[1], &[1e-12]);
+    w.init_f32("w", &[2, 1, 1, 1], &[0.5, -0.5]);
+    w.init_f32("b", &[2], &[0.25, -0.125]);
+    w.node("Mul", "fade", &["x", "tiny"], &["t"], &[]);
+    w.node(
+        "Conv",
+        "head",
+        &["t", "w", "b"],
+        &["y"],
+        &[("kernel_shape", Attr::Ints(vec![1, 1]))],
+    );
+    w.output("y", &[1, 2, 4, 4]);
+    let dir = common::temp_dir("vanishing");
+    let model = dir.join("m.onnx");
+    std::fs::write(&model, w.to_bytes()).unwrap();
+    let sample = dir.join("cal/s0");
+    std::fs::create_dir_all(&sample).unwrap();
+    let x = nfc::ir::Tensor::f32(
+        vec![1, 1, 4, 4],
+        (0..16).map(|i| i as f32 / 8.0 - 1.0).collect(),
+    );
+    nfc::io::npy::write_f32(&sample.join("x.npy"), &x).unwrap();
+    let (code, _, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        dir.join("b").to_str().unwrap(),
+        "--calib",
+        dir.join("cal").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    for needle in [
+        "m.onnx",
+        "'head'",
+        "input 't'",
+        "all but zero",
+        "check that the samples",
+    ] {
+        assert!(err.contains(needle), "lacks '{needle}': {err}");
+    }
+}
+
 /// Calibration runs its samples in parallel and gives bit-identical statistics (ranges,
 /// histograms, the Gram matrices data-aware rounding uses) for any number of threads.
 #[test]

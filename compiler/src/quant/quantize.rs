@@ -227,9 +227,24 @@ impl NodeCtx<'_> {
         [q.min(), q.max()]
     }
 
-    /// The requantization of real factor `r`, or an error naming the node.
+    /// The requantization of real factor `r`, or an error naming the node. A factor too small
+    /// to represent in a layer with weights means the output's range dwarfs what the input can
+    /// move it by: the input is all but zero on the calibration set (a network whose activations vanish, as an
+    /// untrained one's can), which the message says.
     pub fn requant(&self, r: f64) -> Result<Requant> {
-        Requant::from_real(r).map_err(|m| self.err(m))
+        Requant::from_real(r).map_err(|m| {
+            let vanishing = self
+                .n
+                .input(0)
+                .filter(|_| r > 0.0 && r < 1.0 && self.constant(1).is_some())
+                .map(|x| (self.g.value(x).name.as_str(), self.scale[x.0]));
+            match vanishing {
+                Some((name, scale)) => self.err(format!(
+                    "{m}: its input '{name}' is all but zero over the calibration set (one code step is {scale:.3e}), so the output is the bias alone; check that the samples exercise the network (a trained model's activations do not vanish)"
+                )),
+                None => self.err(m),
+            }
+        })
     }
 
     /// The shape of value `v`.
