@@ -91,7 +91,7 @@ pub enum Error {
     },
     /// The L2 budget cannot hold the staging buffers L3 streams pass through.
     #[error(
-        "{file}: L2 = {l2} B cannot hold the L3 staging buffers of layer '{layer}'; it needs --l2 {needed} or more"
+        "{file}: L2 = {l2} B cannot hold the L3 staging buffers of layer '{layer}'; it needs --l2 {needed} or more for them alone (a larger L2 changes what spills to L3, and so the staging; `nfc sweep` plans a range of budgets)"
     )]
     L2Budget {
         /// the model
@@ -100,7 +100,7 @@ pub enum Error {
         layer: String,
         /// the L2 budget given
         l2: usize,
-        /// the smallest L2 budget that works
+        /// the staging the plan at this budget needs: a lower bound on a budget that plans
         needed: usize,
     },
     /// L3 cannot hold the weight image and the activations spilled to it.
