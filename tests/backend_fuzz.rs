@@ -124,3 +124,28 @@ fn seeds_that_found_bugs() {
         );
     }
 }
+
+/// The cases of the current generator (concats of earlier values) in which the fuzzer found a
+/// bug: a graph output that concatenates one tensor twice stopped `nfc compile` with an internal
+/// error (the schedule replay found half the output never stored); it is a user-facing error now,
+/// which says what to do.
+#[test]
+fn seeds_that_found_bugs_in_shared_concats() {
+    let root = common::temp_dir("backend-fuzz-shared");
+    let nfc = Path::new(env!("CARGO_BIN_EXE_nfc"));
+    let seed = 863521432157010429u64;
+    let case = fuzzgen::generate(seed);
+    assert!(
+        case.ops.contains(&"Concat(shared)".to_string()),
+        "{:?}",
+        case.ops
+    );
+    match fuzzgen::check(nfc, &case, &fuzzgen::case_dir(&root, seed), seed) {
+        fuzzgen::Outcome::Rejected(why) => assert!(
+            why.contains("concatenates tensors that are placed elsewhere")
+                && why.contains("outputs of their own"),
+            "seed {seed}: {why}"
+        ),
+        other => panic!("seed {seed}: {other:?}"),
+    }
+}

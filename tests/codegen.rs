@@ -909,19 +909,19 @@ fn classifier_heads() {
 }
 
 /// What the back end cannot compile is listed, every node at once, before calibration starts
-/// (a grouped convolution, a Transpose, a Gemm by weights that are not constant, a final
-/// Softmax), and nothing is written.
+/// (a depthwise convolution with a channel multiplier, a Transpose, a Gemm by weights that are
+/// not constant, a final Softmax), and nothing is written.
 #[test]
 fn unsupported_nodes_are_listed_before_calibrating() {
     let mut w = ModelWriter::new("heads", 13, "test");
     w.input("x", &[1, 4, 6, 6]);
     conv(
         &mut w,
-        "grouped",
+        "multiplier",
         "x",
         "a",
-        [4, 2, 3, 3],
-        &[("pads", ints(&[1, 1, 1, 1])), ("group", Attr::Int(2))],
+        [8, 1, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1])), ("group", Attr::Int(4))],
     );
     w.node(
         "Transpose",
@@ -932,10 +932,9 @@ fn unsupported_nodes_are_listed_before_calibrating() {
     );
     w.node("GlobalAveragePool", "gap", &["t"], &["g"], &[]);
     w.node("Flatten", "flat", &["g"], &["f"], &[]);
-    w.init_f32("fc_w", &[3, 4], &values(12, 3));
     w.init_f32("fc_b", &[3], &values(3, 4));
     // a Gemm whose weights are an input, not a constant: no fully connected layer
-    w.input("fc_w_in", &[3, 4]);
+    w.input("fc_w_in", &[3, 8]);
     gemm_t(&mut w, "fc", &["f", "fc_w_in", "fc_b"], "logits");
     w.node(
         "Softmax",
@@ -948,7 +947,7 @@ fn unsupported_nodes_are_listed_before_calibrating() {
     let dir = write_case(
         "heads",
         &w,
-        &[("x", vec![1, 4, 6, 6]), ("fc_w_in", vec![3, 4])],
+        &[("x", vec![1, 4, 6, 6]), ("fc_w_in", vec![3, 8])],
     );
     let build = dir.join("build");
     let (code, out, err) = common::nfc(&[
@@ -965,7 +964,7 @@ fn unsupported_nodes_are_listed_before_calibrating() {
         "{err}"
     );
     for what in [
-        "node 'grouped' (Conv): supports dense and depthwise convolutions",
+        "node 'multiplier' (Conv): a depthwise convolution with a channel multiplier (2 outputs per input channel)",
         "node 'swap_hw' (Transpose): nfc cannot quantize Transpose yet",
         "(Gemm): nfc cannot quantize Gemm yet",
         "node 'probs' (Softmax): nfc leaves Softmax to the application",

@@ -2,7 +2,8 @@
 //! `cranelift-fuzzgen`: every operator family (pointwise, depthwise and dense convolutions with
 //! random strides, dilations and paddings; transposed ones with random crops and output padding;
 //! channel splits, slices and shuffles; average, max and global pools; tables and clamps;
-//! Mul/Add/Sub with every broadcast form in either operand order; x2 resizes; channel concats),
+//! Mul/Add/Sub with every broadcast form in either operand order; x2 resizes; channel concats,
+//! also of one tensor into several),
 //! random shapes, random int16 tensors and random L1/L2 budgets that force splits, remainder
 //! tiles and L3 spills. Each case is run through the whole `nfc compile` and
 //! `nfc verify --layers --async-check` (the host C against the integer interpreter, every layer
@@ -112,7 +113,8 @@ struct Builder {
     conv_outputs: Vec<String>,
     /// which later families are drawn: 0 none (the cases seeds gave before they were added),
     /// 1 transposed convolutions, 2 also channel gathers (split, slice, shuffle), 3 also
-    /// one-sided activations read by the layers that take a zero point
+    /// one-sided activations read by the layers that take a zero point, 4 also concats of
+    /// earlier values (DenseNet's: one tensor in several concats)
     families: usize,
 }
 
@@ -565,6 +567,37 @@ impl Builder {
         self.push(out, [x.chw[0] + m, x.chw[1], x.chw[2]], "Concat".into())
     }
 
+    /// A concat of `x` and an earlier value of its size, maybe `x` itself (DenseNet: the same
+    /// features go into every later concat, so a tensor is read by several), in either order;
+    /// None when `x` is too large.
+    fn shared_concat(&mut self, x: &Value) -> Option<Value> {
+        let earlier: Vec<Value> = self
+            .values
+            .iter()
+            .filter(|v| v.chw[1..] == x.chw[1..])
+            .cloned()
+            .collect();
+        // x itself is among them: a concat of one tensor twice
+        if x.chw[0] * x.chw[1] * x.chw[2] >= 2000 {
+            return None;
+        }
+        let other = earlier[self.rng.range(0, earlier.len() - 1)].clone();
+        let name = self.fresh("dcat");
+        let out = format!("{name}_y");
+        let (a, b) = if self.rng.one_in(2) {
+            (&x.name, &other.name)
+        } else {
+            (&other.name, &x.name)
+        };
+        self.w
+            .node("Concat", &name, &[a, b], &[&out], &[("axis", Attr::Int(1))]);
+        Some(self.push(
+            out,
+            [x.chw[0] + other.chw[0], x.chw[1], x.chw[2]],
+            "Concat(shared)".into(),
+        ))
+    }
+
     /// One random layer (or a few, for patterns) on a recent value.
     fn step(&mut self) {
         let x = self.operand();
@@ -622,6 +655,11 @@ impl Builder {
             11 if self.families >= 3 => {
                 self.one_sided(&x);
             }
+            12 if self.families >= 4 => {
+                if self.shared_concat(&x).is_none() {
+                    self.concat(&x);
+                }
+            }
             _ => {
                 if h * w * c < 2000 {
                     self.concat(&x);
@@ -633,7 +671,7 @@ impl Builder {
 
 /// The case of `seed`.
 pub fn generate(seed: u64) -> Case {
-    generate_with(seed, 3)
+    generate_with(seed, 4)
 }
 
 /// The case `seed` gave before transposed convolutions and channel gathers were drawn (the

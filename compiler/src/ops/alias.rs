@@ -26,8 +26,9 @@ pub fn is_alias(op: &QOp) -> bool {
 /// one when an input's bytes are placed by something else: an input that lives in memory the
 /// concat cannot own (a graph input or a graph output: the caller's buffers), that is itself
 /// such a concat, that another aliasing layer also reads (DenseNet concatenates each block's
-/// first features into every later concat: a tensor cannot sit in two buffers), or that is a
-/// reshape's output (its bytes are its input's). Its output then has no home of its own, every
+/// first features into every later concat: a tensor cannot sit in two buffers; a concat that
+/// is a graph output keeps it, the others are split), that the concat reads twice, or that is
+/// a reshape's output (its bytes are its input's). Its output then has no home of its own, every
 /// computed input gets its own buffer, and each reader loads the pieces from where they live
 /// (`plan::schedule` resolves them). This is the one place that decides it: with it, every
 /// tensor is part of at most one buffer at one offset, and the planner's buffers
@@ -44,12 +45,29 @@ pub fn split_concats(q: &QGraph) -> Vec<bool> {
         }
         reshaped[l.output] = matches!(l.op, QOp::Reshape);
     }
+    // a graph output cannot be read piece by piece (its bytes are the caller's buffer): of the
+    // concats that share a tensor, one that is a graph output keeps it, the others are split
+    let mut kept_by_output = vec![None; q.tensors.len()];
+    for l in &q.layers {
+        if matches!(l.op, QOp::Concat { .. }) && q.outputs.contains(&l.output) {
+            for &i in &l.inputs {
+                kept_by_output[i] = match kept_by_output[i] {
+                    None => Some(l.output),
+                    // two graph outputs share it: neither can keep it (check_aliasing refuses)
+                    Some(_) => Some(usize::MAX),
+                };
+            }
+        }
+    }
     for l in &q.layers {
         if matches!(l.op, QOp::Concat { .. }) {
             split[l.output] = l.inputs.iter().any(|&i| {
+                let twice = l.inputs.iter().filter(|&&j| j == i).count() > 1;
+                let shared = alias_readers[i] > 1 && kept_by_output[i] != Some(l.output);
                 (caller(i) && !q.outputs.contains(&l.output))
                     || split[i]
-                    || alias_readers[i] > 1
+                    || shared
+                    || twice
                     || reshaped[i]
             });
         }

@@ -596,8 +596,8 @@ fn choose_spills(bufs: &Buffers, steps: usize, budget: usize, order: Spill) -> V
 
 /// Rejects the concats and reshapes whose bytes cannot be aliased without a copy, which the
 /// planner does not insert yet: a graph output that concatenates a graph input or another graph
-/// output (directly or through an inner concat), and a reshape of a concat read piece by piece
-/// (see [`crate::ops::alias::split_concats`]).
+/// output (directly or through an inner concat), a graph output read piece by piece, and a
+/// reshape of a concat read piece by piece (see [`crate::ops::alias::split_concats`]).
 fn check_aliasing(q: &QGraph) -> Result<(), PlanError> {
     let split = crate::ops::alias::split_concats(q);
     let group = crate::ops::alias::groups(q, &split);
@@ -607,6 +607,13 @@ fn check_aliasing(q: &QGraph) -> Result<(), PlanError> {
                 let Some(top) = crate::ops::alias::in_graph_output(q, &group, l.output) else {
                     continue;
                 };
+                // read piece by piece, it has no bytes of its own to be the caller's output
+                if split[l.output] {
+                    return Err(PlanError::Unsupported(format!(
+                        "graph output '{}' concatenates tensors that are placed elsewhere (one read twice, or also read by another concat or a reshape); nfc would need a copy there, which it does not insert yet: make those tensors outputs of their own and concatenate them in the application",
+                        q.tensors[top].name
+                    )));
+                }
                 let apart = l.inputs.iter().find(|&&i| {
                     q.inputs.contains(&i) || (q.outputs.contains(&i) && i != top) || split[i]
                 });
