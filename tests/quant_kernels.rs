@@ -202,9 +202,14 @@ proptest! {
         }
         let b = data(c, seed ^ 5, -1.5, 1.5);
         let bmax = b.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
+        // the HardSwish output spans [-0.375, 4] whatever the draw (with few elements all of
+        // them could be negative, and the tensor then rightly takes no zero point)
+        let mut x = data(c * h * w, seed ^ 2, -4.0, 4.0);
+        x[0] = 4.0;
+        x[1] = -1.5;
         let case = Case {
             bytes: wr.to_bytes(),
-            inputs: vec![("x".into(), vec![1, c, h, w], data(c * h * w, seed ^ 2, -4.0, 4.0)), ("b".into(), vec![1, c, 1, 1], b)],
+            inputs: vec![("x".into(), vec![1, c, h, w], x), ("b".into(), vec![1, c, 1, 1], b)],
         };
         let (f, d, q) = run_output(&case, 0);
         let t = q.tensors.iter().find(|t| t.name == "hs").unwrap();

@@ -555,7 +555,12 @@ impl Builder {
         // a second branch of the same spatial size: a 1x1 conv of x
         let m = self.rng.range(1, 6);
         let other = self.conv(x, Conv::pointwise(m)).expect("1x1");
-        let name = self.fresh("cat");
+        self.concat_pair(x, &other, "cat", "Concat")
+    }
+
+    /// A channel concat of `x` and `other` (same H and W) in a random order.
+    fn concat_pair(&mut self, x: &Value, other: &Value, what: &str, op: &str) -> Value {
+        let name = self.fresh(what);
         let out = format!("{name}_y");
         let (a, b) = if self.rng.one_in(2) {
             (&x.name, &other.name)
@@ -564,7 +569,11 @@ impl Builder {
         };
         self.w
             .node("Concat", &name, &[a, b], &[&out], &[("axis", Attr::Int(1))]);
-        self.push(out, [x.chw[0] + m, x.chw[1], x.chw[2]], "Concat".into())
+        self.push(
+            out,
+            [x.chw[0] + other.chw[0], x.chw[1], x.chw[2]],
+            op.into(),
+        )
     }
 
     /// A concat of `x` and an earlier value of its size, maybe `x` itself (DenseNet: the same
@@ -582,20 +591,7 @@ impl Builder {
             return None;
         }
         let other = earlier[self.rng.range(0, earlier.len() - 1)].clone();
-        let name = self.fresh("dcat");
-        let out = format!("{name}_y");
-        let (a, b) = if self.rng.one_in(2) {
-            (&x.name, &other.name)
-        } else {
-            (&other.name, &x.name)
-        };
-        self.w
-            .node("Concat", &name, &[a, b], &[&out], &[("axis", Attr::Int(1))]);
-        Some(self.push(
-            out,
-            [x.chw[0] + other.chw[0], x.chw[1], x.chw[2]],
-            "Concat(shared)".into(),
-        ))
+        Some(self.concat_pair(x, &other, "dcat", "Concat(shared)"))
     }
 
     /// One random layer (or a few, for patterns) on a recent value.

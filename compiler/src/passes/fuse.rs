@@ -118,6 +118,17 @@ fn output_channel_of(op: &Op, w: Option<&Tensor>) -> Option<impl Fn(usize) -> us
     })
 }
 
+/// A BatchNormalization's scale, bias, mean and variance when all four are constants.
+fn batch_norm_params(g: &Graph, bn: &crate::ir::Node) -> Option<Vec<Vec<f32>>> {
+    (1..5)
+        .map(|k| {
+            bn.input(k)
+                .and_then(|v| g.constant(v))
+                .map(Tensor::to_f32_vec)
+        })
+        .collect()
+}
+
 /// Folds an inference BatchNormalization into the Conv or ConvTranspose that feeds it:
 /// w' = w * s / sqrt(var + eps), b' = (b - mean) * s / sqrt(var + eps) + beta.
 pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
@@ -129,13 +140,7 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
             continue;
         };
         let bn = &g.nodes[i];
-        let params: Option<Vec<Vec<f32>>> = (1..5)
-            .map(|k| {
-                bn.input(k)
-                    .and_then(|v| g.constant(v))
-                    .map(Tensor::to_f32_vec)
-            })
-            .collect();
+        let params = batch_norm_params(g, bn);
         let conv = bn
             .input(0)
             .and_then(|x| g.producer(x).filter(|_| sole_consumer(g, x) == Some(i)));
@@ -196,13 +201,7 @@ pub fn batch_norm_to_depthwise(g: &mut Graph) -> Result<usize> {
             continue;
         };
         let n = &g.nodes[i];
-        let params: Option<Vec<Vec<f32>>> = (1..5)
-            .map(|k| {
-                n.input(k)
-                    .and_then(|v| g.constant(v))
-                    .map(Tensor::to_f32_vec)
-            })
-            .collect();
+        let params = batch_norm_params(g, n);
         let (Some(p), Some(x), 1) = (params, n.input(0), n.outputs.len()) else {
             continue;
         };
