@@ -46,24 +46,25 @@ pub fn split_concats(q: &QGraph) -> Vec<bool> {
         reshaped[l.output] = matches!(l.op, QOp::Reshape);
     }
     // a graph output cannot be read piece by piece (its bytes are the caller's buffer): of the
-    // concats that share a tensor, one that is a graph output keeps it, the others are split
-    let mut kept_by_output = vec![None; q.tensors.len()];
+    // concats that share a tensor, the one that is a graph output keeps it and the others are
+    // split (if two graph outputs share it, neither keeps it and `plan` refuses them)
+    let mut output_readers: Vec<Vec<TensorId>> = vec![Vec::new(); q.tensors.len()];
     for l in &q.layers {
         if matches!(l.op, QOp::Concat { .. }) && q.outputs.contains(&l.output) {
             for &i in &l.inputs {
-                kept_by_output[i] = match kept_by_output[i] {
-                    None => Some(l.output),
-                    // two graph outputs share it: neither can keep it (check_aliasing refuses)
-                    Some(_) => Some(usize::MAX),
-                };
+                output_readers[i].push(l.output);
             }
         }
     }
+    let keeper = |i: TensorId| match output_readers[i].as_slice() {
+        [o] => Some(*o),
+        _ => None,
+    };
     for l in &q.layers {
         if matches!(l.op, QOp::Concat { .. }) {
             split[l.output] = l.inputs.iter().any(|&i| {
                 let twice = l.inputs.iter().filter(|&&j| j == i).count() > 1;
-                let shared = alias_readers[i] > 1 && kept_by_output[i] != Some(l.output);
+                let shared = alias_readers[i] > 1 && keeper(i) != Some(l.output);
                 (caller(i) && !q.outputs.contains(&l.output))
                     || split[i]
                     || shared
