@@ -37,6 +37,19 @@ pub struct Window {
 }
 
 impl Window {
+    /// A `kernel` window with stride 1, no dilation and no padding: what the passes write when
+    /// they turn another operator into a convolution or pool.
+    pub fn valid(kernel: [usize; 2]) -> Window {
+        Window {
+            kernel,
+            strides: [1, 1],
+            dilations: [1, 1],
+            pads: [0; 4],
+            auto_pad: AutoPad::NotSet,
+            ceil_mode: false,
+        }
+    }
+
     /// Output size along one spatial axis (0 = H, 1 = W) for an input of `size`, after auto_pad has
     /// been resolved. `None` when the window does not fit.
     pub fn output_size(&self, axis: usize, size: usize) -> Option<usize> {

@@ -10,7 +10,6 @@
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Component, Path};
 
-use crate::ir::shape::MAX_ELEMENTS;
 use crate::onnx::proto::TensorProto;
 use crate::onnx::proto::tensor_proto::DataLocation;
 
@@ -57,29 +56,6 @@ fn entry(t: &TensorProto) -> Result<Entry<'_>, String> {
     })
 }
 
-/// The number of elements `t`'s dims give, within nfc's element limit.
-fn elements(t: &TensorProto) -> Result<u64, String> {
-    let mut n: u64 = 1;
-    for &d in &t.dims {
-        let d = u64::try_from(d).map_err(|_| {
-            format!(
-                "tensor '{}' has a negative dimension in {:?}",
-                t.name, t.dims
-            )
-        })?;
-        n = n
-            .checked_mul(d)
-            .filter(|&n| n <= MAX_ELEMENTS as u64)
-            .ok_or_else(|| {
-                format!(
-                    "tensor '{}' with dims {:?} exceeds nfc's limit of {MAX_ELEMENTS} elements",
-                    t.name, t.dims
-                )
-            })?;
-    }
-    Ok(n)
-}
-
 /// `t` with its external bytes read into `raw_data` from the folder `dir` (the model's), for
 /// [`super::tensor::decode`] to check and decode like any other raw tensor. `dir` is None for a
 /// model given as bytes alone, which then cannot have external tensors.
@@ -103,7 +79,7 @@ pub fn inline(t: &TensorProto, dir: Option<&Path>) -> Result<TensorProto, String
             e.location
         ));
     }
-    let limit = elements(t)? * MAX_ELEMENT_BYTES;
+    let limit = super::tensor::shape_of(t)?.iter().product::<usize>() as u64 * MAX_ELEMENT_BYTES;
     let path = dir.join(rel);
     let cannot = |why: String| {
         format!(

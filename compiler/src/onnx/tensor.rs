@@ -3,21 +3,10 @@
 use crate::ir::{Tensor, shape::MAX_ELEMENTS};
 use crate::onnx::proto::{TensorProto, tensor_proto::DataType};
 
-/// Decodes an initializer or attribute tensor into an IR tensor. Errors are plain messages.
-pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
+/// The dims of `t` as a shape, refused when a dim is negative or the elements exceed nfc's
+/// limit (checked before anything is allocated or read for the tensor).
+pub fn shape_of(t: &TensorProto) -> Result<Vec<usize>, String> {
     let name = &t.name;
-    // initializers are read in by `onnx::external` first; a Constant node's tensor cannot be
-    if super::external::is_external(t) {
-        return Err(format!(
-            "tensor '{name}' is a Constant with its data in an external file, which nfc does not read; \
-             re-save the model with the data inside (onnx.save(model, path, save_as_external_data=False))"
-        ));
-    }
-    if t.segment.is_some() {
-        return Err(format!(
-            "tensor '{name}' is segmented, which nfc does not support"
-        ));
-    }
     let mut shape = Vec::with_capacity(t.dims.len());
     let mut n: usize = 1;
     for &d in &t.dims {
@@ -38,6 +27,26 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
             })?;
         shape.push(d as usize);
     }
+    Ok(shape)
+}
+
+/// Decodes an initializer or attribute tensor into an IR tensor. Errors are plain messages.
+pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
+    let name = &t.name;
+    // initializers are read in by `onnx::external` first; a Constant node's tensor cannot be
+    if super::external::is_external(t) {
+        return Err(format!(
+            "tensor '{name}' is a Constant with its data in an external file, which nfc does not read; \
+             re-save the model with the data inside (onnx.save(model, path, save_as_external_data=False))"
+        ));
+    }
+    if t.segment.is_some() {
+        return Err(format!(
+            "tensor '{name}' is segmented, which nfc does not support"
+        ));
+    }
+    let shape = shape_of(t)?;
+    let n: usize = shape.iter().product();
     let dt = DataType::try_from(t.data_type)
         .map_err(|_| format!("tensor '{name}' has unknown data type {}", t.data_type))?;
     let raw = &t.raw_data;

@@ -62,14 +62,11 @@ pub fn split_concats(q: &QGraph) -> Vec<bool> {
     };
     for l in &q.layers {
         if matches!(l.op, QOp::Concat { .. }) {
+            // a tensor this concat reads twice counts as two readers, and a graph output
+            // reading it twice is listed twice, so it keeps nothing: both make `shared`
             split[l.output] = l.inputs.iter().any(|&i| {
-                let twice = l.inputs.iter().filter(|&&j| j == i).count() > 1;
                 let shared = alias_readers[i] > 1 && keeper(i) != Some(l.output);
-                (caller(i) && !q.outputs.contains(&l.output))
-                    || split[i]
-                    || shared
-                    || twice
-                    || reshaped[i]
+                (caller(i) && !q.outputs.contains(&l.output)) || split[i] || shared || reshaped[i]
             });
         }
     }

@@ -6,9 +6,9 @@
 //! layer. A Reshape back to `[1, N]` keeps the graph's shapes; a constant Add after a MatMul
 //! becomes the Conv's bias.
 
-use super::sole_consumer;
+use super::{derived, sole_consumer};
 use crate::error::Result;
-use crate::ir::{AutoPad, Graph, Node, Op, Tensor, Value, ValueId, Window};
+use crate::ir::{Graph, Node, Op, Tensor, ValueId, Window};
 
 /// The `[1, K]` row `a` as a 4-D image `[1, C, H, W]` with C*H*W = K, looking through what made
 /// it: a Reshape (or Flatten) of a 4-D value, a global pool without keepdims (given them back),
@@ -119,19 +119,6 @@ fn bias_add(g: &Graph, y: ValueId, n: usize) -> Option<(usize, Vec<f32>)> {
         .then(|| (c, t.to_f32_vec()))
 }
 
-/// A value like `like` with another shape and a fresh name.
-fn derived(g: &mut Graph, like: ValueId, suffix: &str, shape: Vec<usize>) -> ValueId {
-    let v = g.value(like);
-    let name = g.fresh_name(&format!("{}_{suffix}", v.name));
-    let dtype = v.dtype;
-    g.add_value(Value {
-        name,
-        shape,
-        dtype,
-        constant: None,
-    })
-}
-
 /// A Reshape node of `x` to `shape`, writing `out`.
 fn reshape(g: &mut Graph, name: &str, x: ValueId, out: ValueId) -> Node {
     let shape = g.value(out).shape.clone();
@@ -191,14 +178,7 @@ pub fn dense_to_conv(g: &mut Graph) -> Result<usize> {
         let b = g.add_constant(&format!("{name}_bias"), Tensor::f32(vec![n], bias));
         let node = &mut g.nodes[i];
         node.op = Op::Conv {
-            window: Window {
-                kernel: [h, wd],
-                strides: [1, 1],
-                dilations: [1, 1],
-                pads: [0; 4],
-                auto_pad: AutoPad::NotSet,
-                ceil_mode: false,
-            },
+            window: Window::valid([h, wd]),
             group: 1,
             activation: None,
         };

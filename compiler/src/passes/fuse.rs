@@ -4,7 +4,7 @@
 
 use super::sole_consumer;
 use crate::error::Result;
-use crate::ir::{Activation, AutoPad, Graph, Op, PadMode, PoolKind, Tensor, Window};
+use crate::ir::{Activation, Graph, Op, PadMode, PoolKind, Tensor, Window};
 
 /// Zero padding of only H and W (non-negative), as [top, left, bottom, right].
 fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
@@ -219,14 +219,7 @@ pub fn batch_norm_to_depthwise(g: &mut Graph) -> Result<usize> {
         let b = g.add_constant(&format!("{name}_shift"), Tensor::f32(vec![c], b));
         let n = &mut g.nodes[i];
         n.op = Op::Conv {
-            window: Window {
-                kernel: [1, 1],
-                strides: [1, 1],
-                dilations: [1, 1],
-                pads: [0; 4],
-                auto_pad: AutoPad::NotSet,
-                ceil_mode: false,
-            },
+            window: Window::valid([1, 1]),
             group: c,
             activation: None,
         };

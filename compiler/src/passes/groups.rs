@@ -3,8 +3,9 @@
 //! weights and bias (and the activation), then one Concat of the groups' outputs. The float
 //! output is the same: each output channel sums the same products in the same order.
 
+use super::derived;
 use crate::error::Result;
-use crate::ir::{Graph, Node, Op, Tensor, Value, ValueId};
+use crate::ir::{Graph, Node, Op, Tensor};
 
 /// Splits every grouped Conv with constant weights into its groups; returns how many.
 /// Depthwise convolutions (one input channel per group and per output) stay: the kernels have
@@ -19,42 +20,15 @@ pub fn split_grouped_convs(g: &mut Graph) -> Result<usize> {
             continue;
         };
         let added = parts.len();
-        let node = g.nodes.remove(i);
-        for (k, n) in parts.into_iter().enumerate() {
-            g.nodes.insert(i + k, n);
-        }
-        // the concat takes the original node's place as the output's producer
-        let outs: Vec<Option<ValueId>> = g.nodes[i..i + added]
-            .iter()
-            .filter(|n| matches!(n.op, Op::Conv { .. }))
-            .map(|n| Some(n.outputs[0]))
-            .collect();
-        g.nodes.insert(
-            i + added,
-            Node {
-                name: format!("{}_groups", node.name),
-                op: Op::Concat { axis: 1 },
-                inputs: outs,
-                outputs: node.outputs,
-            },
-        );
-        i += added + 1;
+        g.nodes.splice(i..=i, parts);
+        i += added;
         count += 1;
     }
     Ok(count)
 }
 
-fn value(g: &mut Graph, hint: &str, shape: Vec<usize>) -> ValueId {
-    let name = g.fresh_name(hint);
-    g.add_value(Value {
-        name,
-        shape,
-        dtype: crate::ir::DType::F32,
-        constant: None,
-    })
-}
-
-/// For a grouped Conv at `i`: per group, its gather and its dense Conv (in that order).
+/// For a grouped Conv at `i`, the nodes that replace it: per group its gather and its dense
+/// Conv, then the Concat that writes the Conv's output.
 fn grouped(g: &mut Graph, i: usize) -> Option<Vec<Node>> {
     let n = &g.nodes[i];
     let Op::Conv {
@@ -78,12 +52,13 @@ fn grouped(g: &mut Graph, i: usize) -> Option<Vec<Node>> {
     if group <= 1 || cg <= 1 || xs.len() != 4 || xs[1] != group * cg || m % group != 0 {
         return None;
     }
-    let (name, mg, per_out) = (n.name.clone(), m / group, cg * kh * kw);
+    let (name, y, mg, per_out) = (n.name.clone(), n.outputs[0], m / group, cg * kh * kw);
     let wv = w.to_f32_vec();
-    let mut nodes = Vec::with_capacity(2 * group);
+    let mut nodes = Vec::with_capacity(2 * group + 1);
+    let mut outs = Vec::with_capacity(group);
     for j in 0..group {
         let part = format!("{name}_group{j}");
-        let xj = value(g, &format!("{part}_in"), vec![xs[0], cg, xs[2], xs[3]]);
+        let xj = derived(g, x, &format!("group{j}"), vec![xs[0], cg, xs[2], xs[3]]);
         nodes.push(Node {
             name: format!("{part}_channels"),
             op: Op::GatherChannels {
@@ -92,21 +67,22 @@ fn grouped(g: &mut Graph, i: usize) -> Option<Vec<Node>> {
             inputs: vec![Some(x)],
             outputs: vec![xj],
         });
-        let outs = j * mg..(j + 1) * mg;
+        let range = j * mg..(j + 1) * mg;
         let wj = g.add_constant(
             &format!("{part}_w"),
             Tensor::f32(
                 vec![mg, cg, kh, kw],
-                wv[outs.start * per_out..outs.end * per_out].to_vec(),
+                wv[range.start * per_out..range.end * per_out].to_vec(),
             ),
         );
         let bj = bias.as_ref().map(|b| {
             g.add_constant(
                 &format!("{part}_b"),
-                Tensor::f32(vec![mg], b[outs].to_vec()),
+                Tensor::f32(vec![mg], b[range].to_vec()),
             )
         });
-        let yj = value(g, &format!("{part}_out"), vec![ys[0], mg, ys[2], ys[3]]);
+        let yj = derived(g, y, &format!("group{j}"), vec![ys[0], mg, ys[2], ys[3]]);
+        outs.push(Some(yj));
         nodes.push(Node {
             name: part,
             op: Op::Conv {
@@ -118,5 +94,11 @@ fn grouped(g: &mut Graph, i: usize) -> Option<Vec<Node>> {
             outputs: vec![yj],
         });
     }
+    nodes.push(Node {
+        name: format!("{name}_groups"),
+        op: Op::Concat { axis: 1 },
+        inputs: outs,
+        outputs: vec![y],
+    });
     Some(nodes)
 }

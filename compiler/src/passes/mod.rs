@@ -25,6 +25,24 @@ fn sole_consumer(g: &Graph, v: crate::ir::ValueId) -> Option<usize> {
     }
 }
 
+/// A value like `like` with another shape and a fresh name (`like`'s name and `suffix`).
+fn derived(
+    g: &mut Graph,
+    like: crate::ir::ValueId,
+    suffix: &str,
+    shape: Vec<usize>,
+) -> crate::ir::ValueId {
+    let v = g.value(like);
+    let name = g.fresh_name(&format!("{}_{suffix}", v.name));
+    let dtype = v.dtype;
+    g.add_value(crate::ir::Value {
+        name,
+        shape,
+        dtype,
+        constant: None,
+    })
+}
+
 /// One named rewrite, so tests and `--dump` can run and report them one by one.
 pub struct Pass {
     /// Short name.

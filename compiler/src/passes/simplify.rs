@@ -86,14 +86,7 @@ pub fn global_pool(g: &mut Graph) -> Result<usize> {
             // the max over H and W is a max pool whose window is the whole image
             g.nodes[i].op = Op::Pool {
                 kind: crate::ir::PoolKind::Max,
-                window: crate::ir::Window {
-                    kernel: [h, w],
-                    strides: [1, 1],
-                    dilations: [1, 1],
-                    pads: [0; 4],
-                    auto_pad: crate::ir::AutoPad::NotSet,
-                    ceil_mode: false,
-                },
+                window: crate::ir::Window::valid([h, w]),
             };
             count += 1;
             continue;
