@@ -908,20 +908,65 @@ fn classifier_heads() {
     compile_and_verify(&dir, &[]);
 }
 
+/// A depthwise convolution with a channel multiplier (Keras' `DepthwiseConv2D(depth_multiplier=3)`,
+/// strided, with its ReLU6) compiles as a gather that repeats each channel and a depthwise
+/// convolution, and the C is bit-exact in every verify mode.
+#[test]
+fn depthwise_channel_multipliers_compile() {
+    let mut w = ModelWriter::new("multiplier", 13, "test");
+    w.input("x", &[1, 3, 12, 12]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [4, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    conv(
+        &mut w,
+        "dm",
+        "a",
+        "b",
+        [12, 1, 3, 3],
+        &[
+            ("pads", ints(&[1, 1, 1, 1])),
+            ("strides", ints(&[2, 2])),
+            ("group", Attr::Int(4)),
+        ],
+    );
+    w.init_f32("lo", &[], &[0.0]);
+    w.init_f32("hi", &[], &[6.0]);
+    w.node("Clip", "relu6", &["b", "lo", "hi"], &["br"], &[]);
+    conv(&mut w, "pw", "br", "y", [8, 12, 1, 1], &[]);
+    w.output("y", &[1, 8, 6, 6]);
+    let dir = write_case("multiplier", &w, &[("x", vec![1, 3, 12, 12])]);
+    let build = compile_and_verify(&dir, &[]);
+    let plan = std::fs::read_to_string(build.join("report.txt")).unwrap();
+    assert!(plan.contains("dm_repeat"), "the gather is a layer: {plan}");
+    compile_and_verify(&dir, &["--l1", "2000", "--l2", "6000"]);
+}
+
 /// What the back end cannot compile is listed, every node at once, before calibration starts
-/// (a depthwise convolution with a channel multiplier, a Transpose, a Gemm by weights that are
-/// not constant, a final Softmax), and nothing is written.
+/// (a depthwise convolution with a channel multiplier by weights that are not constant, a
+/// Transpose, a Gemm by weights that are not constant, a final Softmax), and nothing is written.
 #[test]
 fn unsupported_nodes_are_listed_before_calibrating() {
     let mut w = ModelWriter::new("heads", 13, "test");
     w.input("x", &[1, 4, 6, 6]);
-    conv(
-        &mut w,
+    // weights that are an input: the channel multiplier cannot become a gather and a depthwise
+    // convolution
+    w.input("mw_in", &[8, 1, 3, 3]);
+    w.node(
+        "Conv",
         "multiplier",
-        "x",
-        "a",
-        [8, 1, 3, 3],
-        &[("pads", ints(&[1, 1, 1, 1])), ("group", Attr::Int(4))],
+        &["x", "mw_in"],
+        &["a"],
+        &[
+            ("kernel_shape", ints(&[3, 3])),
+            ("pads", ints(&[1, 1, 1, 1])),
+            ("group", Attr::Int(4)),
+        ],
     );
     w.node(
         "Transpose",
@@ -947,7 +992,11 @@ fn unsupported_nodes_are_listed_before_calibrating() {
     let dir = write_case(
         "heads",
         &w,
-        &[("x", vec![1, 4, 6, 6]), ("fc_w_in", vec![3, 8])],
+        &[
+            ("x", vec![1, 4, 6, 6]),
+            ("mw_in", vec![8, 1, 3, 3]),
+            ("fc_w_in", vec![3, 8]),
+        ],
     );
     let build = dir.join("build");
     let (code, out, err) = common::nfc(&[
@@ -964,7 +1013,7 @@ fn unsupported_nodes_are_listed_before_calibrating() {
         "{err}"
     );
     for what in [
-        "node 'multiplier' (Conv): a depthwise convolution with a channel multiplier (2 outputs per input channel)",
+        "node 'multiplier' (Conv): needs constant 4-D weights",
         "node 'swap_hw' (Transpose): nfc cannot quantize Transpose yet",
         "(Gemm): nfc cannot quantize Gemm yet",
         "node 'probs' (Softmax): nfc leaves Softmax to the application",

@@ -12,7 +12,7 @@ use nfc::onnx::write::{Attr, ModelWriter};
 
 /// A graph with something for every pass: Pad -> Conv -> BN -> Clip(0,6) -> Identity ->
 /// ReduceMean(H,W) -> Flatten -> Gemm, a written-out hard-swish, a BatchNormalization with no
-/// Conv before it, a grouped Conv, and a dead branch.
+/// Conv before it, a grouped Conv, a depthwise Conv with a channel multiplier, and a dead branch.
 fn exporter_style() -> Vec<u8> {
     let mut w = ModelWriter::new("exporter", 13, "test");
     w.input("x", &[1, 3, 9, 8]);
@@ -125,8 +125,22 @@ fn exporter_style() -> Vec<u8> {
             ("group", Attr::Int(2)),
         ],
     );
+    // Keras' DepthwiseConv2D(depth_multiplier=2): 4 channels in, 8 out, 2 per input channel
+    w.init_f32("mw", &[8, 1, 3, 3], &data(72, 0.1));
+    w.node(
+        "Conv",
+        "multiplier",
+        &["i", "mw"],
+        &["mc"],
+        &[
+            ("kernel_shape", Attr::Ints(vec![3, 3])),
+            ("pads", Attr::Ints(vec![1, 1, 1, 1])),
+            ("group", Attr::Int(4)),
+        ],
+    );
     w.output("y", &[1, 4]);
     w.output("z", &[1, 3]);
+    w.output("mc", &[1, 8, 4, 4]);
     w.output("hh", &[1, 2, 4, 4]);
     w.output("hsn", &[1, 4, 4, 4]);
     w.output("i", &[1, 4, 4, 4]);
@@ -217,6 +231,8 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
             "Conv",
             "Reshape",
             "GatherChannels",
+            "Conv",
+            "GatherChannels",
             "GatherChannels",
             "Add",
             "HardSwish",
@@ -241,12 +257,20 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
         .collect();
     assert_eq!(
         gathers,
-        [&vec![0, 2], &vec![1, 3], &vec![0, 1], &vec![2, 3]],
-        "the shuffle's halves, then the grouped Conv's two groups"
+        [
+            &vec![0, 0, 1, 1, 2, 2, 3, 3],
+            &vec![0, 2],
+            &vec![1, 3],
+            &vec![0, 1],
+            &vec![2, 3]
+        ],
+        "the multiplier's repeated channels, the shuffle's halves, then the grouped Conv's two groups"
     );
+    // the channel multiplier's Conv is a depthwise one over the repeated channels
+    assert!(matches!(&g.nodes[6].op, Op::Conv { group: 8, .. }));
     // the BatchNormalization with no Conv before it is a depthwise 1x1 Conv with the Relu
     assert!(matches!(
-        &g.nodes[10].op,
+        &g.nodes[12].op,
         Op::Conv { group: 2, activation: Some(nfc::ir::Activation::Relu), window, .. } if window.kernel == [1, 1]
     ));
     assert!(

@@ -114,15 +114,10 @@ pub fn form(
     let [m, cg, kh, kw] = weight_shape;
     let depthwise = is_depthwise(group, m, cg, ic);
     if group != 1 && !depthwise {
-        // `passes::groups` splits the other groupings of a Conv into dense ones, all but a
-        // channel multiplier (one input channel per group, several outputs)
+        // `passes::groups` turns the other groupings of a Conv with constant weights (the
+        // precheck asks for them) into dense and depthwise ones
         return Err(if transposed {
             "supports dense and depthwise transposed convolutions, not other groupings".into()
-        } else if cg == 1 {
-            format!(
-                "a depthwise convolution with a channel multiplier ({} outputs per input channel) is not supported: only one output per channel, or several input channels per group",
-                m / group.max(1)
-            )
         } else {
             "a grouped convolution is split into one dense convolution per group, which needs constant weights".into()
         });

@@ -92,7 +92,7 @@ pub const TABLE: &[OpSupport] = &[
         "Conv",
         "groups, strides, dilations, pads, auto_pad",
         Gap8::Kernel("conv"),
-        "dense and depthwise; other groupings as one dense Conv per group (a channel gather each, then a Concat); no channel multiplier",
+        "dense and depthwise; other groupings as one dense Conv per group (a channel gather each, then a Concat); a channel multiplier as a gather that repeats each channel, then a depthwise Conv",
     ),
     row(
         "ConvTranspose",

@@ -2,6 +2,11 @@
 //! group, a channel gather of its input channels and a dense convolution with its slice of the
 //! weights and bias (and the activation), then one Concat of the groups' outputs. The float
 //! output is the same: each output channel sums the same products in the same order.
+//!
+//! A depthwise convolution with a channel multiplier (Keras' `depth_multiplier`, torch's
+//! `groups = C` with `k * C` outputs) becomes a channel gather that repeats each input channel
+//! once per output it feeds, then a plain depthwise convolution with the same weights: output
+//! channel `o` reads input channel `o / k` either way.
 
 use super::derived;
 use crate::error::Result;
@@ -9,8 +14,8 @@ use crate::ir::{Graph, Node, Op, Tensor};
 
 /// Splits every grouped Conv with constant weights into its groups; returns how many.
 /// Depthwise convolutions (one input channel per group and per output) stay: the kernels have
-/// them. A channel multiplier (one input channel per group, several outputs) is left to the
-/// precheck's error, since it would become one layer per channel.
+/// them; a channel multiplier is [`split_channel_multipliers`]' (as groups of one channel it
+/// would become one layer per channel).
 pub fn split_grouped_convs(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
     let mut i = 0;
@@ -101,4 +106,62 @@ fn grouped(g: &mut Graph, i: usize) -> Option<Vec<Node>> {
         outputs: vec![y],
     });
     Some(nodes)
+}
+
+/// Turns every depthwise Conv with a channel multiplier (group = input channels, one input
+/// channel per group, `k > 1` outputs per group) and constant weights into a GatherChannels that
+/// repeats each input channel `k` times and a depthwise Conv over the repeated channels (the same
+/// weights, bias and activation); returns how many.
+pub fn split_channel_multipliers(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    let mut i = 0;
+    while i < g.nodes.len() {
+        let Some(gather) = multiplied(g, i) else {
+            i += 1;
+            continue;
+        };
+        g.nodes.insert(i, gather);
+        i += 2;
+        count += 1;
+    }
+    Ok(count)
+}
+
+/// For a depthwise Conv with a channel multiplier at `i`: rewires it to read a fresh value of
+/// repeated channels and returns the gather that writes it.
+fn multiplied(g: &mut Graph, i: usize) -> Option<Node> {
+    let n = &g.nodes[i];
+    let Op::Conv { group, .. } = &n.op else {
+        return None;
+    };
+    let group = *group;
+    let x = n.input(0)?;
+    let w = g.constant(n.input(1)?)?;
+    let [m, cg, _, _] = <[usize; 4]>::try_from(w.shape.clone()).ok()?;
+    let xs = g.value(x).shape.clone();
+    if group <= 1 || cg != 1 || xs.len() != 4 || xs[1] != group || m <= group || m % group != 0 {
+        return None;
+    }
+    let (name, per) = (n.name.clone(), m / group);
+    let repeated = derived(g, x, "repeated", vec![xs[0], m, xs[2], xs[3]]);
+    let n = &mut g.nodes[i];
+    n.inputs[0] = Some(repeated);
+    n.op = match &n.op {
+        Op::Conv {
+            window, activation, ..
+        } => Op::Conv {
+            window: window.clone(),
+            group: m,
+            activation: activation.clone(),
+        },
+        _ => return None,
+    };
+    Some(Node {
+        name: format!("{name}_repeat"),
+        op: Op::GatherChannels {
+            indices: (0..m).map(|o| o / per).collect(),
+        },
+        inputs: vec![Some(x)],
+        outputs: vec![repeated],
+    })
 }

@@ -116,6 +116,11 @@ pub const PASSES: &[Pass] = &[
         run: groups::split_grouped_convs,
     },
     Pass {
+        name: "channel-multiplier",
+        about: "a depthwise Conv with several outputs per input channel becomes a channel gather repeating each channel, then a depthwise Conv",
+        run: groups::split_channel_multipliers,
+    },
+    Pass {
         name: "dead-code",
         about: "remove nodes whose outputs nothing uses",
         run: simplify::dead_code,
