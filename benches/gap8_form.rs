@@ -7,11 +7,12 @@
 //! core balance of the 1x1 form's split; and from both an inner-loop bound on the cluster
 //! cycles of the counted classes (`inner_loop_bound`). A layer whose function gcc folded into an
 //! identical one (a jump to it) counts the loop of that one. A 1x1 layer's tiles of a shape with
-//! a step function (`nfc_dot8x2_T_NKxPLANE`, `nfc::emit::kernel_contexts`) count that function's
-//! loop, its other tiles its own loop (the general 4x2 step), by MACs. Outside the MAC loops,
-//! the 1x1 step path's static instructions per output (`step_epilogues`: the call, the step
-//! function's straight-line code, the caller's requantization loop for the sums form), per form
-//! of the step function, and the bound with them. This is the proxy for the cluster's
+//! a step function (`nfc_dot8x2_T_NK...`, `nfc::emit::kernel_contexts`) count that function's
+//! loop and its pack function's (`nfc_pack2_NKxPLANE`, once per pixel pair of a work item), its
+//! other tiles its own loop (the general 4x2 step), by MACs. Outside the MAC loops, the 1x1
+//! step path's static instructions per output (`step_epilogues`: the call, the step function's
+//! straight-line code, the caller's requantization loop for the sums form, the pack calls), per
+//! form of the step function, and the bound with them. This is the proxy for the cluster's
 //! MAC/cycle where no cycle-level simulator is at hand: RI5CY issues about one instruction per
 //! cycle, so 8 cores at I instructions per MAC reach at most 8 / I MAC/cycle.
 //!
@@ -102,6 +103,30 @@ impl Build {
     }
 }
 
+impl Build {
+    /// The pack calls of tile `t` of `layer` when a step function runs it (the kernel's packed
+    /// path: one per pixel pair of every item, `nfc::emit::steps::tile_split`), with the pack
+    /// function's name and its loop's iterations (input channels / 4); None otherwise.
+    fn packing(
+        &self,
+        layer: usize,
+        t: &nfc::plan::schedule::KernelTile,
+    ) -> Option<(&str, u64, u64)> {
+        let f = self.step_of(layer, t)?;
+        let k = &self.kernels[layer];
+        let (cs, gs) = nfc::emit::steps::tile_split(k, t);
+        if cs == 0 {
+            return None;
+        }
+        let pairs: usize = (0..cs)
+            .map(|sg| ((sg + 1) * k.ow / cs - sg * k.ow / cs) / 2)
+            .sum();
+        let calls = ((t.rows.1 - t.rows.0) * gs * pairs) as u64;
+        let nq = ((t.in_channels.1 - t.in_channels.0) / 4) as u64;
+        Some((f.pack.as_str(), calls, nq))
+    }
+}
+
 /// The number of elements of a report shape (an array of dimensions).
 fn elements(shape: &Value) -> u64 {
     shape
@@ -126,9 +151,20 @@ fn nfc(args: &[&str]) {
 fn measure(build: &Build) -> Classes {
     let dis = &build.dis;
     let loops = nfc::report::inner_loops::inner_loops(dis, |n| {
-        n.starts_with("nfc_layer_") || n.starts_with("nfc_dot8x2_")
+        n.starts_with("nfc_layer_") || n.starts_with("nfc_dot8x2_") || n.starts_with("nfc_pack2_")
     });
     let step_macs = pointwise_step_macs(build);
+    // per 1x1 layer, the instructions its tiles' pack calls run in the pack functions' loops
+    let mut packing: BTreeMap<usize, f64> = BTreeMap::new();
+    for step in &build.schedule.steps {
+        let nfc::plan::schedule::Step::Kernel { layer, tile: t, .. } = step else {
+            continue;
+        };
+        if let Some((pack, calls, nq)) = build.packing(*layer, t) {
+            let per_turn = loops.get(pack).map_or(0, |l| l.instructions);
+            *packing.entry(*layer).or_default() += (calls * nq * per_turn as u64) as f64;
+        }
+    }
     let mut classes = Classes::new();
     for (i, layer) in build.layers().iter().enumerate() {
         // gcc folds a layer's function into an identical one (the same constants) and leaves
@@ -186,12 +222,15 @@ fn measure(build: &Build) -> Classes {
             continue;
         };
         // a 1x1 layer's tiles of a shape with a step function (`nfc_dot8x2_*`) count that
-        // function's loop, the others the layer's own (its general 4-channel step)
-        let mut sum = per * macs as f64;
+        // function's loop and the loop of its pack function (`nfc_pack2_*`, once per pixel pair
+        // of every item), the others the layer's own (its general 4-channel step)
+        let mut sum = per * macs as f64 + packing.get(&i).copied().unwrap_or(0.0);
         for (f, &m) in step_macs.get(&i).into_iter().flatten() {
-            let (step_per, _) = loops[f]
-                .per_unit(true)
-                .expect("a step function's loop has MACs");
+            // a step over fewer than 4 input channels has no loop left (gcc writes its two or
+            // three turns out): all its code is straight-line, which `step_epilogues` counts
+            let step_per = loops
+                .get(f)
+                .map_or(0.0, |l| l.per_unit(true).map_or(0.0, |(p, _)| p));
             sum += (step_per - per) * m as f64;
         }
         let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));
@@ -207,13 +246,17 @@ fn measure(build: &Build) -> Classes {
 /// sums and the caller's loop requantizes them, once per channel): per call, the caller's loop
 /// around the call and the step function's straight-line code (saving registers, the sums or
 /// the requantization, returning), plus for the sums form 8 turns of the caller's
-/// requantization loop, over the 16 outputs of a call; weighted by the outputs of the tiles
-/// each form runs. Returns form -> (instructions per output, outputs).
+/// requantization loop, over the 16 outputs of a call; and per pack call (one per pixel pair of
+/// an item) the pack function's straight-line code and the pixel-pair loop's own instructions;
+/// weighted by the outputs of the tiles each form runs. Returns form -> (instructions per
+/// output, outputs).
 fn step_epilogues(build: &Build) -> BTreeMap<&'static str, (f64, u64)> {
     use nfc::report::inner_loops::{call_sites, straight_line};
     let dis = &build.dis;
     let calls = call_sites(dis, |n| n.starts_with("nfc_layer_"));
-    let straight = straight_line(dis, |n| n.starts_with("nfc_dot8x2_"));
+    let straight = straight_line(dis, |n| {
+        n.starts_with("nfc_dot8x2_") || n.starts_with("nfc_pack2_")
+    });
     let span = |r: (usize, usize)| (r.1 - r.0) as u64;
     let mut out: BTreeMap<&'static str, (f64, u64)> = BTreeMap::new();
     for step in &build.schedule.steps {
@@ -242,8 +285,12 @@ fn step_epilogues(build: &Build) -> BTreeMap<&'static str, (f64, u64)> {
         let per_call = straight[&f.name] + site.instructions + caller_requantizes;
         // the outputs of the tile's groups of 8 channels, the step's
         let outputs = span(t.channels) / 8 * 8 * span(t.rows) * build.kernels[*layer].ow as u64;
+        // per pack call, the pack function's straight-line code and the pixel-pair loop's own
+        let pack = build.packing(*layer, t).map_or(0.0, |(pack, calls, _)| {
+            (calls * (straight[pack] + site.enclosing) as u64) as f64
+        });
         let e = out.entry(form).or_default();
-        e.0 += per_call as f64 / 16.0 * outputs as f64;
+        e.0 += per_call as f64 / 16.0 * outputs as f64 + pack;
         e.1 += outputs;
     }
     for e in out.values_mut() {
@@ -305,9 +352,12 @@ fn pointwise_step_macs(build: &Build) -> BTreeMap<usize, BTreeMap<String, u64>> 
 }
 
 /// The static core balance of the GAP8 1x1 form over a build's pointwise kernel steps: per tile,
-/// the busiest core's columns of 4 channels (8 where the tile has a step function) over the
-/// mean of its real channels, weighted by MACs (1.0: every core has the same work); with
-/// `split`, the column segments the kernel chooses, else whole rows.
+/// the busiest core's channel-columns over the mean, weighted by MACs (1.0: every core has the
+/// same work). A tile a step function runs is split as the kernel does
+/// (`nfc::emit::steps::tile_split`: row segments x chunks of the 8-channel groups, its item the
+/// largest chunk and, in the last chunk, the channels beyond whole groups); the others in items
+/// of 4 channels x a row x the column segments of `nfc_column_split`. Without `split`, whole
+/// rows: one segment per row, one chunk (the tiles of the step functions) or 4 channels.
 fn pointwise_balance(build: &Build, split: bool) -> f64 {
     let span = |r: (usize, usize)| (r.1 - r.0) as u64;
     let (mut weighted, mut total) = (0.0, 0.0);
@@ -321,15 +371,25 @@ fn pointwise_balance(build: &Build, split: bool) -> f64 {
         }
         let (nc, nr, nk) = (span(t.channels), span(t.rows), span(t.in_channels));
         let ow = build.kernels[*layer].ow as u64;
-        let usual = build.step_of(*layer, t).is_some();
-        let group = if usual { 8 } else { 4 };
-        let items = nc.div_ceil(group) * nr;
-        let cs = if split {
-            nfc::plan::core_split::column_split(items, ow)
+        let packed = build.packing(*layer, t).is_some();
+        let (items, cs, item) = if packed {
+            let (cs, gs) = if split {
+                let (cs, gs) = nfc::emit::steps::tile_split(&build.kernels[*layer], t);
+                (cs as u64, gs as u64)
+            } else {
+                (1, 1)
+            };
+            (nr * cs * gs, cs, 8 * (nc / 8).div_ceil(gs) + nc % 8)
         } else {
-            1
+            let items = nc.div_ceil(4) * nr;
+            let cs = if split {
+                nfc::plan::core_split::column_split(items, ow)
+            } else {
+                1
+            };
+            (items * cs, cs, nc.min(4))
         };
-        let busiest = (items * cs).div_ceil(8) * ow.div_ceil(cs) * group;
+        let busiest = items.div_ceil(8) * ow.div_ceil(cs) * item;
         let mean = (nc * nr * ow) as f64 / 8.0;
         let work = (nc * nr * ow * nk) as f64;
         weighted += busiest as f64 / mean * work;
@@ -398,11 +458,11 @@ fn main() {
         let balance = pointwise_balance(&loaded, true);
         let (steps, covered, all) = step_coverage(&loaded);
         println!(
-            "L2 = {label}: {steps} 1x1 step functions run {:.1}% of the 1x1 MACs ({covered} of {all})",
+            "L2 = {label}: {steps} 1x1 tile shapes with a step function run {:.1}% of the 1x1 MACs ({covered} of {all})",
             100.0 * covered as f64 / all as f64
         );
         println!(
-            "L2 = {label}: static core balance of the 1x1 form (busiest core / mean, MAC-weighted): whole rows {:.3}, with the column split {balance:.3}",
+            "L2 = {label}: static core balance of the 1x1 form (busiest core / mean, MAC-weighted): one item a row {:.3}, with the kernel's split {balance:.3}",
             pointwise_balance(&loaded, false),
         );
         let (bound, parts) = inner_loop_bound(&loaded, &classes, balance);

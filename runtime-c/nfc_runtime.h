@@ -49,10 +49,12 @@ typedef struct {
 } nfc_dma;
 
 /** A kernel call on one tile: output rows [o0, o1) and channels [c0, c1), input channels
- *  [k0, k1) and rows [i0, i1) as loaded, and the L1 offsets of its buffers. */
+ *  [k0, k1) and rows [i0, i1) as loaded, the GAP8 1x1 form's split between the cores (cs column
+ *  segments per row x gs chunks of the 8-channel groups; 0 for other kernels), and the L1
+ *  offsets of its buffers. */
 typedef struct {
     uint16_t o0, o1, c0, c1, k0, k1, i0, i1;
-    uint8_t first, last;
+    uint8_t first, last, cs, gs;
     uint32_t in, in2, w, out, acc;
 } nfc_tile;
 

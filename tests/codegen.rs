@@ -1311,16 +1311,17 @@ fn periodic_resizes_of_other_modes() {
 }
 
 /// Pointwise convolutions whose tile shapes take the shared GAP8 8x2 step functions, with
-/// everything around them, bit-exact in the GAP8 form (`compile_and_verify`): at L1 = 4000 B
-/// tiles of 12 and 13 output channels (8 in the step, the rest in the 4-channel and
-/// single-channel steps) over an odd width (7: each segment's last pixel in the 4-channel
-/// step); at 600 B the input channels split into partial sums, and tiles of several shapes
-/// (remainders; of 4 channels, which no step function runs). The step functions run at least
-/// 95% of the MACs in groups of 8 channels, each called by its shape, in the finishing form
-/// (requantizing in the step) at 4000 B; `pointwise_steps_carry_partial_sums_through_many_tiles`
-/// has the forms for partial sums. (Cost model v2 prices the cores' split of a 1x1 tile, so it
-/// avoids remainders where it can: at 2000 B it splits the first layer's input channels for
-/// tiles of 8 channels; at 4000 B both layers keep all theirs and have remainders.)
+/// everything around them, bit-exact in the GAP8 form (`compile_and_verify`): at L1 = 5000 B
+/// tiles of 10 and 13 output channels (8 in the step over packed input, the rest in the
+/// 4-channel and single-channel steps) over an odd width (7: each segment's last pixel in the
+/// 4-channel step); at 600 B the input channels split into partial sums, and tiles of several
+/// shapes (remainders; of 4 channels, which no step function runs). The step functions run at
+/// least 95% of the MACs in groups of 8 channels, each called by its shape, in the finishing
+/// form (requantizing in the step) at 5000 B; `pointwise_steps_carry_partial_sums_through_many_tiles`
+/// has the forms for partial sums. (Cost model v2 prices the cores' split of a 1x1 tile and what
+/// it repeats, and the packing buffers take L1 (16 bytes per input channel): at 4000 B it splits
+/// the first layer's input channels; at 5000 B both layers keep all theirs and have
+/// remainders.)
 #[test]
 fn pointwise_eight_by_two_with_remainders() {
     let mut w = ModelWriter::new("pw8x2", 13, "test");
@@ -1330,13 +1331,13 @@ fn pointwise_eight_by_two_with_remainders() {
     conv(&mut w, "pw2", "u", "y", [13, 20, 1, 1], &[]);
     w.output("y", &[1, 13, 3, 7]);
     let dir = write_case("pw8x2", &w, &[("x", vec![1, 48, 3, 7])]);
-    for l1 in ["600", "4000"] {
+    for l1 in ["600", "5000"] {
         let build = compile_and_verify(&dir, &["--l1", l1, "--l2", "20000"]);
         let c = std::fs::read_to_string(build.join("model.c")).unwrap();
         // at 600 B every tile has 4 channels: no step function
         assert_eq!(
             c.contains("static NFC_STEP_FUNCTION void nfc_dot8x2_"),
-            l1 == "4000",
+            l1 == "5000",
             "a layer has the 8x2 step function (L1 {l1})"
         );
         let tiles = kernel_tiles(&build);
@@ -1351,7 +1352,12 @@ fn pointwise_eight_by_two_with_remainders() {
             // the step function of the tile's form (`emit::steps::step_name`) and the lookup
             // that picks it: a single-pass tile finishes its outputs, a split's tiles but the
             // last keep their partial sums, its last finishes after them
-            let shape = format!("_{nk}x{}", rows * 7);
+            // (a function that reads no input channel in place serves every plane)
+            let shape = if nk % 4 == 0 {
+                format!("_{nk}_")
+            } else {
+                format!("_{nk}x{}_", rows * 7)
+            };
             let (form, when) = match (t.first, t.last) {
                 (true, true) => ("_to_", ""),
                 (_, false) => ("_keep", " && !last"),
@@ -1362,7 +1368,7 @@ fn pointwise_eight_by_two_with_remainders() {
                     .strip_prefix("static NFC_STEP_FUNCTION void ")?
                     .split('(')
                     .next()?;
-                (name.contains(&format!("{shape}_")) && name.contains(form)).then_some(name)
+                (name.contains(&shape) && name.contains(form)).then_some(name)
             });
             if let Some(function) = function {
                 stepped += macs;
@@ -1398,7 +1404,7 @@ fn pointwise_eight_by_two_with_remainders() {
         } else {
             assert!(
                 tiles.iter().any(|t| channels(t) > 8) && tiles.iter().all(|t| channels(t) < 16),
-                "L1 4000 gives tiles of 8 channels and a remainder"
+                "L1 5000 gives tiles of 8 channels and a remainder"
             );
         }
     }
@@ -1418,7 +1424,7 @@ fn pointwise_steps_carry_partial_sums_through_many_tiles() {
     let build = compile_and_verify(&dir, &["--l1", "1500", "--l2", "40000"]);
     let c = std::fs::read_to_string(build.join("model.c")).unwrap();
     assert!(
-        c.contains("_keep(const uint8_t *x") && c.contains("_after_partial(const uint8_t *x"),
+        c.contains("_keep(const uint8_t *pk") && c.contains("_after_partial(const uint8_t *pk"),
         "the keeping and the finishing-after-partial-sums step functions"
     );
     assert!(

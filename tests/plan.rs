@@ -117,11 +117,13 @@ proptest! {
     }
 }
 
-/// Cost model v2 prices a 1x1 tile by its busiest core (`plan::core_split`): a layer of 24
-/// output channels over 4 x 16 outputs costs its even share in tiles of 8 (whole groups, 4 rows
-/// of one item each in 2 column segments: every core busy alike) and 1.4 times it in tiles of
-/// 12 (a group of 8 and a partial one of 4 at 2.1 times per channel, whole rows); v1 prices
-/// both alike. The solver, free to choose, takes whole groups under v2.
+/// Cost model v2 prices a 1x1 tile by its busiest core and what it repeats (`plan::core_split`):
+/// a layer of 24 output channels over 4 x 16 outputs and 32 input channels costs its even share
+/// in one tile of all 24 (3 whole groups, 2 chunks a row: every core busy alike, each pixel
+/// packed once), more in tiles of 8 (each packs every pixel: 1.19 times), more again in tiles of
+/// 12 (a group of 8 and 4 channels at 2.8 times the MAC loop: 1.39 times), and more in tiles of
+/// half the input channels (the step path twice per output); v1 prices all alike. The solver,
+/// free to choose, takes whole groups under v2.
 #[test]
 fn v2_prices_the_pointwise_split_between_the_cores() {
     let g = tile::Geometry {
@@ -142,13 +144,25 @@ fn v2_prices_the_pointwise_split_between_the_cores() {
         wide: false,
     };
     let base = g.compute_cycles(&COST_MODEL_V2);
-    let by = |channels, rows| g.tiled_compute_cycles(&COST_MODEL_V2, channels, rows) / base;
-    assert_eq!(by(8, 4), 1.0);
-    assert!((by(12, 4) - 1.4).abs() < 1e-9, "{}", by(12, 4));
-    assert!(by(24, 4) >= 1.0);
+    let by = |channels, in_channels| {
+        g.tiled_compute_cycles(&COST_MODEL_V2, channels, 4, in_channels) / base
+    };
+    assert!((by(24, 32) - 1.0).abs() < 1e-9, "{}", by(24, 32));
+    // per output: 29 / 64 x 32 MAC-loop instructions and 12 of the step path; per pixel the
+    // packing, 17 / 8 x 32, shared by 24 channels (the layer) or 8 (a tile)
+    let (step, out, pack) = (29.0 / 64.0 * 32.0, 12.0, 17.0 / 8.0 * 32.0);
+    let want = (step + out + pack / 8.0) / (step + out + pack / 24.0);
+    assert!((by(8, 32) - want).abs() < 1e-9, "{} {want}", by(8, 32));
+    let twelve = (8.0 * (step + out) + 4.0 * (2.8 * step + out) + pack) / 12.0;
+    let want = twelve / (step + out + pack / 24.0);
+    assert!((by(12, 32) - want).abs() < 1e-9, "{} {want}", by(12, 32));
+    assert!(
+        by(24, 16) > by(24, 32),
+        "an input-channel split repeats the step path"
+    );
     for channels in [8, 12, 24] {
         assert_eq!(
-            g.tiled_compute_cycles(&COST_MODEL_V1, channels, 4),
+            g.tiled_compute_cycles(&COST_MODEL_V1, channels, 4, 32),
             g.compute_cycles(&COST_MODEL_V1)
         );
     }
@@ -394,7 +408,7 @@ fn compile_report_and_sweep_on_the_command_line() {
     assert_eq!(code, 0, "{err}");
     // cost model v2 by default, with frames/s at both L3 rates; v1 on request
     assert!(
-        out.contains("gap8-cost-model-v2.1 estimate")
+        out.contains("gap8-cost-model-v2.2 estimate")
             && out.contains("frames/s at L3 0.17 B/cycle")
             && out.contains("frames/s at L3 0.87 B/cycle"),
         "{out}"

@@ -108,7 +108,11 @@ proptest! {
         wr.output("y", &[]);
         let x = data(c * h * w, seed ^ 2, -2.0, 2.0);
         let (f, d, q) = run_case(&Case { bytes: wr.to_bytes(), inputs: vec![("x".into(), vec![1, c, h, w], x)] });
-        let QOp::Conv { weight_scales, .. } = &q.layers[0].op else { panic!("not a conv") };
+        // (a depthwise convolution with a channel multiplier is a gather, then the convolution)
+        let weight_scales = q.layers.iter().find_map(|l| match &l.op {
+            QOp::Conv { weight_scales, .. } => Some(weight_scales),
+            _ => None,
+        }).expect("a conv");
         let sw = weight_scales.iter().cloned().fold(0.0, f64::max);
         let (si, so) = (scale_of(&q, "x"), scale_of(&q, "y"));
         let taps = (cg * k * k) as f64;

@@ -204,13 +204,16 @@ fn held_out_sqnr_and_epe() {
             "split {tag}: EPE {:.3} vs float {float_epe:.3}",
             m[2].epe,
         );
-        // the cycle budget holds for the plan, and the int16 it buys is worth its cycles: at
-        // least the plain int8 SQNR
+        // the cycle budget holds for the plan, or the int8 plan is over it already and no
+        // tensor is bought (the compile warns); the int16 it buys is worth its cycles: at least
+        // the plain int8 SQNR
+        let budget = MAX_RATIO * m[0].bound * (1.0 + 1e-9);
         assert!(
-            m[3].cycles <= MAX_RATIO * m[0].bound * (1.0 + 1e-9),
-            "split {tag}: {:.0} cycles over {MAX_RATIO}x the bound {:.0}",
+            m[3].cycles <= budget || (m[3].int16 == 0 && m[1].cycles > budget),
+            "split {tag}: {:.0} cycles over {MAX_RATIO}x the bound {:.0} with {} int16 tensors",
             m[3].cycles,
-            m[0].bound
+            m[0].bound,
+            m[3].int16
         );
         assert!(
             m[3].db >= m[0].db,

@@ -45,6 +45,7 @@ fn kernel(reads: Vec<Region>, writes: Region) -> Step {
             weights: 0,
             output: writes.offset,
             acc: None,
+            pack: None,
         },
         reads,
         writes,

@@ -228,8 +228,10 @@ struct Context {
     inputs: Vec<IoCtx>,
     outputs: Vec<IoCtx>,
     kernels: Vec<kernel::KernelCtx>,
-    /// the GAP8 1x1 step functions, one per tile shape (`steps::pointwise_steps`)
+    /// the GAP8 1x1 step functions to define, one per name (`steps::pointwise_step_functions`)
     pointwise_steps: Vec<PointwiseStep>,
+    /// their pack functions, one per shape (`steps::pointwise_packs`)
+    pointwise_packs: Vec<steps::PackFn>,
     layer_names: Vec<String>,
     layer_start: Vec<usize>,
     steps: Vec<StepCtx>,
@@ -284,7 +286,7 @@ fn space_index(s: Space) -> usize {
 
 /// One step as a C99 designated initializer, every field named (so a reordered `nfc_step` cannot
 /// silently shift values between fields); a transfer's `deferred` is [`crate::plan::release`]'s.
-fn step_init(s: &Step, w: &Waits, deferred: bool) -> String {
+fn step_init(s: &Step, w: &Waits, deferred: bool, kernels: &[kernel::KernelCtx]) -> String {
     // a token is the transfer's step index + 1; 0 waits for nothing
     let token = |t: Option<usize>| t.map_or(0, |n| n + 1);
     let wait = format!(".wait = {{{}, {}}}", token(w.cluster), token(w.micro));
@@ -313,24 +315,27 @@ fn step_init(s: &Step, w: &Waits, deferred: bool) -> String {
                 strides.to_stride
             )
         }
-        Step::Kernel { layer, tile: t, .. } => format!(
-            "{{.kind = NFC_STEP_KERNEL, .deferred = 0, .layer = {layer}, {wait}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
-            t.rows.0,
-            t.rows.1,
-            t.channels.0,
-            t.channels.1,
-            t.in_channels.0,
-            t.in_channels.1,
-            t.in_rows.0,
-            t.in_rows.1,
-            t.first as u8,
-            t.last as u8,
-            t.input,
-            t.input2.unwrap_or(0),
-            t.weights,
-            t.output,
-            t.acc.unwrap_or(0)
-        ),
+        Step::Kernel { layer, tile: t, .. } => {
+            let (cs, gs) = steps::tile_split(&kernels[*layer], t);
+            format!(
+                "{{.kind = NFC_STEP_KERNEL, .deferred = 0, .layer = {layer}, {wait}, .u.tile = {{.o0 = {}, .o1 = {}, .c0 = {}, .c1 = {}, .k0 = {}, .k1 = {}, .i0 = {}, .i1 = {}, .first = {}, .last = {}, .cs = {cs}, .gs = {gs}, .in = {}, .in2 = {}, .w = {}, .out = {}, .acc = {}}}}}",
+                t.rows.0,
+                t.rows.1,
+                t.channels.0,
+                t.channels.1,
+                t.in_channels.0,
+                t.in_channels.1,
+                t.in_rows.0,
+                t.in_rows.1,
+                t.first as u8,
+                t.last as u8,
+                t.input,
+                t.input2.unwrap_or(0),
+                t.weights,
+                t.output,
+                t.acc.unwrap_or(0)
+            )
+        }
     }
 }
 
@@ -353,8 +358,8 @@ fn io_ctx(q: &QGraph, t: usize) -> IoCtx {
 }
 
 /// Checks what the kernels assume of the plan, beyond what the schedule checker replays: a
-/// tile's loaded input rows hold every row its output rows read, and tile coordinates fit the
-/// table's 16-bit fields.
+/// tile's loaded input rows hold every row its output rows read, a layer's packing buffers are
+/// at one place (its kernel's constant), and tile coordinates fit the table's 16-bit fields.
 fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &str) -> Result<()> {
     for st in &s.steps {
         let Step::Kernel { layer, tile, .. } = st else {
@@ -407,6 +412,13 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
         {
             return Err(fail(format!(
                 "found a tile whose output rows {o0}..{o1} read input rows {lo}..={hi} but only rows {i0}..{i1} are loaded (internal error, please report)"
+            )));
+        }
+        if tile.pack.unwrap_or(0) != k.conv.pack {
+            return Err(fail(format!(
+                "found a tile whose packing buffers are at L1 offset {} where the layer's are at {} (internal error, please report)",
+                tile.pack.unwrap_or(0),
+                k.conv.pack
             )));
         }
         if [o1, tile.channels.1, tile.in_channels.1, i1]
@@ -499,6 +511,15 @@ pub fn emit(
         .chain(&q.outputs)
         .map(|&i| crate::ir::numel(&q.tensors[i].shape))
         .sum();
+    let steps = s
+        .steps
+        .iter()
+        .zip(&s.waits)
+        .zip(crate::plan::release::deferred_flags(s))
+        .map(|((st, w), deferred)| StepCtx {
+            init: step_init(st, w, deferred, &kernels),
+        })
+        .collect();
     let ctx = Context {
         name: name.to_string(),
         upper: name.to_ascii_uppercase(),
@@ -508,7 +529,8 @@ pub fn emit(
         sizes,
         inputs: q.inputs.iter().map(|&i| io_ctx(q, i)).collect(),
         outputs: q.outputs.iter().map(|&i| io_ctx(q, i)).collect(),
-        pointwise_steps,
+        pointwise_packs: steps::pointwise_packs(&pointwise_steps),
+        pointwise_steps: steps::pointwise_step_functions(&pointwise_steps),
         layer_names: q
             .layers
             .iter()
@@ -516,15 +538,7 @@ pub fn emit(
             .collect(),
         kernels,
         layer_start,
-        steps: s
-            .steps
-            .iter()
-            .zip(&s.waits)
-            .zip(crate::plan::release::deferred_flags(s))
-            .map(|((st, w), deferred)| StepCtx {
-                init: step_init(st, w, deferred),
-            })
-            .collect(),
+        steps,
         dumps,
         norm_mean: c_float(norm.mean),
         norm_scale: c_float(norm.scale),
@@ -610,6 +624,12 @@ pub fn kernel_contexts(
     }
     for (k, split) in kernels.iter_mut().zip(split) {
         k.conv.single_pass = !split;
+    }
+    // the packing buffers are at one place in every tile of a layer (its layout's)
+    for st in &s.steps {
+        if let Step::Kernel { layer, tile, .. } = st {
+            kernels[*layer].conv.pack = tile.pack.unwrap_or(0);
+        }
     }
     let steps = steps::pointwise_steps(s, &kernels);
     for k in &mut kernels {

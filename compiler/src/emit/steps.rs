@@ -8,10 +8,11 @@ use serde::Serialize;
 use super::kernel;
 use crate::plan::schedule::{Schedule, Step};
 
-/// A GAP8 1x1 step function: 8 output channels x 2 pixels over `nk` input channels of `plane`
-/// elements, both constants (every input and weight load at a fixed offset from one pointer),
-/// for 8-bit inputs of element type `t`, ending as `form` says. Shared by every layer with
-/// tiles of that shape (and that form).
+/// A tile shape with a GAP8 1x1 step function: 8 output channels x 2 pixels over `nk` input
+/// channels of `plane` elements, both constants (every input and weight load at a fixed offset
+/// from one pointer), for 8-bit inputs of element type `t`, ending as `form` says. Shared by
+/// every layer with tiles of that shape (and that form); shapes that differ in the plane alone
+/// share the function where it does not read the plane ([`step_name`]).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct PointwiseStep {
     /// the input element type ("u8" or "i8")
@@ -24,6 +25,51 @@ pub struct PointwiseStep {
     pub form: StepForm,
     /// the C function's name (`nfc_dot8x2_u8_64x40_to_u8_0_255`, `..._keep`, `..._sums`)
     pub name: String,
+    /// the pack function of its shape, which lays out the pixel pairs it reads
+    pub pack: String,
+}
+
+/// A GAP8 1x1 pack function: a pixel pair of a tile of `nk` input channels of `plane` elements
+/// (both constants) as words of 4 channels, the layout the step functions of that shape read.
+/// One per shape among the step functions, whatever their input type and form (it moves bytes).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct PackFn {
+    /// input channels of the tile
+    pub nk: usize,
+    /// elements per input-channel plane of the tile
+    pub plane: usize,
+    /// the C function's name (`nfc_pack2_64x40`)
+    pub name: String,
+}
+
+/// The step functions to define: one per name (shapes whose function does not depend on the
+/// plane share it), in the order of `steps`.
+pub fn pointwise_step_functions(steps: &[PointwiseStep]) -> Vec<PointwiseStep> {
+    let mut seen = std::collections::BTreeSet::new();
+    steps
+        .iter()
+        .filter(|p| seen.insert(p.name.clone()))
+        .cloned()
+        .collect()
+}
+
+/// The pack functions the step functions need, one per shape, in shape order.
+pub fn pointwise_packs(steps: &[PointwiseStep]) -> Vec<PackFn> {
+    let shapes: std::collections::BTreeSet<(usize, usize)> =
+        steps.iter().map(|p| (p.nk, p.plane)).collect();
+    shapes
+        .into_iter()
+        .map(|(nk, plane)| PackFn {
+            nk,
+            plane,
+            name: pack_name(nk, plane),
+        })
+        .collect()
+}
+
+/// The C name of a pack function.
+fn pack_name(nk: usize, plane: usize) -> String {
+    format!("nfc_pack2_{nk}x{plane}")
 }
 
 /// What a step function does with its 16 sums: the layer's `nfc_layer_K_out` for its tile, in
@@ -72,6 +118,8 @@ pub struct StepRef {
     pub form: StepForm,
     /// the C function
     pub name: String,
+    /// the pack function of its shape
+    pub pack: String,
 }
 
 /// The step form of a 1x1 layer's tile (`last`: the last of its input-channel split): None for
@@ -96,7 +144,9 @@ pub(super) fn step_key(k: &kernel::KernelCtx, last: bool) -> Option<(&'static st
     Some((t, form))
 }
 
-/// The C name of a step function.
+/// The C name of a step function. Its code depends on the plane only through the input channels
+/// beyond a multiple of 4, which it reads in place: with none, tiles of every plane share one
+/// function (`nfc_dot8x2_u8_64_to_u8_0_255`), else the name has the plane (`..._3x16_...`).
 fn step_name(t: &str, nk: usize, plane: usize, form: StepForm) -> String {
     let code = |v: i32| {
         if v < 0 {
@@ -105,7 +155,11 @@ fn step_name(t: &str, nk: usize, plane: usize, form: StepForm) -> String {
             v.to_string()
         }
     };
-    let base = format!("nfc_dot8x2_{t}_{nk}x{plane}");
+    let base = if nk.is_multiple_of(4) {
+        format!("nfc_dot8x2_{t}_{nk}")
+    } else {
+        format!("nfc_dot8x2_{t}_{nk}x{plane}")
+    };
     match form {
         StepForm::Finish { t, lo, hi, partial } => format!(
             "{base}_to_{t}_{}_{}{}",
@@ -168,6 +222,7 @@ pub(super) fn pointwise_steps(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Ve
             plane,
             form,
             name: step_name(t, nk, plane, form),
+            pack: pack_name(nk, plane),
         })
         .collect()
 }
@@ -206,12 +261,29 @@ pub(super) fn layer_steps(k: &kernel::KernelCtx, steps: &[PointwiseStep]) -> Vec
                     last,
                     form,
                     name: p.name.clone(),
+                    pack: p.pack.clone(),
                 });
             }
         }
     }
     refs.dedup();
     refs
+}
+
+/// How the GAP8 form of layer `k` splits `tile` between the cores where it runs the tile's
+/// whole groups of 8 channels through step functions: (column segments per row, chunks of the
+/// groups), from [`crate::plan::core_split::packed_split`], the rule the planner prices; (0, 0)
+/// where the layer takes no step function or the tile has no whole group. The emitter writes it
+/// into the tile's table entry; the kernel uses it only with a step function for the tile.
+pub fn tile_split(
+    k: &kernel::KernelCtx,
+    tile: &crate::plan::schedule::KernelTile,
+) -> (usize, usize) {
+    let groups = (tile.channels.1 - tile.channels.0) / 8;
+    if pointwise_step_type(k).is_none() || groups == 0 {
+        return (0, 0);
+    }
+    crate::plan::core_split::packed_split(groups, tile.rows.1 - tile.rows.0, k.ow)
 }
 
 /// The input type of a pointwise convolution that can take the 8x2 step (8-bit inputs).
@@ -236,7 +308,7 @@ mod tests {
         };
         assert_eq!(
             step_name("i8", 64, 40, finish),
-            "nfc_dot8x2_i8_64x40_to_i8_m128_127_after_partial"
+            "nfc_dot8x2_i8_64_to_i8_m128_127_after_partial"
         );
         assert_eq!(
             step_name("u8", 3, 16, StepForm::Sums),

@@ -1,14 +1,62 @@
-//! How the GAP8 1x1 kernel shares a tile between the 8 cores, as the planner prices it.
+//! How the GAP8 1x1 kernel shares a tile between the 8 cores, as the planner prices it and the
+//! emitter writes it into the schedule table.
 //!
-//! The kernel (`templates/kernels.c.j2`, the GAP8 pointwise form) cuts a tile of `channels` x
-//! `rows` x `width` outputs into items of 8 channels x one row (the last group of a tile may
-//! be partial), each item into 1, 2, 4 or 8 column segments (`nfc_column_split` of
-//! `runtime/nfc_kernels.h`, mirrored by [`column_split`]), and gives each core a contiguous
-//! block of ceil(n / 8) segments (`nfc_share`). The 8-channel step functions run whole groups;
-//! a partial group's channels go through the general 4-channel and single-channel steps, which
-//! cost more per MAC. A tile therefore takes the time of the busiest core's block, which
-//! [`pointwise_factor`] gives relative to the tile's MACs spread evenly over the cores at the
-//! step functions' speed.
+//! The kernel (`templates/kernels.c.j2`, the GAP8 pointwise form) runs a tile with whole groups
+//! of 8 channels pixel-major, over channel-contiguous data: each item is one column segment of
+//! one row and one chunk of the groups ([`packed_split`] chooses the segments per row and the
+//! chunks; the emitter puts both in the tile's table entry). Per pixel pair, the core first
+//! packs the pair's input bytes into words of 4 channels in its own L1 buffer ([`pack_bytes`]),
+//! then every group of the chunk runs its 8x2 step function over those words, two loads per 4
+//! input channels. The channels beyond whole groups go with the last chunk, through the general
+//! 4-channel and single-channel steps, which cost more per MAC. A tile of fewer than 8 channels
+//! is cut into items of 4 channels x one row, each into column segments (`nfc_column_split` of
+//! `runtime/nfc_kernels.h`, mirrored by [`column_split`]). Each core takes a contiguous block
+//! of ceil(n / 8) items (`nfc_share`), so a tile takes the time of the busiest core's block,
+//! which [`pointwise_factor`] gives relative to the tile's MACs spread evenly over the cores at
+//! the step functions' speed.
+
+/// The cores of the GAP8 cluster (`NFC_CORES`).
+pub const CORES: usize = 8;
+
+/// Static instructions of the GAP8 form per pixel pair and 4 input channels: one group of 8
+/// channels in its step function's loop (2 input words, 8 weight words, 16 4-way dot products,
+/// the loop's 3) and the packing of the pair (8 byte loads, 4 packs, 2 word stores, the loop's
+/// 3); `benches/gap8_form.rs` counts both in the disassembly. [`packed_split`] weighs the
+/// groups of a chunk against the packing every chunk repeats with them.
+pub const STEP_INSTRUCTIONS: usize = 29;
+/// See [`STEP_INSTRUCTIONS`].
+pub const PACK_INSTRUCTIONS: usize = 17;
+
+/// L1 bytes of the packing buffers of a 1x1 tile of `in_channels` input channels: per core,
+/// the two pixels' words of every whole 4 input channels (the rest are read in place).
+pub fn pack_bytes(in_channels: usize) -> usize {
+    CORES * 2 * (in_channels / 4 * 4)
+}
+
+/// How the GAP8 1x1 form splits a tile of `groups` (at least 1) whole groups of 8 channels and
+/// `rows` rows of `width` columns between the cores: (segments per row, chunks of the groups),
+/// each a power of two up to 8 (segments at least 2 columns wide, no more chunks than groups),
+/// the pair whose busiest core has the fewest static instructions (every item's columns, each
+/// column costing its chunk's groups and the packing); the fewest items among equals.
+pub fn packed_split(groups: usize, rows: usize, width: usize) -> (usize, usize) {
+    let mut best = (1, 1);
+    let mut best_cost = usize::MAX;
+    let mut gs = 1;
+    while gs <= 8 && gs <= groups.max(1) {
+        let mut cs = 1;
+        while cs <= 8 && (cs == 1 || width / cs >= 2) {
+            let per_core = (rows * cs * gs).div_ceil(CORES);
+            let column = STEP_INSTRUCTIONS * groups.div_ceil(gs) + PACK_INSTRUCTIONS;
+            let cost = per_core * width.div_ceil(cs) * column;
+            if cost < best_cost {
+                (best, best_cost) = ((cs, gs), cost);
+            }
+            cs *= 2;
+        }
+        gs *= 2;
+    }
+    best
+}
 
 /// The column segments (1, 2, 4 or 8, each at least 2 columns wide) the GAP8 1x1 kernel cuts
 /// each of `items` rows of `width` columns into: the fewest that make the 8 cores' largest
@@ -26,24 +74,59 @@ pub fn column_split(items: u64, width: u64) -> u64 {
     best
 }
 
-/// The busiest core's time on a 1x1 tile of `channels` x `rows` x `width` outputs over its
-/// work spread evenly on the 8 cores at the step functions' speed (1.0: perfect balance, every
-/// channel in a whole group of 8); `partial` is the cost of a channel outside whole groups
-/// relative to one inside. A core's block is taken as its segments at the costliest item's
-/// time (a whole group, or a partial one where that costs more): the static count the bench
-/// also gives (`benches/gap8_form.rs`), an upper bound of the block's time.
-pub fn pointwise_factor(channels: usize, rows: usize, width: usize, partial: f64) -> f64 {
-    if channels == 0 || rows == 0 || width == 0 {
+/// Static instructions of the GAP8 form's step path per output and per pass over the input
+/// channels, outside the MAC loop: the call, the requantization and store, or the partial sums'
+/// load, add and store (`benches/gap8_form.rs`: about 12 in the finishing and keeping forms).
+/// A tile that splits the input channels runs it once per input-channel tile.
+pub const OUTPUT_INSTRUCTIONS: usize = 12;
+
+/// The busiest core's time on a 1x1 tile of `[channels, rows, in_channels]` of a layer of
+/// `[channels, in_channels, width]`, over the tile's share of the layer's work spread evenly on
+/// the 8 cores with the layer's least overhead (1.0: perfect balance, every channel in a whole
+/// group of 8, the packing of a pixel shared by all the layer's channels, one pass over the
+/// input channels); `partial` is the cost of a MAC outside whole groups relative to one inside.
+/// In static instructions of the GAP8 form: per output channel and pixel, the MAC loop
+/// ([`STEP_INSTRUCTIONS`] per 64 MACs) and the step path ([`OUTPUT_INSTRUCTIONS`] per pass); per
+/// pixel and chunk of groups, the packing ([`PACK_INSTRUCTIONS`] per pixel pair and 4 input
+/// channels). A core's block is taken as its items at the costliest item's time (a chunk of
+/// whole groups with the other channels, or 4 of the other channels where the tile has no whole
+/// group): an upper bound of the block's time, the static count the bench also gives. So a
+/// tile of fewer channels than the layer pays for repeating the packing, one of fewer input
+/// channels for repeating the step path, and an uneven split for its busiest core.
+pub fn pointwise_factor(tile: [usize; 3], layer: [usize; 3], partial: f64) -> f64 {
+    let ([channels, rows, kt], [layer_channels, ic, width]) = (tile, layer);
+    if channels == 0 || rows == 0 || width == 0 || kt == 0 {
         return 1.0;
     }
+    let step = STEP_INSTRUCTIONS as f64 / 64.0;
+    let out = OUTPUT_INSTRUCTIONS as f64;
+    // per output of a whole group: the MAC loop over the tile's input channels and the step path
+    let per_output = step * kt as f64 + out;
+    // per pixel of a chunk: the packing of the tile's input channels
+    let pack = PACK_INSTRUCTIONS as f64 / 8.0 * kt as f64;
     let (groups, rest) = (channels / 8, channels % 8);
-    let items = channels.div_ceil(8) as u64 * rows as u64;
-    let cs = column_split(items, width as u64);
-    let per_core = (items * cs).div_ceil(8) as f64;
-    // the costliest item, in channel-columns at step speed
-    let item = if groups > 0 { 8.0 } else { 0.0_f64 }.max(rest as f64 * partial);
-    let busiest = per_core * (width as u64).div_ceil(cs) as f64 * item;
-    let even = (channels * rows * width) as f64 / 8.0;
+    let (items, cs, item) = if groups > 0 {
+        let (cs, gs) = packed_split(groups, rows, width);
+        let chunk = 8.0 * groups.div_ceil(gs) as f64;
+        let item = chunk * per_output + rest as f64 * (partial * step * kt as f64 + out) + pack;
+        (rows * cs * gs, cs, item)
+    } else {
+        let items = channels.div_ceil(4) * rows;
+        let cs = column_split(items as u64, width as u64) as usize;
+        let item = channels.min(4) as f64 * (partial * step * kt as f64 + out);
+        (items * cs, cs, item)
+    };
+    let busiest = items.div_ceil(CORES) as f64 * width.div_ceil(cs) as f64 * item;
+    // the tile's share of the layer at its least overhead
+    let share = kt as f64 / ic.max(kt) as f64;
+    let ideal = step * kt as f64
+        + share * out
+        + if layer_channels >= 8 {
+            PACK_INSTRUCTIONS as f64 / 8.0 * kt as f64 / (layer_channels / 8 * 8) as f64
+        } else {
+            0.0
+        };
+    let even = (channels * rows * width) as f64 / CORES as f64 * ideal;
     (busiest / even).max(1.0)
 }
 
@@ -53,18 +136,56 @@ mod tests {
 
     /// Whole groups whose items fill the cores: no loss. 22 channels: a partial group of 6 at
     /// twice the cost (12 channel-columns) makes every block as slow as its costliest item.
+    /// The factor of a tile over `ic` input channels: its busiest core over the even share,
+    /// in static instructions per output.
+    fn factor_of(busiest_per_output: f64, ideal_per_output: f64) -> f64 {
+        busiest_per_output / ideal_per_output
+    }
+
     #[test]
     fn whole_groups_balance_and_partial_ones_cost() {
-        assert_eq!(pointwise_factor(64, 4, 16, 2.0), 1.0);
-        assert_eq!(pointwise_factor(16, 4, 20, 2.0), 1.0);
-        // 3 items a row x 2 rows = 6 items, in 4 segments of 5 columns: 24 segments, 3 a core,
-        // each 5 columns x 12 = 180, over 22 * 2 * 20 / 8 = 110
-        let f = pointwise_factor(22, 2, 20, 2.0);
-        assert!((f - 180.0 / 110.0).abs() < 1e-12, "{f}");
-        // at 24 channels the same split costs 3 x 5 x 8 = 120 over 120: balanced
-        assert_eq!(pointwise_factor(24, 2, 20, 2.0), 1.0);
-        // fewer channels than a group: the partial group is the only item
-        assert!(pointwise_factor(4, 8, 8, 2.0) >= 2.0);
+        // all of a layer's channels and input channels, evenly split: no loss
+        for (tile, layer) in [([64, 4, 32], [64, 32, 16]), ([16, 4, 32], [16, 32, 20])] {
+            let f = pointwise_factor(tile, layer, 2.0);
+            assert!((f - 1.0).abs() < 1e-12, "{tile:?} {layer:?}: {f}");
+        }
+        // 2 groups and 6 channels, 2 rows of 20: 4 segments a row of both groups, one item a
+        // core of 5 columns; per column 16 outputs at the step, 6 at twice the MAC loop, the
+        // packing; over 22 x 40 / 8 outputs at the layer's least (its packing over 16 channels)
+        assert_eq!(packed_split(2, 2, 20), (4, 1));
+        let (step, out, pack) = (29.0 / 64.0 * 32.0, 12.0, 17.0 / 8.0 * 32.0);
+        let busiest = 5.0 * (16.0 * (step + out) + 6.0 * (2.0 * step + out) + pack);
+        let even = 110.0 * (step + out + pack / 16.0);
+        let f = pointwise_factor([22, 2, 32], [22, 32, 20], 2.0);
+        assert!((f - busiest / even).abs() < 1e-12, "{f}");
+        // fewer channels than a group: items of 4 channels, the MAC loop at twice the cost
+        let (step, out) = (29.0 / 64.0 * 32.0, 12.0);
+        let f = pointwise_factor([4, 8, 32], [4, 32, 8], 2.0);
+        assert!((f - (2.0 * step + out) / (step + out)).abs() < 1e-12, "{f}");
+    }
+
+    /// A tile of a quarter of the layer's channels packs its pixels four times as often; a tile
+    /// of half its input channels runs the step path twice per output.
+    #[test]
+    fn narrow_tiles_pay_for_what_they_repeat() {
+        let (step, out, pack) = (29.0 / 64.0 * 64.0, 12.0, 17.0 / 8.0 * 64.0);
+        let f = pointwise_factor([16, 8, 64], [64, 64, 16], 2.0);
+        let want = factor_of(step + out + pack / 16.0, step + out + pack / 64.0);
+        assert!((f - want).abs() < 1e-9, "{f} {want}");
+        let (step, pack) = (29.0 / 64.0 * 32.0, 17.0 / 8.0 * 32.0);
+        let f = pointwise_factor([64, 8, 32], [64, 64, 16], 2.0);
+        let want = factor_of(step + out + pack / 64.0, step + out / 2.0 + pack / 64.0);
+        assert!((f - want).abs() < 1e-9, "{f} {want}");
+    }
+
+    /// One row of few columns: the groups are chunked to give every core an item; many rows:
+    /// whole rows with every group (the packing done once per pixel pair).
+    #[test]
+    fn packed_split_chunks_groups_only_where_segments_are_too_few() {
+        assert_eq!(packed_split(8, 16, 40), (1, 1));
+        assert_eq!(packed_split(4, 1, 10), (4, 2));
+        assert_eq!(packed_split(1, 1, 40), (8, 1));
+        assert_eq!(packed_split(8, 1, 4), (2, 4));
     }
 
     /// The kernel's split rule: the fewest segments that make the busiest share smallest.

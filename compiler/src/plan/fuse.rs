@@ -67,7 +67,7 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     // the executor walks every kernel and transfer step on one core, between the kernels
     let steps = tiles as u64 + transfers + l3_transfers;
     let compute = dw.compute_cycles(cm)
-        + pw.tiled_compute_cycles(cm, t.channels, t.rows)
+        + pw.tiled_compute_cycles(cm, t.channels, t.rows, pw.input[0])
         + cm.fork_cycles
         + tiles as f64 * (cm.launch_cycles + cm.release_cycles)
         + steps as f64 * cm.step_cycles;

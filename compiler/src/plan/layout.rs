@@ -54,6 +54,10 @@ pub struct L1Layout {
     /// a fused pair's intermediate (the depthwise output rows of every channel), or an
     /// elementwise chain's (its first kernel's output tile)
     pub mid: Option<Slot>,
+    /// the GAP8 1x1 form's packing buffers, one per core (8-bit pointwise convolutions), at
+    /// offset 0
+    #[serde(default)]
+    pub pack: Option<Slot>,
 }
 
 impl L1Layout {
@@ -66,6 +70,7 @@ impl L1Layout {
             .chain(self.dw_consts.iter())
             .chain(self.acc.iter())
             .chain(self.mid.iter())
+            .chain(self.pack.iter())
             .map(Slot::end)
             .max()
             .unwrap_or(0)
@@ -111,8 +116,9 @@ fn staging(fp: &Footprint, weights: usize) -> Staging {
     }
 }
 
-/// The layout of layer-by-layer tile `t` of geometry `g`: two inputs, two outputs, one or two
-/// weight slots, then the accumulators, then an elementwise chain's intermediate.
+/// The layout of layer-by-layer tile `t` of geometry `g`: the 1x1 form's packing buffers (8-bit
+/// pointwise convolutions), two inputs, two outputs, one or two weight slots, then the
+/// accumulators, then an elementwise chain's intermediate.
 pub fn plain(g: &Geometry, t: &Tile) -> TileLayout {
     plain_of(&super::tile::footprint(g, t))
 }
@@ -120,13 +126,23 @@ pub fn plain(g: &Geometry, t: &Tile) -> TileLayout {
 /// The L1 bytes of [`plain`]'s layout, `plain_of(fp).l1.bytes()`, in closed form for the tiler's
 /// inner loop (which evaluates millions of tiles); `tests/plan.rs` holds the two equal.
 pub fn plain_l1_bytes(fp: &Footprint) -> usize {
-    2 * fp.input + 2 * fp.output + fp.weight_buffers * fp.weights + fp.acc + fp.mid
+    fp.pack + 2 * fp.input + 2 * fp.output + fp.weight_buffers * fp.weights + fp.acc + fp.mid
+}
+
+/// The packing buffers of `bytes` (a multiple of 4: the cores read and write them by words), at
+/// L1 offset 0 in every layout that has them: the kernels take the offset as a constant, so
+/// layers with the same constants still compile to the same code.
+fn pack_slot(bytes: usize) -> Option<Slot> {
+    debug_assert!(bytes.is_multiple_of(4));
+    (bytes > 0).then_some(Slot { offset: 0, bytes })
 }
 
 /// [`plain`] from the tile's buffer sizes.
 pub fn plain_of(fp: &Footprint) -> TileLayout {
     let (i, o, w) = (fp.input, fp.output, fp.weights);
-    let w0 = 2 * i + 2 * o;
+    // everything after the packing buffers
+    let b = fp.pack;
+    let w0 = b + 2 * i + 2 * o;
     let acc = (fp.acc > 0).then(|| Slot {
         offset: w0 + fp.weight_buffers * w,
         bytes: fp.acc,
@@ -138,13 +154,14 @@ pub fn plain_of(fp: &Footprint) -> TileLayout {
     });
     TileLayout {
         l1: L1Layout {
-            input: [Slot::nth(0, i, 0), Slot::nth(0, i, 1)],
-            output: [Slot::nth(2 * i, o, 0), Slot::nth(2 * i, o, 1)],
+            input: [Slot::nth(b, i, 0), Slot::nth(b, i, 1)],
+            output: [Slot::nth(b + 2 * i, o, 0), Slot::nth(b + 2 * i, o, 1)],
             weights: [Slot::nth(w0, w, 0), Slot::nth(w0, w, 1)],
             weight_slots: fp.weight_buffers,
             dw_consts: None,
             acc,
             mid,
+            pack: pack_slot(fp.pack),
         },
         staging: staging(fp, w),
     }
@@ -152,7 +169,8 @@ pub fn plain_of(fp: &Footprint) -> TileLayout {
 
 /// The layout of fused tile `t` of depthwise `dw` then pointwise `pw`: two depthwise inputs, two
 /// pointwise outputs, the depthwise constants (kept for the whole layer), one or (when streamed)
-/// two pointwise weight tiles, then the intermediate rows. The staging holds the depthwise
+/// two pointwise weight tiles, then the intermediate rows, all after the pointwise form's packing
+/// buffers. The staging holds the depthwise
 /// constants and one pointwise weight tile side by side where plain tiles keep two weight slots.
 pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
     let [k, ih, iw] = dw.input;
@@ -164,7 +182,9 @@ pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
     let pw_tile = t.channels * (k * pw.weights_per_pair + pw.params_per_channel);
     let pw_slots = if m.div_ceil(t.channels) > 1 { 2 } else { 1 };
     let mid = k * t.rows * ow * dw.out_bytes;
-    let w0 = 2 * input + 2 * output;
+    // everything after the pointwise form's packing buffers
+    let pack = pw.pack_bytes(k);
+    let w0 = pack + 2 * input + 2 * output;
     let w1 = w0 + dw_consts;
     let fp = Footprint {
         input,
@@ -173,13 +193,14 @@ pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
         acc: 0,
         weight_buffers: 2,
         mid: 0,
+        pack: 0,
     };
     // the depthwise constants pass through the first weight slot once, before the first
     // pointwise tile; the pointwise tiles then alternate between both slots, so that one tile's
     // weights can stream in while the previous tile's leave staging
     let mut st = staging(&fp, fp.weights);
     st.dw_consts = Some(Slot {
-        offset: w0,
+        offset: w0 - pack,
         bytes: dw_consts,
     });
     // (the first pointwise tile in the second slot, away from the depthwise constants)
@@ -190,10 +211,10 @@ pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
     });
     TileLayout {
         l1: L1Layout {
-            input: [Slot::nth(0, input, 0), Slot::nth(0, input, 1)],
+            input: [Slot::nth(pack, input, 0), Slot::nth(pack, input, 1)],
             output: [
-                Slot::nth(2 * input, output, 0),
-                Slot::nth(2 * input, output, 1),
+                Slot::nth(pack + 2 * input, output, 0),
+                Slot::nth(pack + 2 * input, output, 1),
             ],
             weights: [Slot::nth(w1, pw_tile, 0), Slot::nth(w1, pw_tile, 1)],
             weight_slots: pw_slots,
@@ -206,6 +227,7 @@ pub fn fused(dw: &Geometry, pw: &Geometry, t: &FusedTile) -> TileLayout {
                 offset: w1 + pw_slots * pw_tile,
                 bytes: mid,
             }),
+            pack: pack_slot(pack),
         },
         staging: st,
     }

@@ -79,7 +79,12 @@ fn duration(cm: &CostModel, geos: &[Option<Geometry>], step: &Step) -> f64 {
             if !g.channelwise {
                 share *= span(tile.in_channels) / g.input[0].max(1) as f64;
             }
-            let factor = g.tile_factor(cm, span(tile.channels) as usize, span(tile.rows) as usize);
+            let factor = g.tile_factor(
+                cm,
+                span(tile.channels) as usize,
+                span(tile.rows) as usize,
+                span(tile.in_channels) as usize,
+            );
             cm.launch_cycles + g.compute_cycles(cm) * share * factor
         }
     }

@@ -85,15 +85,36 @@ impl Geometry {
         cm.kernel_cycles(self.class, self.work, self.wide)
     }
 
-    /// The cycles one tile of `channels` x `rows` outputs costs beyond its share of
-    /// [`Self::compute_cycles`], as a factor: under a cost model that prices the GAP8 1x1 form's
-    /// split between the cores (`CostModel::pointwise_partial_group_cost`), its busiest core
-    /// over the even share ([`super::core_split::pointwise_factor`]); 1.0 for other kernels and
-    /// models.
-    pub fn tile_factor(&self, cm: &CostModel, channels: usize, rows: usize) -> f64 {
+    /// The cycles one tile of `channels` x `rows` outputs over `in_channels` input channels
+    /// costs beyond its share of [`Self::compute_cycles`], as a factor: under a cost model that
+    /// prices the GAP8 1x1 form's split between the cores (`CostModel::pointwise_partial_group_cost`),
+    /// its busiest core over the even share, with the packing and the per-output work it
+    /// repeats ([`super::core_split::pointwise_factor`]); 1.0 for other kernels and models.
+    pub fn tile_factor(
+        &self,
+        cm: &CostModel,
+        channels: usize,
+        rows: usize,
+        in_channels: usize,
+    ) -> f64 {
         self.partial_group_cost(cm).map_or(1.0, |partial| {
-            super::core_split::pointwise_factor(channels, rows, self.output[2], partial)
+            super::core_split::pointwise_factor(
+                [channels, rows, in_channels],
+                [self.output[0], self.input[0], self.output[2]],
+                partial,
+            )
         })
+    }
+
+    /// The L1 bytes of the GAP8 1x1 form's packing buffers for tiles of `in_channels` input
+    /// channels: [`super::core_split::pack_bytes`] for a pointwise convolution of 8-bit inputs
+    /// (the form the step functions take), else 0.
+    pub fn pack_bytes(&self, in_channels: usize) -> usize {
+        if self.class == KernelClass::Pointwise && !self.wide && self.in_bytes == 1 {
+            super::core_split::pack_bytes(in_channels)
+        } else {
+            0
+        }
     }
 
     /// The cost model's price of a channel outside whole 8-channel groups, where it prices this
@@ -103,16 +124,23 @@ impl Geometry {
             .filter(|_| self.class == KernelClass::Pointwise && !self.wide)
     }
 
-    /// The kernel's compute cycles when tiled by `channels` x `rows`: every tile (the whole
-    /// ones and the remainders) at its share of [`Self::compute_cycles`] times its
-    /// [`Self::tile_factor`].
-    pub fn tiled_compute_cycles(&self, cm: &CostModel, channels: usize, rows: usize) -> f64 {
+    /// The kernel's compute cycles when tiled by `channels` x `rows` x `in_channels`: every
+    /// tile (the whole ones and the remainders) at its share of [`Self::compute_cycles`] times
+    /// its [`Self::tile_factor`].
+    pub fn tiled_compute_cycles(
+        &self,
+        cm: &CostModel,
+        channels: usize,
+        rows: usize,
+        in_channels: usize,
+    ) -> f64 {
         let base = self.compute_cycles(cm);
         if self.partial_group_cost(cm).is_none() {
             return base;
         }
-        let [oc, oh, _] = self.output;
+        let ([oc, oh, _], ic) = (self.output, self.input[0]);
         let (channels, rows) = (channels.clamp(1, oc.max(1)), rows.clamp(1, oh.max(1)));
+        let in_channels = in_channels.clamp(1, ic.max(1));
         // (size, tiles of that size) along an axis: the whole tiles and the remainder
         let sizes = |n: usize, t: usize| {
             let whole = n / t;
@@ -121,12 +149,15 @@ impl Geometry {
         let mut weighted = 0.0;
         for (c, nc) in sizes(oc, channels) {
             for (r, nr) in sizes(oh, rows) {
-                if c > 0 && r > 0 {
-                    weighted += self.tile_factor(cm, c, r) * (c * r * nc * nr) as f64;
+                for (k, nk) in sizes(ic, in_channels) {
+                    if c > 0 && r > 0 && k > 0 {
+                        weighted +=
+                            self.tile_factor(cm, c, r, k) * (c * r * k * nc * nr * nk) as f64;
+                    }
                 }
             }
         }
-        base * weighted / (oc * oh).max(1) as f64
+        base * weighted / (oc * oh * ic).max(1) as f64
     }
 }
 
@@ -231,6 +262,9 @@ pub struct Footprint {
     pub weight_buffers: usize,
     /// an elementwise chain's intermediate tile (0 for a layer on its own)
     pub mid: usize,
+    /// the GAP8 1x1 form's per-core packing buffers (0 but for 8-bit pointwise convolutions;
+    /// [`super::core_split::pack_bytes`])
+    pub pack: usize,
 }
 
 /// Tile counts along rows, channels and input channels.
@@ -278,6 +312,7 @@ pub fn footprint(g: &Geometry, t: &Tile) -> Footprint {
         mid: g
             .head
             .map_or(0, |h| t.channels * t.rows * g.output[2] * h.mid_bytes),
+        pack: g.pack_bytes(cin_tile),
     }
 }
 
@@ -364,7 +399,7 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     let weight_loads = if w_tile > 0 { w_loads } else { 0 };
     let kernels = tiles as u64 * (1 + g.head.is_some() as u64);
     let steps = kernels + in_loads + weight_loads + out_stores + l3_transfers;
-    let compute = g.tiled_compute_cycles(cm, t.channels, t.rows)
+    let compute = g.tiled_compute_cycles(cm, t.channels, t.rows, t.in_channels)
         + g.head
             .map_or(0.0, |h| cm.kernel_cycles(h.class, h.work, h.wide))
         + cm.fork_cycles

@@ -235,6 +235,9 @@ pub struct CallSite {
     pub instructions: usize,
     /// instructions of one iteration of the loop nested in it (0: none)
     pub nested: usize,
+    /// instructions of the loop around the calling loop, outside the calling loop (0: none):
+    /// the GAP8 1x1 form's loop over pixel pairs, which calls the pack function once per pair
+    pub enclosing: usize,
 }
 
 /// Per function whose name `keep` accepts, the loop that makes an indirect call (a step
@@ -260,12 +263,22 @@ fn call_site(code: &[Insn]) -> Option<CallSite> {
         .filter(|&(s2, e2)| (s2, e2) != (s, e) && s <= s2 && e2 <= e)
         .collect();
     let inside = |i: &Insn| nested.iter().any(|&(s2, e2)| i.addr >= s2 && i.addr <= e2);
+    // the smallest loop around it
+    let enclosing = all
+        .iter()
+        .copied()
+        .filter(|&(s2, e2)| (s2, e2) != (s, e) && s2 <= s && e <= e2)
+        .min_by_key(|&(s2, e2)| e2 - s2)
+        .map_or(0, |l| {
+            span(code, l).filter(|i| i.addr < s || i.addr > e).count()
+        });
     Some(CallSite {
         instructions: span(code, (s, e)).filter(|i| !inside(i)).count(),
         nested: innermost(&nested)
             .map(|l| span(code, l).count())
             .max()
             .unwrap_or(0),
+        enclosing,
     })
 }
 
@@ -330,8 +343,9 @@ mod tests {
     }
 
     /// A caller whose loop calls through a register and then runs a nested loop (the sums
-    /// form's requantization), and a step function with one loop: the calling loop's own
-    /// instructions, the nested loop's body, and the step's straight-line code.
+    /// form's requantization), inside a loop of its own (the pixel pairs), and a step function
+    /// with one loop: the calling loop's own instructions, the nested loop's body, the
+    /// enclosing loop's own, and the step's straight-line code.
     #[test]
     fn a_step_call_is_counted_outside_its_loops() {
         let dis = "\
@@ -343,22 +357,25 @@ mod tests {
 1c000010:\t00a50023          \tadd\ta0,a0,1
 1c000014:\tfeaaf6e3          \tbne\ta0,a1,1c00000c <nfc_layer_2+0xc>
 1c000018:\tfeaaf6e3          \tbgeu\ts5,a0,1c000004 <nfc_layer_2+0x4>
-1c00001c:\t8082              \tret
+1c00001c:\t00a50023          \tadd\ta2,a2,1
+1c000020:\tfeaaf6e3          \tbne\ta2,a3,1c000000 <nfc_layer_2>
+1c000024:\t8082              \tret
 
-1c00001e <nfc_dot8x2_u8_4x4>:
-1c00001e:\tc2a2              \tsw\ts0,68(sp)
-1c000020:\td88397d7          \t.4byte\t0xd88397d7
-1c000024:\tfeaaf6e3          \tbne\ta0,a1,1c000020 <nfc_dot8x2_u8_4x4+0x2>
-1c000028:\tc2a2              \tlw\ts0,68(sp)
-1c00002a:\t8082              \tret
+1c000026 <nfc_dot8x2_u8_4x4>:
+1c000026:\tc2a2              \tsw\ts0,68(sp)
+1c000028:\td88397d7          \t.4byte\t0xd88397d7
+1c00002c:\tfeaaf6e3          \tbne\ta0,a1,1c000028 <nfc_dot8x2_u8_4x4+0x2>
+1c000030:\tc2a2              \tlw\ts0,68(sp)
+1c000032:\t8082              \tret
 ";
         let sites = call_sites(dis, |n| n.starts_with("nfc_layer_"));
-        // jalr, lw and bgeu around the nested sb, add, bne
+        // jalr, lw and bgeu around the nested sb, add, bne; li, add and bne around them
         assert_eq!(
             sites["nfc_layer_2"],
             CallSite {
                 instructions: 3,
-                nested: 3
+                nested: 3,
+                enclosing: 3
             }
         );
         let straight = straight_line(dis, |n| n.starts_with("nfc_dot8x2_"));

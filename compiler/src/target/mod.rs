@@ -109,14 +109,17 @@ pub const COST_MODEL_V1: CostModel = CostModel {
 /// reports them for the generated NanoFlowNet; where a range was measured, its middle. What was
 /// not measured says so and keeps a stated assumption.
 pub const COST_MODEL_V2: CostModel = CostModel {
-    version: Cow::Borrowed("gap8-cost-model-v2.1"),
+    version: Cow::Borrowed("gap8-cost-model-v2.2"),
     cluster_hz: 230e6,
     fc_hz: 250e6,
     cores: 8,
     // measured: 1x1 conv, 2.5 MAC/cycle (CHW tiles, 4 channels gathered per 4-way dot product),
     // over tiles whose busiest core had 1.127 times the even share (the static balance of that
     // form's split, whole rows of 4 channels, `benches/gap8_form.rs` at commit 981f6a5): 2.82
-    // at an even share, the rate `pointwise_partial_group_cost`'s tile factor multiplies
+    // at an even share, the rate `pointwise_partial_group_cost`'s tile factor multiplies. The
+    // kernel has changed since (issue 17's GAP8 form: step functions over packed input); the
+    // rate is not re-measured, and v2.2's factor prices a tile against the current form's
+    // least overhead for its layer (`plan::core_split::pointwise_factor`)
     macs_per_cycle_pointwise: 2.82,
     // measured: 3x3 depthwise, 0.8-0.96 MAC/cycle
     macs_per_cycle_depthwise: 0.88,
@@ -162,11 +165,12 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     // cycles of its int8 form (a convolution only for a 16-bit input: its MAC loop does not
     // depend on the output's type); the 2-byte transfers are already counted by their bytes
     int16_cycle_factor: 2.0,
-    // static counts of the GAP8 form (`cargo bench --bench gap8_form`, commit 89cf6fb): the
-    // 8x2 step functions' loop runs 39 instructions per 64 MACs, the general 4x2 step 41 per
-    // 32, so a channel outside whole groups of 8 costs 2.1 times one inside; with it the
-    // planner prices a 1x1 tile by its busiest core (`plan::core_split`)
-    pointwise_partial_group_cost: Some(2.1),
+    // static counts of the GAP8 form (`cargo bench --bench gap8_form`; `plan::core_split`'s
+    // STEP_INSTRUCTIONS): the 8x2 step functions' loop over packed input runs 29 instructions
+    // per 64 MACs, the general 4x2 step 41 per 32, so a channel outside whole groups of 8
+    // costs 2.8 times one inside; with it the planner prices a 1x1 tile by its busiest core
+    // and the packing it repeats (`plan::core_split`)
+    pointwise_partial_group_cost: Some(2.8),
 };
 
 /// The L3 rates the report gives frames/s at: the measured blocking HyperRAM copies (0.17
