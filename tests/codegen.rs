@@ -1517,7 +1517,8 @@ fn int16_tensors() {
         &["--l1", "3000", "--l2", "8000", "--int16", "a,b,c,p,u"],
     );
     // 8-bit codes into the 1x1 convolution, 16-bit out of it: it takes a GAP8 step function
-    // (here the sums form: this 16-bit output's requantization has shifts below 33)
+    // (this 16-bit output's requantization has shifts below 33: the finishing form after the
+    // pre-shift where it is exact, else the sums form)
     let build = compile_and_verify(&dir, &["--l1", "3000", "--l2", "8000", "--int16", "c,p,u"]);
     let c = std::fs::read_to_string(build.join("model.c")).unwrap();
     assert!(

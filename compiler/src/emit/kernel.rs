@@ -163,8 +163,11 @@ pub struct ConvCtx {
     /// a transposed convolution: output `o = i * stride - pad + k` takes input `i` times tap `k`
     pub transposed: bool,
     /// every channel's requantization shift is above 32 (the high word of the product is all it
-    /// needs)
+    /// needs), after the pre-shift
     pub high_shift: bool,
+    /// the left shift of the sums before they are requantized, by each channel's shift plus it
+    /// (`ops::conv::pre_shift`; 0 for most layers)
+    pub pre_shift: u32,
     /// no tile of the schedule splits the input channels, so no partial sums are kept (set by
     /// the emitter from the schedule)
     pub single_pass: bool,

@@ -88,6 +88,8 @@ pub enum StepForm {
         hi: i32,
         /// the tile is the last of an input-channel split
         partial: bool,
+        /// the left shift of the sums before the requantization (`ops::conv::pre_shift`)
+        pre_shift: u32,
     },
     /// add the earlier tiles' partial sums unless the tile is the first, and keep them for the
     /// next (a tile of an input-channel split but its last)
@@ -139,6 +141,7 @@ pub(super) fn step_key(k: &kernel::KernelCtx, last: bool) -> Option<(&'static st
             lo: k.lo,
             hi: k.hi,
             partial: !k.conv.single_pass,
+            pre_shift: k.conv.pre_shift,
         }
     };
     Some((t, form))
@@ -161,10 +164,21 @@ fn step_name(t: &str, nk: usize, plane: usize, form: StepForm) -> String {
         format!("nfc_dot8x2_{t}_{nk}x{plane}")
     };
     match form {
-        StepForm::Finish { t, lo, hi, partial } => format!(
-            "{base}_to_{t}_{}_{}{}",
+        StepForm::Finish {
+            t,
+            lo,
+            hi,
+            partial,
+            pre_shift,
+        } => format!(
+            "{base}_to_{t}_{}_{}{}{}",
             code(lo),
             code(hi),
+            if pre_shift > 0 {
+                format!("_shl{pre_shift}")
+            } else {
+                String::new()
+            },
             if partial { "_after_partial" } else { "" }
         ),
         StepForm::Keep => format!("{base}_keep"),
@@ -305,6 +319,7 @@ mod tests {
             lo: -128,
             hi: 127,
             partial: true,
+            pre_shift: 0,
         };
         assert_eq!(
             step_name("i8", 64, 40, finish),

@@ -251,7 +251,57 @@ pub fn image_block(
             .iter()
             .flat_map(|r| r.multiplier.to_le_bytes()),
     );
-    out.extend(requant[c0..c1].iter().map(|r| r.shift as u8));
+    // the kernels requantize `(acc + bias) << k` by the shift + k (see `pre_shift`)
+    let k = pre_shift(op);
+    out.extend(requant[c0..c1].iter().map(|r| (r.shift + k) as u8));
+}
+
+/// The largest magnitude of an activation code nfc has (int16; 8-bit codes are smaller).
+const CODE_MAGNITUDE: i64 = 1 << 15;
+
+/// The left shift `k` the kernels apply to a convolution's sums (bias included) before they
+/// requantize them by each channel's shift + k, so that every shift is above 32 and the
+/// requantization takes the high word of one 32-bit multiply (`nfc_requant_high`) instead of
+/// a 64-bit product: 0 where every shift is above 32 already, or where the shift would not be
+/// exact. It is exact when no sum can overflow 32 bits once shifted: round_half_up(a m / 2^s)
+/// equals round_half_up(a 2^k m / 2^(s + k)). Every channel's sum is at most the sum of its
+/// weights' magnitudes times the largest code's, plus its bias; a shift above 62 is out of the
+/// requantization's range. The weight image (`image_block`) and the kernels (`kernel`) both
+/// take it from here.
+pub fn pre_shift(op: &QOp) -> u32 {
+    let QOp::Conv {
+        weights,
+        weight_shape,
+        bias,
+        requant,
+        ..
+    } = op
+    else {
+        return 0;
+    };
+    let (Some(low), Some(high)) = (
+        requant.iter().map(|r| r.shift).min(),
+        requant.iter().map(|r| r.shift).max(),
+    ) else {
+        return 0;
+    };
+    if low > 32 {
+        return 0;
+    }
+    let k = 33 - low;
+    let per_channel = weight_shape[1..].iter().product::<usize>();
+    let largest = weights
+        .chunks(per_channel.max(1))
+        .zip(bias)
+        .map(|(w, &b)| {
+            w.iter().map(|&v| i64::from(v).abs()).sum::<i64>() * CODE_MAGNITUDE + i64::from(b).abs()
+        })
+        .max()
+        .unwrap_or(0);
+    if high + k > 62 || largest << k >= 1 << 31 {
+        return 0;
+    }
+    k
 }
 
 /// The kernel's constants: window, form, clamp (the per-channel bias, multiplier and shift live
@@ -268,7 +318,8 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp, form: ConvForm) {
         return;
     };
     let [_, _, kh, kw] = *weight_shape;
-    k.conv.high_shift = requant.iter().all(|r| r.shift > 32);
+    k.conv.pre_shift = pre_shift(op);
+    k.conv.high_shift = requant.iter().all(|r| r.shift + k.conv.pre_shift > 32);
     k.set_window(window, kh, kw);
     k.kind = "conv";
     k.conv.channelwise = form.kind.channelwise();
@@ -419,4 +470,46 @@ fn quantize_oihw(
         clamp,
         transposed,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::quant::arith::Requant;
+
+    /// A 1x1 convolution of `n` input channels with every weight `w`, bias `b` and the given
+    /// shifts, one per output channel.
+    fn pointwise(n: usize, w: i8, b: i32, shifts: &[u32]) -> QOp {
+        QOp::Conv {
+            window: crate::ir::Window::valid([1, 1]),
+            group: 1,
+            weights: vec![w; n * shifts.len()],
+            weight_shape: [shifts.len(), n, 1, 1],
+            weight_scales: vec![1.0; shifts.len()],
+            bias: vec![b; shifts.len()],
+            requant: shifts
+                .iter()
+                .map(|&shift| Requant {
+                    multiplier: 1 << 30,
+                    shift,
+                })
+                .collect(),
+            clamp: [-128, 127],
+            transposed: false,
+        }
+    }
+
+    /// The pre-shift lifts the smallest shift to 33 where the sums cannot overflow once shifted,
+    /// and is 0 where every shift is above 32, where a sum could overflow, or where a shift
+    /// would leave the requantization's range.
+    #[test]
+    fn the_pre_shift_is_taken_only_where_it_is_exact() {
+        // 16 x 127 x 2^15 + 1000 < 2^26: shifted by 2, below 2^31
+        assert_eq!(pre_shift(&pointwise(16, 127, 1000, &[31, 36])), 2);
+        assert_eq!(pre_shift(&pointwise(16, 127, 1000, &[33, 40])), 0);
+        // 1024 x 127 x 2^15 > 2^31 / 2: a shift by 1 could overflow
+        assert_eq!(pre_shift(&pointwise(1024, 127, 0, &[32])), 0);
+        assert_eq!(pre_shift(&pointwise(1024, 1, 0, &[32])), 1);
+        assert_eq!(pre_shift(&pointwise(4, 1, 0, &[30, 61])), 0);
+    }
 }
