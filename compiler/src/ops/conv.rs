@@ -266,7 +266,7 @@ const CODE_MAGNITUDE: i64 = 1 << 15;
 /// exact. It is exact when no sum can overflow 32 bits once shifted: round_half_up(a m / 2^s)
 /// equals round_half_up(a 2^k m / 2^(s + k)). Every channel's sum is at most the sum of its
 /// weights' magnitudes times the largest code's, plus its bias; a shift above 62 is out of the
-/// requantization's range. The weight image (`image_block`) and the kernels (`kernel`) both
+/// requantization's range, and k stays below 32. The weight image (`image_block`) and the kernels (`kernel`) both
 /// take it from here.
 pub fn pre_shift(op: &QOp) -> u32 {
     let QOp::Conv {
@@ -298,7 +298,8 @@ pub fn pre_shift(op: &QOp) -> u32 {
         })
         .max()
         .unwrap_or(0);
-    if high + k > 62 || largest << k >= 1 << 31 {
+    // (a C shift by 32 or more is undefined, whatever the sums)
+    if k > 31 || high + k > 62 || largest << k >= 1 << 31 {
         return 0;
     }
     k
@@ -511,5 +512,7 @@ mod tests {
         assert_eq!(pre_shift(&pointwise(1024, 127, 0, &[32])), 0);
         assert_eq!(pre_shift(&pointwise(1024, 1, 0, &[32])), 1);
         assert_eq!(pre_shift(&pointwise(4, 1, 0, &[30, 61])), 0);
+        // zero weights and bias bound nothing, but a C shift stays below 32
+        assert_eq!(pre_shift(&pointwise(4, 0, 0, &[1])), 0);
     }
 }
