@@ -9,11 +9,11 @@
 //! then every group of the chunk runs its 8x2 step function over those words, two loads per 4
 //! input channels. The channels beyond whole groups go with the last chunk, through the general
 //! 4-channel and single-channel steps, which cost more per MAC. A tile of fewer than 8 channels
-//! is cut into items of 4 channels x one row, each into column segments (`nfc_column_split` of
-//! `runtime/nfc_kernels.h`, mirrored by [`column_split`]). Each core takes a contiguous block
-//! of ceil(n / 8) items (`nfc_share`), so a tile takes the time of the busiest core's block,
-//! which [`pointwise_factor`] gives relative to the tile's MACs spread evenly over the cores at
-//! the step functions' speed.
+//! (or of a shape without a step function) is cut into items of 4 channels x one row, each into
+//! column segments (`nfc_column_split` of `runtime/nfc_kernels.h`, mirrored by
+//! [`column_split`]). Each core takes a contiguous block of ceil(n / 8) items (`nfc_share`), so
+//! a tile takes the time of the busiest core's block, which [`pointwise_factor`] gives relative
+//! to the tile's share of the layer at the layer's least overhead.
 
 /// The cores of the GAP8 cluster (`NFC_CORES`).
 pub const CORES: usize = 8;
@@ -76,7 +76,8 @@ pub fn column_split(items: u64, width: u64) -> u64 {
 
 /// Static instructions of the GAP8 form's step path per output and per pass over the input
 /// channels, outside the MAC loop: the call, the requantization and store, or the partial sums'
-/// load, add and store (`benches/gap8_form.rs`: about 12 in the finishing and keeping forms).
+/// load, add and store (`benches/gap8_form.rs` on NanoFlowNet: 10.8 finishing, 10.9 keeping,
+/// 13.7 finishing after partial sums; 12 stands for all of them).
 /// A tile that splits the input channels runs it once per input-channel tile.
 pub const OUTPUT_INSTRUCTIONS: usize = 12;
 
