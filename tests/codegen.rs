@@ -1449,31 +1449,42 @@ fn kernel_tiles(build: &Path) -> Vec<nfc::plan::schedule::KernelTile> {
         .collect()
 }
 
-/// A convolution whose weights nearly cancel: its output range is a hundredth of its input's,
-/// so the requantization factor is about 100 and the shift far below 32, which takes the 64-bit
-/// form of the requantization rather than the high-word one every NanoFlowNet layer uses.
+/// A convolution whose weights nearly cancel, so its requantization shift is 32 or less. With
+/// weights 1 and -0.99 (an output range a hundredth of the input's, a shift of about 31) the
+/// sums shifted left by `ops::conv::pre_shift` cannot overflow: the kernel shifts them and takes
+/// the high-word requantization. With 1 and -0.9999 (a shift of about 24) they could: it takes
+/// the 64-bit form. Both bit-exact in every verify mode.
 #[test]
 fn requantization_with_a_small_shift() {
-    let mut w = ModelWriter::new("gain", 13, "test");
-    w.input("x", &[1, 1, 6, 8]);
-    w.node(
-        "Concat",
-        "twice",
-        &["x", "x"],
-        &["xx"],
-        &[("axis", Attr::Int(1))],
-    );
-    w.init_f32("k_w", &[1, 2, 1, 1], &[1.0, -0.99]);
-    w.init_f32("k_b", &[1], &[0.0]);
-    w.node("Conv", "k", &["xx", "k_w", "k_b"], &["y"], &[]);
-    w.output("y", &[1, 1, 6, 8]);
-    let dir = write_case("gain", &w, &[("x", vec![1, 1, 6, 8])]);
-    let build = compile_and_verify(&dir, &[]);
-    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
-    assert!(
-        c.contains("nfc_requant(nfc_wrap") && !c.contains("nfc_requant_high(nfc_wrap"),
-        "the convolution should need the general requantization"
-    );
+    for (tag, cancel, pre_shifted) in [("gain", -0.99f32, true), ("gain2", -0.9999, false)] {
+        let mut w = ModelWriter::new(tag, 13, "test");
+        w.input("x", &[1, 1, 6, 8]);
+        w.node(
+            "Concat",
+            "twice",
+            &["x", "x"],
+            &["xx"],
+            &[("axis", Attr::Int(1))],
+        );
+        w.init_f32("k_w", &[1, 2, 1, 1], &[1.0, cancel]);
+        w.init_f32("k_b", &[1], &[0.0]);
+        w.node("Conv", "k", &["xx", "k_w", "k_b"], &["y"], &[]);
+        w.output("y", &[1, 1, 6, 8]);
+        let dir = write_case(tag, &w, &[("x", vec![1, 1, 6, 8])]);
+        let build = compile_and_verify(&dir, &[]);
+        let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+        if pre_shifted {
+            assert!(
+                c.contains("nfc_requant_high(nfc_wrap((acc + bias) << "),
+                "{tag}: the sums should be shifted into the high-word requantization"
+            );
+        } else {
+            assert!(
+                c.contains("nfc_requant(nfc_wrap") && !c.contains("nfc_requant_high(nfc_wrap"),
+                "{tag}: the convolution should need the general requantization"
+            );
+        }
+    }
 }
 
 /// int16 tensors (mixed precision) through convolutions, a pool, a resize and an add; and a 1x1
