@@ -101,9 +101,7 @@ impl Build {
             .iter()
             .find(|s| s.nk == nk && s.plane == plane && s.last.is_none_or(|l| l == t.last))
     }
-}
 
-impl Build {
     /// The pack calls of tile `t` of `layer` when a step function runs it (the kernel's packed
     /// path: one per pixel pair of every item, `nfc::emit::steps::tile_split`), with the pack
     /// function's name and its loop's iterations (input channels / 4); None otherwise.

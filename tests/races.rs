@@ -45,7 +45,6 @@ fn kernel(reads: Vec<Region>, writes: Region) -> Step {
             weights: 0,
             output: writes.offset,
             acc: None,
-            pack: None,
         },
         reads,
         writes,

@@ -178,9 +178,6 @@ pub struct ConvCtx {
     /// those step functions take the outputs' place (requantize and store them, or keep the
     /// partial sums: `nfc_dot8x2_out_fn`); else they return the sums (from `steps`' forms)
     pub finishing_steps: bool,
-    /// the L1 offset of the layer's packing buffers for the step functions (the same in every
-    /// tile of the layer; set by the emitter from the schedule)
-    pub pack: usize,
 }
 
 /// A pool's kind.

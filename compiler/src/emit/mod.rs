@@ -232,6 +232,8 @@ struct Context {
     pointwise_steps: Vec<PointwiseStep>,
     /// their pack functions, one per shape (`steps::pointwise_packs`)
     pointwise_packs: Vec<steps::PackFn>,
+    /// the L1 offset of the pack functions' buffers in every layout (`plan::layout::PACK_OFFSET`)
+    pack_offset: usize,
     layer_names: Vec<String>,
     layer_start: Vec<usize>,
     steps: Vec<StepCtx>,
@@ -358,8 +360,8 @@ fn io_ctx(q: &QGraph, t: usize) -> IoCtx {
 }
 
 /// Checks what the kernels assume of the plan, beyond what the schedule checker replays: a
-/// tile's loaded input rows hold every row its output rows read, a layer's packing buffers are
-/// at one place (its kernel's constant), and tile coordinates fit the table's 16-bit fields.
+/// tile's loaded input rows hold every row its output rows read, and tile coordinates fit the
+/// table's 16-bit fields.
 fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &str) -> Result<()> {
     for st in &s.steps {
         let Step::Kernel { layer, tile, .. } = st else {
@@ -412,13 +414,6 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
         {
             return Err(fail(format!(
                 "found a tile whose output rows {o0}..{o1} read input rows {lo}..={hi} but only rows {i0}..{i1} are loaded (internal error, please report)"
-            )));
-        }
-        if tile.pack.unwrap_or(0) != k.conv.pack {
-            return Err(fail(format!(
-                "found a tile whose packing buffers are at L1 offset {} where the layer's are at {} (internal error, please report)",
-                tile.pack.unwrap_or(0),
-                k.conv.pack
             )));
         }
         if [o1, tile.channels.1, tile.in_channels.1, i1]
@@ -530,6 +525,7 @@ pub fn emit(
         inputs: q.inputs.iter().map(|&i| io_ctx(q, i)).collect(),
         outputs: q.outputs.iter().map(|&i| io_ctx(q, i)).collect(),
         pointwise_packs: steps::pointwise_packs(&pointwise_steps),
+        pack_offset: crate::plan::layout::PACK_OFFSET,
         pointwise_steps: steps::pointwise_step_functions(&pointwise_steps),
         layer_names: q
             .layers
@@ -624,12 +620,6 @@ pub fn kernel_contexts(
     }
     for (k, split) in kernels.iter_mut().zip(split) {
         k.conv.single_pass = !split;
-    }
-    // the packing buffers are at one place in every tile of a layer (its layout's)
-    for st in &s.steps {
-        if let Step::Kernel { layer, tile, .. } = st {
-            kernels[*layer].conv.pack = tile.pack.unwrap_or(0);
-        }
     }
     let steps = steps::pointwise_steps(s, &kernels);
     for k in &mut kernels {

@@ -17,10 +17,16 @@ use crate::ir::{Graph, Node, Op, Tensor};
 /// them; a channel multiplier is [`split_channel_multipliers`]' (as groups of one channel it
 /// would become one layer per channel).
 pub fn split_grouped_convs(g: &mut Graph) -> Result<usize> {
+    Ok(replace_each(g, grouped))
+}
+
+/// Replaces every node for which `replace` gives the nodes that stand in its place, in order
+/// (they are not looked at again); returns how many it replaced.
+fn replace_each(g: &mut Graph, replace: fn(&mut Graph, usize) -> Option<Vec<Node>>) -> usize {
     let mut count = 0;
     let mut i = 0;
     while i < g.nodes.len() {
-        let Some(parts) = grouped(g, i) else {
+        let Some(parts) = replace(g, i) else {
             i += 1;
             continue;
         };
@@ -29,7 +35,7 @@ pub fn split_grouped_convs(g: &mut Graph) -> Result<usize> {
         i += added;
         count += 1;
     }
-    Ok(count)
+    count
 }
 
 /// For a grouped Conv at `i`, the nodes that replace it: per group its gather and its dense
@@ -113,28 +119,22 @@ fn grouped(g: &mut Graph, i: usize) -> Option<Vec<Node>> {
 /// repeats each input channel `k` times and a depthwise Conv over the repeated channels (the same
 /// weights, bias and activation); returns how many.
 pub fn split_channel_multipliers(g: &mut Graph) -> Result<usize> {
-    let mut count = 0;
-    let mut i = 0;
-    while i < g.nodes.len() {
-        let Some(gather) = multiplied(g, i) else {
-            i += 1;
-            continue;
-        };
-        g.nodes.insert(i, gather);
-        i += 2;
-        count += 1;
-    }
-    Ok(count)
+    Ok(replace_each(g, multiplied))
 }
 
-/// For a depthwise Conv with a channel multiplier at `i`: rewires it to read a fresh value of
-/// repeated channels and returns the gather that writes it.
-fn multiplied(g: &mut Graph, i: usize) -> Option<Node> {
+/// For a depthwise Conv with a channel multiplier at `i`, the nodes that replace it: the gather
+/// that repeats its input channels, then the Conv over them as a depthwise one.
+fn multiplied(g: &mut Graph, i: usize) -> Option<Vec<Node>> {
     let n = &g.nodes[i];
-    let Op::Conv { group, .. } = &n.op else {
+    let Op::Conv {
+        window,
+        group,
+        activation,
+    } = &n.op
+    else {
         return None;
     };
-    let group = *group;
+    let (window, group, activation) = (window.clone(), *group, activation.clone());
     let x = n.input(0)?;
     let w = g.constant(n.input(1)?)?;
     let [m, cg, _, _] = <[usize; 4]>::try_from(w.shape.clone()).ok()?;
@@ -142,26 +142,22 @@ fn multiplied(g: &mut Graph, i: usize) -> Option<Node> {
     if group <= 1 || cg != 1 || xs.len() != 4 || xs[1] != group || m <= group || m % group != 0 {
         return None;
     }
-    let (name, per) = (n.name.clone(), m / group);
+    let per = m / group;
     let repeated = derived(g, x, "repeated", vec![xs[0], m, xs[2], xs[3]]);
-    let n = &mut g.nodes[i];
-    n.inputs[0] = Some(repeated);
-    n.op = match &n.op {
-        Op::Conv {
-            window, activation, ..
-        } => Op::Conv {
-            window: window.clone(),
-            group: m,
-            activation: activation.clone(),
-        },
-        _ => return None,
+    let mut conv = g.nodes[i].clone();
+    conv.inputs[0] = Some(repeated);
+    conv.op = Op::Conv {
+        window,
+        group: m,
+        activation,
     };
-    Some(Node {
-        name: format!("{name}_repeat"),
+    let gather = Node {
+        name: format!("{}_repeat", conv.name),
         op: Op::GatherChannels {
             indices: (0..m).map(|o| o / per).collect(),
         },
         inputs: vec![Some(x)],
         outputs: vec![repeated],
-    })
+    };
+    Some(vec![gather, conv])
 }

@@ -101,20 +101,22 @@ pub fn pointwise_factor(tile: [usize; 3], layer: [usize; 3], partial: f64) -> f6
     }
     let step = STEP_INSTRUCTIONS as f64 / 64.0;
     let out = OUTPUT_INSTRUCTIONS as f64;
-    // per output of a whole group: the MAC loop over the tile's input channels and the step path
+    // per output of a whole group: the MAC loop over the tile's input channels and the step
+    // path; of another channel, its MAC loop at `partial` times
     let per_output = step * kt as f64 + out;
+    let per_other = partial * step * kt as f64 + out;
     // per pixel of a chunk: the packing of the tile's input channels
     let pack = PACK_INSTRUCTIONS as f64 / 8.0 * kt as f64;
     let (groups, rest) = (channels / 8, channels % 8);
     let (items, cs, item) = if groups > 0 {
         let (cs, gs) = packed_split(groups, rows, width);
         let chunk = 8.0 * groups.div_ceil(gs) as f64;
-        let item = chunk * per_output + rest as f64 * (partial * step * kt as f64 + out) + pack;
+        let item = chunk * per_output + rest as f64 * per_other + pack;
         (rows * cs * gs, cs, item)
     } else {
         let items = channels.div_ceil(4) * rows;
         let cs = column_split(items as u64, width as u64) as usize;
-        let item = channels.min(4) as f64 * (partial * step * kt as f64 + out);
+        let item = channels.min(4) as f64 * per_other;
         (items * cs, cs, item)
     };
     let busiest = items.div_ceil(CORES) as f64 * width.div_ceil(cs) as f64 * item;
@@ -123,7 +125,7 @@ pub fn pointwise_factor(tile: [usize; 3], layer: [usize; 3], partial: f64) -> f6
     let ideal = step * kt as f64
         + share * out
         + if layer_channels >= 8 {
-            PACK_INSTRUCTIONS as f64 / 8.0 * kt as f64 / (layer_channels / 8 * 8) as f64
+            pack / (layer_channels / 8 * 8) as f64
         } else {
             0.0
         };
@@ -135,14 +137,14 @@ pub fn pointwise_factor(tile: [usize; 3], layer: [usize; 3], partial: f64) -> f6
 mod tests {
     use super::*;
 
-    /// Whole groups whose items fill the cores: no loss. 22 channels: a partial group of 6 at
-    /// twice the cost (12 channel-columns) makes every block as slow as its costliest item.
     /// The factor of a tile over `ic` input channels: its busiest core over the even share,
     /// in static instructions per output.
     fn factor_of(busiest_per_output: f64, ideal_per_output: f64) -> f64 {
         busiest_per_output / ideal_per_output
     }
 
+    /// Whole groups whose items fill the cores: no loss. 22 channels: the 6 beyond whole groups
+    /// at twice the MAC loop make every block as slow as its costliest item.
     #[test]
     fn whole_groups_balance_and_partial_ones_cost() {
         // all of a layer's channels and input channels, evenly split: no loss

@@ -55,7 +55,7 @@ pub struct L1Layout {
     /// elementwise chain's (its first kernel's output tile)
     pub mid: Option<Slot>,
     /// the GAP8 1x1 form's packing buffers, one per core (8-bit pointwise convolutions), at
-    /// offset 0
+    /// [`PACK_OFFSET`]
     #[serde(default)]
     pub pack: Option<Slot>,
 }
@@ -129,12 +129,19 @@ pub fn plain_l1_bytes(fp: &Footprint) -> usize {
     fp.pack + 2 * fp.input + 2 * fp.output + fp.weight_buffers * fp.weights + fp.acc + fp.mid
 }
 
+/// Where every layout that has the GAP8 1x1 form's packing buffers puts them in L1: one place
+/// for all layers, so the kernels take it as a constant (`emit` gives it to the templates) and
+/// layers with the same constants still compile to the same code, which gcc folds.
+pub const PACK_OFFSET: usize = 0;
+
 /// The packing buffers of `bytes` (a multiple of 4: the cores read and write them by words), at
-/// L1 offset 0 in every layout that has them: the kernels take the offset as a constant, so
-/// layers with the same constants still compile to the same code.
+/// [`PACK_OFFSET`]; the other buffers follow them.
 fn pack_slot(bytes: usize) -> Option<Slot> {
     debug_assert!(bytes.is_multiple_of(4));
-    (bytes > 0).then_some(Slot { offset: 0, bytes })
+    (bytes > 0).then_some(Slot {
+        offset: PACK_OFFSET,
+        bytes,
+    })
 }
 
 /// [`plain`] from the tile's buffer sizes.

@@ -101,9 +101,6 @@ pub struct KernelTile {
     pub output: usize,
     /// L1 offset of the int32 accumulators (input-channel split only)
     pub acc: Option<usize>,
-    /// L1 offset of the GAP8 1x1 form's packing buffers (8-bit pointwise convolutions)
-    #[serde(default)]
-    pub pack: Option<usize>,
 }
 
 /// A block of a layer's constants in the weight image: the weights of output channels
@@ -738,7 +735,6 @@ impl Builder<'_> {
                 weights,
                 output: out,
                 acc: lay.l1.acc.map(|a| a.offset),
-                pack: lay.l1.pack.map(|p| p.offset),
             };
             let side_at = match side {
                 SecondInput::WithInput(_) if rereads => input,
@@ -849,7 +845,6 @@ impl Builder<'_> {
                     weights: dwc.offset,
                     output: mid.offset,
                     acc: None,
-                    pack: None,
                 },
                 vec![l1(input, moved), l1(dwc.offset, dwc.bytes)],
                 l1(mid.offset, mid_bytes),
@@ -879,7 +874,6 @@ impl Builder<'_> {
                         weights: w,
                         output: out,
                         acc: None,
-                        pack: lay.l1.pack.map(|p| p.offset),
                     },
                     vec![l1(mid.offset, mid_bytes), l1(w, wbytes)],
                     l1(out, (c1 - c0) * (o1 - o0) * ow * pw.out_bytes),

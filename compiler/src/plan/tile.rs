@@ -110,18 +110,24 @@ impl Geometry {
     /// channels: [`super::core_split::pack_bytes`] for a pointwise convolution of 8-bit inputs
     /// (the form the step functions take), else 0.
     pub fn pack_bytes(&self, in_channels: usize) -> usize {
-        if self.class == KernelClass::Pointwise && !self.wide && self.in_bytes == 1 {
+        if self.takes_steps() {
             super::core_split::pack_bytes(in_channels)
         } else {
             0
         }
     }
 
+    /// An 8-bit 1x1 kernel: the form the GAP8 step functions take (a convolution is `wide`
+    /// exactly when its input has 16-bit codes).
+    fn takes_steps(&self) -> bool {
+        self.class == KernelClass::Pointwise && !self.wide
+    }
+
     /// The cost model's price of a channel outside whole 8-channel groups, where it prices this
     /// kernel's split between the cores: an 8-bit 1x1 kernel (the step functions' form).
     fn partial_group_cost(&self, cm: &CostModel) -> Option<f64> {
         cm.pointwise_partial_group_cost
-            .filter(|_| self.class == KernelClass::Pointwise && !self.wide)
+            .filter(|_| self.takes_steps())
     }
 
     /// The kernel's compute cycles when tiled by `channels` x `rows` x `in_channels`: every
