@@ -118,10 +118,12 @@ enum Command {
         /// trained with 128,128.
         #[arg(long = "input-norm", value_name = "M,S")]
         input_norm: Option<InputNorm>,
-        /// Also write every intermediate tensor as DIR/NAME.npy (for comparing layer by layer).
+        /// Also write every intermediate tensor as DIR/NAME.npy, named after the model's values
+        /// (for a build: each layer's output, dequantized, or its codes with --raw), so that a
+        /// model's dump and its build's compare file by file.
         #[arg(long = "dump", value_name = "DIR")]
         dump: Option<PathBuf>,
-        /// With a build: write the output's integer codes instead of dequantized float32.
+        /// With a build: write the integer codes (output and --dump) instead of dequantized float32.
         #[arg(long)]
         raw: bool,
         #[command(flatten)]
@@ -357,7 +359,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             model_args,
         } => {
             if model.is_dir() {
-                run::run_build(&model, &inputs, &output, input_norm, raw)
+                run::run_build(&model, &inputs, &output, input_norm, raw, dump.as_deref())
             } else {
                 if raw {
                     anyhow::bail!(

@@ -122,12 +122,15 @@ fn match_inputs<'a>(
 }
 
 /// Runs a build with the integer interpreter; writes dequantized float32, or the codes with `raw`.
+/// With `dump`, every layer's output too, named after its float value as `run` on the model
+/// names them, so that the two dumps compare file by file.
 pub fn run_build(
     build: &Path,
     inputs: &[(String, PathBuf)],
     output: &Path,
     norm: Option<InputNorm>,
     raw: bool,
+    dump: Option<&Path>,
 ) -> anyhow::Result<()> {
     let q = crate::quant::QGraph::load(&super::compile::build_model_file(build))?;
     let norm = norm.or(q.input_norm).unwrap_or_default();
@@ -142,16 +145,35 @@ pub fn run_build(
         .zip(&q.inputs)
         .map(|(f, &i)| io::read_input(f, &q.tensors[i].shape, norm))
         .collect::<crate::Result<Vec<_>>>()?;
-    let outs = crate::quant::interp::run(&q, &tensors)?;
-    let write = |path: &Path, k: usize| -> crate::Result<()> {
-        let id = q.outputs[k];
+    let write_tensor = |path: &Path, id: usize, codes: &[i32]| -> crate::Result<()> {
         if raw {
             let t = &q.tensors[id];
-            io::npy::write_codes(path, &t.shape, t.qtype, &outs[k])
+            io::npy::write_codes(path, &t.shape, t.qtype, codes)
         } else {
-            io::npy::write_f32(path, &crate::quant::interp::dequantize(&q, id, &outs[k]))
+            io::npy::write_f32(path, &crate::quant::interp::dequantize(&q, id, codes))
         }
     };
+    if let Some(dir) = dump {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let codes = tensors
+        .iter()
+        .enumerate()
+        .map(|(k, t)| crate::quant::interp::quantize_input(&q, k, t))
+        .collect::<crate::Result<Vec<_>>>()?;
+    let mut dump_error = None;
+    let outs = crate::quant::interp::run_codes(&q, codes, |id, y| {
+        if let Some(dir) = dump
+            && dump_error.is_none()
+        {
+            let path = dir.join(format!("{}.npy", sanitize(&q.tensors[id].name)));
+            dump_error = write_tensor(&path, id, y).err();
+        }
+    })?;
+    if let Some(e) = dump_error {
+        return Err(e.into());
+    }
+    let write = |path: &Path, k: usize| write_tensor(path, q.outputs[k], &outs[k]);
     if outs.len() == 1 && !output.is_dir() {
         write(output, 0)?;
     } else {
