@@ -71,8 +71,14 @@ const METHODS: [(&str, bool, bool, Option<f64>); 4] = [
 /// The cycle budget of the last method, times the int8 plan's compute bound.
 const MAX_RATIO: f64 = 1.35;
 
-/// Calibrates on `calib`, evaluates on `eval`: per method, and the float model's mean EPE.
-fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> (Vec<Measured>, f64) {
+/// Calibrates on `calib`, evaluates on `eval`: per method, the float model's mean EPE, and the mean
+/// SQNR with every tensor `--int16 auto` may promote in int16.
+fn held_out(
+    model: &Path,
+    calib: &[PathBuf],
+    eval: &[PathBuf],
+    tag: &str,
+) -> (Vec<Measured>, f64, f64) {
     let g = nfc::load_model(model, &Default::default()).unwrap();
     let cal = calibrate::load_samples(&subset(calib, &format!("{tag}-cal")), &g, NORM).unwrap();
     let ev = calibrate::load_samples(&subset(eval, &format!("{tag}-eval")), &g, NORM).unwrap();
@@ -102,6 +108,29 @@ fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> (Ve
         nfc::target::Budgets::DEPLOYMENT,
         nfc::target::COST_MODEL_V2.clone(),
     );
+    // the ceiling of mixed precision: every tensor `--int16 auto` may promote in int16 (the
+    // weights, the graph inputs and the tables' operands stay 8-bit)
+    let ceiling = {
+        let mut options = quant::QuantOptions {
+            method: quant::Method::Percentile(99.99),
+            input_norm: Some(NORM),
+            int16: Default::default(),
+        };
+        for group in quant::mixed::eligible_groups(&g, &Default::default()) {
+            options.int16.extend(group);
+        }
+        let (stats, patches) = calibrate::collect_with_patches(&g, &cal, true).unwrap();
+        let (q, _) = quant::quantize(&g, &stats, &patches, &options).unwrap();
+        ev.iter()
+            .zip(&floats)
+            .map(|(s, f)| {
+                let codes = interp::run(&q, &s.inputs().unwrap()).unwrap();
+                let d = interp::dequantize(&q, q.outputs[0], &codes[0]);
+                sqnr(&f.to_f32_vec(), &d.to_f32_vec())
+            })
+            .sum::<f64>()
+            / n
+    };
     let measured = METHODS
         .iter()
         .map(|&(_, equalize, mixed, max_ratio)| {
@@ -151,15 +180,16 @@ fn held_out(model: &Path, calib: &[PathBuf], eval: &[PathBuf], tag: &str) -> (Ve
             }
         })
         .collect::<Vec<_>>();
-    (measured, float_epe)
+    (measured, float_epe, ceiling)
 }
 
 /// Calibrate on pairs 00-07 and evaluate on 08-15, and the other way round, with plain int8,
 /// equalized int8, automatic int16, and automatic int16 within 1.35x the compute bound: mean
 /// output SQNR against the float model, flow EPE against the float model's, and the plan's cycles
 /// at the deployment budgets. Equalization must gain at least 1 dB on held-out pairs (it gains 1.9
-/// and 1.5); the budgeted choice's plan must hold the budget and beat plain int8 (22.70 / 24.51
-/// against 20.08 / 23.01 dB).
+/// and 1.5) and reach what 8-bit activations allow with float weights and a scale per channel
+/// (21.99 / 24.48 against 20.53 / 23.74 dB); the budgeted choice's plan must hold the budget and
+/// beat plain int8.
 #[test]
 fn held_out_sqnr_and_epe() {
     let Some(shared) = common::shared() else {
@@ -169,7 +199,7 @@ fn held_out_sqnr_and_epe() {
     let pairs = common::pairs(&shared);
     let (a, b) = pairs.split_at(8);
     for (tag, cal, ev) in [("a", a, b), ("b", b, a)] {
-        let (m, float_epe) = held_out(&model, cal, ev, tag);
+        let (m, float_epe, ceiling) = held_out(&model, cal, ev, tag);
         eprintln!(
             "calibrate on {} pairs from {}, evaluate on {} from {} (float EPE {float_epe:.3} px):",
             cal.len(),
@@ -194,6 +224,28 @@ fn held_out_sqnr_and_epe() {
             m[1].db,
             m[0].db
         );
+        // automatic int16 gets near what int16 can give at all
+        eprintln!("  every eligible tensor in int16: {ceiling:.2} dB");
+        assert!(
+            m[2].db >= ceiling - 1.5,
+            "split {tag}: automatic int16 {:.2} dB, every eligible tensor in int16 {ceiling:.2} dB",
+            m[2].db
+        );
+        // what 8-bit activations at static scales allow at all, with float weights, in
+        // onnxruntime: nfc's equalized int8, int8 weights included, is at least that bound with
+        // one scale per channel
+        if let Some(bound) = static_int8_bound(&model, cal, ev, tag) {
+            eprintln!(
+                "  8-bit activations, float weights (onnxruntime): {:.2} dB per tensor, {:.2} dB per channel",
+                bound.0, bound.1
+            );
+            assert!(
+                m[1].db >= bound.1,
+                "split {tag}: equalized int8 {:.2} dB below the per-channel bound {:.2} dB",
+                m[1].db,
+                bound.1
+            );
+        }
         assert!(
             m[2].db >= 25.0,
             "split {tag}: mean output SQNR {:.2} dB < 25 dB",
@@ -222,6 +274,38 @@ fn held_out_sqnr_and_epe() {
             m[0].db
         );
     }
+}
+
+/// `tests/quantization/static_int8_bound.py` on one split: the mean output SQNR of the float
+/// model with every activation rounded to 8 bits at static scales from `calib`, over `eval`, with
+/// one scale per tensor and one per channel (None where there is no Python reference).
+fn static_int8_bound(
+    model: &Path,
+    calib: &[PathBuf],
+    eval: &[PathBuf],
+    tag: &str,
+) -> Option<(f64, f64)> {
+    let py = common::python()?;
+    let run = std::process::Command::new(py)
+        .arg(common::root().join("tests/quantization/static_int8_bound.py"))
+        .arg(model)
+        .arg(subset(calib, &format!("{tag}-bound-cal")))
+        .arg(subset(eval, &format!("{tag}-bound-eval")))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "static_int8_bound.py: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let db = |what: &str| -> f64 {
+        out.lines()
+            .find_map(|l| l.strip_prefix(what))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("static_int8_bound.py printed no '{what}' line: {out}"))
+    };
+    Some((db("per-tensor "), db("per-channel ")))
 }
 
 /// A small model and a one-sample calibration set that ship with the repo.
@@ -288,10 +372,19 @@ fn compile_is_deterministic_and_run_build_matches_the_interpreter() {
     let raw = dir.join("raw.npy");
     let f0 = format!("frame0={}", frames.join("frame0.pgm").display());
     let f1 = format!("frame1={}", frames.join("frame1.pgm").display());
-    for (o, extra) in [(&out, None), (&raw, Some("--raw"))] {
+    let (raw_dump, float_dump) = (dir.join("raw-dump"), dir.join("float-dump"));
+    let runs = [
+        (b1.as_path(), &out, None),
+        (
+            b1.as_path(),
+            &raw,
+            Some(["--raw", "--dump", raw_dump.to_str().unwrap()]),
+        ),
+    ];
+    for (m, o, extra) in runs {
         let mut args = vec![
             "run",
-            b1.to_str().unwrap(),
+            m.to_str().unwrap(),
             "--input",
             &f0,
             "--input",
@@ -299,10 +392,26 @@ fn compile_is_deterministic_and_run_build_matches_the_interpreter() {
             "-o",
             o.to_str().unwrap(),
         ];
-        args.extend(extra);
+        args.extend(extra.iter().flatten());
         let (code, _, err) = common::nfc(&args);
         assert_eq!(code, 0, "{err}");
     }
+    let float_out = dir.join("f.npy");
+    let (code, _, err) = common::nfc(&[
+        "run",
+        model.to_str().unwrap(),
+        "--input",
+        &f0,
+        "--input",
+        &f1,
+        "--input-norm",
+        "128,128",
+        "-o",
+        float_out.to_str().unwrap(),
+        "--dump",
+        float_dump.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
     let q = quant::QGraph::load(&b1.join("model.nfc.json")).unwrap();
     let g = nfc::load_model(&model, &Default::default()).unwrap();
     let sample = calibrate::load_samples(&frames, &g, NORM).unwrap();
@@ -314,6 +423,41 @@ fn compile_is_deterministic_and_run_build_matches_the_interpreter() {
         raw_t.to_i64_vec(),
         codes.iter().map(|&c| c as i64).collect::<Vec<_>>()
     );
+    // the build's dump: every layer's output codes, under the file name the float model's
+    // dump gives the same value
+    let names = |d: &Path| {
+        let mut v: Vec<_> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        v.sort();
+        v
+    };
+    let dumped = names(&raw_dump);
+    assert_eq!(dumped.len(), q.layers.len(), "{dumped:?}");
+    let float_names = names(&float_dump);
+    assert!(
+        dumped.iter().all(|n| float_names.contains(n)),
+        "{dumped:?} against {float_names:?}"
+    );
+    let mut every = Vec::new();
+    interp::run_codes(
+        &q,
+        (0..q.inputs.len())
+            .map(|k| interp::quantize_input(&q, k, &sample[0].inputs().unwrap()[k]).unwrap())
+            .collect(),
+        |id, y| every.push((id, y.to_vec())),
+    )
+    .unwrap();
+    for (id, y) in every {
+        let file = raw_dump.join(format!("{}.npy", q.tensors[id].name));
+        assert_eq!(
+            nfc::io::npy::read(&file).unwrap().to_i64_vec(),
+            y.iter().map(|&c| c as i64).collect::<Vec<_>>(),
+            "{}",
+            file.display()
+        );
+    }
     let deq = nfc::io::npy::read(&out).unwrap();
     assert_eq!(
         deq.to_f32_vec(),
