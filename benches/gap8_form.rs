@@ -14,7 +14,9 @@
 //! straight-line code, the caller's requantization loop for the sums form, the pack calls), per
 //! form of the step function, and the bound with them. This is the proxy for the cluster's
 //! MAC/cycle where no cycle-level simulator is at hand: RI5CY issues about one instruction per
-//! cycle, so 8 cores at I instructions per MAC reach at most 8 / I MAC/cycle.
+//! cycle, so 8 cores at I instructions per MAC reach at most 8 / I MAC/cycle. A third build,
+//! mixed precision (`--int16 auto --target-sqnr 31`, calibrated on all pairs), gives the
+//! kernels that read 16-bit codes against the 8-bit form of their class in the same run.
 //!
 //! Static counts are the same on every machine for the same compiler, so "before" is a file:
 //! `benches/gap8_form_baseline.json` (NFC_BENCH_WRITE_BASELINE=1 rewrites it with this run's
@@ -125,6 +127,17 @@ impl Build {
     }
 }
 
+/// A kernel's class as the tables name it: the emitter's class, marked where the kernel reads
+/// 16-bit codes (a mixed-precision build's int16 tensors), which run their own loops.
+fn class_of(k: &nfc::emit::kernel::KernelCtx) -> String {
+    let class = k.class();
+    if k.x.t == "i16" {
+        format!("{class}, 16-bit in")
+    } else {
+        class
+    }
+}
+
 /// The number of elements of a report shape (an array of dimensions).
 fn elements(shape: &Value) -> u64 {
     shape
@@ -173,7 +186,7 @@ fn measure(build: &Build) -> Classes {
             continue;
         };
         let macs = layer["macs"].as_u64().unwrap();
-        let class = build.kernels[i].class();
+        let class = class_of(&build.kernels[i]);
         let outputs = elements(&layer["output"]);
         // kernels with MACs, and the elementwise ones (one loop, counted per output element:
         // per byte stored, the 8-bit codes of these builds);
@@ -183,7 +196,10 @@ fn measure(build: &Build) -> Classes {
         if macs == 0 {
             // the elementwise kernels and Resize per output element; a global pool per input
             // element (its 4-way sums count as 4 MACs, a scalar loop adds one element a turn)
+            // (16-bit codes store 2 bytes an element: they are left out)
+            let wide = build.kernels[i].x.t == "i16" || build.kernels[i].y.t == "i16";
             let counted = match class.as_str() {
+                _ if wide => None,
                 "mul" | "add" | "table" | "resize" => {
                     l.per_unit(false).map(|(per, _)| (per, outputs, "element"))
                 }
@@ -406,7 +422,7 @@ fn pointwise_balance(build: &Build, split: bool) -> f64 {
 fn inner_loop_bound(build: &Build, classes: &Classes, balance: f64) -> (f64, String) {
     let mut work: BTreeMap<String, f64> = BTreeMap::new();
     for (i, layer) in build.layers().iter().enumerate() {
-        let class = build.kernels[i].class();
+        let class = class_of(&build.kernels[i]);
         let Some(&(_, _, _, unit)) = classes.get(&class) else {
             continue;
         };
@@ -436,8 +452,20 @@ fn main() {
     let pairs = shared.join("data/pairs");
     let work = std::env::temp_dir().join(format!("nfc-bench-gap8-{}", std::process::id()));
     let mut current = serde_json::Map::new();
-    for (label, extra) in [("30 KB", vec![]), ("256 KB", vec!["--l2", "262144"])] {
-        let build = work.join(label.replace(' ', ""));
+    // the third build keeps tensors in int16 (`--int16 auto`, as `tests/quantization.rs`'s
+    // mixed method): its 16-bit kernels' loops against the 8-bit form of the same class
+    let builds = [
+        ("30 KB", "int8-30k", vec![]),
+        ("256 KB", "int8-256k", vec!["--l2", "262144"]),
+        (
+            "30 KB, mixed",
+            "mixed-30k",
+            vec!["--int16", "auto", "--target-sqnr", "31"],
+        ),
+    ];
+    let mut sixteen = Vec::new();
+    for (label, dir, extra) in builds {
+        let build = work.join(dir);
         let mut args = vec![
             "compile",
             model.to_str().unwrap(),
@@ -453,6 +481,14 @@ fn main() {
         nfc(&args);
         let loaded = Build::load(&build);
         let classes = measure(&loaded);
+        if label.ends_with("mixed") {
+            sixteen = classes
+                .iter()
+                .filter(|(class, _)| class.ends_with("16-bit in"))
+                .map(|(class, &(w, n, layers, unit))| (class.clone(), w / n, layers, unit))
+                .collect();
+            continue;
+        }
         let balance = pointwise_balance(&loaded, true);
         let (steps, covered, all) = step_coverage(&loaded);
         println!(
@@ -522,6 +558,23 @@ fn main() {
                 8.0 / after,
             );
         }
+    }
+    println!(
+        "\nL2 = 30 KB, mixed (--int16 auto --target-sqnr 31): kernels reading 16-bit codes, against\n\
+         the 8-bit form of the same class at 30 KB in this run"
+    );
+    println!(
+        "  {:<28} {:>6} {:>9} {:>9} {:>8}  per",
+        "class", "layers", "8-bit", "16-bit", "ratio"
+    );
+    for (class, per, layers, unit) in sixteen {
+        let base = class.trim_end_matches(", 16-bit in");
+        let eight = current["30 KB"][base]["per_unit"].as_f64();
+        println!(
+            "  {class:<28} {layers:>6} {:>9} {per:>9.2} {:>8}  {unit}",
+            eight.map_or("-".into(), |b| format!("{b:.2}")),
+            eight.map_or("-".into(), |b| format!("{:.2}", per / b)),
+        );
     }
     let _ = std::fs::remove_dir_all(&work);
 }

@@ -159,11 +159,15 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     // at 230 MHz) and 5 us per transfer (1,150 cycles); `--l3-rate` sets another rate
     l3_bytes_per_cycle: 0.17,
     l3_setup_cycles: 1150.0,
-    // not measured: a 16-bit operand halves the SIMD width nfc's GAP8 kernels work at (2-way
-    // 16-bit dot products, pv.sdotsp.h, where int8 uses 4-way pv.sdotsp.b; elementwise kernels
-    // move half as many codes per 32-bit word), so a 16-bit kernel is taken at twice the
-    // cycles of its int8 form (a convolution only for a 16-bit input: its MAC loop does not
-    // depend on the output's type); the 2-byte transfers are already counted by their bytes
+    // not measured on a cluster model; static counts of the GAP8 form (`cargo bench --bench
+    // gap8_form`, its mixed-precision build): a 1x1 convolution over 16-bit codes runs 1.44
+    // instructions per MAC (each code split into its bytes: one 4-way product over the low
+    // bytes and one over the high), 2.7 times today's packed int8 form (0.54) and 0.38 times the
+    // int8 form these rates were measured on (3.75); a 3x3 depthwise one 4.62, 2.9 times today's
+    // (1.59) and 1.11 times the measured form's (4.15). Until the int8 rates are measured again
+    // a 16-bit kernel is taken at twice the cycles of its int8 form (a convolution only for a
+    // 16-bit input: its MAC loop does not depend on the output's type); the 2-byte transfers
+    // are already counted by their bytes
     int16_cycle_factor: 2.0,
     // static counts of the GAP8 form (`cargo bench --bench gap8_form`; `plan::core_split`'s
     // STEP_INSTRUCTIONS): the 8x2 step functions' loop over packed input runs 29 instructions
