@@ -474,6 +474,57 @@ fn compile_is_deterministic_and_run_build_matches_the_interpreter() {
     );
 }
 
+/// The compile summary gives an evaluation set's output SQNR both ways, pooled and as the mean
+/// of the samples' own, and the mean is the figure `nfc verify` prints for the same samples (on
+/// three shared pairs of unlike signal, where the two differ).
+#[test]
+fn the_summary_and_verify_agree_on_the_mean_sqnr() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let (model, frames) = example();
+    let pairs = common::pairs(&shared);
+    let chosen = [pairs[0].clone(), pairs[4].clone(), pairs[8].clone()];
+    let eval = subset(&chosen, "summary-eval");
+    let build = common::temp_dir("summary").join("b");
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        frames.to_str().unwrap(),
+        "--eval",
+        eval.to_str().unwrap(),
+        "--input-norm",
+        "128,128",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let figure = |text: &str, before: &str, after: &str| -> String {
+        let at = text
+            .find(before)
+            .unwrap_or_else(|| panic!("no '{before}' in {text}"))
+            + before.len();
+        text[at..].split(after).next().unwrap().to_string()
+    };
+    let eval_part = figure(&out, "on the calibration set", "\n");
+    let pooled = figure(&eval_part, ", ", " dB on the evaluation set");
+    let mean = figure(&eval_part, "evaluation set (mean per sample ", " dB)");
+    let (code, verified, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        eval.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{verified}{err}");
+    assert_eq!(
+        figure(&verified, "mean SQNR ", " dB"),
+        mean,
+        "{out}{verified}"
+    );
+    assert_ne!(pooled, mean, "{out}");
+}
+
 #[test]
 fn bad_calibration_input() {
     let (model, frames) = example();

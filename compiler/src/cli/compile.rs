@@ -318,10 +318,19 @@ fn quant_report(
         text.push_str("range equalization: not applied, as there are int16 tensors (measured on NanoFlowNet, it raised the calibration set's SQNR of a mixed build and lowered a held-out set's)\n\n");
     }
     let output_name = &q.tensors[q.outputs[0]].name;
-    let output_row = |rows: &[report::TensorError]| {
-        rows.iter()
-            .find(|r| &r.tensor == output_name)
-            .map_or(f64::NAN, |r| r.sqnr_db)
+    // the output's SQNR over a set both ways: pooled (the table's), and the mean of the
+    // samples' own, which `nfc verify` prints; they differ where a few samples have most of
+    // the signal
+    let output_row = |rows: &[report::TensorError], set: &str| {
+        rows.iter().find(|r| &r.tensor == output_name).map_or_else(
+            || format!("no output row on the {set} set"),
+            |r| {
+                format!(
+                    "{:.2} dB on the {set} set (mean per sample {:.2} dB)",
+                    r.sqnr_db, r.mean_sample_sqnr_db
+                )
+            },
+        )
     };
     if !samples.is_empty() {
         text.push_str(&report::to_text(
@@ -333,10 +342,7 @@ fn quant_report(
     // the output's SQNR against the float graph (for a pre-quantized model: its own, dequantized)
     let mut measured = Vec::new();
     if !samples.is_empty() {
-        measured.push(format!(
-            "{:.2} dB on the calibration set",
-            output_row(&calib_rows)
-        ));
+        measured.push(output_row(&calib_rows, "calibration"));
     }
     if let (Some(eval), Some(dir)) = (eval, a.eval) {
         let rows = report::layer_errors(quantized_from, q, eval)?;
@@ -350,7 +356,7 @@ fn quant_report(
             &rows,
             5,
         ));
-        measured.push(format!("{:.2} dB on the evaluation set", output_row(&rows)));
+        measured.push(output_row(&rows, "evaluation"));
     }
     let mut summary = if measured.is_empty() {
         "no samples, so no SQNR (--eval DIR measures it against the model's float graph)"

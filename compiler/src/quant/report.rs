@@ -26,8 +26,12 @@ pub struct TensorError {
     pub qtype: String,
     /// scale
     pub scale: f64,
-    /// signal-to-quantization-noise ratio in dB (float signal power over error power)
+    /// signal-to-quantization-noise ratio in dB (float signal power over error power, both
+    /// summed over the samples: the samples with the most signal weigh most)
     pub sqnr_db: f64,
+    /// the mean over the samples of each sample's SQNR in dB (each within +-100 dB), the figure
+    /// `nfc verify` reports: every sample weighs the same
+    pub mean_sample_sqnr_db: f64,
     /// cosine similarity of the float and the dequantized tensors
     pub cosine: f64,
     /// SQNR (dB) of this layer alone: fed the float inputs quantized at their scales, so it
@@ -98,6 +102,7 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
     let bar = crate::progress::stage("error report", samples.len());
     let mut acc = vec![ErrorAcc::default(); q.tensors.len()];
     let mut isolated = vec![ErrorAcc::default(); q.tensors.len()];
+    let mut per_sample_db = vec![0f64; q.tensors.len()];
     for round in samples.chunks(SAMPLES_PER_ROUND) {
         let partials = round
             .par_iter()
@@ -108,8 +113,9 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
             })
             .collect::<Result<Vec<_>>>()?;
         for (a, i) in &partials {
-            for (x, y) in acc.iter_mut().zip(a) {
+            for ((x, y), db) in acc.iter_mut().zip(a).zip(per_sample_db.iter_mut()) {
                 x.merge(y);
+                *db += y.sqnr().clamp(-100.0, 100.0);
             }
             for (x, y) in isolated.iter_mut().zip(i) {
                 x.merge(y);
@@ -129,6 +135,7 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
                 qtype: format!("{:?}", t.qtype).to_lowercase(),
                 scale: t.scale,
                 sqnr_db: a.sqnr(),
+                mean_sample_sqnr_db: per_sample_db[l.output] / samples.len().max(1) as f64,
                 cosine: a.cosine(),
                 isolated_sqnr_db: isolated[l.output].sqnr(),
             }
