@@ -396,6 +396,24 @@ fn compile_is_deterministic_and_run_build_matches_the_interpreter() {
         let (code, _, err) = common::nfc(&args);
         assert_eq!(code, 0, "{err}");
     }
+    // a build's inputs are fixed: the model's import options are an error, not ignored
+    let (code, _, err) = common::nfc(&[
+        "run",
+        b1.to_str().unwrap(),
+        "--input",
+        &f0,
+        "--input",
+        &f1,
+        "-o",
+        out.to_str().unwrap(),
+        "--input-names",
+        "a,b",
+    ]);
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("--input-names apply to a model file") && err.contains("nfc compile"),
+        "{err}"
+    );
     let float_out = dir.join("f.npy");
     let (code, _, err) = common::nfc(&[
         "run",

@@ -359,6 +359,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             model_args,
         } => {
             if model.is_dir() {
+                if !model_args.input_shape.is_empty() || !model_args.input_names.is_empty() {
+                    anyhow::bail!(
+                        "--input-shape and --input-names apply to a model file; the build {} keeps the names and shapes it was compiled with (give them to `nfc compile`)",
+                        model.display()
+                    );
+                }
                 run::run_build(&model, &inputs, &output, input_norm, raw, dump.as_deref())
             } else {
                 if raw {
