@@ -487,6 +487,12 @@ fn main() {
                 .filter(|(class, _)| class.ends_with("16-bit in"))
                 .map(|(class, &(w, n, layers, unit))| (class.clone(), w / n, layers, unit))
                 .collect();
+            let balance = pointwise_balance(&loaded, true);
+            let (bound, parts) = inner_loop_bound(&loaded, &classes, balance);
+            println!(
+                "L2 = {label}: inner-loop bound of the counted classes on 8 cores at 1 instruction/cycle: {:.2} M cycles ({parts})",
+                bound / 1e6
+            );
             continue;
         }
         let balance = pointwise_balance(&loaded, true);

@@ -276,7 +276,7 @@ fn quant_report(
     );
     if let (Some(sel), Int16::Auto(budget)) = (&quantized.mixed, &a.int16) {
         text.push_str(&format!(
-            "mixed precision (--int16 auto{}): output SQNR over the calibration set {:.2} dB with int8 only, {:.2} dB with all eligible tensors in int16, {:.2} dB with {} tensors in int16 (+{} bytes of activations); target {:.1} dB\n",
+            "mixed precision (--int16 auto{}): output SQNR over the calibration set (pooled) {:.2} dB with int8 only, {:.2} dB with all eligible tensors in int16, {:.2} dB with {} tensors in int16 (+{} bytes of activations); target {:.1} dB\n",
             budget.map_or(String::new(), |b| format!(":{b}")),
             sel.base_db,
             sel.all_int16_db,

@@ -201,7 +201,9 @@ enum Command {
         /// activation memory, until --target-sqnr is reached.
         #[arg(long, value_name = "NAMES|auto[:BYTES]", value_parser = compile::parse_int16)]
         int16: Option<compile::Int16>,
-        /// Output SQNR (dB over the calibration set) that `--int16 auto` stops at.
+        /// Output SQNR that `--int16 auto` stops at: dB over the calibration set, pooled (signal
+        /// and error summed over the samples; the first figure of the compile summary, not the
+        /// mean per sample).
         #[arg(long = "target-sqnr", value_name = "DB", default_value_t = 35.0)]
         target_sqnr: f64,
         /// With `--int16 auto`: a cycle budget per inference, N cycles or Rx (R times the compute
