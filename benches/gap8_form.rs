@@ -16,7 +16,10 @@
 //! MAC/cycle where no cycle-level simulator is at hand: RI5CY issues about one instruction per
 //! cycle, so 8 cores at I instructions per MAC reach at most 8 / I MAC/cycle. A third build,
 //! mixed precision (`--int16 auto --target-sqnr 31`, calibrated on all pairs), gives the
-//! kernels that read 16-bit codes against the 8-bit form of their class in the same run.
+//! kernels that read 16-bit codes against the 8-bit form of their class in the same run: their
+//! 4-way products come in pairs, one over the codes' low bytes and one over their high bytes,
+//! so a loop does half the MACs its products count (`real_per_mac`), and a depthwise loop of
+//! either width is counted by the outputs it stores.
 //!
 //! Static counts are the same on every machine for the same compiler, so "before" is a file:
 //! `benches/gap8_form_baseline.json` (NFC_BENCH_WRITE_BASELINE=1 rewrites it with this run's
@@ -127,6 +130,19 @@ impl Build {
     }
 }
 
+/// Instructions per MAC of a loop of a kernel with MACs: over 16-bit codes (`wide_input`) every
+/// 4-way product is one of a pair, over the codes' low bytes and over their high bytes, that
+/// does 4 MACs together (`nfc_dot4_i16`, the 16-bit step functions), so the loop does half the
+/// MACs its products count.
+fn real_per_mac(
+    l: &nfc::report::inner_loops::InnerLoop,
+    wide_input: bool,
+) -> Option<(f64, &'static str)> {
+    let split = if wide_input { 2 * l.dots } else { 0 };
+    let macs = l.macs - split;
+    (macs > 0).then(|| (l.instructions as f64 / macs as f64, "MAC"))
+}
+
 /// A kernel's class as the tables name it: the emitter's class, marked where the kernel reads
 /// 16-bit codes (a mixed-precision build's int16 tensors), which run their own loops.
 fn class_of(k: &nfc::emit::kernel::KernelCtx) -> String {
@@ -187,6 +203,7 @@ fn measure(build: &Build) -> Classes {
         };
         let macs = layer["macs"].as_u64().unwrap();
         let class = class_of(&build.kernels[i]);
+        let wide_input = build.kernels[i].x.t == "i16";
         let outputs = elements(&layer["output"]);
         // kernels with MACs, and the elementwise ones (one loop, counted per output element:
         // per byte stored, the 8-bit codes of these builds);
@@ -223,14 +240,14 @@ fn measure(build: &Build) -> Classes {
         }
         // a depthwise window row is a 4-way product with a zero weight: its loop is counted by
         // the outputs it stores times the real MACs of one output
-        let per_unit = if class.ends_with("depthwise") && l.stores > 0 {
+        let per_unit = if class.contains("depthwise") && l.stores > 0 {
             let per_output = macs as f64 / outputs as f64;
             Some((
                 l.instructions as f64 / (l.stores as f64 * per_output),
                 "MAC",
             ))
         } else {
-            l.per_unit(true)
+            real_per_mac(l, wide_input)
         };
         let Some((per, unit)) = per_unit else {
             continue;
@@ -244,7 +261,7 @@ fn measure(build: &Build) -> Classes {
             // three turns out): all its code is straight-line, which `step_epilogues` counts
             let step_per = loops
                 .get(f)
-                .map_or(0.0, |l| l.per_unit(true).map_or(0.0, |(p, _)| p));
+                .map_or(0.0, |l| real_per_mac(l, wide_input).map_or(0.0, |(p, _)| p));
             sum += (step_per - per) * m as f64;
         }
         let e = classes.entry(class).or_insert((0.0, 0.0, 0, unit));

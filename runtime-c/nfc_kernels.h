@@ -511,20 +511,6 @@ static inline uint32_t nfc_dotp4_u8(uint32_t x, uint32_t w)
 #endif
 }
 
-/* The low bytes of four int16 codes as one word (x0 lowest), unsigned: with the high bytes
- * (`nfc_pack4_hi16`, signed) the two halves of x = 256 hi + lo that the 4-way byte products take. */
-static inline uint32_t nfc_pack4_lo16(int32_t x0, int32_t x1, int32_t x2, int32_t x3)
-{
-    return nfc_pack4_i8(x0, x1, x2, x3);
-}
-
-/* The high bytes of four int16 codes (bits 8..15, the low byte of x >> 8) as one word. */
-static inline uint32_t nfc_pack4_hi16(int32_t x0, int32_t x1, int32_t x2, int32_t x3)
-{
-    return nfc_pack4_i8((int32_t)((uint32_t)x0 >> 8), (int32_t)((uint32_t)x1 >> 8),
-                        (int32_t)((uint32_t)x2 >> 8), (int32_t)((uint32_t)x3 >> 8));
-}
-
 /* The same for int16 codes x*. On GAP8 each code is split into its bytes, x = 256 hi + lo with
  * hi signed (bits 8..15, the low byte of x >> 8) and lo unsigned (bits 0..7): the sum is one
  * sdotusp4 over the low bytes plus 256 times one dotsp4 over the high bytes, exact in the
@@ -534,7 +520,9 @@ static inline uint32_t nfc_dot4_i16(uint32_t acc, int32_t x0, int32_t x1, int32_
                                     uint32_t w)
 {
 #ifdef NFC_GAP8
-    const uint32_t lo = nfc_pack4_lo16(x0, x1, x2, x3), hi = nfc_pack4_hi16(x0, x1, x2, x3);
+    const uint32_t lo = nfc_pulp_pack4(x0, x1, x2, x3);
+    const uint32_t hi = nfc_pulp_pack4((int32_t)((uint32_t)x0 >> 8), (int32_t)((uint32_t)x1 >> 8),
+                                       (int32_t)((uint32_t)x2 >> 8), (int32_t)((uint32_t)x3 >> 8));
     return nfc_pulp_sdotusp4(acc, lo, w) + (nfc_pulp_dotsp4(hi, w) << 8);
 #else
     return nfc_dot4_plain(acc, x0, x1, x2, x3, w);

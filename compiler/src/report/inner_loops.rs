@@ -31,6 +31,9 @@ pub struct InnerLoop {
     pub stored_bytes: usize,
     /// GAP8 instructions (dot products, packs, clip) in the loop
     pub xpulp: usize,
+    /// of those, the 4-way dot products (over 16-bit codes split into their bytes, two of them
+    /// make 4 MACs, not 8)
+    pub dots: usize,
 }
 
 impl InnerLoop {
@@ -194,6 +197,7 @@ fn hottest(code: &[Insn]) -> Option<InnerLoop> {
                 if let Some(macs) = xpulp(i.word) {
                     l.xpulp += 1;
                     l.macs += macs;
+                    l.dots += usize::from(macs > 0);
                 } else if i.mnemonic == "mul" && !dots {
                     l.macs += 1;
                 } else if let Some(bytes) = stored_bytes(i) {
@@ -335,7 +339,8 @@ mod tests {
                 macs: 8,
                 stores: 1,
                 stored_bytes: 1,
-                xpulp: 3
+                xpulp: 3,
+                dots: 2
             }
         );
         assert_eq!(l.per_unit(true), Some((0.75, "MAC")));

@@ -163,9 +163,8 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     // gap8_form`, its mixed-precision build): a 1x1 convolution over 16-bit codes runs 1.44
     // instructions per MAC (each code split into its bytes: one 4-way product over the low
     // bytes and one over the high), 2.7 times today's packed int8 form (0.54) and 0.38 times the
-    // int8 form these rates were measured on (3.75); a 3x3 depthwise one 2.45 (the same split,
-    // two outputs a turn at stride 1), 1.54 times today's (1.59) and 0.59 times the measured
-    // form's (4.15). Until the int8 rates are measured again
+    // int8 form these rates were measured on (3.75); a 3x3 depthwise one 4.62, 2.9 times today's
+    // (1.59) and 1.11 times the measured form's (4.15). Until the int8 rates are measured again
     // a 16-bit kernel is taken at twice the cycles of its int8 form (a convolution only for a
     // 16-bit input: its MAC loop does not depend on the output's type); the 2-byte transfers
     // are already counted by their bytes
