@@ -98,6 +98,7 @@ static inline int32_t nfc_round_shift32(int32_t x, uint32_t shift)
 /* The GAP8 instructions the kernels use, on 32-bit words holding 4 bytes (byte 0 lowest):
  *   clip8(x)            p.clip x, 8: x saturated to [-128, 127]
  *   clipu8(x)           p.clipu x, 9: x saturated to [0, 255]
+ *   clip16(x)           p.clip x, 16: x saturated to [-32768, 32767] (the int16 codes)
  *   pack4(a, b, c, d)   pv.packhi.b then pv.packlo.b: the low bytes of a, b, c, d as bytes 0..3
  *   sdotsp4(acc, x, w)  pv.sdotsp.b: acc + sum of x[i] * w[i], signed bytes, wrapping
  *   sdotusp4(acc, x, w) pv.sdotusp.b: the same with unsigned bytes x[i]
@@ -150,6 +151,12 @@ static inline int32_t nfc_pulp_clipu8(int32_t x)
     __asm__(".insn r 0x33, 2, 0x0A, %0, %1, x9" : "=r"(r) : "r"(x));
     return r;
 }
+static inline int32_t nfc_pulp_clip16(int32_t x)
+{
+    int32_t r;
+    __asm__(".insn r 0x33, 1, 0x0A, %0, %1, x16" : "=r"(r) : "r"(x));
+    return r;
+}
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
 {
     uint32_t v;
@@ -192,6 +199,10 @@ static inline void nfc_pulp_st4(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); }
 #define nfc_pulp_ld4_rr(p, off, region) ((void)(region), nfc_pulp_ld4((p) + (off)))
 static inline int32_t nfc_pulp_clip8(int32_t x) { return x < -128 ? -128 : (x > 127 ? 127 : x); }
 static inline int32_t nfc_pulp_clipu8(int32_t x) { return x < 0 ? 0 : (x > 255 ? 255 : x); }
+static inline int32_t nfc_pulp_clip16(int32_t x)
+{
+    return x < -32768 ? -32768 : (x > 32767 ? 32767 : x);
+}
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
 {
     return ((uint32_t)a & 0xffu) | ((uint32_t)b & 0xffu) << 8 | ((uint32_t)c & 0xffu) << 16 |
@@ -228,6 +239,7 @@ static inline void nfc_pulp_st4(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); }
 typedef unsigned char nfc_v4u __attribute__((vector_size(4)));
 static inline int32_t nfc_pulp_clip8(int32_t x) { return __builtin_pulp_clip(x, -128, 127); }
 static inline int32_t nfc_pulp_clipu8(int32_t x) { return __builtin_pulp_clipu(x, 0, 255); }
+static inline int32_t nfc_pulp_clip16(int32_t x) { return __builtin_pulp_clip(x, -32768, 32767); }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
 {
     nfc_v4s v = __builtin_pulp_pack4((signed char)a, (signed char)b, (signed char)c, (signed char)d);
@@ -320,7 +332,7 @@ static inline int32_t nfc_byte_u8(uint32_t w, uint32_t k) { return (uint8_t)(w >
 #define nfc_add_rn(x, y, s) nfc_round_shift32((int32_t)(x) + (int32_t)(y), (s))
 #endif
 
-/* Saturation of a 32-bit value to [lo, hi]; the int8 and uint8 ranges use GAP8's clip
+/* Saturation of a 32-bit value to [lo, hi]; the int8, uint8 and int16 ranges use GAP8's clip
  * instructions. */
 static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
 {
@@ -329,6 +341,8 @@ static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
         return nfc_pulp_clip8(x);
     if (lo == 0 && hi == 255)
         return nfc_pulp_clipu8(x);
+    if (lo == -32768 && hi == 32767)
+        return nfc_pulp_clip16(x);
 #endif
     return x < lo ? lo : (x > hi ? hi : x);
 }

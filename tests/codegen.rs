@@ -1487,8 +1487,9 @@ fn requantization_with_a_small_shift() {
     }
 }
 
-/// int16 tensors (mixed precision) through convolutions, a pool, a resize and an add; and a 1x1
-/// convolution from int8 to int16 codes.
+/// int16 tensors (mixed precision) through convolutions, a pool, a resize and an add, a 1x1
+/// convolution over int16 codes through its step function; and a 1x1 convolution from int8 to
+/// int16 codes.
 #[test]
 fn int16_tensors() {
     let mut w = ModelWriter::new("wide", 13, "test");
@@ -1523,9 +1524,17 @@ fn int16_tensors() {
     w.node("Add", "add", &["u", "a"], &["y"], &[]);
     w.output("y", &[1, 8, 12, 14]);
     let dir = write_case("wide", &w, &[("x", vec![1, 4, 12, 14])]);
-    compile_and_verify(
+    let build = compile_and_verify(
         &dir,
         &["--l1", "3000", "--l2", "8000", "--int16", "a,b,c,p,u"],
+    );
+    // 16-bit codes into the 1x1 convolution: its step function splits them into their bytes,
+    // its pack function lays out both
+    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+    assert!(
+        c.contains("static NFC_STEP_FUNCTION void nfc_dot8x2_i16_")
+            && c.contains("static NFC_STEP_FUNCTION void nfc_pack2_16_"),
+        "the 1x1 convolution over int16 codes has a step function"
     );
     // 8-bit codes into the 1x1 convolution, 16-bit out of it: it takes a GAP8 step function
     // (this 16-bit output's requantization has shifts below 33: the finishing form after the
@@ -1536,6 +1545,46 @@ fn int16_tensors() {
         c.contains("static NFC_STEP_FUNCTION void nfc_dot8x2_i8_"),
         "the 1x1 convolution from int8 to int16 has a step function"
     );
+}
+
+/// 1x1 convolutions over int16 codes of 6 and of 3 input channels (a multiple of 4 and the
+/// rest, and the rest alone, which the step functions read in place) take 16-bit step
+/// functions, and the GAP8 form stays bit-exact (`compile_and_verify` runs it).
+#[test]
+fn int16_pointwise_step_functions_read_the_rest_in_place() {
+    let mut w = ModelWriter::new("wide_pw", 13, "test");
+    w.input("x", &[1, 3, 6, 10]);
+    conv(
+        &mut w,
+        "c6",
+        "x",
+        "a",
+        [6, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    conv(&mut w, "pw6", "a", "b", [16, 6, 1, 1], &[]);
+    conv(
+        &mut w,
+        "c3",
+        "x",
+        "d",
+        [3, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    conv(&mut w, "pw3", "d", "e", [16, 3, 1, 1], &[]);
+    w.node("Add", "add", &["b", "e"], &["y"], &[]);
+    w.output("y", &[1, 16, 6, 10]);
+    let dir = write_case("wide_pw", &w, &[("x", vec![1, 3, 6, 10])]);
+    let build = compile_and_verify(&dir, &["--int16", "a,d"]);
+    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+    for nk in [6, 3] {
+        assert!(
+            c.contains(&format!(
+                "static NFC_STEP_FUNCTION void nfc_dot8x2_i16_{nk}x"
+            )),
+            "the 1x1 convolution over {nk} int16 channels has a step function"
+        );
+    }
 }
 
 /// A small separable block, used for the snapshots, the guard test and the mutation test.

@@ -90,10 +90,11 @@ fn v2_replans_nanoflownet_at_the_measured_kernel_rates() {
     }
 }
 
-/// Cost model v2 takes a kernel with 16-bit operands at twice its int8 cycles (the SIMD width
-/// halves); v1 (the design card's) has no int16 rate. On NanoFlowNet with a few int16 tensors:
-/// under v1 the compute bound is the int8 one, under v2 it grows by exactly the int8 cycles of
-/// the layers that touch a 16-bit tensor.
+/// Cost model v2 takes a kernel with 16-bit operands at its class's int16 factor times its int8
+/// cycles (the 1x1 and the 3x3 depthwise their own, from the GAP8 form's static counts; the
+/// others twice); v1 (the design card's) has no int16 rate. On NanoFlowNet with a few int16
+/// tensors: under v1 the compute bound is the int8 one, under v2 it grows by exactly those
+/// factors on the layers that touch a 16-bit tensor.
 #[test]
 fn int16_kernels_cost_their_own_rate_under_v2() {
     use nfc::plan::tile::{Geometry, RowMap};
@@ -123,8 +124,11 @@ fn int16_kernels_cost_their_own_rate_under_v2() {
     };
     assert_eq!(
         wide.compute_cycles(&COST_MODEL_V2),
-        2.0 * narrow.compute_cycles(&COST_MODEL_V2)
+        1.88 * narrow.compute_cycles(&COST_MODEL_V2)
     );
+    assert_eq!(COST_MODEL_V2.int16_factor(KernelClass::Depthwise), 2.52);
+    assert_eq!(COST_MODEL_V2.int16_factor(KernelClass::Add), 2.0);
+    assert_eq!(COST_MODEL_V1.int16_factor(KernelClass::Pointwise), 1.0);
     assert_eq!(
         wide.compute_cycles(&COST_MODEL_V1),
         narrow.compute_cycles(&COST_MODEL_V1)
@@ -169,9 +173,9 @@ fn int16_kernels_cost_their_own_rate_under_v2() {
     let (_, geos) = nfc::plan::geometries(&mixed).unwrap();
     let mut wide_layers = 0;
     for ((x, y), g) in a.iter().zip(&b).zip(&geos) {
-        let want = if g.as_ref().is_some_and(|g| g.wide) {
+        let want = if let Some(g) = g.as_ref().filter(|g| g.wide) {
             wide_layers += 1;
-            2.0 * x
+            COST_MODEL_V2.int16_factor(g.class) * x
         } else {
             *x
         };

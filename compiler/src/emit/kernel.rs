@@ -171,7 +171,7 @@ pub struct ConvCtx {
     /// no tile of the schedule splits the input channels, so no partial sums are kept (set by
     /// the emitter from the schedule)
     pub single_pass: bool,
-    /// the shared GAP8 8x2 step functions the GAP8 form of a pointwise layer with 8-bit inputs
+    /// the shared GAP8 8x2 step functions the GAP8 form of a pointwise layer with 8-bit or 16-bit inputs
     /// can call, by tile shape (`emit::steps::pointwise_steps`: those of its input type and
     /// forms, the same list for every such layer; set by the emitter from the schedule)
     pub steps: Vec<super::StepRef>,

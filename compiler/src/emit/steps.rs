@@ -1,4 +1,4 @@
-//! The GAP8 1x1 step functions: which tile shapes of the 8-bit pointwise convolutions get one
+//! The GAP8 1x1 step functions: which tile shapes of the pointwise convolutions get one
 //! (over the whole network, by MACs), in which form (returning the sums, or finishing the
 //! outputs), and what each layer's kernel may call. `emit::kernel_contexts` is the one place
 //! that applies the choice to the kernels; the templates print the functions and the lookups.
@@ -10,12 +10,13 @@ use crate::plan::schedule::{Schedule, Step};
 
 /// A tile shape with a GAP8 1x1 step function: 8 output channels x 2 pixels over `nk` input
 /// channels of `plane` elements, both constants (every input and weight load at a fixed offset
-/// from one pointer), for 8-bit inputs of element type `t`, ending as `form` says. Shared by
+/// from one pointer), for inputs of element type `t` (8-bit, or 16-bit codes split into their
+/// bytes), ending as `form` says. Shared by
 /// every layer with tiles of that shape (and that form); shapes that differ in the plane alone
 /// share the function where it does not read the plane ([`step_name`]).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct PointwiseStep {
-    /// the input element type ("u8" or "i8")
+    /// the input element type ("u8", "i8" or "i16")
     pub t: &'static str,
     /// input channels of the tile
     pub nk: usize,
@@ -31,9 +32,13 @@ pub struct PointwiseStep {
 
 /// A GAP8 1x1 pack function: a pixel pair of a tile of `nk` input channels of `plane` elements
 /// (both constants) as words of 4 channels, the layout the step functions of that shape read.
-/// One per shape among the step functions, whatever their input type and form (it moves bytes).
+/// One per shape and code width among the step functions, whatever their form and the 8-bit
+/// codes' signedness (it moves bytes; 16-bit codes go as a word of their low bytes and one of
+/// their high bytes).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct PackFn {
+    /// bytes per input code (1 or 2)
+    pub code_bytes: usize,
     /// input channels of the tile
     pub nk: usize,
     /// elements per input-channel plane of the tile
@@ -55,21 +60,33 @@ pub fn pointwise_step_functions(steps: &[PointwiseStep]) -> Vec<PointwiseStep> {
 
 /// The pack functions the step functions need, one per shape, in shape order.
 pub fn pointwise_packs(steps: &[PointwiseStep]) -> Vec<PackFn> {
-    let shapes: std::collections::BTreeSet<(usize, usize)> =
-        steps.iter().map(|p| (p.nk, p.plane)).collect();
+    let shapes: std::collections::BTreeSet<(usize, usize, usize)> = steps
+        .iter()
+        .map(|p| (code_bytes(p.t), p.nk, p.plane))
+        .collect();
     shapes
         .into_iter()
-        .map(|(nk, plane)| PackFn {
+        .map(|(code_bytes, nk, plane)| PackFn {
+            code_bytes,
             nk,
             plane,
-            name: pack_name(nk, plane),
+            name: pack_name(code_bytes, nk, plane),
         })
         .collect()
 }
 
-/// The C name of a pack function.
-fn pack_name(nk: usize, plane: usize) -> String {
-    format!("nfc_pack2_{nk}x{plane}")
+/// Bytes per code of an input element type.
+fn code_bytes(t: &str) -> usize {
+    if t.ends_with("16") { 2 } else { 1 }
+}
+
+/// The C name of a pack function (`nfc_pack2_64x40`; over 16-bit codes `nfc_pack2_16_64x40`).
+fn pack_name(code_bytes: usize, nk: usize, plane: usize) -> String {
+    if code_bytes > 1 {
+        format!("nfc_pack2_16_{nk}x{plane}")
+    } else {
+        format!("nfc_pack2_{nk}x{plane}")
+    }
 }
 
 /// What a step function does with its 16 sums: the layer's `nfc_layer_K_out` for its tile, in
@@ -125,7 +142,7 @@ pub struct StepRef {
 }
 
 /// The step form of a 1x1 layer's tile (`last`: the last of its input-channel split): None for
-/// a layer that cannot take one (not a pointwise convolution of 8-bit inputs), else its input
+/// a layer that cannot take one (not a pointwise convolution of 8-bit or 16-bit inputs), else its input
 /// type and form. Every shift above 32 (the one-multiply requantization, every NanoFlowNet layer
 /// but one): the tile finishes its outputs, or keeps partial sums where it is not the last of a
 /// split; otherwise the sums form.
@@ -186,13 +203,13 @@ fn step_name(t: &str, nk: usize, plane: usize, form: StepForm) -> String {
     }
 }
 
-/// Share of the 8-bit pointwise MACs, in percent, that the step functions cover at least.
+/// Share of the pointwise MACs, in percent, that the step functions cover at least.
 const STEP_COVERAGE_PERCENT: usize = 95;
 
 /// At most this many step functions (0.3 KB of L2 code each).
 const MAX_STEPS: usize = 32;
 
-/// The tile shapes of 8-bit-input pointwise convolutions that get a GAP8 8x2 step function:
+/// The tile shapes of pointwise convolutions that get a GAP8 8x2 step function:
 /// over the whole network, the (input type, form, shape) keys whose tiles do the most MACs in
 /// groups of 8 channels ([`step_macs`]), largest first, until they cover 95% of those MACs (at
 /// most 32). `kernels` need
@@ -236,7 +253,7 @@ pub(super) fn pointwise_steps(s: &Schedule, kernels: &[kernel::KernelCtx]) -> Ve
             plane,
             form,
             name: step_name(t, nk, plane, form),
-            pack: pack_name(nk, plane),
+            pack: pack_name(code_bytes(t), nk, plane),
         })
         .collect()
 }
@@ -294,17 +311,19 @@ pub fn tile_split(
     tile: &crate::plan::schedule::KernelTile,
 ) -> (usize, usize) {
     let groups = (tile.channels.1 - tile.channels.0) / 8;
-    if pointwise_step_type(k).is_none() || groups == 0 {
+    let Some(t) = pointwise_step_type(k).filter(|_| groups > 0) else {
         return (0, 0);
-    }
-    crate::plan::core_split::packed_split(groups, tile.rows.1 - tile.rows.0, k.ow)
+    };
+    let counts = crate::plan::core_split::StepCounts::of(code_bytes(t));
+    crate::plan::core_split::packed_split(groups, tile.rows.1 - tile.rows.0, k.ow, counts)
 }
 
-/// The input type of a pointwise convolution that can take the 8x2 step (8-bit inputs).
+/// The input type of a pointwise convolution that can take the 8x2 step (8-bit or 16-bit
+/// codes).
 fn pointwise_step_type(k: &kernel::KernelCtx) -> Option<&'static str> {
     (k.kind == "conv" && k.conv.pointwise)
         .then_some(k.x.t)
-        .filter(|t| matches!(*t, "u8" | "i8"))
+        .filter(|t| matches!(*t, "u8" | "i8" | "i16"))
 }
 
 #[cfg(test)]

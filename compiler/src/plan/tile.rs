@@ -98,33 +98,40 @@ impl Geometry {
         in_channels: usize,
     ) -> f64 {
         self.partial_group_cost(cm).map_or(1.0, |partial| {
+            let counts = self.step_counts();
             super::core_split::pointwise_factor(
                 [channels, rows, in_channels],
                 [self.output[0], self.input[0], self.output[2]],
-                partial,
+                counts.partial_cost(partial),
+                counts,
             )
         })
     }
 
     /// The L1 bytes of the GAP8 1x1 form's packing buffers for tiles of `in_channels` input
-    /// channels: [`super::core_split::pack_bytes`] for a pointwise convolution of 8-bit inputs
-    /// (the form the step functions take), else 0.
+    /// channels: [`super::core_split::pack_bytes`] for a pointwise convolution (the form the
+    /// step functions take), else 0.
     pub fn pack_bytes(&self, in_channels: usize) -> usize {
         if self.takes_steps() {
-            super::core_split::pack_bytes(in_channels)
+            super::core_split::pack_bytes(in_channels, self.step_counts())
         } else {
             0
         }
     }
 
-    /// An 8-bit 1x1 kernel: the form the GAP8 step functions take (a convolution is `wide`
-    /// exactly when its input has 16-bit codes).
+    /// A 1x1 kernel: the form the GAP8 step functions take, over 8-bit or 16-bit codes.
     fn takes_steps(&self) -> bool {
-        self.class == KernelClass::Pointwise && !self.wide
+        self.class == KernelClass::Pointwise
     }
 
-    /// The cost model's price of a channel outside whole 8-channel groups, where it prices this
-    /// kernel's split between the cores: an 8-bit 1x1 kernel (the step functions' form).
+    /// The static counts of the GAP8 1x1 form's packed path for this kernel's input codes (a
+    /// convolution is `wide` exactly when its input has 16-bit codes).
+    fn step_counts(&self) -> super::core_split::StepCounts {
+        super::core_split::StepCounts::of(if self.wide { 2 } else { 1 })
+    }
+
+    /// The cost model's price of a channel outside whole 8-channel groups of 8-bit codes, where
+    /// it prices this kernel's split between the cores: a 1x1 kernel (the step functions' form).
     fn partial_group_cost(&self, cm: &CostModel) -> Option<f64> {
         cm.pointwise_partial_group_cost
             .filter(|_| self.takes_steps())

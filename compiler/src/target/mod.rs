@@ -60,8 +60,15 @@ pub struct CostModel {
     /// micro-DMA set-up per transfer, cycles
     pub l3_setup_cycles: f64,
     /// how many times the cycles of its int8 form a kernel with 16-bit operands or output takes
+    /// (the classes without a factor of their own below)
     #[serde(default = "one")]
     pub int16_cycle_factor: f64,
+    /// the same for a 1x1 convolution over 16-bit codes, where the model has its own
+    #[serde(default)]
+    pub int16_pointwise_cycle_factor: Option<f64>,
+    /// the same for a 3x3 depthwise convolution over 16-bit codes, where the model has its own
+    #[serde(default)]
+    pub int16_depthwise_cycle_factor: Option<f64>,
     /// the GAP8 1x1 form's split of a tile between the cores, where the model prices it: the
     /// cycles of an output channel outside whole groups of 8 relative to one inside (None: a
     /// 1x1 layer costs its MACs at the rate whatever its tiles, as v1 has it)
@@ -101,6 +108,8 @@ pub const COST_MODEL_V1: CostModel = CostModel {
     l3_setup_cycles: 300.0,
     // the design card's v1 has no int16 rates: 16-bit kernels are costed as 8-bit ones
     int16_cycle_factor: 1.0,
+    int16_pointwise_cycle_factor: None,
+    int16_depthwise_cycle_factor: None,
     pointwise_partial_group_cost: None,
 };
 
@@ -109,7 +118,7 @@ pub const COST_MODEL_V1: CostModel = CostModel {
 /// reports them for the generated NanoFlowNet; where a range was measured, its middle. What was
 /// not measured says so and keeps a stated assumption.
 pub const COST_MODEL_V2: CostModel = CostModel {
-    version: Cow::Borrowed("gap8-cost-model-v2.2"),
+    version: Cow::Borrowed("gap8-cost-model-v2.3"),
     cluster_hz: 230e6,
     fc_hz: 250e6,
     cores: 8,
@@ -160,15 +169,19 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     l3_bytes_per_cycle: 0.17,
     l3_setup_cycles: 1150.0,
     // not measured on a cluster model; static counts of the GAP8 form (`cargo bench --bench
-    // gap8_form`, its mixed-precision build): a 1x1 convolution over 16-bit codes runs 1.44
-    // instructions per MAC (each code split into its bytes: one 4-way product over the low
-    // bytes and one over the high), 2.7 times today's packed int8 form (0.54) and 0.38 times the
-    // int8 form these rates were measured on (3.75); a 3x3 depthwise one 4.62, 2.9 times today's
-    // (1.59) and 1.11 times the measured form's (4.15). Until the int8 rates are measured again
-    // a 16-bit kernel is taken at twice the cycles of its int8 form (a convolution only for a
-    // 16-bit input: its MAC loop does not depend on the output's type); the 2-byte transfers
-    // are already counted by their bytes
+    // gap8_form`, its mixed-precision build, every code of a 16-bit input split into its bytes
+    // for the 4-way products: one over the low bytes, one over the high): a 1x1 convolution
+    // over 16-bit codes runs 1.02 instructions per MAC (its step functions over packed low and
+    // high bytes), 1.88 times today's packed int8 form (0.54); a 3x3 depthwise one 4.02 (one
+    // MAC per multiply: the byte split, two outputs a turn, ran 4.34, its packing costing what
+    // the products save), 2.52 times today's (1.59). The int8 rates above were measured on
+    // older int8 forms (3.75 and 4.15) and are not re-measured, so the 16-bit kernels are taken
+    // at those ratios to their int8 form (a convolution only for a 16-bit input: its MAC loop
+    // does not depend on the output's type); the other classes, not counted, at twice; the
+    // 2-byte transfers are counted by their bytes
     int16_cycle_factor: 2.0,
+    int16_pointwise_cycle_factor: Some(1.88),
+    int16_depthwise_cycle_factor: Some(2.52),
     // static counts of the GAP8 form (`cargo bench --bench gap8_form`; `plan::core_split`'s
     // STEP_INSTRUCTIONS): the 8x2 step functions' loop over packed input runs 29 instructions
     // per 64 MACs, the general 4x2 step 41 per 32, so a channel outside whole groups of 8
@@ -304,7 +317,17 @@ impl CostModel {
     /// [`CostModel::compute_cycles`] for a kernel with 16-bit operands or output (`wide`) at the
     /// int16 rate.
     pub fn kernel_cycles(&self, class: KernelClass, work: u64, wide: bool) -> f64 {
-        self.compute_cycles(class, work) * if wide { self.int16_cycle_factor } else { 1.0 }
+        self.compute_cycles(class, work) * if wide { self.int16_factor(class) } else { 1.0 }
+    }
+
+    /// How many times the cycles of its int8 form a kernel of `class` over 16-bit codes takes.
+    pub fn int16_factor(&self, class: KernelClass) -> f64 {
+        let own = match class {
+            KernelClass::Pointwise => self.int16_pointwise_cycle_factor,
+            KernelClass::Depthwise => self.int16_depthwise_cycle_factor,
+            _ => None,
+        };
+        own.unwrap_or(self.int16_cycle_factor)
     }
 
     /// Compute cycles of `work` (MACs, or elements for elementwise) of a class, with no memory
