@@ -99,6 +99,7 @@ static inline int32_t nfc_round_shift32(int32_t x, uint32_t shift)
  *   clip8(x)            p.clip x, 8: x saturated to [-128, 127]
  *   clipu8(x)           p.clipu x, 9: x saturated to [0, 255]
  *   clip16(x)           p.clip x, 16: x saturated to [-32768, 32767] (the int16 codes)
+ *   clipu16(x)          p.clipu x, 16: x saturated to [0, 32767] (non-negative int16 codes)
  *   pack4(a, b, c, d)   pv.packhi.b then pv.packlo.b: the low bytes of a, b, c, d as bytes 0..3
  *   sdotsp4(acc, x, w)  pv.sdotsp.b: acc + sum of x[i] * w[i], signed bytes, wrapping
  *   sdotusp4(acc, x, w) pv.sdotusp.b: the same with unsigned bytes x[i]
@@ -107,9 +108,9 @@ static inline int32_t nfc_round_shift32(int32_t x, uint32_t shift)
  * The .insn encodings (funct7, funct3 and opcode of each) are those of the GAP8 ISS's
  * isa_pulpv2.py: sdotsp.b 1011100/001/1010111, sdotusp.b 1010100/001/1010111, dotsp.b
  * 1001100/001/1010111, dotusp.b 1000100/001/1010111, packhi.b
- * 1101100/001/1010111, packlo.b 1110000/001/1010111, clip (immediate bound 8 in the rs2 field)
- * 0001010/001/0110011, clipu (immediate bound 9: [0, 2^8 - 1]) 0001010/010/0110011. The three
- * accumulating ones read their destination. */
+ * 1101100/001/1010111, packlo.b 1110000/001/1010111, clip (immediate bound n in the rs2 field:
+ * [-2^(n-1), 2^(n-1) - 1], n = 8 or 16) 0001010/001/0110011, clipu (bound n: [0, 2^(n-1) - 1],
+ * n = 9 or 16) 0001010/010/0110011. The three accumulating ones read their destination. */
 #if defined(NFC_GAP8_INSN)
 /* Four weight bytes as one word. The cluster cores load misaligned words in hardware, but a
  * plain RISC-V gcc assumes they are slow and would expand memcpy into byte loads through the
@@ -155,6 +156,12 @@ static inline int32_t nfc_pulp_clip16(int32_t x)
 {
     int32_t r;
     __asm__(".insn r 0x33, 1, 0x0A, %0, %1, x16" : "=r"(r) : "r"(x));
+    return r;
+}
+static inline int32_t nfc_pulp_clipu16(int32_t x)
+{
+    int32_t r;
+    __asm__(".insn r 0x33, 2, 0x0A, %0, %1, x16" : "=r"(r) : "r"(x));
     return r;
 }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
@@ -203,6 +210,7 @@ static inline int32_t nfc_pulp_clip16(int32_t x)
 {
     return x < -32768 ? -32768 : (x > 32767 ? 32767 : x);
 }
+static inline int32_t nfc_pulp_clipu16(int32_t x) { return x < 0 ? 0 : (x > 32767 ? 32767 : x); }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
 {
     return ((uint32_t)a & 0xffu) | ((uint32_t)b & 0xffu) << 8 | ((uint32_t)c & 0xffu) << 16 |
@@ -240,6 +248,7 @@ typedef unsigned char nfc_v4u __attribute__((vector_size(4)));
 static inline int32_t nfc_pulp_clip8(int32_t x) { return __builtin_pulp_clip(x, -128, 127); }
 static inline int32_t nfc_pulp_clipu8(int32_t x) { return __builtin_pulp_clipu(x, 0, 255); }
 static inline int32_t nfc_pulp_clip16(int32_t x) { return __builtin_pulp_clip(x, -32768, 32767); }
+static inline int32_t nfc_pulp_clipu16(int32_t x) { return __builtin_pulp_clipu(x, 0, 32767); }
 static inline uint32_t nfc_pulp_pack4(int32_t a, int32_t b, int32_t c, int32_t d)
 {
     nfc_v4s v = __builtin_pulp_pack4((signed char)a, (signed char)b, (signed char)c, (signed char)d);
@@ -332,8 +341,8 @@ static inline int32_t nfc_byte_u8(uint32_t w, uint32_t k) { return (uint8_t)(w >
 #define nfc_add_rn(x, y, s) nfc_round_shift32((int32_t)(x) + (int32_t)(y), (s))
 #endif
 
-/* Saturation of a 32-bit value to [lo, hi]; the int8, uint8 and int16 ranges use GAP8's clip
- * instructions. */
+/* Saturation of a 32-bit value to [lo, hi]; the int8, uint8, int16 and non-negative int16
+ * ranges use GAP8's clip instructions. */
 static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
 {
 #ifdef NFC_GAP8
@@ -343,6 +352,8 @@ static inline int32_t nfc_clamp(int32_t x, int32_t lo, int32_t hi)
         return nfc_pulp_clipu8(x);
     if (lo == -32768 && hi == 32767)
         return nfc_pulp_clip16(x);
+    if (lo == 0 && hi == 32767)
+        return nfc_pulp_clipu16(x);
 #endif
     return x < lo ? lo : (x > hi ? hi : x);
 }

@@ -1587,6 +1587,34 @@ fn int16_pointwise_step_functions_read_the_rest_in_place() {
     }
 }
 
+/// A 1x1 convolution over int16 codes of 64 input channels in an L1 that splits them: its tiles
+/// take the 16-bit step functions that keep partial sums and that finish after them, and the
+/// GAP8 form stays bit-exact (`compile_and_verify` runs it).
+#[test]
+fn int16_pointwise_steps_keep_partial_sums_across_an_input_split() {
+    let mut w = ModelWriter::new("wide_split", 13, "test");
+    w.input("x", &[1, 8, 6, 10]);
+    conv(
+        &mut w,
+        "c",
+        "x",
+        "a",
+        [64, 8, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    conv(&mut w, "pw", "a", "y", [16, 64, 1, 1], &[]);
+    w.output("y", &[1, 16, 6, 10]);
+    let dir = write_case("wide_split", &w, &[("x", vec![1, 8, 6, 10])]);
+    let build = compile_and_verify(&dir, &["--l1", "1500", "--l2", "8000", "--int16", "a"]);
+    let c = std::fs::read_to_string(build.join("model.c")).unwrap();
+    assert!(
+        c.contains("static NFC_STEP_FUNCTION void nfc_dot8x2_i16_")
+            && c.contains("_keep(")
+            && c.contains("_after_partial("),
+        "the split 1x1 over int16 codes keeps and then finishes its partial sums in step functions"
+    );
+}
+
 /// A small separable block, used for the snapshots, the guard test and the mutation test.
 fn small_block() -> (ModelWriter, Vec<(&'static str, Vec<usize>)>) {
     let mut w = ModelWriter::new("small", 13, "test");
