@@ -214,7 +214,7 @@ fn measure(build: &Build) -> Classes {
             // the elementwise kernels and Resize per output element; a global pool per input
             // element (its 4-way sums count as 4 MACs, a scalar loop adds one element a turn)
             // (16-bit codes store 2 bytes an element: they are left out)
-            let wide = build.kernels[i].x.t == "i16" || build.kernels[i].y.t == "i16";
+            let wide = wide_input || build.kernels[i].y.t == "i16";
             let counted = match class.as_str() {
                 _ if wide => None,
                 "mul" | "add" | "table" | "resize" => {

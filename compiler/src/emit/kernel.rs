@@ -178,6 +178,9 @@ pub struct ConvCtx {
     /// those step functions take the outputs' place (requantize and store them, or keep the
     /// partial sums: `nfc_dot8x2_out_fn`); else they return the sums (from `steps`' forms)
     pub finishing_steps: bool,
+    /// L1 bytes of a core's packing buffer per input channel of the tile, for its input's code
+    /// width (`plan::core_split::StepCounts`, the planner's reservation; 0 without steps)
+    pub pack_bytes_per_channel: usize,
 }
 
 /// A pool's kind.

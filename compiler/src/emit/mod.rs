@@ -625,6 +625,7 @@ pub fn kernel_contexts(
     for k in &mut kernels {
         k.conv.steps = steps::layer_steps(k, &steps);
         k.conv.finishing_steps = k.conv.steps.iter().any(|s| s.form.finishes());
+        k.conv.pack_bytes_per_channel = steps::pack_bytes_per_channel(k);
     }
     (kernels, steps)
 }

@@ -318,6 +318,15 @@ pub fn tile_split(
     crate::plan::core_split::packed_split(groups, tile.rows.1 - tile.rows.0, k.ow, counts)
 }
 
+/// L1 bytes of a core's packing buffer per input channel for layer `k`'s tiles (the stride
+/// between the cores' buffers), from the counts the planner reserves them by; 0 for a layer
+/// without step functions.
+pub(super) fn pack_bytes_per_channel(k: &kernel::KernelCtx) -> usize {
+    pointwise_step_type(k).map_or(0, |t| {
+        crate::plan::core_split::StepCounts::of(code_bytes(t)).pack_bytes_per_channel
+    })
+}
+
 /// The input type of a pointwise convolution that can take the 8x2 step (8-bit or 16-bit
 /// codes).
 fn pointwise_step_type(k: &kernel::KernelCtx) -> Option<&'static str> {

@@ -29,8 +29,9 @@ pub struct StepCounts {
     pub step: usize,
     /// the packing of the pair
     pub pack: usize,
-    /// L1 bytes of the packed words of one pixel and 4 input channels
-    pub packed_bytes: usize,
+    /// L1 bytes of a core's packing buffer per input channel (of whole groups of 4): the two
+    /// pixels' words, one word of 4 channels a pixel for 8-bit codes, two for 16-bit ones
+    pub pack_bytes_per_channel: usize,
     /// the general step's loop (4 channels x 2 pixels, the input read in place), whose MACs
     /// cost `general / 32` against the step function's `step / 64`
     pub general: usize,
@@ -42,7 +43,7 @@ pub struct StepCounts {
 pub const STEP_COUNTS_8: StepCounts = StepCounts {
     step: 29,
     pack: 17,
-    packed_bytes: 4,
+    pack_bytes_per_channel: 2,
     general: 41,
 };
 
@@ -55,7 +56,7 @@ pub const STEP_COUNTS_8: StepCounts = StepCounts {
 pub const STEP_COUNTS_16: StepCounts = StepCounts {
     step: 54,
     pack: 31,
-    packed_bytes: 8,
+    pack_bytes_per_channel: 4,
     general: 92,
 };
 
@@ -81,7 +82,7 @@ impl StepCounts {
 /// L1 bytes of the packing buffers of a 1x1 tile of `in_channels` input channels: per core,
 /// the two pixels' words of every whole 4 input channels (the rest are read in place).
 pub fn pack_bytes(in_channels: usize, counts: StepCounts) -> usize {
-    CORES * 2 * counts.packed_bytes * (in_channels / 4)
+    CORES * counts.pack_bytes_per_channel * (in_channels / 4 * 4)
 }
 
 /// How the GAP8 1x1 form splits a tile of `groups` (at least 1) whole groups of 8 channels and

@@ -183,7 +183,7 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     int16_pointwise_cycle_factor: Some(1.88),
     int16_depthwise_cycle_factor: Some(2.52),
     // static counts of the GAP8 form (`cargo bench --bench gap8_form`; `plan::core_split`'s
-    // STEP_INSTRUCTIONS): the 8x2 step functions' loop over packed input runs 29 instructions
+    // STEP_COUNTS_8): the 8x2 step functions' loop over packed input runs 29 instructions
     // per 64 MACs, the general 4x2 step 41 per 32, so a channel outside whole groups of 8
     // costs 2.8 times one inside; with it the planner prices a 1x1 tile by its busiest core
     // and the packing it repeats (`plan::core_split`)
