@@ -98,6 +98,26 @@ fn random_graphs_bit_exact_b() {
     fuzz(2, 150);
 }
 
+/// More cases than CI runs, from another stream: `NFC_FUZZ_STREAM=3 NFC_FUZZ_CASES=1000 cargo
+/// test --release --test backend_fuzz -- --ignored explore` (defaults: stream 3, 300 cases).
+#[test]
+#[ignore = "long: explores beyond CI's cases"]
+fn explore() {
+    let var = |name: &str, default: u32| {
+        std::env::var(name)
+            .ok()
+            .map(|v| {
+                v.parse()
+                    .unwrap_or_else(|_| panic!("{name}={v}: not a number"))
+            })
+            .unwrap_or(default)
+    };
+    let stream = var("NFC_FUZZ_STREAM", 3);
+    let stream =
+        u8::try_from(stream).unwrap_or_else(|_| panic!("NFC_FUZZ_STREAM={stream}: 0 to 255"));
+    fuzz(stream, var("NFC_FUZZ_CASES", 300));
+}
+
 /// The cases in which the fuzzer found each class of wrong code before it was fixed, run on
 /// every CI run by name: a Mul of two `[1, C, 1, 1]` vectors (the C computed `a * a`), a
 /// broadcast operand first (schedule replay failure), a concat of a graph input and a computed
@@ -125,27 +145,35 @@ fn seeds_that_found_bugs() {
     }
 }
 
-/// The cases of the current generator (concats of earlier values) in which the fuzzer found a
-/// bug: a graph output that concatenates one tensor twice stopped `nfc compile` with an internal
-/// error (the schedule replay found half the output never stored); it is a user-facing error now,
-/// which says what to do.
+/// The cases of the current generator (concats of earlier values) whose graph output
+/// concatenates a tensor placed elsewhere: one tensor twice (it once stopped `nfc compile` with an
+/// internal error, then with a user-facing refusal), a tensor another concat reads too, the graph
+/// input itself. The quantizer gives such an output a copy of the input; each compiles and is
+/// bit-exact, and the copy is in the build.
 #[test]
-fn seeds_that_found_bugs_in_shared_concats() {
+fn graph_outputs_that_concatenate_tensors_placed_elsewhere_get_copies() {
     let root = common::temp_dir("backend-fuzz-shared");
     let nfc = Path::new(env!("CARGO_BIN_EXE_nfc"));
-    let seed = 863521432157010429u64;
-    let case = fuzzgen::generate(seed);
-    assert!(
-        case.ops.contains(&"Concat(shared)".to_string()),
-        "{:?}",
-        case.ops
-    );
-    match fuzzgen::check(nfc, &case, &fuzzgen::case_dir(&root, seed), seed) {
-        fuzzgen::Outcome::Rejected(why) => assert!(
-            why.contains("concatenates tensors that are placed elsewhere")
-                && why.contains("outputs of their own"),
-            "seed {seed}: {why}"
-        ),
-        other => panic!("seed {seed}: {other:?}"),
+    for seed in [
+        863521432157010429u64,
+        14139124194313720929,
+        17012879172650565483,
+        14085838123596377174,
+        10488734419455801816,
+    ] {
+        let case = fuzzgen::generate(seed);
+        let dir = fuzzgen::case_dir(&root, seed);
+        let outcome = fuzzgen::check(nfc, &case, &dir, seed);
+        assert_eq!(
+            outcome,
+            fuzzgen::Outcome::Exact,
+            "seed {seed}: {}",
+            case.ops.join(" -> ")
+        );
+        let json = std::fs::read_to_string(dir.join("build/model.nfc.json")).unwrap();
+        assert!(
+            json.contains("_copy\""),
+            "seed {seed}: no copy in the build"
+        );
     }
 }

@@ -517,6 +517,68 @@ fn hard_activations_written_out() {
     );
 }
 
+/// GELU as torch.onnx writes it before opset 20 (`x / sqrt 2`, Erf, `+ 1`, `* x`, `* 0.5`), a
+/// per-channel PRelu (torch's `nn.PReLU(C)`), a one-slope PRelu (`nn.PReLU()`), Elu, Mish and
+/// Softplus: GELU, the one-slope PRelu and the others are one table each, the per-channel PRelu
+/// a clamp, two per-channel Muls and an Add; bit-exact, every layer.
+#[test]
+fn more_activations_and_prelu() {
+    let mut w = ModelWriter::new("activations", 18, "test");
+    w.input("x", &[1, 3, 8, 8]);
+    let same = [("pads", ints(&[1, 1, 1, 1]))];
+    conv(&mut w, "c1", "x", "a", [4, 3, 3, 3], &same);
+    w.init_f32("sqrt2", &[], &[std::f32::consts::SQRT_2]);
+    w.init_f32("one", &[], &[1.0]);
+    w.init_f32("half", &[], &[0.5]);
+    w.node("Div", "g_div", &["a", "sqrt2"], &["gd"], &[]);
+    w.node("Erf", "g_erf", &["gd"], &["ge"], &[]);
+    w.node("Add", "g_add", &["ge", "one"], &["ga"], &[]);
+    w.node("Mul", "g_mul", &["a", "ga"], &["gm"], &[]);
+    w.node("Mul", "gelu", &["gm", "half"], &["g"], &[]);
+    conv(&mut w, "c2", "g", "b", [4, 4, 1, 1], &[]);
+    w.init_f32("slopes", &[4, 1, 1], &[0.25, -0.1, 0.5, 0.02]);
+    w.node("PRelu", "prelu_c", &["b", "slopes"], &["p"], &[]);
+    conv(&mut w, "c3", "p", "c", [4, 4, 3, 3], &same);
+    w.init_f32("slope", &[1], &[0.2]);
+    w.node("PRelu", "prelu_1", &["c", "slope"], &["q"], &[]);
+    w.node("Elu", "elu", &["q"], &["e"], &[("alpha", Attr::Float(0.5))]);
+    conv(&mut w, "c4", "e", "d", [4, 4, 1, 1], &[]);
+    w.node("Mish", "mish", &["d"], &["m"], &[]);
+    w.node("Softplus", "softplus", &["m"], &["y"], &[]);
+    w.output("y", &[1, 4, 8, 8]);
+    let dir = write_case("activations", &w, &[("x", vec![1, 3, 8, 8])]);
+    let build = compile_and_verify(&dir, &[]);
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let ops: Vec<String> = q
+        .layers
+        .iter()
+        .map(|l| match &l.op {
+            nfc::quant::QOp::Lut { op, .. } => op.clone(),
+            other => other.name().to_string(),
+        })
+        .collect();
+    assert_eq!(
+        ops,
+        [
+            "Conv",
+            "Gelu",
+            "Conv",
+            "Clamp",
+            "Mul",
+            "Mul",
+            "Add",
+            "Conv",
+            "LeakyRelu",
+            "Elu",
+            "Conv",
+            "Mish",
+            "Softplus"
+        ],
+        "{:?}",
+        q.layers.iter().map(|l| &l.name).collect::<Vec<_>>()
+    );
+}
+
 /// An EfficientNet MBConv block as torchvision exports it: SiLU written as `x * sigmoid(x)`
 /// (in both operand orders) after the expansion, the depthwise and inside the squeeze-excitation,
 /// a sigmoid gate (`x * gate`, not SiLU: the operands differ), the projection and the residual
@@ -1183,6 +1245,51 @@ fn tensors_shared_between_concats() {
         fields[fields.len() - 2].contains('3'),
         "c2 does not touch L3: {row}"
     );
+}
+
+/// Graph outputs that would have to hold tensors placed elsewhere: one concatenates the graph
+/// input (the caller's buffer) with a convolution of it, one concatenates a tensor twice, one
+/// takes a tensor another graph output's concat also takes, and one reshapes a concat of the
+/// graph input (read piece by piece). The quantizer gives each a copy of what it cannot alias;
+/// all are bit-exact in every form `compile_and_verify` runs, and the copies are in the build.
+#[test]
+fn graph_outputs_get_copies_of_tensors_placed_elsewhere() {
+    let mut w = ModelWriter::new("output_copies", 13, "test");
+    w.input("x", &[1, 2, 8, 8]);
+    let same = [
+        ("kernel_shape", ints(&[3, 3])),
+        ("pads", ints(&[1, 1, 1, 1])),
+    ];
+    let cat = [("axis", Attr::Int(1))];
+    conv(&mut w, "c0", "x", "a", [3, 2, 3, 3], &same);
+    conv(&mut w, "c1", "a", "b", [2, 3, 3, 3], &same);
+    w.node("Concat", "with_input", &["x", "b"], &["y_in"], &cat);
+    w.node("Concat", "twice", &["a", "a"], &["y_twice"], &cat);
+    w.node("Concat", "shared1", &["b", "a"], &["y_s1"], &cat);
+    w.node("Concat", "shared2", &["a", "b"], &["y_s2"], &cat);
+    w.node("Concat", "inner", &["x", "a"], &["k"], &cat);
+    w.init_i64("flat", &[2], &[1, 320]);
+    w.node("Reshape", "flat_k", &["k", "flat"], &["y_flat"], &[]);
+    w.output("y_in", &[1, 4, 8, 8]);
+    w.output("y_twice", &[1, 6, 8, 8]);
+    w.output("y_s1", &[1, 5, 8, 8]);
+    w.output("y_s2", &[1, 5, 8, 8]);
+    w.output("y_flat", &[1, 320]);
+    let dir = write_case("output-copies", &w, &[("x", vec![1, 2, 8, 8])]);
+    let build = compile_and_verify(&dir, &[]);
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let copies: Vec<String> = q
+        .layers
+        .iter()
+        .filter(|l| l.name.contains("_copy"))
+        .map(|l| format!("{} <- {}", l.name, q.tensors[l.inputs[0]].name))
+        .collect();
+    // the input (for the output and for the reshaped concat), one of the two a's, and the
+    // tensors the second output concat shares with the first
+    assert!(copies.contains(&"x_copy <- x".to_string()), "{copies:?}");
+    assert!(copies.iter().any(|c| c.ends_with("<- a")), "{copies:?}");
+    assert!(copies.iter().any(|c| c.ends_with("<- b")), "{copies:?}");
+    assert!(nfc::ops::alias::first_misplaced(&q).is_none());
 }
 
 /// Copies the sample folders of a case.

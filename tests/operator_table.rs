@@ -45,7 +45,12 @@ fn data(n: usize, seed: usize) -> Vec<f32> {
 /// A model exercising `op`: x `[1, 4, 8, 8]` -> 1x1 Conv "pre" -> `op` (with what it needs
 /// around it) -> output(s). The opset is the one the operator form needs.
 fn model_of(op: &str) -> Vec<u8> {
-    let opset = if op == "Upsample" { 9 } else { 13 };
+    let opset = match op {
+        "Upsample" => 9,
+        "Mish" => 18,
+        "Gelu" => 20,
+        _ => 13,
+    };
     let mut w = ModelWriter::new(op, opset, "test");
     let c = CHANNELS;
     w.input("x", &[1, c, 8, 8]);
@@ -163,7 +168,12 @@ fn model_of(op: &str) -> Vec<u8> {
             return w.to_bytes();
         }
         "Dropout" | "Identity" | "HardSigmoid" | "HardSwish" | "LeakyRelu" | "Sigmoid" | "Tanh"
-        | "Softmax" => single(&mut w, &["a"], &[]),
+        | "Softmax" | "Elu" | "Selu" | "Celu" | "Softplus" | "Softsign" | "Mish" | "Gelu"
+        | "Erf" => single(&mut w, &["a"], &[]),
+        "PRelu" => {
+            w.init_f32("slope", &[c, 1, 1], &[0.25, 0.1, 0.5, 0.05]);
+            single(&mut w, &["a", "slope"], &[]);
+        }
         "Flatten" | "GlobalAveragePool" | "GlobalMaxPool" | "Gemm" | "MatMul" => {
             let pool = if op == "GlobalMaxPool" {
                 "GlobalMaxPool"

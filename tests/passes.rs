@@ -111,6 +111,17 @@ fn exporter_style() -> Vec<u8> {
         &[],
     );
     w.node("Relu", "pre_relu", &["pre_n"], &["pre"], &[]);
+    // torch's nn.PReLU(4) (a slope per channel) and GELU before opset 20 (Erf written out)
+    w.init_f32("slopes", &[4, 1, 1], &[0.25, -0.5, 0.0, 1.5]);
+    w.node("PRelu", "prelu", &["i", "slopes"], &["pr"], &[]);
+    w.init_f32("sqrt2", &[], &[std::f32::consts::SQRT_2]);
+    w.init_f32("one", &[], &[1.0]);
+    w.init_f32("half", &[], &[0.5]);
+    w.node("Div", "gelu_div", &["pr", "sqrt2"], &["gelu_d"], &[]);
+    w.node("Erf", "gelu_erf", &["gelu_d"], &["gelu_e"], &[]);
+    w.node("Add", "gelu_add", &["one", "gelu_e"], &["gelu_a"], &[]);
+    w.node("Mul", "gelu_mul", &["pr", "gelu_a"], &["gelu_m"], &[]);
+    w.node("Mul", "gelu", &["half", "gelu_m"], &["ge"], &[]);
     // RegNet's grouped 3x3 convolution: 4 channels in 2 groups
     w.init_f32("gw", &[4, 2, 3, 3], &data(72, 0.1));
     w.init_f32("gb", &[4], &data(4, 0.2));
@@ -146,6 +157,7 @@ fn exporter_style() -> Vec<u8> {
     w.output("i", &[1, 4, 4, 4]);
     w.output("pre", &[1, 2, 4, 4]);
     w.output("gc", &[1, 4, 4, 4]);
+    w.output("ge", &[1, 4, 4, 4]);
     w.to_bytes()
 }
 
@@ -192,6 +204,8 @@ fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
                 "dense-to-conv",
                 "written-out-activations",
                 "div-by-constant",
+                // (1 - s) x + s x where x >= 0: x up to one rounding
+                "prelu",
             ];
             if refolds.contains(&pass.name)
                 || changes.iter().any(|c| refolds.contains(&c.0) && c.1 > 0)
@@ -242,7 +256,13 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
             "Conv",
             "GatherChannels",
             "Conv",
-            "Concat"
+            "Concat",
+            // the per-channel PRelu, then the GELU written out: one table
+            "Relu",
+            "Mul",
+            "Mul",
+            "Add",
+            "Gelu"
         ],
         "canonical graph (in canonical order: the gate's operand first)"
     );

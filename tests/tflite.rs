@@ -236,7 +236,7 @@ fn an_unsupported_operator_is_named_with_its_index_and_exit_code_2() {
     assert_eq!(code, 2, "{err}");
     assert!(
         err.contains("operator 0")
-            && err.contains("GELU")
+            && err.contains("LOG_SOFTMAX")
             && err.contains("tflite")
             && err.contains("nfc imports these TFLite operators"),
         "{err}"

@@ -222,6 +222,30 @@ case("hardswish_written_out", 13, [N("Add", ["x", "three"], ["a"]), N("Clip", ["
 case("hardsigmoid_written_out", 13, [N("Add", ["three", "x"], ["a"]), N("Clip", ["a", "zero", "six"], ["c"]), N("Mul", ["c", "sixth"], ["y"])], {"x": rand(1, 3, 4, 4) * 8}, {"three": np.array(3.0, np.float32), "six": np.array(6.0, np.float32), "zero": np.array(0.0, np.float32), "sixth": np.array(1.0 / 6.0, np.float32)})
 case("hardswish_from_hardsigmoid", 13, [N("HardSigmoid", ["x"], ["s"], alpha=1.0 / 6.0), N("Mul", ["s", "x"], ["y"])], {"x": rand(1, 3, 4, 4) * 8}, {})
 case("silu_written_out", 13, [N("Sigmoid", ["x"], ["s"]), N("Mul", ["x", "s"], ["y"])], {"x": rand(1, 3, 4, 4) * 6}, {})
+# more activations (each one table when quantized), PRelu and GELU as torch.onnx writes it
+wide = rand(1, 3, 4, 4, low=-6, high=6)
+case("elu", 13, [N("Elu", ["x"], ["y"], alpha=0.7)], {"x": wide})
+case("elu_default", 6, [N("Elu", ["x"], ["y"])], {"x": wide})
+case("selu", 13, [N("Selu", ["x"], ["y"])], {"x": wide})
+case("selu_attrs", 13, [N("Selu", ["x"], ["y"], alpha=1.5, gamma=1.2)], {"x": wide})
+case("celu", 13, [N("Celu", ["x"], ["y"], alpha=0.5)], {"x": wide})
+case("softplus", 13, [N("Softplus", ["x"], ["y"])], {"x": rand(1, 3, 4, 4, low=-30, high=30)})
+case("softsign", 13, [N("Softsign", ["x"], ["y"])], {"x": wide})
+case("mish", 18, [N("Mish", ["x"], ["y"])], {"x": rand(1, 3, 4, 4, low=-30, high=30)})
+case("gelu", 20, [N("Gelu", ["x"], ["y"])], {"x": wide})
+case("gelu_tanh", 20, [N("Gelu", ["x"], ["y"], approximate="tanh")], {"x": wide})
+case("erf", 13, [N("Erf", ["x"], ["y"])], {"x": wide})
+case("gelu_written_out", 13, [N("Div", ["x", "sqrt2"], ["d"]), N("Erf", ["d"], ["e"]), N("Add", ["e", "one"], ["a"]),
+                              N("Mul", ["x", "a"], ["m"]), N("Mul", ["m", "half"], ["y"])], {"x": wide},
+     {"sqrt2": np.array(1.4142135381698608, np.float32), "one": np.array(1.0, np.float32), "half": np.array(0.5, np.float32)})
+case("gelu_written_out_half_first", 13, [N("Mul", ["x", "half"], ["h"]), N("Mul", ["x", "isqrt2"], ["d"]), N("Erf", ["d"], ["e"]),
+                                         N("Add", ["one", "e"], ["a"]), N("Mul", ["a", "h"], ["y"])], {"x": wide},
+     {"isqrt2": np.array(0.7071067690849304, np.float32), "one": np.array(1.0, np.float32), "half": np.array(0.5, np.float32)})
+case("prelu_scalar", 13, [N("PRelu", ["x", "s"], ["y"])], {"x": wide}, {"s": np.array([0.2], np.float32)})
+case("prelu_channels", 13, [N("PRelu", ["x", "s"], ["y"])], {"x": wide}, {"s": np.array([[[0.1]], [[-0.3]], [[0.5]]], np.float32)})
+case("prelu_channels_4d", 9, [N("PRelu", ["x", "s"], ["y"])], {"x": wide}, {"s": np.array([0.25, 0.0, 1.5], np.float32).reshape(1, 3, 1, 1)})
+case("prelu_full", 13, [N("PRelu", ["x", "s"], ["y"])], {"x": wide}, {"s": rand(3, 4, 4)})
+case("prelu_2d", 13, [N("PRelu", ["x", "s"], ["y"])], {"x": rand(2, 5)}, {"s": rand(5)})
 case("matmul_2d", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(3, 4)}, {"b": rand(4, 2)})
 case("matmul_batched", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(2, 3, 4), "b": rand(4, 5)})
 case("matmul_bcast", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(2, 1, 3, 4), "b": rand(3, 4, 2)})

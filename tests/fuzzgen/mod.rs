@@ -791,8 +791,7 @@ pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
                 || out.contains("cannot hold")
                 || out.contains("supports")
                 || out.contains("needs an 8-bit input")
-                || out.contains("which is not a tensor of")
-                || out.contains("which it does not insert yet"));
+                || out.contains("which is not a tensor of"));
         return if user_facing {
             Outcome::Rejected(out)
         } else {

@@ -23,6 +23,7 @@ Conv2DOptions = importlib.import_module("tflite.Conv2DOptions")
 DepthwiseConv2DOptions = importlib.import_module("tflite.DepthwiseConv2DOptions")
 FullyConnectedOptions = importlib.import_module("tflite.FullyConnectedOptions")
 LeakyReluOptions = importlib.import_module("tflite.LeakyReluOptions")
+GeluOptions = importlib.import_module("tflite.GeluOptions")
 Model = importlib.import_module("tflite.Model")
 MulOptions = importlib.import_module("tflite.MulOptions")
 AddOptions = importlib.import_module("tflite.AddOptions")
@@ -428,6 +429,11 @@ CASES = {
     "leaky_relu": unary(OP.LEAKY_RELU, OPT.LeakyReluOptions,
                         options(LeakyReluOptions, "", Alpha=0.2)),
     "hard_swish": unary(OP.HARD_SWISH),
+    "elu": unary(OP.ELU),
+    "gelu": unary(OP.GELU),
+    "gelu_tanh": unary(OP.GELU, OPT.GeluOptions, options(GeluOptions, "", Approximate=True)),
+    "prelu_channels": binary(OP.PRELU, 0, None, [1, 1, 3]),
+    "prelu_shared": binary(OP.PRELU, 0, None, [1, 1, 1]),
     "softmax_channels": unary(OP.SOFTMAX, OPT.SoftmaxOptions,
                               options(SoftmaxOptions, "", Beta=1.0)),
     "float16_weights": float16_weights(),
@@ -441,10 +447,10 @@ def nchw(a):
 
 def main():
     out = sys.argv[1]
-    gelu = unary(OP.GELU)
+    unsupported = unary(OP.LOG_SOFTMAX)
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "unsupported.tflite"), "wb") as f:
-        f.write(gelu.build())
+        f.write(unsupported.build())
     for name, net in CASES.items():
         d = os.path.join(out, "cases", name)
         os.makedirs(d, exist_ok=True)

@@ -42,6 +42,11 @@ pub fn broadcast_to(t: &Tensor, out: &[usize]) -> Tensor {
     }
 }
 
+/// ONNX PRelu of one element: `x` where it is not negative, else `slope * x`.
+fn prelu<T: Copy + PartialOrd + Default + std::ops::Mul<Output = T>>(x: T, slope: T) -> T {
+    if x < T::default() { slope * x } else { x }
+}
+
 /// Elementwise a (op) b with broadcasting; integer when both inputs are integers.
 pub fn binary(op: Binary, a: &Tensor, b: &Tensor, out: &[usize]) -> Tensor {
     if a.dtype() == DType::I64 && b.dtype() == DType::I64 {
@@ -51,6 +56,7 @@ pub fn binary(op: Binary, a: &Tensor, b: &Tensor, out: &[usize]) -> Tensor {
             Binary::Sub => x.wrapping_sub(y),
             Binary::Mul => x.wrapping_mul(y),
             Binary::Div => x.checked_div(y).unwrap_or(0),
+            Binary::PRelu => prelu(x, y),
         };
         return Tensor::i64(
             out.to_vec(),
@@ -63,6 +69,7 @@ pub fn binary(op: Binary, a: &Tensor, b: &Tensor, out: &[usize]) -> Tensor {
         Binary::Sub => zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, |x, y| x - y),
         Binary::Mul => zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, |x, y| x * y),
         Binary::Div => zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, |x, y| x / y),
+        Binary::PRelu => zip_broadcast((&av, &a.shape), (&bv, &b.shape), out, prelu),
     };
     Tensor::f32(out.to_vec(), v)
 }
@@ -181,6 +188,42 @@ pub fn unary_f32(u: &Unary, x: f32) -> f32 {
         Unary::HardSwish => x * (x * (1.0 / 6.0) + 0.5).clamp(0.0, 1.0),
         // the same products as the Mul of x and Sigmoid(x) it replaces
         Unary::Silu => x * (1.0 / (1.0 + (-x).exp())),
+        Unary::Elu { alpha } => {
+            if x >= 0.0 {
+                x
+            } else {
+                alpha * x.exp_m1()
+            }
+        }
+        Unary::Selu { alpha, gamma } => {
+            if x > 0.0 {
+                gamma * x
+            } else {
+                gamma * (alpha * x.exp() - alpha)
+            }
+        }
+        Unary::Celu { alpha } => x.max(0.0) + (alpha * (x / alpha).exp_m1()).min(0.0),
+        Unary::Softplus => softplus(x),
+        Unary::Softsign => x / (1.0 + x.abs()),
+        Unary::Mish => x * softplus(x).tanh(),
+        Unary::Gelu { tanh: false } => {
+            0.5 * x * (1.0 + libm::erff(x * std::f32::consts::FRAC_1_SQRT_2))
+        }
+        Unary::Gelu { tanh: true } => {
+            // sqrt(2 / pi)
+            const K: f32 = 0.797_884_6;
+            0.5 * x * (1.0 + (K * (x + 0.044_715 * x * x * x)).tanh())
+        }
+        Unary::Erf => libm::erff(x),
+    }
+}
+
+/// ln(1 + e^x), without overflow for large x.
+fn softplus(x: f32) -> f32 {
+    if x > 0.0 {
+        x + (-x).exp().ln_1p()
+    } else {
+        x.exp().ln_1p()
     }
 }
 

@@ -122,6 +122,37 @@ pub enum Unary {
     HardSwish,
     /// x * sigmoid(x) (SiLU, Swish): no ONNX operator; the passes recognise the Mul
     Silu,
+    /// x if x >= 0 else alpha * (e^x - 1)
+    Elu {
+        /// scale of the negative part
+        alpha: f32,
+    },
+    /// gamma * x if x > 0 else gamma * alpha * (e^x - 1)
+    Selu {
+        /// scale of the negative part
+        alpha: f32,
+        /// scale of the whole
+        gamma: f32,
+    },
+    /// max(0, x) + min(0, alpha * (e^(x / alpha) - 1))
+    Celu {
+        /// scale of the negative part
+        alpha: f32,
+    },
+    /// ln(1 + e^x)
+    Softplus,
+    /// x / (1 + |x|)
+    Softsign,
+    /// x * tanh(ln(1 + e^x))
+    Mish,
+    /// x * (1 + erf(x / sqrt 2)) / 2, or with `tanh` the approximation
+    /// x * (1 + tanh(sqrt(2 / pi) * (x + 0.044715 x^3))) / 2
+    Gelu {
+        /// the tanh approximation (ONNX `approximate="tanh"`)
+        tanh: bool,
+    },
+    /// the error function
+    Erf,
 }
 
 /// Elementwise binary functions with numpy broadcasting.
@@ -135,6 +166,8 @@ pub enum Binary {
     Mul,
     /// a / b (integer division truncates, as ONNX does)
     Div,
+    /// a if a >= 0 else b * a (ONNX PRelu: `b` is the slope, broadcast to `a`)
+    PRelu,
 }
 
 /// Pooling kind.
@@ -396,6 +429,14 @@ impl Op {
                 Unary::HardSigmoid { .. } => "HardSigmoid",
                 Unary::HardSwish => "HardSwish",
                 Unary::Silu => "SiLU",
+                Unary::Elu { .. } => "Elu",
+                Unary::Selu { .. } => "Selu",
+                Unary::Celu { .. } => "Celu",
+                Unary::Softplus => "Softplus",
+                Unary::Softsign => "Softsign",
+                Unary::Mish => "Mish",
+                Unary::Gelu { .. } => "Gelu",
+                Unary::Erf => "Erf",
             },
             Op::Clip => "Clip",
             Op::Binary(b) => match b {
@@ -403,6 +444,7 @@ impl Op {
                 Binary::Sub => "Sub",
                 Binary::Mul => "Mul",
                 Binary::Div => "Div",
+                Binary::PRelu => "PRelu",
             },
             Op::Pool {
                 kind: PoolKind::Max,

@@ -39,7 +39,9 @@ pub fn non_negative(g: &Graph, n: &Node, nonneg: &[bool]) -> bool {
             Some(Activation::Clip { min, .. }) => *min >= 0.0,
             None => false,
         },
-        Op::Unary(Unary::Relu | Unary::Sigmoid | Unary::HardSigmoid { .. }) => true,
+        Op::Unary(Unary::Relu | Unary::Sigmoid | Unary::HardSigmoid { .. } | Unary::Softplus) => {
+            true
+        }
         Op::Clip => n
             .input(1)
             .and_then(|v| g.constant(v))

@@ -69,6 +69,7 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "AveragePool",
     "BatchNormalization",
     "Cast",
+    "Celu",
     "Clip",
     "Concat",
     "Constant",
@@ -78,8 +79,11 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "DequantizeLinear",
     "Div",
     "Dropout",
+    "Elu",
+    "Erf",
     "Flatten",
     "Gather",
+    "Gelu",
     "Gemm",
     "GlobalAveragePool",
     "GlobalMaxPool",
@@ -89,17 +93,22 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "LeakyRelu",
     "MatMul",
     "MaxPool",
+    "Mish",
     "Mul",
+    "PRelu",
     "Pad",
     "QuantizeLinear",
     "ReduceMean",
     "Relu",
     "Reshape",
+    "Selu",
     "Resize",
     "Shape",
     "Sigmoid",
     "Slice",
     "Softmax",
+    "Softplus",
+    "Softsign",
     "Split",
     "Squeeze",
     "Sub",
@@ -731,6 +740,37 @@ impl Builder<'_> {
                 alpha: a.float_or("alpha", 0.01)?,
             }),
             "HardSwish" => Op::Unary(Unary::HardSwish),
+            "Elu" => Op::Unary(Unary::Elu {
+                alpha: a.float_or("alpha", 1.0)?,
+            }),
+            "Selu" => Op::Unary(Unary::Selu {
+                alpha: a.float_or("alpha", 1.673_263_2)?,
+                gamma: a.float_or("gamma", 1.050_701)?,
+            }),
+            "Celu" => {
+                let alpha = a.float_or("alpha", 1.0)?;
+                if alpha == 0.0 {
+                    return Err(Convert::Unsupported("alpha=0".into()));
+                }
+                Op::Unary(Unary::Celu { alpha })
+            }
+            "Softplus" => Op::Unary(Unary::Softplus),
+            "Softsign" => Op::Unary(Unary::Softsign),
+            "Mish" => Op::Unary(Unary::Mish),
+            "Erf" => Op::Unary(Unary::Erf),
+            "Gelu" => Op::Unary(Unary::Gelu {
+                tanh: match a.string_or("approximate", "none")?.as_str() {
+                    "none" => false,
+                    "tanh" => true,
+                    other => {
+                        return Err(Convert::Unsupported(format!("approximate={other}")));
+                    }
+                },
+            }),
+            "PRelu" => {
+                need(2, &inputs)?;
+                Op::Binary(Binary::PRelu)
+            }
             "HardSigmoid" => Op::Unary(Unary::HardSigmoid {
                 alpha: a.float_or("alpha", 0.2)?,
                 beta: a.float_or("beta", 0.5)?,

@@ -235,6 +235,10 @@ pub fn kernel(k: &mut KernelCtx, q: &QGraph, layer: &QLayer, form: BinaryForm) {
     }
 }
 
+/// Why a PRelu reaches the quantizer: the passes rewrite every one whose slope is a constant
+/// with one value or one per channel.
+pub const PRELU_SLOPE: &str = "nfc compiles PRelu with a constant slope, one value or one per channel; this one's slope is computed or varies along H or W";
+
 /// Quantizes a Mul, Add or Sub node with its operands in canonical order; also whether they were
 /// swapped (the layer's inputs are then stored the other way round).
 pub fn quantize_node(c: &NodeCtx, b: Binary) -> Result<(QOp, bool)> {
@@ -243,6 +247,7 @@ pub fn quantize_node(c: &NodeCtx, b: Binary) -> Result<(QOp, bool)> {
         Binary::Mul => BinaryOp::Mul,
         Binary::Add | Binary::Sub => BinaryOp::Add,
         Binary::Div => return Err(c.err("nfc cannot quantize Div yet")),
+        Binary::PRelu => return Err(c.err(PRELU_SLOPE)),
     };
     let sign = if b == Binary::Sub { -1.0 } else { 1.0 };
     let (sx, sy, so) = (c.scale[x.0], c.scale[y.0], c.out_scale());

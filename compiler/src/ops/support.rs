@@ -69,6 +69,7 @@ pub const TABLE: &[OpSupport] = &[
         Gap8::Folded,
         "on shapes and constants (on activations: not compiled)",
     ),
+    row("Celu", "alpha", Gap8::Kernel("unary"), "a table"),
     row(
         "Clip",
         "attribute (opset < 11) and input bounds",
@@ -113,12 +114,25 @@ pub const TABLE: &[OpSupport] = &[
         "by a computed tensor: not compiled",
     ),
     row("Dropout", "inference mode", Gap8::Rewritten("removed"), ""),
+    row("Elu", "alpha", Gap8::Kernel("unary"), "a table"),
+    row(
+        "Erf",
+        "yes",
+        Gap8::Kernel("unary"),
+        "a table (GELU as older exporters write it: the Erf table, Muls and an Add)",
+    ),
     row("Flatten", "any axis", Gap8::Alias, "a reshape"),
     row(
         "Gather",
         "any axis",
         Gap8::Folded,
         "on shapes and constants (on activations: not compiled)",
+    ),
+    row(
+        "Gelu",
+        "opset 20, approximate none and tanh",
+        Gap8::Kernel("unary"),
+        "a table",
     ),
     row(
         "Gemm",
@@ -159,11 +173,18 @@ pub const TABLE: &[OpSupport] = &[
         Gap8::Kernel("pool"),
         "",
     ),
+    row("Mish", "opset 18", Gap8::Kernel("unary"), "a table"),
     row(
         "Mul",
         "numpy broadcasting",
         Gap8::Kernel("binary"),
         "as Add; `x * sigmoid(x)` is SiLU, a table",
+    ),
+    row(
+        "PRelu",
+        "slope broadcast to the input",
+        Gap8::Rewritten("a LeakyRelu (one slope), or Relu(x) * (1 - s) + x * s (one per channel)"),
+        "a constant slope, one value or one per channel",
     ),
     row(
         "Pad",
@@ -198,6 +219,7 @@ pub const TABLE: &[OpSupport] = &[
         Gap8::Kernel("resize"),
         "spatial, integer factors",
     ),
+    row("Selu", "alpha, gamma", Gap8::Kernel("unary"), "a table"),
     row("Shape", "start, end", Gap8::Folded, ""),
     row("Sigmoid", "", Gap8::Kernel("unary"), "a table"),
     row(
@@ -212,6 +234,8 @@ pub const TABLE: &[OpSupport] = &[
         Gap8::No("left to the application: export without the final Softmax"),
         "",
     ),
+    row("Softplus", "yes", Gap8::Kernel("unary"), "a table"),
+    row("Softsign", "yes", Gap8::Kernel("unary"), "a table"),
     row(
         "Split",
         "sizes as attribute or input, equal parts, num_outputs",

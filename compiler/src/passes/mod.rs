@@ -81,8 +81,13 @@ pub const PASSES: &[Pass] = &[
         run: dense::dense_to_conv,
     },
     Pass {
+        name: "prelu",
+        about: "PRelu with one constant slope becomes LeakyRelu; with one per channel Relu(x) * (1 - s) + x * s",
+        run: activations::prelu,
+    },
+    Pass {
         name: "written-out-activations",
-        about: "relu6(x + 3) / 6 becomes HardSigmoid, x * HardSigmoid(x) and x * relu6(x + 3) / 6 HardSwish, x * sigmoid(x) SiLU",
+        about: "relu6(x + 3) / 6 becomes HardSigmoid, x * HardSigmoid(x) and x * relu6(x + 3) / 6 HardSwish, x * sigmoid(x) SiLU, x * (1 + erf(x / sqrt 2)) / 2 GELU",
         run: activations::written_out,
     },
     Pass {

@@ -594,53 +594,22 @@ fn choose_spills(bufs: &Buffers, steps: usize, budget: usize, order: Spill) -> V
     in_l3
 }
 
-/// Rejects the concats and reshapes whose bytes cannot be aliased without a copy, which the
-/// planner does not insert yet: a graph output that concatenates a graph input or another graph
-/// output (directly or through an inner concat), a graph output read piece by piece, and a
-/// reshape of a concat read piece by piece (see [`crate::ops::alias::split_concats`]).
+/// Rejects a concat or reshape whose bytes cannot be aliased without a copy
+/// ([`crate::ops::alias::first_misplaced`]): the quantizer inserts those copies, so only a graph
+/// that did not come from it (a hand-edited model.nfc.json) can have one.
 fn check_aliasing(q: &QGraph) -> Result<(), PlanError> {
-    let split = crate::ops::alias::split_concats(q);
-    let group = crate::ops::alias::groups(q, &split);
-    for l in &q.layers {
-        match l.op {
-            QOp::Concat { .. } => {
-                let Some(top) = crate::ops::alias::in_graph_output(q, &group, l.output) else {
-                    continue;
-                };
-                // read piece by piece, it has no bytes of its own to be the caller's output
-                if split[l.output] {
-                    return Err(PlanError::Unsupported(format!(
-                        "graph output '{}' concatenates tensors that are placed elsewhere (one read twice, or also read by another concat or a reshape); nfc would need a copy there, which it does not insert yet: make those tensors outputs of their own and concatenate them in the application",
-                        q.tensors[top].name
-                    )));
-                }
-                let apart = l.inputs.iter().find(|&&i| {
-                    q.inputs.contains(&i) || (q.outputs.contains(&i) && i != top) || split[i]
-                });
-                if let Some(&i) = apart {
-                    let what = if q.inputs.contains(&i) {
-                        "graph input"
-                    } else if q.outputs.contains(&i) {
-                        "graph output"
-                    } else {
-                        "concat of a graph input,"
-                    };
-                    return Err(PlanError::Unsupported(format!(
-                        "graph output '{}' concatenates {what} '{}' directly; nfc would need a copy there, which it does not insert yet",
-                        q.tensors[top].name, q.tensors[i].name
-                    )));
-                }
-            }
-            QOp::Reshape if split[l.inputs[0]] => {
-                return Err(PlanError::Unsupported(format!(
-                    "layer '{}' reshapes '{}', a concat of a graph input and computed tensors; nfc would need a copy there, which it does not insert yet",
-                    l.name, q.tensors[l.inputs[0]].name
-                )));
-            }
-            _ => {}
+    match crate::ops::alias::first_misplaced(q) {
+        None => Ok(()),
+        Some((li, k)) => {
+            let l = &q.layers[li];
+            Err(PlanError::Unsupported(format!(
+                "layer '{}' ({}) places '{}' in a graph output's bytes, where something else places it too; it needs a copy, which `nfc compile` inserts: rebuild model.nfc.json with it",
+                l.name,
+                l.op.name(),
+                q.tensors[l.inputs[k]].name
+            )))
         }
     }
-    Ok(())
 }
 
 /// Plans the quantized graph for the target.

@@ -156,7 +156,7 @@ pub fn quantize(
             output: t(n.outputs[0]),
         });
     }
-    let q = QGraph {
+    let mut q = QGraph {
         format: FORMAT,
         source: g.source.clone(),
         input_norm: opts.input_norm,
@@ -166,6 +166,9 @@ pub fn quantize(
         tensors,
         layers,
     };
+    // a graph output holds its bytes itself: where it would have to hold a tensor that is placed
+    // elsewhere too, it gets a copy
+    ops::alias::insert_copies(&mut q);
     Ok((q, warnings))
 }
 
@@ -564,6 +567,7 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
         | Op::GatherChannels { .. }
         | Op::Resize { .. } => Ok(()),
         Op::Binary(Binary::Div) => Err("nfc cannot quantize Div yet".into()),
+        Op::Binary(Binary::PRelu) => Err(ops::binary::PRELU_SLOPE.into()),
         Op::Softmax { .. } => Err(
             "nfc leaves Softmax to the application: export the model without its final \
              Softmax (the largest output stays the largest) and apply it to the dequantized \
@@ -571,7 +575,7 @@ pub fn quantizable(op: &Op) -> Result<(), String> {
                 .into(),
         ),
         other => Err(format!(
-            "nfc cannot quantize {} yet (quantizable: Conv, ConvTranspose, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, HardSwish, SiLU, Add, Sub, Mul, Concat, Resize, Reshape)",
+            "nfc cannot quantize {} yet (quantizable: Conv, ConvTranspose, AveragePool, MaxPool, GlobalAveragePool, Relu, Clip, Sigmoid, Tanh, LeakyRelu, HardSigmoid, HardSwish, SiLU, Elu, Selu, Celu, Softplus, Softsign, Mish, Gelu, Erf, Add, Sub, Mul, Concat, Resize, Reshape)",
             other.name()
         )),
     }

@@ -91,12 +91,7 @@ const SAMPLES_PER_ROUND: usize = 64;
 
 /// SQNR and cosine of every layer output (in layer order) over `samples`.
 pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<TensorError>> {
-    let by_name: HashMap<&str, usize> = g
-        .values
-        .iter()
-        .enumerate()
-        .map(|(i, v)| (v.name.as_str(), i))
-        .collect();
+    let by_name = float_values(g, q);
     // one sample per task; the per-sample sums are added in sample order, a round of samples
     // at a time (so memory does not grow with the number of samples)
     let bar = crate::progress::stage("error report", samples.len());
@@ -143,11 +138,34 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
         .collect())
 }
 
+/// The float value each quantized tensor is compared with, by tensor id: the float graph's value
+/// of the same name, and for a copy the quantizer added (`ops::alias::insert_copies`: no float
+/// value, a clamp of one tensor) the value it copies.
+fn float_values(g: &Graph, q: &QGraph) -> Vec<Option<usize>> {
+    let by_name: HashMap<&str, usize> = g
+        .values
+        .iter()
+        .enumerate()
+        .map(|(i, v)| (v.name.as_str(), i))
+        .collect();
+    let mut ids: Vec<Option<usize>> = q
+        .tensors
+        .iter()
+        .map(|t| by_name.get(t.name.as_str()).copied())
+        .collect();
+    for l in &q.layers {
+        if ids[l.output].is_none() && matches!(l.op, crate::quant::QOp::Clamp { .. }) {
+            ids[l.output] = ids[l.inputs[0]];
+        }
+    }
+    ids
+}
+
 /// One sample's error sums per tensor: the network up to each tensor, and each layer alone.
 fn sample_errors(
     g: &Graph,
     q: &QGraph,
-    by_name: &HashMap<&str, usize>,
+    by_name: &[Option<usize>],
     s: &Sample,
 ) -> Result<(Vec<ErrorAcc>, Vec<ErrorAcc>)> {
     let mut acc = vec![ErrorAcc::default(); q.tensors.len()];
@@ -160,11 +178,7 @@ fn sample_errors(
     crate::interp::run_observed(g, &inputs, |id, t| {
         float.insert(id.0, t.to_f32_vec());
     })?;
-    let float_of = |tid: usize| {
-        by_name
-            .get(q.tensors[tid].name.as_str())
-            .and_then(|v| float.get(v))
-    };
+    let float_of = |tid: usize| by_name[tid].and_then(|v| float.get(&v));
     for l in &q.layers {
         let ins: Option<Vec<Vec<i32>>> = l
             .inputs
@@ -185,10 +199,7 @@ fn sample_errors(
         .map(|(k, t)| interp::quantize_input(q, k, t))
         .collect::<Result<Vec<_>>>()?;
     interp::run_codes(q, codes, |tid, c| {
-        if let Some(f) = by_name
-            .get(q.tensors[tid].name.as_str())
-            .and_then(|v| float.get(v))
-        {
+        if let Some(f) = float_of(tid) {
             acc[tid].add(f, &interp::dequantize(q, tid, c).to_f32_vec());
         }
     })?;

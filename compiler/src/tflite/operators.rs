@@ -63,6 +63,15 @@ impl<'m> Importer<'_, 'm> {
                 let b = self.operand(&info, b, rank)?;
                 self.emit(&info, o, Op::Binary(binary), vec![Some(a), Some(b)], act)
             }
+            "PRELU" => {
+                // the slope (alpha) broadcasts to the input as a binary operand does
+                let (a, b) = (self.input(&info, o, 0)?, self.input(&info, o, 1)?);
+                let rank = self.shape(a)?.len().max(self.shape(b)?.len());
+                let a = self.operand(&info, a, rank)?;
+                let b = self.operand(&info, b, rank)?;
+                let op = Op::Binary(Binary::PRelu);
+                self.emit(&info, o, op, vec![Some(a), Some(b)], FusedActivation::None)
+            }
             "CONCATENATION" => {
                 let act = self.opt(&info, o.fused_activation(options_type::CONCATENATION))?;
                 if act != FusedActivation::None {
@@ -139,7 +148,8 @@ impl<'m> Importer<'_, 'm> {
                 };
                 self.emit(&info, o, op, vec![Some(x)], FusedActivation::None)
             }
-            "LOGISTIC" | "TANH" | "RELU" | "LEAKY_RELU" | "HARD_SWISH" | "QUANTIZE" => {
+            "LOGISTIC" | "TANH" | "RELU" | "LEAKY_RELU" | "HARD_SWISH" | "ELU" | "GELU"
+            | "QUANTIZE" => {
                 let op = match info.name {
                     "LOGISTIC" => Op::Unary(Unary::Sigmoid),
                     "TANH" => Op::Unary(Unary::Tanh),
@@ -148,6 +158,10 @@ impl<'m> Importer<'_, 'm> {
                         alpha: self.opt(&info, o.leaky_alpha())?,
                     }),
                     "HARD_SWISH" => Op::Unary(Unary::HardSwish),
+                    "ELU" => Op::Unary(Unary::Elu { alpha: 1.0 }),
+                    "GELU" => Op::Unary(Unary::Gelu {
+                        tanh: self.opt(&info, o.gelu_approximate())?,
+                    }),
                     // the float graph carries real values: a requantization is a copy
                     _ => Op::Identity,
                 };

@@ -374,6 +374,8 @@ pub mod options_type {
     pub const RESIZE_NEAREST_NEIGHBOR: u8 = 74;
     /// LeakyReluOptions
     pub const LEAKY_RELU: u8 = 75;
+    /// GeluOptions
+    pub const GELU: u8 = 116;
 }
 
 fn padding(code: i8) -> ReadResult<Padding> {
@@ -540,6 +542,11 @@ impl<'a> Operator<'a> {
     /// LEAKY_RELU's alpha.
     pub fn leaky_alpha(&self) -> ReadResult<f32> {
         self.option(options_type::LEAKY_RELU, 0.0, |t| t.scalar(0, 0.0))
+    }
+
+    /// GELU's approximate (the tanh form); false when the options are absent.
+    pub fn gelu_approximate(&self) -> ReadResult<bool> {
+        self.option(options_type::GELU, false, |t| t.flag(0))
     }
 
     /// align_corners and half_pixel_centers of RESIZE_BILINEAR (fields 2, 3) or
