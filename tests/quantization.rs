@@ -820,6 +820,36 @@ fn max_cycles_holds_the_plan_within_the_budget() {
         q.tensors.iter().any(|t| t.qtype == quant::QType::I16),
         "1.6x buys some int16: {quant}"
     );
+    // a group that widens a convolution is never free: the price of a tensor that a fused
+    // depthwise layer reads is carried by the row of the layer it is fused into (it was 0, and
+    // NanoFlowNet-s's choice has such a tensor: relu_60_out, read by conv_61)
+    let mut priced = 0;
+    for l in quant.lines().filter(|l| l.starts_with("  int16 ")) {
+        let names: Vec<&str> = l["  int16 ".len()..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .split(',')
+            .collect();
+        let cycles: f64 = l
+            .rsplit("bytes, ")
+            .next()
+            .and_then(|c| c.split(' ').next())
+            .and_then(|c| c.parse().ok())
+            .unwrap_or_else(|| panic!("no cycles in: {l}"));
+        let widens_a_conv = q.layers.iter().any(|layer| {
+            matches!(layer.op, quant::QOp::Conv { .. })
+                && layer
+                    .inputs
+                    .iter()
+                    .any(|&i| names.contains(&q.tensors[i].name.as_str()))
+        });
+        if widens_a_conv {
+            assert!(cycles > 0.0, "priced at no cycles: {l}");
+            priced += 1;
+        }
+    }
+    assert!(priced > 0, "no chosen group widens a convolution: {quant}");
     assert!(
         sqnr(&out) > sqnr(&int8_out),
         "within the budget {out}; int8 {int8_out}"

@@ -248,16 +248,21 @@ fn cycle_prices(
             problems: vec!["the int8 and int16 plans have different layers".into()],
         });
     }
-    let layers = q
-        .layers
-        .iter()
-        .zip(narrow.layers.iter().zip(&wide.layers))
-        .map(|(l, (n, w))| {
-            // the tensors whose 16-bit codes put the layer's kernel at its int16 rate
-            let names = crate::ops::widening_tensors(l)
+    let widening = |i: usize| crate::ops::widening_tensors(&q.layers[i]);
+    let layers = (0..q.layers.len())
+        .map(|i| {
+            let (n, w) = (&narrow.layers[i], &wide.layers[i]);
+            // the tensors whose 16-bit codes put the layer's kernel at its int16 rate, and those
+            // of a layer computed on its tiles (a fused depthwise layer, a chain's head), whose
+            // cycles this layer's row carries
+            let mut names: Vec<String> = [Some(i), n.fused_with, w.fused_with]
                 .into_iter()
+                .flatten()
+                .flat_map(widening)
                 .map(|t| q.tensors[t].name.clone())
                 .collect();
+            names.sort();
+            names.dedup();
             (names, n.cycles_est, w.cycles_est)
         })
         .collect();
