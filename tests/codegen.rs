@@ -579,6 +579,78 @@ fn more_activations_and_prelu() {
     );
 }
 
+/// CBAM's channel attention (the max and the mean over H and W through one shared MLP, added,
+/// a sigmoid gate on the image) and a classifier head on a ReduceMax without keepdims: each
+/// ReduceMax is a MaxPool over the whole image (the head's a Reshape after it, then the Gemm a
+/// convolution); bit-exact, every layer.
+#[test]
+fn reduce_max_attention_and_head() {
+    let mut w = ModelWriter::new("reducemax", 13, "test");
+    w.input("x", &[1, 3, 8, 8]);
+    let same = [("pads", ints(&[1, 1, 1, 1]))];
+    conv(&mut w, "c1", "x", "a", [8, 3, 3, 3], &same);
+    w.node("Relu", "r1", &["a"], &["ar"], &[]);
+    let hw = [("axes", ints(&[2, 3])), ("keepdims", Attr::Int(1))];
+    w.node("ReduceMax", "max", &["ar"], &["mx"], &hw);
+    w.node("ReduceMean", "mean", &["ar"], &["mn"], &hw);
+    w.init_f32("fc1", &[2, 8, 1, 1], &values(16, 3));
+    w.init_f32("fc2", &[8, 2, 1, 1], &values(16, 4));
+    for (branch, v) in [("max", "mx"), ("mean", "mn")] {
+        w.node(
+            "Conv",
+            &format!("{branch}_fc1"),
+            &[v, "fc1"],
+            &[&format!("{branch}_h")],
+            &[],
+        );
+        w.node(
+            "Relu",
+            &format!("{branch}_relu"),
+            &[&format!("{branch}_h")],
+            &[&format!("{branch}_hr")],
+            &[],
+        );
+        w.node(
+            "Conv",
+            &format!("{branch}_fc2"),
+            &[&format!("{branch}_hr"), "fc2"],
+            &[&format!("{branch}_o")],
+            &[],
+        );
+    }
+    w.node("Add", "both", &["max_o", "mean_o"], &["s"], &[]);
+    w.node("Sigmoid", "gate", &["s"], &["gs"], &[]);
+    w.node("Mul", "attend", &["ar", "gs"], &["y"], &[]);
+    w.node(
+        "ReduceMax",
+        "head_max",
+        &["y"],
+        &["hm"],
+        &[("axes", ints(&[2, 3])), ("keepdims", Attr::Int(0))],
+    );
+    w.init_f32("head_w", &[4, 8], &values(32, 5));
+    w.init_f32("head_b", &[4], &values(4, 6));
+    w.node(
+        "Gemm",
+        "head",
+        &["hm", "head_w", "head_b"],
+        &["logits"],
+        &[("transB", Attr::Int(1))],
+    );
+    w.output("y", &[1, 8, 8, 8]);
+    w.output("logits", &[1, 4]);
+    let dir = write_case("reducemax", &w, &[("x", vec![1, 3, 8, 8])]);
+    let build = compile_and_verify(&dir, &[]);
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let ops: Vec<&str> = q.layers.iter().map(|l| l.op.name()).collect();
+    assert_eq!(
+        ops.iter().filter(|&&o| o == "MaxPool").count(),
+        2,
+        "{ops:?}"
+    );
+    assert!(!ops.contains(&"Gemm"), "{ops:?}");
+}
+
 /// An EfficientNet MBConv block as torchvision exports it: SiLU written as `x * sigmoid(x)`
 /// (in both operand orders) after the expansion, the depthwise and inside the squeeze-excitation,
 /// a sigmoid gate (`x * gate`, not SiLU: the operands differ), the projection and the residual

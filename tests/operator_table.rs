@@ -204,7 +204,7 @@ fn model_of(op: &str) -> Vec<u8> {
             w.init_f32("w", &[c, c, 3, 3], &data(c * c * 9, 6));
             w.node("Conv", "post", &["p", "w"], &["y"], &[]);
         }
-        "ReduceMean" => {
+        "ReduceMean" | "ReduceMax" => {
             single(
                 &mut w,
                 &["a"],

@@ -168,6 +168,12 @@ case("reducemean_hw", 13, [N("ReduceMean", ["x"], ["y"], axes=[2, 3], keepdims=0
 case("reducemean_neg", 13, [N("ReduceMean", ["x"], ["y"], axes=[-1, -2], keepdims=1)], {"x": rand(1, 6, 5, 4)})
 case("reducemean_c", 13, [N("ReduceMean", ["x"], ["y"], axes=[1])], {"x": rand(2, 6, 5, 4)})
 case("reducemean_all", 13, [N("ReduceMean", ["x"], ["y"], keepdims=0)], {"x": rand(2, 3, 4)})
+case("reducemax_hw", 13, [N("ReduceMax", ["x"], ["y"], axes=[2, 3], keepdims=0)], {"x": rand(1, 6, 5, 4)})
+case("reducemax_hw_keep", 13, [N("ReduceMax", ["x"], ["y"], axes=[-1, -2])], {"x": rand(1, 6, 5, 4)})
+case("reducemax_c", 13, [N("ReduceMax", ["x"], ["y"], axes=[1])], {"x": rand(2, 6, 5, 4)})
+case("reducemax_all", 13, [N("ReduceMax", ["x"], ["y"], keepdims=0)], {"x": rand(2, 3, 4)})
+case("reducemax_18", 18, [N("ReduceMax", ["x", "axes"], ["y"], keepdims=0)], {"x": rand(1, 6, 5, 4)}, {"axes": np.array([2, 3], np.int64)})
+case("reducemax_18_noop", 18, [N("ReduceMax", ["x"], ["y"], noop_with_empty_axes=1)], {"x": rand(1, 6, 5, 4)})
 case("reducemean_18", 18, [N("ReduceMean", ["x", "axes"], ["y"], keepdims=0)], {"x": rand(1, 6, 5, 4)}, {"axes": np.array([2, 3], np.int64)})
 
 # --- binary ops with numpy broadcasting --------------------------------------------------------

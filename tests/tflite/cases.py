@@ -259,6 +259,20 @@ def binary(code, opt_type, opt, b_shape, runtime_b=False, shape=(1, 4, 5, 3), di
     return n
 
 
+def max_gate(keep):
+    """CBAM's max over H, W (REDUCE_MAX), kept as [1, 1, 1, C] times the image, or not kept."""
+    n = Net()
+    x = n.input([1, 6, 5, 4])
+    axes = n.const([2], [1, 2], np.int32)
+    m = n.op(OP.REDUCE_MAX, [x, axes], [1, 1, 1, 4] if keep else [1, 4], OPT.ReducerOptions,
+             options(ReducerOptions, "", KeepDims=keep))
+    if keep:
+        m = n.op(OP.MUL, [m, x], [1, 6, 5, 4], OPT.MulOptions,
+                 options(MulOptions, "", FusedActivationFunction=NONE))
+    n.outputs = [m]
+    return n
+
+
 def mean_gate():
     """Squeeze-excitation's gate: MEAN over H, W (keep_dims) times the image."""
     n = Net()
@@ -391,6 +405,8 @@ CASES = {
     "max_pool_same_3x3_s2": pool(OP.MAX_POOL_2D, SAME, 3, 2),
     "max_pool_valid_2x2": pool(OP.MAX_POOL_2D, VALID, 2, 2),
     "mean_gate_mul": mean_gate(),
+    "reduce_max_gate_mul": max_gate(True),
+    "reduce_max": max_gate(False),
     "mean_fully_connected_softmax": classifier_head(False),
     "fully_connected_of_an_image": classifier_head(True),
     "add_channel_constant": binary(OP.ADD, OPT.AddOptions,

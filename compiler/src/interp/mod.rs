@@ -17,6 +17,29 @@ use crate::error::{Error, Result};
 use crate::ir::shape::{self, Arg};
 use crate::ir::{Graph, Node, Op, Tensor, ValueId};
 
+/// The axes a ReduceMean or ReduceMax of `x` reduces, sorted (its `axes` input, all of them when
+/// it has none), or None when it is the identity (no axes and `noop_with_empty_axes`).
+fn reduced_axes(
+    args: &[Option<shape::Arg>],
+    x: &Tensor,
+    noop_with_empty_axes: bool,
+) -> Result<Option<Vec<usize>>, String> {
+    let rank = x.shape.len();
+    let axes = shape::const_ints(args, 1, "axes")?.unwrap_or_default();
+    if axes.is_empty() && noop_with_empty_axes {
+        return Ok(None);
+    }
+    let mut a: Vec<usize> = if axes.is_empty() {
+        (0..rank).collect()
+    } else {
+        axes.iter()
+            .map(|&v| shape::normalize_axis(v, rank))
+            .collect::<Result<_, _>>()?
+    };
+    a.sort_unstable();
+    Ok(Some(a))
+}
+
 /// Evaluates one operator on concrete inputs. Errors are plain messages; callers add the node.
 pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> {
     let args: Vec<Option<Arg<'_>>> = inputs
@@ -97,23 +120,17 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
         Op::ReduceMean {
             noop_with_empty_axes,
             ..
-        } => {
-            let rank = x.shape.len();
-            let axes = shape::const_ints(&args, 1, "axes")?.unwrap_or_default();
-            if axes.is_empty() && *noop_with_empty_axes {
-                x.clone()
-            } else {
-                let mut a: Vec<usize> = if axes.is_empty() {
-                    (0..rank).collect()
-                } else {
-                    axes.iter()
-                        .map(|&v| shape::normalize_axis(v, rank))
-                        .collect::<Result<_, _>>()?
-                };
-                a.sort_unstable();
-                tensor_ops::reduce_mean(x, &a, out)
-            }
-        }
+        } => match reduced_axes(&args, x, *noop_with_empty_axes)? {
+            Some(a) => tensor_ops::reduce_mean(x, &a, out),
+            None => x.clone(),
+        },
+        Op::ReduceMax {
+            noop_with_empty_axes,
+            ..
+        } => match reduced_axes(&args, x, *noop_with_empty_axes)? {
+            Some(a) => tensor_ops::reduce_max(x, &a, out),
+            None => x.clone(),
+        },
         Op::Concat { axis } => {
             let all: Vec<&Tensor> = inputs.iter().flatten().copied().collect();
             tensor_ops::concat(&all, shape::normalize_axis(*axis, x.shape.len())?, out)

@@ -507,6 +507,35 @@ pub fn reduce_mean(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
     mean(sum)
 }
 
+/// The max over `axes` (sorted), into `out_shape`.
+pub fn reduce_max(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
+    let rank = x.shape.len();
+    let kept: Vec<usize> = (0..rank)
+        .map(|a| if axes.contains(&a) { 1 } else { x.shape[a] })
+        .collect();
+    let ks = strides(&kept);
+    let mut max = vec![f32::NEG_INFINITY; numel(&kept)];
+    let mut k = vec![0usize; rank];
+    for &v in x.f32_data().iter() {
+        let flat: usize = (0..rank)
+            .filter(|a| !axes.contains(a))
+            .map(|a| k[a] * ks[a])
+            .sum();
+        // NaN propagates, as onnxruntime's max does
+        if v > max[flat] || v.is_nan() {
+            max[flat] = v;
+        }
+        for a in (0..rank).rev() {
+            k[a] += 1;
+            if k[a] < x.shape[a] {
+                break;
+            }
+            k[a] = 0;
+        }
+    }
+    Tensor::f32(out_shape.to_vec(), max)
+}
+
 /// Softmax along `axis`; with `coerce_2d` (opset < 13) over all axes from `axis` on.
 pub fn softmax(x: &Tensor, axis: usize, coerce_2d: bool) -> Tensor {
     let xv = x.to_f32_vec();

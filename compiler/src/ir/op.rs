@@ -301,6 +301,14 @@ pub enum Op {
         /// with no axes: identity instead of reducing all
         noop_with_empty_axes: bool,
     },
+    /// inputs: `data, [axes]`; the passes turn a max over H and W into a MaxPool whose window is
+    /// the whole image
+    ReduceMax {
+        /// keep reduced dims as size 1
+        keepdims: bool,
+        /// with no axes: identity instead of reducing all
+        noop_with_empty_axes: bool,
+    },
     /// concatenation of all inputs along `axis` (may be negative)
     Concat {
         /// axis
@@ -457,6 +465,7 @@ impl Op {
             Op::GlobalAvgPool { .. } => "GlobalAveragePool",
             Op::GlobalMaxPool => "GlobalMaxPool",
             Op::ReduceMean { .. } => "ReduceMean",
+            Op::ReduceMax { .. } => "ReduceMax",
             Op::Concat { .. } => "Concat",
             Op::Resize { .. } => "Resize",
             Op::Softmax { .. } => "Softmax",

@@ -640,6 +640,10 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
         Op::ReduceMean {
             keepdims,
             noop_with_empty_axes,
+        }
+        | Op::ReduceMax {
+            keepdims,
+            noop_with_empty_axes,
         } => {
             let rank = x.shape.len();
             let axes = match axes_of(inputs, 1, rank)? {

@@ -51,6 +51,7 @@ pub fn non_negative(g: &Graph, n: &Node, nonneg: &[bool]) -> bool {
         | Op::GlobalAvgPool { .. }
         | Op::GlobalMaxPool
         | Op::ReduceMean { .. }
+        | Op::ReduceMax { .. }
         | Op::Concat { .. }
         | Op::Reshape { .. }
         | Op::Flatten { .. }

@@ -98,6 +98,7 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "PRelu",
     "Pad",
     "QuantizeLinear",
+    "ReduceMax",
     "ReduceMean",
     "Relu",
     "Reshape",
@@ -796,15 +797,26 @@ impl Builder<'_> {
                     _ => Binary::Div,
                 })
             }
-            "ReduceMean" => {
+            "ReduceMean" | "ReduceMax" => {
                 if opset < 18 {
                     inputs.truncate(1);
                     let axes = a.ints("axes")?.map(|v| Tensor::i64(vec![v.len()], v));
                     inputs.push(axes.and_then(|t| self.constant(&format!("{name}_axes"), t)));
                 }
-                Op::ReduceMean {
-                    keepdims: a.int_or("keepdims", 1)? != 0,
-                    noop_with_empty_axes: a.int_or("noop_with_empty_axes", 0)? != 0,
+                let (keepdims, noop_with_empty_axes) = (
+                    a.int_or("keepdims", 1)? != 0,
+                    a.int_or("noop_with_empty_axes", 0)? != 0,
+                );
+                if n.op_type == "ReduceMean" {
+                    Op::ReduceMean {
+                        keepdims,
+                        noop_with_empty_axes,
+                    }
+                } else {
+                    Op::ReduceMax {
+                        keepdims,
+                        noop_with_empty_axes,
+                    }
                 }
             }
             "Concat" => Op::Concat {

@@ -201,6 +201,12 @@ pub const TABLE: &[OpSupport] = &[
         "QDQ models compile without samples",
     ),
     row(
+        "ReduceMax",
+        "axes as attribute or input",
+        Gap8::Rewritten("a MaxPool whose window is the whole image"),
+        "over H and W",
+    ),
+    row(
         "ReduceMean",
         "axes as attribute or input",
         Gap8::Rewritten("GlobalAveragePool"),

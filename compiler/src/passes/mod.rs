@@ -72,7 +72,7 @@ pub const PASSES: &[Pass] = &[
     },
     Pass {
         name: "global-pool",
-        about: "ReduceMean over H,W and GlobalAveragePool become one op; GlobalMaxPool a whole-image MaxPool",
+        about: "ReduceMean over H,W and GlobalAveragePool become one op; GlobalMaxPool and ReduceMax over H,W a whole-image MaxPool",
         run: simplify::global_pool,
     },
     Pass {

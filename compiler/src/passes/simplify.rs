@@ -74,17 +74,53 @@ pub fn static_reshape(g: &mut Graph) -> Result<usize> {
     Ok(count)
 }
 
-/// ReduceMean over exactly H and W of a 4-D tensor becomes `GlobalAvgPool`; GlobalMaxPool a
-/// MaxPool whose window is the whole image (so the pool family is its one home).
+/// ReduceMean over exactly H and W of a 4-D tensor becomes `GlobalAvgPool`; GlobalMaxPool, and
+/// ReduceMax over exactly H and W, a MaxPool whose window is the whole image (so the pool family
+/// is its one home; without keepdims, a Reshape drops the two 1s).
 pub fn global_pool(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
-    for i in 0..g.nodes.len() {
-        let node = &g.nodes[i];
+    let mut i = 0;
+    while i < g.nodes.len() {
+        // (every path below moves on: `i` already names the next node)
+        let at = i;
+        i += 1;
+        if let Some(keepdims) = max_over_hw(g, &g.nodes[at]) {
+            let x = g.nodes[at].input(0).expect("a ReduceMax has its input");
+            let &[n, c, h, w] = &g.value(x).shape[..] else {
+                unreachable!("max_over_hw takes 4-D inputs")
+            };
+            let node = &mut g.nodes[at];
+            node.op = Op::Pool {
+                kind: crate::ir::PoolKind::Max,
+                window: crate::ir::Window::valid([h, w]),
+            };
+            node.inputs.truncate(1);
+            if !keepdims {
+                // the pool writes [n, c, 1, 1]; a Reshape gives the output its [n, c]
+                let y = node.outputs[0];
+                let name = node.name.clone();
+                let pooled = super::derived(g, y, "pooled", vec![n, c, 1, 1]);
+                g.nodes[at].outputs[0] = pooled;
+                let dims = crate::ir::Tensor::i64(vec![2], vec![n as i64, c as i64]);
+                let shape = g.add_constant(&format!("{name}_shape"), dims);
+                let reshape = crate::ir::Node {
+                    name: format!("{name}_reshape"),
+                    op: Op::Reshape { allowzero: false },
+                    inputs: vec![Some(pooled), Some(shape)],
+                    outputs: vec![y],
+                };
+                g.nodes.insert(at + 1, reshape);
+                i += 1;
+            }
+            count += 1;
+            continue;
+        }
+        let node = &g.nodes[at];
         if let (Op::GlobalMaxPool, Some(x)) = (&node.op, node.input(0))
             && let &[_, _, h, w] = &g.value(x).shape[..]
         {
             // the max over H and W is a max pool whose window is the whole image
-            g.nodes[i].op = Op::Pool {
+            g.nodes[at].op = Op::Pool {
                 kind: crate::ir::PoolKind::Max,
                 window: crate::ir::Window::valid([h, w]),
             };
@@ -94,27 +130,41 @@ pub fn global_pool(g: &mut Graph) -> Result<usize> {
         let Op::ReduceMean { keepdims, .. } = node.op else {
             continue;
         };
-        let Some(x) = node.input(0) else { continue };
-        let rank = g.value(x).shape.len();
-        let axes = node
-            .input(1)
-            .and_then(|a| g.constant(a))
-            .map(|t| t.to_i64_vec());
-        let Some(mut axes) = axes else { continue };
-        for a in &mut axes {
-            if *a < 0 {
-                *a += rank as i64;
-            }
-        }
-        axes.sort_unstable();
-        if rank == 4 && axes == [2, 3] {
-            let node = &mut g.nodes[i];
+        if reduces_hw(g, node) {
+            let node = &mut g.nodes[at];
             node.op = Op::GlobalAvgPool { keepdims };
             node.inputs.truncate(1);
             count += 1;
         }
     }
     Ok(count)
+}
+
+/// `Some(keepdims)` when `node` is a ReduceMax over exactly H and W of a 4-D tensor.
+fn max_over_hw(g: &Graph, node: &crate::ir::Node) -> Option<bool> {
+    match node.op {
+        Op::ReduceMax { keepdims, .. } if reduces_hw(g, node) => Some(keepdims),
+        _ => None,
+    }
+}
+
+/// Whether a ReduceMean or ReduceMax node reduces exactly H and W of a 4-D tensor (its axes a
+/// constant).
+fn reduces_hw(g: &Graph, node: &crate::ir::Node) -> bool {
+    let (Some(x), Some(a)) = (node.input(0), node.input(1)) else {
+        return false;
+    };
+    let rank = g.value(x).shape.len() as i64;
+    let Some(mut axes) = g.constant(a).map(|t| t.to_i64_vec()) else {
+        return false;
+    };
+    for a in &mut axes {
+        if *a < 0 {
+            *a += rank;
+        }
+    }
+    axes.sort_unstable();
+    rank == 4 && axes == [2, 3]
 }
 
 /// A float Div by a constant becomes a Mul by its reciprocal (within one rounding of f32), so

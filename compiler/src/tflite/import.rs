@@ -48,6 +48,7 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "PADV2",
     "PRELU",
     "QUANTIZE",
+    "REDUCE_MAX",
     "RELU",
     "RELU6",
     "RELU_N1_TO_1",

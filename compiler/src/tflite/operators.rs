@@ -91,7 +91,7 @@ impl<'m> Importer<'_, 'm> {
                     .collect::<Result<Vec<_>>>()?;
                 self.emit(&info, o, Op::Concat { axis: axis as i64 }, inputs, act)
             }
-            "MEAN" => {
+            "MEAN" | "REDUCE_MAX" => {
                 let x_t = self.input(&info, o, 0)?;
                 let rank = self.shape(x_t)?.len();
                 let axes = self.required_constant(&info, self.input(&info, o, 1)?, "axes")?;
@@ -105,9 +105,17 @@ impl<'m> Importer<'_, 'm> {
                 let axes = self
                     .g
                     .add_constant("mean_axes", Tensor::i64(vec![ir_axes.len()], ir_axes));
-                let op = Op::ReduceMean {
-                    keepdims: self.opt(&info, o.keep_dims())?,
-                    noop_with_empty_axes: false,
+                let keepdims = self.opt(&info, o.keep_dims())?;
+                let op = if info.name == "MEAN" {
+                    Op::ReduceMean {
+                        keepdims,
+                        noop_with_empty_axes: false,
+                    }
+                } else {
+                    Op::ReduceMax {
+                        keepdims,
+                        noop_with_empty_axes: false,
+                    }
                 };
                 self.emit(
                     &info,
