@@ -651,6 +651,84 @@ fn reduce_max_attention_and_head() {
     assert!(!ops.contains(&"Gemm"), "{ops:?}");
 }
 
+/// YOLOv5's Focus (`x[..., ::2, ::2]` and its three shifts, concatenated, then a Conv), and a
+/// crop of the result's rows and columns (a U-Net skip cropped to its decoder): each Slice is a
+/// depthwise convolution with a one-hot window (2x2 at stride 2; 3x3 for the crop); bit-exact,
+/// every layer.
+#[test]
+fn focus_slices_and_crop() {
+    let mut w = ModelWriter::new("focus", 13, "test");
+    w.input("x", &[1, 3, 12, 16]);
+    w.init_i64("ends", &[2], &[i64::MAX, i64::MAX]);
+    w.init_i64("hw", &[2], &[2, 3]);
+    w.init_i64("two", &[2], &[2, 2]);
+    let mut parts = Vec::new();
+    for (k, (dy, dx)) in [(0, 0), (1, 0), (0, 1), (1, 1)].into_iter().enumerate() {
+        let (start, out) = (format!("start{k}"), format!("s{k}"));
+        w.init_i64(&start, &[2], &[dy, dx]);
+        w.node(
+            "Slice",
+            &format!("focus{k}"),
+            &["x", &start, "ends", "hw", "two"],
+            &[&out],
+            &[],
+        );
+        parts.push(out);
+    }
+    let parts: Vec<&str> = parts.iter().map(String::as_str).collect();
+    w.node(
+        "Concat",
+        "space_to_depth",
+        &parts,
+        &["f"],
+        &[("axis", Attr::Int(1))],
+    );
+    conv(
+        &mut w,
+        "c1",
+        "f",
+        "a",
+        [8, 12, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "r1", &["a"], &["ar"], &[]);
+    w.init_i64("crop_start", &[2], &[1, 1]);
+    w.init_i64("crop_end", &[2], &[-1, 7]);
+    w.node(
+        "Slice",
+        "crop",
+        &["ar", "crop_start", "crop_end", "hw"],
+        &["y"],
+        &[],
+    );
+    w.output("y", &[1, 8, 4, 6]);
+    let dir = write_case("focus", &w, &[("x", vec![1, 3, 12, 16])]);
+    let build = compile_and_verify(&dir, &[]);
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let windows: Vec<(String, [usize; 4], [usize; 2])> = q
+        .layers
+        .iter()
+        .filter_map(|l| match &l.op {
+            nfc::quant::QOp::Conv {
+                weight_shape,
+                window,
+                group,
+                ..
+            } if *group > 1 => Some((l.name.clone(), *weight_shape, window.strides)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(windows.len(), 5, "{windows:?}");
+    for (name, shape, strides) in &windows {
+        let want = if name == "crop" {
+            ([8, 1, 3, 3], [1, 1])
+        } else {
+            ([3, 1, 2, 2], [2, 2])
+        };
+        assert_eq!((*shape, *strides), want, "{name}");
+    }
+}
+
 /// An EfficientNet MBConv block as torchvision exports it: SiLU written as `x * sigmoid(x)`
 /// (in both operand orders) after the expansion, the depthwise and inside the squeeze-excitation,
 /// a sigmoid gate (`x * gate`, not SiLU: the operands differ), the projection and the residual

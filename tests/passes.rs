@@ -122,6 +122,18 @@ fn exporter_style() -> Vec<u8> {
     w.node("Add", "gelu_add", &["one", "gelu_e"], &["gelu_a"], &[]);
     w.node("Mul", "gelu_mul", &["pr", "gelu_a"], &["gelu_m"], &[]);
     w.node("Mul", "gelu", &["half", "gelu_m"], &["ge"], &[]);
+    // YOLOv5's Focus, one of its four slices: every other row and column from (1, 0)
+    w.init_i64("focus_start", &[2], &[1, 0]);
+    w.init_i64("focus_end", &[2], &[i64::MAX, i64::MAX]);
+    w.init_i64("focus_axes", &[2], &[2, 3]);
+    w.init_i64("focus_steps", &[2], &[2, 2]);
+    w.node(
+        "Slice",
+        "focus",
+        &["i", "focus_start", "focus_end", "focus_axes", "focus_steps"],
+        &["fo"],
+        &[],
+    );
     // RegNet's grouped 3x3 convolution: 4 channels in 2 groups
     w.init_f32("gw", &[4, 2, 3, 3], &data(72, 0.1));
     w.init_f32("gb", &[4], &data(4, 0.2));
@@ -158,6 +170,7 @@ fn exporter_style() -> Vec<u8> {
     w.output("pre", &[1, 2, 4, 4]);
     w.output("gc", &[1, 4, 4, 4]);
     w.output("ge", &[1, 4, 4, 4]);
+    w.output("fo", &[1, 4, 2, 2]);
     w.to_bytes()
 }
 
@@ -262,7 +275,9 @@ fn every_pass_keeps_the_output_on_an_exporter_style_graph() {
             "Mul",
             "Mul",
             "Add",
-            "Gelu"
+            "Gelu",
+            // the Focus slice: a depthwise Conv
+            "Conv"
         ],
         "canonical graph (in canonical order: the gate's operand first)"
     );

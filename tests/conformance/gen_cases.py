@@ -295,6 +295,22 @@ case("unsqueeze_13", 13, [N("Unsqueeze", ["x", "ax"], ["y"])], {"x": rand(3, 5)}
 case("slice_9", 9, [N("Slice", ["x"], ["y"], starts=[1, 0], ends=[3, 100], axes=[1, 2])], {"x": rand(2, 4, 5)})
 case("slice_13_steps", 13, [N("Slice", ["x", "st", "en", "ax", "sp"], ["y"])], {"x": rand(2, 6, 7)},
      {"st": np.array([-1, 1], np.int64), "en": np.array([-100, 7], np.int64), "ax": np.array([1, 2], np.int64), "sp": np.array([-2, 3], np.int64)})
+# slices along H and W of an image: the passes make each a depthwise Conv with a one-hot window
+img = rand(1, 3, 8, 7)
+big = np.array([2**62], np.int64)
+case("slice_focus", 13, [N("Slice", ["x", "s0", "e", "ax", "st"], ["a"]), N("Slice", ["x", "s1", "e", "ax", "st"], ["b"]),
+                         N("Slice", ["x", "s2", "e", "ax", "st"], ["c"]), N("Slice", ["x", "s3", "e", "ax", "st"], ["d"]),
+                         N("Concat", ["a", "b", "c", "d"], ["y"], axis=1)], {"x": rand(1, 3, 8, 6)},
+     {"s0": np.array([0, 0], np.int64), "s1": np.array([1, 0], np.int64), "s2": np.array([0, 1], np.int64), "s3": np.array([1, 1], np.int64),
+      "e": np.array([2**62, 2**62], np.int64), "ax": np.array([2, 3], np.int64), "st": np.array([2, 2], np.int64)})
+case("slice_crop_hw", 13, [N("Slice", ["x", "st", "en", "ax"], ["y"])], {"x": img},
+     {"st": np.array([1, 2], np.int64), "en": np.array([-2, 6], np.int64), "ax": np.array([-2, -1], np.int64)})
+case("slice_rows_step3", 13, [N("Slice", ["x", "st", "en", "ax", "sp"], ["y"])], {"x": img},
+     {"st": np.array([2], np.int64), "en": big, "ax": np.array([2], np.int64), "sp": np.array([3], np.int64)})
+case("slice_cols_10", 10, [N("Slice", ["x", "st", "en", "ax"], ["y"])], {"x": img},
+     {"st": np.array([3], np.int64), "en": np.array([5], np.int64), "ax": np.array([3], np.int64)})
+case("slice_hw_reversed", 13, [N("Slice", ["x", "st", "en", "ax", "sp"], ["y"])], {"x": img},
+     {"st": np.array([-1], np.int64), "en": np.array([-100], np.int64), "ax": np.array([2], np.int64), "sp": np.array([-1], np.int64)})
 case("cast_chain", 13, [N("Shape", ["x"], ["s"]), N("Cast", ["s"], ["sf"], to=TensorProto.FLOAT), N("Mul", ["x", "k"], ["xk"]),
                         N("ReduceMean", ["sf"], ["m"], keepdims=1), N("Add", ["xk", "m"], ["y"])], {"x": rand(2, 3)}, {"k": rand(3)})
 case("constant_of_shape", 13, [N("Shape", ["x"], ["s"]), N("ConstantOfShape", ["s"], ["c"], value=numpy_helper.from_array(np.array([1.5], np.float32))),

@@ -231,8 +231,10 @@ pub const TABLE: &[OpSupport] = &[
     row(
         "Slice",
         "starts, ends, axes, steps",
-        Gap8::Rewritten("a channel gather (`ops::gather`) when it slices the channels"),
-        "on shapes and constants folded; along H or W: not compiled",
+        Gap8::Rewritten(
+            "a channel gather (`ops::gather`) when it slices the channels; a depthwise Conv with a one-hot window when it slices H and W",
+        ),
+        "on shapes and constants folded; channels and H or W at once, or backwards along H or W: not compiled",
     ),
     row(
         "Softmax",

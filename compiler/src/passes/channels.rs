@@ -1,7 +1,8 @@
 //! Channel moves in one canonical form, `GatherChannels` (output channel `c` is input channel
 //! `indices[c]`): a Split or Slice along the channels of an NCHW tensor, ShuffleNet's channel
 //! shuffle (Reshape to `[N, g, C/g, H, W]`, Transpose `[0, 2, 1, 3, 4]`, Reshape back), and a
-//! gather of a gather composed into one. The back end then has one family for all of them.
+//! gather of a gather composed into one. The back end then has one family for all of them. A
+//! Slice along H and W becomes a depthwise convolution instead ([`spatial_slices`]).
 
 use crate::error::Result;
 use crate::ir::shape::{self, Arg};
@@ -58,18 +59,7 @@ fn channel_range(g: &Graph, i: usize) -> Option<(ValueId, Vec<usize>)> {
             (a == 1).then(|| (x, (start..start + len).collect()))
         }
         Op::Slice => {
-            let args: Vec<Option<Arg<'_>>> = n
-                .inputs
-                .iter()
-                .map(|v| {
-                    v.map(|v| Arg {
-                        shape: &g.value(v).shape,
-                        dtype: g.value(v).dtype,
-                        data: g.constant(v),
-                    })
-                })
-                .collect();
-            let ranges = shape::slice_ranges(&xv.shape, &args).ok()?;
+            let ranges = slice_ranges(g, i)?;
             let whole = |d: usize| ranges[d] == (0, 1, xv.shape[d]);
             if !(whole(0) && whole(2) && whole(3)) {
                 return None;
@@ -84,6 +74,79 @@ fn channel_range(g: &Graph, i: usize) -> Option<(ValueId, Vec<usize>)> {
         }
         _ => None,
     }
+}
+
+/// The (start, step, count) per axis of Slice node `i`, when its bounds are constants.
+fn slice_ranges(g: &Graph, i: usize) -> Option<Vec<(i64, i64, usize)>> {
+    let n = &g.nodes[i];
+    let args: Vec<Option<Arg<'_>>> = n
+        .inputs
+        .iter()
+        .map(|v| {
+            v.map(|v| Arg {
+                shape: &g.value(v).shape,
+                dtype: g.value(v).dtype,
+                data: g.constant(v),
+            })
+        })
+        .collect();
+    shape::slice_ranges(&g.value(n.input(0)?).shape, &args).ok()
+}
+
+/// A Slice along H and W of a 4-D float tensor (forward steps, the channels whole) becomes a
+/// depthwise convolution with a one-hot window: output row `y` of a slice (start `a`, step `s`,
+/// `n` rows) of `H` rows is input row `s * y + a`, which a window of `H - s * (n - 1)` rows at
+/// stride `s` with its one weight at tap `a` reads, exactly (the other taps add zeros), and the
+/// same along W. YOLOv5's Focus (`x[..., ::2, ::2]` and its three shifts) is a 2x2 window at
+/// stride 2; a crop of `k` rows is a window of `k + 1` rows, so wide crops spend MACs on zeros.
+pub fn spatial_slices(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        if !matches!(g.nodes[i].op, Op::Slice) {
+            continue;
+        }
+        let Some(x) = g.nodes[i].input(0) else {
+            continue;
+        };
+        let xs = g.value(x).shape.clone();
+        if xs.len() != 4 || g.value(x).dtype != DType::F32 {
+            continue;
+        }
+        let Some(ranges) = slice_ranges(g, i) else {
+            continue;
+        };
+        let whole = |d: usize| ranges[d] == (0, 1, xs[d]);
+        let forward = |d: usize| ranges[d].1 > 0 && ranges[d].2 > 0;
+        if !(whole(0) && whole(1) && forward(2) && forward(3)) || (whole(2) && whole(3)) {
+            continue;
+        }
+        let c = xs[1];
+        // per spatial axis: the window's extent, its stride and the tap that is read
+        let axis = |d: usize| {
+            let (start, step, n) = ranges[d];
+            let step = step as usize;
+            (xs[d] - step * (n - 1), step, start as usize)
+        };
+        let ((kh, sh, th), (kw, sw, tw)) = (axis(2), axis(3));
+        let mut w = vec![0f32; c * kh * kw];
+        for ch in 0..c {
+            w[(ch * kh + th) * kw + tw] = 1.0;
+        }
+        let name = format!("{}_window", g.nodes[i].name);
+        let w = g.add_constant(&name, crate::ir::Tensor::f32(vec![c, 1, kh, kw], w));
+        let node = &mut g.nodes[i];
+        node.op = Op::Conv {
+            window: crate::ir::Window {
+                strides: [sh, sw],
+                ..crate::ir::Window::valid([kh, kw])
+            },
+            group: c,
+            activation: None,
+        };
+        node.inputs = vec![Some(x), Some(w)];
+        count += 1;
+    }
+    Ok(count)
 }
 
 /// The input and channel order of a shuffle ending at Reshape node `i`: `[N, C, H, W]` reshaped to

@@ -71,6 +71,11 @@ pub const PASSES: &[Pass] = &[
         run: channels::gather_channels,
     },
     Pass {
+        name: "spatial-slice",
+        about: "a Slice along H and W becomes a depthwise Conv with a one-hot window (its stride the slice's step)",
+        run: channels::spatial_slices,
+    },
+    Pass {
         name: "global-pool",
         about: "ReduceMean over H,W and GlobalAveragePool become one op; GlobalMaxPool and ReduceMax over H,W a whole-image MaxPool",
         run: simplify::global_pool,
