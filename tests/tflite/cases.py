@@ -24,6 +24,7 @@ DepthwiseConv2DOptions = importlib.import_module("tflite.DepthwiseConv2DOptions"
 FullyConnectedOptions = importlib.import_module("tflite.FullyConnectedOptions")
 LeakyReluOptions = importlib.import_module("tflite.LeakyReluOptions")
 GeluOptions = importlib.import_module("tflite.GeluOptions")
+StridedSliceOptions = importlib.import_module("tflite.StridedSliceOptions")
 Model = importlib.import_module("tflite.Model")
 MulOptions = importlib.import_module("tflite.MulOptions")
 AddOptions = importlib.import_module("tflite.AddOptions")
@@ -305,6 +306,33 @@ def classifier_head(flatten_image):
     return n
 
 
+def strided_slices_focus():
+    """YOLOv5's Focus as TensorFlow writes it: four STRIDED_SLICEs of every other row and column
+    (the begin and end masks on N and C), concatenated on the channels."""
+    n = Net()
+    x = n.input([1, 8, 6, 3])
+    end = n.const([4], [0, 8, 6, 0], np.int32)
+    strides = n.const([4], [1, 2, 2, 1], np.int32)
+    opt = options(StridedSliceOptions, "", BeginMask=0b1001, EndMask=0b1001)
+    parts = []
+    for dy, dx in [(0, 0), (1, 0), (0, 1), (1, 1)]:
+        begin = n.const([4], [0, dy, dx, 0], np.int32)
+        parts.append(n.op(OP.STRIDED_SLICE, [x, begin, end, strides], [1, 4, 3, 3],
+                          OPT.StridedSliceOptions, opt))
+    cat = options(ConcatenationOptions, "", Axis=3, FusedActivationFunction=NONE)
+    n.outputs = [n.op(OP.CONCATENATION, parts, [1, 4, 3, 12], OPT.ConcatenationOptions, cat)]
+    return n
+
+
+def strided_slice(begin, end, strides, out_shape, begin_mask=0, end_mask=0):
+    n = Net()
+    x = n.input([1, 6, 5, 4])
+    b, e, s = (n.const([4], v, np.int32) for v in (begin, end, strides))
+    opt = options(StridedSliceOptions, "", BeginMask=begin_mask, EndMask=end_mask)
+    n.outputs = [n.op(OP.STRIDED_SLICE, [x, b, e, s], out_shape, OPT.StridedSliceOptions, opt)]
+    return n
+
+
 def concat(axis):
     n = Net()
     a, b = n.input([1, 4, 3, 2]), n.input([1, 4, 3, 5])
@@ -425,6 +453,12 @@ CASES = {
                               divisor=True),
     "squeeze": squeeze(),
     "concat_channels": concat(3),
+    "strided_slice_focus": strided_slices_focus(),
+    "strided_slice_crop": strided_slice([0, 1, 1, 0], [1, -1, 4, 4], [1, 1, 1, 1], [1, 4, 3, 4]),
+    "strided_slice_channels": strided_slice([0, 0, 0, 1], [0, 0, 0, 4], [1, 1, 1, 2], [1, 6, 5, 2],
+                                            begin_mask=0b0111, end_mask=0b0111),
+    "strided_slice_reversed": strided_slice([0, 0, -1, 0], [0, 0, 0, 0], [1, 1, -1, 1], [1, 6, 5, 4],
+                                            begin_mask=0b1011, end_mask=0b1111),
     "concat_negative_axis": concat(-1),
     "reshape_that_reorders": reshape([1, 6, 4]),
     "reshape_to_image": reshape([1, 3, 2, 4], in_shape=(1, 24)),

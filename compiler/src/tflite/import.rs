@@ -57,6 +57,7 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "RESIZE_NEAREST_NEIGHBOR",
     "SOFTMAX",
     "SQUEEZE",
+    "STRIDED_SLICE",
     "SUB",
     "TANH",
     "TRANSPOSE_CONV",

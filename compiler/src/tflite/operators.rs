@@ -72,6 +72,7 @@ impl<'m> Importer<'_, 'm> {
                 let op = Op::Binary(Binary::PRelu);
                 self.emit(&info, o, op, vec![Some(a), Some(b)], FusedActivation::None)
             }
+            "STRIDED_SLICE" => self.strided_slice(&info, o),
             "CONCATENATION" => {
                 let act = self.opt(&info, o.fused_activation(options_type::CONCATENATION))?;
                 if act != FusedActivation::None {
@@ -229,6 +230,65 @@ impl<'m> Importer<'_, 'm> {
         } else {
             a as usize
         })
+    }
+
+    /// STRIDED_SLICE as a Slice over every axis (rank-4 axes mapped NHWC -> NCHW): constant
+    /// begin, end and strides, the begin and end masks; the ellipsis, new-axis and shrink-axis
+    /// masks and `offset` are refused.
+    fn strided_slice(&mut self, info: &OpInfo, o: &Operator) -> Result<()> {
+        let x_t = self.input(info, o, 0)?;
+        let rank = self.shape(x_t)?.len();
+        let opts = self.opt(info, o.strided_slice())?;
+        if opts.other_masks != [0; 3] || opts.offset {
+            return Err(self.unsupported(
+                info,
+                "an ellipsis, new-axis or shrink-axis mask, or offset (nfc takes begin and end masks only)",
+            ));
+        }
+        let mut vectors = Vec::new();
+        for (k, what) in [(1, "begin"), (2, "end"), (3, "strides")] {
+            let v = self
+                .required_constant(info, self.input(info, o, k)?, what)?
+                .to_i64_vec();
+            if v.len() != rank {
+                return Err(self.bad(
+                    info,
+                    format!("{what} has {} values for a rank-{rank} input", v.len()),
+                ));
+            }
+            vectors.push(v);
+        }
+        let (begin, end, strides) = (&vectors[0], &vectors[1], &vectors[2]);
+        let (mut starts, mut ends, mut axes) = (Vec::new(), Vec::new(), Vec::new());
+        for k in 0..rank {
+            let (forward, bit) = (strides[k] > 0, 1i64 << k.min(31));
+            if strides[k] == 0 {
+                return Err(self.bad(info, format!("stride {k} is 0")));
+            }
+            starts.push(match (opts.begin_mask as i64 & bit != 0, forward) {
+                (true, true) => 0,
+                (true, false) => i64::MAX,
+                (false, _) => begin[k],
+            });
+            ends.push(match (opts.end_mask as i64 & bit != 0, forward) {
+                (true, true) => i64::MAX,
+                (true, false) => i64::MIN,
+                (false, _) => end[k],
+            });
+            axes.push(self.axis(info, k as i64, rank)? as i64);
+        }
+        let x = self.runtime(x_t, info.index, "input")?;
+        let mut inputs = vec![Some(x)];
+        for (name, v) in [
+            ("starts", starts),
+            ("ends", ends),
+            ("axes", axes),
+            ("steps", strides.clone()),
+        ] {
+            let c = Tensor::i64(vec![v.len()], v);
+            inputs.push(Some(self.g.add_constant(&format!("slice_{name}"), c)));
+        }
+        self.emit(info, o, Op::Slice, inputs, FusedActivation::None)
     }
 
     /// An elementwise operand broadcast against a rank-`rank` result: numpy aligns shapes at the

@@ -376,6 +376,21 @@ pub mod options_type {
     pub const LEAKY_RELU: u8 = 75;
     /// GeluOptions
     pub const GELU: u8 = 116;
+    /// StridedSliceOptions
+    pub const STRIDED_SLICE: u8 = 32;
+}
+
+/// STRIDED_SLICE's options.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StridedSlice {
+    /// bit k: axis k starts at its first element (begin\[k\] is ignored)
+    pub begin_mask: i32,
+    /// bit k: axis k runs to its last element (end\[k\] is ignored)
+    pub end_mask: i32,
+    /// the ellipsis, new-axis and shrink-axis masks
+    pub other_masks: [i32; 3],
+    /// end is relative to begin
+    pub offset: bool,
 }
 
 fn padding(code: i8) -> ReadResult<Padding> {
@@ -527,6 +542,19 @@ impl<'a> Operator<'a> {
     /// FULLY_CONNECTED's keep_num_dims.
     pub fn fc_keep_num_dims(&self) -> ReadResult<bool> {
         self.option(options_type::FULLY_CONNECTED, false, |t| t.flag(2))
+    }
+
+    /// STRIDED_SLICE's masks (fields 0 to 4: begin, end, ellipsis, new axis, shrink axis) and
+    /// offset (field 5); all 0 and false when the options are absent.
+    pub fn strided_slice(&self) -> ReadResult<StridedSlice> {
+        self.option(options_type::STRIDED_SLICE, StridedSlice::default(), |t| {
+            Ok(StridedSlice {
+                begin_mask: t.scalar(0, 0)?,
+                end_mask: t.scalar(1, 0)?,
+                other_masks: [t.scalar(2, 0)?, t.scalar(3, 0)?, t.scalar(4, 0)?],
+                offset: t.flag(5)?,
+            })
+        })
     }
 
     /// MEAN's keep_dims.
