@@ -244,6 +244,21 @@ fn an_unsupported_operator_is_named_with_its_index_and_exit_code_2() {
     assert_eq!(err.lines().count(), 1, "{err}");
 }
 
+/// A STRIDED_SLICE form nfc does not take (a shrink-axis mask) is refused with the operator, its
+/// index and what is refused, exit code 2.
+#[test]
+fn a_strided_slice_with_a_shrink_mask_is_refused_by_name() {
+    let Some(root) = cases() else { return };
+    let model = root.join("unsupported_strided_slice.tflite");
+    let (code, _, err) = common::nfc(&["inspect", model.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("STRIDED_SLICE") && err.contains("shrink-axis mask"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+}
+
 /// Random byte changes to every per-operator model (tables, options and data all small, so the
 /// changes land in the flatbuffer's structure): each must import to a graph that survives the
 /// passes and the float interpreter, or give an error; never a panic.

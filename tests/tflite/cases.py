@@ -501,6 +501,14 @@ def main():
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "unsupported.tflite"), "wb") as f:
         f.write(unsupported.build())
+    # a form nfc refuses: STRIDED_SLICE with a shrink-axis mask (drops the sliced axis)
+    shrink = Net()
+    x = shrink.input([1, 6, 5, 4])
+    b, e, s = (shrink.const([4], v, np.int32) for v in ([0, 2, 0, 0], [1, 3, 5, 4], [1, 1, 1, 1]))
+    opt = options(StridedSliceOptions, "", ShrinkAxisMask=0b0010)
+    shrink.outputs = [shrink.op(OP.STRIDED_SLICE, [x, b, e, s], [1, 5, 4], OPT.StridedSliceOptions, opt)]
+    with open(os.path.join(out, "unsupported_strided_slice.tflite"), "wb") as f:
+        f.write(shrink.build())
     for name, net in CASES.items():
         d = os.path.join(out, "cases", name)
         os.makedirs(d, exist_ok=True)
