@@ -466,7 +466,6 @@ pub fn reduce_mean(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
     let kept: Vec<usize> = (0..rank)
         .map(|a| if axes.contains(&a) { 1 } else { x.shape[a] })
         .collect();
-    let ks = strides(&kept);
     let n = numel(&kept);
     let mut sum = vec![0f64; n];
     let xv = x.f32_data();
@@ -487,50 +486,23 @@ pub fn reduce_mean(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
         }
         return mean(sum);
     }
-    let mut k = vec![0usize; rank];
-    for &v in xv.iter() {
-        let mut flat = 0;
-        for a in 0..rank {
-            if !axes.contains(&a) {
-                flat += k[a] * ks[a];
-            }
-        }
+    // each element's mean: the kept shape broadcast onto the input's, in element order
+    for (&v, flat) in xv.iter().zip(broadcast_index(&kept, &x.shape)) {
         sum[flat] += v as f64;
-        for a in (0..rank).rev() {
-            k[a] += 1;
-            if k[a] < x.shape[a] {
-                break;
-            }
-            k[a] = 0;
-        }
     }
     mean(sum)
 }
 
 /// The max over `axes` (sorted), into `out_shape`.
 pub fn reduce_max(x: &Tensor, axes: &[usize], out_shape: &[usize]) -> Tensor {
-    let rank = x.shape.len();
-    let kept: Vec<usize> = (0..rank)
+    let kept: Vec<usize> = (0..x.shape.len())
         .map(|a| if axes.contains(&a) { 1 } else { x.shape[a] })
         .collect();
-    let ks = strides(&kept);
     let mut max = vec![f32::NEG_INFINITY; numel(&kept)];
-    let mut k = vec![0usize; rank];
-    for &v in x.f32_data().iter() {
-        let flat: usize = (0..rank)
-            .filter(|a| !axes.contains(a))
-            .map(|a| k[a] * ks[a])
-            .sum();
+    for (&v, flat) in x.f32_data().iter().zip(broadcast_index(&kept, &x.shape)) {
         // NaN propagates, as onnxruntime's max does
         if v > max[flat] || v.is_nan() {
             max[flat] = v;
-        }
-        for a in (0..rank).rev() {
-            k[a] += 1;
-            if k[a] < x.shape[a] {
-                break;
-            }
-            k[a] = 0;
         }
     }
     Tensor::f32(out_shape.to_vec(), max)

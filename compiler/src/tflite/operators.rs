@@ -49,28 +49,25 @@ impl<'m> Importer<'_, 'm> {
                 )
             }
             "FULLY_CONNECTED" => self.fully_connected(&info, o),
-            "ADD" | "SUB" | "MUL" | "DIV" => {
+            "ADD" | "SUB" | "MUL" | "DIV" | "PRELU" => {
+                // (PRELU's slope, alpha, broadcasts to the input as a binary operand does; it
+                // has no options and no fused activation)
                 let (binary, ty) = match info.name {
-                    "ADD" => (Binary::Add, options_type::ADD),
-                    "SUB" => (Binary::Sub, options_type::SUB),
-                    "MUL" => (Binary::Mul, options_type::MUL),
-                    _ => (Binary::Div, options_type::DIV),
+                    "ADD" => (Binary::Add, Some(options_type::ADD)),
+                    "SUB" => (Binary::Sub, Some(options_type::SUB)),
+                    "MUL" => (Binary::Mul, Some(options_type::MUL)),
+                    "DIV" => (Binary::Div, Some(options_type::DIV)),
+                    _ => (Binary::PRelu, None),
                 };
-                let act = self.opt(&info, o.fused_activation(ty))?;
+                let act = match ty {
+                    Some(ty) => self.opt(&info, o.fused_activation(ty))?,
+                    None => FusedActivation::None,
+                };
                 let (a, b) = (self.input(&info, o, 0)?, self.input(&info, o, 1)?);
                 let rank = self.shape(a)?.len().max(self.shape(b)?.len());
                 let a = self.operand(&info, a, rank)?;
                 let b = self.operand(&info, b, rank)?;
                 self.emit(&info, o, Op::Binary(binary), vec![Some(a), Some(b)], act)
-            }
-            "PRELU" => {
-                // the slope (alpha) broadcasts to the input as a binary operand does
-                let (a, b) = (self.input(&info, o, 0)?, self.input(&info, o, 1)?);
-                let rank = self.shape(a)?.len().max(self.shape(b)?.len());
-                let a = self.operand(&info, a, rank)?;
-                let b = self.operand(&info, b, rank)?;
-                let op = Op::Binary(Binary::PRelu);
-                self.emit(&info, o, op, vec![Some(a), Some(b)], FusedActivation::None)
             }
             "STRIDED_SLICE" => self.strided_slice(&info, o),
             "CONCATENATION" => {
