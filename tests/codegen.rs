@@ -729,6 +729,94 @@ fn focus_slices_and_crop() {
     }
 }
 
+/// A Split along H (two bands of rows, uneven), one along W (equal halves, added back), and a
+/// Slice of the channels and H and W at once (a crop of a few channels, every other row): each
+/// part is a depthwise convolution with a one-hot window, the channel crop a gather before its
+/// window; bit-exact, every layer.
+#[test]
+fn spatial_splits_and_channel_crops() {
+    let mut w = ModelWriter::new("splits", 13, "test");
+    w.input("x", &[1, 3, 10, 12]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [6, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "r1", &["a"], &["ar"], &[]);
+    w.init_i64("bands", &[2], &[4, 6]);
+    w.node(
+        "Split",
+        "rows",
+        &["ar", "bands"],
+        &["top", "bottom"],
+        &[("axis", Attr::Int(2))],
+    );
+    conv(&mut w, "top_conv", "top", "t", [4, 6, 1, 1], &[]);
+    w.node(
+        "Split",
+        "cols",
+        &["bottom"],
+        &["left", "right"],
+        &[("axis", Attr::Int(3))],
+    );
+    w.node("Add", "halves", &["left", "right"], &["h"], &[]);
+    w.init_i64("crop_start", &[3], &[2, 0, 1]);
+    w.init_i64("crop_end", &[3], &[5, i64::MAX, -1]);
+    w.init_i64("crop_axes", &[3], &[1, 2, 3]);
+    w.init_i64("crop_steps", &[3], &[1, 2, 1]);
+    w.node(
+        "Slice",
+        "crop",
+        &["ar", "crop_start", "crop_end", "crop_axes", "crop_steps"],
+        &["c"],
+        &[],
+    );
+    w.output("t", &[1, 4, 4, 12]);
+    w.output("h", &[1, 6, 6, 6]);
+    w.output("c", &[1, 3, 5, 10]);
+    let dir = write_case("splits", &w, &[("x", vec![1, 3, 10, 12])]);
+    let build = compile_and_verify(&dir, &[]);
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let windows: Vec<(String, [usize; 4], [usize; 2])> = q
+        .layers
+        .iter()
+        .filter_map(|l| match &l.op {
+            nfc::quant::QOp::Conv {
+                weight_shape,
+                window,
+                group,
+                ..
+            } if *group > 1 => Some((l.name.clone(), *weight_shape, window.strides)),
+            _ => None,
+        })
+        .collect();
+    // a window of H - (n - 1) rows (W - (n - 1) columns) at stride 1; the crop's rows at step 2
+    let mut windows = windows;
+    windows.sort();
+    let want = [
+        ("cols", [6, 1, 1, 7], [1, 1]),
+        ("cols:1", [6, 1, 1, 7], [1, 1]),
+        ("crop", [3, 1, 2, 3], [2, 1]),
+        ("rows", [6, 1, 7, 1], [1, 1]),
+        ("rows:1", [6, 1, 5, 1], [1, 1]),
+    ];
+    let want: Vec<(String, [usize; 4], [usize; 2])> = want
+        .into_iter()
+        .map(|(n, s, t)| (n.to_string(), s, t))
+        .collect();
+    assert_eq!(windows, want);
+    let gathers: Vec<&str> = q
+        .layers
+        .iter()
+        .filter(|l| l.op.name() == "GatherChannels")
+        .map(|l| l.name.as_str())
+        .collect();
+    assert_eq!(gathers, ["crop_channels"], "{gathers:?}");
+}
+
 /// An EfficientNet MBConv block as torchvision exports it: SiLU written as `x * sigmoid(x)`
 /// (in both operand orders) after the expansion, the depthwise and inside the squeeze-excitation,
 /// a sigmoid gate (`x * gate`, not SiLU: the operands differ), the projection and the residual

@@ -70,14 +70,24 @@ fn every_operator_matches_tflite_before_and_after_the_passes() {
         let inputs: Vec<_> = (0..g.inputs.len())
             .map(|i| io::npy::read(&dir.join(format!("in{i}.npy"))).unwrap())
             .collect();
-        let want = io::npy::read(&dir.join("out0.npy")).unwrap();
+        let want: Vec<_> = (0..g.outputs.len())
+            .map(|i| io::npy::read(&dir.join(format!("out{i}.npy"))).unwrap())
+            .collect();
         let raw = nfc::interp::run(&g, &inputs).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let err = relative_error(&raw[0], &want);
-        assert!(err < 1e-5, "{name}: imported graph differs by {err:e}");
         nfc::passes::canonicalize(&mut g).unwrap();
         let canonical = nfc::interp::run(&g, &inputs).unwrap();
-        let err = relative_error(&canonical[0], &want);
-        assert!(err < 1e-5, "{name}: canonical graph differs by {err:e}");
+        for (i, want) in want.iter().enumerate() {
+            let err = relative_error(&raw[i], want);
+            assert!(
+                err < 1e-5,
+                "{name}: imported graph's output {i} differs by {err:e}"
+            );
+            let err = relative_error(&canonical[i], want);
+            assert!(
+                err < 1e-5,
+                "{name}: canonical graph's output {i} differs by {err:e}"
+            );
+        }
     }
     // every operator the importer claims has a case (QUANTIZE only occurs in int8 models)
     for op in nfc::tflite::SUPPORTED_OPS {

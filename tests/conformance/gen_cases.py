@@ -323,5 +323,17 @@ case("gather_float", 13, [N("Gather", ["x", "idx"], ["y"], axis=1)], {"x": rand(
 case("two_outputs", 13, [N("Relu", ["x"], ["y"]), N("Sigmoid", ["x"], ["z"])], {"x": rand(2, 3)}, outputs=("y", "z"))
 case("opset_21", 21, [N("Conv", ["x", "w"], ["c"], kernel_shape=[1, 1]), N("Relu", ["c"], ["y"])], {"x": rand(1, 3, 4, 4)}, {"w": rand(2, 3, 1, 1)})
 
+# Split along H or W, and a Slice of the channels and H, W at once: one-hot depthwise Convs
+# after the passes (the channels first as a gather)
+case("split_rows", 13, [N("Split", ["x", "s"], ["y0", "y1"], axis=2)], {"x": rand(1, 3, 8, 6)},
+     {"s": np.array([3, 5], np.int64)}, outputs=("y0", "y1"))
+case("split_cols_equal_11", 11, [N("Split", ["x"], ["y0", "y1", "y2"], axis=-1)], {"x": rand(1, 2, 4, 9)}, outputs=("y0", "y1", "y2"))
+case("slice_channels_rows_cols", 13, [N("Slice", ["x", "st", "en", "ax", "sp"], ["y"])], {"x": rand(1, 5, 8, 7)},
+     {"st": np.array([1, 1, 0], np.int64), "en": np.array([4, 100, 5], np.int64), "ax": np.array([1, 2, 3], np.int64),
+      "sp": np.array([1, 2, 1], np.int64)})
+case("slice_channels_step_cols", 13, [N("Slice", ["x", "st", "en", "ax", "sp"], ["y"])], {"x": rand(1, 6, 3, 10)},
+     {"st": np.array([0, 2], np.int64), "en": np.array([6, 10], np.int64), "ax": np.array([1, 3], np.int64),
+      "sp": np.array([2, 3], np.int64)})
+
 (OUT / "manifest.json").write_text(json.dumps(manifest, indent=1))
 print(f"{len(manifest)} cases written to {OUT}")

@@ -25,6 +25,8 @@ FullyConnectedOptions = importlib.import_module("tflite.FullyConnectedOptions")
 LeakyReluOptions = importlib.import_module("tflite.LeakyReluOptions")
 GeluOptions = importlib.import_module("tflite.GeluOptions")
 StridedSliceOptions = importlib.import_module("tflite.StridedSliceOptions")
+SplitOptions = importlib.import_module("tflite.SplitOptions")
+SplitVOptions = importlib.import_module("tflite.SplitVOptions")
 Model = importlib.import_module("tflite.Model")
 MulOptions = importlib.import_module("tflite.MulOptions")
 AddOptions = importlib.import_module("tflite.AddOptions")
@@ -90,6 +92,15 @@ class Net:
         self.ops.append(dict(code=self.codes.index(code), inputs=inputs, outputs=[out],
                              opt_type=opt_type, opt=opt))
         return out
+
+    def op_n(self, code, inputs, out_shapes, opt_type=0, opt=None):
+        """An operator with several outputs (SPLIT, SPLIT_V); returns their tensors."""
+        if code not in self.codes:
+            self.codes.append(code)
+        outs = [self.tensor(s) for s in out_shapes]
+        self.ops.append(dict(code=self.codes.index(code), inputs=inputs, outputs=outs,
+                             opt_type=opt_type, opt=opt))
+        return outs
 
     def build(self):
         b = flatbuffers.Builder(1024)
@@ -333,6 +344,26 @@ def strided_slice(begin, end, strides, out_shape, begin_mask=0, end_mask=0):
     return n
 
 
+def split(axis, parts, in_shape, sizes=None):
+    """SPLIT into `parts` equal parts, or SPLIT_V by `sizes` (one may be -1), along NHWC `axis`;
+    every part is a graph output."""
+    n = Net()
+    x = n.input(in_shape)
+    a = n.const([], [axis], np.int32)
+    dim = in_shape[axis]
+    widths = sizes if sizes is not None else [dim // parts] * parts
+    widths = [dim - sum(s for s in widths if s >= 0) if s == -1 else s for s in widths]
+    shapes = [in_shape[:axis] + [w] + in_shape[axis + 1:] for w in widths]
+    if sizes is None:
+        opt = options(SplitOptions, "", NumSplits=parts)
+        n.outputs = n.op_n(OP.SPLIT, [a, x], shapes, OPT.SplitOptions, opt)
+    else:
+        s = n.const([len(sizes)], sizes, np.int32)
+        opt = options(SplitVOptions, "", NumSplits=len(sizes))
+        n.outputs = n.op_n(OP.SPLIT_V, [x, s, a], shapes, OPT.SplitVOptions, opt)
+    return n
+
+
 def concat(axis):
     n = Net()
     a, b = n.input([1, 4, 3, 2]), n.input([1, 4, 3, 5])
@@ -460,6 +491,9 @@ CASES = {
     "strided_slice_reversed": strided_slice([0, 0, -1, 0], [0, 0, 0, 0], [1, 1, -1, 1], [1, 6, 5, 4],
                                             begin_mask=0b1011, end_mask=0b1111),
     "concat_negative_axis": concat(-1),
+    "split_channels": split(3, 2, [1, 4, 5, 6]),
+    "split_rows": split(1, 3, [1, 6, 5, 2]),
+    "split_v_cols": split(2, 3, [1, 4, 6, 3], sizes=[1, -1, 2]),
     "reshape_that_reorders": reshape([1, 6, 4]),
     "reshape_to_image": reshape([1, 3, 2, 4], in_shape=(1, 24)),
     "pad": pad(False),
@@ -492,7 +526,7 @@ CASES = {
 
 
 def nchw(a):
-    return a.transpose(0, 3, 1, 2) if a.ndim == 4 else a
+    return np.ascontiguousarray(a.transpose(0, 3, 1, 2)) if a.ndim == 4 else a
 
 
 def main():

@@ -232,9 +232,9 @@ pub const TABLE: &[OpSupport] = &[
         "Slice",
         "starts, ends, axes, steps",
         Gap8::Rewritten(
-            "a channel gather (`ops::gather`) when it slices the channels; a depthwise Conv with a one-hot window when it slices H and W",
+            "a channel gather (`ops::gather`) when it slices the channels; a depthwise Conv with a one-hot window when it slices H and W (after a gather when it slices the channels too)",
         ),
-        "on shapes and constants folded; channels and H or W at once, or backwards along H or W: not compiled",
+        "on shapes and constants folded; backwards along H or W: not compiled",
     ),
     row(
         "Softmax",
@@ -247,8 +247,10 @@ pub const TABLE: &[OpSupport] = &[
     row(
         "Split",
         "sizes as attribute or input, equal parts, num_outputs",
-        Gap8::Rewritten("one channel gather (`ops::gather`) per part"),
-        "along the channels (torch.chunk); along H or W: not compiled",
+        Gap8::Rewritten(
+            "one channel gather (`ops::gather`) per part along the channels; along H or W one depthwise Conv with a one-hot window per part",
+        ),
+        "along the channels (torch.chunk), H or W",
     ),
     row(
         "Squeeze",

@@ -2,7 +2,7 @@
 //! `indices[c]`): a Split or Slice along the channels of an NCHW tensor, ShuffleNet's channel
 //! shuffle (Reshape to `[N, g, C/g, H, W]`, Transpose `[0, 2, 1, 3, 4]`, Reshape back), and a
 //! gather of a gather composed into one. The back end then has one family for all of them. A
-//! Slice along H and W becomes a depthwise convolution instead ([`spatial_slices`]).
+//! Slice or Split along H and W becomes a depthwise convolution instead ([`spatial_slices`]).
 
 use crate::error::Result;
 use crate::ir::shape::{self, Arg};
@@ -76,8 +76,11 @@ fn channel_range(g: &Graph, i: usize) -> Option<(ValueId, Vec<usize>)> {
     }
 }
 
+/// What a slice keeps of one axis: (start, step, count).
+type AxisRange = (i64, i64, usize);
+
 /// The (start, step, count) per axis of Slice node `i`, when its bounds are constants.
-fn slice_ranges(g: &Graph, i: usize) -> Option<Vec<(i64, i64, usize)>> {
+fn slice_ranges(g: &Graph, i: usize) -> Option<Vec<AxisRange>> {
     let n = &g.nodes[i];
     let args: Vec<Option<Arg<'_>>> = n
         .inputs
@@ -93,34 +96,42 @@ fn slice_ranges(g: &Graph, i: usize) -> Option<Vec<(i64, i64, usize)>> {
     shape::slice_ranges(&g.value(n.input(0)?).shape, &args).ok()
 }
 
-/// A Slice along H and W of a 4-D float tensor (forward steps, the channels whole) becomes a
-/// depthwise convolution with a one-hot window: output row `y` of a slice (start `a`, step `s`,
-/// `n` rows) of `H` rows is input row `s * y + a`, which a window of `H - s * (n - 1)` rows at
-/// stride `s` with its one weight at tap `a` reads, exactly (the other taps add zeros), and the
-/// same along W. YOLOv5's Focus (`x[..., ::2, ::2]` and its three shifts) is a 2x2 window at
-/// stride 2; a crop of `k` rows is a window of `k + 1` rows, so wide crops spend MACs on zeros.
+/// A Slice or Split along H and W of a 4-D float tensor (forward steps) becomes a depthwise
+/// convolution with a one-hot window: output row `y` of a slice (start `a`, step `s`, `n` rows)
+/// of `H` rows is input row `s * y + a`, which a window of `H - s * (n - 1)` rows at stride `s`
+/// with its one weight at tap `a` reads, exactly (the other taps add zeros), and the same along
+/// W. YOLOv5's Focus (`x[..., ::2, ::2]` and its three shifts) is a 2x2 window at stride 2; a
+/// crop of `k` rows is a window of `k + 1` rows, so wide crops spend MACs on zeros. A Slice that
+/// also keeps some of the channels is a channel gather first, then the window.
 pub fn spatial_slices(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
-    for i in 0..g.nodes.len() {
-        if !matches!(g.nodes[i].op, Op::Slice) {
-            continue;
-        }
-        let Some(x) = g.nodes[i].input(0) else {
+    let mut i = 0;
+    while i < g.nodes.len() {
+        let Some((x, ranges)) = spatial_ranges(g, i) else {
+            i += 1;
             continue;
         };
         let xs = g.value(x).shape.clone();
-        if xs.len() != 4 || g.value(x).dtype != DType::F32 {
-            continue;
-        }
-        let Some(ranges) = slice_ranges(g, i) else {
-            continue;
+        let (start, step, kept) = ranges[1];
+        let channels: Vec<usize> = (0..kept as i64)
+            .map(|k| (start + k * step) as usize)
+            .collect();
+        let name = g.nodes[i].name.clone();
+        // the channels first, as their own gather, so the window is depthwise over what is kept
+        let x = if kept == xs[1] && start == 0 && step == 1 {
+            x
+        } else {
+            let gathered = super::derived(g, x, "channels", vec![xs[0], kept, xs[2], xs[3]]);
+            let gather = crate::ir::Node {
+                name: format!("{name}_channels"),
+                op: Op::GatherChannels { indices: channels },
+                inputs: vec![Some(x)],
+                outputs: vec![gathered],
+            };
+            g.nodes.insert(i, gather);
+            i += 1;
+            gathered
         };
-        let whole = |d: usize| ranges[d] == (0, 1, xs[d]);
-        let forward = |d: usize| ranges[d].1 > 0 && ranges[d].2 > 0;
-        if !(whole(0) && whole(1) && forward(2) && forward(3)) || (whole(2) && whole(3)) {
-            continue;
-        }
-        let c = xs[1];
         // per spatial axis: the window's extent, its stride and the tap that is read
         let axis = |d: usize| {
             let (start, step, n) = ranges[d];
@@ -128,25 +139,66 @@ pub fn spatial_slices(g: &mut Graph) -> Result<usize> {
             (xs[d] - step * (n - 1), step, start as usize)
         };
         let ((kh, sh, th), (kw, sw, tw)) = (axis(2), axis(3));
-        let mut w = vec![0f32; c * kh * kw];
-        for ch in 0..c {
+        let mut w = vec![0f32; kept * kh * kw];
+        for ch in 0..kept {
             w[(ch * kh + th) * kw + tw] = 1.0;
         }
-        let name = format!("{}_window", g.nodes[i].name);
-        let w = g.add_constant(&name, crate::ir::Tensor::f32(vec![c, 1, kh, kw], w));
+        let w = g.add_constant(
+            &format!("{name}_window"),
+            crate::ir::Tensor::f32(vec![kept, 1, kh, kw], w),
+        );
         let node = &mut g.nodes[i];
         node.op = Op::Conv {
             window: crate::ir::Window {
                 strides: [sh, sw],
                 ..crate::ir::Window::valid([kh, kw])
             },
-            group: c,
+            group: kept,
             activation: None,
         };
         node.inputs = vec![Some(x), Some(w)];
         count += 1;
+        i += 1;
     }
     Ok(count)
+}
+
+/// The input and the (start, step, count) per axis of a Slice or Split part of node `i` that
+/// [`spatial_slices`] rewrites: a 4-D float tensor, the batch whole, forward steps along H and
+/// W, and H or W not whole.
+fn spatial_ranges(g: &Graph, i: usize) -> Option<(ValueId, Vec<AxisRange>)> {
+    let n = &g.nodes[i];
+    let x = n.input(0)?;
+    let xs = &g.value(x).shape;
+    if xs.len() != 4 || g.value(x).dtype != DType::F32 {
+        return None;
+    }
+    let ranges = match &n.op {
+        Op::Slice => slice_ranges(g, i)?,
+        Op::SplitPart {
+            axis,
+            index,
+            parts,
+            sizes,
+        } => {
+            let (a, start, len) =
+                shape::split_part(xs, *axis, *index, *parts, sizes.as_deref()).ok()?;
+            (0..4)
+                .map(|d| {
+                    if d == a {
+                        (start as i64, 1, len)
+                    } else {
+                        (0, 1, xs[d])
+                    }
+                })
+                .collect()
+        }
+        _ => return None,
+    };
+    let whole = |d: usize| ranges[d] == (0, 1, xs[d]);
+    let forward = |d: usize| ranges[d].1 > 0 && ranges[d].2 > 0;
+    (whole(0) && forward(1) && forward(2) && forward(3) && !(whole(2) && whole(3)))
+        .then_some((x, ranges))
 }
 
 /// The input and channel order of a shuffle ending at Reshape node `i`: `[N, C, H, W]` reshaped to

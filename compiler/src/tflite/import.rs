@@ -56,6 +56,8 @@ pub const SUPPORTED_OPS: &[&str] = &[
     "RESIZE_BILINEAR",
     "RESIZE_NEAREST_NEIGHBOR",
     "SOFTMAX",
+    "SPLIT",
+    "SPLIT_V",
     "SQUEEZE",
     "STRIDED_SLICE",
     "SUB",

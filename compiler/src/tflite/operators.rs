@@ -70,6 +70,7 @@ impl<'m> Importer<'_, 'm> {
                 self.emit(&info, o, Op::Binary(binary), vec![Some(a), Some(b)], act)
             }
             "STRIDED_SLICE" => self.strided_slice(&info, o),
+            "SPLIT" | "SPLIT_V" => self.split(&info, o),
             "CONCATENATION" => {
                 let act = self.opt(&info, o.fused_activation(options_type::CONCATENATION))?;
                 if act != FusedActivation::None {
@@ -286,6 +287,66 @@ impl<'m> Importer<'_, 'm> {
             inputs.push(Some(self.g.add_constant(&format!("slice_{name}"), c)));
         }
         self.emit(info, o, Op::Slice, inputs, FusedActivation::None)
+    }
+
+    /// SPLIT (inputs: axis, tensor; equal parts) and SPLIT_V (tensor, sizes with at most one
+    /// -1, axis) as one `SplitPart` node per output, as ONNX's Split imports, the axis mapped
+    /// NHWC -> NCHW; the sizes and the axis must be constants.
+    fn split(&mut self, info: &OpInfo, o: &Operator) -> Result<()> {
+        let by_sizes = info.name == "SPLIT_V";
+        let (x_k, axis_k) = if by_sizes { (0, 2) } else { (1, 0) };
+        let x_t = self.input(info, o, x_k)?;
+        let xs = self.shape(x_t)?;
+        let axis = self
+            .required_constant(info, self.input(info, o, axis_k)?, "axis")?
+            .to_i64_vec();
+        let [axis] = axis[..] else {
+            return Err(self.bad(info, format!("its axis has {} values, not one", axis.len())));
+        };
+        let ir_axis = self.axis(info, axis, xs.len())?;
+        let dim = xs[axis.rem_euclid(xs.len() as i64) as usize];
+        let parts = o.outputs.len();
+        let ty = if by_sizes {
+            options_type::SPLIT_V
+        } else {
+            options_type::SPLIT
+        };
+        match self.opt(info, o.num_splits(ty))? {
+            Some(k) if k as i64 != parts as i64 => {
+                return Err(self.bad(
+                    info,
+                    format!("num_splits is {k} but it has {parts} outputs"),
+                ));
+            }
+            _ if parts == 0 => return Err(self.bad(info, "it has no output")),
+            _ => {}
+        }
+        let sizes = if by_sizes {
+            let v = self
+                .required_constant(info, self.input(info, o, 1)?, "size_splits")?
+                .to_i64_vec();
+            Some(split_sizes(&v, dim, parts).map_err(|m| self.bad(info, m))?)
+        } else if dim % parts != 0 {
+            return Err(self.bad(
+                info,
+                format!("{dim} elements along the axis do not split into {parts} equal parts"),
+            ));
+        } else {
+            None
+        };
+        let x = self.runtime(x_t, info.index, "input")?;
+        for (index, &out_t) in o.outputs.iter().enumerate() {
+            let out = self.output(info, out_t)?;
+            let name = self.g.value(out).name.clone();
+            let op = Op::SplitPart {
+                axis: ir_axis as i64,
+                index,
+                parts,
+                sizes: sizes.clone(),
+            };
+            self.node(&name, op, vec![Some(x)], vec![out]);
+        }
+        Ok(())
     }
 
     /// An elementwise operand broadcast against a rank-`rank` result: numpy aligns shapes at the
@@ -680,6 +741,26 @@ impl<'m> Importer<'_, 'm> {
 }
 
 /// The IR window of a TFLite convolution or pool (SAME is ONNX's SAME_UPPER).
+/// SPLIT_V's `size_splits` for `parts` outputs of an axis of `dim` elements: sizes of at least 0,
+/// at most one -1 (the rest of the axis), summing to `dim`.
+fn split_sizes(v: &[i64], dim: usize, parts: usize) -> std::result::Result<Vec<usize>, String> {
+    let bad = || format!("size_splits {v:?} is not {parts} sizes (one may be -1) summing to {dim}");
+    if v.len() != parts
+        || v.iter().any(|&s| s < -1 || s > dim as i64)
+        || v.iter().filter(|&&s| s == -1).count() > 1
+    {
+        return Err(bad());
+    }
+    let known: i64 = v.iter().filter(|&&s| s >= 0).sum();
+    let rest = dim as i64 - known;
+    if rest < 0 || (!v.contains(&-1) && rest != 0) {
+        return Err(bad());
+    }
+    Ok(v.iter()
+        .map(|&s| if s == -1 { rest } else { s } as usize)
+        .collect())
+}
+
 fn window(o: &WindowOptions, kernel: [usize; 2]) -> Window {
     Window {
         kernel,
@@ -691,5 +772,30 @@ fn window(o: &WindowOptions, kernel: [usize; 2]) -> Window {
             Padding::Valid => AutoPad::Valid,
         },
         ceil_mode: false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split_sizes;
+
+    #[test]
+    fn split_sizes_fill_one_unknown_and_refuse_the_rest() {
+        assert_eq!(split_sizes(&[1, -1, 2], 6, 3), Ok(vec![1, 3, 2]));
+        assert_eq!(split_sizes(&[2, 4], 6, 2), Ok(vec![2, 4]));
+        assert_eq!(split_sizes(&[0, -1], 6, 2), Ok(vec![0, 6]));
+        for bad in [
+            &[-1, -1, 2][..],
+            &[2, 2],
+            &[4, 4],
+            &[1, -2, 7],
+            &[i64::MAX, i64::MAX],
+        ] {
+            assert!(split_sizes(bad, 6, bad.len()).is_err(), "{bad:?}");
+        }
+        assert!(
+            split_sizes(&[3, 3], 6, 3).is_err(),
+            "fewer sizes than outputs"
+        );
     }
 }

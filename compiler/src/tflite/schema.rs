@@ -378,6 +378,10 @@ pub mod options_type {
     pub const GELU: u8 = 116;
     /// StridedSliceOptions
     pub const STRIDED_SLICE: u8 = 32;
+    /// SplitOptions
+    pub const SPLIT: u8 = 35;
+    /// SplitVOptions
+    pub const SPLIT_V: u8 = 79;
 }
 
 /// STRIDED_SLICE's options.
@@ -555,6 +559,12 @@ impl<'a> Operator<'a> {
                 offset: t.flag(5)?,
             })
         })
+    }
+
+    /// SPLIT's or SPLIT_V's num_splits (options of union type `ty`); `None` when the options
+    /// are absent.
+    pub fn num_splits(&self, ty: u8) -> ReadResult<Option<i32>> {
+        self.option(ty, None, |t| t.scalar(0, 0).map(Some))
     }
 
     /// MEAN's keep_dims.
