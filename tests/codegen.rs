@@ -817,6 +817,78 @@ fn spatial_splits_and_channel_crops() {
     assert_eq!(gathers, ["crop_channels"], "{gathers:?}");
 }
 
+/// Inception v3's input transform as torch.onnx writes it: each channel of the input taken
+/// with `x[:, k]` (a Gather of one index, which drops the axis), unsqueezed, scaled and
+/// shifted, concatenated back; and a list of channels (`x[:, [2, 0]]`) of a computed tensor. The
+/// Gathers are channel gathers; bit-exact, every layer.
+#[test]
+fn gathers_of_channels() {
+    let mut w = ModelWriter::new("gathers", 13, "test");
+    w.input("x", &[1, 3, 8, 8]);
+    w.init_i64("axis1", &[1], &[1]);
+    let mut parts = Vec::new();
+    for k in 0..3 {
+        let (idx, g, u, m, a) = (
+            format!("k{k}"),
+            format!("g{k}"),
+            format!("u{k}"),
+            format!("m{k}"),
+            format!("t{k}"),
+        );
+        w.init_i64(&idx, &[], &[k as i64]);
+        w.node(
+            "Gather",
+            &format!("channel{k}"),
+            &["x", &idx],
+            &[&g],
+            &[("axis", Attr::Int(1))],
+        );
+        w.node(
+            "Unsqueeze",
+            &format!("unsqueeze{k}"),
+            &[&g, "axis1"],
+            &[&u],
+            &[],
+        );
+        let (scale, shift) = (format!("scale{k}"), format!("shift{k}"));
+        w.init_f32(&scale, &[], &[0.45 + 0.01 * k as f32]);
+        w.init_f32(&shift, &[], &[-0.03 * k as f32]);
+        w.node("Mul", &format!("mul{k}"), &[&u, &scale], &[&m], &[]);
+        w.node("Add", &format!("add{k}"), &[&m, &shift], &[&a], &[]);
+        parts.push(a);
+    }
+    let parts: Vec<&str> = parts.iter().map(String::as_str).collect();
+    w.node("Concat", "cat", &parts, &["xt"], &[("axis", Attr::Int(1))]);
+    conv(
+        &mut w,
+        "c1",
+        "xt",
+        "a",
+        [6, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.init_i64("pick", &[2], &[2, 0]);
+    w.node(
+        "Gather",
+        "pick_channels",
+        &["a", "pick"],
+        &["y"],
+        &[("axis", Attr::Int(1))],
+    );
+    w.output("y", &[1, 2, 8, 8]);
+    let dir = write_case("gathers", &w, &[("x", vec![1, 3, 8, 8])]);
+    let build = compile_and_verify(&dir, &[]);
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let gathers: Vec<&str> = q
+        .layers
+        .iter()
+        .filter(|l| l.op.name() == "GatherChannels")
+        .map(|l| l.name.as_str())
+        .collect();
+    assert_eq!(gathers.len(), 4, "{gathers:?}");
+    assert!(!q.layers.iter().any(|l| l.op.name() == "Gather"));
+}
+
 /// An EfficientNet MBConv block as torchvision exports it: SiLU written as `x * sigmoid(x)`
 /// (in both operand orders) after the expansion, the depthwise and inside the squeeze-excitation,
 /// a sigmoid gate (`x * gate`, not SiLU: the operands differ), the projection and the residual

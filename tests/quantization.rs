@@ -665,11 +665,13 @@ fn a_tensor_that_is_constant_zero_warns_and_falls_back() {
 }
 
 /// A convolution whose input all but vanishes on the calibration set (an untrained network's
-/// activations can: torchvision's GoogLeNet and LR-ASPP with random weights reach 1e-11): its
-/// output is its bias, the rescale factor falls below what the requantization can hold, and
-/// the error names the layer, the vanishing input and what to check.
+/// activations can: torchvision's GoogLeNet, Inception v3 and LR-ASPP with random weights reach
+/// 1e-9 to 1e-11): its output is its bias, which at the input's step would be more codes than
+/// the int32 bias holds (it was clamped, and Inception v3's classifier computed -0.03 dB). The
+/// weights take a coarser step instead, the output is the bias, bit-exact, and a warning names
+/// the layer, the vanishing input and what to check.
 #[test]
-fn a_vanishing_input_is_named() {
+fn a_vanishing_input_keeps_the_bias_and_is_named() {
     use nfc::onnx::write::{Attr, ModelWriter};
     let mut w = ModelWriter::new("vanishing", 13, "test");
     w.input("x", &[1, 1, 4, 4]);
@@ -695,25 +697,47 @@ fn a_vanishing_input_is_named() {
         (0..16).map(|i| i as f32 / 8.0 - 1.0).collect(),
     );
     nfc::io::npy::write_f32(&sample.join("x.npy"), &x).unwrap();
-    let (code, _, err) = common::nfc(&[
+    let build = dir.join("b");
+    let (code, out, err) = common::nfc(&[
         "compile",
         model.to_str().unwrap(),
         "-o",
-        dir.join("b").to_str().unwrap(),
+        build.to_str().unwrap(),
         "--calib",
         dir.join("cal").to_str().unwrap(),
     ]);
-    assert_eq!(code, 2, "{err}");
-    assert_eq!(err.lines().count(), 1, "{err}");
+    assert_eq!(code, 0, "{err}");
     for needle in [
-        "m.onnx",
-        "'head'",
+        "warning",
+        "layer 'head'",
         "input 't'",
         "all but zero",
+        "2 of 2 output channels",
         "check that the samples",
     ] {
         assert!(err.contains(needle), "lacks '{needle}': {err}");
     }
+    // the output is the bias, to the output's step (0.25 / 127): 0.25 and -0.125 exactly
+    assert!(
+        out.contains("output SQNR") && !out.contains("output SQNR -"),
+        "{out}"
+    );
+    let q = quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let codes = quant::interp::run(&q, std::slice::from_ref(&x)).unwrap();
+    let y = quant::interp::dequantize(&q, q.outputs[0], &codes[0]);
+    let step = q.tensors[q.outputs[0]].scale as f32;
+    for (i, v) in y.to_f32_vec().iter().enumerate() {
+        let want = if i < 16 { 0.25 } else { -0.125 };
+        assert!((v - want).abs() <= step, "element {i}: {v} against {want}");
+    }
+    let (code, out, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        dir.join("cal").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("bit-exact"), "{out}");
 }
 
 /// Calibration runs its samples in parallel and gives bit-identical statistics (ranges,

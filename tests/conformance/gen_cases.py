@@ -335,5 +335,12 @@ case("slice_channels_step_cols", 13, [N("Slice", ["x", "st", "en", "ax", "sp"], 
      {"st": np.array([0, 2], np.int64), "en": np.array([6, 10], np.int64), "ax": np.array([1, 3], np.int64),
       "sp": np.array([2, 3], np.int64)})
 
+# Gather along an image's channels by constant indices (torch's x[:, 0] and x[:, [2, 0]]): a
+# channel gather after the passes (a single index then a Reshape that drops the axis)
+case("gather_channel_scalar", 13, [N("Gather", ["x", "k"], ["y"], axis=1)], {"x": rand(1, 3, 4, 5)},
+     {"k": np.array(-1, np.int64)})
+case("gather_channels_list", 13, [N("Gather", ["x", "k"], ["y"], axis=-3)], {"x": rand(1, 4, 3, 5)},
+     {"k": np.array([2, 0, -1, 2], np.int64)})
+
 (OUT / "manifest.json").write_text(json.dumps(manifest, indent=1))
 print(f"{len(manifest)} cases written to {OUT}")

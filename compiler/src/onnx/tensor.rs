@@ -21,7 +21,7 @@ pub fn shape_of(t: &TensorProto) -> Result<Vec<usize>, String> {
             .filter(|&n| n <= MAX_ELEMENTS)
             .ok_or_else(|| {
                 format!(
-                    "tensor '{name}' with dims {:?} exceeds nfc's limit of {MAX_ELEMENTS} elements",
+                    "tensor '{name}' with dims {:?} exceeds nfc's limit of {MAX_ELEMENTS} elements in one tensor (a GAP8 board's L3 holds 8 MB of weights in all)",
                     t.dims
                 )
             })?;

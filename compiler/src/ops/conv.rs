@@ -329,6 +329,11 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp, form: ConvForm) {
     [k.lo, k.hi] = *clamp;
 }
 
+/// The largest float bias in codes of `s_in * s_w` a convolution's weight scale allows: 2^29,
+/// so that the bias corrections, the input zero point's folded term and the weighted sum of
+/// 8-bit codes (at most 127 * 255 per tap) still fit the int32 accumulator.
+const BIAS_LIMIT: f64 = (1u64 << 29) as f64;
+
 /// Quantizes a Conv node: per output channel, symmetric int8 weights (data-aware rounding with
 /// bias correction where the calibration has the input's patch statistics, else round to
 /// nearest), the int32 bias at `s_in * s_w`, the requantization `s_in * s_w / s_out`, and the
@@ -410,10 +415,16 @@ fn quantize_oihw(
         .then(|| c.conv_inputs.get(&c.index).filter(|st| st.len == per))
         .flatten();
     let per_group = ws[0] / group;
+    let mut coarser = 0;
     for m in 0..ws[0] {
         let row = &wv[m * per..][..per];
         let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
-        let sw = if top > 0.0 { top / 127.0 } else { 1.0 };
+        // the weights' step, coarser where the int32 bias could not hold `b / (s_in * s_w)`
+        // with room for the sums (an input that all but vanishes: its step is so small that
+        // the output is mostly the bias, and the weights' fine steps would not show in it)
+        let fine = if top > 0.0 { top / 127.0 } else { 1.0 };
+        let sw = fine.max(f64::from(b[m].abs()) / (si * BIAS_LIMIT));
+        coarser += usize::from(sw > fine && top > 0.0);
         let scaled: Vec<f64> = row.iter().map(|&x| x as f64 / sw).collect();
         let nearest = || -> Vec<i32> {
             scaled
@@ -444,12 +455,22 @@ fn quantize_oihw(
         // the input's zero point: acc = sum w * (x - z) = sum w * x - z * sum w, the padded taps
         // reading z (a transposed convolution's input never has one)
         let folded = -(zi as f64) * codes.iter().map(|&c| c as f64).sum::<f64>();
-        bias.push(
-            (b_real / (si * sw) + folded)
-                .round()
-                .clamp(i32::MIN as f64, i32::MAX as f64) as i32,
-        );
+        let b_code = (b_real / (si * sw) + folded).round();
+        if b_code.is_nan() || b_code.abs() >= f64::from(i32::MAX) {
+            return Err(c.err(format!(
+                "internal error: output channel {m}'s bias is {b_code:e} codes, which int32 does not hold (please report)"
+            )));
+        }
+        bias.push(b_code as i32);
         requant.push(c.requant(si * sw / so)?);
+    }
+    if coarser > 0 {
+        let x = c.input(0)?;
+        c.warn(format!(
+            "its input '{}' is all but zero over the calibration set (one code step is {si:.3e}), so its output is mostly the bias; {coarser} of {} output channels take coarser weight steps so that the int32 bias holds it; check that the samples exercise the network (a trained model's activations do not vanish)",
+            c.g.value(x).name,
+            ws[0]
+        ));
     }
     let clamp = match activation {
         None => full,

@@ -126,7 +126,7 @@ pub const TABLE: &[OpSupport] = &[
         "Gather",
         "any axis",
         Gap8::Folded,
-        "on shapes and constants (on activations: not compiled)",
+        "on shapes and constants; on an image's channels by constant indices (`x[:, 0]`, `x[:, [2, 0]]`) a channel gather (`ops::gather`); other axes of activations: not compiled",
     ),
     row(
         "Gelu",

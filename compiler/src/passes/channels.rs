@@ -10,7 +10,7 @@ use crate::ir::{DType, Graph, Op, ValueId};
 
 /// Applies the rewrites; returns how many nodes changed.
 pub fn gather_channels(g: &mut Graph) -> Result<usize> {
-    let mut count = 0;
+    let mut count = gathers_of_channels(g);
     for i in 0..g.nodes.len() {
         if let Some((x, indices)) = channel_range(g, i).or_else(|| shuffle(g, i)) {
             let node = &mut g.nodes[i];
@@ -37,6 +37,75 @@ pub fn gather_channels(g: &mut Graph) -> Result<usize> {
         }
     }
     Ok(count)
+}
+
+/// A Gather along the channels of a 4-D float tensor by constant indices (`x[:, [2, 0]]`, or
+/// `x[:, 0]` as torch.onnx writes it, Inception's input transform): one index per output channel
+/// is a `GatherChannels`; a single index (a 0-D tensor) drops the axis, so it is a gather of one
+/// channel and a Reshape to the Gather's shape. Returns how many it rewrote.
+fn gathers_of_channels(g: &mut Graph) -> usize {
+    let mut count = 0;
+    let mut i = 0;
+    while i < g.nodes.len() {
+        let n = &g.nodes[i];
+        let (Op::Gather { axis }, Some(x), Some(k)) = (&n.op, n.input(0), n.input(1)) else {
+            i += 1;
+            continue;
+        };
+        let (xs, y) = (g.value(x).shape.clone(), n.outputs[0]);
+        let on_channels = xs.len() == 4
+            && g.value(x).dtype == DType::F32
+            && shape::normalize_axis(*axis, 4).ok() == Some(1);
+        let c = xs.get(1).copied().unwrap_or(0) as i64;
+        let indices = g
+            .constant(k)
+            .filter(|t| on_channels && t.shape.len() <= 1)
+            .map(|t| {
+                t.to_i64_vec()
+                    .into_iter()
+                    .map(|v| if v < 0 { v + c } else { v })
+                    .collect::<Vec<_>>()
+            });
+        let Some(indices) =
+            indices.filter(|v| !v.is_empty() && v.iter().all(|&i| (0..c).contains(&i)))
+        else {
+            i += 1;
+            continue;
+        };
+        let indices: Vec<usize> = indices.into_iter().map(|c| c as usize).collect();
+        count += 1;
+        if g.constant(k).is_some_and(|t| t.shape.len() == 1) {
+            let node = &mut g.nodes[i];
+            node.op = Op::GatherChannels { indices };
+            node.inputs = vec![Some(x)];
+            i += 1;
+            continue;
+        }
+        let name = g.nodes[i].name.clone();
+        let one = super::derived(g, x, "channel", vec![xs[0], 1, xs[2], xs[3]]);
+        let dims: Vec<i64> = g.value(y).shape.iter().map(|&d| d as i64).collect();
+        let dims = g.add_constant(
+            &format!("{name}_shape"),
+            crate::ir::Tensor::i64(vec![dims.len()], dims),
+        );
+        let nodes = [
+            crate::ir::Node {
+                name: format!("{name}_channel"),
+                op: Op::GatherChannels { indices },
+                inputs: vec![Some(x)],
+                outputs: vec![one],
+            },
+            crate::ir::Node {
+                name,
+                op: Op::Reshape { allowzero: false },
+                inputs: vec![Some(one), Some(dims)],
+                outputs: vec![y],
+            },
+        ];
+        g.nodes.splice(i..=i, nodes);
+        i += 2;
+    }
+    count
 }
 
 /// The input and the channels a Split part or a Slice along axis 1 of a 4-D float tensor keeps.

@@ -6,6 +6,7 @@
 //! calibrated ranges, and its code type is u8 when every member is non-negative by construction
 //! (after ReLU, Sigmoid, ...), so those tensors keep all 8 bits.
 
+use std::cell::RefCell;
 use std::collections::{BTreeMap, BTreeSet};
 
 use super::arith::Requant;
@@ -133,6 +134,7 @@ pub fn quantize(
     let t = |v: ValueId| tid[v.0].expect("every data input is a tensor");
     // --- layers: each family quantizes its own operator ------------------------------------------
     let mut layers = Vec::new();
+    let layer_warnings = RefCell::new(Vec::new());
     for (index, n) in g.nodes.iter().enumerate() {
         let c = NodeCtx {
             g,
@@ -142,6 +144,7 @@ pub fn quantize(
             qtype: &qtype,
             zero_point: &zero_point,
             conv_inputs,
+            warnings: &layer_warnings,
         };
         let (op, swapped) = quantize_node(&c)?;
         let mut inputs: Vec<TensorId> = data_inputs(n).into_iter().map(t).collect();
@@ -156,6 +159,7 @@ pub fn quantize(
             output: t(n.outputs[0]),
         });
     }
+    warnings.extend(layer_warnings.into_inner());
     let mut q = QGraph {
         format: FORMAT,
         source: g.source.clone(),
@@ -189,12 +193,23 @@ pub struct NodeCtx<'a> {
     pub zero_point: &'a [i32],
     /// patch statistics of convolution inputs, by node index
     pub conv_inputs: &'a BTreeMap<usize, ConvInputStats>,
+    /// what the families have to tell the user about their layers (see [`NodeCtx::warn`])
+    pub warnings: &'a RefCell<Warnings>,
 }
 
 impl NodeCtx<'_> {
     /// An error naming the node.
     pub fn err(&self, msg: impl Into<String>) -> Error {
         node_err(self.g, self.n, msg)
+    }
+
+    /// A warning about the node's layer, printed by `nfc compile` (the build goes on).
+    pub fn warn(&self, msg: impl std::fmt::Display) {
+        self.warnings.borrow_mut().push(format!(
+            "layer '{}' ({}): {msg}",
+            self.n.name,
+            self.n.op.name()
+        ));
     }
 
     /// Input `i`, or an error naming it.
@@ -230,24 +245,9 @@ impl NodeCtx<'_> {
         [q.min(), q.max()]
     }
 
-    /// The requantization of real factor `r`, or an error naming the node. A factor too small
-    /// to represent in a layer with weights means the output's range dwarfs what the input can
-    /// move it by: the input is all but zero on the calibration set (a network whose activations vanish, as an
-    /// untrained one's can), which the message says.
+    /// The requantization of real factor `r`, or an error naming the node.
     pub fn requant(&self, r: f64) -> Result<Requant> {
-        Requant::from_real(r).map_err(|m| {
-            let vanishing = self
-                .n
-                .input(0)
-                .filter(|_| r > 0.0 && r < 1.0 && self.constant(1).is_some())
-                .map(|x| (self.g.value(x).name.as_str(), self.scale[x.0]));
-            match vanishing {
-                Some((name, scale)) => self.err(format!(
-                    "{m}: its input '{name}' is all but zero over the calibration set (one code step is {scale:.3e}), so the output is the bias alone; check that the samples exercise the network (a trained model's activations do not vanish)"
-                )),
-                None => self.err(m),
-            }
-        })
+        Requant::from_real(r).map_err(|m| self.err(m))
     }
 
     /// The shape of value `v`.
