@@ -740,6 +740,81 @@ fn a_vanishing_input_keeps_the_bias_and_is_named() {
     assert!(out.contains("bit-exact"), "{out}");
 }
 
+/// A tensor may be int16 only where every reader's int32 sums hold int16 codes: into a 1x1
+/// convolution over 1024 channels of equal weights (1024 x 127 x 2^15 > 2^31) it may not, so
+/// `--int16 auto` leaves it in 8 bits and takes the one before it, and asking for it by name
+/// is an error naming the layer, the tensor and what to do (one rule, `ops::int16_input_fits`).
+#[test]
+fn int16_only_where_the_sums_hold_it() {
+    use nfc::onnx::write::{Attr, ModelWriter};
+    let mut w = ModelWriter::new("wide", 13, "test");
+    w.input("x", &[1, 4, 4, 4]);
+    let spread: Vec<f32> = (0..1024 * 4)
+        .map(|i| ((i * 37 % 17) as f32 - 8.0) / 8.0)
+        .collect();
+    w.init_f32("w1", &[1024, 4, 1, 1], &spread);
+    w.init_f32("w2", &[2, 1024, 1, 1], &vec![0.01; 2 * 1024]);
+    let pw = [("kernel_shape", Attr::Ints(vec![1, 1]))];
+    w.node("Conv", "expand", &["x", "w1"], &["e"], &pw);
+    w.node("Conv", "reduce", &["e", "w2"], &["y0"], &pw);
+    w.node("Conv", "head", &["y0", "w2_head"], &["y"], &pw);
+    w.init_f32("w2_head", &[2, 2, 1, 1], &[1.0, -0.5, 0.25, 1.0]);
+    w.output("y", &[1, 2, 4, 4]);
+    let dir = common::temp_dir("wide");
+    let model = dir.join("m.onnx");
+    std::fs::write(&model, w.to_bytes()).unwrap();
+    for s in 0..2 {
+        let sample = dir.join(format!("cal/s{s}"));
+        std::fs::create_dir_all(&sample).unwrap();
+        let x = nfc::ir::Tensor::f32(
+            vec![1, 4, 4, 4],
+            (0..64)
+                .map(|i| ((i * 7 + s * 3) % 13) as f32 / 6.0 - 1.0)
+                .collect(),
+        );
+        nfc::io::npy::write_f32(&sample.join("x.npy"), &x).unwrap();
+    }
+    let calib = dir.join("cal");
+    let compile = |extra: &[&str]| {
+        let build = dir.join(format!("b{}", extra.len()));
+        let mut args = vec![
+            "compile",
+            model.to_str().unwrap(),
+            "-o",
+            build.to_str().unwrap(),
+            "--calib",
+            calib.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        (common::nfc(&args), build)
+    };
+    let ((code, _, err), _) = compile(&["--int16", "e"]);
+    assert_eq!(code, 2, "{err}");
+    for needle in [
+        "'reduce'",
+        "input 'e' cannot be int16",
+        "keep 'e' in 8 bits",
+    ] {
+        assert!(err.contains(needle), "lacks '{needle}': {err}");
+    }
+    let ((code, _, err), build) = compile(&["--int16", "auto", "--target-sqnr", "90"]);
+    assert_eq!(code, 0, "{err}");
+    let q = quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let qtype = |name: &str| {
+        q.tensors
+            .iter()
+            .find(|t| t.name == name)
+            .map(|t| t.qtype)
+            .unwrap()
+    };
+    assert_eq!(
+        qtype("e"),
+        quant::QType::I8,
+        "the wide sums' input stays 8-bit"
+    );
+    assert_eq!(qtype("y0"), quant::QType::I16, "the narrow one is promoted");
+}
+
 /// Calibration runs its samples in parallel and gives bit-identical statistics (ranges,
 /// histograms, the Gram matrices data-aware rounding uses) for any number of threads.
 #[test]

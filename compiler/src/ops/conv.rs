@@ -363,8 +363,15 @@ pub fn quantize_transposed(
     let w = c
         .constant(1)
         .ok_or_else(|| c.err("weights must be constant"))?;
+    let w = transposed_as_oihw(w, group).ok_or_else(|| c.err("weights must be 4-D"))?;
+    quantize_oihw(c, &w, window, group, activation, true)
+}
+
+/// A ConvTranspose's weights `[C_in, C_out / group, kH, kW]` laid out OIHW,
+/// `[C_out, C_in / group, kH, kW]`: row `m` holds every weight output channel `m` sums.
+fn transposed_as_oihw(w: &Tensor, group: usize) -> Option<Tensor> {
     let &[ci, mg, kh, kw] = &w.shape[..] else {
-        return Err(c.err("weights must be 4-D"));
+        return None;
     };
     let (cg, kk) = (ci / group.max(1), kh * kw);
     let wv = w.to_f32_vec();
@@ -375,8 +382,40 @@ pub fn quantize_transposed(
             oihw.extend_from_slice(&wv[((g * cg + i) * mg + mo) * kk..][..kk]);
         }
     }
-    let w = Tensor::f32(vec![mg * group, cg, kh, kw], oihw);
-    quantize_oihw(c, &w, window, group, activation, true)
+    Some(Tensor::f32(vec![mg * group, cg, kh, kw], oihw))
+}
+
+/// Whether a convolution's int32 sums hold every int16 input: per output channel, its weights
+/// as codes of their step (at most one more than `|w| / step` each, whatever the rounding),
+/// times the largest int16 code, plus the largest bias ([`BIAS_LIMIT`]), below 2^31. Weights
+/// `w` are OIHW, or a ConvTranspose's when `transposed`. (8-bit inputs always fit: 255 * 127
+/// per tap.)
+pub fn int16_sums_fit(w: &Tensor, group: usize, transposed: bool) -> bool {
+    let oihw;
+    let w = if transposed {
+        match transposed_as_oihw(w, group) {
+            Some(t) => {
+                oihw = t;
+                &oihw
+            }
+            None => return false,
+        }
+    } else {
+        w
+    };
+    let (rows, wv) = (w.shape.first().copied().unwrap_or(0), w.to_f32_vec());
+    let per = wv.len().checked_div(rows).unwrap_or(0);
+    wv.chunks(per.max(1)).all(|row| {
+        let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
+        let codes: f64 = if top > 0.0 {
+            row.iter()
+                .map(|&x| x.abs() as f64 * 127.0 / top + 1.0)
+                .sum()
+        } else {
+            0.0
+        };
+        codes * f64::from(1u32 << 15) + BIAS_LIMIT < f64::from(1u32 << 31)
+    })
 }
 
 /// The quantization of a convolution with OIHW weights `w`, plain or transposed.

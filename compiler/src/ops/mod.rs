@@ -111,6 +111,26 @@ pub fn classify(q: &QGraph, layer: &QLayer) -> Result<Family, Unsupported> {
     })
 }
 
+/// Whether float node `n` may read an int16 input: the int32 sums of its kernel hold every
+/// int16 code ([`conv::int16_sums_fit`], [`pool::int16_sums_fit`]; the other families
+/// compute in 64 bits or sum nothing). One rule for `--int16 auto`, which keeps such an input
+/// in 8 bits, and for the quantizer, which refuses one asked for by name.
+pub fn int16_input_fits(g: &crate::ir::Graph, n: &crate::ir::Node) -> bool {
+    use crate::ir::Op;
+    match &n.op {
+        Op::Conv { group, .. } | Op::ConvTranspose { group, .. } => {
+            let transposed = matches!(n.op, Op::ConvTranspose { .. });
+            n.input(1)
+                .and_then(|w| g.constant(w))
+                .is_some_and(|w| conv::int16_sums_fit(w, *group, transposed))
+        }
+        Op::Pool { .. } | Op::GlobalAvgPool { .. } => n
+            .input(0)
+            .is_some_and(|x| pool::int16_sums_fit(&n.op, &g.value(x).shape)),
+        _ => true,
+    }
+}
+
 /// The family of every layer, in layer order; the first layer the kernels cannot compute is an
 /// error naming it.
 pub fn classify_all(q: &QGraph) -> Result<Vec<Family>> {

@@ -82,6 +82,21 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp) {
     }
 }
 
+/// Whether an average pool's int32 sums hold every int16 input: its window's (or, for the
+/// global pool, the image's) taps times the largest int16 code below 2^31. `x` is the input's
+/// NCHW shape.
+pub fn int16_sums_fit(op: &Op, x: &[usize]) -> bool {
+    let taps = match op {
+        Op::Pool {
+            kind: PoolKind::Average { .. },
+            window,
+        } => window.kernel[0] * window.kernel[1],
+        Op::GlobalAvgPool { .. } => x[2..].iter().product(),
+        _ => 1,
+    };
+    (taps as u64) << 15 < 1 << 31
+}
+
 /// Quantizes a pool: an average pool's requantization per tap count (the border divisors), a
 /// max pool as it is (input and output share the scale), the global pool's `s_in / (H W s_out)`.
 pub fn quantize(c: &NodeCtx) -> Result<QOp> {

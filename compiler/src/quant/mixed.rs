@@ -132,10 +132,16 @@ fn output_sqnr(q: &QGraph, samples: &[Sample], float: &[Tensor]) -> Result<f64> 
 }
 
 /// The tie groups `--int16 auto` may promote: not already in `base`, and without a tensor that
-/// must stay 8-bit (a graph input, an input or output of a table-driven activation).
+/// must stay 8-bit (a graph input, an input or output of a table-driven activation, the input
+/// of a layer whose int32 sums would not hold int16 codes: `ops::int16_input_fits`).
 pub fn eligible_groups(g: &Graph, base: &BTreeSet<String>) -> Vec<Vec<String>> {
     let mut pinned: BTreeSet<&str> = g.inputs.iter().map(|&i| g.value(i).name.as_str()).collect();
     for n in &g.nodes {
+        if !crate::ops::int16_input_fits(g, n)
+            && let Some(x) = n.input(0)
+        {
+            pinned.insert(g.value(x).name.as_str());
+        }
         if matches!(n.op, Op::Unary(ref u) if *u != crate::ir::Unary::Relu) {
             pinned.extend(n.inputs.iter().flatten().map(|&v| g.value(v).name.as_str()));
             pinned.extend(n.outputs.iter().map(|&v| g.value(v).name.as_str()));

@@ -510,6 +510,13 @@ fn quantized_tensors(
 /// order; each family's module quantizes its own operators.
 fn quantize_node(c: &NodeCtx) -> Result<(QOp, bool)> {
     let x = c.input(0)?;
+    if c.qtype[x.0] == QType::I16 && !ops::int16_input_fits(c.g, c.n) {
+        return Err(c.err(format!(
+            "its input '{}' cannot be int16: its int32 sums (the weights' codes or the pooled taps, times int16's largest code) could overflow; keep '{}' in 8 bits (leave it out of --int16)",
+            c.g.value(x).name,
+            c.g.value(x).name
+        )));
+    }
     let op = match &c.n.op {
         Op::Conv {
             window,
