@@ -815,6 +815,75 @@ fn int16_only_where_the_sums_hold_it() {
     assert_eq!(qtype("y0"), quant::QType::I16, "the narrow one is promoted");
 }
 
+/// A fully connected layer over a large flattened image (262,144 taps of equal weights, an
+/// input of ones): at its weights' fine step its int32 sums reach 2^32 and wrapped (the output
+/// was -0.14 dB, and `nfc compile` exit 0). The weights take the coarser step at which the sums
+/// hold every input, the layer warns, and the output is right and bit-exact.
+#[test]
+fn long_sums_take_a_coarser_weight_step() {
+    use nfc::onnx::write::{Attr, ModelWriter};
+    let n = 256 * 32 * 32;
+    let mut w = ModelWriter::new("longfc", 13, "test");
+    w.input("x", &[1, 256, 32, 32]);
+    let weights: Vec<f32> = (0..2 * n)
+        .map(|i| if i >= n && i % 2 == 0 { -0.01 } else { 0.01 })
+        .collect();
+    w.init_f32("w", &[2, n], &weights);
+    w.node("Flatten", "flat", &["x"], &["f"], &[]);
+    w.node(
+        "Gemm",
+        "fc",
+        &["f", "w"],
+        &["y"],
+        &[("transB", Attr::Int(1))],
+    );
+    w.output("y", &[1, 2]);
+    let dir = common::temp_dir("longfc");
+    let model = dir.join("m.onnx");
+    std::fs::write(&model, w.to_bytes()).unwrap();
+    for (s, fill) in [(0, 1.0f32), (1, -0.5)] {
+        let sample = dir.join(format!("cal/s{s}"));
+        std::fs::create_dir_all(&sample).unwrap();
+        let x = nfc::ir::Tensor::f32(vec![1, 256, 32, 32], vec![fill; n]);
+        nfc::io::npy::write_f32(&sample.join("x.npy"), &x).unwrap();
+    }
+    let (build, calib) = (dir.join("b"), dir.join("cal"));
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        calib.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    for needle in [
+        "warning",
+        "layer 'fc'",
+        "262144 taps",
+        "coarser weight steps",
+    ] {
+        assert!(err.contains(needle), "lacks '{needle}': {err}");
+    }
+    let q = quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let x = nfc::ir::Tensor::f32(vec![1, 256, 32, 32], vec![1.0; n]);
+    let codes = quant::interp::run(&q, std::slice::from_ref(&x)).unwrap();
+    let y = quant::interp::dequantize(&q, q.outputs[0], &codes[0]).to_f32_vec();
+    let step = q.tensors[q.outputs[0]].scale as f32;
+    // 262,144 x 0.01, and the alternating row's 0
+    for (got, want) in y.iter().zip([2621.44f32, 0.0]) {
+        assert!((got - want).abs() <= step, "{got} against {want}: {out}");
+    }
+    let (code, out, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        calib.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("bit-exact"), "{out}");
+}
+
 /// Calibration runs its samples in parallel and gives bit-identical statistics (ranges,
 /// histograms, the Gram matrices data-aware rounding uses) for any number of threads.
 #[test]

@@ -330,8 +330,8 @@ pub fn kernel(k: &mut KernelCtx, op: &QOp, form: ConvForm) {
 }
 
 /// The largest float bias in codes of `s_in * s_w` a convolution's weight scale allows: 2^29,
-/// so that the bias corrections, the input zero point's folded term and the weighted sum of
-/// 8-bit codes (at most 127 * 255 per tap) still fit the int32 accumulator.
+/// so that a quarter of the int32 accumulator holds it and the rest the sums ([`sums_step`]
+/// keeps them there).
 const BIAS_LIMIT: f64 = (1u64 << 29) as f64;
 
 /// Quantizes a Conv node: per output channel, symmetric int8 weights (data-aware rounding with
@@ -385,11 +385,10 @@ fn transposed_as_oihw(w: &Tensor, group: usize) -> Option<Tensor> {
     Some(Tensor::f32(vec![mg * group, cg, kh, kw], oihw))
 }
 
-/// Whether a convolution's int32 sums hold every int16 input: per output channel, its weights
-/// as codes of their step (at most one more than `|w| / step` each, whatever the rounding),
-/// times the largest int16 code, plus the largest bias ([`BIAS_LIMIT`]), below 2^31. Weights
-/// `w` are OIHW, or a ConvTranspose's when `transposed`. (8-bit inputs always fit: 255 * 127
-/// per tap.)
+/// Whether a convolution's int32 sums hold every int16 input at its weights' own steps (per
+/// output channel: [`sums_step`] with int16's largest code, and the largest bias the weight
+/// step allows, is at most the channel's step).
+/// Weights `w` are OIHW, or a ConvTranspose's when `transposed`.
 pub fn int16_sums_fit(w: &Tensor, group: usize, transposed: bool) -> bool {
     let oihw;
     let w = if transposed {
@@ -406,16 +405,28 @@ pub fn int16_sums_fit(w: &Tensor, group: usize, transposed: bool) -> bool {
     let (rows, wv) = (w.shape.first().copied().unwrap_or(0), w.to_f32_vec());
     let per = wv.len().checked_div(rows).unwrap_or(0);
     wv.chunks(per.max(1)).all(|row| {
-        let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
-        let codes: f64 = if top > 0.0 {
-            row.iter()
-                .map(|&x| x.abs() as f64 * 127.0 / top + 1.0)
-                .sum()
-        } else {
-            0.0
-        };
-        codes * f64::from(1u32 << 15) + BIAS_LIMIT < f64::from(1u32 << 31)
+        sums_step(row, f64::from(1u32 << 15), BIAS_LIMIT)
+            .is_some_and(|least| least <= fine_step(row))
     })
+}
+
+/// A channel's weight step at full precision: its largest magnitude over 127 (1 for a channel
+/// of zeros).
+fn fine_step(row: &[f32]) -> f64 {
+    let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
+    if top > 0.0 { top / 127.0 } else { 1.0 }
+}
+
+/// The smallest weight step at which a channel's int32 sums hold every input: each weight code
+/// is at most `|w| / step + 1` (whatever the rounding) and data-aware rounding's bias correction
+/// adds at most one code per tap, so the sums, which start at the bias, stay within
+/// `bias + (sum |w| / step + 2 taps) code`, below 2^31, where `code` is the largest input code's
+/// magnitude plus the zero point's (the bias holds `-z sum w`) and `bias` bounds the float
+/// bias's codes. None where no step does (more taps than the accumulator holds at all).
+fn sums_step(row: &[f32], code: f64, bias: f64) -> Option<f64> {
+    let room = (f64::from(1u32 << 31) - bias) / code - 2.0 * row.len() as f64;
+    let total: f64 = row.iter().map(|&x| x.abs() as f64).sum();
+    (room > 0.0).then(|| total / room)
 }
 
 /// The quantization of a convolution with OIHW weights `w`, plain or transposed.
@@ -454,16 +465,32 @@ fn quantize_oihw(
         .then(|| c.conv_inputs.get(&c.index).filter(|st| st.len == per))
         .flatten();
     let per_group = ws[0] / group;
-    let mut coarser = 0;
+    // the largest magnitude of an input code, plus the zero point's that the bias holds
+    let qx = c.qtype[c.input(0)?.0];
+    let code = f64::from(qx.min().abs().max(qx.max()) + zi.abs());
+    let (mut coarser_bias, mut coarser_sums) = (0, 0);
     for m in 0..ws[0] {
         let row = &wv[m * per..][..per];
-        let top = row.iter().fold(0f32, |a, &x| a.max(x.abs())) as f64;
         // the weights' step, coarser where the int32 bias could not hold `b / (s_in * s_w)`
         // with room for the sums (an input that all but vanishes: its step is so small that
-        // the output is mostly the bias, and the weights' fine steps would not show in it)
-        let fine = if top > 0.0 { top / 127.0 } else { 1.0 };
-        let sw = fine.max(f64::from(b[m].abs()) / (si * BIAS_LIMIT));
-        coarser += usize::from(sw > fine && top > 0.0);
+        // the output is mostly the bias, and the weights' fine steps would not show in it), and
+        // where the sums of a very long patch could overflow (a fully connected layer over a
+        // large flattened image)
+        let fine = fine_step(row);
+        let for_bias = f64::from(b[m].abs()) / (si * BIAS_LIMIT);
+        // (the bias's codes at the step chosen: at most those at the fine step, and at most
+        // the limit the bias's own step keeps them under)
+        let bias_codes = (f64::from(b[m].abs()) / (si * fine)).min(BIAS_LIMIT);
+        let for_sums = sums_step(row, code, bias_codes).ok_or_else(|| {
+            c.err(format!(
+                "its {per} taps per output channel are more than an int32 sum of {}-bit codes holds; pool or split the input first",
+                if code > 256.0 { 16 } else { 8 }
+            ))
+        })?;
+        let sw = fine.max(for_bias).max(for_sums);
+        let weighted = row.iter().any(|&x| x != 0.0);
+        coarser_bias += usize::from(weighted && for_bias > fine && for_bias >= for_sums);
+        coarser_sums += usize::from(for_sums > fine && for_sums > for_bias);
         let scaled: Vec<f64> = row.iter().map(|&x| x as f64 / sw).collect();
         let nearest = || -> Vec<i32> {
             scaled
@@ -503,11 +530,16 @@ fn quantize_oihw(
         bias.push(b_code as i32);
         requant.push(c.requant(si * sw / so)?);
     }
-    if coarser > 0 {
-        let x = c.input(0)?;
+    let x = c.g.value(c.input(0)?).name.as_str();
+    if coarser_bias > 0 {
         c.warn(format!(
-            "its input '{}' is all but zero over the calibration set (one code step is {si:.3e}), so its output is mostly the bias; {coarser} of {} output channels take coarser weight steps so that the int32 bias holds it; check that the samples exercise the network (a trained model's activations do not vanish)",
-            c.g.value(x).name,
+            "its input '{x}' is all but zero over the calibration set (one code step is {si:.3e}), so its output is mostly the bias; {coarser_bias} of {} output channels take coarser weight steps so that the int32 bias holds it; check that the samples exercise the network (a trained model's activations do not vanish)",
+            ws[0]
+        ));
+    }
+    if coarser_sums > 0 {
+        c.warn(format!(
+            "{coarser_sums} of {} output channels take coarser weight steps so that the int32 sums of their {per} taps hold every code of '{x}' (pooling the input first would keep the weights' precision)",
             ws[0]
         ));
     }
