@@ -71,8 +71,9 @@ fn extension(path: &Path) -> String {
         .to_ascii_lowercase()
 }
 
-/// Reads one input tensor for a graph input of shape `shape`: a .npy array of that shape (or of
-/// the same element count), or an image that becomes `[N=1, C=1, H, W]` normalised by `norm`.
+/// Reads one input tensor for a graph input of shape `shape`: a .npy array of that shape (or one
+/// that differs only by axes of size 1), or an image that becomes `[N=1, C=1, H, W]` normalised
+/// by `norm`.
 pub fn read_input(path: &Path, shape: &[usize], norm: InputNorm) -> Result<Tensor> {
     let data_err = |msg: String| Error::Data {
         path: path.into(),
@@ -86,7 +87,10 @@ pub fn read_input(path: &Path, shape: &[usize], norm: InputNorm) -> Result<Tenso
             } else {
                 Tensor::f32(t.shape.clone(), t.to_f32_vec())
             };
-            if t.shape != shape && t.len() == crate::ir::numel(shape) {
+            // only axes of size 1 may differ: the same element count in another order (an NHWC
+            // array for an NCHW input) would be read as the wrong pixels
+            let long_axes = |s: &[usize]| s.iter().copied().filter(|&d| d != 1).collect::<Vec<_>>();
+            if t.shape != shape && long_axes(&t.shape) == long_axes(shape) {
                 t.reshaped(shape.to_vec())
             } else {
                 t
@@ -122,8 +126,15 @@ pub fn read_input(path: &Path, shape: &[usize], norm: InputNorm) -> Result<Tenso
         }
     };
     if t.shape != shape {
+        let nhwc = matches!((&t.shape[..], shape), ([n, h, w, c], [n2, c2, h2, w2])
+            if (n, c, h, w) == (n2, c2, h2, w2));
+        let hint = if nhwc {
+            " (nfc takes 4-D inputs as NCHW, a channels-last model's too: transpose the NHWC array to [N, C, H, W])"
+        } else {
+            ""
+        };
         return Err(data_err(format!(
-            "the tensor has shape {:?}, the input needs {shape:?}",
+            "the tensor has shape {:?}, the input needs {shape:?}{hint}",
             t.shape
         )));
     }
@@ -142,4 +153,42 @@ pub fn sample_file(dir: &Path, name: &str) -> Result<PathBuf> {
                 "no file for input '{name}' (looked for {name}.npy, {name}.pgm, {name}.png)"
             ),
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An array may differ from the input's shape by axes of size 1 only: the same elements in
+    /// another order (an NHWC array for an NCHW input) are an error that says to transpose.
+    #[test]
+    fn an_array_of_another_layout_is_refused() {
+        let dir = std::env::temp_dir().join(format!("nfc-io-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = |name: &str, shape: &[usize]| {
+            let path = dir.join(name);
+            let t = Tensor::f32(
+                shape.to_vec(),
+                (0..crate::ir::numel(shape)).map(|i| i as f32).collect(),
+            );
+            npy::write_f32(&path, &t).unwrap();
+            path
+        };
+        let norm = InputNorm::default();
+        let squeezed = read_input(&file("hw.npy", &[4, 6]), &[1, 1, 4, 6], norm).unwrap();
+        assert_eq!(squeezed.shape, [1, 1, 4, 6]);
+        let e = read_input(&file("nhwc.npy", &[1, 4, 6, 3]), &[1, 3, 4, 6], norm)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("nhwc.npy") && e.contains("[1, 4, 6, 3]") && e.contains("[1, 3, 4, 6]"),
+            "{e}"
+        );
+        assert!(e.contains("transpose the NHWC array"), "{e}");
+        let e = read_input(&file("flat.npy", &[72]), &[1, 3, 4, 6], norm)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("[72]") && !e.contains("NHWC"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
