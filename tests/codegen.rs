@@ -31,8 +31,13 @@ fn values(n: usize, seed: usize) -> Vec<f32> {
 
 /// Writes `model.onnx` and three sample folders (one .npy per input) into a fresh folder.
 fn write_case(name: &str, w: &ModelWriter, inputs: &[(&str, Vec<usize>)]) -> PathBuf {
+    write_model_case(name, &w.to_bytes(), inputs)
+}
+
+/// [`write_case`] for a model already written.
+fn write_model_case(name: &str, model: &[u8], inputs: &[(&str, Vec<usize>)]) -> PathBuf {
     let dir = common::temp_dir(&format!("codegen-{name}"));
-    std::fs::write(dir.join("model.onnx"), w.to_bytes()).unwrap();
+    std::fs::write(dir.join("model.onnx"), model).unwrap();
     for s in 0..3 {
         let sd = dir.join(format!("samples/s{s}"));
         std::fs::create_dir_all(&sd).unwrap();
@@ -655,6 +660,71 @@ fn reduce_max_attention_and_head() {
 /// crop of the result's rows and columns (a U-Net skip cropped to its decoder): each Slice is a
 /// depthwise convolution with a one-hot window (2x2 at stride 2; 3x3 for the crop); bit-exact,
 /// every layer.
+#[test]
+fn channels_last_export() {
+    // tf2onnx's NHWC MobileNetV3 block: nfc takes its input and gives its image output NCHW
+    let model = common::net::tf2onnx_block(11, [10, 8, 3], 8, 6);
+    let dir = write_model_case("tf2onnx", &model, &[("x", vec![1, 3, 10, 8])]);
+    let build = compile_and_verify(&dir, &[]);
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let ops: Vec<&str> = q.layers.iter().map(|l| l.op.name()).collect();
+    assert!(!ops.contains(&"Transpose"), "{ops:?}");
+    let header = std::fs::read_to_string(build.join("model.h")).unwrap();
+    assert!(
+        header.contains("input 'x': int8_t[240], shape [1, 3, 10, 8]"),
+        "{header}"
+    );
+    assert!(
+        header.contains("output 'y': uint8_t[1280], shape [1, 16, 10, 8]"),
+        "{header}"
+    );
+}
+
+#[test]
+fn zero_pads_before_max_pools() {
+    // Keras' ZeroPadding2D then MaxPool: after a ReLU (ResNet's and DenseNet's stems) the Pad is
+    // the pool's own padding; before values of either sign (NASNet) a depthwise 1x1 Conv
+    let mut w = ModelWriter::new("pads", 13, "test");
+    w.input("x", &[1, 3, 11, 12]);
+    conv(
+        &mut w,
+        "c1",
+        "x",
+        "a",
+        [6, 3, 3, 3],
+        &[("pads", ints(&[1, 1, 1, 1]))],
+    );
+    w.node("Relu", "r1", &["a"], &["ar"], &[]);
+    w.init_i64("pads1", &[8], &[0, 0, 1, 1, 0, 0, 1, 1]);
+    w.node("Pad", "pad_relu", &["ar", "pads1"], &["ap"], &[]);
+    let pool = [("kernel_shape", ints(&[3, 3])), ("strides", ints(&[2, 2]))];
+    w.node("MaxPool", "pool_relu", &["ap"], &["y"], &pool);
+    conv(&mut w, "c2", "x", "b", [4, 3, 3, 3], &[]);
+    w.init_i64("pads2", &[8], &[0, 0, 0, 0, 0, 0, 1, 1]);
+    w.node("Pad", "pad_signed", &["b", "pads2"], &["bp"], &[]);
+    w.node("MaxPool", "pool_signed", &["bp"], &["z"], &pool);
+    w.output("y", &[1, 6, 6, 6]);
+    w.output("z", &[1, 4, 4, 5]);
+    let dir = write_case("pads", &w, &[("x", vec![1, 3, 11, 12])]);
+    let build = compile_and_verify(&dir, &[]);
+    let q = nfc::quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let layers: Vec<(&str, &str)> = q
+        .layers
+        .iter()
+        .map(|l| (l.name.as_str(), l.op.name()))
+        .collect();
+    assert_eq!(
+        layers,
+        [
+            ("c1", "Conv"),
+            ("pool_relu", "MaxPool"),
+            ("c2", "Conv"),
+            ("pad_signed", "DwConv"),
+            ("pool_signed", "MaxPool"),
+        ],
+    );
+}
+
 #[test]
 fn focus_slices_and_crop() {
     let mut w = ModelWriter::new("focus", 13, "test");

@@ -65,9 +65,11 @@ fn model_of(op: &str) -> Vec<u8> {
         w.node(op, "the_op", inputs, &["y"], attrs);
     };
     match op {
+        // after a Relu: by a constant right after the Conv they would be folded into it
         "Add" | "Sub" | "Mul" | "Div" => {
             per_channel(&mut w, "k");
-            single(&mut w, &["a", "k"], &[]);
+            w.node("Relu", "pre_relu", &["a"], &["ar"], &[]);
+            single(&mut w, &["ar", "k"], &[]);
         }
         "AveragePool" | "MaxPool" => single(
             &mut w,
@@ -84,10 +86,10 @@ fn model_of(op: &str) -> Vec<u8> {
             }
             single(&mut w, &["a", "s", "b", "m", "v"], &[]);
         }
-        // after an Add, so that they are not fused into the convolution as its activation
+        // after an Add of two tensors, so that they are not fused into the convolution as its
+        // activation
         "Clip" | "Relu" => {
-            per_channel(&mut w, "k");
-            w.node("Add", "shift", &["a", "k"], &["s"], &[]);
+            w.node("Add", "double", &["a", "a"], &["s"], &[]);
             w.init_f32("lo", &[], &[-1.0]);
             w.init_f32("hi", &[], &[1.0]);
             let inputs: &[&str] = if op == "Clip" {

@@ -12,7 +12,8 @@ use nfc::onnx::write::{Attr, ModelWriter};
 
 /// A graph with something for every pass: Pad -> Conv -> BN -> Clip(0,6) -> Identity ->
 /// ReduceMean(H,W) -> Flatten -> Gemm, a written-out hard-swish, a BatchNormalization with no
-/// Conv before it, a grouped Conv, a depthwise Conv with a channel multiplier, and a dead branch.
+/// Conv before it, a grouped Conv, a depthwise Conv with a channel multiplier and a
+/// BatchNormalization written out after it, a layer between layout Transposes, and a dead branch.
 fn exporter_style() -> Vec<u8> {
     let mut w = ModelWriter::new("exporter", 13, "test");
     w.input("x", &[1, 3, 9, 8]);
@@ -112,8 +113,24 @@ fn exporter_style() -> Vec<u8> {
     );
     w.node("Relu", "pre_relu", &["pre_n"], &["pre"], &[]);
     // torch's nn.PReLU(4) (a slope per channel) and GELU before opset 20 (Erf written out)
-    w.init_f32("slopes", &[4, 1, 1], &[0.25, -0.5, 0.0, 1.5]);
-    w.node("PRelu", "prelu", &["i", "slopes"], &["pr"], &[]);
+    // (between the NCHW-to-NHWC and NHWC-to-NCHW Transposes tf2onnx leaves around layers it
+    // does not lay out again, its slopes in NHWC's shape)
+    w.init_f32("slopes", &[1, 1, 4], &[0.25, -0.5, 0.0, 1.5]);
+    w.node(
+        "Transpose",
+        "to_nhwc",
+        &["i"],
+        &["i_nhwc"],
+        &[("perm", Attr::Ints(vec![0, 2, 3, 1]))],
+    );
+    w.node("PRelu", "prelu", &["i_nhwc", "slopes"], &["pr_nhwc"], &[]);
+    w.node(
+        "Transpose",
+        "to_nchw",
+        &["pr_nhwc"],
+        &["pr"],
+        &[("perm", Attr::Ints(vec![0, 3, 1, 2]))],
+    );
     w.init_f32("sqrt2", &[], &[std::f32::consts::SQRT_2]);
     w.init_f32("one", &[], &[1.0]);
     w.init_f32("half", &[], &[0.5]);
@@ -150,11 +167,22 @@ fn exporter_style() -> Vec<u8> {
     );
     // Keras' DepthwiseConv2D(depth_multiplier=2): 4 channels in, 8 out, 2 per input channel
     w.init_f32("mw", &[8, 1, 3, 3], &data(72, 0.1));
+    // and a BatchNormalization written out after it (tf2onnx): x * s - t per channel
+    w.init_f32("m_scale", &[1, 8, 1, 1], &data(8, 0.3));
+    w.init_f32("m_shift", &[8, 1, 1], &data(8, 0.1));
+    w.node(
+        "Mul",
+        "m_bn_mul",
+        &["mc_raw", "m_scale"],
+        &["mc_scaled"],
+        &[],
+    );
+    w.node("Sub", "m_bn_sub", &["mc_scaled", "m_shift"], &["mc"], &[]);
     w.node(
         "Conv",
         "multiplier",
         &["i", "mw"],
-        &["mc"],
+        &["mc_raw"],
         &[
             ("kernel_shape", Attr::Ints(vec![3, 3])),
             ("pads", Attr::Ints(vec![1, 1, 1, 1])),
@@ -190,6 +218,18 @@ fn inputs_for(g: &Graph) -> Vec<Tensor> {
         .collect()
 }
 
+/// The largest elementwise difference of `a` from `b`, and `b`'s largest magnitude (at least 1).
+fn max_error(a: &Tensor, b: &Tensor) -> (f32, f32) {
+    let (a, b) = (a.to_f32_vec(), b.to_f32_vec());
+    let max_ref = b.iter().fold(1f32, |m, v| m.max(v.abs()));
+    let err = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    (err, max_ref)
+}
+
 fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
     let imported = nfc::onnx::import_bytes(bytes, label, &Default::default()).expect("import");
     let inputs = inputs_for(&imported);
@@ -203,16 +243,11 @@ fn check_passes(label: &str, bytes: &[u8]) -> Vec<(&'static str, usize)> {
             .unwrap_or_else(|e| panic!("{label}: after {}: {e}", pass.name));
         for (a, b) in out.iter().zip(&reference) {
             assert_eq!(a.shape, b.shape, "{label}: {} changed a shape", pass.name);
-            let (a, b) = (a.to_f32_vec(), b.to_f32_vec());
-            let max_ref = b.iter().fold(1f32, |m, v| m.max(v.abs()));
-            let err = a
-                .iter()
-                .zip(&b)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0f32, f32::max);
+            let (err, max_ref) = max_error(a, b);
             // the passes that refold weights change the float sums' order
             let refolds = [
                 "fold-batchnorm",
+                "fold-affine",
                 "batchnorm-to-depthwise",
                 "dense-to-conv",
                 "written-out-activations",
@@ -328,5 +363,51 @@ fn every_pass_keeps_the_output_on_nanoflownet() {
             "every Relu of NanoFlowNet follows a Conv"
         );
         assert_eq!(count("global-pool"), 4);
+    }
+}
+
+/// tf2onnx's channels-last MobileNetV3 block: its input and its image output become NCHW, and
+/// every Transpose goes (moved down through the layers tf2onnx left in NHWC until it meets its
+/// inverse); the canonical graph on the transposed input gives the imported graph's outputs,
+/// transposed (to f32 rounding: the written-out BatchNormalization is folded into the Conv).
+#[test]
+fn a_channels_last_export_becomes_nchw_without_transposes() {
+    let bytes = common::net::tf2onnx_block(7, [6, 5, 3], 8, 5);
+    let raw = nfc::onnx::import_bytes(&bytes, "tf2onnx", &Default::default()).unwrap();
+    let mut g = raw.clone();
+    let changes: Vec<(&str, usize)> = nfc::passes::PASSES
+        .iter()
+        .map(|p| (p.name, (p.run)(&mut g).unwrap()))
+        .collect();
+    let ops: Vec<&str> = g.nodes.iter().map(|n| n.op.name()).collect();
+    assert!(!ops.contains(&"Transpose"), "{ops:?}");
+    // the written-out BatchNormalization is in the stem's weights, the rescaling Mul and Add stay
+    assert!(changes.contains(&("fold-affine", 2)), "{changes:?}");
+    let shape = |v: nfc::ir::ValueId| (g.value(v).name.as_str(), g.value(v).shape.clone());
+    assert_eq!(shape(g.inputs[0]), ("x", vec![1, 3, 6, 5]));
+    assert_eq!(shape(g.outputs[0]), ("y", vec![1, 16, 6, 5]));
+    assert_eq!(shape(g.outputs[1]), ("z", vec![1, 5]));
+    // and the commands say so
+    let file = common::temp_dir("tf2onnx").join("model.onnx");
+    std::fs::write(&file, &bytes).unwrap();
+    let (_, notes) = nfc::load_model_noting_layouts(&file, &Default::default()).unwrap();
+    assert_eq!(notes.len(), 2, "{notes:?}");
+    assert!(
+        notes[0].starts_with("input 'x' is [1, 3, 6, 5] (NCHW), not the model's [1, 6, 5, 3]"),
+        "{notes:?}"
+    );
+    assert!(
+        notes[1].starts_with("output 'y' is [1, 16, 6, 5] (NCHW), not the model's [1, 6, 5, 16]"),
+        "{notes:?}"
+    );
+    let x = inputs_for(&raw);
+    let nchw = nfc::interp::transpose(&x[0], &[0, 3, 1, 2], &[1, 3, 6, 5]);
+    let want = nfc::interp::run(&raw, &x).unwrap();
+    let got = nfc::interp::run(&g, &[nchw]).unwrap();
+    let y_nhwc = nfc::interp::transpose(&got[0], &[0, 2, 3, 1], &[1, 6, 5, 16]);
+    for (label, a, b) in [("y", &y_nhwc, &want[0]), ("z", &got[1], &want[1])] {
+        assert_eq!(a.shape, b.shape, "{label}");
+        let (err, max_ref) = max_error(a, b);
+        assert!(err <= 1e-5 * max_ref, "{label}: {err} of {max_ref}");
     }
 }

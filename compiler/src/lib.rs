@@ -80,7 +80,34 @@ pub fn import_model(path: &std::path::Path, opts: &onnx::ImportOptions) -> Resul
 
 /// Imports a model and canonicalizes it: the front end every command starts with.
 pub fn load_model(path: &std::path::Path, opts: &onnx::ImportOptions) -> Result<ir::Graph> {
+    Ok(load_model_noting_layouts(path, opts)?.0)
+}
+
+/// [`load_model`], and one line per graph input or output whose shape the passes changed (a
+/// channels-last export's NHWC input or output, which nfc takes and gives NCHW), for the
+/// commands to tell the user.
+pub fn load_model_noting_layouts(
+    path: &std::path::Path,
+    opts: &onnx::ImportOptions,
+) -> Result<(ir::Graph, Vec<String>)> {
     let mut g = import_model(path, opts)?;
+    let declared = |g: &ir::Graph, ids: &[ir::ValueId]| -> Vec<(String, Vec<usize>)> {
+        ids.iter()
+            .map(|&v| (g.value(v).name.clone(), g.value(v).shape.clone()))
+            .collect()
+    };
+    let before = [declared(&g, &g.inputs), declared(&g, &g.outputs)];
     passes::canonicalize(&mut g)?;
-    Ok(g)
+    let after = [declared(&g, &g.inputs), declared(&g, &g.outputs)];
+    let mut notes = Vec::new();
+    for (kind, (was, now)) in ["input", "output"].iter().zip(before.iter().zip(&after)) {
+        for ((name, old), (_, new)) in was.iter().zip(now) {
+            if old != new {
+                notes.push(format!(
+                    "{kind} '{name}' is {new:?} (NCHW), not the model's {old:?}: nfc takes and gives 4-D tensors NCHW (a channels-last model's Transposes are gone)"
+                ));
+            }
+        }
+    }
+    Ok((g, notes))
 }

@@ -89,7 +89,10 @@ pub fn write_atomic(dir: &Path, name: &str, contents: &[u8]) -> anyhow::Result<(
 /// Runs the compile command: the library's pipeline (quantize, then plan, schedule and emit,
 /// each verified), then the build directory and its reports.
 pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
-    let g = crate::load_model(a.model, &a.model_args.import_options())?;
+    let (g, layouts) = crate::load_model_noting_layouts(a.model, &a.model_args.import_options())?;
+    for note in layouts {
+        eprintln!("note: {note}");
+    }
     let norm = a.input_norm.unwrap_or_default();
     let samples = match a.calib {
         Some(dir) => calibrate::load_samples(dir, &g, norm)?,

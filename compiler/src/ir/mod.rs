@@ -129,14 +129,13 @@ impl Graph {
 
     /// A value name not used yet, starting from `hint`.
     pub fn fresh_name(&self, hint: &str) -> String {
-        let taken = |n: &str| self.values.iter().any(|v| v.name == n);
-        if !taken(hint) {
-            return hint.to_string();
-        }
-        (1..)
-            .map(|i| format!("{hint}_{i}"))
-            .find(|n| !taken(n))
-            .unwrap_or_default()
+        first_free(hint, |n| self.values.iter().any(|v| v.name == n))
+    }
+
+    /// A node name not used yet, starting from `hint` (node names name the kernels and the
+    /// report's rows).
+    pub fn fresh_node_name(&self, hint: &str) -> String {
+        first_free(hint, |n| self.nodes.iter().any(|m| m.name == n))
     }
 
     /// The constant data of a value, if it is a constant.
@@ -217,4 +216,15 @@ impl Graph {
             node.outputs.iter_mut().for_each(map);
         }
     }
+}
+
+/// `hint`, or the first of `hint_1`, `hint_2`, ... that is not `taken`.
+fn first_free(hint: &str, taken: impl Fn(&str) -> bool) -> String {
+    if !taken(hint) {
+        return hint.to_string();
+    }
+    (1..)
+        .map(|i| format!("{hint}_{i}"))
+        .find(|n| !taken(n))
+        .unwrap_or_default()
 }

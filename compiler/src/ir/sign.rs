@@ -66,3 +66,16 @@ pub fn non_negative(g: &Graph, n: &Node, nonneg: &[bool]) -> bool {
         _ => false,
     }
 }
+
+/// One flag per value: whether it cannot be negative (constants by their data, graph inputs
+/// never, every node's outputs by [`non_negative`] in topological order).
+pub fn non_negative_values(g: &Graph) -> Vec<bool> {
+    let mut nonneg = non_negative_constants(g);
+    for n in &g.nodes {
+        let nn = non_negative(g, n, &nonneg);
+        for &o in &n.outputs {
+            nonneg[o.0] = nn;
+        }
+    }
+    nonneg
+}

@@ -47,7 +47,7 @@ pub const TABLE: &[OpSupport] = &[
         "Add",
         "numpy broadcasting",
         Gap8::Kernel("binary"),
-        "second operand computed with the output's shape, one value per channel, or a single constant (either order)",
+        "second operand computed with the output's shape, one value per channel, or a single constant (either order); a constant after a Conv is folded into its bias",
     ),
     row(
         "AveragePool",
@@ -178,7 +178,7 @@ pub const TABLE: &[OpSupport] = &[
         "Mul",
         "numpy broadcasting",
         Gap8::Kernel("binary"),
-        "as Add; `x * sigmoid(x)` is SiLU, a table",
+        "as Add; `x * sigmoid(x)` is SiLU, a table; by a constant after a Conv (one per channel or one): folded into its weights",
     ),
     row(
         "PRelu",
@@ -189,7 +189,9 @@ pub const TABLE: &[OpSupport] = &[
     row(
         "Pad",
         "constant, reflect, edge, negative pads, axes",
-        Gap8::Rewritten("folded into the Conv or AveragePool after it"),
+        Gap8::Rewritten(
+            "folded into the Conv or AveragePool after it, or a MaxPool of values that cannot be negative; otherwise a depthwise 1x1 Conv with the pads",
+        ),
         "zero pads of H and W only",
     ),
     row(
@@ -268,8 +270,8 @@ pub const TABLE: &[OpSupport] = &[
     row(
         "Transpose",
         "any permutation",
-        Gap8::No("except as ShuffleNet's channel shuffle"),
-        "Reshape to [N, g, C/g, H, W], Transpose [0, 2, 1, 3, 4], Reshape back: a channel gather",
+        Gap8::No("except layout Transposes and ShuffleNet's channel shuffle"),
+        "NHWC/NCHW Transposes moved through elementwise layers, Pad, reductions and Concat until they cancel (a channels-last graph input or output becomes NCHW); one that moves only axes of size 1 is a Reshape; Reshape to [N, g, C/g, H, W], Transpose [0, 2, 1, 3, 4], Reshape back: a channel gather",
     ),
     row(
         "Unsqueeze",

@@ -1,10 +1,11 @@
 //! Rewrites that merge a node into its neighbour: Pad into the window of the next Conv or
 //! AveragePool, BatchNormalization into the Conv before it (one that has none becomes a
-//! depthwise 1x1 Conv), and Relu/Clip into the Conv as its activation.
+//! depthwise 1x1 Conv), a Mul or Add by per-channel constants into the Conv before it (a
+//! BatchNormalization written out), and Relu/Clip into the Conv as its activation.
 
 use super::sole_consumer;
 use crate::error::Result;
-use crate::ir::{Activation, Graph, Op, PadMode, PoolKind, Tensor, Window};
+use crate::ir::{Activation, Binary, Graph, Op, PadMode, PoolKind, Tensor, Window};
 
 /// Zero padding of only H and W (non-negative), as [top, left, bottom, right].
 fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
@@ -45,10 +46,15 @@ fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
 }
 
 /// Folds a zero Pad into the following Conv, or AveragePool that counts padding (where zeros
-/// from a Pad and implicit padding are the same thing).
+/// from a Pad and implicit padding are the same thing), or MaxPool of a tensor that cannot be
+/// negative (Keras' ZeroPadding2D before ResNet's and DenseNet's stem pool, after a ReLU: a zero
+/// never wins over the window's values where implicit padding is never read). A zero Pad of H
+/// and W left is a depthwise 1x1 Conv of weight 1 with those pads, which writes zeros where it
+/// reads only padding (NASNet's pads before a MaxPool of values of either sign).
 pub fn fold_pad(g: &mut Graph) -> Result<usize> {
     let mut count = 0;
     let mut i = 0;
+    let nonneg = crate::ir::sign::non_negative_values(g);
     while i < g.nodes.len() {
         let Some(extra) = spatial_zero_pads(g, i) else {
             i += 1;
@@ -68,6 +74,17 @@ pub fn fold_pad(g: &mut Graph) -> Result<usize> {
                     },
                 window,
             } => !window.ceil_mode,
+            Op::Pool {
+                kind: PoolKind::Max,
+                window,
+            } => {
+                // every window keeps a value of its own, so implicit padding is never its max
+                let small = (0..4).all(|k| window.pads[k] + extra[k] < window.kernel[k % 2]);
+                !window.ceil_mode
+                    && window.dilations == [1, 1]
+                    && small
+                    && g.nodes[i].input(0).is_some_and(|x| nonneg[x.0])
+            }
             _ => false,
         };
         if !foldable {
@@ -87,7 +104,40 @@ pub fn fold_pad(g: &mut Graph) -> Result<usize> {
         g.nodes.remove(i);
         count += 1;
     }
-    Ok(count)
+    Ok(count + pads_to_depthwise(g))
+}
+
+/// Each zero Pad of only H and W that [`fold_pad`] left becomes a depthwise 1x1 Conv of weight
+/// 1 and bias 0 with the Pad's pads: exactly the padded tensor.
+fn pads_to_depthwise(g: &mut Graph) -> usize {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        let Some(pads) = spatial_zero_pads(g, i) else {
+            continue;
+        };
+        let x = g.nodes[i].input(0).expect("spatial_zero_pads checked it");
+        if g.value(x).dtype != crate::ir::DType::F32 {
+            continue;
+        }
+        let c = g.value(x).shape[1];
+        let name = g.nodes[i].name.clone();
+        let w = g.add_constant(
+            &format!("{name}_identity"),
+            Tensor::f32(vec![c, 1, 1, 1], vec![1.0; c]),
+        );
+        let n = &mut g.nodes[i];
+        n.op = Op::Conv {
+            window: Window {
+                pads,
+                ..Window::valid([1, 1])
+            },
+            group: c,
+            activation: None,
+        };
+        n.inputs = vec![Some(x), Some(w)];
+        count += 1;
+    }
+    count
 }
 
 /// For a Conv or ConvTranspose without a fused activation and with 4-D weights `w`: the output
@@ -188,6 +238,91 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
         count += 1;
     }
     Ok(count)
+}
+
+/// Folds a Mul by a constant, or an Add or Sub of one, that alone reads a Conv's (or
+/// ConvTranspose's) output into its weights and bias, when the constant holds one value per
+/// output channel (`[C, 1, 1]`, `[1, C, 1, 1]`) or a single one: the
+/// BatchNormalization that converters from TensorFlow (tf2onnx) write out as `x * s + t`.
+/// `y = conv(x) * s` is the convolution with weights `w * s` and bias `b * s`; `conv(x) + t`
+/// (or `- t`) the one with bias `b + t` (`b - t`).
+pub fn fold_affine(g: &mut Graph) -> Result<usize> {
+    let mut count = 0;
+    let mut i = 0;
+    while i < g.nodes.len() {
+        match affine_fold(g, i) {
+            Some(()) => count += 1,
+            None => i += 1,
+        }
+    }
+    Ok(count)
+}
+
+/// [`fold_affine`] at node `i`; `None` when it does not apply (the graph untouched).
+fn affine_fold(g: &mut Graph, i: usize) -> Option<()> {
+    let n = &g.nodes[i];
+    let Op::Binary(op @ (Binary::Mul | Binary::Add | Binary::Sub)) = n.op else {
+        return None;
+    };
+    let out = n.outputs[0];
+    // the convolution's output and the constant, in either order (Sub: the constant second)
+    let (x, k) = match (n.input(0)?, n.input(1)?) {
+        (a, b) if g.constant(b).is_some() => (a, b),
+        (a, b) if g.constant(a).is_some() && op != Binary::Sub => (b, a),
+        _ => return None,
+    };
+    let c = g.producer(x).filter(|_| sole_consumer(g, x) == Some(i))?;
+    let cn = &g.nodes[c];
+    let w = cn.input(1).and_then(|w| g.constant(w))?.clone();
+    let channel_of = output_channel_of(&cn.op, Some(&w))?;
+    let shape = &g.value(x).shape;
+    if shape.len() != 4 || g.value(out).shape != *shape {
+        return None;
+    }
+    let m = shape[1];
+    // one value per output channel, or one for all
+    let kt = g.constant(k)?;
+    let ks = &kt.shape;
+    // (a `[C]` vector broadcasts along W in NCHW: not one per channel)
+    let per_channel = match ks.len() {
+        _ if kt.len() == 1 && ks.len() <= 4 => false,
+        3 if ks == &[m, 1, 1] => true,
+        4 if ks == &[1, m, 1, 1] => true,
+        _ => return None,
+    };
+    let kv = kt.to_f32_vec();
+    let at = |o: usize| if per_channel { kv[o] } else { kv[0] };
+    let mut bv = match cn.input(2) {
+        Some(b) => g.constant(b)?.to_f32_vec(),
+        None => vec![0.0; m],
+    };
+    if bv.len() != m {
+        return None;
+    }
+    let mut wv = w.to_f32_vec();
+    match op {
+        Binary::Mul => {
+            for (a, v) in wv.iter_mut().enumerate() {
+                *v *= at(channel_of(a));
+            }
+            for (o, b) in bv.iter_mut().enumerate() {
+                *b *= at(o);
+            }
+        }
+        Binary::Add => bv.iter_mut().enumerate().for_each(|(o, b)| *b += at(o)),
+        _ => bv.iter_mut().enumerate().for_each(|(o, b)| *b -= at(o)),
+    }
+    let name = g.nodes[c].name.clone();
+    let wid = g.add_constant(
+        &format!("{name}_w_affine"),
+        Tensor::f32(w.shape.clone(), wv),
+    );
+    let bid = g.add_constant(&format!("{name}_b_affine"), Tensor::f32(vec![m], bv));
+    let cn = &mut g.nodes[c];
+    cn.inputs = vec![cn.input(0), Some(wid), Some(bid)];
+    cn.outputs = vec![out];
+    g.nodes.remove(i);
+    Some(())
 }
 
 /// Turns an inference BatchNormalization that `fold_batch_norm` left (its input is not a Conv's

@@ -10,6 +10,7 @@ mod dense;
 mod fuse;
 mod groups;
 pub mod infer;
+mod layout;
 mod order;
 mod simplify;
 
@@ -61,6 +62,11 @@ pub const PASSES: &[Pass] = &[
         run: simplify::remove_identity,
     },
     Pass {
+        name: "layout-transpose",
+        about: "NHWC/NCHW Transposes (tf2onnx's) move down through axis-order-free layers and cancel; a graph input's NHWC-to-NCHW Transpose makes the input NCHW, a graph output's NCHW-to-NHWC one leaves the output NCHW",
+        run: layout::layout_transposes,
+    },
+    Pass {
         name: "static-reshape",
         about: "Reshape/Flatten/Squeeze/Unsqueeze become one Reshape to a constant shape",
         run: simplify::static_reshape,
@@ -109,6 +115,11 @@ pub const PASSES: &[Pass] = &[
         name: "fold-batchnorm",
         about: "BatchNormalization folded into the producing Conv",
         run: fuse::fold_batch_norm,
+    },
+    Pass {
+        name: "fold-affine",
+        about: "a Mul by, or Add or Sub of, a per-channel or single constant after a Conv folded into its weights and bias (a BatchNormalization written out)",
+        run: fuse::fold_affine,
     },
     Pass {
         name: "batchnorm-to-depthwise",
