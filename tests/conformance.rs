@@ -17,6 +17,20 @@ fn close(x: f32, y: f32) -> bool {
     (x.is_nan() && y.is_nan()) || (x - y).abs() <= ATOL + RTOL * y.abs()
 }
 
+const TO_NCHW: [usize; 4] = [0, 3, 1, 2];
+const TO_NHWC: [usize; 4] = [0, 2, 3, 1];
+
+/// `x` transposed by `perm` when that gives `shape` and `x` does not have it already (an NHWC
+/// tensor for an NCHW input, an NCHW output for an NHWC reference), else `x` itself.
+fn relaid(x: &nfc::ir::Tensor, shape: &[usize], perm: [usize; 4]) -> nfc::ir::Tensor {
+    let permuted = |s: &[usize]| perm.iter().map(|&a| s[a]).collect::<Vec<_>>();
+    if x.shape.len() == 4 && x.shape != shape && permuted(&x.shape) == shape {
+        nfc::interp::transpose(x, &perm, shape)
+    } else {
+        x.clone()
+    }
+}
+
 #[test]
 fn float_interpreter_matches_onnxruntime() {
     let Some(py) = common::python() else { return };
@@ -54,8 +68,23 @@ fn float_interpreter_matches_onnxruntime() {
         let inputs: Vec<_> = (0..raw.inputs.len())
             .map(|k| nfc::io::npy::read(&dir.join(format!("{name}.in{k}.npy"))).unwrap())
             .collect();
-        for (label, g) in [("imported", &raw), ("canonical", &canonical)] {
-            let outs = match nfc::interp::run(g, &inputs) {
+        if name.starts_with("tf2onnx")
+            && let Some(n) = canonical.nodes.iter().find(|n| n.op.name() == "Transpose")
+        {
+            failures.push(format!("{name}: Transpose '{}' left by the passes", n.name));
+        }
+        // a channels-last model's canonical graph takes its 4-D inputs NCHW (and gives NCHW
+        // outputs, compared below once transposed back)
+        let canonical_inputs: Vec<_> = inputs
+            .iter()
+            .zip(&canonical.inputs)
+            .map(|(x, &v)| relaid(x, &canonical.value(v).shape, TO_NCHW))
+            .collect();
+        for (label, g, inputs) in [
+            ("imported", &raw, &inputs),
+            ("canonical", &canonical, &canonical_inputs),
+        ] {
+            let outs = match nfc::interp::run(g, inputs) {
                 Ok(o) => o,
                 Err(e) => {
                     failures.push(format!("{name} ({label}): run failed: {e}"));
@@ -64,6 +93,7 @@ fn float_interpreter_matches_onnxruntime() {
             };
             for (k, out) in outs.iter().enumerate() {
                 let want = nfc::io::npy::read(&dir.join(format!("{name}.out{k}.npy"))).unwrap();
+                let out = &relaid(out, &want.shape, TO_NHWC);
                 if out.shape != want.shape {
                     failures.push(format!(
                         "{name} ({label}): output {k} shape {:?}, onnxruntime {:?}",

@@ -342,5 +342,25 @@ case("gather_channel_scalar", 13, [N("Gather", ["x", "k"], ["y"], axis=1)], {"x"
 case("gather_channels_list", 13, [N("Gather", ["x", "k"], ["y"], axis=-3)], {"x": rand(1, 4, 3, 5)},
      {"k": np.array([2, 0, -1, 2], np.int64)})
 
+# tf2onnx's channels-last layout: an NHWC input, Transposes around each Conv and NHWC layers between
+# them (per-channel constants as [C] vectors, hard-swish, Pad, mean with and without keepdims, the
+# gate's Mul, a Concat along axis 3), an NHWC output; nfc's passes take and give it NCHW
+to_nchw, to_nhwc = dict(perm=[0, 3, 1, 2]), dict(perm=[0, 2, 3, 1])
+case("tf2onnx_layout", 13, [
+    N("Mul", ["x", "half"], ["xs"]), N("Transpose", ["xs"], ["xt"], **to_nchw),
+    N("Conv", ["xt", "w", "b"], ["c"], kernel_shape=[3, 3], pads=[1, 1, 1, 1]), N("Transpose", ["c"], ["cn"], **to_nhwc),
+    N("Mul", ["cn", "s"], ["bs"]), N("Add", ["bs", "t"], ["bn"]),
+    N("Add", ["bn", "three"], ["h3"]), N("Clip", ["h3", "zero", "six"], ["hc"]), N("Mul", ["bn", "hc"], ["hm"]),
+    N("Mul", ["hm", "sixth"], ["hs"]), N("Pad", ["hs", "pads"], ["hp"]),
+    N("ReduceMean", ["hp"], ["m"], axes=[1, 2], keepdims=1), N("Sigmoid", ["m"], ["gate"]),
+    N("Mul", ["hp", "gate"], ["se"]), N("Concat", ["se", "hp"], ["cat"], axis=3),
+    N("Transpose", ["cat"], ["ct"], **to_nchw), N("Relu", ["ct"], ["r"]), N("Transpose", ["r"], ["y"], **to_nhwc),
+    N("ReduceMean", ["cat"], ["z"], axes=[1, 2], keepdims=0),
+], {"x": rand(1, 6, 5, 4)}, {
+    "half": np.array(0.5, np.float32), "w": rand(6, 4, 3, 3), "b": rand(6), "s": rand(6), "t": rand(6),
+    "three": np.array(3.0, np.float32), "zero": np.array(0.0, np.float32), "six": np.array(6.0, np.float32),
+    "sixth": np.array(1 / 6, np.float32), "pads": np.array([0, 1, 0, 0, 0, 0, 1, 0], np.int64),
+}, outputs=("y", "z"))
+
 (OUT / "manifest.json").write_text(json.dumps(manifest, indent=1))
 print(f"{len(manifest)} cases written to {OUT}")

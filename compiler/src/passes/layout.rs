@@ -28,6 +28,9 @@ pub fn layout_transposes(g: &mut Graph) -> Result<usize> {
             break;
         }
         count += moved;
+        // a Transpose pair that cancelled into a graph output left an Identity, which would
+        // hide the Transposes in front of it from the next sweep
+        super::simplify::remove_identity(g)?;
     }
     count += unit_transposes(g);
     count += channels_first_outputs(g);
