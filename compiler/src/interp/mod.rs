@@ -174,20 +174,10 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             index,
             parts,
             sizes,
-        } => {
-            let (a, start, len) =
-                shape::split_part(&x.shape, *axis, *index, *parts, sizes.as_deref())?;
-            let ranges: Vec<(i64, i64, usize)> = (0..x.shape.len())
-                .map(|d| {
-                    if d == a {
-                        (start as i64, 1, len)
-                    } else {
-                        (0, 1, x.shape[d])
-                    }
-                })
-                .collect();
-            tensor_ops::slice(x, &ranges)
-        }
+        } => tensor_ops::slice(
+            x,
+            &shape::split_part_ranges(&x.shape, *axis, *index, *parts, sizes.as_deref())?,
+        ),
         Op::GatherChannels { indices } => tensor_ops::gather_channels(x, indices),
         Op::Cast { to } => tensor_ops::cast(x, *to),
         Op::QuantizeLinear { axis, lo, hi } => {

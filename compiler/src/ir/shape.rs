@@ -331,6 +331,27 @@ pub fn split_part(
     Ok((a, start, len))
 }
 
+/// Split part `index` as the (start, step, count) per axis that [`slice_ranges`] gives a Slice:
+/// the part's range along its axis, every other axis whole.
+pub fn split_part_ranges(
+    x: &[usize],
+    axis: i64,
+    index: usize,
+    parts: usize,
+    sizes: Option<&[usize]>,
+) -> R<Vec<(i64, i64, usize)>> {
+    let (a, start, len) = split_part(x, axis, index, parts, sizes)?;
+    Ok((0..x.len())
+        .map(|d| {
+            if d == a {
+                (start as i64, 1, len)
+            } else {
+                (0, 1, x[d])
+            }
+        })
+        .collect())
+}
+
 /// Output shape of Resize and the per-axis scale factors actually used.
 pub fn resize_output(x: &[usize], inputs: &[Option<Arg<'_>>]) -> R<(Vec<usize>, Vec<f32>)> {
     let scales = const_floats(inputs, 2, "scales")?.filter(|s| !s.is_empty());

@@ -390,17 +390,13 @@ fn transposed_as_oihw(w: &Tensor, group: usize) -> Option<Tensor> {
 /// step allows, is at most the channel's step).
 /// Weights `w` are OIHW, or a ConvTranspose's when `transposed`.
 pub fn int16_sums_fit(w: &Tensor, group: usize, transposed: bool) -> bool {
-    let oihw;
     let w = if transposed {
         match transposed_as_oihw(w, group) {
-            Some(t) => {
-                oihw = t;
-                &oihw
-            }
+            Some(t) => std::borrow::Cow::Owned(t),
             None => return false,
         }
     } else {
-        w
+        std::borrow::Cow::Borrowed(w)
     };
     let (rows, wv) = (w.shape.first().copied().unwrap_or(0), w.to_f32_vec());
     let per = wv.len().checked_div(rows).unwrap_or(0);

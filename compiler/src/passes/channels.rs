@@ -249,19 +249,7 @@ fn spatial_ranges(g: &Graph, i: usize) -> Option<(ValueId, Vec<AxisRange>)> {
             index,
             parts,
             sizes,
-        } => {
-            let (a, start, len) =
-                shape::split_part(xs, *axis, *index, *parts, sizes.as_deref()).ok()?;
-            (0..4)
-                .map(|d| {
-                    if d == a {
-                        (start as i64, 1, len)
-                    } else {
-                        (0, 1, xs[d])
-                    }
-                })
-                .collect()
-        }
+        } => shape::split_part_ranges(xs, *axis, *index, *parts, sizes.as_deref()).ok()?,
         _ => return None,
     };
     let whole = |d: usize| ranges[d] == (0, 1, xs[d]);

@@ -198,26 +198,17 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
             i += 1;
             continue;
         };
-        let cn = &g.nodes[c];
-        let weights = cn.input(1).and_then(|w| g.constant(w)).cloned();
-        let channels = weights
-            .as_ref()
-            .and_then(|w| output_channel_of(&cn.op, Some(w)).map(|f| f(w.len() - 1) + 1));
-        let bias = match cn.input(2) {
-            Some(b) => g.constant(b).map(Tensor::to_f32_vec),
-            None => channels.map(|m| vec![0.0; m]),
-        };
-        let (Some(channel_of), Some(w), Some(b)) = (
-            output_channel_of(&cn.op, weights.as_ref()),
-            weights.clone(),
-            bias,
-        ) else {
+        let Some(FoldableConv {
+            w,
+            mut wv,
+            mut bv,
+            channel_of,
+        }) = foldable_conv(g, c)
+        else {
             i += 1;
             continue;
         };
-        let m = b.len();
-        let mut wv = w.to_f32_vec();
-        let mut bv = b;
+        let m = bv.len();
         let k: Vec<f32> = (0..m)
             .map(|o| p[0][o] / (p[3][o] + epsilon).sqrt())
             .collect();
@@ -227,14 +218,7 @@ pub fn fold_batch_norm(g: &mut Graph) -> Result<usize> {
         for o in 0..m {
             bv[o] = (bv[o] - p[2][o]) * k[o] + p[1][o];
         }
-        let name = g.nodes[c].name.clone();
-        let wid = g.add_constant(&format!("{name}_w_bn"), Tensor::f32(w.shape.clone(), wv));
-        let bid = g.add_constant(&format!("{name}_b_bn"), Tensor::f32(vec![m], bv));
-        let bn_out = g.nodes[i].outputs[0];
-        let cn = &mut g.nodes[c];
-        cn.inputs = vec![cn.input(0), Some(wid), Some(bid)];
-        cn.outputs = vec![bn_out];
-        g.nodes.remove(i);
+        refold(g, c, i, &w.shape, wv, bv, "bn");
         count += 1;
     }
     Ok(count)
@@ -272,9 +256,12 @@ fn affine_fold(g: &mut Graph, i: usize) -> Option<()> {
         _ => return None,
     };
     let c = g.producer(x).filter(|_| sole_consumer(g, x) == Some(i))?;
-    let cn = &g.nodes[c];
-    let w = cn.input(1).and_then(|w| g.constant(w))?.clone();
-    let channel_of = output_channel_of(&cn.op, Some(&w))?;
+    let FoldableConv {
+        w,
+        mut wv,
+        mut bv,
+        channel_of,
+    } = foldable_conv(g, c)?;
     let shape = &g.value(x).shape;
     if shape.len() != 4 || g.value(out).shape != *shape {
         return None;
@@ -292,14 +279,9 @@ fn affine_fold(g: &mut Graph, i: usize) -> Option<()> {
     };
     let kv = kt.to_f32_vec();
     let at = |o: usize| if per_channel { kv[o] } else { kv[0] };
-    let mut bv = match cn.input(2) {
-        Some(b) => g.constant(b)?.to_f32_vec(),
-        None => vec![0.0; m],
-    };
     if bv.len() != m {
         return None;
     }
-    let mut wv = w.to_f32_vec();
     match op {
         Binary::Mul => {
             for (a, v) in wv.iter_mut().enumerate() {
@@ -312,17 +294,60 @@ fn affine_fold(g: &mut Graph, i: usize) -> Option<()> {
         Binary::Add => bv.iter_mut().enumerate().for_each(|(o, b)| *b += at(o)),
         _ => bv.iter_mut().enumerate().for_each(|(o, b)| *b -= at(o)),
     }
+    refold(g, c, i, &w.shape, wv, bv, "affine");
+    Some(())
+}
+
+/// A Conv or ConvTranspose without an activation whose weights (and bias, if it has one) are
+/// constants: what a following per-channel map can be folded into.
+struct FoldableConv<F> {
+    /// the weights as they are
+    w: Tensor,
+    /// their values, to be rescaled
+    wv: Vec<f32>,
+    /// the bias (zeros when the node has none), one per output channel
+    bv: Vec<f32>,
+    /// the output channel of each weight element
+    channel_of: F,
+}
+
+/// Node `c` as a [`FoldableConv`], or None.
+fn foldable_conv(g: &Graph, c: usize) -> Option<FoldableConv<impl Fn(usize) -> usize + use<>>> {
+    let cn = &g.nodes[c];
+    let w = cn.input(1).and_then(|w| g.constant(w))?.clone();
+    let channel_of = output_channel_of(&cn.op, Some(&w))?;
+    let bv = match cn.input(2) {
+        Some(b) => g.constant(b)?.to_f32_vec(),
+        None => vec![0.0; channel_of(w.len() - 1) + 1],
+    };
+    Some(FoldableConv {
+        wv: w.to_f32_vec(),
+        w,
+        bv,
+        channel_of,
+    })
+}
+
+/// Makes convolution node `c` compute with weights `wv` (of `shape`) and bias `bv` (constants
+/// named after it and `tag`) and write the output of node `i`, which it replaces.
+fn refold(
+    g: &mut Graph,
+    c: usize,
+    i: usize,
+    shape: &[usize],
+    wv: Vec<f32>,
+    bv: Vec<f32>,
+    tag: &str,
+) {
     let name = g.nodes[c].name.clone();
-    let wid = g.add_constant(
-        &format!("{name}_w_affine"),
-        Tensor::f32(w.shape.clone(), wv),
-    );
-    let bid = g.add_constant(&format!("{name}_b_affine"), Tensor::f32(vec![m], bv));
+    let m = bv.len();
+    let wid = g.add_constant(&format!("{name}_w_{tag}"), Tensor::f32(shape.to_vec(), wv));
+    let bid = g.add_constant(&format!("{name}_b_{tag}"), Tensor::f32(vec![m], bv));
+    let out = g.nodes[i].outputs[0];
     let cn = &mut g.nodes[c];
     cn.inputs = vec![cn.input(0), Some(wid), Some(bid)];
     cn.outputs = vec![out];
     g.nodes.remove(i);
-    Some(())
 }
 
 /// Turns an inference BatchNormalization that `fold_batch_norm` left (its input is not a Conv's

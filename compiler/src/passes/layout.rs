@@ -109,8 +109,8 @@ fn channels_first_inputs(g: &mut Graph) -> usize {
     count
 }
 
-/// Whether an NHWC-to-NCHW Transpose reads `x`, directly or through elementwise layers, Pads
-/// and reductions that keep their axes (what [`sink_past`] moves a Transpose through).
+/// Whether an NHWC-to-NCHW Transpose reads `x`, directly or through layers [`sink_past`] moves
+/// a Transpose through ([`commuting_inputs`]).
 fn reaches_to_nchw(g: &Graph, x: ValueId) -> bool {
     let mut todo = vec![x];
     let mut seen = std::collections::HashSet::new();
@@ -123,12 +123,10 @@ fn reaches_to_nchw(g: &Graph, x: ValueId) -> bool {
             if perm_of(g, c) == Some(TO_NCHW) {
                 return true;
             }
-            let passes = match &n.op {
-                Op::Unary(_) | Op::Clip | Op::Binary(_) | Op::Pad { .. } => true,
-                Op::ReduceMean { keepdims, .. } | Op::ReduceMax { keepdims, .. } => *keepdims,
-                _ => false,
-            };
-            if passes && n.outputs.len() == 1 && g.value(n.outputs[0]).shape.len() == 4 {
+            if commuting_inputs(n).is_some()
+                && n.outputs.len() == 1
+                && g.value(n.outputs[0]).shape.len() == 4
+            {
                 todo.push(n.outputs[0]);
             }
         }
@@ -196,14 +194,8 @@ fn sink_past(g: &mut Graph, i: usize) -> bool {
         }
         return true;
     }
-    // which inputs carry data in the output's layout
-    let data: Vec<usize> = match &node.op {
-        Op::Unary(_) | Op::Clip => vec![0],
-        Op::Binary(_) => vec![0, 1],
-        Op::Pad { .. } if node.input(3).is_none() => vec![0],
-        Op::ReduceMean { keepdims: true, .. } | Op::ReduceMax { keepdims: true, .. } => vec![0],
-        Op::Concat { .. } => (0..node.inputs.len()).collect(),
-        _ => return false,
+    let Some(data) = commuting_inputs(node) else {
+        return false;
     };
     let mut perm = None;
     for &k in &data {
@@ -308,6 +300,27 @@ fn sink_past(g: &mut Graph, i: usize) -> bool {
     true
 }
 
+/// The inputs of node `n` that carry data in its output's layout, when the node commutes with
+/// a permutation of the axes (an elementwise unary or Clip, a binary operator, a Pad without
+/// `axes`, a ReduceMean or ReduceMax that keeps its axes, a Concat): the one list of what
+/// [`sink_past`] moves a Transpose through.
+fn commuting_inputs(n: &Node) -> Option<Vec<usize>> {
+    Some(match &n.op {
+        Op::Unary(_) | Op::Clip => vec![0],
+        Op::Binary(_) => vec![0, 1],
+        Op::Pad { .. } if n.input(3).is_none() => vec![0],
+        Op::ReduceMean { keepdims: true, .. } | Op::ReduceMax { keepdims: true, .. } => vec![0],
+        Op::Concat { .. } => (0..n.inputs.len()).collect(),
+        _ => return None,
+    })
+}
+
+/// Whether `axes` are in increasing order: a permutation that keeps them so moves only the
+/// other axes.
+fn increasing(axes: &[usize]) -> bool {
+    axes.windows(2).all(|w| w[0] < w[1])
+}
+
 /// A ReduceMean or ReduceMax without keepdims of a 4-D Transpose whose remaining axes keep
 /// their order (a classifier's mean over H and W of an NHWC tensor: N, C either way) reduces
 /// the Transpose's source instead, over the same axes there; its output is unchanged.
@@ -340,7 +353,7 @@ fn reduce_without_kept_axes(g: &mut Graph, i: usize) -> bool {
         .filter(|a| !reduced.contains(a))
         .map(|a| p[a])
         .collect();
-    if !kept.windows(2).all(|w| w[0] < w[1]) {
+    if !increasing(&kept) {
         return false;
     }
     let moved: Vec<i64> = reduced.iter().map(|&a| p[a] as i64).collect();
@@ -362,7 +375,7 @@ fn unit_transposes(g: &mut Graph) -> usize {
             .value(g.nodes[i].inputs[0].expect("perm_of checked it"))
             .shape;
         let kept: Vec<usize> = p.iter().copied().filter(|&a| x[a] != 1).collect();
-        if !kept.windows(2).all(|w| w[0] < w[1]) {
+        if !increasing(&kept) {
             continue;
         }
         let shape: Vec<i64> = permuted(x, p).iter().map(|&d| d as i64).collect();
