@@ -1035,3 +1035,103 @@ fn max_cycles_holds_the_plan_within_the_budget() {
     assert_ne!(code, 0);
     assert!(err.contains("not a positive ratio"), "{err}");
 }
+
+/// A detection head as YOLOX writes it: box regressions (a 1x1 convolution, about [-2.6, 3.4])
+/// concatenated with a score (a Sigmoid). Compiled with `extra` flags on samples in [-1, 1];
+/// returns the output SQNR of the integer interpreter against the float model over the
+/// calibration samples and `nfc compile`'s stderr.
+fn concat_head_sqnr(score_op: &str, input_in_concat: bool, extra: &[&str]) -> (f64, String) {
+    use nfc::onnx::write::{Attr, ModelWriter};
+    let mut w = ModelWriter::new("head", 13, "test");
+    w.input("x", &[1, 1, 8, 8]);
+    w.init_f32("wb", &[2, 1, 1, 1], &[3.0, -2.0]);
+    w.init_f32("bb", &[2], &[0.4, 0.6]);
+    w.init_f32("ws", &[1, 1, 1, 1], &[4.0]);
+    w.init_f32("bs", &[1], &[0.0]);
+    let k = [("kernel_shape", Attr::Ints(vec![1, 1]))];
+    w.node("Conv", "box", &["x", "wb", "bb"], &["box"], &k);
+    w.node("Conv", "logit", &["x", "ws", "bs"], &["logit"], &k);
+    w.node(score_op, "score", &["logit"], &["score"], &[]);
+    let mut parts = vec!["box", "score"];
+    if input_in_concat {
+        parts.push("x");
+    }
+    w.node("Concat", "cat", &parts, &["y"], &[("axis", Attr::Int(1))]);
+    w.output("y", &[1, parts.len() + 1, 8, 8]);
+    let dir = common::temp_dir(&format!("head-{score_op}-{input_in_concat}"));
+    let model = dir.join("m.onnx");
+    std::fs::write(&model, w.to_bytes()).unwrap();
+    let mut samples = Vec::new();
+    for s in 0..4 {
+        let sample = dir.join(format!("cal/s{s}"));
+        std::fs::create_dir_all(&sample).unwrap();
+        let x = nfc::ir::Tensor::f32(
+            vec![1, 1, 8, 8],
+            (0..64)
+                .map(|i| ((i * 37 + s * 11) % 64) as f32 / 32.0 - 1.0)
+                .collect(),
+        );
+        nfc::io::npy::write_f32(&sample.join("x.npy"), &x).unwrap();
+        samples.push(x);
+    }
+    let (build, cal) = (dir.join("b"), dir.join("cal"));
+    let mut args = vec![
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        cal.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (code, _, err) = common::nfc(&args);
+    assert_eq!(code, 0, "{err}");
+    let g = nfc::load_model(&model, &Default::default()).unwrap();
+    let q = quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let (mut f, mut d) = (Vec::new(), Vec::new());
+    for x in &samples {
+        let codes = quant::interp::run(&q, std::slice::from_ref(x)).unwrap();
+        d.extend(quant::interp::dequantize(&q, q.outputs[0], &codes[0]).to_f32_vec());
+        f.extend(nfc::interp::run(&g, std::slice::from_ref(x)).unwrap()[0].to_f32_vec());
+    }
+    let (code, out, verr) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        cal.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{verr}");
+    assert!(out.contains("bit-exact"), "{out}");
+    (sqnr(&f, &d), err)
+}
+
+/// The clipping class (issue 40): a fixed scale (a Sigmoid's 1/255, uint8) was imposed on its
+/// whole tie group, so a Concat of a Sigmoid and box regressions clipped the boxes to [0, 1]
+/// (1.2 dB, exit 0, verify bit-exact). The group now takes its members' ranges and the Sigmoid's
+/// table writes its codes at the group's scale.
+#[test]
+fn a_sigmoid_in_a_concat_does_not_clip_the_other_inputs() {
+    let (db, err) = concat_head_sqnr("Sigmoid", false, &[]);
+    eprintln!("sigmoid-in-concat SQNR {db:.2} dB");
+    assert!(db > 30.0, "Sigmoid in a Concat: {db:.1} dB\n{err}");
+    // the same graph with a table that never had a fixed scale (HardSigmoid) is as good
+    let (hard, _) = concat_head_sqnr("HardSigmoid", false, &[]);
+    eprintln!("hardsigmoid-in-concat SQNR {hard:.2} dB");
+    assert!(
+        hard > 30.0 && (db - hard).abs() < 6.0,
+        "{db:.1} against {hard:.1} dB"
+    );
+}
+
+/// The same class through a graph input: under `--input-norm 128,128` an input's codes are the
+/// camera bytes (scale 1/128), and a Concat of that input with wider tensors clipped them to
+/// [-1, 1]. The input is quantized from calibration instead, with a warning that names it.
+#[test]
+fn an_input_at_a_fixed_scale_in_a_concat_does_not_clip_the_other_inputs() {
+    let (db, err) = concat_head_sqnr("Sigmoid", true, &["--input-norm", "128,128"]);
+    eprintln!("input-in-concat SQNR {db:.2} dB");
+    assert!(db > 30.0, "input in a Concat: {db:.1} dB\n{err}");
+    for needle in ["warning", "input 'x'", "quantized from calibration"] {
+        assert!(err.contains(needle), "lacks '{needle}': {err}");
+    }
+}

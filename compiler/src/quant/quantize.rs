@@ -126,10 +126,18 @@ pub fn quantize(
     let mut warnings = Vec::new();
     let is_tensor = tensor_values(g);
     let nonneg = non_negativity(g, opts);
-    let fixed = fixed_scales(g, opts, &mut warnings);
-    let (mut scale, mut qtype) =
-        group_scales(g, stats, opts, &is_tensor, &nonneg, &fixed, &mut warnings)?;
+    let mut fixed = fixed_scales(g, opts, &mut warnings);
+    let (mut scale, mut qtype) = group_scales(
+        g,
+        stats,
+        opts,
+        &is_tensor,
+        &nonneg,
+        &mut fixed,
+        &mut warnings,
+    )?;
     let zero_point = zero_points(g, stats, opts, &is_tensor, &fixed, &mut scale, &mut qtype);
+    check_clipping(g, stats, opts, &is_tensor, &scale, &qtype, &zero_point)?;
     let (tensors, tid) = quantized_tensors(g, &is_tensor, &scale, &qtype, &zero_point);
     let t = |v: ValueId| tid[v.0].expect("every data input is a tensor");
     // --- layers: each family quantizes its own operator ------------------------------------------
@@ -289,11 +297,23 @@ fn non_negativity(g: &Graph, opts: &QuantOptions) -> Vec<bool> {
     nonneg
 }
 
-/// A scale and type fixed by construction, with what fixed it (for the error when two meet).
-type Fixed = BTreeMap<usize, (f64, QType, String)>;
+/// A scale and type fixed by construction: what fixed it (for messages), and whether the
+/// operator can write codes at any other scale instead (a table can: its entries are computed for
+/// whatever output scale the tensor gets; a graph input under --input-norm cannot: the camera
+/// bytes are its codes).
+struct FixedScale {
+    scale: f64,
+    qtype: QType,
+    what: String,
+    retargetable: bool,
+}
+
+/// The fixed scales, by value id.
+type Fixed = BTreeMap<usize, FixedScale>;
 
 /// Scales fixed by construction: inputs under --input-norm with an integer mean of 0 or 128 (the
-/// camera bytes are the codes), Sigmoid outputs (1/255, uint8).
+/// camera bytes are the codes), Sigmoid outputs (1/255, uint8). They are preferences: the group
+/// rule ([`group_scales`]) keeps one only where it holds every member's calibrated range.
 fn fixed_scales(g: &Graph, opts: &QuantOptions, warnings: &mut Warnings) -> Fixed {
     let mut fixed = Fixed::new();
     for &i in &g.inputs {
@@ -305,7 +325,15 @@ fn fixed_scales(g: &Graph, opts: &QuantOptions, warnings: &mut Warnings) -> Fixe
             };
             match qtype {
                 Some(q) if norm.scale > 0.0 => {
-                    fixed.insert(i.0, (1.0 / norm.scale as f64, q, format!("input '{}'", g.value(i).name)));
+                    fixed.insert(
+                        i.0,
+                        FixedScale {
+                            scale: 1.0 / norm.scale as f64,
+                            qtype: q,
+                            what: format!("input '{}'", g.value(i).name),
+                            retargetable: false,
+                        },
+                    );
                 }
                 _ => warnings.push(format!(
                     "--input-norm {},{}: the camera bytes cannot feed input '{}' directly (use a mean of 0 or 128 and a positive scale); it is quantized from calibration instead",
@@ -320,23 +348,88 @@ fn fixed_scales(g: &Graph, opts: &QuantOptions, warnings: &mut Warnings) -> Fixe
         if n.op == Op::Unary(Unary::Sigmoid) {
             fixed.insert(
                 n.outputs[0].0,
-                (1.0 / 255.0, QType::U8, format!("Sigmoid '{}'", n.name)),
+                FixedScale {
+                    scale: 1.0 / 255.0,
+                    qtype: QType::U8,
+                    what: format!("Sigmoid '{}'", n.name),
+                    retargetable: true,
+                },
             );
         }
     }
     fixed
 }
 
-/// Every value's scale and code type, one per tie group: a fixed scale where a member has one,
-/// else int16 where asked for, uint8 where every member is non-negative, int8 otherwise, with the
-/// largest of the members' calibrated ranges.
+/// The range `[lo, hi]` that a tensor's codes must hold: its calibrated minimum and maximum, each
+/// clipped to the calibration method's range for a code type with `levels` steps above zero
+/// (int16 takes the whole range: it has levels to spare and clipping would only add error). The
+/// one definition the group rule, the zero points and the final clipping check read.
+fn wanted_range(st: &Stats, method: Method, q: QType, levels: f64) -> (f64, f64) {
+    let method = if q == QType::I16 {
+        Method::MinMax
+    } else {
+        method
+    };
+    let m = st.range(method, levels) as f64;
+    ((st.min as f64).max(-m), (st.max as f64).min(m))
+}
+
+/// The real values codes of type `q` at scale `s` and zero point `zp` hold without clipping (a
+/// value within half a step of the last code rounds to it).
+fn held_range(s: f64, q: QType, zp: i32) -> (f64, f64) {
+    (
+        s * ((q.min() - zp) as f64 - 0.5),
+        s * ((q.max() - zp) as f64 + 0.5),
+    )
+}
+
+/// The magnitude a constant's or a calibrated member's codes must reach, for a group of type `q`.
+fn member_magnitude(g: &Graph, stats: &[Option<Stats>], m: usize, method: Method, q: QType) -> f64 {
+    match (&g.values[m].constant, &stats[m]) {
+        (Some(t), _) => t.to_f32_vec().iter().fold(0f32, |a, &x| a.max(x.abs())) as f64,
+        (None, Some(st)) => {
+            let (lo, hi) = wanted_range(st, method, q, q.levels());
+            hi.max(-lo)
+        }
+        (None, None) => 0.0,
+    }
+}
+
+/// Whether codes at a fixed scale hold every member of the group: each constant's values and each
+/// calibrated member's wanted range (a uint8 fixed scale holds nothing negative).
+fn fixed_holds_group(
+    g: &Graph,
+    stats: &[Option<Stats>],
+    members: &[usize],
+    method: Method,
+    f: &FixedScale,
+) -> bool {
+    let (lo_held, hi_held) = held_range(f.scale, f.qtype, 0);
+    members.iter().all(|&m| {
+        let (lo, hi) = match (&g.values[m].constant, &stats[m]) {
+            (Some(t), _) => t.to_f32_vec().iter().fold((0f64, 0f64), |(lo, hi), &x| {
+                (lo.min(x as f64), hi.max(x as f64))
+            }),
+            (None, Some(st)) => wanted_range(st, method, f.qtype, f.qtype.levels()),
+            (None, None) => (0.0, 0.0),
+        };
+        lo >= lo_held && hi <= hi_held
+    })
+}
+
+/// Every value's scale and code type, one per tie group, decided from all its members: int16
+/// where asked for, uint8 where every member is non-negative, int8 otherwise, with the largest of
+/// the members' calibrated ranges. A member's fixed scale is kept where it holds every member's
+/// range; where it does not, the group takes the calibrated scale, a table (Sigmoid) writing its
+/// codes at it, and a graph input under --input-norm is quantized from calibration with a warning
+/// (its fixed scale is dropped from `fixed`, so no later step assumes it).
 fn group_scales(
     g: &Graph,
     stats: &[Option<Stats>],
     opts: &QuantOptions,
     is_tensor: &[bool],
     nonneg: &[bool],
-    fixed: &Fixed,
+    fixed: &mut Fixed,
     warnings: &mut Warnings,
 ) -> Result<(Vec<f64>, Vec<QType>)> {
     let mut uf = tie_union_find(g);
@@ -346,68 +439,138 @@ fn group_scales(
             groups.entry(uf.find(v)).or_default().push(v);
         }
     }
+    let names = |members: &[usize]| -> String {
+        let names: Vec<&str> = members.iter().map(|&m| g.values[m].name.as_str()).collect();
+        names.join("', '")
+    };
     let mut scale = vec![0f64; g.values.len()];
     let mut qtype = vec![QType::I8; g.values.len()];
     for members in groups.values() {
-        let fixed_here: Vec<&(f64, QType, String)> =
-            members.iter().filter_map(|m| fixed.get(m)).collect();
-        let (s, q) = if let Some(&&(s, q, ref what)) = fixed_here.first() {
-            if let Some(other) = fixed_here.iter().find(|f| f.0 != s || f.1 != q) {
-                return Err(Error::Usage(format!(
-                    "{}: {what} and {} must share one scale (they meet in a Concat or similar) but have different fixed scales",
-                    g.source, other.2
-                )));
+        let fixed_here: Vec<usize> = members
+            .iter()
+            .copied()
+            .filter(|m| fixed.contains_key(m))
+            .collect();
+        if !fixed_here.is_empty() {
+            // a member that cannot write at another scale (an input) proposes its own; tables
+            // can take any
+            let proposer = fixed_here
+                .iter()
+                .copied()
+                .find(|m| !fixed[m].retargetable)
+                .unwrap_or(fixed_here[0]);
+            let f = &fixed[&proposer];
+            let (s, q) = (f.scale, f.qtype);
+            let agree = fixed_here.iter().all(|m| {
+                let o = &fixed[m];
+                o.retargetable || (o.scale == s && o.qtype == q)
+            });
+            if agree && fixed_holds_group(g, stats, members, opts.method, f) {
+                for &m in members {
+                    scale[m] = s;
+                    qtype[m] = q;
+                }
+                // a table whose own preference differs writes at the proposer's scale
+                fixed.retain(|m, o| !members.contains(m) || (o.scale == s && o.qtype == q));
+                continue;
             }
-            (s, q)
+            for m in fixed_here {
+                let f = fixed.remove(&m).expect("a fixed member");
+                if !f.retargetable {
+                    warnings.push(format!(
+                        "{} shares its scale with '{}' (they meet in a Concat or similar), which its fixed scale 1/{} cannot hold (a calibrated range, or another input's fixed scale); it is quantized from calibration instead, so the camera bytes do not feed it directly",
+                        f.what,
+                        names(members),
+                        (1.0 / f.scale).round()
+                    ));
+                }
+            }
+        }
+        let q = if members
+            .iter()
+            .any(|&m| opts.int16.contains(&g.values[m].name))
+        {
+            QType::I16
+        } else if members.iter().all(|&m| nonneg[m]) {
+            QType::U8
         } else {
-            let q = if members
-                .iter()
-                .any(|&m| opts.int16.contains(&g.values[m].name))
-            {
-                QType::I16
-            } else if members.iter().all(|&m| nonneg[m]) {
-                QType::U8
-            } else {
-                QType::I8
-            };
-            let known = members
-                .iter()
-                .any(|&m| g.values[m].constant.is_some() || stats[m].is_some());
-            if !known {
-                let names: Vec<&str> = members.iter().map(|&m| g.values[m].name.as_str()).collect();
-                return Err(Error::Usage(format!(
-                    "{}: no range for tensor '{}': the model gives it no quantization parameters and there are no calibration samples; give --calib DIR",
-                    g.source,
-                    names.join("', '")
-                )));
-            }
-            let mut range = 0f32;
-            for &m in members {
-                let r = match (&g.values[m].constant, &stats[m]) {
-                    (Some(t), _) => t.to_f32_vec().iter().fold(0f32, |a, &x| a.max(x.abs())),
-                    // int16 has levels to spare: clipping would only add error
-                    (None, Some(st)) if q == QType::I16 => st.range(Method::MinMax, q.levels()),
-                    (None, Some(st)) => st.range(opts.method, q.levels()),
-                    (None, None) => 0.0,
-                };
-                range = range.max(r);
-            }
-            if range == 0.0 || !range.is_finite() {
-                let names: Vec<&str> = members.iter().map(|&m| g.values[m].name.as_str()).collect();
-                warnings.push(format!(
-                    "tensor '{}' is constant zero over the calibration set; it gets the range 1.0 (check the samples)",
-                    names.join("', '")
-                ));
-                range = 1.0;
-            }
-            (range as f64 / q.levels(), q)
+            QType::I8
         };
+        let known = members
+            .iter()
+            .any(|&m| g.values[m].constant.is_some() || stats[m].is_some());
+        if !known {
+            return Err(Error::Usage(format!(
+                "{}: no range for tensor '{}': the model gives it no quantization parameters and there are no calibration samples; give --calib DIR",
+                g.source,
+                names(members)
+            )));
+        }
+        let mut range = members
+            .iter()
+            .map(|&m| member_magnitude(g, stats, m, opts.method, q))
+            .fold(0f64, f64::max);
+        if range == 0.0 || !range.is_finite() {
+            warnings.push(format!(
+                "tensor '{}' is constant zero over the calibration set; it gets the range 1.0 (check the samples)",
+                names(members)
+            ));
+            range = 1.0;
+        }
         for &m in members {
-            scale[m] = s;
+            scale[m] = range / q.levels();
             qtype[m] = q;
         }
     }
     Ok((scale, qtype))
+}
+
+/// The share of a tensor's wanted range its codes may leave out (rounding aside): the group rule
+/// leaves none out, so anything past this is a scale imposed from elsewhere.
+const CLIP_TOLERANCE: f64 = 0.01;
+
+/// The last word on every calibrated tensor: its codes must hold its wanted range (the method's
+/// clip of its calibrated range, [`wanted_range`]) but for [`CLIP_TOLERANCE`] of it. A tensor
+/// that would clip more is refused, naming it, both ranges and the group it shares a scale with,
+/// rather than compiled to a silently wrong result.
+fn check_clipping(
+    g: &Graph,
+    stats: &[Option<Stats>],
+    opts: &QuantOptions,
+    is_tensor: &[bool],
+    scale: &[f64],
+    qtype: &[QType],
+    zero_point: &[i32],
+) -> Result<()> {
+    let group = tie_group_of(g);
+    for v in (0..g.values.len()).filter(|&v| is_tensor[v] && g.values[v].constant.is_none()) {
+        let Some(st) = &stats[v] else { continue };
+        let (q, zp) = (qtype[v], zero_point[v]);
+        let (lo, hi) = wanted_range(st, opts.method, q, (q.max() - zp) as f64);
+        let (lo_held, hi_held) = held_range(scale[v], q, zp);
+        let clipped = (hi - hi_held).max(0.0) + (lo_held - lo).max(0.0);
+        if hi > lo && clipped > CLIP_TOLERANCE * (hi - lo) {
+            let tied: Vec<&str> = (0..g.values.len())
+                .filter(|&u| u != v && is_tensor[u] && group[u] == group[v])
+                .map(|u| g.values[u].name.as_str())
+                .collect();
+            return Err(Error::Usage(format!(
+                "{}: tensor '{}' calibrates to [{lo:.4}, {hi:.4}] but its codes ({q:?}, scale {:.3e}, zero point {zp}) hold only [{:.4}, {:.4}]: {:.0}% of its range would be clipped{}; this is a bug in nfc's quantizer, please report it with the model",
+                g.source,
+                g.values[v].name,
+                scale[v],
+                lo_held.max(lo.min(0.0)),
+                hi_held,
+                100.0 * clipped / (hi - lo),
+                if tied.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (it shares its scale with '{}')", tied.join("', '"))
+                }
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The one-sided tensors that get a zero point, with their scales and types changed to match
@@ -628,4 +791,62 @@ pub fn round_weights(w: &[f64], gram: &[f64]) -> Vec<i32> {
         }
     }
     q
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ir::{DType, Value};
+
+    /// One calibrated tensor over [-1, 3] (magnitudes spread evenly), as the only value of a graph.
+    fn one_tensor() -> (Graph, Vec<Option<Stats>>) {
+        let mut g = Graph::default();
+        g.add_value(Value {
+            name: "boxes".into(),
+            shape: vec![1, 4],
+            dtype: DType::F32,
+            constant: None,
+        });
+        let st = Stats {
+            min: -1.0,
+            max: 3.0,
+            hist: vec![1; 2048],
+        };
+        (g, vec![Some(st)])
+    }
+
+    fn check(g: &Graph, stats: &[Option<Stats>], s: f64, q: QType) -> Result<()> {
+        let opts = QuantOptions {
+            method: Method::MinMax,
+            input_norm: None,
+            int16: BTreeSet::new(),
+        };
+        check_clipping(g, stats, &opts, &[true], &[s], &[q], &[0])
+    }
+
+    /// The last word: codes that hold the tensor's range pass; a scale imposed from elsewhere
+    /// that would clip it (a Sigmoid's 1/255 uint8, or a step too fine) is refused, naming the
+    /// tensor and the share clipped.
+    #[test]
+    fn a_scale_that_clips_the_calibrated_range_is_refused() {
+        let (g, stats) = one_tensor();
+        check(&g, &stats, 3.0 / 127.0, QType::I8).unwrap();
+        let err = check(&g, &stats, 1.0 / 255.0, QType::U8)
+            .unwrap_err()
+            .to_string();
+        for needle in [
+            "'boxes'",
+            "[-1.0000, 3.0000]",
+            "clipped",
+            "75% of its range",
+        ] {
+            assert!(err.contains(needle), "lacks {needle}: {err}");
+        }
+        let err = check(&g, &stats, 2.0 / 127.0, QType::I8)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("25% of its range"), "{err}");
+        // rounding to the last code is not clipping
+        check(&g, &stats, 3.0 / 127.5, QType::I8).unwrap();
+    }
 }
