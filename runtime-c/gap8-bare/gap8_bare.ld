@@ -15,6 +15,7 @@ MEMORY
 SECTIONS
 {
     .text : {
+        KEEP(*(.text.vectors))
         KEEP(*(.text.start))
         *(.text .text.*)
     } > L2

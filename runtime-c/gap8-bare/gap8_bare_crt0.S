@@ -1,10 +1,14 @@
 /* Start code of the GAP8 bare-metal build (nfc, runtime/gap8-bare).
  *
- * Every core enters at _start. A cluster core (cluster id 0 in mhartid[10:5]) takes the stack
- * of its core id at the top of L1 and runs nfc_bare_core_main. The fabric controller (any other
- * cluster id), where a simulator starts it first, writes _start as the boot address of the 8
- * cluster cores (cluster control 0x10200040 + 4 x core), sets their fetch enable (0x10200008)
- * and sleeps; core 0 of the cluster ends the run through the exit register. */
+ * The fabric controller enters at _start (the ELF's entry). A RI5CY core's boot address is the
+ * base of its 256-byte vector table: it starts at boot address & ~0xFF, + 0x80 (the reset
+ * vector), with 32 interrupt and exception vectors below it. So the fabric controller writes
+ * nfc_cluster_vectors (256-byte aligned, its reset vector a jump to _start) as the boot address
+ * of the 8 cluster cores (cluster control 0x10200040 + 4 x core), enables the cluster's shared
+ * instruction cache (off at reset; 0x10201400, as PMSIS does on a chip), sets the cores' fetch
+ * enable (0x10200008) and sleeps. A cluster core (cluster id 0 in mhartid[10:5]) takes the stack
+ * of its core id at the top of L1 and runs nfc_bare_core_main; core 0 of the cluster ends the run
+ * through the exit register. A trap on a cluster core exits with code 126. */
 /* 2 KB of L1 per core (gap8_bare.ld reserves 8 x 2 KB) */
 #define STACK_LOG2 11
 
@@ -27,8 +31,11 @@ _start:
     j       1b
 
 fabric_controller:
+    li      t0, 0x10201400
+    li      t1, -1
+    sw      t1, 0(t0)
     li      t0, 0x10200040
-    la      t1, _start
+    la      t1, nfc_cluster_vectors
     li      t2, 8
 2:  sw      t1, 0(t0)
     addi    t0, t0, 4
@@ -40,3 +47,24 @@ fabric_controller:
 3:  wfi
     j       3b
     .option pop
+
+/* The cluster cores' vector table: 32 trap vectors, then the reset vector at +0x80. Every
+ * entry is a 4-byte jump (no compressed instructions), so the offsets are exact. */
+    .section .text.vectors, "ax"
+    .balign 256
+    .global nfc_cluster_vectors
+nfc_cluster_vectors:
+    .option push
+    .option norvc
+    .rept 32
+    j       cluster_trap
+    .endr
+    j       _start
+    .option pop
+
+cluster_trap:
+    li      t0, 0x1A1040A0
+    li      t1, 0x8000007E
+    sw      t1, 0(t0)
+4:  wfi
+    j       4b

@@ -63,6 +63,11 @@
 #define MCHAN_2D_BIT 18u
 #define MCHAN_MAX 0xFFFFu /* size, stride and row length are 16-bit fields */
 
+/* the cluster timer (timer_v2, timer 0): counts cluster cycles and keeps running while cores
+ * sleep, unlike PCCR0 */
+#define CLUSTER_TIMER_CFG 0x10200400u
+#define CLUSTER_TIMER_COUNT 0x10200408u
+
 #define STDOUT_BASE 0x1A110000u
 #define EXIT_STATUS 0x1A1040A0u
 
@@ -79,7 +84,7 @@ static void *volatile fork_arg;
 /* 1 until core 0 has cleared .bss and configured the barrier (in .data, so not cleared) */
 static volatile uint32_t booting __attribute__((section(".data"))) = 1;
 
-int nfc_bare_main(void);
+int nfc_bare_main(const char *image);
 void nfc_bare_core_main(void);
 void nfc_bare_print_layer_cycles(void);
 
@@ -97,20 +102,17 @@ static uint32_t cluster_id(void)
     return (id >> 5) & 0x3Fu;
 }
 
-/* RI5CY's performance counters: PCER (0x7A0) selects the events, PCMR (0x7A1) enables counting,
- * PCCR0 (0x780) counts cycles */
+/* The clock the application's figures read: the cluster timer, which counts while core 0 sleeps
+ * at a barrier waiting for slower cores (RI5CY's PCCR0 does not, so it misses that time). PCCR0
+ * is started too, for a debugger. */
 static void cycles_start(void)
 {
     CSR_WRITE(0x7A0, 1u);
     CSR_WRITE(0x7A1, 1u);
+    REG32(CLUSTER_TIMER_CFG) = 1u;
 }
 
-uint32_t nfc_cycles(void)
-{
-    uint32_t v;
-    CSR_READ(0x780, v);
-    return v;
-}
+uint32_t nfc_cycles(void) { return REG32(CLUSTER_TIMER_COUNT); }
 
 static void barrier(void) { (void)REG32(EU_BARRIER0 + EU_HW_BARR_TRIGGER_WAIT_CLEAR); }
 
@@ -151,7 +153,8 @@ void nfc_bare_core_main(void)
     if (core == 0) {
         int rc;
         cycles_start();
-        rc = nfc_bare_main();
+        /* the image is embedded: no file to name */
+        rc = nfc_bare_main(NULL);
         fflush(stdout);
         bare_exit(rc);
     }
@@ -222,6 +225,9 @@ void nfc_dump_layer(const nfc_network *net, const nfc_memory *mem, uint32_t laye
     (void)layer;
 }
 
+/* cycles core 0 spent on micro-DMA copies so far in the current inference */
+static uint32_t l3_copy_cycles;
+
 /* The cluster DMA keeps one ring of at most NFC_DMA_QUEUE commands, each on its own mchan
  * counter (freed when waited for); when the ring is full the oldest is waited for first, which is
  * always legal. Micro-DMA transfers are copies by core 0, complete when started. */
@@ -266,9 +272,12 @@ void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t 
 {
     uint32_t row = 0;
     if (d->engine == NFC_MICRO_DMA) {
+        /* timed apart: a copy by core 0 is not what the micro-DMA costs on a chip */
+        const uint32_t t0 = nfc_cycles();
         uint32_t i;
         for (i = 0; i < d->chunks; i++)
             memcpy(dst + i * d->dst_stride, src + i * d->src_stride, d->chunk);
+        l3_copy_cycles += nfc_cycles() - t0;
         return;
     }
     if (tail - head == NFC_DMA_QUEUE)
@@ -315,35 +324,42 @@ void nfc_dma_start(const nfc_dma *d, uint8_t *dst, const uint8_t *src, uint32_t 
 
 void nfc_fail(const char *what) { printf("nfc runtime: %s\n", what); }
 
-/* the cycle counter at the end of each layer of the last inference */
+/* The cycle counter at the end of each layer of the last inference, and the micro-DMA copy
+ * cycles up to then (global, so a simulator reads them by name: nfc verify --backend gap8) */
 #define PROFILED 1024
-static uint32_t layer_end[PROFILED], run_start;
+uint32_t nfc_bare_layer_end[PROFILED], nfc_bare_layer_l3[PROFILED], nfc_bare_run_start;
 static const nfc_network *profiled;
 
 int nfc_layer_done(const nfc_network *net, const nfc_memory *mem, uint32_t layer)
 {
     (void)mem;
     profiled = net;
-    if (layer < PROFILED)
-        layer_end[layer] = nfc_cycles();
+    if (layer < PROFILED) {
+        nfc_bare_layer_end[layer] = nfc_cycles();
+        nfc_bare_layer_l3[layer] = l3_copy_cycles;
+    }
     return 0;
 }
 
 void nfc_bare_print_layer_cycles(void)
 {
-    uint32_t l, previous = run_start;
+    uint32_t l, previous = nfc_bare_run_start, previous_l3 = 0;
     if (profiled == NULL)
         return;
+    printf("  layer                                  cycles  of them L3 copies\n");
     for (l = 0; l < profiled->n_layers && l < PROFILED; l++) {
-        printf("  layer %3u %-24s %10u cycles\n", (unsigned)l, profiled->layer_names[l],
-               (unsigned)(layer_end[l] - previous));
-        previous = layer_end[l];
+        printf("  layer %3u %-24s %10u %10u\n", (unsigned)l, profiled->layer_names[l],
+               (unsigned)(nfc_bare_layer_end[l] - previous),
+               (unsigned)(nfc_bare_layer_l3[l] - previous_l3));
+        previous = nfc_bare_layer_end[l];
+        previous_l3 = nfc_bare_layer_l3[l];
     }
 }
 
 int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
 {
-    run_start = nfc_cycles();
+    l3_copy_cycles = 0;
+    nfc_bare_run_start = nfc_cycles();
     return nfc_exec(net, mem, io);
 }
 

@@ -2,8 +2,10 @@
 //! turned into one-line messages and exit code 2 here.
 
 mod compile;
+mod gap8;
 mod inspect;
 mod run;
+mod sim;
 mod verify;
 
 pub use verify::make as verify_make;
@@ -159,6 +161,19 @@ enum Command {
         #[command(flatten)]
         model_args: ModelArgs,
     },
+    /// Run a GAP8 ELF (e.g. BUILD/gap8-bare/nfc.elf from `make gap8-bare`) on nfc's cycle-level
+    /// simulator of the GAP8 cluster: the fabric controller starts at the entry point, the
+    /// cluster's cores when it sets their fetch enable. Prints the program's output, its exit
+    /// code and the cycles; an unknown instruction, an access outside every memory and
+    /// peripheral, or a run past the limit stops it with a message naming the core, pc and what
+    /// every core was doing.
+    Sim {
+        /// the ELF
+        elf: PathBuf,
+        /// Stop the run after this many cluster cycles.
+        #[arg(long, value_name = "CYCLES", default_value_t = sim::DEFAULT_LIMIT)]
+        limit: u64,
+    },
     /// Print the memory-budget report of a build.
     Report {
         /// The build directory.
@@ -268,9 +283,12 @@ enum Command {
             allow_hyphen_values = true
         )]
         extra_cflags: String,
-        /// Where the program runs: host (this machine) or rv32 (one emulated RV32IMAC core on
+        /// Where the program runs: host (this machine), rv32 (one emulated RV32IMAC core on
         /// qemu-system-riscv32, which also writes the instructions every layer retired into
-        /// BUILD/report.json and report.txt). With rv32, --extra-cflags go to the cross compiler.
+        /// BUILD/report.json and report.txt) or gap8 (make gap8-bare's ELF on nfc's cycle-level
+        /// simulator of the GAP8 cluster, which writes every layer's simulated cycles, with their
+        /// L3 share, into BUILD/report.json (gap8_cycles) and report.txt). With rv32 and gap8,
+        /// --extra-cflags go to the cross compiler.
         #[arg(long, value_enum, default_value_t = verify::Backend::Host)]
         backend: verify::Backend,
         /// Run the host program with an adversarial asynchronous DMA: every transfer fills its
@@ -463,6 +481,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             (l1, cost.model()),
             &model_args,
         ),
+        Command::Sim { elf, limit } => sim::sim(&elf, limit),
         Command::Report { build } => {
             let path = build.join("report.txt");
             let text = std::fs::read_to_string(&path).map_err(|e| crate::Error::io(&path, e))?;

@@ -19,6 +19,9 @@ pub enum Backend {
     Host,
     /// one emulated RV32IMAC core: qemu-system-riscv32 -machine virt, counting instructions
     Rv32,
+    /// the GAP8 ELF (make gap8-bare) on nfc's cycle-level simulator of the GAP8 cluster,
+    /// timing every layer
+    Gap8,
 }
 
 /// What `nfc verify` is asked to do.
@@ -93,22 +96,25 @@ pub fn make(build: &Path, target: &str, cc: &str, extra_cflags: &str) -> anyhow:
     Ok(())
 }
 
-/// Fails with what to install when a tool the rv32 backend needs is missing.
-fn check_rv32_tools() -> anyhow::Result<()> {
-    for (tool, package) in [
-        (
-            "riscv64-unknown-elf-gcc",
-            "gcc-riscv64-unknown-elf and picolibc-riscv64-unknown-elf",
-        ),
-        ("qemu-system-riscv32", "qemu-system-misc"),
-    ] {
+/// Fails with what to install when a tool the rv32 backend (or, with `qemu` false, the gap8
+/// backend) needs is missing.
+fn check_rv32_tools(qemu: bool) -> anyhow::Result<()> {
+    let backend = if qemu { "rv32" } else { "gap8" };
+    let mut tools = vec![(
+        "riscv64-unknown-elf-gcc",
+        "gcc-riscv64-unknown-elf and picolibc-riscv64-unknown-elf",
+    )];
+    if qemu {
+        tools.push(("qemu-system-riscv32", "qemu-system-misc"));
+    }
+    for (tool, package) in tools {
         let found = Command::new(tool)
             .arg("--version")
             .output()
             .is_ok_and(|o| o.status.success());
         if !found {
             bail!(
-                "--backend rv32 needs {tool}, which is not installed (Debian: apt-get install {package})"
+                "--backend {backend} needs {tool}, which is not installed (Debian: apt-get install {package})"
             );
         }
     }
@@ -120,7 +126,7 @@ fn check_rv32_tools() -> anyhow::Result<()> {
         .unwrap_or_default();
     if !specs.contains('/') {
         bail!(
-            "--backend rv32 needs picolibc for riscv64-unknown-elf-gcc, which is not installed (Debian: apt-get install picolibc-riscv64-unknown-elf)"
+            "--backend {backend} needs picolibc for riscv64-unknown-elf-gcc, which is not installed (Debian: apt-get install picolibc-riscv64-unknown-elf)"
         );
     }
     Ok(())
@@ -146,7 +152,7 @@ fn read_dump(path: &Path, q: crate::quant::QType) -> anyhow::Result<Vec<i32>> {
 }
 
 /// The first index where two code vectors differ, with both values.
-fn first_difference(got: &[i32], want: &[i32]) -> Option<(usize, i32, i32)> {
+pub(super) fn first_difference(got: &[i32], want: &[i32]) -> Option<(usize, i32, i32)> {
     if got.len() != want.len() {
         return Some((got.len().min(want.len()), -1, -1));
     }
@@ -162,7 +168,7 @@ struct Programs<'a> {
     build: &'a Path,
     /// the build directory, absolute
     run_dir: std::path::PathBuf,
-    /// `host` or `rv32`
+    /// `host`, `rv32` or `gap8-bare`
     folder: &'static str,
     /// the program for the outputs
     program: &'static str,
@@ -190,13 +196,18 @@ impl Programs<'_> {
                 }
                 ("host", program, "run-debug")
             }
-            Backend::Rv32 if a.async_check || a.threads => bail!(
+            Backend::Rv32 | Backend::Gap8 if a.async_check || a.threads => bail!(
                 "--async-check and --threads run the host program (an adversarial DMA, the cores \
-                 as threads); the rv32 backend's copies are synchronous and its cores run one \
-                 after another: use --backend host with them"
+                 as threads); use --backend host with them (on --backend gap8 the cluster DMA is \
+                 asynchronous as on the chip, and the cores run at once)"
             ),
+            Backend::Gap8 => {
+                check_rv32_tools(false)?;
+                make(a.build, "gap8-bare", &a.cc, a.extra_cflags)?;
+                ("gap8-bare", "nfc.elf", "nfc.elf")
+            }
             Backend::Rv32 => {
-                check_rv32_tools()?;
+                check_rv32_tools(true)?;
                 make(a.build, "rv32", &a.cc, a.extra_cflags)?;
                 // one program for both; the dumps get a run of their own so that their file
                 // writes stay out of the measured instructions
@@ -408,7 +419,17 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             a.extra_cflags,
             samples.len()
         ),
+        Backend::Gap8 => println!(
+            "verify {} ({name}): make gap8-bare (riscv64-unknown-elf-gcc -march=rv32imc -O3, Xpulpv2 as .insn {}) on nfc's cycle-level GAP8 cluster simulator; {} samples",
+            a.build.display(),
+            a.extra_cflags,
+            samples.len()
+        ),
     }
+    let gap8 = (a.backend == Backend::Gap8)
+        .then(|| super::gap8::Gap8Elf::read(a.build, &name))
+        .transpose()?;
+    let mut gap8_profiles: Vec<(String, crate::report::gap8::Profile)> = Vec::new();
     let mut failures = 0;
     let mut profiles: Vec<(String, crate::report::rv32::Profile)> = Vec::new();
     let mut accuracy = Accuracy::default();
@@ -428,7 +449,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             .map(|k| interp::quantize_input(&q, k, &tensors[k]))
             .collect::<crate::Result<Vec<_>>>()?;
         let mut observed: Vec<Option<Vec<i32>>> = vec![None; q.tensors.len()];
-        let want = interp::run_codes(&q, codes, |t, y| observed[t] = Some(y.to_vec()))?;
+        let want = interp::run_codes(&q, codes.clone(), |t, y| observed[t] = Some(y.to_vec()))?;
         let out = if q.outputs.len() == 1 {
             work.join("out.npy")
         } else {
@@ -438,16 +459,41 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
             std::fs::create_dir_all(&out)?;
         }
         let profile_file = work.join("profile.txt");
-        if programs.rv32 {
-            let profile = profile_file.to_string_lossy();
-            programs.run(programs.program, dir, &out, &["--profile", &profile])?;
+        let (got, mut exact, mut line) = if let Some(elf) = &gap8 {
+            let r = elf.run(&q, &codes, &want, a.layers.then_some(&observed[..]))?;
+            let mut line = String::new();
+            for (k, (g, w)) in r.outputs.iter().zip(&want).enumerate() {
+                if let Some((i, gv, wv)) = first_difference(g, w) {
+                    line.push_str(&format!(
+                        " output '{}' differs at index {i}: simulated {gv}, interpreter {wv};",
+                        q.tensors[q.outputs[k]].name
+                    ));
+                }
+            }
+            let mut exact = line.is_empty();
+            if let Some((layers_exact, text)) = &r.layers {
+                exact &= layers_exact;
+                line.push_str(text);
+            }
+            line.push_str(&format!(
+                " {} cycles ({} L3 copies; simulated in {:.1} s);",
+                crate::report::inspect::grouped(r.profile.total),
+                crate::report::inspect::grouped(r.profile.l3()),
+                r.seconds
+            ));
+            gap8_profiles.push((label.clone(), r.profile));
+            (r.outputs, exact, line)
         } else {
-            programs.run(programs.program, dir, &out, &[])?;
-        }
-        let (got, differs) = compare_outputs(&q, &out, &want)?;
-        let mut exact = differs.is_none();
-        let mut line = differs.unwrap_or_default();
-        if a.layers {
+            if programs.rv32 {
+                let profile = profile_file.to_string_lossy();
+                programs.run(programs.program, dir, &out, &["--profile", &profile])?;
+            } else {
+                programs.run(programs.program, dir, &out, &[])?;
+            }
+            let (got, differs) = compare_outputs(&q, &out, &want)?;
+            (got, differs.is_none(), differs.unwrap_or_default())
+        };
+        if a.layers && gap8.is_none() {
             let dump = work.join("dump");
             let _ = std::fs::remove_dir_all(&dump);
             std::fs::create_dir_all(&dump)?;
@@ -489,6 +535,24 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         && failures == 0
     {
         record_profile(a.build, &q, sample, p, &profiles)?;
+    }
+    if let Some((sample, p)) = gap8_profiles.first()
+        && failures == 0
+    {
+        let families = crate::ops::classify_all(&q)?;
+        let classes: Vec<String> = (0..q.layers.len())
+            .map(|i| crate::emit::kernel::kernel(&q, i, &families[i]).class())
+            .collect();
+        let totals: Vec<u64> = gap8_profiles.iter().map(|(_, p)| p.total).collect();
+        crate::report::gap8::record(a.build, p, sample, &totals, &classes)?;
+        println!(
+            "gap8: {} cycles per inference on {sample} ({:.2} frames/s at 230 MHz; L3 copies {}, without them {}); per layer in {}/report.txt and report.json",
+            crate::report::inspect::grouped(p.total),
+            230e6 / p.total.max(1) as f64,
+            crate::report::inspect::grouped(p.l3()),
+            crate::report::inspect::grouped(p.total.saturating_sub(p.l3())),
+            a.build.display()
+        );
     }
     if failures > 0 {
         bail!(

@@ -272,7 +272,7 @@ impl Plan {
 }
 
 /// `report.json`: the plan, and the measurements added to it later (`nfc verify --backend rv32`
-/// adds `rv32_instructions`). Written and read back through these types, so a report this nfc
+/// adds `rv32_instructions`, `--backend gap8` `gap8_cycles`). Written and read back through these types, so a report this nfc
 /// cannot read is an error, not a silently missing field.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Report {
@@ -282,6 +282,9 @@ pub struct Report {
     /// the rv32 instruction profile of one inference (`report::rv32`)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rv32_instructions: Option<serde_json::Value>,
+    /// the GAP8 ELF's cycles on the cluster simulator (`report::gap8`)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gap8_cycles: Option<serde_json::Value>,
 }
 
 /// Where a tensor lives.

@@ -137,7 +137,16 @@ pub fn quantize(
         &mut warnings,
     )?;
     let zero_point = zero_points(g, stats, opts, &is_tensor, &fixed, &mut scale, &mut qtype);
-    check_clipping(g, stats, opts, &is_tensor, &scale, &qtype, &zero_point)?;
+    check_clipping(
+        g,
+        stats,
+        opts,
+        &is_tensor,
+        &nonneg,
+        &scale,
+        &qtype,
+        &zero_point,
+    )?;
     let (tensors, tid) = quantized_tensors(g, &is_tensor, &scale, &qtype, &zero_point);
     let t = |v: ValueId| tid[v.0].expect("every data input is a tensor");
     // --- layers: each family quantizes its own operator ------------------------------------------
@@ -362,16 +371,22 @@ fn fixed_scales(g: &Graph, opts: &QuantOptions, warnings: &mut Warnings) -> Fixe
 
 /// The range `[lo, hi]` that a tensor's codes must hold: its calibrated minimum and maximum, each
 /// clipped to the calibration method's range for a code type with `levels` steps above zero
-/// (int16 takes the whole range: it has levels to spare and clipping would only add error). The
-/// one definition the group rule, the zero points and the final clipping check read.
-fn wanted_range(st: &Stats, method: Method, q: QType, levels: f64) -> (f64, f64) {
+/// (int16 takes the whole range: it has levels to spare and clipping would only add error), and
+/// nothing below zero for a tensor that is non-negative by construction (a model's own range may
+/// be its pre-activation one, before a fused ReLU). The one definition the group rule and the
+/// final clipping check read.
+fn wanted_range(st: &Stats, method: Method, q: QType, levels: f64, nonneg: bool) -> (f64, f64) {
     let method = if q == QType::I16 {
         Method::MinMax
     } else {
         method
     };
     let m = st.range(method, levels) as f64;
-    ((st.min as f64).max(-m), (st.max as f64).min(m))
+    let lo = (st.min as f64).max(-m);
+    (
+        if nonneg { lo.max(0.0) } else { lo },
+        (st.max as f64).min(m).max(0.0),
+    )
 }
 
 /// The real values codes of type `q` at scale `s` and zero point `zp` hold without clipping (a
@@ -384,11 +399,18 @@ fn held_range(s: f64, q: QType, zp: i32) -> (f64, f64) {
 }
 
 /// The magnitude a constant's or a calibrated member's codes must reach, for a group of type `q`.
-fn member_magnitude(g: &Graph, stats: &[Option<Stats>], m: usize, method: Method, q: QType) -> f64 {
+fn member_magnitude(
+    g: &Graph,
+    stats: &[Option<Stats>],
+    nonneg: &[bool],
+    m: usize,
+    method: Method,
+    q: QType,
+) -> f64 {
     match (&g.values[m].constant, &stats[m]) {
         (Some(t), _) => t.to_f32_vec().iter().fold(0f32, |a, &x| a.max(x.abs())) as f64,
         (None, Some(st)) => {
-            let (lo, hi) = wanted_range(st, method, q, q.levels());
+            let (lo, hi) = wanted_range(st, method, q, q.levels(), nonneg[m]);
             hi.max(-lo)
         }
         (None, None) => 0.0,
@@ -400,6 +422,7 @@ fn member_magnitude(g: &Graph, stats: &[Option<Stats>], m: usize, method: Method
 fn fixed_holds_group(
     g: &Graph,
     stats: &[Option<Stats>],
+    nonneg: &[bool],
     members: &[usize],
     method: Method,
     f: &FixedScale,
@@ -410,7 +433,7 @@ fn fixed_holds_group(
             (Some(t), _) => t.to_f32_vec().iter().fold((0f64, 0f64), |(lo, hi), &x| {
                 (lo.min(x as f64), hi.max(x as f64))
             }),
-            (None, Some(st)) => wanted_range(st, method, f.qtype, f.qtype.levels()),
+            (None, Some(st)) => wanted_range(st, method, f.qtype, f.qtype.levels(), nonneg[m]),
             (None, None) => (0.0, 0.0),
         };
         lo >= lo_held && hi <= hi_held
@@ -465,7 +488,7 @@ fn group_scales(
                 let o = &fixed[m];
                 o.retargetable || (o.scale == s && o.qtype == q)
             });
-            if agree && fixed_holds_group(g, stats, members, opts.method, f) {
+            if agree && fixed_holds_group(g, stats, nonneg, members, opts.method, f) {
                 for &m in members {
                     scale[m] = s;
                     qtype[m] = q;
@@ -508,7 +531,7 @@ fn group_scales(
         }
         let mut range = members
             .iter()
-            .map(|&m| member_magnitude(g, stats, m, opts.method, q))
+            .map(|&m| member_magnitude(g, stats, nonneg, m, opts.method, q))
             .fold(0f64, f64::max);
         if range == 0.0 || !range.is_finite() {
             warnings.push(format!(
@@ -538,6 +561,7 @@ fn check_clipping(
     stats: &[Option<Stats>],
     opts: &QuantOptions,
     is_tensor: &[bool],
+    nonneg: &[bool],
     scale: &[f64],
     qtype: &[QType],
     zero_point: &[i32],
@@ -546,7 +570,7 @@ fn check_clipping(
     for v in (0..g.values.len()).filter(|&v| is_tensor[v] && g.values[v].constant.is_none()) {
         let Some(st) = &stats[v] else { continue };
         let (q, zp) = (qtype[v], zero_point[v]);
-        let (lo, hi) = wanted_range(st, opts.method, q, (q.max() - zp) as f64);
+        let (lo, hi) = wanted_range(st, opts.method, q, (q.max() - zp) as f64, nonneg[v]);
         let (lo_held, hi_held) = held_range(scale[v], q, zp);
         let clipped = (hi - hi_held).max(0.0) + (lo_held - lo).max(0.0);
         if hi > lo && clipped > CLIP_TOLERANCE * (hi - lo) {
@@ -821,7 +845,7 @@ mod tests {
             input_norm: None,
             int16: BTreeSet::new(),
         };
-        check_clipping(g, stats, &opts, &[true], &[s], &[q], &[0])
+        check_clipping(g, stats, &opts, &[true], &[false], &[s], &[q], &[0])
     }
 
     /// The last word: codes that hold the tensor's range pass; a scale imposed from elsewhere
