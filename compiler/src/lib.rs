@@ -23,8 +23,11 @@
 //!                               │                         ├─host cc─▶ host/run ══bit-exact══ integer interpreter
 //!                               │                         ├─host cc─▶ host/run-async (adversarial DMA) ══bit-exact══ (same)
 //!                               │                         ├─host cc─▶ host/run-threads (8 cores at once, TSan) ══bit-exact══ (same)
-//!                               │                         └─rv32 gcc─▶ rv32/run on qemu ══bit-exact══ (same)
-//!                               │                                         └─ instructions per layer ─▶ report
+//!                               │                         ├─rv32 gcc─▶ rv32/run on qemu ══bit-exact══ (same)
+//!                               │                         │               └─ instructions per layer ─▶ report
+//!                               │                         └─rv32 gcc─▶ gap8-bare/nfc.elf on gap8-sim (the GAP8
+//!                               │                                         cluster, cycle level) ══bit-exact══ (same)
+//!                               │                                         └─ cycles per layer ─▶ report
 //!                               └─(nfc verify compares them on every sample)
 //! ```
 //!
@@ -36,8 +39,9 @@
 //! holds each family's rules, [`pipeline`] runs the stages from quantization to the C with their
 //! verifiers, [`target`] describes GAP8 and its cost model, [`plan`] tiles and places every layer
 //! and builds the schedule, [`emit`] prints the C and the weight image, [`io`] reads and writes
-//! tensors and images, [`report`] describes graphs, plans, accuracy and the rv32 instruction
-//! counts, [`progress`] reports the long stages, and [`cli`] is the `nfc` command line. See
+//! tensors and images, [`report`] describes graphs, plans, accuracy, the rv32 instruction
+//! counts and the GAP8 cluster simulator's cycles (the simulator is the `gap8-sim` crate in
+//! `sim/`), [`progress`] reports the long stages, and [`cli`] is the `nfc` command line. See
 //! `ARCHITECTURE.md` for the invariants.
 
 // Kernels index several parallel arrays with one loop variable; iterator chains would hide that.

@@ -801,7 +801,7 @@ fn decode_simd(w: u32, mut i: Insn) -> Option<Insn> {
             Simd::ShuffleI
         }
         0b111010 | 0b111100 | 0b111110 if funct3 == 7 => {
-            i.imm = (imm6 | (funct6 - 0b111000) / 2 << 6) as i32;
+            i.imm = (imm6 | (((funct6 - 0b111000) / 2) << 6)) as i32;
             Simd::ShuffleI
         }
         0b110000 if matches!(funct3, 0 | 1 | 6) => Simd::Shuffle,

@@ -57,8 +57,8 @@ pub struct Core {
     /// what it is doing
     pub state: State,
     loops: [HwLoop; 2],
-    /// the 16-byte line its fetch buffer holds
-    line: u32,
+    /// the 16-byte lines its private fetch buffer (L0) holds, most recent first
+    l0: [u32; timing::L0_LINES],
     /// resume past a breakpoint once
     skip_hook: bool,
     /// instructions retired
@@ -87,7 +87,7 @@ impl Core {
             time: 0,
             state: State::Off,
             loops: [HwLoop::default(); 2],
-            line: u32::MAX,
+            l0: [u32::MAX; timing::L0_LINES],
             skip_hook: false,
             instret: 0,
             pcer: 0,
@@ -181,6 +181,8 @@ struct Sys {
     timer: Timer,
     /// when the cluster's L2 port is next free, in sixteenths of a cycle
     l2_port: u64,
+    /// when each of the icache's read banks is next free, in sixteenths of a cycle
+    icache_banks: [u64; timing::ICACHE_BANKS as usize],
     /// the cycle each TCDM bank was last granted
     banks: [u64; timing::TCDM_BANKS as usize],
     stdout: Vec<u8>,
@@ -252,6 +254,7 @@ impl Machine {
                 mchan: Mchan::default(),
                 timer: Timer::default(),
                 l2_port: 0,
+                icache_banks: [0; timing::ICACHE_BANKS as usize],
                 banks: [u64::MAX; timing::TCDM_BANKS as usize],
                 stdout: Vec::new(),
                 exit: None,
@@ -551,13 +554,40 @@ impl Sys {
         Ok(i)
     }
 
-    /// When the fetch of line `line` by a cluster core at `t` is done.
-    fn fetch_line(&mut self, line: u32, t: u64) -> u64 {
-        if self.icache.enabled {
-            self.icache.fetch(line, t)
+    /// Whether a cluster core's instruction at its pc is fetched by cycle `t`; if not, the core
+    /// waits until it is. With the icache on: from the core's private line buffer (L0), else
+    /// through the shared cache's banks (and a refill on a miss). With it off, every new 32-bit
+    /// fetch word comes from L2 (the buffer is part of the cache).
+    fn fetched(&mut self, core: &mut Core, t: u64) -> bool {
+        let pc = core.pc;
+        let at = if self.icache.enabled {
+            let line = pc >> 4;
+            if core.l0[0] == line {
+                return true;
+            }
+            if let Some(k) = core.l0.iter().position(|&l| l == line) {
+                core.l0[..=k].rotate_right(1);
+                return true;
+            }
+            core.l0.rotate_right(1);
+            core.l0[0] = line;
+            let bank = &mut self.icache_banks[(line % timing::ICACHE_BANKS) as usize];
+            let start16 = (t * 16).max(*bank);
+            *bank = start16 + timing::ICACHE_BANK_SERVICE_16THS;
+            self.icache.fetch(line, start16.div_ceil(16))
         } else {
+            let line = pc >> 4 | 1 << 31;
+            if core.l0[0] == line {
+                return true;
+            }
+            core.l0[0] = line;
             self.l2_port_access(t) + timing::UNCACHED_FETCH
+        };
+        if at > t {
+            core.time = at;
+            return false;
         }
+        true
     }
 
     /// The cycle an L2 access from the cluster at `t` starts, through the shared port.
@@ -570,16 +600,8 @@ impl Sys {
     /// Executes one instruction of `core` at cycle `t` (or stalls it).
     fn step(&mut self, core: &mut Core, t: u64, image: &Image) -> Result<(), SimError> {
         let pc = core.pc;
-        if core.id != FC {
-            let line = pc >> 4;
-            if line != core.line {
-                core.line = line;
-                let at = self.fetch_line(line, t);
-                if at > t {
-                    core.time = at;
-                    return Ok(());
-                }
-            }
+        if core.id != FC && !self.fetched(core, t) {
+            return Ok(());
         }
         let i = self.insn_at(core, image)?;
         if i.hook {
@@ -742,7 +764,6 @@ impl Sys {
             }
             Op::Mac => {
                 let p = a.wrapping_mul(b);
-                let d = d;
                 let v = if i.func == 0 {
                     d.wrapping_add(p)
                 } else {
@@ -835,6 +856,10 @@ impl Sys {
                     l.count = 0;
                 }
             }
+        }
+        if redirected && !self.icache.enabled {
+            // a taken branch or jump flushes the prefetch buffer
+            core.l0[0] = u32::MAX;
         }
         core.pc = next_pc;
         core.time = next;
@@ -953,7 +978,7 @@ impl Sys {
             why,
         };
         let in_l1 = (cluster && addr < memory::L1_SIZE)
-            || (addr >= memory::L1_BASE && addr < memory::L1_BASE + memory::L1_SIZE);
+            || (memory::L1_BASE..memory::L1_BASE + memory::L1_SIZE).contains(&addr);
         let crosses = (addr & 3) + bytes > 4;
         let (next, ready) = if in_l1 {
             let bank = ((addr >> 2) % timing::TCDM_BANKS) as usize;
@@ -968,7 +993,7 @@ impl Sys {
             } else {
                 (t + timing::ISSUE, t + timing::LOAD_USE)
             }
-        } else if addr >= L2_BASE && addr < L2_BASE + memory::L2_SIZE + memory::EXT_SIZE {
+        } else if (L2_BASE..L2_BASE + memory::L2_SIZE + memory::EXT_SIZE).contains(&addr) {
             if !cluster {
                 (t + timing::FC_MEMORY, t + timing::FC_MEMORY + 1)
             } else {
@@ -980,7 +1005,8 @@ impl Sys {
                 };
                 (start + cost, start + cost + 1)
             }
-        } else if addr >= memory::FC_TCDM_BASE && addr < memory::FC_TCDM_BASE + memory::FC_TCDM_SIZE
+        } else if (memory::FC_TCDM_BASE..memory::FC_TCDM_BASE + memory::FC_TCDM_SIZE)
+            .contains(&addr)
         {
             (t + timing::FC_MEMORY, t + timing::FC_MEMORY + 1)
         } else {

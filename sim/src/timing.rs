@@ -79,10 +79,24 @@ pub const ICACHE_LINE: u32 = 16;
 /// line cost what one does).
 pub const ICACHE_REFILL: u64 = 12;
 
-/// With the instruction cache off, every fetch of a new 16-byte line goes to L2 through the
-/// cluster's L2 port, as a core's load does (the cache's bypass; measured only as a whole: the
-/// shared NanoFlowNet's ELF, 206.9 M cycles off against 86.6 M on).
-pub const UNCACHED_FETCH: u64 = L2_ACCESS;
+/// Each core keeps its last lines in a private fetch buffer (L0) in front of the shared icache;
+/// a fetch from it does not reach the shared cache (measured: 8 cores in a warm 5-line loop run
+/// as fast as one, 639 cycles for 512 loads, while 8 cores in straight-line code contend).
+pub const L0_LINES: usize = 8;
+
+/// The shared icache reads lines for the cores through 4 line-interleaved banks, each busy 36/16
+/// cycles a line (in sixteenths of a cycle), requests served in order: fitted to the measured
+/// fetch contention of 8 cores running the same warm 1 KiB straight-line block (295-308 cycles
+/// each against 261 alone; this model gives 292-308 and 261), about 1.8 lines a cycle in all.
+pub const ICACHE_BANKS: u32 = 4;
+/// A bank's time per line, in sixteenths of a cycle.
+pub const ICACHE_BANK_SERVICE_16THS: u64 = 36;
+
+/// With the instruction cache off, a core reads each 16-byte line from L2 through the cluster's
+/// L2 port, as the cache's refill does, into its prefetch buffer, which a taken branch or jump
+/// flushes (measured only as a whole: the shared NanoFlowNet's ELF, 206.9 M cycles off against
+/// 86.6 M on; this model: 179.2 M off, 86.3 M on).
+pub const UNCACHED_FETCH: u64 = ICACHE_REFILL;
 
 /// After the last core reaches a hardware barrier, the sleeping cores resume 9 cycles later
 /// (measured: 9.06 cycles a barrier back to back with all 8 cores arriving together).

@@ -300,9 +300,15 @@ pub fn assert_gap8_bare_elf(build: &Path, elementwise: bool) {
         header.contains("ELF32") && header.contains("RISC-V"),
         "{header}"
     );
+    // the fabric controller enters in L2 (after the cluster cores' 256-byte vector table)
+    let entry = header
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("Entry point address:"))
+        .and_then(|v| u64::from_str_radix(v.trim().trim_start_matches("0x"), 16).ok())
+        .expect("an entry point");
     assert!(
-        header.contains("Entry point address:               0x1c000000"),
-        "{header}"
+        (0x1C00_0100..0x1C08_0000).contains(&entry),
+        "entry 0x{entry:x}: {header}"
     );
     // every allocated section in one of the three regions
     let sections = tool("riscv64-unknown-elf-objdump", &["-h", "-w"]);
@@ -346,4 +352,27 @@ pub fn assert_gap8_bare_elf(build: &Path, elementwise: bool) {
                 .all(|&i| n(i) > 0),
         "Xpulp instructions in nfc.elf: {counts:?}"
     );
+    let (code, out) = gap8_sim_run(&elf);
+    assert_eq!(code, 0, "nfc.elf on the GAP8 cluster simulator: {out}");
+    assert!(out.contains("PASS: output checksum"), "{out}");
+}
+
+/// Runs an ELF on nfc's GAP8 cluster simulator; its exit code and what it printed (with the
+/// simulator's error, if any, as code -1).
+pub fn gap8_sim_run(elf: &Path) -> (i64, String) {
+    let bytes = std::fs::read(elf).expect("the ELF");
+    let mut m = match gap8_sim::Machine::load(&elf.display().to_string(), &bytes) {
+        Ok(m) => m,
+        Err(e) => return (-1, e.to_string()),
+    };
+    let code = loop {
+        match m.run(4_000_000_000) {
+            Ok(gap8_sim::Stop::Exit { code }) => break code as i64,
+            Ok(gap8_sim::Stop::Break { .. }) => {}
+            Err(e) => {
+                return (-1, format!("{}{e}", String::from_utf8_lossy(m.stdout())));
+            }
+        }
+    };
+    (code, String::from_utf8_lossy(m.stdout()).into_owned())
 }

@@ -31,9 +31,7 @@ pub struct Gap8Sample {
     pub layers: Option<(bool, String)>,
     /// the cycles
     pub profile: Profile,
-    /// what the ELF printed
-    pub stdout: String,
-    /// the simulator's wall time and instructions
+    /// the simulator's wall time
     pub seconds: f64,
     /// instructions retired on all cores
     pub instructions: u64,
@@ -158,7 +156,6 @@ impl Gap8Elf {
                 None => (true, format!(" {compared} intermediate tensors exact;")),
             }),
             profile,
-            stdout,
             seconds,
             instructions: m.instructions(),
         })

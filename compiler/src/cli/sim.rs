@@ -15,8 +15,6 @@ pub struct SimRun {
     pub code: u32,
     /// the cycle it exited at
     pub cycles: u64,
-    /// everything it printed
-    pub stdout: String,
     /// instructions retired by every core
     pub instructions: u64,
     /// wall time of the run in seconds
@@ -74,7 +72,6 @@ pub fn run_to_exit(m: &mut gap8_sim::Machine, limit: u64) -> anyhow::Result<SimR
     Ok(SimRun {
         code,
         cycles: m.cycle,
-        stdout: String::from_utf8_lossy(m.stdout()).into_owned(),
         instructions: m.instructions(),
         seconds: start.elapsed().as_secs_f64(),
     })

@@ -476,10 +476,11 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
                 line.push_str(text);
             }
             line.push_str(&format!(
-                " {} cycles ({} L3 copies; simulated in {:.1} s);",
+                " {} cycles ({} L3 copies; simulated in {:.1} s, {:.1} MIPS);",
                 crate::report::inspect::grouped(r.profile.total),
                 crate::report::inspect::grouped(r.profile.l3()),
-                r.seconds
+                r.seconds,
+                r.instructions as f64 / r.seconds.max(1e-9) / 1e6
             ));
             gap8_profiles.push((label.clone(), r.profile));
             (r.outputs, exact, line)

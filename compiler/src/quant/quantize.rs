@@ -143,9 +143,7 @@ pub fn quantize(
         opts,
         &is_tensor,
         &nonneg,
-        &scale,
-        &qtype,
-        &zero_point,
+        (&scale, &qtype, &zero_point),
     )?;
     let (tensors, tid) = quantized_tensors(g, &is_tensor, &scale, &qtype, &zero_point);
     let t = |v: ValueId| tid[v.0].expect("every data input is a tensor");
@@ -562,9 +560,7 @@ fn check_clipping(
     opts: &QuantOptions,
     is_tensor: &[bool],
     nonneg: &[bool],
-    scale: &[f64],
-    qtype: &[QType],
-    zero_point: &[i32],
+    (scale, qtype, zero_point): (&[f64], &[QType], &[i32]),
 ) -> Result<()> {
     let group = tie_group_of(g);
     for v in (0..g.values.len()).filter(|&v| is_tensor[v] && g.values[v].constant.is_none()) {
@@ -845,7 +841,7 @@ mod tests {
             input_norm: None,
             int16: BTreeSet::new(),
         };
-        check_clipping(g, stats, &opts, &[true], &[false], &[s], &[q], &[0])
+        check_clipping(g, stats, &opts, &[true], &[false], (&[s], &[q], &[0]))
     }
 
     /// The last word: codes that hold the tensor's range pass; a scale imposed from elsewhere
