@@ -1135,3 +1135,166 @@ fn an_input_at_a_fixed_scale_in_a_concat_does_not_clip_the_other_inputs() {
         assert!(err.contains(needle), "lacks '{needle}': {err}");
     }
 }
+
+/// The reported error covers every output (issue 40: a hand-landmark model reported output 0's
+/// 26.6 dB while its others were at 8.8 to 18.2): on a graph with two outputs of different
+/// error, the compile summary, quant.txt and `nfc verify` give each output's SQNR and all outputs
+/// pooled (which lies between them), so no output hides behind output 0.
+#[test]
+fn every_output_is_reported_and_pooled() {
+    use nfc::onnx::write::{Attr, ModelWriter};
+    let mut w = ModelWriter::new("two_heads", 13, "test");
+    w.input("x", &[1, 1, 8, 8]);
+    w.init_f32("wa", &[2, 1, 1, 1], &[1.0, -0.5]);
+    w.init_f32("ba", &[2], &[0.0, 0.1]);
+    w.init_f32("wb", &[1, 1, 1, 1], &[40.0]);
+    w.init_f32("bb", &[1], &[0.0]);
+    let k = [("kernel_shape", Attr::Ints(vec![1, 1]))];
+    w.node("Conv", "clean", &["x", "wa", "ba"], &["clean"], &k);
+    w.node("Conv", "steep", &["x", "wb", "bb"], &["logit"], &k);
+    w.node("Sigmoid", "gate", &["logit"], &["gate"], &[]);
+    w.output("clean", &[1, 2, 8, 8]);
+    w.output("gate", &[1, 1, 8, 8]);
+    let dir = common::temp_dir("two-heads");
+    let model = dir.join("m.onnx");
+    std::fs::write(&model, w.to_bytes()).unwrap();
+    for s in 0..3 {
+        let sample = dir.join(format!("cal/s{s}"));
+        std::fs::create_dir_all(&sample).unwrap();
+        let x = nfc::ir::Tensor::f32(
+            vec![1, 1, 8, 8],
+            (0..64)
+                .map(|i| ((i * 13 + s * 7) % 64) as f32 / 32.0 - 1.0)
+                .collect(),
+        );
+        nfc::io::npy::write_f32(&sample.join("x.npy"), &x).unwrap();
+    }
+    let (build, cal) = (dir.join("b"), dir.join("cal"));
+    let (code, out, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        cal.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let figure = |text: &str, name: &str| -> f64 {
+        let at = text
+            .find(&format!("'{name}' "))
+            .unwrap_or_else(|| panic!("'{name}' in {text}"));
+        text[at + name.len() + 3..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .trim_end_matches([',', ')', ';'])
+            .parse()
+            .unwrap()
+    };
+    assert!(
+        out.contains("over all 2 outputs on the calibration set"),
+        "{out}"
+    );
+    let (clean, gate) = (figure(&out, "clean"), figure(&out, "gate"));
+    let pooled: f64 = out
+        .split("output SQNR ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .expect("the pooled figure");
+    assert!(
+        (clean - gate).abs() > 3.0,
+        "clean {clean} dB, gate {gate} dB: {out}"
+    );
+    assert!(
+        pooled >= clean.min(gate) && pooled <= clean.max(gate),
+        "pooled {pooled} dB outside {clean}..{gate}: {out}"
+    );
+    let quant = std::fs::read_to_string(build.join("quant.txt")).unwrap();
+    assert!(quant.contains("per output 'clean'"), "{quant}");
+    let (code, out, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        cal.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(
+        out.contains("over all outputs (per output 'clean'"),
+        "{out}"
+    );
+    assert!(out.contains("'gate' "), "{out}");
+}
+
+/// A channel whose weights all but vanish (1.2e-34 in a shipped OCR model; 3.7e-18 after a
+/// BatchNorm fold) made its rescale factor underflow and stopped the compile; such a channel
+/// cannot move an output code, so it is compiled as a zero-weight channel (its output the bias
+/// alone) with a warning naming the layer and the count, bit-exact, and the other channels keep
+/// their weights.
+#[test]
+fn near_dead_channels_compile_as_zero_weight_channels() {
+    use nfc::onnx::write::{Attr, ModelWriter};
+    let mut w = ModelWriter::new("dead", 13, "test");
+    w.input("x", &[1, 2, 4, 4]);
+    w.init_f32(
+        "w",
+        &[3, 2, 1, 1],
+        &[0.5, -0.25, 1.2e-34, -3.0e-35, 0.75, 0.5],
+    );
+    w.init_f32("b", &[3], &[0.1, 0.0, -0.2]);
+    w.node(
+        "Conv",
+        "head",
+        &["x", "w", "b"],
+        &["y"],
+        &[("kernel_shape", Attr::Ints(vec![1, 1]))],
+    );
+    w.output("y", &[1, 3, 4, 4]);
+    let dir = common::temp_dir("dead-channels");
+    let model = dir.join("m.onnx");
+    std::fs::write(&model, w.to_bytes()).unwrap();
+    let sample = dir.join("cal/s0");
+    std::fs::create_dir_all(&sample).unwrap();
+    let x = nfc::ir::Tensor::f32(
+        vec![1, 2, 4, 4],
+        (0..32).map(|i| (i as f32 / 16.0) - 1.0).collect(),
+    );
+    nfc::io::npy::write_f32(&sample.join("x.npy"), &x).unwrap();
+    let (build, cal) = (dir.join("b"), dir.join("cal"));
+    let (code, _, err) = common::nfc(&[
+        "compile",
+        model.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+        "--calib",
+        cal.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    for needle in [
+        "layer 'head'",
+        "1 of 3 output channels",
+        "zero-weight channels",
+        "1.2e-34",
+    ] {
+        assert!(err.contains(needle), "lacks '{needle}': {err}");
+    }
+    let q = quant::QGraph::load(&build.join("model.nfc.json")).unwrap();
+    let codes = quant::interp::run(&q, std::slice::from_ref(&x)).unwrap();
+    let y = quant::interp::dequantize(&q, q.outputs[0], &codes[0]).to_f32_vec();
+    let step = q.tensors[q.outputs[0]].scale as f32;
+    for (i, v) in y[16..32].iter().enumerate() {
+        assert!(v.abs() <= step, "channel 1, element {i}: {v}");
+    }
+    let f = nfc::interp::run(&nfc::load_model(&model, &Default::default()).unwrap(), &[x])
+        .unwrap()
+        .remove(0)
+        .to_f32_vec();
+    assert!(sqnr(&f, &y) > 30.0, "{}", sqnr(&f, &y));
+    let (code, out, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        cal.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+}

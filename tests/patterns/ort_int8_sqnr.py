@@ -5,8 +5,9 @@ usage: ort_int8_sqnr.py MODEL SAMPLES_DIR
 SAMPLES_DIR holds one folder per sample with one NAME.npy per graph input (nfc's sample
 layout). The model is quantized with onnxruntime's quantize_static (QDQ, per-channel int8
 weights, its default uint8 activations and MinMax calibration) on those samples, run on the same
-samples, and compared with the float model's output 0. Prints the mean over samples of the SQNR
-in dB (10 log10 of signal over error energy), the figure `nfc verify` prints for nfc's int8, and
+samples, and compared with the float model's outputs, all of them pooled. Prints the mean over
+samples of the SQNR in dB (10 log10 of signal over error energy, both summed over every output),
+the figure `nfc verify` prints for nfc's int8, and
 writes onnxruntime's float output 0 of each sample as `ort_float.npy` in the sample's folder (the
 reference nfc's float interpreter is compared with).
 """
@@ -40,10 +41,13 @@ with tempfile.TemporaryDirectory() as tmp:
     int8_session = ort.InferenceSession(q, providers=["CPUExecutionProvider"])
     sqnr = []
     for d, f in zip(dirs, feeds):
-        want = float_session.run(None, f)[0]
-        np.save(os.path.join(d, "ort_float.npy"), want.astype(np.float32))
-        want = want.astype(np.float64)
-        got = int8_session.run(None, f)[0].astype(np.float64)
-        signal, noise = float((want**2).sum()), float(((want - got) ** 2).sum())
+        wants = float_session.run(None, f)
+        np.save(os.path.join(d, "ort_float.npy"), wants[0].astype(np.float32))
+        gots = int8_session.run(None, f)
+        signal, noise = 0.0, 0.0
+        for want, got in zip(wants, gots):
+            want, got = want.astype(np.float64), got.astype(np.float64)
+            signal += float((want**2).sum())
+            noise += float(((want - got) ** 2).sum())
         sqnr.append(10 * math.log10(signal / max(noise, 1e-30)))
     print(f"{sum(sqnr) / len(sqnr):.3f}")

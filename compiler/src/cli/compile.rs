@@ -320,19 +320,13 @@ fn quant_report(
     } else if a.equalize && !quantized.options.int16.is_empty() {
         text.push_str("range equalization: not applied, as there are int16 tensors (measured on NanoFlowNet, it raised the calibration set's SQNR of a mixed build and lowered a held-out set's)\n\n");
     }
-    let output_name = &q.tensors[q.outputs[0]].name;
-    // the output's SQNR over a set both ways: pooled (the table's), and the mean of the
-    // samples' own, which `nfc verify` prints; they differ where a few samples have most of
-    // the signal
+    // every output's SQNR over a set (pooled over the samples, and the mean of the samples'
+    // own, which `nfc verify` prints), and with several outputs all of them pooled: no figure
+    // stands for output 0 alone
     let output_row = |rows: &[report::TensorError], set: &str| {
-        rows.iter().find(|r| &r.tensor == output_name).map_or_else(
+        report::output_errors(q, rows).map_or_else(
             || format!("no output row on the {set} set"),
-            |r| {
-                format!(
-                    "{:.2} dB on the {set} set (mean per sample {:.2} dB)",
-                    r.sqnr_db, r.mean_sample_sqnr_db
-                )
-            },
+            |e| e.line(set),
         )
     };
     if !samples.is_empty() {
@@ -372,6 +366,9 @@ fn quant_report(
             "ranges from the model for {} tensors; {summary}",
             r.from_model
         );
+    }
+    if !measured.is_empty() {
+        text.push_str(&format!("\noutput SQNR {}\n", measured.join(", ")));
     }
     for w in &quantized.warnings {
         text.push_str(&format!("warning: {w}\n"));

@@ -316,32 +316,59 @@ fn compare_layers(
     })
 }
 
-/// Accuracy of one sample against the float model: SQNR and, with ground truth, EPE.
+/// Accuracy of the samples against the float model: SQNR (all outputs pooled, and per output
+/// where there are several) and, with ground truth, EPE.
 #[derive(Default)]
 struct Accuracy {
     sqnr: Vec<f64>,
+    per_output: Vec<Vec<f64>>,
     epe_float: Vec<f64>,
     epe_quant: Vec<f64>,
 }
 
 impl Accuracy {
-    /// Adds the figures of `codes` (what the C produced for output 0) on sample `dir` with float
-    /// inputs `tensors`; the text for the sample's line.
+    /// Adds the figures of `codes` (what the C produced, every output) on sample `dir` with
+    /// float inputs `tensors`; the text for the sample's line.
     fn add(
         &mut self,
         g: &crate::ir::Graph,
         q: &QGraph,
         tensors: &[crate::ir::Tensor],
-        codes: &[i32],
+        codes: &[Vec<i32>],
         dir: &Path,
     ) -> anyhow::Result<String> {
         let f = crate::interp::run(g, tensors)?;
-        let deq = interp::dequantize(q, q.outputs[0], codes);
-        let mut acc = crate::quant::report::ErrorAcc::default();
-        acc.add(&f[0].to_f32_vec(), &deq.to_f32_vec());
-        let s = acc.sqnr();
+        let mut pooled = crate::quant::report::ErrorAcc::default();
+        let mut each = Vec::new();
+        for (k, (&o, c)) in q.outputs.iter().zip(codes).enumerate() {
+            let mut acc = crate::quant::report::ErrorAcc::default();
+            acc.add(
+                &f[k].to_f32_vec(),
+                &interp::dequantize(q, o, c).to_f32_vec(),
+            );
+            pooled.merge(&acc);
+            each.push(acc.sqnr());
+        }
+        let s = pooled.sqnr();
         self.sqnr.push(s);
         let mut figures = format!(" SQNR {s:.2} dB vs float;");
+        if each.len() > 1 {
+            let named: Vec<String> = q
+                .outputs
+                .iter()
+                .zip(&each)
+                .map(|(&o, db)| format!("'{}' {db:.2}", q.tensors[o].name))
+                .collect();
+            figures = format!(
+                " SQNR {s:.2} dB vs float over all outputs ({} dB);",
+                named.join(", ")
+            );
+        }
+        self.per_output.resize(each.len(), Vec::new());
+        for (k, db) in each.into_iter().enumerate() {
+            self.per_output[k].push(db);
+        }
+        let deq = interp::dequantize(q, q.outputs[0], &codes[0]);
         let gt = dir.join("flow_gt.flo");
         if gt.is_file() && deq.shape.len() == 4 && deq.shape[1] == 2 {
             use crate::report::flow;
@@ -355,13 +382,25 @@ impl Accuracy {
         Ok(figures)
     }
 
-    /// The closing line: mean SQNR and EPE.
-    fn summary(&self) -> String {
+    /// The closing line: mean SQNR (with several outputs: pooled, and each output's) and EPE.
+    fn summary(&self, q: &QGraph) -> String {
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
         let mut s = format!(
             "mean SQNR {:.2} dB against the float model",
             mean(&self.sqnr)
         );
+        if self.per_output.len() > 1 {
+            let each: Vec<String> = q
+                .outputs
+                .iter()
+                .zip(&self.per_output)
+                .map(|(&o, v)| format!("'{}' {:.2} dB", q.tensors[o].name, mean(v)))
+                .collect();
+            s.push_str(&format!(
+                " over all outputs (per output {})",
+                each.join(", ")
+            ));
+        }
         if !self.epe_quant.is_empty() {
             s.push_str(&format!(
                 ", mean EPE {:.3} px (float model {:.3} px)",
@@ -509,7 +548,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         }
         // the figures are those of what the C produced, bit-exact or not
         let mut figures = match &float {
-            Some(g) => accuracy.add(g, &q, &tensors, &got[0], dir)?,
+            Some(g) => accuracy.add(g, &q, &tensors, &got, dir)?,
             None => String::new(),
         };
         if programs.rv32 {
@@ -530,7 +569,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     if accuracy.sqnr.is_empty() {
         println!("(float model {} not found: no accuracy figures)", q.source);
     } else {
-        println!("{}", accuracy.summary());
+        println!("{}", accuracy.summary(&q));
     }
     if let Some((sample, p)) = profiles.first()
         && failures == 0

@@ -8,6 +8,7 @@ use crate::emit::kernel::KernelCtx;
 use crate::error::Result;
 use crate::ir::{Activation, Tensor, Window};
 use crate::plan::tile::{Geometry, RowMap};
+use crate::quant::arith::{MAX_RESCALE, MIN_RESCALE};
 use crate::quant::qgraph::{QGraph, QLayer, QOp};
 use crate::quant::quantize::{NodeCtx, round_weights};
 use crate::target::KernelClass;
@@ -465,13 +466,14 @@ fn quantize_oihw(
     let qx = c.qtype[c.input(0)?.0];
     let code = f64::from(qx.min().abs().max(qx.max()) + zi.abs());
     let (mut coarser_bias, mut coarser_sums) = (0, 0);
-    for m in 0..ws[0] {
-        let row = &wv[m * per..][..per];
-        // the weights' step, coarser where the int32 bias could not hold `b / (s_in * s_w)`
-        // with room for the sums (an input that all but vanishes: its step is so small that
-        // the output is mostly the bias, and the weights' fine steps would not show in it), and
-        // where the sums of a very long patch could overflow (a fully connected layer over a
-        // large flattened image)
+    let (mut dead, mut dead_top) = (0, 0f32);
+    let zeros = vec![0f32; per];
+    // the weights' step, coarser where the int32 bias could not hold `b / (s_in * s_w)` with
+    // room for the sums (an input that all but vanishes: its step is so small that the output is
+    // mostly the bias, and the weights' fine steps would not show in it), and where the sums of a
+    // very long patch could overflow (a fully connected layer over a large flattened image);
+    // with the fine step, the one for the bias and the one for the sums
+    let steps = |row: &[f32], m: usize| -> Result<(f64, f64, f64)> {
         let fine = fine_step(row);
         let for_bias = f64::from(b[m].abs()) / (si * BIAS_LIMIT);
         // (the bias's codes at the step chosen: at most those at the fine step, and at most
@@ -483,7 +485,27 @@ fn quantize_oihw(
                 if code > 256.0 { 16 } else { 8 }
             ))
         })?;
-        let sw = fine.max(for_bias).max(for_sums);
+        Ok((fine, for_bias, for_sums))
+    };
+    for m in 0..ws[0] {
+        let mut row = &wv[m * per..][..per];
+        let (mut fine, mut for_bias, mut for_sums) = steps(row, m)?;
+        let mut sw = fine.max(for_bias).max(for_sums);
+        // weights so small that the channel's rescale underflows cannot move an output code:
+        // the channel is the zero-weight channel it all but is (its output the bias alone)
+        if si * sw / so < MIN_RESCALE && row.iter().any(|&x| x != 0.0) {
+            dead += 1;
+            dead_top = row.iter().fold(dead_top, |a, &x| a.max(x.abs()));
+            row = &zeros;
+            (fine, for_bias, for_sums) = steps(row, m)?;
+            sw = fine.max(for_bias).max(for_sums);
+        }
+        if si * sw / so >= MAX_RESCALE {
+            return Err(c.err(format!(
+                "output channel {m}'s rescale factor {:.3e} (input step {si:.3e} x weight step {sw:.3e} / output step {so:.3e}) is 2^30 or more: the output's calibrated range is far below what its weights and inputs give; check the samples",
+                si * sw / so
+            )));
+        }
         let weighted = row.iter().any(|&x| x != 0.0);
         coarser_bias += usize::from(weighted && for_bias > fine && for_bias >= for_sums);
         coarser_sums += usize::from(for_sums > fine && for_sums > for_bias);
@@ -527,6 +549,12 @@ fn quantize_oihw(
         requant.push(c.requant(si * sw / so)?);
     }
     let x = c.g.value(c.input(0)?).name.as_str();
+    if dead > 0 {
+        c.warn(format!(
+            "{dead} of {} output channels have weights so small (at most {dead_top:.1e}) that no output code can show them; they are compiled as zero-weight channels, their output the bias alone",
+            ws[0]
+        ));
+    }
     if coarser_bias > 0 {
         c.warn(format!(
             "its input '{x}' is all but zero over the calibration set (one code step is {si:.3e}), so its output is mostly the bias; {coarser_bias} of {} output channels take coarser weight steps so that the int32 bias holds it; check that the samples exercise the network (a trained model's activations do not vanish)",

@@ -26,9 +26,15 @@ pub struct Requant {
     pub shift: u32,
 }
 
+/// The smallest rescale factor a [`Requant`] represents (a shift of at most 62, the multiplier
+/// at least 2^30).
+pub const MIN_RESCALE: f64 = 1.0 / (1u64 << 32) as f64;
+/// The bound the rescale factors a [`Requant`] represents stay below (a shift of at least 1).
+pub const MAX_RESCALE: f64 = (1u64 << 30) as f64;
+
 impl Requant {
     /// The closest representation of `r`. Errors if r is negative, not finite, or outside
-    /// [2^-31, 2^30) (no network needs factors beyond that).
+    /// [2^-32, 2^30) (no network needs factors beyond that).
     pub fn from_real(r: f64) -> Result<Requant, String> {
         if r == 0.0 {
             return Ok(Requant {
@@ -59,7 +65,7 @@ impl Requant {
         let shift = 31 - e;
         if !(1..=62).contains(&shift) {
             return Err(format!(
-                "rescale factor {r} is outside the supported range [2^-31, 2^30)"
+                "rescale factor {r} is outside the supported range [2^-32, 2^30)"
             ));
         }
         Ok(Requant {

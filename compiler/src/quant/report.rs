@@ -37,6 +37,72 @@ pub struct TensorError {
     /// SQNR (dB) of this layer alone: fed the float inputs quantized at their scales, so it
     /// measures what the layer adds, not what it inherits
     pub isolated_sqnr_db: f64,
+    /// the power sums behind `sqnr_db` and `cosine` (to pool several tensors)
+    #[serde(skip)]
+    pub sums: ErrorAcc,
+}
+
+/// The error of a graph's outputs over a sample set: every output's row, in output order, and
+/// all of them pooled (their signal and error powers summed), so that no figure stands for one
+/// output alone.
+pub struct OutputErrors<'a> {
+    /// each output's row
+    pub outputs: Vec<&'a TensorError>,
+    /// SQNR (dB) of all outputs pooled
+    pub pooled_db: f64,
+    /// cosine of all outputs pooled
+    pub pooled_cosine: f64,
+}
+
+/// The outputs' rows of `rows` (from [`layer_errors`]) and their pooled figures; None if an
+/// output has no row (a graph input passed through).
+pub fn output_errors<'a>(q: &QGraph, rows: &'a [TensorError]) -> Option<OutputErrors<'a>> {
+    let outputs = q
+        .outputs
+        .iter()
+        .map(|&o| rows.iter().find(|r| r.tensor == q.tensors[o].name))
+        .collect::<Option<Vec<_>>>()?;
+    let mut pooled = ErrorAcc::default();
+    for r in &outputs {
+        pooled.merge(&r.sums);
+    }
+    Some(OutputErrors {
+        outputs,
+        pooled_db: pooled.sqnr(),
+        pooled_cosine: pooled.cosine(),
+    })
+}
+
+impl OutputErrors<'_> {
+    /// One line for a set of samples: with one output its SQNR (pooled over the samples, and
+    /// the mean of the samples' own); with several, all outputs pooled, then each output's SQNR
+    /// and cosine.
+    pub fn line(&self, set: &str) -> String {
+        match self.outputs.as_slice() {
+            [r] => format!(
+                "{:.2} dB on the {set} set (mean per sample {:.2} dB)",
+                r.sqnr_db, r.mean_sample_sqnr_db
+            ),
+            rows => {
+                let each: Vec<String> = rows
+                    .iter()
+                    .map(|r| {
+                        format!(
+                            "'{}' {:.2} dB (cosine {:.4})",
+                            r.tensor, r.sqnr_db, r.cosine
+                        )
+                    })
+                    .collect();
+                format!(
+                    "{:.2} dB over all {} outputs on the {set} set (cosine {:.4}); per output {}",
+                    self.pooled_db,
+                    rows.len(),
+                    self.pooled_cosine,
+                    each.join(", ")
+                )
+            }
+        }
+    }
 }
 
 /// Running sums for the SQNR and cosine of test values against reference values.
@@ -133,6 +199,7 @@ pub fn layer_errors(g: &Graph, q: &QGraph, samples: &[Sample]) -> Result<Vec<Ten
                 mean_sample_sqnr_db: per_sample_db[l.output] / samples.len().max(1) as f64,
                 cosine: a.cosine(),
                 isolated_sqnr_db: isolated[l.output].sqnr(),
+                sums: a,
             }
         })
         .collect())
