@@ -103,11 +103,13 @@ fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
     let (code, out) = verify(&build, &samples, &["--threads", "--extra-cflags", TSAN]);
     assert_eq!(code, 0, "verify --threads {}: {out}", dir.display());
     assert!(out.contains("all 3 samples bit-exact"), "{out}");
-    // the GAP8 forms of the kernels (4-way dot products, clip), with the builtins of the stub
-    // pmsis.h, compute the same as the portable forms
+    // the GAP8 forms of the kernels (4-way dot products, clip), with the GAP8 compiler's
+    // builtins in portable C, compute the same as the portable forms
     let gap8 = format!(
         "-D_POSIX_C_SOURCE=200112L -DNFC_GAP8 -include {}",
-        common::root().join("tests/gap8_stub/pmsis.h").display()
+        common::root()
+            .join("tests/gap8_stub/gap8_builtins.h")
+            .display()
     );
     let (code, out) = verify(&build, &samples, &["--layers", "--extra-cflags", &gap8]);
     assert_eq!(
@@ -2382,8 +2384,9 @@ fn a_kernel_released_too_early_is_caught() {
     );
 }
 
-/// The GAP8 backend and the generated sources compile against a stub pmsis.h with the host gcc,
-/// and cross-compile for a 32-bit RISC-V core (GAP8's integer widths and alignment).
+/// The GAP8 backend and the generated sources compile against the GAP SDK stub (tests/gap8_stub,
+/// split as the SDK is) with the host gcc, and cross-compile for a 32-bit RISC-V core (GAP8's
+/// integer widths and alignment), a missing include an error.
 #[test]
 fn gap8_sources_compile_for_rv32() {
     let (w, inputs) = small_block();
@@ -2398,8 +2401,11 @@ fn gap8_sources_compile_for_rv32() {
         "{main}"
     );
     let mk = std::fs::read_to_string(build.join("gap8.mk")).unwrap();
+    // the image by its absolute path, the SDK's own build directory, libm for round()
     assert!(
-        mk.contains("READFS_FILES = model_L3_Flash_Const.dat"),
+        mk.contains("READFS_FILES = $(abspath model_L3_Flash_Const.dat)")
+            && !mk.contains("BUILDDIR =")
+            && mk.contains("APP_LDFLAGS += -lm"),
         "{mk}"
     );
     // the application checks the chip against the embedded sample's checksum
@@ -2410,48 +2416,198 @@ fn gap8_sources_compile_for_rv32() {
         "{main}"
     );
     assert!(mk.contains("runtime/nfc_control.c"), "{mk}");
+    // the report names the stacks the task sets
+    let report = std::fs::read_to_string(build.join("report.txt")).unwrap();
+    assert!(
+        report.contains("cluster stacks  2,048 B on core 0 and 1,536 B on each other core"),
+        "{report}"
+    );
     selftest_matches_the_host_build(&build, "model", false);
+    gap8_board_sources_compile(&build, "model", &dir.join("out.o"));
+    // a BSP header left out is an error, not an implicit declaration: nfc_gap8.c without
+    // bsp/ram.h or bsp/fs.h does not compile
+    let runtime = build.join("runtime/gap8/nfc_gap8.c");
+    let source = std::fs::read_to_string(&runtime).unwrap();
+    for header in ["#include \"bsp/ram.h\"", "#include \"bsp/fs.h\""] {
+        assert!(source.contains(header), "{header}");
+        let cut = build.join(format!("runtime/gap8/without_{}.c", header.len()));
+        std::fs::write(&cut, source.replace(header, "")).unwrap();
+        let (ok, stderr) = compile_against_the_pmsis_stub(
+            ("gcc", &[]),
+            &build,
+            cut.strip_prefix(&build).unwrap().to_str().unwrap(),
+            &dir.join("out.o"),
+        );
+        assert!(!ok, "nfc_gap8.c compiled without {header}");
+        assert!(
+            stderr.contains("pi_cl_ram_req_t")
+                || stderr.contains("pi_fs_file_t")
+                || stderr.contains("implicit declaration"),
+            "{stderr}"
+        );
+    }
+    // a cluster task that cannot start (its stacks do not fit L1) is an error exit, after a
+    // construct that loaded the image through the filesystem and HyperRAM
+    let (code, out) = run_board_app_whose_launch_fails(&build, "model");
+    assert_eq!(code, 3, "{out}");
+    assert!(
+        out.contains(
+            "nfc runtime: the cluster task did not start (stacks of 2048 + 7 x 1536 bytes"
+        ) && out.contains("model: the inference did not run"),
+        "{out}"
+    );
+    // the image on the filesystem must be the plan's: shorter or longer stops the construct
+    let image = build.join("model_L3_Flash_Const.dat");
+    let bytes = std::fs::read(&image).unwrap();
+    for (changed, says) in [
+        (bytes[..bytes.len() - 1].to_vec(), "ends after"),
+        (
+            [&bytes[..], &[0u8]].concat(),
+            "is longer than the plan's image",
+        ),
+    ] {
+        std::fs::write(&image, &changed).unwrap();
+        let (code, out) = run_board_app_whose_launch_fails(&build, "model");
+        assert_eq!(code, 2, "{out}");
+        assert!(out.contains(says), "{out}");
+    }
+    std::fs::write(&image, &bytes).unwrap();
+}
+
+/// The board application of `build` (network `name`), linked on the host against
+/// tests/gap8_stub/launch_fails.c (an SDK whose cluster cannot start a task): its exit code and
+/// what it printed, run in `build` (the filesystem's directory).
+fn run_board_app_whose_launch_fails(build: &Path, name: &str) -> (i32, String) {
+    let stub = common::root().join("tests/gap8_stub");
+    let app = build.join("launch_fails");
+    let link = std::process::Command::new("gcc")
+        .args([
+            "-std=gnu99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-O1",
+            "-DNFC_GAP8",
+            "-DNFC_TEAM",
+        ])
+        .args(gap8_mk_defines(build))
+        .args(SANITIZE.split_whitespace())
+        .arg("-include")
+        .arg(stub.join("gap8_builtins.h"))
+        .arg("-I")
+        .arg(&stub)
+        .arg("-I")
+        .arg(build)
+        .arg("-o")
+        .arg(&app)
+        .args([
+            format!("{name}.c"),
+            "gap8_main.c".into(),
+            "runtime/nfc_exec.c".into(),
+            "runtime/nfc_control.c".into(),
+            "runtime/gap8/nfc_gap8.c".into(),
+        ])
+        .arg(stub.join("launch_fails.c"))
+        .arg("-lm")
+        .current_dir(build)
+        .output()
+        .unwrap();
+    assert!(
+        link.status.success(),
+        "{}",
+        String::from_utf8_lossy(&link.stderr)
+    );
+    let run = std::process::Command::new(&app)
+        .current_dir(build)
+        .output()
+        .unwrap();
+    (
+        run.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&run.stdout).to_string() + &String::from_utf8_lossy(&run.stderr),
+    )
+}
+
+/// Every GAP8 application source of `build` (network `name`) compiles, warnings and implicit
+/// declarations as errors, against the split SDK stub with the host gcc and with Debian's
+/// RISC-V cross compiler for a 32-bit core (required under CI).
+fn gap8_board_sources_compile(build: &Path, name: &str, out: &Path) {
+    let network = format!("{name}.c");
     let sources = [
-        "model.c",
+        network.as_str(),
         "gap8_main.c",
         "runtime/nfc_exec.c",
         "runtime/nfc_control.c",
         "runtime/gap8/nfc_gap8.c",
     ];
-    let compilers: Vec<(&str, Vec<&str>)> = vec![
-        ("gcc", vec![]),
-        (
-            "riscv64-unknown-elf-gcc",
-            vec!["-march=rv32imc", "-mabi=ilp32", "--specs=picolibc.specs"],
-        ),
-    ];
-    for (cc, arch) in compilers {
-        let have = std::process::Command::new(cc)
-            .arg("--version")
-            .output()
-            .is_ok();
-        if !have {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "{cc} is missing (.ci/run installs it)"
-            );
-            eprintln!("notice: {cc} not installed; skipping");
-            continue;
-        }
+    for (cc, arch) in gap8_compilers() {
         for src in sources {
-            compile_against_the_pmsis_stub((cc, &arch), &build, src, &dir.join("out.o"));
+            let (ok, stderr) = compile_against_the_pmsis_stub((cc, &arch), build, src, out);
+            assert!(ok, "{cc} {src}:\n{stderr}");
         }
     }
 }
 
-/// Compiles `src` of `build` (`-c`, warnings as errors, `NFC_GAP8`) against the stub pmsis.h
-/// with compiler `cc` and its architecture flags; fails the test with the compiler's message.
+/// The compilers the GAP8 sources are checked with: the host gcc and, where installed (always
+/// under CI), Debian's RISC-V cross compiler with a 32-bit core's flags.
+fn gap8_compilers() -> Vec<(&'static str, Vec<&'static str>)> {
+    let mut v = vec![("gcc", vec![])];
+    if cross_compiler() {
+        v.push((
+            "riscv64-unknown-elf-gcc",
+            vec!["-march=rv32imc", "-mabi=ilp32", "--specs=picolibc.specs"],
+        ));
+    }
+    v
+}
+
+/// Whether Debian's RISC-V cross compiler is installed (a test failure under CI if not).
+fn cross_compiler() -> bool {
+    let have = std::process::Command::new("riscv64-unknown-elf-gcc")
+        .arg("--version")
+        .output()
+        .is_ok();
+    if !have {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "riscv64-unknown-elf-gcc is missing (.ci/run installs it)"
+        );
+        eprintln!("notice: riscv64-unknown-elf-gcc not installed; skipping the cross compile");
+    }
+    have
+}
+
+/// The `-D` flags `gap8.mk` adds for the runtime (the cluster stacks).
+fn gap8_mk_defines(build: &Path) -> Vec<String> {
+    let mk = std::fs::read_to_string(build.join("gap8.mk")).unwrap();
+    mk.lines()
+        .filter(|l| l.starts_with("APP_CFLAGS"))
+        .flat_map(|l| l.split_whitespace())
+        .filter(|w| w.starts_with("-DNFC_GAP8_"))
+        .map(String::from)
+        .collect()
+}
+
+/// Compiles `src` of `build` (`-c`, warnings and implicit declarations as errors, `NFC_GAP8`,
+/// gap8.mk's defines) against the split SDK stub with compiler `cc` and its architecture flags,
+/// the GAP8 compiler's builtins force-included as the GAP toolchain has them built in; whether
+/// it compiled, and the compiler's messages.
 fn compile_against_the_pmsis_stub(
     (cc, arch): (&str, &[&str]),
     build: &Path,
     src: &str,
     out: &Path,
-) {
+) -> (bool, String) {
+    compile_gap8_source((cc, arch), build, src, out, &[])
+}
+
+/// As `compile_against_the_pmsis_stub`, with `extra` flags.
+fn compile_gap8_source(
+    (cc, arch): (&str, &[&str]),
+    build: &Path,
+    src: &str,
+    out: &Path,
+    extra: &[&str],
+) -> (bool, String) {
     let stub = common::root().join("tests/gap8_stub");
     let result = std::process::Command::new(cc)
         .args(arch)
@@ -2460,13 +2616,16 @@ fn compile_against_the_pmsis_stub(
             "-Wall",
             "-Wextra",
             "-Werror",
-            "-O2",
+            "-Werror=implicit-function-declaration",
+            "-O3",
             "-c",
             "-DNFC_GAP8",
             "-DNFC_TEAM",
         ])
+        .args(gap8_mk_defines(build))
+        .args(extra)
         .arg("-include")
-        .arg(stub.join("pmsis.h"))
+        .arg(stub.join("gap8_builtins.h"))
         .arg("-I")
         .arg(&stub)
         .arg("-I")
@@ -2474,13 +2633,166 @@ fn compile_against_the_pmsis_stub(
         .arg(build.join(src))
         .arg("-o")
         .arg(out)
+        .current_dir(build)
         .output()
         .unwrap();
-    assert!(
+    (
         result.status.success(),
-        "{cc} {src}:\n{}",
-        String::from_utf8_lossy(&result.stderr)
+        String::from_utf8_lossy(&result.stderr).to_string(),
+    )
+}
+
+/// The cluster stacks the task sets (gap8.mk's `NFC_GAP8_STACK`, `NFC_GAP8_SLAVE_STACK`) cover
+/// the deepest call chain of `build`'s GAP8 form, from Debian's cross gcc at -O3 with
+/// `-fcallgraph-info=su` (each function's frame and its calls), plus a quarter and 128 B for the
+/// OS's fork and interrupt frames. Core 0 runs `cluster_entry` (the executor) into the SDK's
+/// team fork, which runs a layer's walk or a layer; the other cores run the walk or a layer.
+/// Indirect calls are resolved by what they can reach: the walk calls the network's layers
+/// through their table, a layer its step and pack functions (the network's `nfc_*` functions
+/// other than layers); an indirect call anywhere else fails the test, as the rule would not
+/// cover it. Returns the two chains' bytes.
+fn assert_cluster_stacks_cover_the_deepest_call_chain(build: &Path, name: &str) -> (u64, u64) {
+    use std::collections::{BTreeMap, BTreeSet};
+    let out = build.join("stack-usage");
+    std::fs::create_dir_all(&out).unwrap();
+    let cc = (
+        "riscv64-unknown-elf-gcc",
+        &["-march=rv32imc", "-mabi=ilp32", "--specs=picolibc.specs"][..],
     );
+    let network = format!("{name}.c");
+    let mut frames: BTreeMap<String, u64> = BTreeMap::new();
+    let mut calls: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut in_network = BTreeSet::new();
+    for src in [
+        network.as_str(),
+        "runtime/nfc_exec.c",
+        "runtime/nfc_control.c",
+        "runtime/gap8/nfc_gap8.c",
+    ] {
+        let stem = Path::new(src).file_stem().unwrap().to_str().unwrap();
+        let object = out.join(format!("{stem}.o"));
+        let (ok, stderr) = compile_gap8_source(cc, build, src, &object, &["-fcallgraph-info=su"]);
+        assert!(ok, "{src}: {stderr}");
+        let graph = std::fs::read_to_string(out.join(format!("{stem}.ci"))).unwrap();
+        // a node's title is `file:function` for static functions, its label gives the frame
+        let function = |title: &str| title.rsplit(':').next().unwrap().to_string();
+        let quoted = |line: &str, key: &str| -> Option<String> {
+            let at = line.find(key)? + key.len();
+            Some(line[at..].split('"').next()?.to_string())
+        };
+        for line in graph.lines() {
+            if line.starts_with("node:") {
+                let f = function(&quoted(line, "title: \"").unwrap());
+                let label = quoted(line, "label: \"").unwrap();
+                if let Some(bytes) = label
+                    .split("\\n")
+                    .find_map(|p| p.strip_suffix(" (static)").or(p.strip_suffix(" (dynamic)")))
+                {
+                    assert!(
+                        !label.contains("(dynamic)"),
+                        "{f}: a dynamic frame: {label}"
+                    );
+                    let b: u64 = bytes.trim_end_matches(" bytes").parse().unwrap();
+                    frames.insert(f.clone(), b);
+                    if src == network {
+                        in_network.insert(f);
+                    }
+                }
+            } else if line.starts_with("edge:") {
+                let from = function(&quoted(line, "sourcename: \"").unwrap());
+                let to = function(&quoted(line, "targetname: \"").unwrap());
+                calls.entry(from).or_default().insert(to);
+            }
+        }
+    }
+    let layers: BTreeSet<String> = in_network
+        .iter()
+        .filter(|f| f.starts_with("nfc_layer_"))
+        .cloned()
+        .collect();
+    let kernels: BTreeSet<String> = in_network
+        .iter()
+        .filter(|f| f.starts_with("nfc_") && !layers.contains(*f))
+        .cloned()
+        .collect();
+    assert!(!layers.is_empty() && !kernels.is_empty(), "{in_network:?}");
+    // what the SDK's team fork runs: the walk or a layer
+    let mut forked = layers.clone();
+    forked.insert("team_walk".to_string());
+    calls
+        .entry("pi_cl_team_fork".into())
+        .or_default()
+        .extend(forked);
+    fn deepest(
+        f: &str,
+        frames: &BTreeMap<String, u64>,
+        calls: &BTreeMap<String, BTreeSet<String>>,
+        (layers, kernels): (&BTreeSet<String>, &BTreeSet<String>),
+        path: &mut Vec<String>,
+    ) -> u64 {
+        assert!(!path.iter().any(|p| p == f), "recursion: {path:?} -> {f}");
+        path.push(f.to_string());
+        let mut most = 0;
+        for c in calls.get(f).into_iter().flatten() {
+            let targets: Vec<&String> = if c == "__indirect_call" {
+                if layers.contains(f) {
+                    kernels.iter().collect()
+                } else if f == "team_walk" || f == "run_kernel" {
+                    layers.iter().collect()
+                } else {
+                    panic!("an indirect call in {f} ({path:?}): the rule does not cover it")
+                }
+            } else {
+                vec![c]
+            };
+            for t in targets {
+                most = most.max(deepest(t, frames, calls, (layers, kernels), path));
+            }
+        }
+        path.pop();
+        frames.get(f).copied().unwrap_or(0) + most
+    }
+    let master = deepest(
+        "cluster_entry",
+        &frames,
+        &calls,
+        (&layers, &kernels),
+        &mut Vec::new(),
+    );
+    let other = deepest(
+        "team_walk",
+        &frames,
+        &calls,
+        (&layers, &kernels),
+        &mut Vec::new(),
+    )
+    .max(
+        layers
+            .iter()
+            .map(|l| deepest(l, &frames, &calls, (&layers, &kernels), &mut Vec::new()))
+            .max()
+            .unwrap(),
+    );
+    let set = |flag: &str| -> u64 {
+        gap8_mk_defines(build)
+            .iter()
+            .find_map(|d| d.strip_prefix(flag))
+            .unwrap_or_else(|| panic!("gap8.mk gives no {flag}"))
+            .parse()
+            .unwrap()
+    };
+    let need = |chain: u64| chain + chain / 4 + 128;
+    assert!(
+        set("-DNFC_GAP8_STACK=") >= need(master),
+        "core 0's stack does not cover its deepest chain of {master} B with the margin"
+    );
+    assert!(
+        set("-DNFC_GAP8_SLAVE_STACK=") >= need(other),
+        "the other cores' stack does not cover their deepest chain of {other} B with the margin"
+    );
+    // the chains are real: they go through a layer into a kernel
+    assert!(master > other && other > 256, "{master} {other}");
+    (master, other)
 }
 
 /// The self-test's host twin (`make gap8-bare-twin`: the self-test application and the kernels'
@@ -2507,7 +2819,8 @@ fn selftest_matches_the_host_build(build: &Path, name: &str, elementwise: bool) 
 
 /// `make gap8-bare` links the GAP8 bare-metal self-test for NanoFlowNet-s and the shared
 /// NanoFlowNet at the deployment budgets, and its host twin prints the self-test's checksum
-/// (under the sanitizers for NanoFlowNet-s).
+/// (under the sanitizers for NanoFlowNet-s); every source of the board application compiles
+/// against the split SDK stub, and the cluster stacks cover the deepest call chains.
 #[test]
 fn gap8_bare_builds_for_both_nanoflownets() {
     let root = common::root();
@@ -2520,6 +2833,14 @@ fn gap8_bare_builds_for_both_nanoflownets() {
         &norm,
     );
     selftest_matches_the_host_build(&build, "nanoflownet_s", true);
+    gap8_board_sources_compile(&build, "nanoflownet_s", &build.join("out.o"));
+    if cross_compiler() {
+        let (master, other) =
+            assert_cluster_stacks_cover_the_deepest_call_chain(&build, "nanoflownet_s");
+        eprintln!(
+            "NanoFlowNet-s: deepest cluster call chains {master} B (core 0), {other} B (others)"
+        );
+    }
     let Some(shared) = common::shared() else {
         return;
     };
@@ -2531,6 +2852,14 @@ fn gap8_bare_builds_for_both_nanoflownets() {
         &norm,
     );
     selftest_matches_the_host_build(&build, "nanoflownet", true);
+    gap8_board_sources_compile(&build, "nanoflownet", &build.join("out.o"));
+    if cross_compiler() {
+        let (master, other) =
+            assert_cluster_stacks_cover_the_deepest_call_chain(&build, "nanoflownet");
+        eprintln!(
+            "NanoFlowNet: deepest cluster call chains {master} B (core 0), {other} B (others)"
+        );
+    }
 }
 
 /// NanoFlowNet-s from the builder at the deployment budgets: bit-exact, every layer, sanitizers.

@@ -380,6 +380,54 @@ fn schedules_replay_clean() {
     }
 }
 
+/// GAP8's HyperRAM driver runs a 2-D L3 transfer one line at a time, each line with its set-up:
+/// cost model v2 prices every further line, and the tiler, planning with it, moves the shared
+/// NanoFlowNet's spilled tensors in fewer lines than it does when lines are free, for no more
+/// simulated cycles at that price.
+#[test]
+fn l3_two_d_transfers_are_priced_by_their_lines() {
+    let cm = COST_MODEL_V2.clone();
+    let one_run = cm.l3_cycles(1280, 1, 1);
+    let lines = cm.l3_cycles(1280, 1, 32);
+    assert!((lines - one_run - 31.0 * cm.l3_line_cycles).abs() < 1e-9);
+    assert!(cm.l3_line_cycles > 0.0);
+    let Some(q) = nanoflownet() else { return };
+    let free = nfc::target::CostModel {
+        l3_line_cycles: 0.0,
+        ..cm.clone()
+    };
+    let plan_with = |cm: &nfc::target::CostModel| {
+        let t = Target::gap8_with(Budgets::DEPLOYMENT, cm.clone());
+        let p = plan::plan(&q, &t, plan::PlanOptions::default()).unwrap();
+        let s = plan::schedule::build(&q, &p).unwrap();
+        (p, s)
+    };
+    let (priced, priced_s) = plan_with(&cm);
+    let (unpriced, unpriced_s) = plan_with(&free);
+    let (_, lines_priced) = priced_s.l3_transfers();
+    let (_, lines_free) = unpriced_s.l3_transfers();
+    // the simulated cycles of both schedules at the price of a line
+    let geos: Vec<_> = {
+        let families = nfc::ops::classify_all(&q).unwrap();
+        q.layers
+            .iter()
+            .zip(&families)
+            .map(|(l, f)| nfc::ops::geometry(&q, l, f))
+            .collect()
+    };
+    let sim = |s: &plan::schedule::Schedule| plan::simulate::run(&cm, &geos, s).cycles_sim;
+    eprintln!(
+        "deployment budgets: {lines_free} line transfers planned with lines free, {lines_priced} priced; \
+         simulated at {} cycles a line: {:.0} and {:.0}",
+        cm.l3_line_cycles,
+        sim(&unpriced_s),
+        sim(&priced_s)
+    );
+    assert!(lines_priced < lines_free, "{lines_priced} {lines_free}");
+    assert!(sim(&priced_s) <= sim(&unpriced_s));
+    assert!(priced.totals.l3_bytes > 0 && unpriced.totals.l3_bytes > 0);
+}
+
 /// `nfc compile` writes the plan files with the fields the report promises; `nfc report` prints
 /// the table; `nfc sweep` writes its chart; `--no-fusion` plans layer by layer.
 #[test]
@@ -408,7 +456,7 @@ fn compile_report_and_sweep_on_the_command_line() {
     assert_eq!(code, 0, "{err}");
     // cost model v2 by default, with frames/s at both L3 rates; v1 on request
     assert!(
-        out.contains("gap8-cost-model-v2.3 estimate")
+        out.contains("gap8-cost-model-v2.4 estimate")
             && out.contains("frames/s at L3 0.17 B/cycle")
             && out.contains("frames/s at L3 0.87 B/cycle"),
         "{out}"
@@ -489,6 +537,25 @@ fn compile_report_and_sweep_on_the_command_line() {
     let text = std::fs::read_to_string(build.join("schedule.json")).unwrap();
     let schedule: plan::schedule::Schedule = serde_json::from_str(&text).unwrap();
     assert_eq!(serde_json::to_string(&schedule).unwrap(), text);
+    // the report's micro-DMA work is the schedule's, a 2-D transfer counted by its lines
+    let micro: Vec<u64> = schedule
+        .steps
+        .iter()
+        .filter_map(|s| match s {
+            plan::schedule::Step::Dma {
+                engine: plan::schedule::Engine::Micro,
+                strides,
+                ..
+            } => Some(strides.chunks as u64),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(typed.plan.totals.l3_transfers, micro.len() as u64);
+    assert_eq!(
+        typed.plan.totals.l3_line_transfers,
+        micro.iter().sum::<u64>()
+    );
+    assert!(typed.plan.totals.l3_line_transfers > typed.plan.totals.l3_transfers);
     let (code, table, err) = common::nfc(&["report", build.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert!(

@@ -378,6 +378,7 @@ pub fn plan_and_emit(
         .collect();
     let timing = crate::plan::simulate::run(&target.cost, &geos, &schedule);
     plan.set_timing(&timing);
+    (plan.totals.l3_transfers, plan.totals.l3_line_transfers) = schedule.l3_transfers();
     // what the same schedule takes at the L3 rates the report compares (HyperRAM measured with
     // blocking copies, and v1's figure): L3 time is the least certain constant
     plan.totals.cycles_sim_at_l3 = crate::target::L3_REPORT_RATES

@@ -7,6 +7,10 @@
  * The application opens the HyperRAM and filesystem devices and hands them over with
  * nfc_gap8_set_devices() before constructing the network. */
 #include "pmsis.h"
+/* the BSP is not part of pmsis.h: the HyperRAM driver (pi_ram_*, pi_cl_ram_*) and the
+ * filesystem (pi_fs_*) have their own headers, as in the SDK's fs_to_l3_copy example */
+#include "bsp/fs.h"
+#include "bsp/ram.h"
 
 #include "../nfc_runtime.h"
 
@@ -20,6 +24,17 @@
  * many per engine and, when an engine's ring is full, waits for its oldest request first: an
  * extra wait is always legal, it only costs overlap. */
 #define MAX_PENDING NFC_DMA_QUEUE
+
+/* The cluster's stacks, set in the task: left unset, pulp-os gives 2 KB to core 0 and 1 KB to
+ * the others and nothing checks them. gap8.mk gives nfc's figures (target::CLUSTER_STACKS, in
+ * the build's report.txt), which cover the deepest call chain of the GAP8 form with a margin. */
+#if !defined(NFC_GAP8_STACK) || !defined(NFC_GAP8_SLAVE_STACK)
+#error "build with gap8.mk: it gives the cluster's stacks (-DNFC_GAP8_STACK, -DNFC_GAP8_SLAVE_STACK)"
+#endif
+
+/* HyperRAM transfers whose size is not a multiple of 4 take the driver's slow misaligned path:
+ * the weight copy starts on a 4-byte boundary and moves whole words */
+#define ROUND4(n) (((n) + 3u) & ~3u)
 
 static struct pi_device *ram_dev, *fs_dev;
 static struct pi_device cluster_dev;
@@ -48,6 +63,10 @@ int nfc_memory_init(nfc_memory *mem, const nfc_network *net)
         mem->base[s] = NULL;
         mem->size[s] = 0;
     }
+    /* nfc_cycles() on the fabric controller reads its counter, which runs only once started */
+    pi_perf_conf(1 << PI_PERF_CYCLES);
+    pi_perf_reset();
+    pi_perf_start();
     pi_cluster_conf_init(&conf);
     pi_open_from_conf(&cluster_dev, &conf);
     if (pi_cluster_open(&cluster_dev) != 0)
@@ -61,9 +80,9 @@ int nfc_memory_init(nfc_memory *mem, const nfc_network *net)
     if (mem->base[NFC_L1] == NULL || mem->base[NFC_L2] == NULL || ram_dev == NULL)
         return 1;
     /* L3 and the weight copy are HyperRAM addresses, not CPU pointers */
-    if (pi_ram_alloc(ram_dev, &l3_base, net->l3_bytes + net->flash_bytes) != 0)
+    if (pi_ram_alloc(ram_dev, &l3_base, ROUND4(net->l3_bytes) + ROUND4(net->flash_bytes)) != 0)
         return 1;
-    flash_base = l3_base + net->l3_bytes;
+    flash_base = l3_base + ROUND4(net->l3_bytes);
     mem->base[NFC_L3] = (uint8_t *)(uintptr_t)l3_base;
     mem->base[NFC_FLASH] = (uint8_t *)(uintptr_t)flash_base;
     return 0;
@@ -76,29 +95,45 @@ void nfc_memory_free(nfc_memory *mem)
     if (mem->base[NFC_L2] != NULL)
         pi_l2_free(mem->base[NFC_L2], mem->size[NFC_L2]);
     if (ram_dev != NULL && mem->base[NFC_L3] != NULL)
-        pi_ram_free(ram_dev, l3_base, mem->size[NFC_L3] + mem->size[NFC_FLASH]);
+        pi_ram_free(ram_dev, l3_base, ROUND4(mem->size[NFC_L3]) + ROUND4(mem->size[NFC_FLASH]));
     pi_cluster_close(&cluster_dev);
 }
 
 int nfc_load_image(nfc_memory *mem, const nfc_network *net, const char *path)
 {
-    /* through the L2 staging area, which is free before the first inference */
+    /* through the L2 staging area, which is free before the first inference, in whole words */
     uint8_t *buf = mem->base[NFC_L2];
-    uint32_t chunk = mem->size[NFC_L2], done = 0;
+    const uint32_t chunk = mem->size[NFC_L2] & ~3u;
+    uint32_t done = 0;
+    uint8_t extra;
     pi_fs_file_t *file;
-    if (fs_dev == NULL || chunk == 0)
+    if (fs_dev == NULL || chunk == 0) {
+        printf("nfc runtime: no filesystem device or no L2 to stage the image through\n");
         return 1;
+    }
     file = pi_fs_open(fs_dev, path, 0);
-    if (file == NULL)
+    if (file == NULL) {
+        printf("nfc runtime: %s is not on the read-only filesystem\n", path);
         return 1;
+    }
     while (done < net->flash_bytes) {
         uint32_t n = net->flash_bytes - done < chunk ? net->flash_bytes - done : chunk;
         if ((uint32_t)pi_fs_read(file, buf, n) != n) {
+            printf("nfc runtime: %s ends after %u bytes; the plan's image has %u: flash the build's own image\n",
+                   path, (unsigned)done, (unsigned)net->flash_bytes);
             pi_fs_close(file);
             return 1;
         }
-        pi_ram_write(ram_dev, flash_base + done, buf, n);
+        /* the last chunk padded to a word: the bytes past the image are never read */
+        pi_ram_write(ram_dev, flash_base + done, buf, ROUND4(n));
         done += n;
+    }
+    /* a longer file is another build's image */
+    if (pi_fs_read(file, &extra, 1) != 0) {
+        printf("nfc runtime: %s is longer than the plan's image of %u bytes: flash the build's own image\n",
+               path, (unsigned)net->flash_bytes);
+        pi_fs_close(file);
+        return 1;
     }
     pi_fs_close(file);
     return 0;
@@ -225,7 +260,14 @@ int nfc_run(const nfc_network *net, nfc_memory *mem, uint8_t *const *io)
     a.io = io;
     a.rc = 0;
     pi_cluster_task(&task, cluster_entry, &a);
-    pi_cluster_send_task_to_cl(&cluster_dev, &task);
+    task.stack_size = NFC_GAP8_STACK;
+    task.slave_stack_size = NFC_GAP8_SLAVE_STACK;
+    /* -1 when the stacks cannot be allocated: then the task never ran */
+    if (pi_cluster_send_task_to_cl(&cluster_dev, &task) != 0) {
+        printf("nfc runtime: the cluster task did not start (stacks of %u + %u x %u bytes in L1?)\n",
+               (unsigned)NFC_GAP8_STACK, (unsigned)(NFC_CORES - 1), (unsigned)NFC_GAP8_SLAVE_STACK);
+        return 1;
+    }
     return a.rc;
 }
 

@@ -821,10 +821,10 @@ pub fn check(nfc: &Path, case: &Case, dir: &Path, seed: u64) -> Outcome {
         return Outcome::Bug(format!("verify exited {code}: {out}"));
     }
     // the GAP8 forms of the kernels (4-way dot products, the 1x1 step functions, resize turns,
-    // word-wise elementwise loops), with the GAP8 builtins in portable C from the stub
-    // pmsis.h: the same outputs, every layer
-    let stub = dir.join("pmsis_stub.h");
-    std::fs::write(&stub, include_str!("../gap8_stub/pmsis.h")).expect("write the stub");
+    // word-wise elementwise loops), with the GAP8 compiler's builtins in portable C
+    // (gap8_builtins.h): the same outputs, every layer
+    let stub = dir.join("gap8_builtins.h");
+    std::fs::write(&stub, include_str!("../gap8_stub/gap8_builtins.h")).expect("write the stub");
     let gap8 = format!(
         "-O0 -D_POSIX_C_SOURCE=200112L -DNFC_GAP8 -include {}",
         stub.display()

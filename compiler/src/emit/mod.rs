@@ -217,12 +217,21 @@ fn rv32_layout(sizes: &Sizes, io_elements: usize) -> Rv32Layout {
     }
 }
 
+/// The cluster stacks as the templates read them.
+#[derive(Debug, Serialize)]
+struct Stacks {
+    master: u32,
+    other: u32,
+}
+
 #[derive(Debug, Serialize)]
 struct Context {
     name: String,
     upper: String,
     source: String,
     cost_model: String,
+    /// the GAP8 cluster task's stacks (`gap8.mk`)
+    stacks: Stacks,
     sizes: Sizes,
     rv32: Rv32Layout,
     inputs: Vec<IoCtx>,
@@ -520,6 +529,10 @@ pub fn emit(
         upper: name.to_ascii_uppercase(),
         source: file.replace("*/", "* /"),
         cost_model: t.cost_model.clone(),
+        stacks: Stacks {
+            master: crate::target::CLUSTER_STACKS.master,
+            other: crate::target::CLUSTER_STACKS.other,
+        },
         rv32: rv32_layout(&sizes, io_elements),
         sizes,
         inputs: q.inputs.iter().map(|&i| io_ctx(q, i)).collect(),

@@ -54,15 +54,20 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
     let dma = cm.dma_cycles(l2_l1_bytes, transfers);
     let mut l3_bytes = dw_consts as u64 + pw_bytes;
     let mut l3_transfers = 1 + pw_loads;
+    let mut l3_lines = l3_transfers;
+    let in_lines = super::tile::tile_lines(k, rows_in(t.rows), dw.input[1]);
+    let out_lines = super::tile::tile_lines(t.channels, t.rows, oh);
     if homes.input_l3 {
         l3_bytes += in_bytes;
         l3_transfers += n_r as u64;
+        l3_lines += n_r as u64 * in_lines;
     }
     if homes.output_l3 {
         l3_bytes += out_bytes;
         l3_transfers += (n_r * n_c) as u64;
+        l3_lines += (n_r * n_c) as u64 * out_lines;
     }
-    let l3 = cm.l3_cycles(l3_bytes, l3_transfers);
+    let l3 = cm.l3_cycles(l3_bytes, l3_transfers, l3_lines);
     let tiles = n_r * (1 + n_c);
     // the executor walks every kernel and transfer step on one core, between the kernels
     let steps = tiles as u64 + transfers + l3_transfers;
@@ -71,7 +76,14 @@ pub fn cost(dw: &Geometry, pw: &Geometry, t: &FusedTile, cm: &CostModel, homes: 
         + cm.fork_cycles
         + tiles as f64 * (cm.launch_cycles + cm.release_cycles)
         + steps as f64 * cm.step_cycles;
-    let (first, last) = super::tile::exposed(cm, homes, in_tile, dw_consts + pw_tile, 2, out_tile);
+    let (first, last) = super::tile::exposed(
+        cm,
+        homes,
+        (in_tile, in_lines),
+        dw_consts + pw_tile,
+        2,
+        (out_tile, out_lines),
+    );
     TileCost {
         cycles: compute.max(dma).max(l3) + first + last,
         compute,

@@ -192,6 +192,12 @@ pub struct Totals {
     pub l3_bytes: usize,
     /// L3 <-> L2 traffic per inference
     pub l3_traffic_bytes: u64,
+    /// the emitted schedule's micro-DMA transfers per inference
+    #[serde(default)]
+    pub l3_transfers: u64,
+    /// the same as the GAP8 driver runs them: a 2-D transfer line by line
+    #[serde(default)]
+    pub l3_line_transfers: u64,
     /// multiply-accumulates per inference
     pub macs: u64,
     /// sum over layers of MACs or elements over the cost model's rates, no memory cost at all
@@ -1073,6 +1079,9 @@ impl Planner<'_> {
             l2_staging_bytes: staging,
             l3_bytes: spilled_bytes + weight_bytes,
             l3_traffic_bytes: layers.iter().map(|l| l.l3_traffic_bytes).sum(),
+            // from the emitted schedule (`Schedule::l3_transfers`), once it exists
+            l3_transfers: 0,
+            l3_line_transfers: 0,
             macs: layers.iter().map(|l| l.macs).sum(),
             compute_bound_cycles: layers.iter().map(|l| l.compute_bound_cycles).sum(),
             cycles_est: cycles,

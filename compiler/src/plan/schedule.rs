@@ -184,6 +184,25 @@ pub struct Schedule {
     pub blocks: Vec<ConstBlock>,
 }
 
+impl Schedule {
+    /// The micro-DMA's work per inference: (transfers, line transfers). GAP8's HyperRAM driver
+    /// runs a 2-D transfer as one transfer per line, so a transfer of `chunks` runs is
+    /// `chunks` line transfers, a contiguous one is one.
+    pub fn l3_transfers(&self) -> (u64, u64) {
+        self.steps
+            .iter()
+            .filter_map(|s| match s {
+                Step::Dma {
+                    engine: Engine::Micro,
+                    strides,
+                    ..
+                } => Some(strides.chunks as u64),
+                _ => None,
+            })
+            .fold((0, 0), |(n, lines), c| (n + 1, lines + c))
+    }
+}
+
 /// A piece of a tensor's channels c0..c1, rows r0..r1 in one home: the range it spans, the
 /// tensor it belongs to, and its layout there (one run per channel unless the rows are whole).
 struct Piece {

@@ -65,9 +65,14 @@ pub struct Timing {
 /// The cycles of one step alone on its resource.
 fn duration(cm: &CostModel, geos: &[Option<Geometry>], step: &Step) -> f64 {
     match step {
-        Step::Dma { engine, moved, .. } => match engine {
+        Step::Dma {
+            engine,
+            moved,
+            strides,
+            ..
+        } => match engine {
             Engine::Cluster => cm.dma_cycles(*moved as u64, 1),
-            Engine::Micro => cm.l3_cycles(*moved as u64, 1),
+            Engine::Micro => cm.l3_cycles(*moved as u64, 1, strides.chunks as u64),
         },
         Step::Kernel { layer, tile, .. } => {
             let Some(g) = geos.get(*layer).and_then(|g| g.as_ref()) else {

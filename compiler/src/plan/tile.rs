@@ -330,30 +330,37 @@ pub fn footprint(g: &Geometry, t: &Tile) -> Footprint {
 }
 
 /// The cycles outside the overlapped steady state, as (first, last): loading the first input
-/// tile and `const_loads` constant tiles (`consts` bytes, from the flash image) before compute
-/// starts, and storing the last output tile after it ends.
+/// tile (`in_tile` bytes in `in_lines` runs where it is in L3) and `const_loads` constant tiles
+/// (`consts` bytes, from the flash image) before compute starts, and storing the last output
+/// tile (`out_tile` bytes, `out_lines` runs) after it ends.
 pub fn exposed(
     cm: &CostModel,
     homes: Homes,
-    in_tile: usize,
+    (in_tile, in_lines): (usize, u64),
     consts: usize,
     const_loads: u64,
-    out_tile: usize,
+    (out_tile, out_lines): (usize, u64),
 ) -> (f64, f64) {
     let first = cm.dma_cycles((in_tile + consts) as u64, 1 + const_loads)
         + if homes.input_l3 {
-            cm.l3_cycles(in_tile as u64, 1)
+            cm.l3_cycles(in_tile as u64, 1, in_lines)
         } else {
             0.0
         }
-        + cm.l3_cycles(consts as u64, const_loads);
+        + cm.l3_cycles(consts as u64, const_loads, const_loads);
     let last = cm.dma_cycles(out_tile as u64, 1)
         + if homes.output_l3 {
-            cm.l3_cycles(out_tile as u64, 1)
+            cm.l3_cycles(out_tile as u64, 1, out_lines)
         } else {
             0.0
         };
     (first, last)
+}
+
+/// The runs a tile of `channels` channels and `rows` of a tensor's `height` rows is in its home
+/// (channel-major): one when the rows are whole, else one per channel.
+pub fn tile_lines(channels: usize, rows: usize, height: usize) -> u64 {
+    if rows >= height { 1 } else { channels as u64 }
 }
 
 /// The cost of `t` for geometry `g` under cost model `cm`.
@@ -398,15 +405,25 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
     let dma = cm.dma_cycles(l2_l1_bytes, in_loads + w_loads + out_stores);
     let mut l3_bytes = w_bytes;
     let mut l3_transfers = w_loads;
+    let mut l3_lines = w_loads;
+    let cin_tile = if g.channelwise {
+        t.channels
+    } else {
+        t.in_channels
+    };
+    let in_lines = tile_lines(cin_tile, g.rows.input_rows(t.rows), g.input[1]);
+    let out_lines = tile_lines(t.channels, t.rows, oh);
     if homes.input_l3 {
         l3_bytes += in_bytes;
         l3_transfers += in_loads;
+        l3_lines += in_loads * in_lines;
     }
     if homes.output_l3 {
         l3_bytes += out_bytes;
         l3_transfers += out_stores;
+        l3_lines += out_stores * out_lines;
     }
-    let l3 = cm.l3_cycles(l3_bytes, l3_transfers);
+    let l3 = cm.l3_cycles(l3_bytes, l3_transfers, l3_lines);
     // the executor walks every kernel and transfer step on one core, between the kernels (a
     // chain runs two kernels per tile)
     let weight_loads = if w_tile > 0 { w_loads } else { 0 };
@@ -418,7 +435,14 @@ pub fn cost(g: &Geometry, t: &Tile, cm: &CostModel, homes: Homes) -> TileCost {
         + cm.fork_cycles
         + kernels as f64 * (cm.launch_cycles + cm.release_cycles)
         + steps as f64 * cm.step_cycles;
-    let (first, last) = exposed(cm, homes, in_tile, w_tile, 1, out_tile);
+    let (first, last) = exposed(
+        cm,
+        homes,
+        (in_tile, in_lines),
+        w_tile,
+        1,
+        (out_tile, out_lines),
+    );
     TileCost {
         cycles: compute.max(dma).max(l3) + first + last,
         compute,

@@ -84,8 +84,9 @@ pub fn to_text(p: &Plan) -> String {
     s.push_str(&format!(
         "L1 peak         {} B of {}\n\
          L2 peak         {} B of {} (arena {} B, live-set lower bound {} B, L3 staging {} B)\n\
-         L3              {} B (spilled activations and the weight image), {} B of traffic per inference\n\
+         L3              {} B (spilled activations and the weight image), {} B of traffic per inference in {} micro-DMA transfers, {} line transfers as GAP8's driver runs a 2-D transfer\n\
          caller buffers  {} B ({}), not in the L2 budget\n\
+         cluster stacks  {} B on core 0 and {} B on each other core, in L1 beside the budget (the GAP8 application's task)\n\
          MACs            {}\n\
          compute bound   {} cycles\n\
          estimate        {} cycles = {:.2}x the compute bound, {:.2} frames/s at 230 MHz ({} estimate)\n\
@@ -100,8 +101,12 @@ pub fn to_text(p: &Plan) -> String {
         grouped(t.l2_staging_bytes as u64),
         grouped(t.l3_bytes as u64),
         grouped(t.l3_traffic_bytes),
+        grouped(t.l3_transfers),
+        grouped(t.l3_line_transfers),
         grouped(t.io_bytes as u64),
         p.io.iter().map(|b| format!("{} {} B", b.name, grouped(b.bytes as u64))).collect::<Vec<_>>().join(", "),
+        grouped(crate::target::CLUSTER_STACKS.master as u64),
+        grouped(crate::target::CLUSTER_STACKS.other as u64),
         grouped(t.macs),
         grouped(t.compute_bound_cycles.round() as u64),
         grouped(t.cycles_est.round() as u64),

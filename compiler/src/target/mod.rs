@@ -59,6 +59,11 @@ pub struct CostModel {
     pub l3_bytes_per_cycle: f64,
     /// micro-DMA set-up per transfer, cycles
     pub l3_setup_cycles: f64,
+    /// each further line of a 2-D L3 transfer, cycles: GAP8's HyperRAM driver (micro-DMA
+    /// HyperBus v1) runs `pi_cl_ram_copy_2d` as one transfer per line, each started from the
+    /// previous one's end (0: not modelled)
+    #[serde(default)]
+    pub l3_line_cycles: f64,
     /// how many times the cycles of its int8 form a kernel with 16-bit operands or output takes
     /// (the classes without a factor of their own below)
     #[serde(default = "one")]
@@ -106,6 +111,7 @@ pub const COST_MODEL_V1: CostModel = CostModel {
     dma_setup_cycles: 50.0,
     l3_bytes_per_cycle: 0.87,
     l3_setup_cycles: 300.0,
+    l3_line_cycles: 0.0,
     // the design card's v1 has no int16 rates: 16-bit kernels are costed as 8-bit ones
     int16_cycle_factor: 1.0,
     int16_pointwise_cycle_factor: None,
@@ -118,7 +124,7 @@ pub const COST_MODEL_V1: CostModel = CostModel {
 /// reports them for the generated NanoFlowNet; where a range was measured, its middle. What was
 /// not measured says so and keeps a stated assumption.
 pub const COST_MODEL_V2: CostModel = CostModel {
-    version: Cow::Borrowed("gap8-cost-model-v2.3"),
+    version: Cow::Borrowed("gap8-cost-model-v2.4"),
     cluster_hz: 230e6,
     fc_hz: 250e6,
     cores: 8,
@@ -168,6 +174,12 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     // at 230 MHz) and 5 us per transfer (1,150 cycles); `--l3-rate` sets another rate
     l3_bytes_per_cycle: 0.17,
     l3_setup_cycles: 1150.0,
+    // measured on GVSoC's GAP8 (../shared/measurements/gap8-hyperram-2026-12-25): a 2-D copy
+    // of 32 lines of 40 B took 4,476 SoC cycles against 1,386 for the same 1,280 B in one run,
+    // about 100 SoC cycles for each further line (the peripheral's fixed delay and the
+    // fabric controller programming the next line); at the FC's 250 MHz that is 92 cluster
+    // cycles. The end-of-transfer interrupt that starts the next line on a chip is not in it
+    l3_line_cycles: 92.0,
     // not measured on a cluster model; static counts of the GAP8 form (`cargo bench --bench
     // gap8_form`, its mixed-precision build, every code of a 16-bit input split into its bytes
     // for the 4-way products: one over the low bytes, one over the high): a 1x1 convolution
@@ -248,6 +260,27 @@ impl Default for Budgets {
         Budgets::DEPLOYMENT
     }
 }
+
+/// The cluster's stacks the GAP8 application sets in its task (`gap8.mk` passes them to
+/// `runtime/gap8/nfc_gap8.c`), bytes. They come out of L1 beside the budget.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ClusterStacks {
+    /// core 0: the executor, a layer's walk and its kernels
+    pub master: u32,
+    /// each other core: a layer's walk and its kernels
+    pub other: u32,
+}
+
+/// GAP8's cluster stacks. The deepest call chains of the GAP8 form, from Debian's cross gcc's
+/// `-fstack-usage` and call graph (`tests/codegen.rs`
+/// `assert_cluster_stacks_cover_the_deepest_call_chain`, which holds these to those chains plus a
+/// quarter and 128 B for the OS's fork): 1,152 B on core 0 and 1,024 B on the others for
+/// NanoFlowNet-s (a fused 1x1's layer into its step function). pulp-os's defaults when a task
+/// sets none, 2 KB and 1 KB, leave the other cores nothing for the OS.
+pub const CLUSTER_STACKS: ClusterStacks = ClusterStacks {
+    master: 2048,
+    other: 1536,
+};
 
 /// A target: its budgets and cost model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -354,9 +387,12 @@ impl CostModel {
         bytes as f64 / self.dma_bytes_per_cycle + transfers as f64 * self.dma_setup_cycles
     }
 
-    /// Cycles of `transfers` micro-DMA transfers moving `bytes` between L3 and L2.
-    pub fn l3_cycles(&self, bytes: u64, transfers: u64) -> f64 {
-        bytes as f64 / self.l3_bytes_per_cycle + transfers as f64 * self.l3_setup_cycles
+    /// Cycles of `transfers` micro-DMA transfers moving `bytes` between L3 and L2 in `lines`
+    /// runs in all (a contiguous transfer is one run; a 2-D one pays each further run).
+    pub fn l3_cycles(&self, bytes: u64, transfers: u64, lines: u64) -> f64 {
+        bytes as f64 / self.l3_bytes_per_cycle
+            + transfers as f64 * self.l3_setup_cycles
+            + lines.saturating_sub(transfers) as f64 * self.l3_line_cycles
     }
 
     /// Frames per second for `cycles` per frame at the cluster clock.
