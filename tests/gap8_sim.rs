@@ -536,7 +536,8 @@ fn verify_backend_gap8_is_bit_exact_on_nanoflownet_s_at_30_and_256_kb() {
 /// The shared NanoFlowNet on the simulator, bit-exact at the deployment budgets (every kept
 /// tensor compared) and at 256 KB of L2, on two of the real pairs; and its cycles without the
 /// L3 copies within 10 % of the cluster model's measured 10,691,761 (the cluster timer's figure
-/// at commit 60ef396, whose plan this nfc's matches).
+/// at commit 60ef396, whose plan this nfc's matches under `--cost-model v2.3`, the model it was
+/// planned with).
 #[test]
 fn verify_backend_gap8_is_bit_exact_on_the_shared_nanoflownet() {
     let Some(shared) = common::shared() else {
@@ -551,7 +552,12 @@ fn verify_backend_gap8_is_bit_exact_on_the_shared_nanoflownet() {
     }
     let model = shared.join("models/nanoflownet.onnx");
     let build = common::temp_dir("sim-nfn30");
-    compile(&model, &build, &shared.join("data/pairs"), &[]);
+    compile(
+        &model,
+        &build,
+        &shared.join("data/pairs"),
+        &["--cost-model", "v2.3"],
+    );
     let out = verify_gap8(&build, &pairs, &["--layers"]);
     assert!(out.contains("all 2 samples bit-exact"), "{out}");
     let g = recorded_cycles(&build);

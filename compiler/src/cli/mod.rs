@@ -64,8 +64,9 @@ pub struct CostArgs {
     /// The cost model: v2 (the default) has the rates of nfc's kernels and runtime measured on a
     /// cycle-level GAP8 cluster simulator (fork, per-step executor cost, HyperRAM at 0.17
     /// B/cycle) and prices a 1x1 tile by its busiest core; v1 is the design card's first model
-    /// (faster kernels, no executor cost, a 1x1 layer by its MACs whatever its tiles).
-    #[arg(long = "cost-model", value_name = "MODEL", default_value = "v2", value_parser = ["v1", "v2"])]
+    /// (faster kernels, no executor cost, a 1x1 layer by its MACs whatever its tiles); v2.3 is v2
+    /// before it priced each line of a 2-D L3 transfer (the plans measured on GVSoC's GAP8).
+    #[arg(long = "cost-model", value_name = "MODEL", default_value = "v2", value_parser = ["v1", "v2", "v2.3"])]
     pub cost_model: String,
     /// L3 (HyperRAM) rate in bytes per cluster cycle, instead of the model's (v2 0.17, v1 0.87).
     #[arg(long = "l3-rate", value_name = "B/CYCLE", value_parser = parse_rate)]

@@ -212,6 +212,13 @@ impl CostModel {
         match name {
             "v1" => Some(COST_MODEL_V1),
             "v2" => Some(COST_MODEL_V2),
+            // v2 before it priced a 2-D L3 transfer's lines: the plans the GAP8 cluster model
+            // was measured on (`../shared/measurements/gap8-cluster-2026-12-25`) are its plans
+            "v2.3" => Some(CostModel {
+                version: Cow::Borrowed("gap8-cost-model-v2.3"),
+                l3_line_cycles: 0.0,
+                ..COST_MODEL_V2
+            }),
             _ => None,
         }
     }
