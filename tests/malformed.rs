@@ -199,7 +199,12 @@ fn dynamic_dims_need_input_shape() {
             Some(nfc::onnx::proto::tensor_shape_proto::dimension::Value::DimParam("batch".into()));
     }
     let bytes = m.encode_to_vec();
-    rejects("dynamic", &bytes, &["'x'", "batch", "--input-shape"]);
+    // the hint is the model's own shape with the batch pinned, not a fixed example
+    rejects(
+        "dynamic",
+        &bytes,
+        &["'x'", "batch", "--input-shape x=1x2x4x4"],
+    );
     let dir = common::temp_dir("dynamic-ok");
     let path = dir.join("dyn.onnx");
     std::fs::write(&path, &bytes).unwrap();
@@ -219,6 +224,44 @@ fn dynamic_dims_need_input_shape() {
     ]);
     assert_eq!(code, 2);
     assert!(err.contains("nothere"), "{err}");
+    // a build made with --input-shape verifies with its accuracy figures: verify imports the
+    // float model as the build did
+    let samples = dir.join("samples");
+    for k in 0..2 {
+        let sample = samples.join(format!("s{k}"));
+        std::fs::create_dir_all(&sample).unwrap();
+        let data = (0..32)
+            .map(|i| ((i * 7 + k * 3) % 11) as f32 / 11.0 - 0.4)
+            .collect();
+        nfc::io::npy::write_f32(
+            &sample.join("x.npy"),
+            &nfc::ir::Tensor::f32(vec![1, 2, 4, 4], data),
+        )
+        .unwrap();
+    }
+    let build = dir.join("build");
+    let (code, _, err) = common::nfc(&[
+        "compile",
+        path.to_str().unwrap(),
+        "--input-shape",
+        "x=1x2x4x4",
+        "--calib",
+        samples.to_str().unwrap(),
+        "-o",
+        build.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = common::nfc(&[
+        "verify",
+        build.to_str().unwrap(),
+        "--inputs",
+        samples.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(
+        out.contains("mean SQNR") && !out.contains("no accuracy figures"),
+        "{out}"
+    );
 }
 
 #[test]

@@ -206,6 +206,29 @@ fn the_tflite_and_the_onnx_nanoflownet_compile_to_the_same_build() {
     );
 }
 
+/// `--input-shape` on a TFLite model gives the shape as the model declares it, NHWC: the
+/// shared NanoFlowNet's inputs pinned at their own 1x112x160x1 import as 1x1x112x160.
+#[test]
+fn input_shape_is_given_as_the_tflite_model_declares_it() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let model = shared.join("models/nanoflownet.tflite");
+    let (code, out, err) = common::nfc(&[
+        "inspect",
+        model.to_str().unwrap(),
+        "--input-shape",
+        "input_1=1x112x160x1",
+        "--input-shape",
+        "input_2=1x112x160x1",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("inputs  input_1 1x1x112x160, input_2 1x1x112x160"),
+        "{out}"
+    );
+}
+
 #[test]
 fn malformed_tflite_files_are_errors_not_panics() {
     let Some(shared) = common::shared() else {

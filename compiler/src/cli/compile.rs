@@ -145,7 +145,8 @@ pub fn compile(a: &CompileArgs) -> anyhow::Result<()> {
             max,
         }),
     };
-    let quantized = pipeline::quantize(&g, &samples, &request)?;
+    let mut quantized = pipeline::quantize(&g, &samples, &request)?;
+    quantized.qgraph.import = a.model_args.import_options();
     let q = &quantized.qgraph;
     for w in &quantized.warnings {
         eprintln!("warning: {w}");

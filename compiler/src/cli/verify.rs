@@ -427,14 +427,20 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         .collect();
     let samples =
         crate::quant::calibrate::sample_dirs(a.inputs, names.first().map_or("", |s| s.as_str()))?;
-    // the float model, when it is still where it was compiled from
+    // the float model, when it is still where it was compiled from, imported as it was then
     let source = Path::new(&q.source);
-    let float = source
-        .is_file()
-        .then(|| crate::load_model(source, &Default::default()))
-        .transpose()
-        .ok()
-        .flatten();
+    let mut float_missing = format!("float model {} not found", q.source);
+    let float = if source.is_file() {
+        match crate::load_model(source, &q.import) {
+            Ok(g) => Some(g),
+            Err(e) => {
+                float_missing = format!("float model {} does not load ({e})", q.source);
+                None
+            }
+        }
+    } else {
+        None
+    };
     let work = std::env::temp_dir().join(format!("nfc-verify-{}", std::process::id()));
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     match a.backend {
@@ -567,7 +573,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     drop(bar);
     let _ = std::fs::remove_dir_all(&work);
     if accuracy.sqnr.is_empty() {
-        println!("(float model {} not found: no accuracy figures)", q.source);
+        println!("({float_missing}: no accuracy figures)");
     } else {
         println!("{}", accuracy.summary(&q));
     }

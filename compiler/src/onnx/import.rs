@@ -19,8 +19,9 @@ use crate::ir::{
     ResizeMode, Tensor, Unary, Value, ValueId, Window,
 };
 
-/// Options that change how a model is imported.
-#[derive(Clone, Debug, Default)]
+/// Options that change how a model is imported (kept in `model.nfc.json`, so `nfc verify`
+/// reloads the float model as it was compiled).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ImportOptions {
     /// Static shapes for graph inputs, overriding (or pinning dynamic dimensions of) the model's.
     pub input_shapes: BTreeMap<String, Vec<usize>>,
@@ -29,6 +30,11 @@ pub struct ImportOptions {
 }
 
 impl ImportOptions {
+    /// Whether these are the defaults (the model's own shapes and names).
+    pub fn is_default(&self) -> bool {
+        self.input_shapes.is_empty() && self.input_names.is_empty()
+    }
+
     /// Gives the graph inputs the names of `input_names`, if any: one per input, each new.
     pub fn rename_inputs(&self, g: &mut Graph) -> Result<()> {
         if self.input_names.is_empty() {
@@ -315,9 +321,22 @@ fn input_type(
     let dims = tt.shape.as_ref().map(|s| s.dim.as_slice()).unwrap_or(&[]);
     if tt.shape.is_none() {
         return Err(Error::Usage(format!(
-            "{file}: graph input '{name}' has no shape; give one with --input-shape {name}=1x1x112x160"
+            "{file}: graph input '{name}' has no shape; give one with --input-shape {name}=DIMS, as the model would declare it (for example 1x3x224x224 for an NCHW image)"
         )));
     }
+    // the hint for a dynamic dimension: the model's dimensions, each dynamic one by its name
+    // (the batch as 1)
+    let hint = dims
+        .iter()
+        .enumerate()
+        .map(|(k, d)| match &d.value {
+            Some(dimension::Value::DimValue(v)) if *v > 0 => v.to_string(),
+            _ if k == 0 => "1".to_string(),
+            Some(dimension::Value::DimParam(p)) if !p.is_empty() => format!("<{p}>"),
+            _ => format!("<dim{k}>"),
+        })
+        .collect::<Vec<_>>()
+        .join("x");
     let mut shape = Vec::new();
     for d in dims {
         match d.value {
@@ -331,7 +350,7 @@ fn input_type(
                     None => "an unknown dimension".into(),
                 };
                 return Err(Error::Usage(format!(
-                    "{file}: graph input '{name}' has {what}; nfc needs static shapes: pin it with --input-shape {name}=1x1x112x160"
+                    "{file}: graph input '{name}' has {what}; nfc needs static shapes: pin it with --input-shape {name}={hint}, each <...> replaced by its size"
                 )));
             }
         }

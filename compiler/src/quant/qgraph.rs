@@ -280,6 +280,12 @@ pub struct QGraph {
     pub format: u32,
     /// the model file it came from
     pub source: String,
+    /// how it was imported (`--input-shape`, `--input-names`), to reload it the same way
+    #[serde(
+        default,
+        skip_serializing_if = "crate::onnx::ImportOptions::is_default"
+    )]
+    pub import: crate::onnx::ImportOptions,
     /// how images become inputs (remembered from `--input-norm`)
     pub input_norm: Option<InputNorm>,
     /// how activation ranges were chosen

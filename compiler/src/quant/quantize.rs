@@ -178,6 +178,8 @@ pub fn quantize(
     let mut q = QGraph {
         format: FORMAT,
         source: g.source.clone(),
+        // the caller that imported the graph records how (`nfc compile`)
+        import: Default::default(),
         input_norm: opts.input_norm,
         calib_method: opts.method.to_string(),
         inputs: g.inputs.iter().map(|&i| t(i)).collect(),

@@ -282,13 +282,15 @@ impl<'a, 'm> Importer<'a, 'm> {
             })
     }
 
-    /// Defines the graph inputs (rank 4 as NCHW), with `--input-shape` applied by IR name.
+    /// Defines the graph inputs (rank 4 as NCHW), with `--input-shape` (NHWC, as the model
+    /// declares its inputs) applied by IR name.
     pub(super) fn inputs(&mut self, opts: &ImportOptions) -> Result<()> {
         for &t in &self.sg.inputs {
             let tensor = self.tensor(t)?;
             let name = self.g.fresh_name(&self.names[t as usize]);
+            // --input-shape gives the shape as the model declares it (NHWC for an image)
             let shape = match opts.input_shapes.get(&name) {
-                Some(s) => s.clone(),
+                Some(s) => ir_shape(s),
                 None => ir_shape(&self.shape(t)?),
             };
             if !matches!(
