@@ -231,6 +231,39 @@ fn unet_decoder_step() -> ModelWriter {
     n.w
 }
 
+/// MediaPipe's BlazeBlock with channel padding (BlazeFace, its palm and hand models): a 5x5
+/// depthwise conv of stride 2 and a 1x1 conv to twice the channels, beside the input max-pooled
+/// 2x2 and zero-padded along the channels to match (the `channel_padding` TFLite PAD), added,
+/// then ReLU.
+fn blaze_block_channel_pad() -> ModelWriter {
+    let mut n = Net::new("blaze_block_channel_pad", 13, 9, INPUT);
+    let stem = n.conv("x", 3, 24, 3, 2, 1, Act::Relu);
+    let d = n.conv(&stem, 24, 24, 5, 2, 24, Act::None);
+    let p = n.conv(&d, 24, 48, 1, 1, 1, Act::None);
+    n.w.node(
+        "MaxPool",
+        "pool",
+        &[&stem],
+        &["pooled"],
+        &[
+            ("kernel_shape", Attr::Ints(vec![2, 2])),
+            ("strides", Attr::Ints(vec![2, 2])),
+        ],
+    );
+    n.w.init_i64("channel_pads", &[8], &[0, 0, 0, 0, 0, 24, 0, 0]);
+    n.w.node(
+        "Pad",
+        "channel_padding",
+        &["pooled", "channel_pads"],
+        &["padded"],
+        &[],
+    );
+    n.w.node("Add", "residual", &[&p, "padded"], &["sum"], &[]);
+    n.w.node("Relu", "relu", &["sum"], &["y"], &[]);
+    n.w.output("y", &[1, 48, 16, 16]);
+    n.w
+}
+
 /// A classifier head: two strided convs, GlobalAveragePool, Flatten, Gemm to 10 classes.
 fn classifier_head() -> ModelWriter {
     let mut n = Net::new("classifier_head", 13, 5, INPUT);
@@ -399,7 +432,7 @@ fn float_matches_onnxruntime(name: &str, model: &Path, samples: &Path) {
 }
 
 /// Every pattern: its name and the model as torchvision exports it.
-fn patterns() -> [Pattern; 8] {
+fn patterns() -> [Pattern; 9] {
     [
         ("MobileNetV2 inverted residual", mobilenet_v2_block),
         ("MobileNetV3 block (HardSwish, SE)", mobilenet_v3_block),
@@ -412,6 +445,10 @@ fn patterns() -> [Pattern; 8] {
         ("DenseNet block (shared concat inputs, BN)", densenet_block),
         ("RegNet block (grouped 3x3)", regnet_block),
         ("classifier head (GAP, Flatten, Gemm)", classifier_head),
+        (
+            "MediaPipe BlazeBlock (channel Pad, residual)",
+            blaze_block_channel_pad,
+        ),
     ]
 }
 

@@ -276,6 +276,9 @@ case("pad_reflect", 13, [N("Pad", ["x", "p"], ["y"], mode="reflect")], {"x": ran
 case("pad_edge", 13, [N("Pad", ["x", "p"], ["y"], mode="edge")], {"x": rand(1, 2, 4, 5)}, {"p": np.array([0, 1, 2, 1, 0, 0, 1, 3], np.int64)})
 case("pad_negative", 13, [N("Pad", ["x", "p"], ["y"])], {"x": rand(1, 2, 6, 5)}, {"p": np.array([0, 0, -1, 1, 0, 0, 2, -2], np.int64)})
 case("pad_18_axes", 18, [N("Pad", ["x", "p", "", "ax"], ["y"])], {"x": rand(1, 2, 4, 5)}, {"p": np.array([1, 2, 0, 1], np.int64), "ax": np.array([2, 3], np.int64)})
+case("pad_channels", 13, [N("Pad", ["x", "p"], ["y"])], {"x": rand(1, 3, 4, 5)}, {"p": np.array([0, 2, 1, 0, 0, 3, 0, 1], np.int64)})
+case("pad_channels_residual", 13, [N("MaxPool", ["x"], ["m"], kernel_shape=[2, 2], strides=[2, 2]), N("Pad", ["m", "p"], ["q"]), N("Add", ["q", "r"], ["y"])],
+     {"x": rand(1, 4, 6, 6), "r": rand(1, 8, 3, 3)}, {"p": np.array([0, 0, 0, 0, 0, 4, 0, 0], np.int64)})
 case("pad_conv", 13, [N("Pad", ["x", "p"], ["q"]), N("Conv", ["q", "w", "b"], ["y"], kernel_shape=[3, 3], strides=[2, 2])],
      {"x": rand(1, 3, 8, 9)}, {"p": np.array([0, 0, 0, 0, 0, 0, 1, 1], np.int64), "w": rand(5, 3, 3, 3), "b": rand(5)})
 case("pad_avgpool", 13, [N("Pad", ["x", "p"], ["q"]), N("AveragePool", ["q"], ["y"], kernel_shape=[3, 3], strides=[2, 2], count_include_pad=1)],

@@ -407,6 +407,15 @@ def pad(v2):
     return n
 
 
+def pad_channels():
+    """MediaPipe's channel_padding: zeros after the channels, before a residual ADD."""
+    n = Net()
+    x = n.input([1, 4, 5, 2])
+    p = n.const([4, 2], [[0, 0], [0, 0], [0, 0], [0, 3]], np.int32)
+    n.outputs = [n.op(OP.PAD, [x, p], [1, 4, 5, 5])]
+    return n
+
+
 def resize(bilinear, align, half, h=4, w=5, oh=8, ow=9):
     n = Net()
     x = n.input([1, h, w, 3])
@@ -498,6 +507,7 @@ CASES = {
     "reshape_to_image": reshape([1, 3, 2, 4], in_shape=(1, 24)),
     "pad": pad(False),
     "padv2": pad(True),
+    "pad_channels": pad_channels(),
     "resize_bilinear": resize(True, False, False),
     "resize_bilinear_half_pixel": resize(True, False, True),
     "resize_bilinear_align_corners": resize(True, True, False),

@@ -190,9 +190,9 @@ pub const TABLE: &[OpSupport] = &[
         "Pad",
         "constant, reflect, edge, negative pads, axes",
         Gap8::Rewritten(
-            "folded into the Conv or AveragePool after it, or a MaxPool of values that cannot be negative; otherwise a depthwise 1x1 Conv with the pads",
+            "folded into the Conv or AveragePool after it, or a MaxPool of values that cannot be negative; otherwise a depthwise 1x1 Conv with the pads; a pad of the channels a 1x1 Conv copying the channels into place",
         ),
-        "zero pads of H and W only",
+        "zero pads of C, H and W only",
     ),
     row(
         "QuantizeLinear",

@@ -7,8 +7,9 @@ use super::sole_consumer;
 use crate::error::Result;
 use crate::ir::{Activation, Binary, Graph, Op, PadMode, PoolKind, Tensor, Window};
 
-/// Zero padding of only H and W (non-negative), as [top, left, bottom, right].
-fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
+/// Zero padding of an NCHW tensor's C, H and W (non-negative, none along N), as
+/// ([before, after] channels, [top, left, bottom, right]).
+fn zero_pads(g: &Graph, node: usize) -> Option<([usize; 2], [usize; 4])> {
     let n = &g.nodes[node];
     if n.op
         != (Op::Pad {
@@ -31,18 +32,19 @@ fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
         || pads.len() != 8
         || pads.iter().any(|&p| p < 0)
         || pads[0] != 0
-        || pads[1] != 0
         || pads[4] != 0
-        || pads[5] != 0
     {
         return None;
     }
-    Some([
-        pads[2] as usize,
-        pads[3] as usize,
-        pads[6] as usize,
-        pads[7] as usize,
-    ])
+    let p = |k: usize| pads[k] as usize;
+    Some(([p(1), p(5)], [p(2), p(3), p(6), p(7)]))
+}
+
+/// Zero padding of only H and W (non-negative), as [top, left, bottom, right].
+fn spatial_zero_pads(g: &Graph, node: usize) -> Option<[usize; 4]> {
+    zero_pads(g, node)
+        .filter(|(channels, _)| *channels == [0, 0])
+        .map(|(_, spatial)| spatial)
 }
 
 /// Folds a zero Pad into the following Conv, or AveragePool that counts padding (where zeros
@@ -104,7 +106,7 @@ pub fn fold_pad(g: &mut Graph) -> Result<usize> {
         g.nodes.remove(i);
         count += 1;
     }
-    Ok(count + pads_to_depthwise(g))
+    Ok(count + pads_to_depthwise(g) + channel_pads_to_conv(g))
 }
 
 /// Each zero Pad of only H and W that [`fold_pad`] left becomes a depthwise 1x1 Conv of weight
@@ -132,6 +134,51 @@ fn pads_to_depthwise(g: &mut Graph) -> usize {
                 ..Window::valid([1, 1])
             },
             group: c,
+            activation: None,
+        };
+        n.inputs = vec![Some(x), Some(w)];
+        count += 1;
+    }
+    count
+}
+
+/// Each zero Pad along the channels (MediaPipe's `channel_padding` before a residual Add, with
+/// or without H and W pads) becomes a 1x1 Conv whose weights copy input channel `k` to output
+/// channel `before + k` and leave the padded channels all zero, with the Pad's H and W pads:
+/// exactly the padded tensor, through the one convolution family (a zero-weight channel is its
+/// bias, 0). It costs C_out x C_in MACs a pixel where a copy would cost none; the pads seen are a
+/// few channels on small tensors.
+fn channel_pads_to_conv(g: &mut Graph) -> usize {
+    let mut count = 0;
+    for i in 0..g.nodes.len() {
+        let Some(([before, after], pads)) = zero_pads(g, i) else {
+            continue;
+        };
+        if before + after == 0 {
+            continue;
+        }
+        let x = g.nodes[i].input(0).expect("zero_pads checked it");
+        if g.value(x).dtype != crate::ir::DType::F32 {
+            continue;
+        }
+        let c = g.value(x).shape[1];
+        let out = before + c + after;
+        let mut w = vec![0.0; out * c];
+        for k in 0..c {
+            w[(before + k) * c + k] = 1.0;
+        }
+        let name = g.nodes[i].name.clone();
+        let w = g.add_constant(
+            &format!("{name}_channel_pad"),
+            Tensor::f32(vec![out, c, 1, 1], w),
+        );
+        let n = &mut g.nodes[i];
+        n.op = Op::Conv {
+            window: Window {
+                pads,
+                ..Window::valid([1, 1])
+            },
+            group: 1,
             activation: None,
         };
         n.inputs = vec![Some(x), Some(w)];
