@@ -161,7 +161,7 @@ fn graph_outputs_that_concatenate_tensors_placed_elsewhere_get_copies() {
         14085838123596377174,
         10488734419455801816,
     ] {
-        let case = fuzzgen::generate(seed);
+        let case = fuzzgen::generate_before_fixed_range_concats(seed);
         let dir = fuzzgen::case_dir(&root, seed);
         let outcome = fuzzgen::check(nfc, &case, &dir, seed);
         assert_eq!(

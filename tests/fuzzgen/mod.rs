@@ -114,7 +114,9 @@ struct Builder {
     /// which later families are drawn: 0 none (the cases seeds gave before they were added),
     /// 1 transposed convolutions, 2 also channel gathers (split, slice, shuffle), 3 also
     /// one-sided activations read by the layers that take a zero point, 4 also concats of
-    /// earlier values (DenseNet's: one tensor in several concats)
+    /// earlier values (DenseNet's: one tensor in several concats), 5 also concats of a
+    /// fixed-range tensor (a Sigmoid's, whose table has a fixed scale) with a wide one (the
+    /// clipping class: the concat's one scale must hold both)
     families: usize,
 }
 
@@ -576,6 +578,20 @@ impl Builder {
         )
     }
 
+    /// A YOLO head's concat: a wide 1x1 branch of `x` (box regressions) beside a Sigmoid of
+    /// another (scores), in either order; None when `x` is too large.
+    fn fixed_range_concat(&mut self, x: &Value) -> Option<Value> {
+        if x.chw[0] * x.chw[1] * x.chw[2] >= 2000 {
+            return None;
+        }
+        let m = self.rng.range(1, 5);
+        let wide = self.conv(x, Conv::pointwise(m)).expect("1x1");
+        let m = self.rng.range(1, 3);
+        let logits = self.conv(x, Conv::pointwise(m)).expect("1x1");
+        let scores = self.unary(&logits, "Sigmoid");
+        Some(self.concat_pair(&wide, &scores, "ycat", "Concat(wide, Sigmoid)"))
+    }
+
     /// A concat of `x` and an earlier value of its size, maybe `x` itself (DenseNet: the same
     /// features go into every later concat, so a tensor is read by several), in either order;
     /// None when `x` is too large.
@@ -656,6 +672,11 @@ impl Builder {
                     self.concat(&x);
                 }
             }
+            13 if self.families >= 5 => {
+                if self.fixed_range_concat(&x).is_none() {
+                    self.concat(&x);
+                }
+            }
             _ => {
                 if h * w * c < 2000 {
                     self.concat(&x);
@@ -667,6 +688,12 @@ impl Builder {
 
 /// The case of `seed`.
 pub fn generate(seed: u64) -> Case {
+    generate_with(seed, 5)
+}
+
+/// The case `seed` gave before concats of fixed-range and wide tensors were drawn (the seeds of
+/// the graph-output copies name these cases).
+pub fn generate_before_fixed_range_concats(seed: u64) -> Case {
     generate_with(seed, 4)
 }
 
