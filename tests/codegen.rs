@@ -1301,7 +1301,8 @@ fn shufflenet_v2_units() {
 /// nfc compiles as a convolution over the flattened image: global pool -> Flatten -> Gemm ->
 /// Relu -> Gemm; ReduceMean without keepdims -> Gemm (weights not transposed); and Flatten of a
 /// whole 4x6x6 feature map -> MatMul -> Add (a 6x6 kernel); GlobalMaxPool -> Flatten -> Gemm
-/// without bias (a whole-image max pool). Bit-exact, every layer.
+/// without bias (a whole-image max pool); Gemm -> PRelu with one slope per unit (a `[1, C]`
+/// tensor's per-channel operand is `[1, C]`, MediaPipe's landmark heads). Bit-exact, every layer.
 #[test]
 fn classifier_heads() {
     let mut w = ModelWriter::new("heads", 13, "test");
@@ -1347,6 +1348,12 @@ fn classifier_heads() {
     w.init_f32("fc4_w", &[3, 8], &values(24, 13));
     gemm_t(&mut w, "fc4", &["gmf", "fc4_w"], "y4");
     w.output("y4", &[1, 3]);
+    w.init_f32("fc5_w", &[6, 16], &values(96, 14));
+    w.init_f32("fc5_b", &[6], &values(6, 15));
+    gemm_t(&mut w, "fc5", &["hr", "fc5_w", "fc5_b"], "h5");
+    w.init_f32("fc5_slope", &[6], &[0.1, 0.25, 0.0, 0.5, 0.05, 0.3]);
+    w.node("PRelu", "fc5_prelu", &["h5", "fc5_slope"], &["y5"], &[]);
+    w.output("y5", &[1, 6]);
     let dir = write_case("classifier", &w, &[("x", vec![1, 3, 12, 12])]);
     compile_and_verify(&dir, &["--l1", "4000", "--l2", "8000"]);
     compile_and_verify(&dir, &[]);

@@ -250,6 +250,8 @@ case("gelu_written_out_half_first", 13, [N("Mul", ["x", "half"], ["h"]), N("Mul"
 case("prelu_scalar", 13, [N("PRelu", ["x", "s"], ["y"])], {"x": wide}, {"s": np.array([0.2], np.float32)})
 case("prelu_channels", 13, [N("PRelu", ["x", "s"], ["y"])], {"x": wide}, {"s": np.array([[[0.1]], [[-0.3]], [[0.5]]], np.float32)})
 case("prelu_channels_4d", 9, [N("PRelu", ["x", "s"], ["y"])], {"x": wide}, {"s": np.array([0.25, 0.0, 1.5], np.float32).reshape(1, 3, 1, 1)})
+case("prelu_fc", 13, [N("Gemm", ["x", "w"], ["g"], transB=1), N("PRelu", ["g", "s"], ["y"])], {"x": rand(1, 8)},
+     {"w": rand(5, 8), "s": np.array([0.1, -0.2, 0.3, 0.0, 0.5], np.float32)})
 case("prelu_full", 13, [N("PRelu", ["x", "s"], ["y"])], {"x": wide}, {"s": rand(3, 4, 4)})
 case("prelu_2d", 13, [N("PRelu", ["x", "s"], ["y"])], {"x": rand(2, 5)}, {"s": rand(5)})
 case("matmul_2d", 13, [N("MatMul", ["a", "b"], ["y"])], {"a": rand(3, 4)}, {"b": rand(4, 2)})

@@ -134,7 +134,10 @@ pub fn second_operand(x: Operand, b: Operand, out: &[usize]) -> Result<SecondOpe
     let c = dims(out)[0];
     Ok(if b.shape == out && b.constant.is_none() {
         SecondOperand::Same
-    } else if b.shape.len() == 4 && b.shape[..2] == [1, c] && b.shape[2..] == [1, 1] {
+    } else if (b.shape.len() == 4 && b.shape[..2] == [1, c] && b.shape[2..] == [1, 1])
+        // a [1, C] tensor (after a fully connected layer) has one element per channel
+        || (out.len() == 2 && b.shape == out)
+    {
         SecondOperand::PerChannel {
             constant: b.constant.is_some(),
         }
