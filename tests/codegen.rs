@@ -1359,6 +1359,37 @@ fn classifier_heads() {
     compile_and_verify(&dir, &[]);
 }
 
+/// A detector's output head: a 1x1 conv to 6 values per position, Reshape to `[1, 6, N]`, and
+/// the Transpose to `[1, N, 6]` that ends the graph. nfc gives the output channels first,
+/// `[1, 6, N]`, and says so (as for a channels-last export's 4-D output); bit-exact in every
+/// verify mode.
+#[test]
+fn a_detector_heads_final_transpose_gives_the_output_channels_first() {
+    let mut w = ModelWriter::new("head", 13, "test");
+    w.input("x", &[1, 8, 4, 5]);
+    conv(&mut w, "c1", "x", "a", [6, 8, 1, 1], &[]);
+    w.init_i64("flat_shape", &[3], &[1, 6, -1]);
+    w.node("Reshape", "flat", &["a", "flat_shape"], &["f"], &[]);
+    w.node(
+        "Transpose",
+        "last",
+        &["f"],
+        &["y"],
+        &[("perm", ints(&[0, 2, 1]))],
+    );
+    w.output("y", &[1, 20, 6]);
+    let dir = write_case("detector_head", &w, &[("x", vec![1, 8, 4, 5])]);
+    let (_, notes) =
+        nfc::load_model_noting_layouts(&dir.join("model.onnx"), &Default::default()).unwrap();
+    assert_eq!(
+        notes,
+        [
+            "output 'y' is [1, 6, 20] (channels first), not the model's [1, 20, 6]: nfc takes and gives tensors channels first, 4-D ones NCHW (a channels-last model's Transposes are gone)"
+        ]
+    );
+    compile_and_verify(&dir, &[]);
+}
+
 /// A depthwise convolution with a channel multiplier (Keras' `DepthwiseConv2D(depth_multiplier=3)`,
 /// strided, with its ReLU6) compiles as a gather that repeats each channel and a depthwise
 /// convolution, and the C is bit-exact in every verify mode.

@@ -107,8 +107,13 @@ pub fn load_model_noting_layouts(
     for (kind, (was, now)) in ["input", "output"].iter().zip(before.iter().zip(&after)) {
         for ((name, old), (_, new)) in was.iter().zip(now) {
             if old != new {
+                let layout = if new.len() == 4 {
+                    "NCHW"
+                } else {
+                    "channels first"
+                };
                 notes.push(format!(
-                    "{kind} '{name}' is {new:?} (NCHW), not the model's {old:?}: nfc takes and gives 4-D tensors NCHW (a channels-last model's Transposes are gone)"
+                    "{kind} '{name}' is {new:?} ({layout}), not the model's {old:?}: nfc takes and gives tensors channels first, 4-D ones NCHW (a channels-last model's Transposes are gone)"
                 ));
             }
         }

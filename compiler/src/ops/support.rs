@@ -271,7 +271,7 @@ pub const TABLE: &[OpSupport] = &[
         "Transpose",
         "any permutation",
         Gap8::No("except layout Transposes and ShuffleNet's channel shuffle"),
-        "NHWC/NCHW Transposes moved through elementwise layers, Pad, reductions and Concat until they cancel (a channels-last graph input or output becomes NCHW); one that moves only axes of size 1 is a Reshape; Reshape to [N, g, C/g, H, W], Transpose [0, 2, 1, 3, 4], Reshape back: a channel gather",
+        "NHWC/NCHW Transposes moved through elementwise layers, Pad, reductions and Concat until they cancel (a channels-last graph input or output becomes NCHW, a graph output [1, C, N] -> [1, N, C] stays [1, C, N]); one that moves only axes of size 1 is a Reshape; Reshape to [N, g, C/g, H, W], Transpose [0, 2, 1, 3, 4], Reshape back: a channel gather",
     ),
     row(
         "Unsqueeze",

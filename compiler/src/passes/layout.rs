@@ -389,14 +389,31 @@ fn unit_transposes(g: &mut Graph) -> usize {
     count
 }
 
-/// A graph output that an NCHW-to-NHWC Transpose makes from a computed 4-D tensor, and that no
-/// node reads, becomes that tensor, under the output's name: nfc's outputs are NCHW.
+/// Whether node `i` moves the channels last: an NCHW-to-NHWC Transpose of a 4-D tensor, or a
+/// `[0, 2, 1]` one of a `[1, C, N]` tensor (a detector's `[1, 6, N] -> [1, N, 6]` head).
+fn moves_channels_last(g: &Graph, i: usize) -> bool {
+    if perm_of(g, i) == Some(TO_NHWC) {
+        return true;
+    }
+    let n = &g.nodes[i];
+    let Op::Transpose { perm } = &n.op else {
+        return false;
+    };
+    n.input(0).is_some_and(|x| {
+        let x = g.value(x);
+        x.dtype == DType::F32 && x.shape.len() == 3 && x.shape[0] == 1 && perm[..] == [0, 2, 1]
+    })
+}
+
+/// A graph output that a Transpose moving the channels last makes from a computed tensor
+/// ([`moves_channels_last`]), and that no node reads, becomes that tensor, under the output's
+/// name: nfc's outputs are channels-first (the load notes the change).
 fn channels_first_outputs(g: &mut Graph) -> usize {
     let mut count = 0;
     for i in 0..g.nodes.len() {
         let out = g.nodes[i].outputs[0];
-        // (a node that reads the NHWC tensor would read the NCHW one instead)
-        if perm_of(g, i) != Some(TO_NHWC) || !g.is_output(out) || !g.consumers(out).is_empty() {
+        // (a node that reads the channels-last tensor would read the other one instead)
+        if !moves_channels_last(g, i) || !g.is_output(out) || !g.consumers(out).is_empty() {
             continue;
         }
         let z = g.nodes[i].inputs[0].expect("perm_of checked it");
