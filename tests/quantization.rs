@@ -966,7 +966,9 @@ fn max_cycles_holds_the_plan_within_the_budget() {
     };
     let ((code, int8_out, err), _) = compile("int8", &[]);
     assert_eq!(code, 0, "{err}");
-    let ((code, out, err), b) = compile("budget", &["--int16", "auto", "--max-cycles", "1.6x"]);
+    // (cost model v2.4 prices NanoFlowNet-s's int8 plan at 1.60x the compute bound, 1.53x
+    // before it paid each line of a 2-D L3 transfer, so 1.7x leaves room to buy int16)
+    let ((code, out, err), b) = compile("budget", &["--int16", "auto", "--max-cycles", "1.7x"]);
     assert_eq!(code, 0, "{err}");
     let quant = std::fs::read_to_string(b.join("quant.txt")).unwrap();
     let line = quant
@@ -986,7 +988,7 @@ fn max_cycles_holds_the_plan_within_the_budget() {
     let q = quant::QGraph::load(&b.join("model.nfc.json")).unwrap();
     assert!(
         q.tensors.iter().any(|t| t.qtype == quant::QType::I16),
-        "1.6x buys some int16: {quant}"
+        "1.7x buys some int16: {quant}"
     );
     // a group that widens a convolution is never free: the price of a tensor that a fused
     // depthwise layer reads is carried by the row of the layer it is fused into (it was 0, and
