@@ -146,12 +146,7 @@ pub fn record(
     totals: &[u64],
     classes: &[String],
 ) -> Result<u64> {
-    let json_path = build.join("report.json");
-    let text = std::fs::read_to_string(&json_path).map_err(|e| Error::io(&json_path, e))?;
-    let mut report: crate::plan::Report = serde_json::from_str(&text).map_err(|e| Error::Data {
-        path: json_path.clone(),
-        msg: format!("not a plan report of this nfc ({e}): recompile the build"),
-    })?;
+    let (json_path, mut report) = super::read_build_report(build)?;
     let plan = &report.plan.layers;
     if plan.len() != profile.layers.len() || classes.len() != profile.layers.len() {
         return Err(Error::Data {
@@ -202,15 +197,7 @@ pub fn record(
     let table = to_text(&m);
     report.rv32_instructions =
         Some(serde_json::to_value(&m).map_err(|e| Error::Usage(e.to_string()))?);
-    let json = serde_json::to_string_pretty(&report).map_err(|e| Error::Usage(e.to_string()))?;
-    std::fs::write(&json_path, json).map_err(|e| Error::io(&json_path, e))?;
-    let txt_path = build.join("report.txt");
-    let old = std::fs::read_to_string(&txt_path).map_err(|e| Error::io(&txt_path, e))?;
-    let kept = old
-        .find(&format!("\n{SECTION}"))
-        .map_or(&old[..], |i| &old[..i]);
-    std::fs::write(&txt_path, format!("{}\n\n{table}", kept.trim_end()))
-        .map_err(|e| Error::io(&txt_path, e))?;
+    super::write_build_report(build, &report, SECTION, &table)?;
     Ok(macs)
 }
 
