@@ -1,6 +1,6 @@
 //! The cluster simulator's speed on the shared NanoFlowNet at the deployment budgets: `make
-//! gap8-bare`'s ELF run whole (boot, construct, one inference with byte-loop L3 copies, the
-//! self-test's checksum) on gap8-sim, as simulated MIPS (instructions retired on all cores per
+//! gap8-bare`'s ELF run whole (boot, construct with the weight image copied into HyperRAM, one
+//! inference with its L3 on the micro-DMA, the self-test's checksum) on gap8-sim, as simulated MIPS (instructions retired on all cores per
 //! second of wall time) and wall time per inference, against the same sources run natively (the
 //! host twin, `make gap8-bare-twin`) in the same run, so a noisy machine shows in both. The
 //! issue's bound: at most 10 s of wall time for the inference, on one core.

@@ -221,6 +221,38 @@ fn mchan_transfers_copy_their_bytes_in_their_measured_time() {
     within(get(&f, "out_4096"), 543.0, 0.15, "4 KiB L1 -> L2");
 }
 
+/// The micro-DMA's HyperBus channel programmed from the fabric controller takes the time
+/// measured on the GAP8 model (`../shared/measurements/gap8-hyperram-2026-12-25/summary.csv`, SoC
+/// cycles from the FC's PCCR0), converted to the cluster's clock at which the simulator steps
+/// the FC (230 / 250), and moves its bytes.
+#[test]
+fn hyperbus_transfers_take_their_measured_time() {
+    let Some(elf) = build("hyper", &[], None) else {
+        return;
+    };
+    let (f, _) = figures(&elf);
+    assert_eq!(get(&f, "contiguous_bad"), 0, "{f:?}");
+    assert_eq!(get(&f, "read_2d_bad"), 0, "{f:?}");
+    let soc = |cycles: f64| cycles * 230.0 / 250.0;
+    let (writes, reads) = (all(&f, "write"), all(&f, "read"));
+    for (k, (w, r)) in [(159.0, 161.0), (1119.0, 1121.0), (4191.0, 4193.0)]
+        .into_iter()
+        .enumerate()
+    {
+        within(writes[k], soc(w), 0.05, "contiguous write");
+        within(reads[k], soc(r), 0.05, "contiguous read");
+    }
+    // polled line by line: each line pays the set-up again (measured 4,476 against 1,386 for
+    // the same bytes in one transfer); the model's FC polls faster than GVSoC's
+    within(get(&f, "read_2d"), soc(4476.0), 0.12, "2-D read, 32 lines");
+    within(
+        get(&f, "queued_2"),
+        soc(2255.0),
+        0.05,
+        "two queued 1 KiB reads",
+    );
+}
+
 fn failure(mode: u32, limit: u64) -> String {
     let Some(elf) = build("failures", &[&format!("-DMODE={mode}")], None) else {
         return String::new();
@@ -462,6 +494,24 @@ fn verify_gap8(build: &Path, inputs: &Path, extra: &[&str]) -> String {
     out
 }
 
+/// NanoFlowNet-s compiled into temp dir `name` with `extra` flags, calibrated on the shipped
+/// frames: the build and the frames (None without the cross compiler).
+fn nanoflownet_s(name: &str, extra: &[&str]) -> Option<(PathBuf, PathBuf)> {
+    if !common::rv32_tools() {
+        return None;
+    }
+    let root = common::root();
+    let frames = root.join("examples/frames");
+    let build = common::temp_dir(name);
+    compile(
+        &root.join("examples/nanoflownet-s.onnx"),
+        &build,
+        &frames,
+        extra,
+    );
+    Some((build, frames))
+}
+
 /// The simulated cycles recorded in report.json: a total, an L3 share and every layer.
 fn recorded_cycles(build: &Path) -> serde_json::Value {
     let report: serde_json::Value =
@@ -486,16 +536,10 @@ fn recorded_cycles(build: &Path) -> serde_json::Value {
 /// 2), and without the icache enable the same ELF is more than twice as slow.
 #[test]
 fn verify_backend_gap8_is_bit_exact_on_nanoflownet_s_at_30_and_256_kb() {
-    if !common::rv32_tools() {
+    let Some((build, frames)) = nanoflownet_s("sim-nfs30", &[]) else {
         return;
-    }
-    let root = common::root();
-    let (model, frames) = (
-        root.join("examples/nanoflownet-s.onnx"),
-        root.join("examples/frames"),
-    );
-    let build = common::temp_dir("sim-nfs30");
-    compile(&model, &build, &frames, &[]);
+    };
+    let model = common::root().join("examples/nanoflownet-s.onnx");
     let out = verify_gap8(&build, &frames, &["--layers"]);
     assert!(
         out.contains("all 1 samples bit-exact") && out.contains("intermediate tensors exact"),
@@ -534,10 +578,11 @@ fn verify_backend_gap8_is_bit_exact_on_nanoflownet_s_at_30_and_256_kb() {
 }
 
 /// The shared NanoFlowNet on the simulator, bit-exact at the deployment budgets (every kept
-/// tensor compared) and at 256 KB of L2, on two of the real pairs; and its cycles without the
-/// L3 copies within 10 % of the cluster model's measured 10,691,761 (the cluster timer's figure
-/// at commit 60ef396, whose plan this nfc's matches under `--cost-model v2.3`, the model it was
-/// planned with).
+/// tensor compared) and at 256 KB of L2, on two of the real pairs, its L3 in flight on the
+/// micro-DMA; and its cycles without L3 (the inference less what core 0 spent on the micro-DMA)
+/// within 10 % of the cluster model's measured 10,691,761 (the cluster timer's figure less the
+/// byte-loop copies of commit 60ef396's ELF, whose plan this nfc's matches under `--cost-model
+/// v2.3`, the model it was planned with).
 #[test]
 fn verify_backend_gap8_is_bit_exact_on_the_shared_nanoflownet() {
     let Some(shared) = common::shared() else {
@@ -577,4 +622,68 @@ fn verify_backend_gap8_is_bit_exact_on_the_shared_nanoflownet() {
     let out = verify_gap8(&build256, &pairs, &[]);
     assert!(out.contains("all 2 samples bit-exact"), "{out}");
     recorded_cycles(&build256);
+}
+
+/// The micro-DMA really is in flight: NanoFlowNet-s at 30 KB with one wait removed, the wait of
+/// the first step that waits for an L3 read issued just before it, gives a wrong output on the
+/// simulator (the transfer has not landed when its bytes are used), as it does under the host's
+/// adversarial DMA (`--async-check`), while the unmutated build is bit-exact. (With the old
+/// runtime's copies by core 0 every L3 transfer was complete when issued: no wait could show.)
+#[test]
+fn a_removed_wait_for_an_l3_read_gives_a_wrong_output_on_the_simulator() {
+    let Some((build, frames)) = nanoflownet_s("sim-nfs-mutated", &[]) else {
+        return;
+    };
+    let c = build.join("nanoflownet_s.c");
+    let text = std::fs::read_to_string(&c).unwrap();
+    // the step table: one `{.kind = ...}` line per step, in order
+    let steps: Vec<&str> = text
+        .lines()
+        .filter(|l| l.trim_start().starts_with("{.kind = NFC_STEP_"))
+        .collect();
+    let field = |l: &str, name: &str| -> u32 {
+        let at = l.find(name).unwrap() + name.len();
+        l[at..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let l3_read = |l: &str| l.contains("NFC_MICRO_DMA") && field(l, ".src_space = ") == 2;
+    let (n, line) = steps
+        .iter()
+        .enumerate()
+        .find(|(n, l)| {
+            // `.wait = {cluster, micro}`: the micro-DMA token is the step index + 1 of the
+            // transfer waited for, here the step just before
+            let micro = l
+                .split(".wait = {")
+                .nth(1)
+                .and_then(|w| w.split(['}', ',']).nth(1))
+                .map_or(0, |m| m.trim().parse::<usize>().unwrap());
+            micro > 0 && micro == *n && l3_read(steps[micro - 1])
+        })
+        .expect("a step that waits for the L3 read just before it");
+    let micro_wait = format!(", {n}}}");
+    assert!(line.contains(&micro_wait), "{line}");
+    let mutated = line.replacen(&micro_wait, ", 0}", 1);
+    assert!(verify_gap8(&build, &frames, &[]).contains("bit-exact"));
+    std::fs::write(&c, text.replacen(line, &mutated, 1)).unwrap();
+    std::fs::remove_file(build.join("gap8-bare/nfc.elf")).unwrap();
+    for backend in [&["--backend", "gap8"][..], &["--async-check"]] {
+        let mut args = vec![
+            "verify",
+            build.to_str().unwrap(),
+            "--inputs",
+            frames.to_str().unwrap(),
+        ];
+        args.extend_from_slice(backend);
+        let (code, out, err) = common::nfc(&args);
+        assert_ne!(code, 0, "step {n}'s wait removed, {backend:?}: {out}{err}");
+        assert!(
+            err.contains("differ from the integer interpreter"),
+            "{out}{err}"
+        );
+    }
 }

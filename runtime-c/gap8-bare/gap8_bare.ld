@@ -7,8 +7,9 @@ MEMORY
 {
     L1  (rw)  : ORIGIN = 0x10000000, LENGTH = 64K
     L2  (rwx) : ORIGIN = 0x1C000000, LENGTH = 512K
-    /* the plan's L3 and the weight image: L2 addresses past the chip's 512 KB, where the
-     * cycle-level simulator holds HyperRAM and flash (on a chip: make gap8, PMSIS) */
+    /* the weight image as the ELF carries it: L2 addresses past the chip's 512 KB that only
+     * the cycle-level simulator has; construct copies it into HyperRAM through the micro-DMA
+     * (on a chip: make gap8, PMSIS, the image in HyperFlash) */
     EXT (rw)  : ORIGIN = 0x1C080000, LENGTH = 64M
 }
 
@@ -17,6 +18,9 @@ SECTIONS
     .text : {
         KEEP(*(.text.vectors))
         KEEP(*(.text.start))
+        /* the code after the start code at a fixed alignment, so a change to the start code
+         * does not move every loop against the icache's lines */
+        . = ALIGN(64);
         *(.text .text.*)
     } > L2
     .rodata : {
@@ -42,9 +46,6 @@ SECTIONS
     } > L1
     .ext.image : {
         *(.ext.image)
-    } > EXT
-    .ext (NOLOAD) : {
-        *(.ext)
     } > EXT
     /DISCARD/ : { *(.comment) *(.riscv.attributes) }
 }

@@ -6,9 +6,10 @@
  * nfc_cluster_vectors (256-byte aligned, its reset vector a jump to _start) as the boot address
  * of the 8 cluster cores (cluster control 0x10200040 + 4 x core), enables the cluster's shared
  * instruction cache (off at reset; 0x10201400, as PMSIS does on a chip), sets the cores' fetch
- * enable (0x10200008) and sleeps. A cluster core (cluster id 0 in mhartid[10:5]) takes the stack
- * of its core id at the top of L1 and runs nfc_bare_core_main; core 0 of the cluster ends the run
- * through the exit register. A trap on a cluster core exits with code 126. */
+ * enable (0x10200008) and runs nfc_bare_fc_main, the micro-DMA's server, on a stack in its own
+ * TCDM. A cluster core (cluster id 0 in mhartid[10:5]) takes the stack of its core id at the top
+ * of L1 and runs nfc_bare_core_main; core 0 of the cluster ends the run through the exit
+ * register. A trap on a cluster core exits with code 126. */
 /* 2 KB of L1 per core (gap8_bare.ld reserves 8 x 2 KB) */
 #define STACK_LOG2 11
 
@@ -44,9 +45,17 @@ fabric_controller:
     li      t0, 0x10200008
     li      t1, 0xff
     sw      t1, 0(t0)
+    /* then it serves the micro-DMA, on a stack at the top of its own TCDM (0x1B000000, 16 KB) */
+    li      sp, 0x1B004000
+    call    nfc_bare_fc_main
+    .option pop
+
+/* A program without a micro-DMA server (the simulator's micro-benchmarks) leaves the fabric
+ * controller asleep: the runtime's nfc_bare_fc_main overrides this one. */
+    .weak   nfc_bare_fc_main
+nfc_bare_fc_main:
 3:  wfi
     j       3b
-    .option pop
 
 /* The cluster cores' vector table: 32 trap vectors, then the reset vector at +0x80. Every
  * entry is a 4-byte jump (no compressed instructions), so the offsets are exact. */

@@ -8,19 +8,21 @@
 //!  enable; each cycle every ready core issues one instruction:
 //!     fetch (devices::Icache, off at reset) ─▶ isa::decode (RV32IMC + Xpulpv2, cached)
 //!       ─▶ scoreboard (timing) ─▶ alu (semantics) / memory access (TCDM banks, L2 port,
-//!          peripherals: cluster control, timer, icache control, event unit, mchan, stdout, exit)
+//!          peripherals: cluster control, timer, icache control, event unit, mchan, stdout, exit,
+//!          the micro-DMA's HyperBus channel to HyperRAM and HyperFlash: hyper)
 //!  ─▶ Stop::Exit (code, cycles) | Stop::Break (a hook for the caller) | SimError (fault, unknown
 //!     instruction, hang with every core's state)
 //! ```
 //!
 //! What it models and where each figure comes from is in `timing` (RI5CY's pipeline, the TCDM's
-//! banks, the shared icache, L2 from the cluster, mchan, the barrier) and `devices`.
+//! banks, the shared icache, L2 from the cluster, mchan, the barrier), `devices` and `hyper`.
 #![deny(missing_docs)]
 
 pub mod alu;
 pub mod devices;
 pub mod elf;
 pub mod error;
+pub mod hyper;
 pub mod isa;
 pub mod machine;
 pub mod memory;

@@ -11,6 +11,7 @@ use crate::alu;
 use crate::devices::{BARRIERS, Barrier, Icache, Mchan, Timer};
 use crate::elf::Image;
 use crate::error::SimError;
+use crate::hyper::{self, Hyper};
 use crate::isa::{self, Alu, Bits, Cond, IMM, Insn, Lanes, Op, Simd, Width};
 use crate::memory::{self, L2_BASE, L2_SIZE, Memory};
 use crate::timing;
@@ -178,6 +179,8 @@ struct Sys {
     barriers: [Barrier; BARRIERS],
     event_mask: [u32; 8],
     mchan: Mchan,
+    /// the micro-DMA's HyperBus channel and the HyperRAM and HyperFlash
+    hyper: Hyper,
     timer: Timer,
     /// when the cluster's L2 port is next free, in sixteenths of a cycle
     l2_port: u64,
@@ -252,6 +255,7 @@ impl Machine {
                 barriers: [Barrier::default(); BARRIERS],
                 event_mask: [0; 8],
                 mchan: Mchan::default(),
+                hyper: Hyper::default(),
                 timer: Timer::default(),
                 l2_port: 0,
                 icache_banks: [0; timing::ICACHE_BANKS as usize],
@@ -314,6 +318,16 @@ impl Machine {
         self.sys.icache.misses
     }
 
+    /// `len` bytes of the HyperRAM at `addr` (what the micro-DMA wrote there), if in it.
+    pub fn hyperram(&self, addr: u32, len: u32) -> Option<Vec<u8>> {
+        self.sys.hyper.ram(addr, len)
+    }
+
+    /// Micro-DMA transfers completed and the bytes they moved.
+    pub fn micro_dma(&self) -> (u64, u64) {
+        (self.sys.hyper.transfers, self.sys.hyper.bytes)
+    }
+
     /// The cluster timer's count (cluster cycles while enabled).
     pub fn timer(&self) -> u64 {
         self.sys.timer.count(self.cycle)
@@ -335,6 +349,7 @@ impl Machine {
                 .min()
                 .unwrap_or(u64::MAX)
                 .min(self.sys.mchan.next_event())
+                .min(self.sys.hyper.next_event())
                 .min(
                     self.sys
                         .starting
@@ -436,6 +451,23 @@ impl Sys {
 
     /// Completes what is due at cycle `t`: DMA transfers, cores being started.
     fn advance(&mut self, t: u64, cores: &mut [Core]) -> Result<(), SimError> {
+        while self.hyper.next_event() <= t {
+            match self.hyper.complete(&mut self.mem) {
+                Ok(Some((addr, len))) => self.invalidate(addr, len),
+                Ok(None) => {}
+                Err((tr, why)) => {
+                    return Err(SimError::Fault {
+                        core: format!("{} (micro-DMA)", core_name(tr.by.0)),
+                        pc: tr.by.1,
+                        func: String::new(),
+                        what: "micro-DMA transfer",
+                        addr: tr.l2,
+                        bytes: tr.size,
+                        why,
+                    });
+                }
+            }
+        }
         while self.mchan.next_event() <= t {
             let tr = self.mchan.flight.remove(0);
             let (src, dst) = if tr.to_l1 {
@@ -1064,6 +1096,23 @@ impl Sys {
                 }
                 None => done(0),
             };
+        }
+        if (hyper::UDMA_BASE..hyper::UDMA_BASE + 0x800).contains(&addr) {
+            if bytes != 4 || addr & 3 != 0 {
+                return Err("a peripheral register takes aligned word accesses".into());
+            }
+            // the SoC's peripherals are a bus away from the cluster: an L2 access's time
+            let cost = if c == FC {
+                timing::FC_MEMORY
+            } else {
+                timing::L2_ACCESS
+            };
+            let value = self.hyper.access(addr, store, t, (c, core.pc))?;
+            return Ok(Access::Done {
+                value,
+                next: t + cost,
+                ready: t + cost + 1,
+            });
         }
         let known = (CLUSTER_CTRL..CLUSTER_CTRL + 0x80).contains(&addr)
             || (TIMER..TIMER + 0x40).contains(&addr)

@@ -12,8 +12,8 @@ use gap8_sim::{Machine, Stop};
 use crate::quant::{QGraph, QType};
 use crate::report::gap8::{LayerCycles, Profile};
 
-/// Cycles after which a run is stopped: the shared NanoFlowNet's byte-loop L3 copies take about
-/// 109 M; this leaves room for budgets that copy more.
+/// Cycles after which a run is stopped: the shared NanoFlowNet at the deployment budgets takes
+/// about 15 M with its construct; this leaves room for budgets that copy much more.
 const LIMIT: u64 = 4_000_000_000;
 
 /// The ELF of a build and what the runs need to know of it.
@@ -50,6 +50,10 @@ mod layout {
     pub const DUMP_BYTES: u32 = 12;
     /// spaces below NFC_CALLER (L1, L2, L3, flash) have a base in nfc_memory
     pub const SPACES: u32 = 4;
+    /// `NFC_L3` and `NFC_FLASH`: their bases are HyperRAM addresses
+    pub const L3: u32 = 2;
+    /// see `L3`
+    pub const FLASH: u32 = 3;
 }
 
 impl Gap8Elf {
@@ -203,10 +207,15 @@ impl Gap8Elf {
                 .get(tensor)
                 .with_context(|| format!("{}: dump of tensor {tensor}", self.path))?
                 .qtype;
-            let data = m.read(base.wrapping_add(offset), bytes).with_context(|| {
-                format!("{}: tensor {tensor} at 0x{:08x}", self.path, base + offset)
-            })?;
-            out.push((tensor, from_bytes(data, qt)));
+            let at = base.wrapping_add(offset);
+            // L3 and the weight image are in HyperRAM, which only the micro-DMA reaches
+            let data = if space == L3 || space == FLASH {
+                m.hyperram(at, bytes)
+            } else {
+                m.read(at, bytes).map(<[u8]>::to_vec)
+            }
+            .with_context(|| format!("{}: tensor {tensor} at 0x{at:08x}", self.path))?;
+            out.push((tensor, from_bytes(&data, qt)));
         }
         Ok(out)
     }

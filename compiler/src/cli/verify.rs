@@ -521,7 +521,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
                 line.push_str(text);
             }
             line.push_str(&format!(
-                " {} cycles ({} L3 copies; simulated in {:.1} s, {:.1} MIPS);",
+                " {} cycles ({} waiting on L3; simulated in {:.1} s, {:.1} MIPS);",
                 crate::report::inspect::grouped(r.profile.total),
                 crate::report::inspect::grouped(r.profile.l3()),
                 r.seconds,
@@ -592,7 +592,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         let totals: Vec<u64> = gap8_profiles.iter().map(|(_, p)| p.total).collect();
         crate::report::gap8::record(a.build, p, sample, &totals, &classes)?;
         println!(
-            "gap8: {} cycles per inference on {sample} ({:.2} frames/s at 230 MHz; L3 copies {}, without them {}); per layer in {}/report.txt and report.json",
+            "gap8: {} cycles per inference on {sample} ({:.2} frames/s at 230 MHz; waiting on L3 {}, without it {}); per layer in {}/report.txt and report.json",
             crate::report::inspect::grouped(p.total),
             230e6 / p.total.max(1) as f64,
             crate::report::inspect::grouped(p.l3()),

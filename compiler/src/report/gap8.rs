@@ -1,8 +1,9 @@
 //! Cycles of the GAP8 ELF (`make gap8-bare`) as nfc's cluster simulator measured them
 //! (`nfc verify --backend gap8`): `gap8_cycles` in `report.json` and a table beside the cost
 //! model's estimate in `report.txt`. The ELF reads the cluster timer after every layer and times
-//! its micro-DMA copies apart (they are copies by core 0 in the bare build, not what HyperRAM
-//! costs), so each layer's figure comes with its L3 share.
+//! apart what core 0 spends on the micro-DMA (queueing transfers for the fabric controller,
+//! which runs them on the HyperBus while the cluster computes, and waiting for them), so each
+//! layer's figure comes with the time L3 held the cluster up.
 
 use std::path::Path;
 
@@ -13,8 +14,8 @@ use crate::error::{Error, Result};
 
 /// What the figures are.
 pub const WHAT: &str = "cluster cycles of make gap8-bare's ELF on nfc's cycle-level simulator of the \
-GAP8 cluster (gap8-sim: 8 RI5CY cores with Xpulpv2, TCDM banks, shared icache, event unit, mchan), \
-read from the cluster timer after every layer; L3 = cycles core 0 spent on micro-DMA copies";
+GAP8 cluster (gap8-sim: 8 RI5CY cores with Xpulpv2, TCDM banks, shared icache, event unit, mchan, the \
+HyperBus micro-DMA and HyperRAM), read from the cluster timer after every layer; L3 = cycles core 0 spent queueing micro-DMA transfers and waiting for them";
 
 const SECTION: &str = "simulated on the GAP8 cluster (gap8-sim)";
 
@@ -23,7 +24,7 @@ const SECTION: &str = "simulated on the GAP8 cluster (gap8-sim)";
 pub struct LayerCycles {
     /// from the end of the previous layer (or the inference's start) to the end of this one
     pub cycles: u64,
-    /// of them, spent on micro-DMA (L3) copies
+    /// of them, core 0 held up by the micro-DMA (L3): queueing and waiting
     pub l3: u64,
 }
 
@@ -37,7 +38,7 @@ pub struct Profile {
 }
 
 impl Profile {
-    /// Cycles spent on L3 copies.
+    /// Cycles core 0 was held up by L3.
     pub fn l3(&self) -> u64 {
         self.layers.iter().map(|l| l.l3).sum()
     }
@@ -132,7 +133,7 @@ fn to_text(m: &MeasurementJson) -> String {
     let w = name_width(m.layers.iter().map(|l| l.name));
     let mut s = format!(
         "{SECTION} (sample {}; {} samples ran, totals {}..{}): {WHAT}\n\
-         total {} cycles, {:.2} frames/s at 230 MHz; L3 copies {} ({:.1} %), without them {}; cost-model estimate {}\n\n",
+         total {} cycles, {:.2} frames/s at 230 MHz; waiting on L3 {} ({:.1} %), without it {}; cost-model estimate {}\n\n",
         m.sample,
         m.samples,
         grouped(m.total_min),
@@ -146,7 +147,7 @@ fn to_text(m: &MeasurementJson) -> String {
     );
     s.push_str(&format!(
         "{:>3}  {:<w$}  {:<14} {:>12} {:>12} {:>12} {:>12} {:>9}\n",
-        "#", "layer", "class", "estimate", "simulated", "L3 copies", "without L3", "sim/est"
+        "#", "layer", "class", "estimate", "simulated", "L3 waits", "without L3", "sim/est"
     ));
     for l in &m.layers {
         s.push_str(&format!(
