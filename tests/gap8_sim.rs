@@ -622,6 +622,76 @@ fn verify_backend_gap8_is_bit_exact_on_the_shared_nanoflownet() {
     let out = verify_gap8(&build256, &pairs, &[]);
     assert!(out.contains("all 2 samples bit-exact"), "{out}");
     recorded_cycles(&build256);
+    // cost model v3, fitted on NanoFlowNet-s, holds on the shared NanoFlowNet's schedules
+    for (b, what) in [(&build, "30 KB (v2.3 plan)"), (&build256, "256 KB")] {
+        let (est, sim) = v3_estimate(b);
+        within(
+            est,
+            sim as f64,
+            0.10,
+            &format!("v3 on NanoFlowNet at {what}"),
+        );
+    }
+}
+
+/// Cost model v3's simulated time of a build's schedule, and the cluster simulator's total over
+/// its layers (after `verify --backend gap8`).
+fn v3_estimate(build: &Path) -> (u64, u64) {
+    let m = nfc::report::gap8::MeasuredBuild::read(build).unwrap();
+    let t = nfc::plan::simulate::run(&nfc::target::COST_MODEL_V3, &m.geos, &m.schedule);
+    (t.cycles_sim.round() as u64, m.layers.iter().sum())
+}
+
+/// Cost model v3 is what `plan::fit` makes of NanoFlowNet-s at 30 KB and 256 KB on the cluster
+/// simulator, starting from v2's rates: the procedure reproduces the checked-in constants (to
+/// their rounding), and v3 times both schedules within 10 % of the simulator.
+#[test]
+fn cost_model_v3_is_the_simulators_fit() {
+    let mut builds = Vec::new();
+    // the plans of cost model v2 (v2.4), which the fit was made on
+    for (name, extra) in [
+        ("sim-fit30", &["--cost-model", "v2"][..]),
+        ("sim-fit256", &["--cost-model", "v2", "--l2", "256000"]),
+    ] {
+        let Some((build, frames)) = nanoflownet_s(name, extra) else {
+            return;
+        };
+        let out = verify_gap8(&build, &frames, &[]);
+        assert!(out.contains("bit-exact"), "{out}");
+        builds.push(nfc::report::gap8::MeasuredBuild::read(&build).unwrap());
+    }
+    let runs: Vec<_> = builds.iter().map(|b| b.measured()).collect();
+    let v3 = nfc::target::COST_MODEL_V3;
+    let start = nfc::plan::fit::start(&v3, &nfc::target::COST_MODEL_V2);
+    let mut got = nfc::plan::fit::fit(&start, &runs);
+    let mut want = v3.clone();
+    for c in nfc::target::KernelClass::RATED {
+        let (g, w) = (*got.rate_mut(c).unwrap(), *want.rate_mut(c).unwrap());
+        // equal to their three digits, or one unit of the last apart
+        assert!(
+            (g - w).abs() <= 1.01e-2 * w.abs(),
+            "{c:?}: the fit gives {g}, v3 has {w}; the fit: {got:?}"
+        );
+    }
+    for (g, w, what) in [
+        (got.step_cycles, want.step_cycles, "step"),
+        (got.launch_cycles, want.launch_cycles, "launch"),
+    ] {
+        assert!(
+            (g - w).abs() <= 1.0 + 1e-3 * w,
+            "{what}: the fit gives {g}, v3 has {w}"
+        );
+    }
+    for b in &builds {
+        let t = nfc::plan::simulate::run(&v3, &b.geos, &b.schedule);
+        let sim: u64 = b.layers.iter().sum();
+        within(
+            t.cycles_sim.round() as u64,
+            sim as f64,
+            0.10,
+            "v3 on NanoFlowNet-s",
+        );
+    }
 }
 
 /// The micro-DMA really is in flight: NanoFlowNet-s at 30 KB with one wait removed, the wait of

@@ -65,10 +65,13 @@ pub struct CostArgs {
     /// cycle-level GAP8 cluster simulator (fork, per-step executor cost, HyperRAM at 0.17
     /// B/cycle) and prices a 1x1 tile by its busiest core; v1 is the design card's first model
     /// (faster kernels, no executor cost, a 1x1 layer by its MACs whatever its tiles); v2.3 is v2
-    /// before it priced each line of a 2-D L3 transfer (the plans measured on GVSoC's GAP8).
-    #[arg(long = "cost-model", value_name = "MODEL", default_value = "v2", value_parser = ["v1", "v2", "v2.3"])]
+    /// before it priced each line of a 2-D L3 transfer (the plans measured on GVSoC's GAP8); v3
+    /// is fitted to nfc's GAP8 cluster simulator (its kernel rates, per-tile and per-step costs;
+    /// HyperRAM at GVSoC's rate, 1.09 B/cycle), within 8 % of it on NanoFlowNet's schedules.
+    #[arg(long = "cost-model", value_name = "MODEL", default_value = "v2", value_parser = ["v1", "v2", "v2.3", "v3"])]
     pub cost_model: String,
-    /// L3 (HyperRAM) rate in bytes per cluster cycle, instead of the model's (v2 0.17, v1 0.87).
+    /// L3 (HyperRAM) rate in bytes per cluster cycle, instead of the model's (v2 0.17, v1 0.87,
+    /// v3 1.09).
     #[arg(long = "l3-rate", value_name = "B/CYCLE", value_parser = parse_rate)]
     pub l3_rate: Option<f64>,
 }

@@ -13,6 +13,7 @@ pub mod access;
 pub mod arena;
 pub mod chain;
 pub mod core_split;
+pub mod fit;
 pub mod fuse;
 pub mod layout;
 pub mod prefetch;

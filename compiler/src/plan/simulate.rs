@@ -21,7 +21,7 @@ use super::schedule::{Engine, Schedule, Step, Waits};
 use super::tile::Geometry;
 use super::{Plan, PlanError};
 use crate::quant::QGraph;
-use crate::target::{CostModel, DMA_QUEUE};
+use crate::target::{CostModel, DMA_QUEUE, KernelClass};
 
 /// What ran on a resource from `start` to `end` (cycles since the inference began).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -93,6 +93,46 @@ fn duration(cm: &CostModel, geos: &[Option<Geometry>], step: &Step) -> f64 {
             cm.launch_cycles + g.compute_cycles(cm) * share * factor
         }
     }
+}
+
+/// One layer's compute under a cost model: what [`run`] charges its kernels for their work.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LayerWork {
+    /// per kernel class: its kernels' compute cycles (their share of the layer's work at the
+    /// class's rate, times the tile factor; without the launch)
+    pub compute: Vec<(KernelClass, f64)>,
+    /// the layer's steps (transfers and kernels), each walked by core 0
+    pub steps: usize,
+    /// of them, kernels (each ending at a barrier)
+    pub kernels: usize,
+}
+
+/// The compute of every layer of schedule `s` under `cm`, by kernel class.
+pub fn layer_work(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Vec<LayerWork> {
+    super::prefetch::layer_ranges(s)
+        .into_iter()
+        .map(|(start, end)| {
+            let mut w = LayerWork {
+                steps: end - start,
+                ..LayerWork::default()
+            };
+            for step in &s.steps[start..end] {
+                let Step::Kernel { layer, .. } = step else {
+                    continue;
+                };
+                w.kernels += 1;
+                let Some(g) = geos.get(*layer).and_then(|g| g.as_ref()) else {
+                    continue;
+                };
+                let c = duration(cm, geos, step) - cm.launch_cycles;
+                match w.compute.iter_mut().find(|(k, _)| *k == g.class) {
+                    Some(e) => e.1 += c,
+                    None => w.compute.push((g.class, c)),
+                }
+            }
+            w
+        })
+        .collect()
 }
 
 /// Core 0's block of a kernel, as a fraction of the busiest core's. The kernels split a tile's

@@ -168,3 +168,54 @@ fn to_text(m: &MeasurementJson) -> String {
     }
     s
 }
+
+/// A build with a simulated inference recorded: what `plan::fit` fits the cost model to.
+pub struct MeasuredBuild {
+    /// the kernels' geometries by layer
+    pub geos: Vec<Option<crate::plan::tile::Geometry>>,
+    /// the schedule the ELF ran (`schedule.json`)
+    pub schedule: crate::plan::schedule::Schedule,
+    /// per layer: the simulated cycles (`gap8_cycles` in `report.json`)
+    pub layers: Vec<u64>,
+}
+
+impl MeasuredBuild {
+    /// Reads `build` after `nfc verify --backend gap8` ran on it.
+    pub fn read(build: &Path) -> Result<MeasuredBuild> {
+        let q = crate::quant::QGraph::load(&build.join("model.nfc.json"))?;
+        let (_, geos) = crate::plan::geometries(&q).map_err(|e| Error::Usage(format!("{e:?}")))?;
+        let path = build.join("schedule.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let schedule = serde_json::from_str(&text).map_err(|e| Error::Data {
+            path: path.clone(),
+            msg: format!("not a schedule of this nfc ({e}): recompile the build"),
+        })?;
+        let (json_path, report) = super::read_build_report(build)?;
+        let missing = || Error::Data {
+            path: json_path.clone(),
+            msg: "no simulated cycles: run nfc verify --backend gap8 on the build first".into(),
+        };
+        let layers = report
+            .gap8_cycles
+            .as_ref()
+            .and_then(|g| g["layers"].as_array())
+            .ok_or_else(missing)?
+            .iter()
+            .map(|l| l["cycles"].as_u64().ok_or_else(missing))
+            .collect::<Result<Vec<u64>>>()?;
+        Ok(MeasuredBuild {
+            geos,
+            schedule,
+            layers,
+        })
+    }
+
+    /// The build as `plan::fit` takes it.
+    pub fn measured(&self) -> crate::plan::fit::Measured<'_> {
+        crate::plan::fit::Measured {
+            geos: &self.geos,
+            schedule: &self.schedule,
+            layers: &self.layers,
+        }
+    }
+}

@@ -202,6 +202,49 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     pointwise_partial_group_cost: Some(2.8),
 };
 
+/// GAP8 cost model v3: the mechanisms as nfc's GAP8 cluster simulator models them (each from
+/// its source in `sim/`), the kernel classes' rates and the step walk's cost fitted to the
+/// simulator by `plan::fit` on NanoFlowNet-s at 30 KB and 256 KB of L2 (v2.4 plans; the
+/// procedure and the check that it reproduces these: `tests/gap8_sim.rs`
+/// `cost_model_v3_is_the_simulators_fit`). A class the fit's networks do not have keeps v2's
+/// rate (said below).
+pub const COST_MODEL_V3: CostModel = CostModel {
+    version: Cow::Borrowed("gap8-cost-model-v3"),
+    // fitted (plan::fit): the rates of the GAP8 form's kernels over whole tiles, with the
+    // per-tile and per-step costs below taken apart
+    macs_per_cycle_pointwise: 7.34,
+    macs_per_cycle_depthwise: 1.49,
+    pool_elements_per_cycle: 1.19,
+    global_pool_elements_per_cycle: 10.7,
+    mul_elements_per_cycle: 5.6,
+    add_elements_per_cycle: 2.35,
+    resize_elements_per_cycle: 0.692,
+    // fitted: a kernel's fixed cost per tile on the cluster (its end barrier, and mostly its
+    // set-up on every core: pointers, the 1x1 form's packing of its input, the edges), and core
+    // 0's walk of one step (decoding it, queueing its transfer, its waits)
+    launch_cycles: 2408.0,
+    step_cycles: 481.0,
+    // under 1 % of the fit's compute (the Sigmoid tables) or absent (dense k x k, gathers):
+    // v2's assumptions
+    elements_per_cycle: 0.2,
+    macs_per_cycle_conv: 2.5,
+    copy_elements_per_cycle: 0.28,
+    // mchan as the simulator models it (sim/src/timing.rs, measured on GVSoC's GAP8): L2 -> L1
+    // 8 B/cycle after 13 cycles, L1 -> L2 7.76 B/cycle after 15
+    dma_bytes_per_cycle: 8.0,
+    dma_setup_cycles: 14.0,
+    // the micro-DMA as the simulator models it (sim/src/hyper.rs, measured on GVSoC's GAP8): a
+    // byte per SoC cycle, 25/23 B per cluster cycle at 250 / 230 MHz, after 83 SoC cycles (77
+    // cluster cycles) per transfer, plus the fabric controller serving the ring of
+    // runtime/gap8-bare (counted on its compiled code: about 55 instructions, some 60 cycles, to
+    // take a request, start its line and poll its end; about 40, some 45 cycles, for each
+    // further line of a 2-D transfer)
+    l3_bytes_per_cycle: 25.0 / 23.0,
+    l3_setup_cycles: 137.0,
+    l3_line_cycles: 122.0,
+    ..COST_MODEL_V2
+};
+
 /// The L3 rates the report gives frames/s at: the measured blocking HyperRAM copies (0.17
 /// B/cycle) and cost model v1's derated HyperBus figure (0.87 B/cycle).
 pub const L3_REPORT_RATES: [f64; 2] = [0.17, 0.87];
@@ -212,6 +255,7 @@ impl CostModel {
         match name {
             "v1" => Some(COST_MODEL_V1),
             "v2" => Some(COST_MODEL_V2),
+            "v3" => Some(COST_MODEL_V3),
             // v2 before it priced a 2-D L3 transfer's lines: the plans the GAP8 cluster model
             // was measured on (`../shared/measurements/gap8-cluster-2026-12-25`) are its plans
             "v2.3" => Some(CostModel {
@@ -317,6 +361,20 @@ impl Target {
 }
 
 impl KernelClass {
+    /// Every class with a rate (all but `Free`).
+    pub const RATED: [KernelClass; 10] = [
+        KernelClass::Pointwise,
+        KernelClass::Depthwise,
+        KernelClass::Conv,
+        KernelClass::Elementwise,
+        KernelClass::Pool,
+        KernelClass::GlobalPool,
+        KernelClass::Mul,
+        KernelClass::Add,
+        KernelClass::Resize,
+        KernelClass::Copy,
+    ];
+
     /// Whether the class counts elements (not MACs) as its work.
     pub fn counts_elements(self) -> bool {
         !matches!(
@@ -387,6 +445,23 @@ impl CostModel {
             KernelClass::Free => return 0.0,
         };
         work as f64 / rate
+    }
+
+    /// The rate of `class` (MACs or elements per cycle), to change; None for `Free`.
+    pub fn rate_mut(&mut self, class: KernelClass) -> Option<&mut f64> {
+        Some(match class {
+            KernelClass::Pointwise => &mut self.macs_per_cycle_pointwise,
+            KernelClass::Depthwise => &mut self.macs_per_cycle_depthwise,
+            KernelClass::Conv => &mut self.macs_per_cycle_conv,
+            KernelClass::Elementwise => &mut self.elements_per_cycle,
+            KernelClass::Pool => &mut self.pool_elements_per_cycle,
+            KernelClass::GlobalPool => &mut self.global_pool_elements_per_cycle,
+            KernelClass::Mul => &mut self.mul_elements_per_cycle,
+            KernelClass::Add => &mut self.add_elements_per_cycle,
+            KernelClass::Resize => &mut self.resize_elements_per_cycle,
+            KernelClass::Copy => &mut self.copy_elements_per_cycle,
+            KernelClass::Free => return None,
+        })
     }
 
     /// Cycles of `transfers` cluster-DMA transfers moving `bytes` between L2 and L1.
