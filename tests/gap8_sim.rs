@@ -644,7 +644,8 @@ fn v3_estimate(build: &Path) -> (u64, u64) {
 
 /// Cost model v3 is what `plan::fit` makes of NanoFlowNet-s at 30 KB and 256 KB on the cluster
 /// simulator, starting from v2's rates: the procedure reproduces the checked-in constants (to
-/// their rounding), and v3 times both schedules within 10 % of the simulator.
+/// their rounding), and v3 times both schedules within 10 % of the simulator, with at most 6 of
+/// the layers above 1 % of the total outside 20 % (the target is none).
 #[test]
 fn cost_model_v3_is_the_simulators_fit() {
     let mut builds = Vec::new();
@@ -672,6 +673,11 @@ fn cost_model_v3_is_the_simulators_fit() {
             (g - w).abs() <= 1.01e-2 * w.abs(),
             "{c:?}: the fit gives {g}, v3 has {w}; the fit: {got:?}"
         );
+        let (g, w) = (got.unit_cycles(c), want.unit_cycles(c));
+        assert!(
+            (g - w).abs() <= 1.01e-2 * w.abs(),
+            "{c:?} per output unit: the fit gives {g}, v3 has {w}; the fit: {got:?}"
+        );
     }
     for (g, w, what) in [
         (got.step_cycles, want.step_cycles, "step"),
@@ -691,6 +697,13 @@ fn cost_model_v3_is_the_simulators_fit() {
             0.10,
             "v3 on NanoFlowNet-s",
         );
+        let outside = t
+            .layer_sim
+            .iter()
+            .zip(&b.layers)
+            .filter(|&(&e, &g)| g * 100 >= sim && (e / g as f64 - 1.0).abs() > 0.2)
+            .count();
+        assert!(outside <= 6, "{outside} large layers outside 20 %");
     }
 }
 

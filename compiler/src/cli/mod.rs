@@ -67,7 +67,7 @@ pub struct CostArgs {
     /// (faster kernels, no executor cost, a 1x1 layer by its MACs whatever its tiles); v2.3 is v2
     /// before it priced each line of a 2-D L3 transfer (the plans measured on GVSoC's GAP8); v3
     /// is fitted to nfc's GAP8 cluster simulator (its kernel rates, per-tile and per-step costs;
-    /// HyperRAM at GVSoC's rate, 1.09 B/cycle), within 8 % of it on NanoFlowNet's schedules.
+    /// HyperRAM at GVSoC's rate, 1.09 B/cycle), within 10 % of it on NanoFlowNet's schedules.
     #[arg(long = "cost-model", value_name = "MODEL", default_value = "v2", value_parser = ["v1", "v2", "v2.3", "v3"])]
     pub cost_model: String,
     /// L3 (HyperRAM) rate in bytes per cluster cycle, instead of the model's (v2 0.17, v1 0.87,

@@ -5,8 +5,9 @@
 //! The procedure (cost model v3's, `target::COST_MODEL_V3`): start from a model whose mechanism
 //! constants (DMA set-ups and rates, fork, barriers) are known; simulate every measured schedule
 //! under it; for each layer take its compute by class ([`super::simulate::layer_work`]) and its
-//! steps; solve the linear least-squares problem in which each class's compute is scaled by its
-//! own factor and every step costs the same, over the relative error of every layer above
+//! steps; solve the linear least-squares problem in which each class's work cycles are scaled
+//! by its own factor, a 1x1's outputs and a depthwise's output rows cost a fitted amount each,
+//! and every step and every kernel launch cost the same, over the relative error of every layer above
 //! [`MIN_SHARE`] of its run and of each run's total; apply it and repeat [`ROUNDS`] times (the
 //! overlap of compute and transfers moves as the rates do). Rates come out rounded to three
 //! significant digits, the step cost to a cycle, so the result is reproducible to rounding.
@@ -37,22 +38,30 @@ pub struct Measured<'a> {
     pub layers: &'a [u64],
 }
 
-/// The model `start` with its rates, step cost and launch cost fitted to `runs`.
+/// The model `start` with its rates, output-unit costs, step cost and launch cost fitted to
+/// `runs`.
 pub fn fit(start: &CostModel, runs: &[Measured]) -> CostModel {
     let mut cm = start.clone();
     for _ in 0..ROUNDS {
-        let (classes, scale, [step, launch]) = solve(&cm, runs);
-        for (c, m) in classes.iter().zip(scale) {
+        let s = solve(&cm, runs);
+        for (c, m) in s.classes.iter().zip(&s.scale) {
             if let Some(rate) = cm.rate_mut(*c) {
                 *rate /= m;
             }
         }
-        cm.step_cycles = step;
-        cm.launch_cycles = launch;
+        for (c, u) in s.unit_classes.iter().zip(&s.units) {
+            if let Some(v) = cm.unit_cycles_mut(*c) {
+                *v = *u;
+            }
+        }
+        [cm.step_cycles, cm.launch_cycles] = s.fixed;
     }
     for c in KernelClass::RATED {
         if let Some(rate) = cm.rate_mut(c) {
             *rate = round3(*rate);
+        }
+        if let Some(u) = cm.unit_cycles_mut(c) {
+            *u = round3(*u);
         }
     }
     cm.step_cycles = cm.step_cycles.round();
@@ -60,8 +69,8 @@ pub fn fit(start: &CostModel, runs: &[Measured]) -> CostModel {
     cm
 }
 
-/// The model to start a fit from: `mechanisms` with the fitted quantities (every class's rate,
-/// the step and launch costs) taken from `rates`.
+/// The model to start a fit from: `mechanisms` with the fitted quantities (every class's rate
+/// and output-unit cost, the step and launch costs) taken from `rates`.
 pub fn start(mechanisms: &CostModel, rates: &CostModel) -> CostModel {
     let mut cm = mechanisms.clone();
     let mut from = rates.clone();
@@ -69,38 +78,58 @@ pub fn start(mechanisms: &CostModel, rates: &CostModel) -> CostModel {
         if let (Some(to), Some(r)) = (cm.rate_mut(c), from.rate_mut(c)) {
             *to = *r;
         }
+        if let (Some(to), Some(u)) = (cm.unit_cycles_mut(c), from.unit_cycles_mut(c)) {
+            *to = *u;
+        }
     }
     cm.step_cycles = rates.step_cycles;
     cm.launch_cycles = rates.launch_cycles;
     cm
 }
 
-/// One round: the classes fitted, the factor to scale each one's compute by, and the step and
-/// launch costs.
-fn solve(cm: &CostModel, runs: &[Measured]) -> (Vec<KernelClass>, Vec<f64>, [f64; 2]) {
-    // a class is fitted where it has at least MIN_CLASS_SHARE of the runs' compute: a class
-    // with less cannot be told from the fixed costs around it
+/// One round's solution.
+struct Solution {
+    /// the classes whose rates are fitted, and the factor each one's work cycles scale by
+    classes: Vec<KernelClass>,
+    scale: Vec<f64>,
+    /// the classes whose output-unit costs are fitted, and those costs
+    unit_classes: Vec<KernelClass>,
+    units: Vec<f64>,
+    /// the step and launch costs
+    fixed: [f64; 2],
+}
+
+/// One round: a linear least-squares problem in the unknowns x = (a scale of each fitted
+/// class's work cycles, each unit cost, the step cost, the launch cost), in which a layer's
+/// estimate is what the current model gives with those parts replaced.
+fn solve(cm: &CostModel, runs: &[Measured]) -> Solution {
     let works: Vec<_> = runs
         .iter()
         .map(|r| layer_work(cm, r.geos, r.schedule))
         .collect();
-    let of = |c: KernelClass| -> f64 {
-        works
-            .iter()
-            .flatten()
-            .flat_map(|w| &w.compute)
-            .filter(|&&(k, _)| k == c)
-            .map(|&(_, x)| x)
-            .sum()
+    let sum = |f: &dyn Fn(&super::simulate::LayerWork) -> f64| -> f64 {
+        works.iter().flatten().map(f).sum()
     };
-    let all: f64 = KernelClass::RATED.into_iter().map(of).sum();
+    let of = |list: fn(&super::simulate::LayerWork) -> &Vec<(KernelClass, f64)>, c| {
+        sum(&|w| list(w).iter().filter(|e| e.0 == c).map(|e| e.1).sum())
+    };
+    // a class is fitted where it has at least MIN_CLASS_SHARE of the runs' compute: a class
+    // with less cannot be told from the fixed costs around it
+    let all: f64 = KernelClass::RATED
+        .into_iter()
+        .map(|c| of(|w| &w.compute, c))
+        .sum();
     let classes: Vec<KernelClass> = KernelClass::RATED
         .into_iter()
-        .filter(|&c| of(c) >= MIN_CLASS_SHARE * all)
+        .filter(|&c| of(|w| &w.compute, c) >= MIN_CLASS_SHARE * all)
         .collect();
-    let k = classes.len();
-    let n = k + 2;
-    // normal equations of the weighted rows: x = (scale per class, step cost)
+    let unit_classes: Vec<KernelClass> = classes
+        .iter()
+        .copied()
+        .filter(|&c| cm.clone().unit_cycles_mut(c).is_some() && of(|w| &w.units, c) > 0.0)
+        .collect();
+    let (k, u) = (classes.len(), unit_classes.len());
+    let n = k + u + 2;
     let mut ata = vec![vec![0.0; n]; n];
     let mut atb = vec![0.0; n];
     let mut add = |row: &[f64], target: f64, weight: f64| {
@@ -111,28 +140,32 @@ fn solve(cm: &CostModel, runs: &[Measured]) -> (Vec<KernelClass>, Vec<f64>, [f64
             atb[i] += weight * row[i] * target;
         }
     };
-    for r in runs {
+    for (r, work) in runs.iter().zip(&works) {
         let timing = run(cm, r.geos, r.schedule);
-        let work = layer_work(cm, r.geos, r.schedule);
         let total: u64 = r.layers.iter().sum();
-        let mut sum_row = vec![0.0; n];
-        let mut sum_target = 0.0;
+        let (mut sum_row, mut sum_target) = (vec![0.0; n], 0.0);
         for ((w, &est), &got) in work.iter().zip(&timing.layer_sim).zip(r.layers) {
-            // est = rest + sum_c compute_c + step_cycles * steps: the row of the unknowns and
-            // what they must make up, relative to the measured cycles
+            // est = rest + the parts the unknowns replace
             let mut row = vec![0.0; n];
             let mut rest =
                 est - cm.step_cycles * w.steps as f64 - cm.launch_cycles * w.kernels as f64;
             for &(c, x) in &w.compute {
+                let units = w.units.iter().find(|e| e.0 == c).map_or(0.0, |e| e.1);
                 if let Some(i) = classes.iter().position(|&k| k == c) {
-                    row[i] += x;
                     rest -= x;
+                    match unit_classes.iter().position(|&k| k == c) {
+                        Some(j) => {
+                            row[i] += x - units * cm.unit_cycles(c);
+                            row[k + j] += units;
+                        }
+                        None => row[i] += x,
+                    }
                 }
             }
-            row[k] = w.steps as f64;
-            row[k + 1] = w.kernels as f64;
-            for i in 0..n {
-                sum_row[i] += row[i];
+            row[k + u] = w.steps as f64;
+            row[k + u + 1] = w.kernels as f64;
+            for (s, v) in sum_row.iter_mut().zip(&row) {
+                *s += v;
             }
             sum_target += got as f64 - rest;
             if (got as f64) < MIN_SHARE * total as f64 {
@@ -146,8 +179,9 @@ fn solve(cm: &CostModel, runs: &[Measured]) -> (Vec<KernelClass>, Vec<f64>, [f64
         let scaled: Vec<f64> = sum_row.iter().map(|v| v / t).collect();
         add(&scaled, sum_target / t, TOTAL_WEIGHT);
     }
-    // a light pull towards the current model keeps a class the layers barely see in place
+    // a light pull towards the current model keeps what the layers barely see in place
     let mut x: Vec<f64> = vec![1.0; k];
+    x.extend(unit_classes.iter().map(|&c| cm.unit_cycles(c)));
     x.extend([cm.step_cycles, cm.launch_cycles]);
     for i in 0..n {
         let ridge = 1e-3 * ata[i][i].max(1e-12);
@@ -157,9 +191,13 @@ fn solve(cm: &CostModel, runs: &[Measured]) -> (Vec<KernelClass>, Vec<f64>, [f64
     if let Some(solved) = gauss(ata, atb) {
         x = solved;
     }
-    let fixed = [x[k].clamp(0.0, 5000.0), x[k + 1].clamp(0.0, 5000.0)];
-    let scale = x[..k].iter().map(|m| m.clamp(0.05, 20.0)).collect();
-    (classes, scale, fixed)
+    Solution {
+        scale: x[..k].iter().map(|m| m.clamp(0.05, 20.0)).collect(),
+        units: x[k..k + u].iter().map(|v| v.clamp(0.0, 1000.0)).collect(),
+        fixed: [x[k + u].clamp(0.0, 5000.0), x[k + u + 1].clamp(0.0, 5000.0)],
+        classes,
+        unit_classes,
+    }
 }
 
 /// Solves `a x = b` by Gaussian elimination with partial pivoting; None if singular.

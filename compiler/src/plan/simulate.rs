@@ -105,6 +105,9 @@ pub struct LayerWork {
     pub steps: usize,
     /// of them, kernels (each ending at a barrier)
     pub kernels: usize,
+    /// per kernel class: its kernels' output units ([`Geometry::output_units`]), shared and
+    /// factored as the compute is
+    pub units: Vec<(KernelClass, f64)>,
 }
 
 /// The compute of every layer of schedule `s` under `cm`, by kernel class.
@@ -125,9 +128,18 @@ pub fn layer_work(cm: &CostModel, geos: &[Option<Geometry>], s: &Schedule) -> Ve
                     continue;
                 };
                 let c = duration(cm, geos, step) - cm.launch_cycles;
-                match w.compute.iter_mut().find(|(k, _)| *k == g.class) {
-                    Some(e) => e.1 += c,
-                    None => w.compute.push((g.class, c)),
+                // the compute scales with the work, the units with it: the same share and factor
+                let whole = g.compute_cycles(cm);
+                let u = if whole > 0.0 {
+                    g.output_units() * c / whole
+                } else {
+                    0.0
+                };
+                for (list, v) in [(&mut w.compute, c), (&mut w.units, u)] {
+                    match list.iter_mut().find(|(k, _)| *k == g.class) {
+                        Some(e) => e.1 += v,
+                        None => list.push((g.class, v)),
+                    }
                 }
             }
             w

@@ -83,6 +83,18 @@ impl Geometry {
     /// whatever the tiles: the compute bound, and a lower bound of [`Self::tiled_compute_cycles`].
     pub fn compute_cycles(&self, cm: &CostModel) -> f64 {
         cm.kernel_cycles(self.class, self.work, self.wide)
+            + self.output_units() * cm.unit_cycles(self.class)
+    }
+
+    /// The units of output the cost model prices beside the work ([`CostModel::unit_cycles`]):
+    /// output elements of a 1x1, output rows of one channel of a depthwise.
+    pub fn output_units(&self) -> f64 {
+        let [c, h, w] = self.output;
+        match self.class {
+            KernelClass::Pointwise => (c * h * w) as f64,
+            KernelClass::Depthwise => (c * h) as f64,
+            _ => 0.0,
+        }
     }
 
     /// The cycles one tile of `channels` x `rows` outputs over `in_channels` input channels

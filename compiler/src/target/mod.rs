@@ -79,6 +79,14 @@ pub struct CostModel {
     /// 1x1 layer costs its MACs at the rate whatever its tiles, as v1 has it)
     #[serde(default)]
     pub pointwise_partial_group_cost: Option<f64>,
+    /// a 1x1 kernel's cycles per output element beside its MACs (its requantization and store;
+    /// 0: in the rate)
+    #[serde(default)]
+    pub pointwise_output_cycles: f64,
+    /// a depthwise kernel's cycles per output row of one channel beside its MACs (the row's
+    /// set-up and edges; 0: in the rate)
+    #[serde(default)]
+    pub depthwise_line_cycles: f64,
 }
 
 /// The int16 factor of a cost model written before it had one.
@@ -117,6 +125,8 @@ pub const COST_MODEL_V1: CostModel = CostModel {
     int16_pointwise_cycle_factor: None,
     int16_depthwise_cycle_factor: None,
     pointwise_partial_group_cost: None,
+    pointwise_output_cycles: 0.0,
+    depthwise_line_cycles: 0.0,
 };
 
 /// GAP8 cost model v2: the rates of nfc's own kernels (their GAP8 form) and runtime measured on a
@@ -200,6 +210,8 @@ pub const COST_MODEL_V2: CostModel = CostModel {
     // costs 2.8 times one inside; with it the planner prices a 1x1 tile by its busiest core
     // and the packing it repeats (`plan::core_split`)
     pointwise_partial_group_cost: Some(2.8),
+    pointwise_output_cycles: 0.0,
+    depthwise_line_cycles: 0.0,
 };
 
 /// GAP8 cost model v3: the mechanisms as nfc's GAP8 cluster simulator models them (each from
@@ -210,20 +222,24 @@ pub const COST_MODEL_V2: CostModel = CostModel {
 /// rate (said below).
 pub const COST_MODEL_V3: CostModel = CostModel {
     version: Cow::Borrowed("gap8-cost-model-v3"),
-    // fitted (plan::fit): the rates of the GAP8 form's kernels over whole tiles, with the
-    // per-tile and per-step costs below taken apart
-    macs_per_cycle_pointwise: 7.34,
-    macs_per_cycle_depthwise: 1.49,
-    pool_elements_per_cycle: 1.19,
-    global_pool_elements_per_cycle: 10.7,
-    mul_elements_per_cycle: 5.6,
-    add_elements_per_cycle: 2.35,
-    resize_elements_per_cycle: 0.692,
+    // fitted (plan::fit): the rates of the GAP8 form's kernels over whole tiles, with their
+    // per-output costs, the per-tile and the per-step costs taken apart
+    macs_per_cycle_pointwise: 11.0,
+    macs_per_cycle_depthwise: 3.25,
+    pool_elements_per_cycle: 0.929,
+    global_pool_elements_per_cycle: 2.44,
+    mul_elements_per_cycle: 1.6,
+    add_elements_per_cycle: 1.47,
+    resize_elements_per_cycle: 0.553,
+    // fitted: a 1x1's cycles per output element (its requantization and store) and a
+    // depthwise's per output row of a channel (the row's set-up and edges)
+    pointwise_output_cycles: 2.91,
+    depthwise_line_cycles: 69.9,
     // fitted: a kernel's fixed cost per tile on the cluster (its end barrier, and mostly its
-    // set-up on every core: pointers, the 1x1 form's packing of its input, the edges), and core
-    // 0's walk of one step (decoding it, queueing its transfer, its waits)
-    launch_cycles: 2408.0,
-    step_cycles: 481.0,
+    // set-up on every core: pointers, the 1x1 form's packing of its input), and core 0's walk
+    // of one step (decoding it, queueing its transfer, its waits; v2 measured about 300)
+    launch_cycles: 1581.0,
+    step_cycles: 289.0,
     // under 1 % of the fit's compute (the Sigmoid tables) or absent (dense k x k, gathers):
     // v2's assumptions
     elements_per_cycle: 0.2,
@@ -462,6 +478,26 @@ impl CostModel {
             KernelClass::Copy => &mut self.copy_elements_per_cycle,
             KernelClass::Free => return None,
         })
+    }
+
+    /// The cycles a kernel of `class` pays per unit of its outputs beside its work: per output
+    /// element of a 1x1, per output row of one channel of a depthwise ([`Self::pointwise_output_cycles`],
+    /// [`Self::depthwise_line_cycles`]).
+    pub fn unit_cycles(&self, class: KernelClass) -> f64 {
+        match class {
+            KernelClass::Pointwise => self.pointwise_output_cycles,
+            KernelClass::Depthwise => self.depthwise_line_cycles,
+            _ => 0.0,
+        }
+    }
+
+    /// The same, to change; None for the classes without one.
+    pub fn unit_cycles_mut(&mut self, class: KernelClass) -> Option<&mut f64> {
+        match class {
+            KernelClass::Pointwise => Some(&mut self.pointwise_output_cycles),
+            KernelClass::Depthwise => Some(&mut self.depthwise_line_cycles),
+            _ => None,
+        }
     }
 
     /// Cycles of `transfers` cluster-DMA transfers moving `bytes` between L2 and L1.
