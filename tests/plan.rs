@@ -467,9 +467,9 @@ fn compile_report_and_sweep_on_the_command_line() {
         v1.contains("gap8-cost-model-v1, L3 0.5 B/cycle estimate"),
         "{v1}"
     );
-    let (code, _, err) = run(args(&["--cost-model", "v3"]));
+    let (code, _, err) = run(args(&["--cost-model", "v9"]));
     assert!(
-        code == 2 && err.contains("v1") && err.contains("v2"),
+        code == 2 && err.contains("v1") && err.contains("v2") && err.contains("v3"),
         "{err}"
     );
     // an --int16 tensor that a fused Relu replaced: the error names the tensor to use
