@@ -1,5 +1,5 @@
 //! The supported-operator table (`nfc::ops::support`) cannot drift: it lists exactly the
-//! operators the importer takes, the README carries it verbatim, and every row's GAP8 claim is
+//! operators the importer takes, the user guide (docs/operators.md) carries it verbatim, and every row's GAP8 claim is
 //! what the compiler does with a small model of that operator (imported, canonicalized,
 //! quantized, planned, scheduled and emitted; or stopped before calibrating, naming the node).
 
@@ -24,12 +24,12 @@ fn the_table_lists_every_imported_operator_once() {
 }
 
 #[test]
-fn the_readme_carries_the_table() {
-    let readme = std::fs::read_to_string(common::root().join("README.md")).unwrap();
+fn the_user_guide_carries_the_table() {
+    let page = std::fs::read_to_string(common::root().join("docs/operators.md")).unwrap();
     assert!(
-        readme.contains(&nfc::ops::support::markdown()),
-        "README.md's operator table is not `nfc::ops::support::markdown()`; paste its output \
-         into the README:\n{}",
+        page.contains(&nfc::ops::support::markdown()),
+        "docs/operators.md's operator table is not `nfc::ops::support::markdown()`; paste its \
+         output into it:\n{}",
         nfc::ops::support::markdown()
     );
 }

@@ -1,6 +1,6 @@
 //! What nfc does with each ONNX operator it imports, per stage: the float interpreter, the int8
-//! quantizer and the GAP8 C. The README's operator table is [`markdown`] of [`TABLE`];
-//! `tests/operator_table.rs` holds the README to it, the table to the importer's
+//! quantizer and the GAP8 C. The user guide's operator table (docs/operators.md) is [`markdown`] of [`TABLE`];
+//! `tests/operator_table.rs` holds the page to it, the table to the importer's
 //! [`crate::onnx::SUPPORTED_OPS`], and every row's claim to what `nfc compile` does with a model
 //! of that operator.
 
@@ -287,7 +287,7 @@ pub const TABLE: &[OpSupport] = &[
     ),
 ];
 
-/// The operator table as Markdown, the form the README carries.
+/// The operator table as Markdown, the form docs/operators.md carries.
 pub fn markdown() -> String {
     let mut s = String::from(
         "| ONNX operator | float (import, interpreter) | int8 GAP8 code | forms and limits |\n\
