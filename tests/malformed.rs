@@ -342,3 +342,31 @@ fn bad_run_inputs() {
     assert_eq!(y.shape, vec![1, 3, 4, 4]);
     assert_eq!(y.to_f32_vec()[0], 0.5 * (0.0 + 16.0));
 }
+
+/// A reader that closes the pipe early (`nfc inspect M | head -1`) ends nfc quietly, as it
+/// ends other Unix tools: no panic in a later print (Rust ignores SIGPIPE; every print after
+/// the close panicked with "failed printing to stdout").
+#[test]
+fn a_closed_pipe_ends_nfc_without_a_panic() {
+    use std::io::Read;
+    use std::process::{Command, Stdio};
+    let model = common::root().join("examples/nanoflownet-s.onnx");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_nfc"))
+        .args(["inspect", "--json"])
+        .arg(&model)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run nfc");
+    // the read end closes before nfc has read the model
+    drop(child.stdout.take());
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(!err.contains("panicked"), "{status}: {err}");
+}
