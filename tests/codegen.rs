@@ -78,6 +78,16 @@ fn verify(build: &Path, samples: &Path, extra: &[&str]) -> (i32, String) {
     (code, format!("{out}{err}"))
 }
 
+/// [`compile_and_verify`] planned under cost model v2: these cases' shapes and budgets were
+/// chosen to make v2's tiler pick the tiles they exercise (step functions that keep partial
+/// sums, remainder groups, chains, a deferred transfer, the snapshots' fused pair); v3, the
+/// default, tiles them otherwise (the snapshot's depthwise and pointwise layers apart).
+fn compile_and_verify_v2(dir: &Path, extra: &[&str]) -> PathBuf {
+    let mut args = extra.to_vec();
+    args.extend(["--cost-model", "v2"]);
+    compile_and_verify(dir, &args)
+}
+
 /// Compiles a case at the given budgets and verifies it (layers, sanitizers); returns the build.
 fn compile_and_verify(dir: &Path, extra: &[&str]) -> PathBuf {
     let build = dir.join("build");
@@ -325,7 +335,7 @@ fn elementwise_chains() {
     w.output("y1", &[1, 16, 20, 24]);
     w.output("y2", &[1, 16, 20, 24]);
     let dir = write_case("chains", &w, &[("x", vec![1, 8, 20, 24])]);
-    let build = compile_and_verify(&dir, &["--l1", "6000", "--l2", "12000"]);
+    let build = compile_and_verify_v2(&dir, &["--l1", "6000", "--l2", "12000"]);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(build.join("report.json")).unwrap()).unwrap();
     let layers = report["layers"].as_array().unwrap();
@@ -1859,7 +1869,7 @@ fn pointwise_eight_by_two_with_remainders() {
     w.output("y", &[1, 13, 3, 7]);
     let dir = write_case("pw8x2", &w, &[("x", vec![1, 48, 3, 7])]);
     for l1 in ["600", "5000"] {
-        let build = compile_and_verify(&dir, &["--l1", l1, "--l2", "20000"]);
+        let build = compile_and_verify_v2(&dir, &["--l1", l1, "--l2", "20000"]);
         let c = std::fs::read_to_string(build.join("model.c")).unwrap();
         // at 600 B every tile has 4 channels: no step function
         assert_eq!(
@@ -1948,7 +1958,7 @@ fn pointwise_steps_carry_partial_sums_through_many_tiles() {
     w.node("Relu", "relu", &["t"], &["y"], &[]);
     w.output("y", &[1, 16, 4, 16]);
     let dir = write_case("pwsplit", &w, &[("x", vec![1, 96, 4, 16])]);
-    let build = compile_and_verify(&dir, &["--l1", "1500", "--l2", "40000"]);
+    let build = compile_and_verify_v2(&dir, &["--l1", "1500", "--l2", "40000"]);
     let c = std::fs::read_to_string(build.join("model.c")).unwrap();
     assert!(
         c.contains("_keep(const uint8_t *pk") && c.contains("_after_partial(const uint8_t *pk"),
@@ -2179,7 +2189,7 @@ fn generated(build: &Path, file: &str, dir: &Path) -> String {
 fn generated_c_snapshots() {
     let (w, inputs) = small_block();
     let dir = write_case("snap-small", &w, &inputs);
-    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000", "--name", "small"]);
+    let build = compile_and_verify_v2(&dir, &["--l1", "600", "--l2", "2000", "--name", "small"]);
     insta::assert_snapshot!("small_c", generated(&build, "small.c", &dir));
     insta::assert_snapshot!("small_h", generated(&build, "small.h", &dir));
 
@@ -2194,7 +2204,7 @@ fn generated_c_snapshots() {
     w.node("Add", "add", &["u", "u"], &["y"], &[]);
     w.output("y", &[1, 2, 8, 8]);
     let dir = write_case("snap-gate", &w, &[("x", vec![1, 2, 4, 4])]);
-    let build = compile_and_verify(&dir, &["--name", "gate"]);
+    let build = compile_and_verify_v2(&dir, &["--name", "gate"]);
     insta::assert_snapshot!("gate_c", generated(&build, "gate.c", &dir));
 }
 
@@ -2374,7 +2384,7 @@ fn a_missing_wait_is_caught_by_the_async_check() {
 fn a_kernel_released_too_early_is_caught() {
     let (w, inputs) = small_block();
     let dir = write_case("early", &w, &inputs);
-    let build = compile_and_verify(&dir, &["--l1", "600", "--l2", "2000"]);
+    let build = compile_and_verify_v2(&dir, &["--l1", "600", "--l2", "2000"]);
     let samples = dir.join("samples");
     let exec = build.join("runtime/nfc_exec.c");
     let good = std::fs::read_to_string(&exec).unwrap();

@@ -454,9 +454,9 @@ fn compile_report_and_sweep_on_the_command_line() {
     let run = |a: Vec<String>| common::nfc(&a.iter().map(String::as_str).collect::<Vec<_>>());
     let (code, out, err) = run(args(&[]));
     assert_eq!(code, 0, "{err}");
-    // cost model v2 by default, with frames/s at both L3 rates; v1 on request
+    // cost model v3 by default, with frames/s at both L3 rates; v1 on request
     assert!(
-        out.contains("gap8-cost-model-v2.4 estimate")
+        out.contains("gap8-cost-model-v3 estimate")
             && out.contains("frames/s at L3 0.17 B/cycle")
             && out.contains("frames/s at L3 0.87 B/cycle"),
         "{out}"

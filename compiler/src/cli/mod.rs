@@ -61,14 +61,16 @@ impl ModelArgs {
 /// Which GAP8 cost model plans and times the network.
 #[derive(clap::Args, Debug, Clone)]
 pub struct CostArgs {
-    /// The cost model: v2 (the default) has the rates of nfc's kernels and runtime measured on a
-    /// cycle-level GAP8 cluster simulator (fork, per-step executor cost, HyperRAM at 0.17
-    /// B/cycle) and prices a 1x1 tile by its busiest core; v1 is the design card's first model
-    /// (faster kernels, no executor cost, a 1x1 layer by its MACs whatever its tiles); v2.3 is v2
-    /// before it priced each line of a 2-D L3 transfer (the plans measured on GVSoC's GAP8); v3
-    /// is fitted to nfc's GAP8 cluster simulator (its kernel rates, per-tile and per-step costs;
-    /// HyperRAM at GVSoC's rate, 1.09 B/cycle), within 10 % of it on NanoFlowNet's schedules.
-    #[arg(long = "cost-model", value_name = "MODEL", default_value = "v2", value_parser = ["v1", "v2", "v2.3", "v3"])]
+    /// The cost model: v3 (the default) is fitted to nfc's GAP8 cluster simulator (its kernel
+    /// rates, a 1x1's cost per output and a depthwise's per output row, per-tile and per-step
+    /// costs; mchan and the micro-DMA as the simulator models them, HyperRAM at GVSoC's rate,
+    /// 1.09 B/cycle), within 10 % of it on NanoFlowNet's schedules; v2 has the rates of nfc's
+    /// kernels and runtime as first measured (fork, per-step executor cost, HyperRAM at 0.17
+    /// B/cycle, as a board's PMSIS driver gave) and prices a 1x1 tile by its busiest core, about
+    /// twice the simulated cycles; v2.3 is v2 before it priced each line of a 2-D L3 transfer (the
+    /// plans measured on GVSoC's GAP8); v1 is the design card's first model (faster kernels, no
+    /// executor cost, a 1x1 layer by its MACs whatever its tiles).
+    #[arg(long = "cost-model", value_name = "MODEL", default_value = "v3", value_parser = ["v1", "v2", "v2.3", "v3"])]
     pub cost_model: String,
     /// L3 (HyperRAM) rate in bytes per cluster cycle, instead of the model's (v2 0.17, v1 0.87,
     /// v3 1.09).
@@ -80,7 +82,7 @@ impl CostArgs {
     /// The cost model these options choose.
     pub fn model(&self) -> crate::target::CostModel {
         let cm = crate::target::CostModel::named(&self.cost_model)
-            .unwrap_or(crate::target::COST_MODEL_V2);
+            .unwrap_or(crate::target::COST_MODEL_V3);
         match self.l3_rate {
             Some(r) => cm.with_l3_rate(r),
             None => cm,
