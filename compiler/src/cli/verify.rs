@@ -427,50 +427,10 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         .collect();
     let samples =
         crate::quant::calibrate::sample_dirs(a.inputs, names.first().map_or("", |s| s.as_str()))?;
-    // the float model, when it is still where it was compiled from, imported as it was then
-    let source = Path::new(&q.source);
-    let mut float_missing = format!("float model {} not found", q.source);
-    let float = if source.is_file() {
-        match crate::load_model(source, &q.import) {
-            Ok(g) => Some(g),
-            Err(e) => {
-                float_missing = format!("float model {} does not load ({e})", q.source);
-                None
-            }
-        }
-    } else {
-        None
-    };
+    let (float, float_missing) = float_model(&q);
     let work = std::env::temp_dir().join(format!("nfc-verify-{}", std::process::id()));
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    match a.backend {
-        Backend::Host => println!(
-            "verify {} ({name}): host build with {} -std=c99 -Wall -Wextra -Werror -O2 {}{}; {} samples",
-            a.build.display(),
-            a.cc,
-            a.extra_cflags,
-            if a.threads {
-                " -DNFC_ASYNC_CHECK -DNFC_HOST_THREADS -DNFC_TEAM (adversarial asynchronous DMA, the 8 cores as threads)"
-            } else if a.async_check {
-                " -DNFC_ASYNC_CHECK (adversarial asynchronous DMA)"
-            } else {
-                ""
-            },
-            samples.len()
-        ),
-        Backend::Rv32 => println!(
-            "verify {} ({name}): rv32 build (riscv64-unknown-elf-gcc -march=rv32imac -mabi=ilp32 -O2 {}) on qemu-system-riscv32 -icount shift=0; {} samples",
-            a.build.display(),
-            a.extra_cflags,
-            samples.len()
-        ),
-        Backend::Gap8 => println!(
-            "verify {} ({name}): make gap8-bare (riscv64-unknown-elf-gcc -march=rv32imc -O3, Xpulpv2 as .insn {}) on nfc's cycle-level GAP8 cluster simulator; {} samples",
-            a.build.display(),
-            a.extra_cflags,
-            samples.len()
-        ),
-    }
+    print_header(a, &name, samples.len());
     let gap8 = (a.backend == Backend::Gap8)
         .then(|| super::gap8::Gap8Elf::read(a.build, &name))
         .transpose()?;
@@ -506,27 +466,7 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         let profile_file = work.join("profile.txt");
         let (got, mut exact, mut line) = if let Some(elf) = &gap8 {
             let r = elf.run(&q, &codes, &want, a.layers.then_some(&observed[..]))?;
-            let mut line = String::new();
-            for (k, (g, w)) in r.outputs.iter().zip(&want).enumerate() {
-                if let Some((i, gv, wv)) = first_difference(g, w) {
-                    line.push_str(&format!(
-                        " output '{}' differs at index {i}: simulated {gv}, interpreter {wv};",
-                        q.tensors[q.outputs[k]].name
-                    ));
-                }
-            }
-            let mut exact = line.is_empty();
-            if let Some((layers_exact, text)) = &r.layers {
-                exact &= layers_exact;
-                line.push_str(text);
-            }
-            line.push_str(&format!(
-                " {} cycles ({} waiting on L3; simulated in {:.1} s, {:.1} MIPS);",
-                crate::report::inspect::grouped(r.profile.total),
-                crate::report::inspect::grouped(r.profile.l3()),
-                r.seconds,
-                r.instructions as f64 / r.seconds.max(1e-9) / 1e6
-            ));
+            let (exact, line) = gap8_verdict(&q, &r, &want);
             gap8_profiles.push((label.clone(), r.profile));
             (r.outputs, exact, line)
         } else {
@@ -582,23 +522,8 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
     {
         record_profile(a.build, &q, sample, p, &profiles)?;
     }
-    if let Some((sample, p)) = gap8_profiles.first()
-        && failures == 0
-    {
-        let families = crate::ops::classify_all(&q)?;
-        let classes: Vec<String> = (0..q.layers.len())
-            .map(|i| crate::emit::kernel::kernel(&q, i, &families[i]).class())
-            .collect();
-        let totals: Vec<u64> = gap8_profiles.iter().map(|(_, p)| p.total).collect();
-        crate::report::gap8::record(a.build, p, sample, &totals, &classes)?;
-        println!(
-            "gap8: {} cycles per inference on {sample} ({:.2} frames/s at 230 MHz; waiting on L3 {}, without it {}); per layer in {}/report.txt and report.json",
-            crate::report::inspect::grouped(p.total),
-            230e6 / p.total.max(1) as f64,
-            crate::report::inspect::grouped(p.l3()),
-            crate::report::inspect::grouped(p.total.saturating_sub(p.l3())),
-            a.build.display()
-        );
+    if !gap8_profiles.is_empty() && failures == 0 {
+        record_gap8(a.build, &q, &gap8_profiles)?;
     }
     if failures > 0 {
         bail!(
@@ -611,6 +536,109 @@ pub fn verify(a: &VerifyArgs) -> anyhow::Result<()> {
         samples.len()
     );
     Ok(())
+}
+
+/// The first line of `nfc verify`: the build, the program it runs and how it was built.
+fn print_header(a: &VerifyArgs, name: &str, samples: usize) {
+    match a.backend {
+        Backend::Host => println!(
+            "verify {} ({name}): host build with {} -std=c99 -Wall -Wextra -Werror -O2 {}{}; {} samples",
+            a.build.display(),
+            a.cc,
+            a.extra_cflags,
+            if a.threads {
+                " -DNFC_ASYNC_CHECK -DNFC_HOST_THREADS -DNFC_TEAM (adversarial asynchronous DMA, the 8 cores as threads)"
+            } else if a.async_check {
+                " -DNFC_ASYNC_CHECK (adversarial asynchronous DMA)"
+            } else {
+                ""
+            },
+            samples
+        ),
+        Backend::Rv32 => println!(
+            "verify {} ({name}): rv32 build (riscv64-unknown-elf-gcc -march=rv32imac -mabi=ilp32 -O2 {}) on qemu-system-riscv32 -icount shift=0; {} samples",
+            a.build.display(),
+            a.extra_cflags,
+            samples
+        ),
+        Backend::Gap8 => println!(
+            "verify {} ({name}): make gap8-bare (riscv64-unknown-elf-gcc -march=rv32imc -O3, Xpulpv2 as .insn {}) on nfc's cycle-level GAP8 cluster simulator; {} samples",
+            a.build.display(),
+            a.extra_cflags,
+            samples
+        ),
+    }
+}
+
+/// A simulated run's verdict: exact or not, and its line (the first difference of every output,
+/// the layers' comparison, the cycles and the simulator's speed).
+fn gap8_verdict(q: &QGraph, r: &super::gap8::Gap8Sample, want: &[Vec<i32>]) -> (bool, String) {
+    let mut line = String::new();
+    for (k, (g, w)) in r.outputs.iter().zip(want).enumerate() {
+        if let Some((i, gv, wv)) = first_difference(g, w) {
+            line.push_str(&format!(
+                " output '{}' differs at index {i}: simulated {gv}, interpreter {wv};",
+                q.tensors[q.outputs[k]].name
+            ));
+        }
+    }
+    let mut exact = line.is_empty();
+    if let Some((layers_exact, text)) = &r.layers {
+        exact &= layers_exact;
+        line.push_str(text);
+    }
+    line.push_str(&format!(
+        " {} cycles ({} waiting on L3; simulated in {:.1} s, {:.1} MIPS);",
+        crate::report::inspect::grouped(r.profile.total),
+        crate::report::inspect::grouped(r.profile.l3()),
+        r.seconds,
+        r.instructions as f64 / r.seconds.max(1e-9) / 1e6
+    ));
+    (exact, line)
+}
+
+/// Records the first sample's simulated cycles per layer (and every sample's total) in the
+/// build's report, and says so.
+fn record_gap8(
+    build: &Path,
+    q: &QGraph,
+    profiles: &[(String, crate::report::gap8::Profile)],
+) -> anyhow::Result<()> {
+    let (sample, p) = &profiles[0];
+    let families = crate::ops::classify_all(q)?;
+    let classes: Vec<String> = (0..q.layers.len())
+        .map(|i| crate::emit::kernel::kernel(q, i, &families[i]).class())
+        .collect();
+    let totals: Vec<u64> = profiles.iter().map(|(_, p)| p.total).collect();
+    crate::report::gap8::record(build, p, sample, &totals, &classes)?;
+    println!(
+        "gap8: {} cycles per inference on {sample} ({:.2} frames/s at 230 MHz; waiting on L3 {}, without it {}); per layer in {}/report.txt and report.json",
+        crate::report::inspect::grouped(p.total),
+        230e6 / p.total.max(1) as f64,
+        crate::report::inspect::grouped(p.l3()),
+        crate::report::inspect::grouped(p.total.saturating_sub(p.l3())),
+        build.display()
+    );
+    Ok(())
+}
+
+/// The float model, when it is still where the build was compiled from, imported as it was
+/// then; else None and what to say instead of the accuracy figures.
+fn float_model(q: &QGraph) -> (Option<crate::ir::Graph>, String) {
+    let source = Path::new(&q.source);
+    if !source.is_file() {
+        return (None, format!("float model {} not found", q.source));
+    }
+    match crate::load_model(source, &q.import) {
+        Ok(g) => (
+            Some(g),
+            format!("float model {} compared on no sample", q.source),
+        ),
+        Err(e) => (
+            None,
+            format!("float model {} does not load ({e})", q.source),
+        ),
+    }
 }
 
 /// Records the rv32 instruction profile of `sample` (and every sample's total) in the build's

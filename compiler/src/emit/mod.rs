@@ -437,6 +437,53 @@ fn check_tiles(q: &QGraph, s: &Schedule, kernels: &[kernel::KernelCtx], file: &s
     Ok(())
 }
 
+/// Every layer output the schedule keeps in L2 or L3, where it is: what the debug build dumps.
+fn dump_contexts(q: &QGraph, plan: &Plan) -> Vec<DumpCtx> {
+    q.layers
+        .iter()
+        .enumerate()
+        .filter_map(|(li, l)| {
+            let t = &q.tensors[l.output];
+            let bytes = crate::ir::numel(&t.shape) * t.qtype.bytes();
+            let (space, offset) = match plan.homes[l.output] {
+                TensorHome::L2 { offset } => (1, offset),
+                TensorHome::L3 { offset } => (2, offset),
+                _ => return None,
+            };
+            Some(DumpCtx {
+                layer: li,
+                tensor: l.output,
+                space,
+                offset,
+                bytes,
+            })
+        })
+        .collect()
+}
+
+/// The bytes of the kernels' constant tables (lookup tables, rescales, resize taps).
+fn table_bytes(kernels: &[kernel::KernelCtx]) -> usize {
+    kernels
+        .iter()
+        .map(|k| {
+            4 * (k.lut.table.len() + k.rescale.mult.len() + k.rescale.shift.len())
+                + 12 * (k.resize.taps_x.len() + k.resize.taps_y.len())
+        })
+        .sum()
+}
+
+/// The template environment: strict about undefined values, every template of the build added.
+fn environment() -> Result<Environment<'static>> {
+    let mut env = Environment::new();
+    env.set_undefined_behavior(UndefinedBehavior::Strict);
+    env.set_trim_blocks(true);
+    env.set_lstrip_blocks(true);
+    for (n, src) in TEMPLATES {
+        env.add_template(n, src).map_err(template_error)?;
+    }
+    Ok(env)
+}
+
 /// The files of a build directory, as (relative path, contents), in a fixed order; `selftest`
 /// is the input codes the GAP8 application's self-test runs (None: zero codes).
 pub fn emit(
@@ -464,36 +511,10 @@ pub fn emit(
     let image = image::image(q, s, &families, &file)?;
     let mut layer_start = s.layer_start.clone();
     layer_start.push(s.steps.len());
-    let dumps = q
-        .layers
-        .iter()
-        .enumerate()
-        .filter_map(|(li, l)| {
-            let t = &q.tensors[l.output];
-            let bytes = crate::ir::numel(&t.shape) * t.qtype.bytes();
-            let (space, offset) = match plan.homes[l.output] {
-                TensorHome::L2 { offset } => (1, offset),
-                TensorHome::L3 { offset } => (2, offset),
-                _ => return None,
-            };
-            Some(DumpCtx {
-                layer: li,
-                tensor: l.output,
-                space,
-                offset,
-                bytes,
-            })
-        })
-        .collect();
+    let dumps = dump_contexts(q, plan);
     let t = &plan.totals;
     let b = &plan.target.budgets;
-    let tables: usize = kernels
-        .iter()
-        .map(|k| {
-            4 * (k.lut.table.len() + k.rescale.mult.len() + k.rescale.shift.len())
-                + 12 * (k.resize.taps_x.len() + k.resize.taps_y.len())
-        })
-        .sum();
+    let tables = table_bytes(&kernels);
     let norm = q.input_norm.unwrap_or_default();
     let sizes = Sizes {
         l1_budget: b.l1,
@@ -558,13 +579,7 @@ pub fn emit(
             shape.len() == 4 && shape[1] == 2
         },
     };
-    let mut env = Environment::new();
-    env.set_undefined_behavior(UndefinedBehavior::Strict);
-    env.set_trim_blocks(true);
-    env.set_lstrip_blocks(true);
-    for (n, src) in TEMPLATES {
-        env.add_template(n, src).map_err(template_error)?;
-    }
+    let env = environment()?;
     let render = |n: &str| -> Result<Vec<u8>> {
         env.get_template(n)
             .and_then(|t| t.render(&ctx))

@@ -60,8 +60,24 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
         .copied()
         .flatten()
         .ok_or("input 0 is missing")?;
+    let t = match compute(&op, x, inputs, &args, out)? {
+        Some(t) => t,
+        None => rearrange(&op, x, inputs, &args, out)?,
+    };
+    Ok(vec![t])
+}
+
+/// The operators that compute new values (convolutions, pools, matrix products, elementwise
+/// functions, reductions, resizes); None for the others, which [`rearrange`] evaluates.
+fn compute(
+    op: &Op,
+    x: &Tensor,
+    inputs: &[Option<&Tensor>],
+    args: &[Option<Arg<'_>>],
+    out: &[usize],
+) -> Result<Option<Tensor>, String> {
     let input = |i: usize| inputs.get(i).copied().flatten();
-    let t = match &op {
+    Ok(Some(match op {
         Op::Conv {
             window,
             group,
@@ -111,7 +127,7 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
         Op::Unary(u) => tensor_ops::map_f32(x, |v| tensor_ops::unary_f32(u, v)),
         Op::Clip => {
             let bound = |i| {
-                shape::const_floats(&args, i, "bound").map(|b| b.and_then(|b| b.first().copied()))
+                shape::const_floats(args, i, "bound").map(|b| b.and_then(|b| b.first().copied()))
             };
             tensor_ops::clip(x, bound(1)?, bound(2)?)
         }
@@ -120,14 +136,14 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
         Op::ReduceMean {
             noop_with_empty_axes,
             ..
-        } => match reduced_axes(&args, x, *noop_with_empty_axes)? {
+        } => match reduced_axes(args, x, *noop_with_empty_axes)? {
             Some(a) => tensor_ops::reduce_mean(x, &a, out),
             None => x.clone(),
         },
         Op::ReduceMax {
             noop_with_empty_axes,
             ..
-        } => match reduced_axes(&args, x, *noop_with_empty_axes)? {
+        } => match reduced_axes(args, x, *noop_with_empty_axes)? {
             Some(a) => tensor_ops::reduce_max(x, &a, out),
             None => x.clone(),
         },
@@ -140,27 +156,42 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             coord,
             nearest,
         } => {
-            let (_, scales) = shape::resize_output(&x.shape, &args)?;
+            let (_, scales) = shape::resize_output(&x.shape, args)?;
             resize::resize(x, *mode, *coord, *nearest, &scales, out)
         }
         Op::Softmax { axis, coerce_2d } => {
             tensor_ops::softmax(x, shape::normalize_axis(*axis, x.shape.len())?, *coerce_2d)
         }
+        _ => return Ok(None),
+    }))
+}
+
+/// The operators that move, select or convert values (layouts, pads, shapes, gathers, slices,
+/// casts, quantize and dequantize, constants).
+fn rearrange(
+    op: &Op,
+    x: &Tensor,
+    inputs: &[Option<&Tensor>],
+    args: &[Option<Arg<'_>>],
+    out: &[usize],
+) -> Result<Tensor, String> {
+    let input = |i: usize| inputs.get(i).copied().flatten();
+    Ok(match op {
         Op::Transpose { perm } => tensor_ops::transpose(x, perm, out),
         Op::Pad { mode } => {
-            let pads = shape::pad_amounts(&x.shape, &args)?;
-            let value = shape::const_floats(&args, 2, "constant_value")?
+            let pads = shape::pad_amounts(&x.shape, args)?;
+            let value = shape::const_floats(args, 2, "constant_value")?
                 .and_then(|v| v.first().copied())
                 .unwrap_or(0.0);
             tensor_ops::pad(x, &pads, *mode, value, out)?
         }
         Op::Reshape { .. } | Op::Flatten { .. } | Op::Squeeze | Op::Unsqueeze | Op::Identity => {
-            x.reshaped(out.clone())
+            x.reshaped(out.to_vec())
         }
         Op::Shape { start, end } => {
             let (s, e) = shape::shape_range(x.shape.len(), *start, *end);
             let dims = x.shape.get(s..e).unwrap_or(&[]);
-            Tensor::i64(out.clone(), dims.iter().map(|&d| d as i64).collect())
+            Tensor::i64(out.to_vec(), dims.iter().map(|&d| d as i64).collect())
         }
         Op::Gather { axis } => tensor_ops::gather(
             x,
@@ -168,7 +199,7 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             shape::normalize_axis(*axis, x.shape.len())?,
             out,
         )?,
-        Op::Slice => tensor_ops::slice(x, &shape::slice_ranges(&x.shape, &args)?),
+        Op::Slice => tensor_ops::slice(x, &shape::slice_ranges(&x.shape, args)?),
         Op::SplitPart {
             axis,
             index,
@@ -191,11 +222,16 @@ pub fn eval(op: &Op, inputs: &[Option<&Tensor>]) -> Result<Vec<Tensor>, String> 
             tensor_ops::dequantize_linear(x, s, input(2), a)
         }
         Op::ConstantOfShape { value, dtype } => tensor_ops::cast(
-            &Tensor::f32(out.clone(), vec![*value; crate::ir::numel(out)]),
+            &Tensor::f32(out.to_vec(), vec![*value; crate::ir::numel(out)]),
             *dtype,
         ),
-    };
-    Ok(vec![t])
+        _ => {
+            return Err(format!(
+                "internal error: {} has no float evaluation (please report)",
+                op.name()
+            ));
+        }
+    })
 }
 
 fn node_error(graph: &Graph, node: &Node, msg: String) -> Error {

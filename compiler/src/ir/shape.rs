@@ -24,6 +24,9 @@ pub const MAX_ELEMENTS: usize = 1 << 26;
 
 type R<T> = Result<T, String>;
 
+/// Every output's shape and type.
+type Outputs = Vec<(Vec<usize>, DType)>;
+
 /// Resolves an axis that may be negative against `rank`.
 pub fn normalize_axis(axis: i64, rank: usize) -> R<usize> {
     let r = rank as i64;
@@ -492,11 +495,10 @@ fn axes_of(inputs: &[Option<Arg<'_>>], i: usize, rank: usize) -> R<Option<Vec<us
     }
 }
 
-/// Output shape and type of every output of `op` (which must already be resolved by
-/// [`resolve_op`]).
-pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>> {
-    let x = arg(inputs, 0, "X")?;
-    let f = |s: Vec<usize>| Ok(vec![(s, DType::F32)]);
+/// The shapes of the operators over windows and channel selections (convolutions, pools,
+/// channel gathers and split parts); None for the others.
+fn windowed(op: &Op, x: Arg<'_>, inputs: &[Option<Arg<'_>>]) -> R<Option<Outputs>> {
+    let f = |s: Vec<usize>| -> R<Outputs> { Ok(vec![(s, DType::F32)]) };
     let out = match op {
         Op::Conv { window, group, .. } => {
             let [n, c, h, wd] = rank4(&x, "X")?;
@@ -569,7 +571,7 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             let (a, _, len) = split_part(x.shape, *axis, *index, *parts, sizes.as_deref())?;
             let mut shape = x.shape.to_vec();
             shape[a] = len;
-            return Ok(vec![(shape, x.dtype)]);
+            Ok(vec![(shape, x.dtype)])
         }
         Op::GatherChannels { indices } => {
             if x.shape.len() < 2 || indices.iter().any(|&i| i >= x.shape[1]) {
@@ -590,6 +592,16 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             let [oh, ow] = window_output(window, h, wd)?;
             f(vec![n, c, oh, ow])
         }
+        _ => return Ok(None),
+    }?;
+    Ok(Some(out))
+}
+
+/// The shapes of products, elementwise operators, reductions, concatenations, resizes and
+/// Softmax; None for the others.
+fn combining(op: &Op, x: Arg<'_>, inputs: &[Option<Arg<'_>>]) -> R<Option<Outputs>> {
+    let f = |s: Vec<usize>| -> R<Outputs> { Ok(vec![(s, DType::F32)]) };
+    let out = match op {
         Op::Gemm {
             trans_a, trans_b, ..
         } => {
@@ -669,7 +681,7 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             let rank = x.shape.len();
             let axes = match axes_of(inputs, 1, rank)? {
                 Some(a) if !a.is_empty() => a,
-                _ if *noop_with_empty_axes => return f(x.shape.to_vec()),
+                _ if *noop_with_empty_axes => return f(x.shape.to_vec()).map(Some),
                 _ => (0..rank).collect(),
             };
             let mut out = Vec::new();
@@ -719,6 +731,14 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             normalize_axis(*axis, x.shape.len())?;
             f(x.shape.to_vec())
         }
+        _ => return Ok(None),
+    }?;
+    Ok(Some(out))
+}
+
+/// The shapes of the layout, shape and type operators (the rest).
+fn rearranging(op: &Op, x: Arg<'_>, inputs: &[Option<Arg<'_>>]) -> R<Outputs> {
+    match op {
         Op::Transpose { perm } => {
             let rank = x.shape.len();
             let perm: Vec<usize> = if perm.is_empty() {
@@ -842,7 +862,24 @@ pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>>
             }
             Ok(vec![(s.iter().map(|&d| d as usize).collect(), *dtype)])
         }
-    }?;
+        _ => Err(format!(
+            "internal error: {} has no shape rule (please report)",
+            op.name()
+        )),
+    }
+}
+
+/// Output shape and type of every output of `op` (which must already be resolved by
+/// [`resolve_op`]).
+pub fn infer(op: &Op, inputs: &[Option<Arg<'_>>]) -> R<Vec<(Vec<usize>, DType)>> {
+    let x = arg(inputs, 0, "X")?;
+    let out = match windowed(op, x, inputs)? {
+        Some(out) => out,
+        None => match combining(op, x, inputs)? {
+            Some(out) => out,
+            None => rearranging(op, x, inputs)?,
+        },
+    };
     for (shape, _) in &out {
         // bound every dimension too: a zero elsewhere would hide a gigantic one from the product
         let n = shape.iter().try_fold(1usize, |acc, &d| {

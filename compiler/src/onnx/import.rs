@@ -664,25 +664,32 @@ impl Builder<'_> {
         mut inputs: Vec<Option<ValueId>>,
         name: &str,
     ) -> Result<(Op, Vec<Option<ValueId>>), Convert> {
+        let op = if let Some(op) = self.convert_windowed(n, a, &mut inputs)? {
+            op
+        } else if let Some(op) = self.convert_elementwise(n, a, &mut inputs, name)? {
+            op
+        } else if let Some(op) = self.convert_layout(n, a, &mut inputs, name)? {
+            op
+        } else {
+            self.convert_rest(n, a, &mut inputs)?
+        };
+        if inputs.first().copied().flatten().is_none() {
+            return Err(Convert::Bad("input 0 is missing".into()));
+        }
+        Ok((op, inputs))
+    }
+
+    /// Convolutions, pools, matrix products and BatchNormalization; None for other operators.
+    fn convert_windowed(
+        &mut self,
+        n: &NodeProto,
+        a: &Attrs,
+        inputs: &mut [Option<ValueId>],
+    ) -> Result<Option<Op>, Convert> {
         let opset = self.opset;
-        let need = |k: usize, inputs: &[Option<ValueId>]| -> Result<(), Convert> {
-            if inputs.len() < k || inputs[..k].iter().any(Option::is_none) {
-                return Err(Convert::Bad(format!(
-                    "needs at least {k} inputs, has {}",
-                    inputs.iter().flatten().count()
-                )));
-            }
-            Ok(())
-        };
-        let legacy_broadcast = |a: &Attrs| -> Result<(), Convert> {
-            if opset < 7 && a.has("axis") {
-                return Err(Convert::Unsupported("opset-6 broadcasting with an explicit axis; convert the model to opset 7 or later".into()));
-            }
-            Ok(())
-        };
-        let op = match n.op_type.as_str() {
+        Ok(Some(match n.op_type.as_str() {
             "Conv" => {
-                need(2, &inputs)?;
+                need(2, inputs)?;
                 let group = a.int_or("group", 1)?;
                 if group < 1 {
                     return Err(Convert::Bad(format!("group {group} must be positive")));
@@ -694,7 +701,7 @@ impl Builder<'_> {
                 }
             }
             "ConvTranspose" => {
-                need(2, &inputs)?;
+                need(2, inputs)?;
                 let group = a.int_or("group", 1)?;
                 if group < 1 {
                     return Err(Convert::Bad(format!("group {group} must be positive")));
@@ -716,7 +723,7 @@ impl Builder<'_> {
                 }
             }
             "MaxPool" | "AveragePool" => {
-                need(1, &inputs)?;
+                need(1, inputs)?;
                 if n.op_type == "MaxPool" && a.int_or("storage_order", 0)? != 0 {
                     return Err(Convert::Unsupported("storage_order=1".into()));
                 }
@@ -735,7 +742,7 @@ impl Builder<'_> {
             "GlobalAveragePool" => Op::GlobalAvgPool { keepdims: true },
             "GlobalMaxPool" => Op::GlobalMaxPool,
             "Gemm" => {
-                need(2, &inputs)?;
+                need(2, inputs)?;
                 Op::Gemm {
                     alpha: a.float_or("alpha", 1.0)?,
                     beta: a.float_or("beta", 1.0)?,
@@ -745,7 +752,7 @@ impl Builder<'_> {
             }
             "MatMul" => Op::MatMul,
             "BatchNormalization" => {
-                need(5, &inputs)?;
+                need(5, inputs)?;
                 if opset >= 14 && a.int_or("training_mode", 0)? != 0 {
                     return Err(Convert::Unsupported("training_mode=1".into()));
                 }
@@ -753,6 +760,21 @@ impl Builder<'_> {
                     epsilon: a.float_or("epsilon", 1e-5)?,
                 }
             }
+            _ => return Ok(None),
+        }))
+    }
+
+    /// Activation functions, elementwise operators, reductions, Concat, Resize and Softmax; None
+    /// for other operators.
+    fn convert_elementwise(
+        &mut self,
+        n: &NodeProto,
+        a: &Attrs,
+        inputs: &mut Vec<Option<ValueId>>,
+        name: &str,
+    ) -> Result<Option<Op>, Convert> {
+        let opset = self.opset;
+        Ok(Some(match n.op_type.as_str() {
             "Relu" => Op::Unary(Unary::Relu),
             "Sigmoid" => Op::Unary(Unary::Sigmoid),
             "Tanh" => Op::Unary(Unary::Tanh),
@@ -788,7 +810,7 @@ impl Builder<'_> {
                 },
             }),
             "PRelu" => {
-                need(2, &inputs)?;
+                need(2, inputs)?;
                 Op::Binary(Binary::PRelu)
             }
             "HardSigmoid" => Op::Unary(Unary::HardSigmoid {
@@ -807,8 +829,8 @@ impl Builder<'_> {
                 Op::Clip
             }
             "Add" | "Sub" | "Mul" | "Div" => {
-                need(2, &inputs)?;
-                legacy_broadcast(a)?;
+                need(2, inputs)?;
+                legacy_broadcast(opset, a)?;
                 Op::Binary(match n.op_type.as_str() {
                     "Add" => Binary::Add,
                     "Sub" => Binary::Sub,
@@ -843,7 +865,7 @@ impl Builder<'_> {
                     .int("axis")?
                     .ok_or(Convert::Bad("axis is required".into()))?,
             },
-            "Resize" | "Upsample" => self.resize(n, a, &mut inputs, name)?,
+            "Resize" | "Upsample" => self.resize(n, a, inputs, name)?,
             "Softmax" => {
                 let legacy = opset < 13;
                 Op::Softmax {
@@ -851,6 +873,21 @@ impl Builder<'_> {
                     coerce_2d: legacy,
                 }
             }
+            _ => return Ok(None),
+        }))
+    }
+
+    /// Transpose, Pad, Reshape, Flatten, Squeeze, Unsqueeze, Shape, Gather and Slice; None for
+    /// other operators.
+    fn convert_layout(
+        &mut self,
+        n: &NodeProto,
+        a: &Attrs,
+        inputs: &mut Vec<Option<ValueId>>,
+        name: &str,
+    ) -> Result<Option<Op>, Convert> {
+        let opset = self.opset;
+        Ok(Some(match n.op_type.as_str() {
             "Transpose" => Op::Transpose {
                 perm: a
                     .ints("perm")?
@@ -885,7 +922,7 @@ impl Builder<'_> {
                 Op::Pad { mode }
             }
             "Reshape" => {
-                need(2, &inputs)?;
+                need(2, inputs)?;
                 Op::Reshape {
                     allowzero: a.int_or("allowzero", 0)? != 0,
                 }
@@ -910,7 +947,7 @@ impl Builder<'_> {
                 end: a.int("end")?,
             },
             "Gather" => {
-                need(2, &inputs)?;
+                need(2, inputs)?;
                 Op::Gather {
                     axis: a.int_or("axis", 0)?,
                 }
@@ -926,9 +963,23 @@ impl Builder<'_> {
                         inputs.push(c);
                     }
                 }
-                need(3, &inputs)?;
+                need(3, inputs)?;
                 Op::Slice
             }
+            _ => return Ok(None),
+        }))
+    }
+
+    /// Cast, ConstantOfShape, QuantizeLinear, DequantizeLinear, Identity and Dropout; any other
+    /// operator is unsupported.
+    fn convert_rest(
+        &mut self,
+        n: &NodeProto,
+        a: &Attrs,
+        inputs: &mut Vec<Option<ValueId>>,
+    ) -> Result<Op, Convert> {
+        let opset = self.opset;
+        Ok(match n.op_type.as_str() {
             "Cast" => {
                 let to = a
                     .int("to")?
@@ -1000,11 +1051,7 @@ impl Builder<'_> {
                     SUPPORTED_OPS.join(", ")
                 )));
             }
-        };
-        if inputs.first().copied().flatten().is_none() {
-            return Err(Convert::Bad("input 0 is missing".into()));
-        }
-        Ok((op, inputs))
+        })
     }
 
     fn resize(
@@ -1092,4 +1139,26 @@ impl From<String> for Convert {
     fn from(m: String) -> Convert {
         Convert::Bad(m)
     }
+}
+
+/// An operator's first `k` inputs must be there.
+fn need(k: usize, inputs: &[Option<ValueId>]) -> Result<(), Convert> {
+    if inputs.len() < k || inputs[..k].iter().any(Option::is_none) {
+        return Err(Convert::Bad(format!(
+            "needs at least {k} inputs, has {}",
+            inputs.iter().flatten().count()
+        )));
+    }
+    Ok(())
+}
+
+/// Opset 6's broadcasting with an explicit axis is refused.
+fn legacy_broadcast(opset: i64, a: &Attrs) -> Result<(), Convert> {
+    if opset < 7 && a.has("axis") {
+        return Err(Convert::Unsupported(
+            "opset-6 broadcasting with an explicit axis; convert the model to opset 7 or later"
+                .into(),
+        ));
+    }
+    Ok(())
 }

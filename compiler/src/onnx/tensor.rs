@@ -156,23 +156,12 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
         | DataType::Uint8
         | DataType::Bool => {
             if use_raw {
-                let v = match dt {
-                    DataType::Int32 => from_raw(4)?
+                ints(
+                    from_raw(small_int_width(dt))?
                         .iter()
-                        .map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64)
+                        .map(|b| small_int(dt, b))
                         .collect(),
-                    DataType::Int16 => from_raw(2)?
-                        .iter()
-                        .map(|b| i16::from_le_bytes([b[0], b[1]]) as i64)
-                        .collect(),
-                    DataType::Uint16 => from_raw(2)?
-                        .iter()
-                        .map(|b| u16::from_le_bytes([b[0], b[1]]) as i64)
-                        .collect(),
-                    DataType::Int8 => from_raw(1)?.iter().map(|b| b[0] as i8 as i64).collect(),
-                    _ => from_raw(1)?.iter().map(|b| b[0] as i64).collect(),
-                };
-                ints(v)
+                )
             } else {
                 check(t.int32_data.len(), "int32_data")?;
                 ints(t.int32_data.iter().map(|&v| v as i64).collect())
@@ -181,6 +170,26 @@ pub fn decode(t: &TensorProto) -> Result<Tensor, String> {
         other => Err(format!(
             "tensor '{name}' has data type {other:?}, which nfc does not support (use float32 or integers)"
         )),
+    }
+}
+
+/// The bytes of one raw element of an integer type of at most 32 bits (Bool and Uint8 one).
+fn small_int_width(dt: DataType) -> usize {
+    match dt {
+        DataType::Int32 => 4,
+        DataType::Int16 | DataType::Uint16 => 2,
+        _ => 1,
+    }
+}
+
+/// One little-endian raw element of such a type (`b` is [`small_int_width`] bytes long).
+fn small_int(dt: DataType, b: &[u8]) -> i64 {
+    match dt {
+        DataType::Int32 => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64,
+        DataType::Int16 => i16::from_le_bytes([b[0], b[1]]) as i64,
+        DataType::Uint16 => u16::from_le_bytes([b[0], b[1]]) as i64,
+        DataType::Int8 => b[0] as i8 as i64,
+        _ => b[0] as i64,
     }
 }
 

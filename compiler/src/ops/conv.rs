@@ -426,6 +426,82 @@ fn sums_step(row: &[f32], code: f64, bias: f64) -> Option<f64> {
     (room > 0.0).then(|| total / room)
 }
 
+/// One output channel's weight codes at step `sw` and the bias shift that keeps its expected
+/// output the float weights' (data-aware rounding under the patch statistics of its group, where
+/// calibration gathered them; nearest rounding otherwise, or for a patch too long for a Gram
+/// matrix, still bias-corrected).
+fn channel_codes(
+    row: &[f32],
+    sw: f64,
+    patches: Option<(&crate::quant::calibrate::ConvInputStats, usize)>,
+) -> (Vec<i32>, f64) {
+    let scaled: Vec<f64> = row.iter().map(|&x| x as f64 / sw).collect();
+    let nearest = || -> Vec<i32> {
+        scaled
+            .iter()
+            .map(|&x| x.round().clamp(-127.0, 127.0) as i32)
+            .collect()
+    };
+    let Some((st, gi)) = patches else {
+        return (nearest(), 0.0);
+    };
+    let codes = if st.gram[gi].is_empty() {
+        nearest()
+    } else {
+        round_weights(&scaled, &st.gram[gi])
+    };
+    let shift: f64 = (0..row.len())
+        .map(|i| (row[i] as f64 - sw * codes[i] as f64) * st.mean[gi][i])
+        .sum();
+    (codes, shift)
+}
+
+/// The output codes a fused activation keeps (all of the output type's without one).
+fn activation_clamp(activation: Option<&Activation>, full: [i32; 2], so: f64) -> [i32; 2] {
+    match activation {
+        None => full,
+        Some(Activation::Relu) => [0.max(full[0]), full[1]],
+        Some(Activation::Clip { min, max }) => {
+            let lo = ((*min as f64 / so).round().max(full[0] as f64)) as i32;
+            let hi = ((*max as f64 / so).round().min(full[1] as f64)) as i32;
+            [lo, hi.max(lo)]
+        }
+    }
+}
+
+/// The warnings of a convolution's weight steps: channels compiled as zero-weight ones (how many
+/// and their largest weight), and channels given coarser steps for the bias or for the sums.
+fn warn_weight_steps(
+    c: &NodeCtx,
+    si: f64,
+    channels: usize,
+    per: usize,
+    (dead, dead_top): (usize, f32),
+    coarser_bias: usize,
+    coarser_sums: usize,
+) -> Result<()> {
+    let x = c.g.value(c.input(0)?).name.as_str();
+    if dead > 0 {
+        c.warn(format!(
+            "{dead} of {} output channels have weights so small (at most {dead_top:.1e}) that no output code can show them; they are compiled as zero-weight channels, their output the bias alone",
+            channels
+        ));
+    }
+    if coarser_bias > 0 {
+        c.warn(format!(
+            "its input '{x}' is all but zero over the calibration set (one code step is {si:.3e}), so its output is mostly the bias; {coarser_bias} of {} output channels take coarser weight steps so that the int32 bias holds it; check that the samples exercise the network (a trained model's activations do not vanish)",
+            channels
+        ));
+    }
+    if coarser_sums > 0 {
+        c.warn(format!(
+            "{coarser_sums} of {} output channels take coarser weight steps so that the int32 sums of their {per} taps hold every code of '{x}' (pooling the input first would keep the weights' precision)",
+            channels
+        ));
+    }
+    Ok(())
+}
+
 /// The quantization of a convolution with OIHW weights `w`, plain or transposed.
 fn quantize_oihw(
     c: &NodeCtx,
@@ -509,30 +585,8 @@ fn quantize_oihw(
         let weighted = row.iter().any(|&x| x != 0.0);
         coarser_bias += usize::from(weighted && for_bias > fine && for_bias >= for_sums);
         coarser_sums += usize::from(for_sums > fine && for_sums > for_bias);
-        let scaled: Vec<f64> = row.iter().map(|&x| x as f64 / sw).collect();
-        let nearest = || -> Vec<i32> {
-            scaled
-                .iter()
-                .map(|&x| x.round().clamp(-127.0, 127.0) as i32)
-                .collect()
-        };
-        let (codes, bias_shift) = match inputs {
-            Some(st) => {
-                let gi = m / per_group;
-                // (a patch too long for a Gram matrix keeps nearest rounding, still corrected)
-                let codes = if st.gram[gi].is_empty() {
-                    nearest()
-                } else {
-                    round_weights(&scaled, &st.gram[gi])
-                };
-                // bias correction: keep the expected output what the float weights give
-                let shift: f64 = (0..per)
-                    .map(|i| (row[i] as f64 - sw * codes[i] as f64) * st.mean[gi][i])
-                    .sum();
-                (codes, shift)
-            }
-            None => (nearest(), 0.0),
-        };
+        let patches = inputs.map(|st| (st, m / per_group));
+        let (codes, bias_shift) = channel_codes(row, sw, patches);
         weights.extend(codes.iter().map(|&c| c as i8));
         weight_scales.push(sw);
         let b_real = b[m] as f64 + bias_shift;
@@ -548,34 +602,16 @@ fn quantize_oihw(
         bias.push(b_code as i32);
         requant.push(c.requant(si * sw / so)?);
     }
-    let x = c.g.value(c.input(0)?).name.as_str();
-    if dead > 0 {
-        c.warn(format!(
-            "{dead} of {} output channels have weights so small (at most {dead_top:.1e}) that no output code can show them; they are compiled as zero-weight channels, their output the bias alone",
-            ws[0]
-        ));
-    }
-    if coarser_bias > 0 {
-        c.warn(format!(
-            "its input '{x}' is all but zero over the calibration set (one code step is {si:.3e}), so its output is mostly the bias; {coarser_bias} of {} output channels take coarser weight steps so that the int32 bias holds it; check that the samples exercise the network (a trained model's activations do not vanish)",
-            ws[0]
-        ));
-    }
-    if coarser_sums > 0 {
-        c.warn(format!(
-            "{coarser_sums} of {} output channels take coarser weight steps so that the int32 sums of their {per} taps hold every code of '{x}' (pooling the input first would keep the weights' precision)",
-            ws[0]
-        ));
-    }
-    let clamp = match activation {
-        None => full,
-        Some(Activation::Relu) => [0.max(full[0]), full[1]],
-        Some(Activation::Clip { min, max }) => {
-            let lo = ((*min as f64 / so).round().max(full[0] as f64)) as i32;
-            let hi = ((*max as f64 / so).round().min(full[1] as f64)) as i32;
-            [lo, hi.max(lo)]
-        }
-    };
+    warn_weight_steps(
+        c,
+        si,
+        ws[0],
+        per,
+        (dead, dead_top),
+        coarser_bias,
+        coarser_sums,
+    )?;
+    let clamp = activation_clamp(activation, full, so);
     Ok(QOp::Conv {
         window: window.clone(),
         group,

@@ -927,99 +927,9 @@ impl Planner<'_> {
                 .map_or(0, |g| if g.class.counts_elements() { 0 } else { g.work });
             lp.compute_bound_cycles = g.as_ref().map_or(0.0, |g| g.compute_cycles(cm));
         } else if let (Some(i), Some(cg)) = (fused_prev[step], &self.fusion.chained[step]) {
-            // the tail of an elementwise chain: one tile for both kernels
-            let hl = &q.layers[i];
-            let ch = Homes {
-                input_l3: homes.input_l3 || hl.inputs.iter().any(|&t| home(t)),
-                output_l3: homes.output_l3,
-            };
-            let c = self
-                .memo
-                .solve(cg, cm, ch, budgets.l1)
-                .map_err(|needed| PlanError::L1 {
-                    layer: l.name.clone(),
-                    needed,
-                })?;
-            let apart = [(i, false), (step, true)]
-                .into_iter()
-                .map(|(n, tail)| {
-                    let g = geos[n].as_ref()?;
-                    let h = Homes {
-                        input_l3: if tail { homes.input_l3 } else { ch.input_l3 },
-                        output_l3: tail && ch.output_l3,
-                    };
-                    self.memo
-                        .solve(g, cm, h, budgets.l1)
-                        .ok()
-                        .map(|c| c.cost.cycles)
-                })
-                .sum::<Option<f64>>()
-                .unwrap_or(c.cost.cycles);
-            lp.homes = ch;
-            lp.input = cg.input;
-            lp.fused_with = Some(i);
-            need = lp.take_tile(cg, &c, cm);
-            lp.fusion_saved_cycles = apart - c.cost.cycles;
+            need = self.chain_tail(&mut lp, step, i, cg, &home)?;
         } else if let (Some(i), Some(pw)) = (fused_prev[step], g) {
-            let dw = geos[i]
-                .as_ref()
-                .expect("a fused depthwise layer has a geometry");
-            let dl = &q.layers[i];
-            let fh = Homes {
-                input_l3: dl.inputs.iter().any(|&t| home(t)),
-                output_l3: home(l.output),
-            };
-            let (t, c) =
-                fuse::solve(dw, pw, cm, fh, budgets.l1, staging).ok_or_else(|| PlanError::L1 {
-                    layer: l.name.clone(),
-                    needed: budgets.l1 + 1,
-                })?;
-            let apart = self
-                .memo
-                .solve(
-                    dw,
-                    cm,
-                    Homes {
-                        input_l3: fh.input_l3,
-                        output_l3: false,
-                    },
-                    budgets.l1,
-                )
-                .and_then(|a| {
-                    self.memo
-                        .solve(
-                            pw,
-                            cm,
-                            Homes {
-                                input_l3: false,
-                                output_l3: fh.output_l3,
-                            },
-                            budgets.l1,
-                        )
-                        .map(|b| a.cost.cycles + b.cost.cycles)
-                })
-                .unwrap_or(c.cycles);
-            lp.homes = fh;
-            lp.input = dw.input;
-            lp.macs = pw.work;
-            lp.tiles = c.tiles;
-            lp.l1_bytes = c.l1_bytes;
-            lp.l2_l1_traffic_bytes = c.l2_l1_bytes;
-            lp.l3_traffic_bytes = c.l3_bytes;
-            lp.compute_bound_cycles = pw.compute_cycles(cm);
-            lp.cycles_est = c.cycles;
-            lp.binding = Some(if c.compute >= c.dma && c.compute >= c.l3 {
-                Binding::Compute
-            } else if c.dma >= c.l3 {
-                Binding::ClusterDma
-            } else {
-                Binding::L3Traffic
-            });
-            lp.fused_with = Some(i);
-            lp.fused_tile = Some(t);
-            let sb = layout::fused(dw, pw, &t).staging.bytes;
-            need = sb;
-            lp.fusion_saved_cycles = apart - c.cycles;
+            need = self.fused_pair(&mut lp, step, i, pw, staging, &home)?;
         } else if let Some(g) = g {
             let c = self
                 .memo
@@ -1032,6 +942,131 @@ impl Planner<'_> {
             need = lp.take_tile(g, &c, cm);
         }
         Ok((lp, need))
+    }
+
+    /// The tail `step` of an elementwise chain headed by layer `i`: one tile for both kernels
+    /// (`cg`, the chain's geometry) into `lp`; the staging it needs.
+    fn chain_tail(
+        &self,
+        lp: &mut LayerPlan,
+        step: usize,
+        i: usize,
+        cg: &Geometry,
+        home: &impl Fn(usize) -> bool,
+    ) -> Result<usize, PlanError> {
+        let (q, geos) = (self.q, self.geos);
+        let cm = &self.target.cost;
+        let budgets = self.target.budgets;
+        let (l, homes) = (&q.layers[step], lp.homes);
+        // the tail of an elementwise chain: one tile for both kernels
+        let hl = &q.layers[i];
+        let ch = Homes {
+            input_l3: homes.input_l3 || hl.inputs.iter().any(|&t| home(t)),
+            output_l3: homes.output_l3,
+        };
+        let c = self
+            .memo
+            .solve(cg, cm, ch, budgets.l1)
+            .map_err(|needed| PlanError::L1 {
+                layer: l.name.clone(),
+                needed,
+            })?;
+        let apart = [(i, false), (step, true)]
+            .into_iter()
+            .map(|(n, tail)| {
+                let g = geos[n].as_ref()?;
+                let h = Homes {
+                    input_l3: if tail { homes.input_l3 } else { ch.input_l3 },
+                    output_l3: tail && ch.output_l3,
+                };
+                self.memo
+                    .solve(g, cm, h, budgets.l1)
+                    .ok()
+                    .map(|c| c.cost.cycles)
+            })
+            .sum::<Option<f64>>()
+            .unwrap_or(c.cost.cycles);
+        lp.homes = ch;
+        lp.input = cg.input;
+        lp.fused_with = Some(i);
+        let need = lp.take_tile(cg, &c, cm);
+        lp.fusion_saved_cycles = apart - c.cost.cycles;
+        Ok(need)
+    }
+
+    /// Pointwise layer `step` computed with the depthwise layer `i` on one L1 tile into `lp`;
+    /// the staging it needs.
+    fn fused_pair(
+        &self,
+        lp: &mut LayerPlan,
+        step: usize,
+        i: usize,
+        pw: &Geometry,
+        staging: usize,
+        home: &impl Fn(usize) -> bool,
+    ) -> Result<usize, PlanError> {
+        let (q, geos) = (self.q, self.geos);
+        let cm = &self.target.cost;
+        let budgets = self.target.budgets;
+        let l = &q.layers[step];
+        let dw = geos[i]
+            .as_ref()
+            .expect("a fused depthwise layer has a geometry");
+        let dl = &q.layers[i];
+        let fh = Homes {
+            input_l3: dl.inputs.iter().any(|&t| home(t)),
+            output_l3: home(l.output),
+        };
+        let (t, c) =
+            fuse::solve(dw, pw, cm, fh, budgets.l1, staging).ok_or_else(|| PlanError::L1 {
+                layer: l.name.clone(),
+                needed: budgets.l1 + 1,
+            })?;
+        let apart = self
+            .memo
+            .solve(
+                dw,
+                cm,
+                Homes {
+                    input_l3: fh.input_l3,
+                    output_l3: false,
+                },
+                budgets.l1,
+            )
+            .and_then(|a| {
+                self.memo
+                    .solve(
+                        pw,
+                        cm,
+                        Homes {
+                            input_l3: false,
+                            output_l3: fh.output_l3,
+                        },
+                        budgets.l1,
+                    )
+                    .map(|b| a.cost.cycles + b.cost.cycles)
+            })
+            .unwrap_or(c.cycles);
+        lp.homes = fh;
+        lp.input = dw.input;
+        lp.macs = pw.work;
+        lp.tiles = c.tiles;
+        lp.l1_bytes = c.l1_bytes;
+        lp.l2_l1_traffic_bytes = c.l2_l1_bytes;
+        lp.l3_traffic_bytes = c.l3_bytes;
+        lp.compute_bound_cycles = pw.compute_cycles(cm);
+        lp.cycles_est = c.cycles;
+        lp.binding = Some(if c.compute >= c.dma && c.compute >= c.l3 {
+            Binding::Compute
+        } else if c.dma >= c.l3 {
+            Binding::ClusterDma
+        } else {
+            Binding::L3Traffic
+        });
+        lp.fused_with = Some(i);
+        lp.fused_tile = Some(t);
+        lp.fusion_saved_cycles = apart - c.cycles;
+        Ok(layout::fused(dw, pw, &t).staging.bytes)
     }
 
     /// The whole-network figures and the plan, from every layer's plan; an L3 that cannot hold

@@ -686,18 +686,14 @@ impl Builder<'_> {
                     lay.l1.weights[w_slot].offset,
                     lay.staging.weights[w_slot].offset,
                 );
-                let pairs = if g.channelwise { 1 } else { k1 - k0 };
-                let wbytes = (c1 - c0) * (pairs * g.weights_per_pair + g.params_per_channel);
-                head_w = 0;
-                if let Some(h) = &head {
-                    let own = (c1 - c0) * h.geometry.params_per_channel;
-                    let key = ((c0, c1), (k0, k1));
-                    head_w = self.consts_of((h.layer, h.side), key, own, (wl1, wst));
-                }
-                let head_params = head.as_ref().map_or(0, |h| h.geometry.params_per_channel);
-                let own = wbytes - (c1 - c0) * head_params;
-                let at = (wl1 + head_w, wst + head_w);
-                w_bytes = head_w + self.consts_of((li, side), ((c0, c1), (k0, k1)), own, at);
+                (head_w, w_bytes) = self.tile_constants(
+                    li,
+                    g,
+                    side,
+                    head.as_ref(),
+                    ((c0, c1), (k0, k1)),
+                    (wl1, wst),
+                );
                 loaded_w = Some((c, k));
             }
             // rows-outer without an input split keeps the whole band of input channels
@@ -799,6 +795,32 @@ impl Builder<'_> {
                 self.store(output, (c0, c1), (o0, o1), out, st);
             }
         }
+    }
+
+    /// Loads a tile's constants (output channels and input channels `key`) into the weight slot
+    /// at L1 offset `wl1` through staging `wst`: a chain's head's first, then layer `li`'s; the
+    /// head's bytes and the slot's.
+    fn tile_constants(
+        &mut self,
+        li: usize,
+        g: &Geometry,
+        side: SecondInput,
+        head: Option<&Head>,
+        key: ((usize, usize), (usize, usize)),
+        (wl1, wst): (usize, usize),
+    ) -> (usize, usize) {
+        let ((c0, c1), (k0, k1)) = key;
+        let pairs = if g.channelwise { 1 } else { k1 - k0 };
+        let wbytes = (c1 - c0) * (pairs * g.weights_per_pair + g.params_per_channel);
+        let mut head_w = 0;
+        if let Some(h) = head {
+            let own = (c1 - c0) * h.geometry.params_per_channel;
+            head_w = self.consts_of((h.layer, h.side), key, own, (wl1, wst));
+        }
+        let head_params = head.map_or(0, |h| h.geometry.params_per_channel);
+        let own = wbytes - (c1 - c0) * head_params;
+        let at = (wl1 + head_w, wst + head_w);
+        (head_w, head_w + self.consts_of((li, side), key, own, at))
     }
 
     /// Loads layer `layer`'s part of the constants slot for output channels `channels` (input

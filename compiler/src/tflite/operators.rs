@@ -71,90 +71,12 @@ impl<'m> Importer<'_, 'm> {
             }
             "STRIDED_SLICE" => self.strided_slice(&info, o),
             "SPLIT" | "SPLIT_V" => self.split(&info, o),
-            "CONCATENATION" => {
-                let act = self.opt(&info, o.fused_activation(options_type::CONCATENATION))?;
-                if act != FusedActivation::None {
-                    return Err(self.unsupported(
-                        &info,
-                        "a fused activation on CONCATENATION: TFLite's float kernel ignores it, so which result is meant is not clear; apply the activation as its own operator",
-                    ));
-                }
-                let first = self.input(&info, o, 0)?;
-                let rank = self.shape(first)?.len();
-                let axis = self.axis(&info, self.opt(&info, o.concat_axis())? as i64, rank)?;
-                let inputs = o
-                    .inputs
-                    .clone()
-                    .into_iter()
-                    .map(|t| self.runtime(t, index, "input").map(Some))
-                    .collect::<Result<Vec<_>>>()?;
-                self.emit(&info, o, Op::Concat { axis: axis as i64 }, inputs, act)
-            }
-            "MEAN" | "REDUCE_MAX" => {
-                let x_t = self.input(&info, o, 0)?;
-                let rank = self.shape(x_t)?.len();
-                let axes = self.required_constant(&info, self.input(&info, o, 1)?, "axes")?;
-                let mut ir_axes = axes
-                    .to_i64_vec()
-                    .into_iter()
-                    .map(|a| self.axis(&info, a, rank).map(|a| a as i64))
-                    .collect::<Result<Vec<_>>>()?;
-                ir_axes.sort_unstable();
-                let x = self.runtime(x_t, index, "input")?;
-                let axes = self
-                    .g
-                    .add_constant("mean_axes", Tensor::i64(vec![ir_axes.len()], ir_axes));
-                let keepdims = self.opt(&info, o.keep_dims())?;
-                let op = if info.name == "MEAN" {
-                    Op::ReduceMean {
-                        keepdims,
-                        noop_with_empty_axes: false,
-                    }
-                } else {
-                    Op::ReduceMax {
-                        keepdims,
-                        noop_with_empty_axes: false,
-                    }
-                };
-                self.emit(
-                    &info,
-                    o,
-                    op,
-                    vec![Some(x), Some(axes)],
-                    FusedActivation::None,
-                )
-            }
+            "CONCATENATION" => self.concatenation(&info, o, index),
+            "MEAN" | "REDUCE_MAX" => self.reduce(&info, o, index),
             "RESHAPE" | "SQUEEZE" => self.reshape(&info, o),
             "PAD" | "PADV2" => self.pad(&info, o),
             "RESIZE_BILINEAR" | "RESIZE_NEAREST_NEIGHBOR" => self.resize(&info, o),
-            "SOFTMAX" => {
-                let x_t = self.input(&info, o, 0)?;
-                let rank = self.shape(x_t)?.len();
-                let mut x = self.runtime(x_t, index, "input")?;
-                let beta = self.opt(&info, o.softmax_beta())?;
-                if beta != 1.0 {
-                    let b = self
-                        .g
-                        .add_constant("softmax_beta", Tensor::f32(vec![], vec![beta]));
-                    let scaled = self
-                        .g
-                        .fresh_name(&format!("{}/beta", self.names[x_t as usize]));
-                    let scaled = self.value(scaled);
-                    self.node(
-                        "softmax_beta",
-                        Op::Binary(Binary::Mul),
-                        vec![Some(x), Some(b)],
-                        vec![scaled],
-                    );
-                    x = scaled;
-                }
-                let axis = self.axis(&info, -1, rank)? as i64;
-                let op = Op::Softmax {
-                    axis,
-                    coerce_2d: false,
-                };
-                self.emit(&info, o, op, vec![Some(x)], FusedActivation::None)
-            }
+            "SOFTMAX" => self.softmax(&info, o, index),
             "LOGISTIC" | "TANH" | "RELU" | "LEAKY_RELU" | "HARD_SWISH" | "ELU" | "GELU"
             | "QUANTIZE" => {
                 let op = match info.name {
@@ -184,24 +106,7 @@ impl<'m> Importer<'_, 'm> {
                 let x = self.runtime(self.input(&info, o, 0)?, index, "input")?;
                 self.emit(&info, o, Op::Identity, vec![Some(x)], act)
             }
-            "DEQUANTIZE" => {
-                let x_t = self.input(&info, o, 0)?;
-                match self.constant(x_t)? {
-                    // float16 or int8 weights: fold now, so filters stay constants
-                    Some(c) => {
-                        let out_t = *o
-                            .outputs
-                            .first()
-                            .ok_or_else(|| self.bad(&info, "it has no output"))?;
-                        self.folded.insert(out_t as usize, c);
-                        Ok(())
-                    }
-                    None => {
-                        let x = self.runtime(x_t, index, "input")?;
-                        self.emit(&info, o, Op::Identity, vec![Some(x)], FusedActivation::None)
-                    }
-                }
-            }
+            "DEQUANTIZE" => self.dequantize_op(&info, o, index),
             _ => Err(self.unsupported(
                 &info,
                 format!(
@@ -209,6 +114,115 @@ impl<'m> Importer<'_, 'm> {
                     SUPPORTED_OPS.join(", ")
                 ),
             )),
+        }
+    }
+
+    /// CONCATENATION along a TFLite axis, as a Concat of the NCHW axis.
+    fn concatenation(&mut self, info: &OpInfo, o: &Operator<'m>, index: usize) -> Result<()> {
+        let act = self.opt(info, o.fused_activation(options_type::CONCATENATION))?;
+        if act != FusedActivation::None {
+            return Err(self.unsupported(
+                info,
+                "a fused activation on CONCATENATION: TFLite's float kernel ignores it, so which result is meant is not clear; apply the activation as its own operator",
+            ));
+        }
+        let first = self.input(info, o, 0)?;
+        let rank = self.shape(first)?.len();
+        let axis = self.axis(info, self.opt(info, o.concat_axis())? as i64, rank)?;
+        let inputs = o
+            .inputs
+            .clone()
+            .into_iter()
+            .map(|t| self.runtime(t, index, "input").map(Some))
+            .collect::<Result<Vec<_>>>()?;
+        self.emit(info, o, Op::Concat { axis: axis as i64 }, inputs, act)
+    }
+
+    /// MEAN and REDUCE_MAX over the constant axes (TFLite's axes as the IR's), keeping the
+    /// dimensions as the options say.
+    fn reduce(&mut self, info: &OpInfo, o: &Operator<'m>, index: usize) -> Result<()> {
+        let x_t = self.input(info, o, 0)?;
+        let rank = self.shape(x_t)?.len();
+        let axes = self.required_constant(info, self.input(info, o, 1)?, "axes")?;
+        let mut ir_axes = axes
+            .to_i64_vec()
+            .into_iter()
+            .map(|a| self.axis(info, a, rank).map(|a| a as i64))
+            .collect::<Result<Vec<_>>>()?;
+        ir_axes.sort_unstable();
+        let x = self.runtime(x_t, index, "input")?;
+        let axes = self
+            .g
+            .add_constant("mean_axes", Tensor::i64(vec![ir_axes.len()], ir_axes));
+        let keepdims = self.opt(info, o.keep_dims())?;
+        let op = if info.name == "MEAN" {
+            Op::ReduceMean {
+                keepdims,
+                noop_with_empty_axes: false,
+            }
+        } else {
+            Op::ReduceMax {
+                keepdims,
+                noop_with_empty_axes: false,
+            }
+        };
+        self.emit(
+            info,
+            o,
+            op,
+            vec![Some(x), Some(axes)],
+            FusedActivation::None,
+        )
+    }
+
+    /// SOFTMAX along the last axis (TFLite's channels), its beta a Mul in front where it is not 1.
+    fn softmax(&mut self, info: &OpInfo, o: &Operator<'m>, index: usize) -> Result<()> {
+        let x_t = self.input(info, o, 0)?;
+        let rank = self.shape(x_t)?.len();
+        let mut x = self.runtime(x_t, index, "input")?;
+        let beta = self.opt(info, o.softmax_beta())?;
+        if beta != 1.0 {
+            let b = self
+                .g
+                .add_constant("softmax_beta", Tensor::f32(vec![], vec![beta]));
+            let scaled = self
+                .g
+                .fresh_name(&format!("{}/beta", self.names[x_t as usize]));
+            let scaled = self.value(scaled);
+            self.node(
+                "softmax_beta",
+                Op::Binary(Binary::Mul),
+                vec![Some(x), Some(b)],
+                vec![scaled],
+            );
+            x = scaled;
+        }
+        let axis = self.axis(info, -1, rank)? as i64;
+        let op = Op::Softmax {
+            axis,
+            coerce_2d: false,
+        };
+        self.emit(info, o, op, vec![Some(x)], FusedActivation::None)
+    }
+
+    /// DEQUANTIZE: of a constant (float16 or int8 weights), folded at import; of a runtime tensor,
+    /// an identity.
+    fn dequantize_op(&mut self, info: &OpInfo, o: &Operator<'m>, index: usize) -> Result<()> {
+        let x_t = self.input(info, o, 0)?;
+        match self.constant(x_t)? {
+            // float16 or int8 weights: fold now, so filters stay constants
+            Some(c) => {
+                let out_t = *o
+                    .outputs
+                    .first()
+                    .ok_or_else(|| self.bad(info, "it has no output"))?;
+                self.folded.insert(out_t as usize, c);
+                Ok(())
+            }
+            None => {
+                let x = self.runtime(x_t, index, "input")?;
+                self.emit(info, o, Op::Identity, vec![Some(x)], FusedActivation::None)
+            }
         }
     }
 
