@@ -875,7 +875,6 @@ impl Planner<'_> {
         let (fused_next, fused_prev) = (self.fusion.next, self.fusion.prev);
         let (bufs, in_l3, resident) = (&res.bufs, &res.in_l3, &res.resident);
         let cm = &self.target.cost;
-        let budgets = self.target.budgets;
         let mut need = 0;
         let (l, g) = (&q.layers[step], &geos[step]);
         let home = |t: usize| bufs.of_tensor[t].is_some_and(|b| in_l3[b]);
@@ -931,17 +930,28 @@ impl Planner<'_> {
         } else if let (Some(i), Some(pw)) = (fused_prev[step], g) {
             need = self.fused_pair(&mut lp, step, i, pw, staging, &home)?;
         } else if let Some(g) = g {
-            let c = self
-                .memo
-                .solve(g, cm, homes, budgets.l1)
-                .map_err(|needed| PlanError::L1 {
-                    layer: l.name.clone(),
-                    needed,
-                })?;
+            let c = self.solve_in_l1(g, homes, &l.name)?;
             lp.macs = if g.class.counts_elements() { 0 } else { g.work };
             need = lp.take_tile(g, &c, cm);
         }
         Ok((lp, need))
+    }
+
+    /// The best tile of `g` within the L1 budget; none fits is `PlanError::L1` naming `layer`
+    /// and the L1 the smallest tile needs.
+    fn solve_in_l1(
+        &self,
+        g: &Geometry,
+        homes: Homes,
+        layer: &str,
+    ) -> Result<tile::Choice, PlanError> {
+        let (cm, l1) = (&self.target.cost, self.target.budgets.l1);
+        self.memo
+            .solve(g, cm, homes, l1)
+            .map_err(|needed| PlanError::L1 {
+                layer: layer.to_string(),
+                needed,
+            })
     }
 
     /// The tail `step` of an elementwise chain headed by layer `i`: one tile for both kernels
@@ -964,13 +974,7 @@ impl Planner<'_> {
             input_l3: homes.input_l3 || hl.inputs.iter().any(|&t| home(t)),
             output_l3: homes.output_l3,
         };
-        let c = self
-            .memo
-            .solve(cg, cm, ch, budgets.l1)
-            .map_err(|needed| PlanError::L1 {
-                layer: l.name.clone(),
-                needed,
-            })?;
+        let c = self.solve_in_l1(cg, ch, &l.name)?;
         let apart = [(i, false), (step, true)]
             .into_iter()
             .map(|(n, tail)| {
